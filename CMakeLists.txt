@@ -1,0 +1,167 @@
+cmake_minimum_required(VERSION 3.18)
+project(airalign VERSION 0.1.0 LANGUAGES CXX)
+
+# ---- options -------------------------------------------------------------------------------------------------
+option(AIRALIGN_WITH_OPENCV "Image decoding/encoding through OpenCV (JPEG, PNG, WebP)" ON)
+option(AIRALIGN_BUILD_TESTS "Build the GoogleTest suite (CTest)" ON)
+option(AIRALIGN_BUILD_BENCH "Build the benchmarks in bench/" ON)
+option(AIRALIGN_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(AIRALIGN_USE_TCMALLOC "Link tcmalloc (big speed-up for attention on these VMs)" ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# ---- dependencies ----------------------------------------------------------------------------------------------
+# The core (safetensors, pi3, the `pi3`/`inspect` commands on tensor input, training, eval) needs only libtorch and
+# header-only libraries, so that it builds on a GPU machine that has a CUDA libtorch and nothing else.
+find_package(Torch REQUIRED)
+find_package(nlohmann_json 3.9 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Threads REQUIRED)
+
+# Torch's flags carry the C++ ABI choice (_GLIBCXX_USE_CXX11_ABI): every TU must agree with libtorch.
+set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
+
+if(AIRALIGN_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+  set(AIRALIGN_USE_TCMALLOC OFF)
+endif()
+
+set(AIRALIGN_OPENCV_LIBS "")
+if(AIRALIGN_WITH_OPENCV)
+  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs)
+  if(OpenCV_FOUND)
+    set(AIRALIGN_OPENCV_INCLUDE ${OpenCV_INCLUDE_DIRS})
+    set(AIRALIGN_OPENCV_LIBS ${OpenCV_LIBS})
+  else()
+    # Debian ships OpenCVConfig.cmake only in the heavy libopencv-dev meta package; the three -dev packages we
+    # install have headers and libraries but no config file, so look them up directly.
+    find_path(AIRALIGN_OPENCV_INCLUDE opencv2/core.hpp PATH_SUFFIXES opencv4)
+    foreach(m core imgproc imgcodecs)
+      find_library(AIRALIGN_OPENCV_${m} opencv_${m})
+      if(NOT AIRALIGN_OPENCV_${m})
+        message(FATAL_ERROR "OpenCV ${m} not found: run scripts/setup.sh or pass -DAIRALIGN_WITH_OPENCV=OFF")
+      endif()
+      list(APPEND AIRALIGN_OPENCV_LIBS ${AIRALIGN_OPENCV_${m}})
+    endforeach()
+    if(NOT AIRALIGN_OPENCV_INCLUDE)
+      message(FATAL_ERROR "OpenCV headers not found: run scripts/setup.sh or pass -DAIRALIGN_WITH_OPENCV=OFF")
+    endif()
+  endif()
+endif()
+
+find_package(OpenSSL QUIET COMPONENTS Crypto)
+# libzip's CMake config on Debian 12 references tools (zipcmp, ...) from other packages: find the library directly.
+find_path(AIRALIGN_LIBZIP_INCLUDE zip.h)
+find_library(AIRALIGN_LIBZIP_LIB zip)
+set(libzip_FOUND OFF)
+if(AIRALIGN_LIBZIP_INCLUDE AND AIRALIGN_LIBZIP_LIB)
+  set(libzip_FOUND ON)
+endif()
+
+set(AIRALIGN_TCMALLOC "")
+if(AIRALIGN_USE_TCMALLOC)
+  find_library(AIRALIGN_TCMALLOC_LIB NAMES tcmalloc_minimal libtcmalloc_minimal.so.4)
+  if(AIRALIGN_TCMALLOC_LIB)
+    set(AIRALIGN_TCMALLOC "-Wl,--no-as-needed" ${AIRALIGN_TCMALLOC_LIB} "-Wl,--as-needed")
+  else()
+    message(WARNING "tcmalloc not found: attention will be several times slower (scripts/setup.sh installs it)")
+  endif()
+endif()
+
+# ---- the library -----------------------------------------------------------------------------------------------
+file(GLOB AIRALIGN_SOURCES CONFIGURE_DEPENDS
+  src/airalign/common/*.cpp src/airalign/io/*.cpp src/airalign/pi3/*.cpp src/airalign/data/*.cpp
+  src/airalign/features/*.cpp src/airalign/align/*.cpp src/airalign/eval/*.cpp)
+# Sources that need OpenCV carry the suffix _cv.cpp; without OpenCV their _nocv.cpp twins (clear errors) are used.
+set(AIRALIGN_CV_SOURCES ${AIRALIGN_SOURCES})
+list(FILTER AIRALIGN_CV_SOURCES INCLUDE REGEX "_cv\\.cpp$")
+set(AIRALIGN_NOCV_SOURCES ${AIRALIGN_SOURCES})
+list(FILTER AIRALIGN_NOCV_SOURCES INCLUDE REGEX "_nocv\\.cpp$")
+list(FILTER AIRALIGN_SOURCES EXCLUDE REGEX "_(no)?cv\\.cpp$")
+if(AIRALIGN_WITH_OPENCV)
+  list(APPEND AIRALIGN_SOURCES ${AIRALIGN_CV_SOURCES})
+else()
+  list(APPEND AIRALIGN_SOURCES ${AIRALIGN_NOCV_SOURCES})
+endif()
+
+# Build switches go through a generated header, not -D flags, so that every target can share one precompiled header.
+set(AIRALIGN_HAVE_OPENCV 0)
+set(AIRALIGN_HAVE_OPENSSL 0)
+set(AIRALIGN_HAVE_LIBZIP 0)
+if(AIRALIGN_WITH_OPENCV)
+  set(AIRALIGN_HAVE_OPENCV 1)
+endif()
+if(OpenSSL_FOUND)
+  set(AIRALIGN_HAVE_OPENSSL 1)
+endif()
+if(libzip_FOUND)
+  set(AIRALIGN_HAVE_LIBZIP 1)
+endif()
+configure_file(src/airalign/config.h.in ${CMAKE_BINARY_DIR}/generated/airalign/config.h @ONLY)
+
+add_library(airalign_lib STATIC ${AIRALIGN_SOURCES})
+target_include_directories(airalign_lib PUBLIC src ${CMAKE_BINARY_DIR}/generated)
+target_compile_options(airalign_lib PRIVATE -Wall -Wextra)
+target_link_libraries(airalign_lib PUBLIC ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
+  spdlog::spdlog_header_only Threads::Threads)
+if(AIRALIGN_WITH_OPENCV)
+  target_include_directories(airalign_lib SYSTEM PRIVATE ${AIRALIGN_OPENCV_INCLUDE})
+  target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_OPENCV_LIBS})
+endif()
+if(OpenSSL_FOUND)
+  target_link_libraries(airalign_lib PUBLIC OpenSSL::Crypto)
+endif()
+if(libzip_FOUND)
+  target_include_directories(airalign_lib SYSTEM PRIVATE ${AIRALIGN_LIBZIP_INCLUDE})
+  target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_LIBZIP_LIB})
+endif()
+
+# ---- the CLI: build/airalign ---------------------------------------------------------------------------------
+file(GLOB AIRALIGN_CLI_SOURCES CONFIGURE_DEPENDS src/airalign/cli/*.cpp)
+add_executable(airalign ${AIRALIGN_CLI_SOURCES})
+target_compile_options(airalign PRIVATE -Wall -Wextra)
+target_link_libraries(airalign PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
+set_target_properties(airalign PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+# ---- tests -------------------------------------------------------------------------------------------------------
+if(AIRALIGN_BUILD_TESTS)
+  enable_testing()
+  set(AIRALIGN_TEST_DATA_DIR ${CMAKE_SOURCE_DIR}/tests/data)
+  set(AIRALIGN_CLI_PATH ${CMAKE_BINARY_DIR}/airalign)
+  configure_file(tests/test_paths.h.in ${CMAKE_BINARY_DIR}/generated/test_paths.h @ONLY)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  # One test binary per module (tests/<module>/*.cpp), so a change in one module relinks one binary.
+  file(GLOB AIRALIGN_TEST_DIRS LIST_DIRECTORIES true RELATIVE ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/tests/*)
+  foreach(dir ${AIRALIGN_TEST_DIRS})
+    file(GLOB test_sources CONFIGURE_DEPENDS tests/${dir}/*_test.cpp)
+    if(test_sources)
+      add_executable(test_${dir} ${test_sources} tests/test_util.cpp)
+      target_include_directories(test_${dir} PRIVATE tests)
+      target_compile_options(test_${dir} PRIVATE -Wall -Wextra)
+      target_link_libraries(test_${dir} PRIVATE airalign_lib GTest::gtest GTest::gtest_main ${AIRALIGN_TCMALLOC})
+      add_dependencies(test_${dir} airalign)
+      gtest_discover_tests(test_${dir} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
+    endif()
+  endforeach()
+endif()
+
+# ---- benchmarks ----------------------------------------------------------------------------------------------
+if(AIRALIGN_BUILD_BENCH)
+  find_package(benchmark QUIET)
+  file(GLOB AIRALIGN_BENCH_SOURCES CONFIGURE_DEPENDS bench/bench_*.cpp)
+  foreach(src ${AIRALIGN_BENCH_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
+    set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+  endforeach()
+endif()

@@ -1,0 +1,66 @@
+// airalign: geometry-aware relative-pose alignment for UAV last-meter navigation (AirAlign on π³).
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <iostream>
+#include <vector>
+
+#include "airalign/cli/command.h"
+#include "airalign/common/error.h"
+#include "airalign/common/runtime.h"
+#include "airalign/config.h"
+
+namespace airalign::cli {
+
+static std::vector<CommandSpec>& registry() {
+  static std::vector<CommandSpec> r;
+  return r;
+}
+
+bool register_command(CommandSpec spec) {
+  registry().push_back(std::move(spec));
+  return true;
+}
+
+}  // namespace airalign::cli
+
+int main(int argc, char** argv) {
+  using namespace airalign;
+  // Logs go to stderr so that stdout stays clean for machine-readable output (--json).
+  auto logger = spdlog::stderr_color_mt("airalign");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("[%H:%M:%S] %^%l%$ %v");
+  if (const char* lvl = std::getenv("AIRALIGN_LOG")) spdlog::set_level(spdlog::level::from_str(lvl));
+
+  CLI::App app{"airalign " AIRALIGN_VERSION
+               ": relative heading and range between two UAV views, from frozen pi3 features (AirAlign)"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("airalign ") + AIRALIGN_VERSION);
+  bool verbose = false, quiet = false;
+  app.add_flag("-v,--verbose", verbose, "Debug logging");
+  app.add_flag("-q,--quiet", quiet, "Warnings and errors only");
+  app.parse_complete_callback([&] {
+    if (verbose) spdlog::set_level(spdlog::level::debug);
+    if (quiet) spdlog::set_level(spdlog::level::warn);
+    configure_threads();
+  });
+
+  auto& reg = cli::registry();
+  std::sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.order < b.order; });
+  for (auto& spec : reg) spec.setup(app);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const UsageError& e) {
+    std::cerr << "airalign: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "airalign: error: " << describe_exception(e) << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,287 @@
+// airalign pi3 | inspect | make-weights | reconstruct: the frozen backbone on its own.
+#include <spdlog/spdlog.h>
+#include <ATen/ATen.h>
+
+#include <filesystem>
+#include <set>
+
+#include "airalign/cli/command.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/io/image.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
+#include "airalign/pi3/reconstruct.h"
+
+namespace airalign::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct ModelArgs {
+  std::string weights, config, dtype = "f32", device = "cpu";
+};
+
+void add_model_options(CLI::App* c, ModelArgs& a, bool weights_required = true) {
+  auto* w = c->add_option("--weights", a.weights, "pi3 checkpoint (.safetensors, e.g. the official model.safetensors)");
+  if (weights_required) w->required();
+  c->add_option("--config", a.config, "pi3 config JSON (default: from the checkpoint's metadata or its shapes)");
+  c->add_option("--dtype", a.dtype, "f32 | f64 | bf16 | f16 (default f32)")->capture_default_str();
+  c->add_option("--device", a.device, "cpu | cuda[:N] (default cpu)")->capture_default_str();
+}
+
+pi3::LoadedPi3 load_model(const ModelArgs& a) {
+  auto device = parse_device(a.device);
+  auto dtype = parse_dtype(a.dtype);
+  check_dtype_supported(dtype, device);
+  auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
+  spdlog::info("pi3: {} ({} parameters, config {}{}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
+               a.weights, loaded.stats.parameters, loaded.config.source,
+               loaded.config.notes.empty() ? "" : ": " + loaded.config.notes, dtype_name(dtype), device.str(),
+               loaded.stats.seconds, loaded.stats.zero_copy, loaded.stats.converted);
+  return loaded;
+}
+
+at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, const std::string& resize) {
+  if (paths.empty()) usage_fail("--images needs at least one image");
+  auto method = io::parse_resize_method(resize);
+  std::vector<at::Tensor> views;
+  for (const auto& p : paths) views.push_back(io::load_image(p, {size, size}, method));
+  return at::stack(views).unsqueeze(0);  // [1, N, 3, H, W]
+}
+
+at::Tensor load_input_tensor(const std::string& path) {
+  auto f = io::SafetensorsFile::open(path);
+  if (!f->contains("images")) fail("{}: no tensor named \"images\" (expected [B, N, 3, H, W] in [0, 1])", path);
+  auto t = f->tensor("images");
+  if (t.dim() != 5 || t.size(2) != 3)
+    fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
+  if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
+  return t.clone();  // detach from the mapping
+}
+
+// ---- pi3 ----------------------------------------------------------------------------------------------------------
+
+void setup_pi3(CLI::App& app) {
+  auto* c = app.add_subcommand("pi3", "Run pi3 on images or an image tensor and dump its intermediates");
+  auto a = std::make_shared<ModelArgs>();
+  auto input = std::make_shared<std::string>();
+  auto images = std::make_shared<std::vector<std::string>>();
+  auto dump = std::make_shared<std::string>();
+  auto size = std::make_shared<int64_t>(448);
+  auto resize = std::make_shared<std::string>("area");
+  add_model_options(c, *a);
+  auto* in = c->add_option("--input", *input, "safetensors with key `images` [B, N, 3, H, W] in [0, 1]");
+  auto* im = c->add_option("--images", *images, "image files, one view each (one view-set)");
+  in->excludes(im);
+  c->add_option("--image-size", *size, "square size images are resized to (multiple of 14)")->capture_default_str();
+  c->add_option("--resize", *resize, "area | bicubic-aa")->capture_default_str();
+  c->add_option("--dump", *dump, "output safetensors of intermediates and outputs")->required();
+  c->callback([=] {
+    if (input->empty() && images->empty()) usage_fail("pi3: give --input IN.safetensors or --images A B ...");
+    at::Tensor imgs = input->empty() ? load_images_arg(*images, *size, *resize) : load_input_tensor(*input);
+    auto loaded = load_model(*a);
+    at::NoGradGuard ng;
+    pi3::Taps taps;
+    auto t0 = std::chrono::steady_clock::now();
+    loaded.model->forward(imgs, &taps);
+    double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    io::NamedTensors out;
+    for (auto& [k, v] : taps) out.emplace_back(k, v.cpu());
+    io::write_safetensors(*dump, out,
+                          {{"B", std::to_string(imgs.size(0))},
+                           {"N", std::to_string(imgs.size(1))},
+                           {"H", std::to_string(imgs.size(3))},
+                           {"W", std::to_string(imgs.size(4))},
+                           {"dtype", a->dtype},
+                           {"weights", fs::path(a->weights).filename().string()},
+                           {"airalign_config", loaded.config.config.to_json().dump()}});
+    spdlog::info("pi3: forward of {} view(s) took {:.3f}s; wrote {} tensors to {}", imgs.size(0) * imgs.size(1), sec,
+                 out.size(), *dump);
+  });
+}
+
+// ---- inspect ------------------------------------------------------------------------------------------------------
+
+bool looks_like_pi3(const io::SafetensorsFile& f) {
+  return f.contains("encoder.patch_embed.proj.weight") && f.contains("register_token");
+}
+
+void setup_inspect(CLI::App& app) {
+  auto* c = app.add_subcommand("inspect", "Validate a safetensors file; list its tensors; describe a pi3 checkpoint");
+  auto file = std::make_shared<std::string>();
+  auto json_out = std::make_shared<bool>(false);
+  auto limit = std::make_shared<int64_t>(-1);
+  c->add_option("file", *file, "a .safetensors file")->required();
+  c->add_flag("--json", *json_out, "print one JSON object");
+  c->add_option("--limit", *limit, "list at most this many tensors (-1: all)");
+  c->callback([=] {
+    auto f = io::SafetensorsFile::open(*file);  // full validation; throws with the rule broken
+    io::json j;
+    j["file"] = *file;
+    j["valid"] = true;
+    j["file_size"] = f->file_size();
+    j["header_bytes"] = f->header().header_len;
+    j["metadata"] = f->metadata();
+    std::map<std::string, uint64_t> by_dtype;
+    uint64_t total = 0;
+    io::json list = io::json::array();
+    for (const auto& e : f->tensors()) {
+      by_dtype[e.dtype] += e.numel;
+      total += e.numel;
+      list.push_back({{"name", e.name}, {"dtype", e.dtype}, {"shape", e.shape}});
+    }
+    j["tensor_count"] = f->tensors().size();
+    j["elements"] = total;
+    j["elements_by_dtype"] = by_dtype;
+    std::string pi3_error;
+    if (looks_like_pi3(*f)) {
+      try {
+        auto rc = pi3::infer_config(*f);
+        pi3::Pi3 model(rc.config);
+        auto layout = pi3::state_layout(*model);
+        std::set<std::string> model_keys;
+        std::vector<std::string> missing, mismatched;
+        for (const auto& [k, shape] : layout) {
+          model_keys.insert(k);
+          const auto* e = f->find(k);
+          if (!e) missing.push_back(k);
+          else if (e->shape != shape) mismatched.push_back(k);
+        }
+        std::vector<std::string> unexpected;
+        for (const auto& e : f->tensors())
+          if (!model_keys.count(e.name)) unexpected.push_back(e.name);
+        pi3::Pi3 full(pi3::Pi3Config::full());
+        auto full_layout = pi3::state_layout(*full);
+        bool is_full = full_layout.size() == f->tensors().size();
+        for (const auto& [k, shape] : full_layout) {
+          const auto* e = f->find(k);
+          if (!e || e->shape != shape) is_full = false;
+        }
+        j["pi3"] = {{"config", rc.config.to_json()},
+                    {"config_source", rc.source},
+                    {"config_notes", rc.notes},
+                    {"parameters", pi3::count_parameters(*model)},
+                    {"loadable", missing.empty() && mismatched.empty() && unexpected.empty()},
+                    {"missing_keys", missing},
+                    {"unexpected_keys", unexpected},
+                    {"mismatched_keys", mismatched},
+                    {"full_pi3_layout", is_full}};
+      } catch (const std::exception& e) {
+        pi3_error = describe_exception(e);
+        j["pi3"] = {{"error", pi3_error}};
+      }
+    }
+    if (*json_out) {
+      j["tensors"] = list;
+      std::cout << j.dump(1) << "\n";
+      return;
+    }
+    std::cout << fmt::format("{}: valid safetensors, {} bytes, header {} bytes, {} tensors, {} elements\n", *file,
+                             f->file_size(), f->header().header_len, f->tensors().size(), total);
+    for (const auto& [d, n] : by_dtype) std::cout << fmt::format("  {:>5}: {} elements\n", d, n);
+    if (!f->metadata().empty()) {
+      std::cout << "metadata:\n";
+      for (const auto& [k, v] : f->metadata())
+        std::cout << fmt::format("  {} = {}\n", k, v.size() > 100 ? v.substr(0, 97) + "..." : v);
+    }
+    std::cout << "tensors:\n";
+    int64_t shown = 0;
+    for (const auto& e : f->tensors()) {
+      if (*limit >= 0 && shown++ >= *limit) {
+        std::cout << fmt::format("  ... {} more\n", f->tensors().size() - static_cast<size_t>(*limit));
+        break;
+      }
+      std::cout << fmt::format("  {:<60} {:>5} {}\n", e.name, e.dtype, c10::str(c10::IntArrayRef(e.shape)));
+    }
+    if (j.contains("pi3")) {
+      const auto& p = j["pi3"];
+      if (p.contains("error")) {
+        std::cout << "pi3: looks like a pi3 checkpoint but no config fits it: " << pi3_error << "\n";
+      } else {
+        std::cout << fmt::format("pi3 checkpoint: {} parameters; config {}{}\n", p["parameters"].get<int64_t>(),
+                                 p["config_source"].get<std::string>(),
+                                 p["config_notes"].get<std::string>().empty()
+                                     ? ""
+                                     : " (" + p["config_notes"].get<std::string>() + ")");
+        std::cout << fmt::format("  loadable with that config: {}; full published pi3 layout: {}\n",
+                                 p["loadable"].get<bool>() ? "yes" : "no", p["full_pi3_layout"].get<bool>() ? "yes" : "no");
+        std::cout << "  config: " << p["config"].dump() << "\n";
+      }
+    }
+  });
+}
+
+// ---- make-weights -------------------------------------------------------------------------------------------------
+
+void setup_make_weights(CLI::App& app) {
+  auto* c = app.add_subcommand("make-weights",
+                               "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
+  auto config = std::make_shared<std::string>();
+  auto preset = std::make_shared<std::string>();
+  auto out = std::make_shared<std::string>();
+  auto seed = std::make_shared<uint64_t>(0);
+  auto dtype = std::make_shared<std::string>("f32");
+  auto* co = c->add_option("--config", *config, "pi3 config JSON");
+  c->add_option("--preset", *preset, "full (the published size) instead of --config")->excludes(co);
+  c->add_option("--out", *out, "output .safetensors")->required();
+  c->add_option("--seed", *seed, "random seed")->capture_default_str();
+  c->add_option("--dtype", *dtype, "stored dtype: f32 | bf16 | f16 | f64")->capture_default_str();
+  c->callback([=] {
+    pi3::Pi3Config cfg;
+    if (!config->empty()) cfg = pi3::Pi3Config::from_file(*config);
+    else if (*preset == "full" || preset->empty()) cfg = pi3::Pi3Config::full();
+    else usage_fail("unknown --preset '{}': use full, or pass --config", *preset);
+    auto st = parse_dtype(*dtype);
+    pi3::Pi3 model(cfg);
+    pi3::init_random_weights(*model, *seed);
+    io::NamedTensors ts;
+    for (const auto& kv : model->named_parameters(true)) ts.emplace_back(kv.key(), kv.value().to(st));
+    for (const auto& kv : model->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());  // float32, as published
+    io::write_safetensors(*out, ts,
+                          {{"airalign_config", cfg.to_json().dump()},
+                           {"airalign_random_seed", std::to_string(*seed)},
+                           {"note", "random weights in the pi3 layout, not a trained model"}});
+    spdlog::info("make-weights: wrote {} ({} tensors, {} parameters, seed {})", *out, ts.size(),
+                 pi3::count_parameters(*model), *seed);
+  });
+}
+
+// ---- reconstruct --------------------------------------------------------------------------------------------------
+
+void setup_reconstruct(CLI::App& app) {
+  auto* c = app.add_subcommand("reconstruct", "pi3's own job: coloured point cloud (PLY) and camera poses (JSON)");
+  auto a = std::make_shared<ModelArgs>();
+  auto images = std::make_shared<std::vector<std::string>>();
+  auto out = std::make_shared<std::string>();
+  auto size = std::make_shared<int64_t>(448);
+  auto thr = std::make_shared<double>(0.1);
+  auto resize = std::make_shared<std::string>("area");
+  add_model_options(c, *a);
+  c->add_option("--images", *images, "two or more views of one scene")->required();
+  c->add_option("--out", *out, "output folder (points.ply, cameras.json)")->required();
+  c->add_option("--image-size", *size, "square size images are resized to (multiple of 14)")->capture_default_str();
+  c->add_option("--resize", *resize, "area | bicubic-aa")->capture_default_str();
+  c->add_option("--conf-threshold", *thr, "keep points with sigmoid(conf) above this")->capture_default_str();
+  c->callback([=] {
+    auto imgs = load_images_arg(*images, *size, *resize);
+    auto loaded = load_model(*a);
+    at::NoGradGuard ng;
+    auto t0 = std::chrono::steady_clock::now();
+    auto o = loaded.model->forward(imgs);
+    double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    auto r = pi3::write_reconstruction(*out, *images, imgs[0], o, *thr);
+    spdlog::info("reconstruct: {} views in {:.2f}s; kept {} of {} points (sigmoid(conf) > {}); wrote {} and {}",
+                 images->size(), sec, r.kept, r.total, *thr, r.ply, r.cameras);
+  });
+}
+
+AIRALIGN_COMMAND(10, "pi3", setup_pi3);
+AIRALIGN_COMMAND(11, "reconstruct", setup_reconstruct);
+AIRALIGN_COMMAND(12, "inspect", setup_inspect);
+AIRALIGN_COMMAND(13, "make-weights", setup_make_weights);
+
+}  // namespace
+}  // namespace airalign::cli

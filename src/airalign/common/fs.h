@@ -1,0 +1,51 @@
+// File helpers: whole-file reads with clear errors, and atomic writes (temp file in the same folder + fsync +
+// rename), so that a reader never sees a half-written output and an interrupted job leaves no partial file.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <fstream>
+#include <string>
+#include <string_view>
+
+namespace airalign {
+
+namespace fs = std::filesystem;
+
+std::string read_file(const fs::path& path);
+
+// Writes `bytes` to `path` atomically.
+void write_file_atomic(const fs::path& path, std::string_view bytes);
+
+// Streams into a temp file next to `path`; commit() flushes, fsyncs and renames it into place. Destroying an
+// uncommitted AtomicFile removes the temp file, so an exception mid-write leaves nothing behind.
+class AtomicFile {
+ public:
+  explicit AtomicFile(fs::path path);
+  ~AtomicFile();
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+
+  std::ostream& stream() { return out_; }
+  const fs::path& temp_path() const { return tmp_; }
+  void commit();
+
+ private:
+  fs::path path_;
+  fs::path tmp_;
+  std::ofstream out_;
+  bool committed_ = false;
+};
+
+// A unique temp name beside `path` (same folder, so rename() is atomic).
+fs::path temp_path_for(const fs::path& path);
+
+// fsync a file or folder by path; errors are reported, not ignored.
+void fsync_path(const fs::path& path, bool directory);
+
+// Hex SHA-256 of a file's content (streamed; 3.8 GB checkpoints are fine).
+std::string sha256_file(const fs::path& path);
+std::string sha256_bytes(std::string_view bytes);
+
+}  // namespace airalign

@@ -1,0 +1,37 @@
+// Image decoding (OpenCV: JPEG, PNG, WebP, ...) to RGB float [0, 1], with an antialiased resize. Built only with
+// AIRALIGN_WITH_OPENCV; without it every function fails with a clear message (the core needs no OpenCV).
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+#include <string>
+
+namespace airalign::io {
+
+enum class ResizeMethod {
+  Area,       // OpenCV INTER_AREA: pixel-area averaging, antialiased when shrinking (the default)
+  BicubicAA,  // antialiased bicubic (PIL-style, a = -0.5), by libtorch's kernel, clamped to [0, 1]
+};
+
+ResizeMethod parse_resize_method(const std::string& s);  // "area" | "bicubic-aa"
+std::string resize_method_name(ResizeMethod m);
+
+struct ImageSize {
+  int64_t height = 0, width = 0;
+};
+
+// Decodes `path` and resizes it to height x width: [3, H, W] float32 RGB in [0, 1]. A missing, unreadable or
+// corrupt file is an airalign::Error that names the file. height/width 0 keep the decoded size.
+at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method = ResizeMethod::Area);
+
+// Reads only the header to report the stored size (throws like load_image on a bad file).
+ImageSize probe_image(const std::string& path);
+
+// Encodes [3, H, W] float [0, 1] (or uint8) RGB to a file whose extension picks the format (.png, .jpg/.jpeg,
+// .webp); `quality` for JPEG/WebP. Written atomically.
+void save_image(const std::string& path, const at::Tensor& rgb, int quality = 92);
+
+bool image_support_built();
+
+}  // namespace airalign::io

@@ -1,0 +1,89 @@
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <ATen/ATen.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/io/image.h"
+
+namespace airalign::io {
+
+bool image_support_built() { return true; }
+
+
+namespace {
+
+cv::Mat decode(const std::string& path, int flags) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) fail("{}: image not found", path);
+  if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
+  std::string bytes = read_file(path);
+  if (bytes.empty()) fail("{}: image file is empty", path);
+  cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
+  cv::Mat img;
+  try {
+    img = cv::imdecode(raw, flags);
+  } catch (const cv::Exception& e) {
+    fail("{}: cannot decode image: {}", path, e.what());
+  }
+  if (img.empty()) fail("{}: cannot decode image (corrupt, truncated or not JPEG/PNG/WebP)", path);
+  return img;
+}
+
+}  // namespace
+
+ImageSize probe_image(const std::string& path) {
+  cv::Mat img = decode(path, cv::IMREAD_COLOR);
+  return {img.rows, img.cols};
+}
+
+at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method) {
+  cv::Mat img = decode(path, cv::IMREAD_COLOR | cv::IMREAD_ANYDEPTH);
+  cv::Mat rgb;
+  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+  const double scale = rgb.depth() == CV_16U ? 1.0 / 65535.0 : rgb.depth() == CV_8U ? 1.0 / 255.0 : 1.0;
+  const int H = size.height > 0 ? static_cast<int>(size.height) : rgb.rows;
+  const int W = size.width > 0 ? static_cast<int>(size.width) : rgb.cols;
+  cv::Mat f;
+  if (method == ResizeMethod::Area || (H == rgb.rows && W == rgb.cols)) {
+    rgb.convertTo(f, CV_32FC3, scale);
+    if (H != rgb.rows || W != rgb.cols) {
+      cv::Mat r;
+      cv::resize(f, r, cv::Size(W, H), 0, 0, cv::INTER_AREA);
+      f = r;
+    }
+    auto t = at::from_blob(f.data, {H, W, 3}, at::kFloat).permute({2, 0, 1}).clone();
+    return t.clamp_(0.0, 1.0);
+  }
+  rgb.convertTo(f, CV_32FC3, scale);
+  auto t = at::from_blob(f.data, {1, f.rows, f.cols, 3}, at::kFloat).permute({0, 3, 1, 2}).contiguous();
+  auto r = at::_upsample_bicubic2d_aa(t, {H, W}, /*align_corners=*/false, c10::nullopt, c10::nullopt);
+  return r.squeeze(0).clamp_(0.0, 1.0).contiguous();
+}
+
+void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
+  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W]");
+  at::Tensor u8 = rgb.scalar_type() == at::kByte
+                      ? rgb
+                      : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
+  u8 = u8.permute({1, 2, 0}).contiguous().cpu();
+  cv::Mat m(static_cast<int>(u8.size(0)), static_cast<int>(u8.size(1)), CV_8UC3, u8.data_ptr());
+  cv::Mat bgr;
+  cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  std::vector<int> params;
+  if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
+  else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};
+  else if (ext != ".png") fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
+  std::vector<uchar> buf;
+  if (!cv::imencode(ext, bgr, buf, params)) fail("{}: cannot encode image", path);
+  write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));
+}
+
+}  // namespace airalign::io

@@ -1,0 +1,38 @@
+// Strict JSON for files that come from outside (checkpoint headers, label files, configs): one value, no
+// duplicate keys (nlohmann-json would keep the last one silently), bounded nesting, valid UTF-8, no NaN/Infinity,
+// no numbers that overflow a double, nothing after the value but whitespace.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <string_view>
+
+namespace airalign::io {
+
+using nlohmann::json;
+
+struct JsonLimits {
+  int max_depth = 64;
+};
+
+// Parses `text`; on any failure throws airalign::Error "<what>: <reason>" (what = usually the file name).
+json parse_json_strict(std::string_view text, const std::string& what, JsonLimits limits = {});
+
+// Reads and parses a whole file strictly.
+json read_json_file(const std::string& path, JsonLimits limits = {});
+
+// Typed field access with errors that name the file and the field.
+const json& require_field(const json& obj, const char* key, const std::string& what);
+double require_number(const json& obj, const char* key, const std::string& what);
+std::string require_string(const json& obj, const char* key, const std::string& what);
+int64_t require_int(const json& obj, const char* key, const std::string& what);
+bool require_bool(const json& obj, const char* key, const std::string& what);
+
+// Optional fields: default when absent, error when present with the wrong type.
+double get_number(const json& obj, const char* key, double def, const std::string& what);
+int64_t get_int(const json& obj, const char* key, int64_t def, const std::string& what);
+bool get_bool(const json& obj, const char* key, bool def, const std::string& what);
+std::string get_string(const json& obj, const char* key, const std::string& def, const std::string& what);
+
+}  // namespace airalign::io

@@ -1,0 +1,105 @@
+// The building blocks of π³ (pi3-architecture.md §2–§5): linear/norm/layer-scale modules whose parameters carry
+// the checkpoint's names, RoPE2D, softmax attention, the pre-norm block used by the encoder, the decoder and the
+// transformer decoders, and the DINOv2-reg positional-embedding interpolation.
+//
+// Precision: `Linear`/`PatchEmbed` weights hold the compute dtype (bf16 on a GPU); norms, layer-scale, tokens and
+// the residual stream hold the activation dtype (f32 whenever compute is bf16/f16), which is what the reference
+// computes under CUDA bf16 autocast. Every forward casts its input to its own weight dtype.
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/modulelist.h>
+#include <torch/nn/pimpl.h>
+
+#include <map>
+#include <tuple>
+
+namespace airalign::pi3 {
+
+class LinearImpl : public torch::nn::Module {
+ public:
+  LinearImpl(int64_t in, int64_t out, bool bias = true);
+  at::Tensor forward(const at::Tensor& x) const;
+  at::Tensor weight, bias;  // weight [out, in] (PyTorch layout)
+};
+TORCH_MODULE(Linear);
+
+class LayerNormImpl : public torch::nn::Module {
+ public:
+  LayerNormImpl(int64_t dim, double eps);
+  at::Tensor forward(const at::Tensor& x) const;  // output in the weight's dtype
+  at::Tensor weight, bias;
+  double eps;
+};
+TORCH_MODULE(LayerNorm);
+
+class LayerScaleImpl : public torch::nn::Module {
+ public:
+  explicit LayerScaleImpl(int64_t dim);
+  at::Tensor forward(const at::Tensor& x) const { return x * gamma; }
+  at::Tensor gamma;
+};
+TORCH_MODULE(LayerScale);
+
+class MlpImpl : public torch::nn::Module {
+ public:
+  MlpImpl(int64_t dim, int64_t hidden, bool bias);
+  at::Tensor forward(const at::Tensor& x) const;  // fc2(GELU_erf(fc1(x)))
+  Linear fc1{nullptr}, fc2{nullptr};
+};
+TORCH_MODULE(Mlp);
+
+// RoPE2D tables gathered for one position tensor: cos/sin for the y half and the x half, [S, 1, T, D] each.
+struct RopeTables {
+  at::Tensor cos_y, sin_y, cos_x, sin_x;
+  RopeTables reshaped(int64_t S, int64_t T) const;  // same data seen as S sequences of T tokens
+};
+
+// RoPE2D (croco/π³), frequency base `base`: θ_k = base^(-2k/D) computed in float32, angles p·θ in float32 and cast
+// to the working dtype before cos/sin (§4). `head_dim` is the full head dim (D = head_dim / 2 per axis).
+RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, int64_t head_dim, double base,
+                            c10::ScalarType dtype);
+// tokens [S, heads, T, head_dim]: first half rotated by y, second by x, rotate-half pairing.
+at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
+
+// softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]; chunked over sequences to bound the score matrix memory.
+at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
+
+class AttentionImpl : public torch::nn::Module {
+ public:
+  AttentionImpl(int64_t dim, int64_t num_heads, bool qkv_bias, bool proj_bias, bool qk_norm, double qk_norm_eps);
+  at::Tensor forward(const at::Tensor& x, const RopeTables* rope) const;
+  Linear qkv{nullptr}, proj{nullptr};
+  LayerNorm q_norm{nullptr}, k_norm{nullptr};
+  int64_t num_heads;
+};
+TORCH_MODULE(Attention);
+
+struct BlockOptions {
+  int64_t dim, num_heads;
+  double mlp_ratio = 4.0;
+  bool qkv_bias = true, proj_bias = true, ffn_bias = true;
+  bool layerscale = true;
+  bool qk_norm = false;
+  double qk_norm_eps = 1e-5;
+  double ln_eps = 1e-6;
+};
+
+// Pre-norm transformer block: x += ls1(attn(norm1 x)); x += ls2(mlp(norm2 x)). LayerScale and q/k-norm optional.
+class BlockImpl : public torch::nn::Module {
+ public:
+  explicit BlockImpl(const BlockOptions& o);
+  at::Tensor forward(const at::Tensor& x, const RopeTables* rope) const;
+  LayerNorm norm1{nullptr}, norm2{nullptr};
+  Attention attn{nullptr};
+  LayerScale ls1{nullptr}, ls2{nullptr};
+  Mlp mlp{nullptr};
+};
+TORCH_MODULE(Block);
+
+// DINOv2-reg pos-embed resize (§3): grid part cast to float32, bicubic antialiased by output size (offset 0) or
+// by scale factor (grid + offset)/grid when `offset` != 0; result cast to `out_dtype`. [1, 1 + ph*pw, D].
+at::Tensor interpolate_pos_embed(const at::Tensor& pos_embed /*[1, 1+G*G, D]*/, int64_t ph, int64_t pw,
+                                 bool antialias, double offset, const std::string& mode, c10::ScalarType out_dtype);
+
+}  // namespace airalign::pi3

@@ -1,0 +1,63 @@
+#include "test_util.h"
+
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+namespace airalign::test {
+
+std::string data_path(const std::string& rel) { return std::string(AIRALIGN_TEST_DATA) + "/" + rel; }
+
+double scaled_diff(const at::Tensor& a, const at::Tensor& ref) {
+  auto r = ref.to(torch::kDouble);
+  auto x = a.to(torch::kDouble);
+  if (x.sizes() != r.sizes()) return INFINITY;
+  if (r.numel() == 0) return 0.0;
+  double denom = std::max(1.0, r.abs().max().item<double>());
+  return (x - r).abs().max().item<double>() / denom;
+}
+
+TempDir::TempDir() {
+  std::random_device rd;
+  path_ = std::filesystem::temp_directory_path() /
+          ("airalign-test-" + std::to_string(::getpid()) + "-" + std::to_string(rd()));
+  std::filesystem::create_directories(path_);
+}
+
+TempDir::~TempDir() {
+  std::error_code ec;
+  if (!std::getenv("AIRALIGN_KEEP_TEST_FILES")) std::filesystem::remove_all(path_, ec);
+}
+
+std::string shell_quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) {
+    if (c == '\'') out += "'\\''";
+    else out += c;
+  }
+  return out + "'";
+}
+
+RunResult run_cli(const std::string& args) {
+  TempDir tmp;
+  std::string out_path = tmp.str("stdout"), err_path = tmp.str("stderr");
+  std::string cmd = std::string(AIRALIGN_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
+  int rc = std::system(cmd.c_str());
+  RunResult r;
+  r.exit_code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  auto slurp = [](const std::string& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  r.out = slurp(out_path);
+  r.err = slurp(err_path);
+  return r;
+}
+
+}  // namespace airalign::test

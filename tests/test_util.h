@@ -1,0 +1,42 @@
+// Shared test helpers: fixture paths, tensor comparison with the fixture README's scaled tolerance, running the
+// CLI, temp folders.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+
+#include "test_paths.h"
+
+namespace airalign::test {
+
+std::string data_path(const std::string& rel);  // tests/data/<rel>
+
+// max |a - b| / max(1, max |ref|): the fixture README's comparison.
+double scaled_diff(const at::Tensor& a, const at::Tensor& ref);
+
+// A fresh folder under the system temp dir, removed at destruction.
+class TempDir {
+ public:
+  TempDir();
+  ~TempDir();
+  const std::filesystem::path& path() const { return path_; }
+  std::string str(const std::string& rel = "") const { return (path_ / rel).string(); }
+
+ private:
+  std::filesystem::path path_;
+};
+
+struct RunResult {
+  int exit_code;
+  std::string out;  // stdout
+  std::string err;  // stderr
+};
+// Runs `airalign <args>` (args already shell-quoted as needed).
+RunResult run_cli(const std::string& args);
+
+std::string shell_quote(const std::string& s);
+
+}  // namespace airalign::test
