@@ -1,0 +1,32 @@
+// Angles on the circle, shared by the challenge metric (doubles) and the training loss (tensors): one
+// implementation of the circular difference (conventions.md: the loss and the metric share it).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+namespace airalign::eval {
+
+// θ mod 360 as Python's % and numpy's mod compute it on doubles (airalign-method.md §6): fmod, then + 360 when
+// negative, no folding afterwards. So -2.842170943040401e-14 gives exactly 360.0 and +2.842e-14 stays 2.842e-14.
+inline double floor_mod360(double theta) {
+  double r = std::fmod(theta, 360.0);
+  if (r < 0) r += 360.0;
+  return r;
+}
+
+inline double minimum(double a, double b) { return std::min(a, b); }
+
+// min(|a - b|, 360 - |a - b|) for angles already taken mod 360 (degrees, in [0, 360]). Works for double and for
+// at::Tensor (abs/minimum found by argument-dependent lookup in namespace at).
+template <typename T>
+T circular_distance(const T& a_mod, const T& b_mod) {
+  using std::abs;
+  auto d = abs(a_mod - b_mod);
+  return minimum(d, 360.0 - d);
+}
+
+// Wraps degrees to [-180, 180).
+inline double wrap180(double theta) { return floor_mod360(theta + 180.0) - 180.0; }
+
+}  // namespace airalign::eval
