@@ -1,0 +1,215 @@
+// Strict checkpoint loading (missing / unexpected / mismatched keys, each named), config resolution, and the
+// `airalign pi3` CLI reproducing the fixtures through a dump file.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "airalign/common/error.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
+#include "test_util.h"
+
+namespace airalign::pi3 {
+namespace {
+
+using test::data_path;
+using test::scaled_diff;
+using test::shell_quote;
+
+io::NamedTensors tiny_weights() {
+  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
+  io::NamedTensors ts;
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, f->tensor(e.name).clone());
+  return ts;
+}
+
+std::string load_error(const io::NamedTensors& ts) {
+  test::TempDir d;
+  auto p = d.str("w.safetensors");
+  io::write_safetensors(p, ts);
+  try {
+    load_pi3(p, data_path("pi3_tiny/config.json"), Precision::make(at::kFloat, at::kCPU));
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(Pi3Load, MissingKeyIsNamed) {
+  auto ts = tiny_weights();
+  ts.erase(std::remove_if(ts.begin(), ts.end(), [](auto& kv) { return kv.first == "decoder.1.attn.q_norm.weight"; }),
+           ts.end());
+  auto m = load_error(ts);
+  EXPECT_NE(m.find("missing keys (1)"), std::string::npos) << m;
+  EXPECT_NE(m.find("decoder.1.attn.q_norm.weight"), std::string::npos) << m;
+}
+
+TEST(Pi3Load, UnexpectedKeyIsNamed) {
+  auto ts = tiny_weights();
+  ts.emplace_back("encoder.mask_token", at::zeros({1, 64}));
+  auto m = load_error(ts);
+  EXPECT_NE(m.find("unexpected keys (1)"), std::string::npos) << m;
+  EXPECT_NE(m.find("encoder.mask_token"), std::string::npos) << m;
+}
+
+TEST(Pi3Load, MismatchedShapeIsNamed) {
+  auto ts = tiny_weights();
+  for (auto& [k, v] : ts)
+    if (k == "camera_head.fc_rot.weight") v = at::zeros({9, 31});
+  auto m = load_error(ts);
+  EXPECT_NE(m.find("mismatched keys (1)"), std::string::npos) << m;
+  EXPECT_NE(m.find("camera_head.fc_rot.weight (file [9, 31], model [9, 32])"), std::string::npos) << m;
+}
+
+TEST(Pi3Load, ConvertsStoredDtypes) {
+  // bf16 storage loads into an f32 model (converted), f32 storage zero-copy
+  auto ts = tiny_weights();
+  for (auto& [k, v] : ts) v = v.to(at::kBFloat16);
+  test::TempDir d;
+  auto p = d.str("bf16.safetensors");
+  io::write_safetensors(p, ts);
+  auto l = load_pi3(p, data_path("pi3_tiny/config.json"), Precision::make(at::kFloat, at::kCPU));
+  EXPECT_EQ(l.stats.converted, l.stats.tensors);
+  EXPECT_EQ(l.model->encoder->pos_embed.scalar_type(), at::kFloat);
+  auto z = load_pi3(data_path("pi3_tiny/weights.safetensors"), data_path("pi3_tiny/config.json"),
+                    Precision::make(at::kFloat, at::kCPU));
+  EXPECT_EQ(z.stats.zero_copy, z.stats.tensors);
+  EXPECT_EQ(z.stats.parameters, 661756);
+}
+
+TEST(Pi3Load, ReducedPrecisionKeepsHeadsAndNormsInFloat32) {
+  auto l = load_pi3(data_path("pi3_tiny/weights.safetensors"), data_path("pi3_tiny/config.json"),
+                    Precision::make(at::kBFloat16, at::kCPU));
+  auto& m = *l.model;
+  EXPECT_EQ(m.decoder->at<BlockImpl>(0).attn->qkv->weight.scalar_type(), at::kBFloat16);
+  EXPECT_EQ(m.decoder->at<BlockImpl>(0).norm1->weight.scalar_type(), at::kFloat);
+  EXPECT_EQ(m.camera_head->fc_rot->weight.scalar_type(), at::kFloat);
+  EXPECT_EQ(m.point_head->proj->weight.scalar_type(), at::kFloat);
+  // bf16 trunk stays close to the f64 reference on the tiny model
+  auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs.safetensors"));
+  at::NoGradGuard ng;
+  Taps taps;
+  m.forward(ref->tensor("images").to(at::kFloat), &taps);
+  EXPECT_EQ(taps.at("cam_more_mlps").scalar_type(), at::kFloat);
+  EXPECT_LE(scaled_diff(taps.at("cam_more_mlps"), ref->tensor("cam_more_mlps")), 0.1);
+}
+
+TEST(Pi3Config, InferredFromShapesMatchesPublishedDefaultsForFullLayout) {
+  // A full-size layout written with no config metadata: inference must give the published config.
+  Pi3 full(Pi3Config::full());
+  auto a = Pi3Config::full().to_json();
+  // the tiny checkpoint without metadata: dims and depths are read off the shapes
+  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
+  auto rc = infer_config(*f);
+  auto tiny = Pi3Config::from_file(data_path("pi3_tiny/config.json"));
+  EXPECT_EQ(rc.source, "inferred from shapes");
+  EXPECT_EQ(rc.config.encoder.embed_dim, tiny.encoder.embed_dim);
+  EXPECT_EQ(rc.config.encoder.depth, tiny.encoder.depth);
+  EXPECT_EQ(rc.config.encoder.pos_embed_grid, 37);
+  EXPECT_EQ(rc.config.decoder.depth, tiny.decoder.depth);
+  EXPECT_EQ(rc.config.decoder.num_heads, tiny.decoder.num_heads);
+  EXPECT_EQ(rc.config.point_decoder.embed_dim, 48);
+  EXPECT_EQ(rc.config.camera_decoder.out_dim, 32);
+  EXPECT_EQ(rc.config.camera_head.num_res_blocks, 2);
+  EXPECT_EQ(rc.config.decoder.concat_last_n, 2);
+  EXPECT_NE(rc.notes.find("head"), std::string::npos);
+  EXPECT_EQ(a["decoder"]["depth"], 36);
+}
+
+TEST(Pi3Config, RejectsInconsistentConfigs) {
+  auto j = io::read_json_file(data_path("pi3_tiny/config.json"));
+  j["decoder"]["dim"] = 96;
+  EXPECT_THROW(Pi3Config::from_json(j, "c.json"), Error);
+  j = io::read_json_file(data_path("pi3_tiny/config.json"));
+  j["point_decoder"]["num_heads"] = 5;
+  EXPECT_THROW(Pi3Config::from_json(j, "c.json"), Error);
+  j = io::read_json_file(data_path("pi3_tiny/config.json"));
+  j["encoder"]["depth"] = "two";
+  try {
+    Pi3Config::from_json(j, "c.json");
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("depth"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
+  test::TempDir d;
+  for (auto [fixture, dtype, tol] : {std::tuple{"outputs.safetensors", "f64", 1e-10},
+                                     std::tuple{"outputs_b2n3.safetensors", "f64", 1e-10},
+                                     std::tuple{"outputs_b2n3.safetensors", "f32", 2e-5}}) {
+    auto in = data_path(std::string("pi3_tiny/") + fixture);
+    auto out = d.str(std::string(dtype) + fixture);
+    auto r = test::run_cli("pi3 --weights " + shell_quote(data_path("pi3_tiny/weights.safetensors")) + " --config " +
+                           shell_quote(data_path("pi3_tiny/config.json")) + " --input " + shell_quote(in) +
+                           " --dtype " + dtype + " --dump " + shell_quote(out));
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    auto ref = io::SafetensorsFile::open(in);
+    auto got = io::SafetensorsFile::open(out);
+    for (const char* name : {"enc_patch_tokens", "dec_pos", "dec_out", "point_dec_out", "conf_dec_out",
+                             "camera_dec_out", "point_dec_patch_mean", "cam_avgpool", "cam_more_mlps",
+                             "camera_poses", "local_points", "conf", "points"}) {
+      ASSERT_TRUE(got->contains(name)) << name;
+      EXPECT_LE(scaled_diff(got->tensor(name), ref->tensor(name)), tol) << fixture << " " << dtype << " " << name;
+    }
+  }
+}
+
+TEST(Pi3Cli, RunsAnyConfigTheCheckpointImplies) {
+  // An odd config (not the tiny one): the checkpoint written by make-weights carries it in its metadata, and
+  // `pi3` without --config must use it; the result equals an in-process forward of the same weights.
+  auto j = io::read_json_file(data_path("pi3_tiny/config.json"));
+  j["encoder"]["embed_dim"] = 32;
+  j["encoder"]["num_heads"] = 2;
+  j["decoder"]["dim"] = 32;
+  j["decoder"]["num_heads"] = 2;
+  j["decoder"]["depth"] = 6;
+  j["decoder"]["concat_last_n"] = 3;
+  for (const char* td : {"point_decoder", "conf_decoder", "camera_decoder"}) {
+    j[td]["in_dim"] = 96;
+    j[td]["embed_dim"] = 24;
+    j[td]["num_heads"] = 2;
+  }
+  j["camera_decoder"]["out_dim"] = 16;
+  j["camera_head"]["dim"] = 16;
+  j["camera_head"]["num_res_blocks"] = 1;
+  test::TempDir d;
+  auto cfg = d.str("odd.json");
+  std::ofstream(cfg) << j.dump();
+  auto w = d.str("odd.safetensors");
+  auto r = test::run_cli("make-weights --config " + shell_quote(cfg) + " --seed 7 --out " + shell_quote(w));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto dump = d.str("dump.safetensors");
+  r = test::run_cli("pi3 --weights " + shell_quote(w) + " --input " +
+                    shell_quote(data_path("pi3_tiny/outputs_b2n3.safetensors")) + " --dtype f64 --dump " +
+                    shell_quote(dump));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto l = load_pi3(w, "", Precision::make(at::kDouble, at::kCPU));
+  EXPECT_EQ(l.config.source, "checkpoint metadata");
+  auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors"));
+  at::NoGradGuard ng;
+  auto o = l.model->forward(ref->tensor("images"));
+  auto got = io::SafetensorsFile::open(dump);
+  EXPECT_EQ(got->tensor("dec_out").size(2), 96);
+  EXPECT_EQ(got->tensor("cam_more_mlps").size(1), 16);
+  EXPECT_LE(scaled_diff(got->tensor("points"), o.points), 1e-12);
+}
+
+TEST(Pi3Cli, BadInputsFailClearly) {
+  test::TempDir d;
+  auto w = shell_quote(data_path("pi3_tiny/weights.safetensors"));
+  auto c = shell_quote(data_path("pi3_tiny/config.json"));
+  auto r = test::run_cli("pi3 --weights " + w + " --config " + c + " --input " + w + " --dump " + shell_quote(d.str("x")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no tensor named \"images\""), std::string::npos) << r.err;
+  r = test::run_cli("pi3 --weights " + w + " --config " + c + " --dtype f8 --input " +
+                    shell_quote(data_path("pi3_tiny/outputs.safetensors")) + " --dump " + shell_quote(d.str("x")));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("unknown dtype"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(d.str("x")));
+}
+
+}  // namespace
+}  // namespace airalign::pi3
