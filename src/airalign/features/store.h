@@ -1,0 +1,129 @@
+// The feature store: what extraction writes once and training, prediction and evaluation read.
+//
+//   STORE/manifest.json          settings that define the features (recipe, image size and resize method,
+//                                backbone checkpoint name/size/SHA-256 and config, compute and store dtypes, dims,
+//                                split, counts, the shard plan, tool version). Identical whichever worker writes it.
+//   STORE/pairs.tsv              pair_index, scene, json path, image_a, image_b for every planned pair.
+//   STORE/shards/<name>.safetensors
+//                                pair_index (I64, the pair's row in the split's official order), f_cam [n, 2·Dc],
+//                                f_pts [n, 2·Dp] (F16 by default, or F32), heading and range (F64) when labelled,
+//                                skipped_pair_index (I64) for pairs left out by --on-bad-image skip.
+//
+// Shards are written atomically (temp + rename) and carry the manifest's fingerprint, so a shard file is either
+// complete and consistent with the manifest or absent; a rerun skips complete shards and leaves them untouched.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace airalign::features {
+
+inline constexpr const char* kStoreFormat = "airalign-feature-store";
+inline constexpr int kStoreFormatVersion = 1;
+
+struct PairRow {
+  int64_t pair_index = 0;
+  std::string scene, json_path, image_a, image_b;
+  bool is_self() const { return image_a == image_b; }
+};
+
+struct ShardPlan {
+  std::string name;   // file stem under shards/
+  std::string scene;  // every pair of a shard belongs to one scene
+  std::vector<int64_t> pair_index;  // planned pairs, in write order
+};
+
+// Everything the manifest records. `settings()` is the part that must agree between workers and reruns.
+struct StoreSpec {
+  std::string split;  // "train" | "test"
+  std::string feature_recipe;
+  nlohmann::json recipe_detail = nlohmann::json::object();
+  int64_t image_height = 448, image_width = 448;
+  std::string resize_method = "area";
+  std::string backbone_file;
+  uint64_t backbone_size = 0;
+  std::string backbone_sha256;
+  nlohmann::json backbone_config = nlohmann::json::object();
+  std::string compute_dtype = "f32";
+  std::string store_dtype = "f16";
+  int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts (2 × the per-view widths)
+  bool labels = false;
+  nlohmann::json selection = nlohmann::json::object();  // scenes / pairs_per_scene / subsample / seed
+  std::vector<ShardPlan> shards;
+  std::vector<PairRow> pairs;  // rows of pairs.tsv, sorted by pair_index
+
+  nlohmann::json to_manifest() const;
+  static StoreSpec from_manifest(const nlohmann::json& j, const std::string& what);
+  // Settings (no counts-free fields are left out: two specs with equal settings describe the same store).
+  nlohmann::json settings() const;
+  std::string fingerprint() const;  // SHA-256 of settings() + pairs.tsv (the pair list and the shard plan)
+  // fingerprint() computed once (by StoreWriter / read_manifest): hashing pairs.tsv of 2M pairs is not free.
+  std::string fingerprint_value;
+  const std::string& fp() const;
+};
+
+struct SkippedPair {
+  int64_t pair_index;
+  std::string image, reason;
+};
+
+struct ShardData {
+  std::string name;
+  at::Tensor pair_index;           // [n] int64
+  at::Tensor f_cam, f_pts;         // [n, cam_dim], [n, pts_dim] any float dtype; stored in spec.store_dtype
+  at::Tensor heading, range;       // [n] float64 or undefined
+  std::vector<SkippedPair> skipped;
+};
+
+class StoreWriter {
+ public:
+  // Creates STORE (manifest.json, pairs.tsv, shards/) or joins an existing one. An existing manifest made with
+  // other settings is refused (other weights, image size, recipe, split, selection, ...); stale temp files of
+  // killed runs are removed.
+  StoreWriter(std::string dir, StoreSpec spec);
+  const StoreSpec& spec() const { return spec_; }
+  const std::string& dir() const { return dir_; }
+  // A shard counts as complete when its file exists, validates, carries this store's fingerprint and holds the
+  // planned pairs. Complete shards are never rewritten.
+  bool shard_complete(const std::string& name) const;
+  void write_shard(const ShardData& d) const;
+  // Removes temp files a killed run left for this shard (only this shard's: other workers may be writing theirs).
+  void remove_stale_temp(const std::string& name) const;
+
+ private:
+  std::string dir_;
+  StoreSpec spec_;
+};
+
+// The whole store in memory, rows sorted by pair_index.
+struct FeatureTable {
+  StoreSpec spec;
+  at::Tensor pair_index;      // [n] int64
+  at::Tensor f_cam, f_pts;    // [n, cam_dim], [n, pts_dim] in the store dtype, CPU
+  at::Tensor heading, range;  // [n] float64, undefined without labels
+  std::vector<PairRow> rows;  // aligned with pair_index
+  std::vector<SkippedPair> skipped;
+  int64_t size() const { return pair_index.defined() ? pair_index.size(0) : 0; }
+  bool has_labels() const { return heading.defined(); }
+};
+
+// Loads every shard fully validated (safetensors rules, the manifest's dims/dtype/fingerprint, the planned pair
+// set, finite features and labels); refuses a store with missing or inconsistent shards, naming what is wrong.
+FeatureTable load_store(const std::string& dir);
+
+struct StoreCheck {
+  int64_t shards_planned = 0, shards_complete = 0, pairs_planned = 0, pairs_present = 0, pairs_skipped = 0;
+  std::vector<std::string> problems;  // one line each; empty = complete and consistent
+};
+StoreCheck check_store(const std::string& dir);
+
+StoreSpec read_manifest(const std::string& dir);
+std::string shard_path(const std::string& dir, const std::string& name);
+std::vector<PairRow> read_pairs_tsv(const std::string& path);
+
+}  // namespace airalign::features

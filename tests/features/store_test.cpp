@@ -1,0 +1,177 @@
+// Feature store: write/read round trip in official order, resume semantics, and refusal of inconsistent stores.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/features/store.h"
+#include "airalign/io/safetensors.h"
+#include "test_util.h"
+
+namespace airalign::features {
+namespace {
+
+// Two scenes, 3 shards: scene A pairs {0,1,2,3} in shards a0 {0,3}, a1 {1,2}; scene B {4,5,6} in shard b.
+StoreSpec make_spec(bool labels = true) {
+  StoreSpec s;
+  s.split = labels ? "train" : "test";
+  s.feature_recipe = "test-recipe";
+  s.backbone_file = "w.safetensors";
+  s.backbone_size = 123;
+  s.backbone_sha256 = "abc";
+  s.cam_dim = 4;
+  s.pts_dim = 6;
+  s.labels = labels;
+  for (int i = 0; i < 7; ++i)
+    s.pairs.push_back({i, i < 4 ? "A" : "B", fmt::format("train/x/{}.json", i), fmt::format("img{}", i % 3),
+                       fmt::format("img{}", (i + 1) % 3)});
+  s.shards = {{"a0", "A", {3, 0}}, {"a1", "A", {1, 2}}, {"b", "B", {6, 4, 5}}};
+  return s;
+}
+
+ShardData make_shard(const StoreSpec& s, const std::string& name) {
+  ShardData d;
+  d.name = name;
+  for (const auto& p : s.shards)
+    if (p.name == name) {
+      auto n = static_cast<int64_t>(p.pair_index.size());
+      d.pair_index = at::tensor(p.pair_index, at::kLong);
+      auto ids = d.pair_index.to(at::kFloat).unsqueeze(1);
+      d.f_cam = ids * at::ones({n, s.cam_dim});  // row value = pair index: order checks are easy
+      d.f_pts = -ids * at::ones({n, s.pts_dim});
+      if (s.labels) {
+        d.heading = d.pair_index.to(at::kDouble) * 10.0;
+        d.range = d.pair_index.to(at::kDouble) * -0.5;
+      }
+    }
+  return d;
+}
+
+TEST(FeatureStore, RoundTripSortsRowsByPairIndex) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  auto spec = make_spec();
+  StoreWriter w(dir, spec);
+  for (auto n : {"b", "a0", "a1"}) {
+    EXPECT_FALSE(w.shard_complete(n));
+    w.write_shard(make_shard(w.spec(), n));
+    EXPECT_TRUE(w.shard_complete(n));
+  }
+  auto t = load_store(dir);
+  ASSERT_EQ(t.size(), 7);
+  for (int64_t i = 0; i < 7; ++i) {
+    EXPECT_EQ(t.pair_index[i].item<int64_t>(), i);
+    EXPECT_EQ(t.rows[i].pair_index, i);
+    EXPECT_FLOAT_EQ(t.f_cam[i][2].item<float>(), static_cast<float>(i));
+    EXPECT_FLOAT_EQ(t.f_pts[i][5].item<float>(), -static_cast<float>(i));
+    EXPECT_DOUBLE_EQ(t.heading[i].item<double>(), 10.0 * i);
+  }
+  EXPECT_EQ(t.f_cam.scalar_type(), at::kHalf);
+  EXPECT_EQ(t.rows[4].scene, "B");
+  auto c = check_store(dir);
+  EXPECT_TRUE(c.problems.empty()) << c.problems[0];
+  EXPECT_EQ(c.pairs_present, 7);
+}
+
+TEST(FeatureStore, ReopeningWithSameSettingsKeepsCompleteShardsUntouched) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  {
+    StoreWriter w(dir, make_spec());
+    w.write_shard(make_shard(w.spec(), "a0"));
+  }
+  auto path = shard_path(dir, "a0");
+  auto before = std::filesystem::last_write_time(path);
+  auto bytes = read_file(path);
+  StoreWriter again(dir, make_spec());
+  EXPECT_TRUE(again.shard_complete("a0"));
+  EXPECT_FALSE(again.shard_complete("a1"));
+  EXPECT_EQ(std::filesystem::last_write_time(path), before);
+  EXPECT_EQ(read_file(path), bytes);
+}
+
+TEST(FeatureStore, RefusesOtherSettings) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  auto other = make_spec();
+  other.backbone_sha256 = "def";
+  try {
+    StoreWriter x(dir, other);
+    ADD_FAILURE() << "mixed stores";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("backbone"), std::string::npos) << e.what();
+  }
+  auto sel = make_spec();
+  sel.pairs.pop_back();
+  sel.shards[2].pair_index.pop_back();
+  EXPECT_THROW(StoreWriter(dir, sel), Error);
+}
+
+TEST(FeatureStore, MissingShardIsAClearError) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  w.write_shard(make_shard(w.spec(), "a0"));
+  w.write_shard(make_shard(w.spec(), "b"));
+  try {
+    load_store(dir);
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("shard a1 is missing"), std::string::npos) << e.what();
+  }
+  auto c = check_store(dir);
+  ASSERT_EQ(c.problems.size(), 1u);
+  EXPECT_EQ(c.shards_complete, 2);
+}
+
+TEST(FeatureStore, MismatchedDimsAndNanFeaturesAreRefused) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  for (auto n : {"a0", "a1", "b"}) w.write_shard(make_shard(w.spec(), n));
+  auto bad = make_shard(w.spec(), "b");
+  bad.f_cam = at::ones({3, 5});
+  EXPECT_THROW(w.write_shard(bad), Error);  // the writer refuses too
+  // a shard file with the right fingerprint but wrong dims, written behind the writer's back
+  auto f = io::SafetensorsFile::open(shard_path(dir, "b"));
+  io::NamedTensors ts;
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, f->tensor(e.name).clone());
+  for (auto& [k, v] : ts)
+    if (k == "f_pts") v = at::zeros({3, 7}, at::kHalf);
+  auto meta = f->metadata();
+  f.reset();
+  io::write_safetensors(shard_path(dir, "b"), ts, meta);
+  try {
+    load_store(dir);
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("mismatched dims"), std::string::npos) << e.what();
+  }
+  for (auto& [k, v] : ts)
+    if (k == "f_pts") v = at::full({3, 6}, NAN, at::kHalf);
+  io::write_safetensors(shard_path(dir, "b"), ts, meta);
+  try {
+    load_store(dir);
+    ADD_FAILURE();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("NaN"), std::string::npos) << e.what();
+  }
+}
+
+TEST(FeatureStore, EditedPairsTsvIsDetected) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec(false));
+  auto p = (std::filesystem::path(dir) / "pairs.tsv").string();
+  auto s = read_file(p);
+  s.replace(s.find("img1"), 4, "imgX");
+  write_file_atomic(p, s);
+  EXPECT_THROW(read_manifest(dir), Error);
+}
+
+}  // namespace
+}  // namespace airalign::features
