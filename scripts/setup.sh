@@ -8,7 +8,7 @@ packages=(
   libtorch-dev libopenblas0-openmp libtcmalloc-minimal4
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
-  libgtest-dev libgmock-dev libbenchmark-dev libzip-dev libssl-dev zip ccache
+  libgtest-dev libgmock-dev libbenchmark-dev libzip-dev libssl-dev zip ccache python3-numpy
 )
 
 missing=()

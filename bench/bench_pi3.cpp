@@ -1,0 +1,187 @@
+// π³ forward benchmark: the full-size architecture (random weights in the real layout, or a checkpoint given with
+// --weights) on one pair at 448x448, f32 and bf16: seconds per pair, achieved GFLOP/s from the analytic FLOP count
+// (pi3/flops.h) and its ratio to a GEMM of the decoder's MLP shape ([2058 x 1024] · [1024 x 4096]) measured in the
+// same run; the feature path (decoder + camera/point decoders, encoder excluded); peak RSS; checkpoint load time.
+//
+//   build/bench/bench_pi3 [--weights W.safetensors] [--size 448] [--no-load] [google-benchmark flags]
+//
+// Without --weights a full-size random checkpoint is written to $TMPDIR (3.8 GB) to time a real load.
+#include <ATen/ATen.h>
+#include <benchmark/benchmark.h>
+#include <torch/version.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+
+#include "airalign/common/runtime.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/flops.h"
+#include "airalign/pi3/model.h"
+
+using namespace airalign;
+
+namespace {
+
+int64_t g_size = 448;
+std::string g_weights;
+pi3::Pi3 g_f32{nullptr}, g_bf16{nullptr};
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void gemm(benchmark::State& st, c10::ScalarType dt) {
+  const int64_t M = 2 * (g_size / 14) * (g_size / 14) + 10, K = 1024, N = 4096;
+  auto a = at::randn({M, K}).to(dt), b = at::randn({K, N}).to(dt), c = at::empty({M, N}, dt);
+  at::mm_out(c, a, b);
+  for (auto _ : st) {
+    at::mm_out(c, a, b);
+    benchmark::DoNotOptimize(c.data_ptr());
+  }
+  double flops = 2.0 * M * K * N;
+  st.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void BM_GemmF32(benchmark::State& st) { gemm(st, at::kFloat); }
+void BM_GemmBF16(benchmark::State& st) { gemm(st, at::kBFloat16); }
+
+at::Tensor pair_images() {
+  auto g = at::make_generator<at::CPUGeneratorImpl>(42);
+  return at::rand({1, 2, 3, g_size, g_size}, g);
+}
+
+void forward(benchmark::State& st, pi3::Pi3& m) {
+  if (m.is_empty()) {
+    st.SkipWithError("model not loaded");
+    return;
+  }
+  at::NoGradGuard ng;
+  auto imgs = pair_images();
+  m->forward(imgs);  // warm-up: first touch of weights and buffers
+  for (auto _ : st) benchmark::DoNotOptimize(m->forward(imgs).points.data_ptr());
+  double flops = pi3::forward_flops(m->config(), 1, 2, g_size, g_size).total();
+  st.counters["TFLOP/pair"] = flops * 1e-12;
+  st.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["pairs/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["peak_rss_GB"] = static_cast<double>(peak_rss_bytes()) / 1e9;
+}
+
+void features(benchmark::State& st, pi3::Pi3& m) {
+  if (m.is_empty()) {
+    st.SkipWithError("model not loaded");
+    return;
+  }
+  at::NoGradGuard ng;
+  auto imgs = pair_images()[0];
+  auto tokens = m->encode(imgs);
+  const int64_t ph = g_size / 14;
+  m->features(tokens, 1, 2, ph, ph);
+  for (auto _ : st) benchmark::DoNotOptimize(m->features(tokens, 1, 2, ph, ph).cam.data_ptr());
+  double flops = pi3::feature_flops_per_pair(m->config(), g_size, g_size).total();
+  st.counters["TFLOP/pair"] = flops * 1e-12;
+  st.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void BM_Pi3ForwardF32(benchmark::State& st) { forward(st, g_f32); }
+void BM_Pi3ForwardBF16(benchmark::State& st) { forward(st, g_bf16); }
+void BM_Pi3FeaturePathF32(benchmark::State& st) { features(st, g_f32); }
+void BM_Pi3FeaturePathBF16(benchmark::State& st) { features(st, g_bf16); }
+
+// Prints the ratio lines after the run, from the reporter's results.
+class RatioReporter : public benchmark::ConsoleReporter {
+ public:
+  void ReportRuns(const std::vector<Run>& runs) override {
+    ConsoleReporter::ReportRuns(runs);
+    for (const auto& r : runs) {
+      if (r.aggregate_name != "" && r.aggregate_name != "median") continue;
+      auto it = r.counters.find("GFLOP/s");
+      if (it == r.counters.end()) continue;
+      double v = it->second.value;
+      std::string name = r.benchmark_name();
+      if (name.find("Gemm") != std::string::npos) {
+        (name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32) = v;
+      } else {
+        double g = name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32;
+        if (g > 0) lines.push_back(fmt::format("{}: {:.1f} GFLOP/s = {:.1f}% of the same-run GEMM ({:.1f} GFLOP/s)", name, v,
+                                               100.0 * v / g, g));
+      }
+    }
+  }
+  void Finalize() override {
+    ConsoleReporter::Finalize();
+    for (const auto& l : lines) std::cout << l << "\n";
+  }
+  double gemm_f32 = 0, gemm_bf16 = 0;
+  std::vector<std::string> lines;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  bool do_load = true;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "--weights" && i + 1 < argc) g_weights = argv[++i];
+    else if (a == "--size" && i + 1 < argc) g_size = std::atoll(argv[++i]);
+    else if (a == "--no-load") do_load = false;
+    else {
+      std::cerr << "bench_pi3: unknown argument " << a << "\n";
+      return 2;
+    }
+  }
+  int threads = configure_threads();
+  const char* ct = std::getenv("OPENBLAS_CORETYPE");
+  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
+  std::cout << fmt::format("bench_pi3: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}{}\n", threads,
+                           TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)",
+                           (ct || l2) ? "" : "  [unset by the caller: OpenBLAS picks its own kernel]");
+  std::string path = g_weights;
+  std::filesystem::path tmp;
+  if (path.empty() && do_load) {
+    tmp = std::filesystem::temp_directory_path() / "airalign-bench-pi3-full.safetensors";
+    auto t0 = std::chrono::steady_clock::now();
+    pi3::Pi3 m(pi3::Pi3Config::full());
+    pi3::init_random_weights(*m, 0);
+    io::NamedTensors ts;
+    for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
+    for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
+    io::write_safetensors(tmp.string(), ts);
+    std::cout << fmt::format("wrote a full-size random checkpoint ({:.2f} GB) in {:.1f}s\n",
+                             std::filesystem::file_size(tmp) / 1e9, seconds_since(t0));
+    path = tmp.string();
+  }
+  if (!path.empty()) {
+    auto t0 = std::chrono::steady_clock::now();
+    auto l = pi3::load_pi3(path, "", pi3::Precision::make(at::kFloat, at::kCPU));
+    double load = seconds_since(t0);
+    std::cout << fmt::format("checkpoint load (f32, mmap): {:.3f}s for {} tensors ({} zero-copy), {} parameters\n", load,
+                             l.stats.tensors, l.stats.zero_copy, l.stats.parameters);
+    g_f32 = l.model;
+    t0 = std::chrono::steady_clock::now();
+    auto lb = pi3::load_pi3(path, "", pi3::Precision::make(at::kBFloat16, at::kCPU));
+    std::cout << fmt::format("checkpoint load (bf16 trunk, converted): {:.3f}s\n", seconds_since(t0));
+    g_bf16 = lb.model;
+  } else {
+    g_f32 = pi3::Pi3(pi3::Pi3Config::full());
+    pi3::init_random_weights(*g_f32, 0);
+    g_bf16 = pi3::Pi3(pi3::Pi3Config::full());
+    pi3::init_random_weights(*g_bf16, 0);
+    g_bf16->set_precision(pi3::Precision::make(at::kBFloat16, at::kCPU));
+  }
+  benchmark::RegisterBenchmark("GemmF32", BM_GemmF32)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+  benchmark::RegisterBenchmark("GemmBF16", BM_GemmBF16)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+  benchmark::RegisterBenchmark("Pi3ForwardF32", BM_Pi3ForwardF32)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
+  benchmark::RegisterBenchmark("Pi3ForwardBF16", BM_Pi3ForwardBF16)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
+  benchmark::RegisterBenchmark("Pi3FeaturePathF32", BM_Pi3FeaturePathF32)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
+  benchmark::RegisterBenchmark("Pi3FeaturePathBF16", BM_Pi3FeaturePathBF16)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
+  RatioReporter rep;
+  benchmark::RunSpecifiedBenchmarks(&rep);
+  std::cout << fmt::format("peak RSS: {:.2f} GB\n", peak_rss_bytes() / 1e9);
+  if (!tmp.empty()) std::filesystem::remove(tmp);
+  benchmark::Shutdown();
+  return 0;
+}
