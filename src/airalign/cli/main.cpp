@@ -54,7 +54,9 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // CLI11 prints the message; its exit codes differ by error kind (105 for a bad value, 106 for a missing
+    // option, ...), while a usage error exits 2 everywhere else (common/error.h). --help/--version stay 0.
+    return app.exit(e) == 0 ? 0 : 2;
   } catch (const UsageError& e) {
     std::cerr << "airalign: error: " << e.what() << "\n";
     return 2;
