@@ -138,9 +138,9 @@ TEST_F(EvalCli, IndexMismatch) {
                      {"pair_index 2", "t.csv (predictions.csv)", "is missing from", "p.csv"});
 }
 
-TEST_F(EvalCli, DirectoryNotSupportedYet) {
+TEST_F(EvalCli, DirectoryThatIsNoStoreIsAnInputError) {
   std::filesystem::create_directories(dir_.path() / "store");
-  expect_input_error(eval(test::shell_quote(dir_.str("store")), put("t.txt", "1 1\n")), {"not supported yet"});
+  expect_input_error(eval(test::shell_quote(dir_.str("store")), put("t.txt", "1 1\n")), {"not a feature store"});
 }
 
 TEST_F(EvalCli, UsageErrorsExitTwo) {

@@ -1,7 +1,10 @@
 // Loading eval inputs (result.txt or predictions.csv, told apart by the header) and matching them by pair index.
 #include "airalign/eval/pair_table.h"
 
+#include <ATen/ATen.h>
 #include <gtest/gtest.h>
+
+#include "airalign/features/store.h"
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -45,10 +48,43 @@ TEST_F(PairTableTest, DetectsKinds) {
   EXPECT_EQ(load_pair_table(put("b.txt", kHeader)).kind, TableKind::PredictionsCsv);
 }
 
-TEST_F(PairTableTest, DirectoryIsNotSupportedYet) {
+TEST_F(PairTableTest, DirectoryThatIsNoStoreIsRefused) {
   std::string msg = error_of([&] { load_pair_table(dir_.path()); });
-  EXPECT_NE(msg.find("is a directory"), std::string::npos) << msg;
-  EXPECT_NE(msg.find("not supported yet"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("not a feature store"), std::string::npos) << msg;
+}
+
+TEST_F(PairTableTest, LabelledFeatureStoreGivesItsLabels) {
+  features::StoreSpec s;
+  s.split = "train";
+  s.feature_recipe = "r";
+  s.backbone_file = "w";
+  s.cam_dim = 2;
+  s.pts_dim = 2;
+  s.labels = true;
+  for (int i = 0; i < 3; ++i) s.pairs.push_back({i, "A", "j", "a", i == 0 ? "a" : "b"});
+  s.shards = {{"A", "A", {2, 0, 1}}};
+  auto dir = dir_.str("store");
+  features::StoreWriter w(dir, s);
+  features::ShardData d;
+  d.name = "A";
+  d.pair_index = at::tensor(std::vector<int64_t>{2, 0, 1}, at::kLong);
+  d.f_cam = at::zeros({3, 2});
+  d.f_pts = at::zeros({3, 2});
+  d.heading = at::tensor(std::vector<double>{-20.0, 0.0, 140.0}, at::kDouble);
+  d.range = at::tensor(std::vector<double>{2.5, 0.0, -17.5}, at::kDouble);
+  w.write_shard(d);
+  auto t = load_pair_table(dir);
+  EXPECT_EQ(t.kind, TableKind::FeatureStore);
+  EXPECT_EQ(t.pair_index, (std::vector<int64_t>{0, 1, 2}));
+  EXPECT_EQ(t.heading, (std::vector<double>{0.0, 140.0, -20.0}));
+  EXPECT_EQ(t.range, (std::vector<double>{0.0, -17.5, 2.5}));
+  auto p = load_pair_table(put("p.txt", "0 0\n140 -17.5\n-20 2.5\n"));
+  auto m = match_pairs(p, t);
+  EXPECT_EQ(m.size(), 3u);
+  EXPECT_EQ(m.true_heading[2], -20.0);
+  auto p4 = load_pair_table(put("p4.txt", "0 0\n140 -17.5\n-20 2.5\n1 1\n"));
+  std::string msg = error_of([&] { match_pairs(p4, t); });
+  EXPECT_NE(msg.find("row count mismatch"), std::string::npos) << msg;
 }
 
 TEST_F(PairTableTest, MatchTwoResultTxt) {

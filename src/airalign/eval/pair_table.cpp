@@ -8,6 +8,7 @@
 #include "airalign/common/fs.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/result_txt.h"
+#include "airalign/features/store.h"
 
 namespace airalign::eval {
 
@@ -28,19 +29,31 @@ std::string describe(const PairTable& t) {
 }  // namespace
 
 const char* table_kind_name(TableKind kind) {
-  return kind == TableKind::ResultTxt ? "result.txt" : "predictions.csv";
+  switch (kind) {
+    case TableKind::ResultTxt:
+      return "result.txt";
+    case TableKind::PredictionsCsv:
+      return "predictions.csv";
+    case TableKind::FeatureStore:
+      return "feature store";
+  }
+  return "?";
 }
 
 PairTable load_pair_table(const std::filesystem::path& path) {
   std::error_code ec;
-  if (std::filesystem::is_directory(path, ec))
-    fail(
-        "{}: is a directory; reading labels from a feature store is not supported yet (give a result.txt-style "
-        "file or a predictions.csv)",
-        path.string());
-  std::string text = read_file(path);
   PairTable t;
   t.path = path.string();
+  if (std::filesystem::is_directory(path, ec)) {
+    auto labels = features::load_store_labels(t.path);
+    t.kind = TableKind::FeatureStore;
+    t.pair_index = std::move(labels.pair_index);
+    t.heading = std::move(labels.heading);
+    t.range = std::move(labels.range);
+    for (size_t i = 0; i < t.pair_index.size(); ++i) t.line.push_back(labels.tsv_line[i]);
+    return t;
+  }
+  std::string text = read_file(path);
   if (looks_like_predictions_csv(text)) {
     t.kind = TableKind::PredictionsCsv;
     Predictions p = parse_predictions_csv(text, t.path);

@@ -9,20 +9,20 @@
 
 namespace airalign::eval {
 
-enum class TableKind { ResultTxt, PredictionsCsv };
-const char* table_kind_name(TableKind kind);  // "result.txt" | "predictions.csv"
+enum class TableKind { ResultTxt, PredictionsCsv, FeatureStore };
+const char* table_kind_name(TableKind kind);  // "result.txt" | "predictions.csv" | "feature store"
 
 struct PairTable {
   std::string path;
   TableKind kind = TableKind::ResultTxt;
   std::vector<int64_t> pair_index;  // result.txt: 0..n-1 (row i is pair i, pairuav.md §5)
   std::vector<double> heading, range;
-  std::vector<size_t> line;  // 1-based line of each row in its file, for messages
+  std::vector<size_t> line;  // 1-based line of each row in its file (store: line in pairs.tsv), for messages
   size_t size() const { return heading.size(); }
 };
 
-// The single place where an input's kind is decided: a directory (a feature store with labels: not supported
-// yet), a file whose first line's first field is "pair_index" (predictions.csv), else a result.txt. The whole
+// The single place where an input's kind is decided: a directory (a feature store with labels: its pair_index,
+// heading and range, every shard validated), a file whose first line's first field is "pair_index" (predictions.csv), else a result.txt. The whole
 // file is read and checked before it returns.
 PairTable load_pair_table(const std::filesystem::path& path);
 

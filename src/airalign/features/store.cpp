@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 #include <unordered_map>
@@ -25,8 +26,12 @@ namespace {
 
 const char* kPairsHeader = "pair_index\tscene\tjson_path\timage_a\timage_b\tshard";
 
-std::string manifest_path(const std::string& dir) { return (fs::path(dir) / "manifest.json").string(); }
-std::string pairs_path(const std::string& dir) { return (fs::path(dir) / "pairs.tsv").string(); }
+std::string manifest_path(const std::string& dir) {
+  return (fs::path(dir) / "manifest.json").string();
+}
+std::string pairs_path(const std::string& dir) {
+  return (fs::path(dir) / "pairs.tsv").string();
+}
 
 void check_field(const std::string& v, const char* what) {
   if (v.find_first_of("\t\n\r") != std::string::npos)
@@ -43,8 +48,8 @@ std::string pairs_tsv(const StoreSpec& s) {
     for (const auto* f : {&r.scene, &r.json_path, &r.image_a, &r.image_b}) check_field(*f, "name");
     auto it = shard_of.find(r.pair_index);
     if (it == shard_of.end()) fail("feature store: pair {} is in no shard of the plan", r.pair_index);
-    out += fmt::format("{}\t{}\t{}\t{}\t{}\t{}\n", r.pair_index, r.scene, r.json_path, r.image_a, r.image_b,
-                       *it->second);
+    out +=
+        fmt::format("{}\t{}\t{}\t{}\t{}\t{}\n", r.pair_index, r.scene, r.json_path, r.image_a, r.image_b, *it->second);
   }
   return out;
 }
@@ -58,21 +63,24 @@ c10::ScalarType store_scalar(const std::string& d, const std::string& what) {
 }  // namespace
 
 json StoreSpec::settings() const {
-  return {{"split", split},
-          {"feature_recipe", feature_recipe},
-          {"recipe", recipe_detail},
-          {"image_size", {image_height, image_width}},
-          {"resize_method", resize_method},
-          {"backbone", {{"file", backbone_file}, {"size", backbone_size}, {"sha256", backbone_sha256},
-                        {"config", backbone_config}}},
-          {"compute_dtype", compute_dtype},
-          {"store_dtype", store_dtype},
-          {"dims", {{"f_cam", cam_dim}, {"f_pts", pts_dim}}},
-          {"labels", labels},
-          {"selection", selection}};
+  return {
+      {"split", split},
+      {"feature_recipe", feature_recipe},
+      {"recipe", recipe_detail},
+      {"image_size", {image_height, image_width}},
+      {"resize_method", resize_method},
+      {"backbone",
+       {{"file", backbone_file}, {"size", backbone_size}, {"sha256", backbone_sha256}, {"config", backbone_config}}},
+      {"compute_dtype", compute_dtype},
+      {"store_dtype", store_dtype},
+      {"dims", {{"f_cam", cam_dim}, {"f_pts", pts_dim}}},
+      {"labels", labels},
+      {"selection", selection}};
 }
 
-std::string StoreSpec::fingerprint() const { return sha256_bytes(settings().dump() + "\n" + pairs_tsv(*this)); }
+std::string StoreSpec::fingerprint() const {
+  return sha256_bytes(settings().dump() + "\n" + pairs_tsv(*this));
+}
 
 const std::string& StoreSpec::fp() const {
   if (fingerprint_value.empty()) fail("feature store: fingerprint not computed (internal error)");
@@ -148,7 +156,8 @@ std::vector<PairRow> read_pairs_tsv(const std::string& path) {
   std::ifstream in(path);
   if (!in) fail("{}: cannot open", path);
   std::string line;
-  if (!std::getline(in, line) || line != kPairsHeader) fail("{}: line 1: expected the header \"{}\"", path, kPairsHeader);
+  if (!std::getline(in, line) || line != kPairsHeader)
+    fail("{}: line 1: expected the header \"{}\"", path, kPairsHeader);
   std::vector<PairRow> rows;
   int64_t ln = 1;
   while (std::getline(in, line)) {
@@ -192,7 +201,8 @@ void read_plan(const std::string& dir, StoreSpec& s) {
     std::getline(in, line);
     auto name = line.substr(line.rfind('\t') + 1);
     auto it = idx.find(name);
-    if (it == idx.end()) fail("{}: pair {} names shard \"{}\", which the manifest does not list", path, r.pair_index, name);
+    if (it == idx.end())
+      fail("{}: pair {} names shard \"{}\", which the manifest does not list", path, r.pair_index, name);
     s.shards[it->second].pair_index.push_back(r.pair_index);
   }
 }
@@ -227,9 +237,10 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
       for (auto it = a.begin(); it != a.end(); ++it)
         if (!b.contains(it.key()) || b[it.key()] != it.value()) diff += (diff.empty() ? "" : ", ") + it.key();
       if (diff.empty()) diff = "the pair selection or shard plan";
-      fail("{}: this store was made with other settings ({} differ); refusing to mix features: use another --out "
-           "or remove the store",
-           dir_, diff);
+      fail(
+          "{}: this store was made with other settings ({} differ); refusing to mix features: use another --out "
+          "or remove the store",
+          dir_, diff);
     }
     return;
   }
@@ -346,11 +357,8 @@ void StoreWriter::write_shard(const ShardData& d) const {
     ts.emplace_back("range", d.range.to(at::kCPU, at::kDouble));
   }
   auto path = shard_path(dir_, d.name);
-  io::write_safetensors(path, ts,
-                        {{"fingerprint", spec_.fp()},
-                         {"shard", d.name},
-                         {"scene", plan->scene},
-                         {"skipped", sk_j.dump()}});
+  io::write_safetensors(
+      path, ts, {{"fingerprint", spec_.fp()}, {"shard", d.name}, {"scene", plan->scene}, {"skipped", sk_j.dump()}});
   auto problem = shard_problem(dir_, spec_, *plan);
   if (!problem.empty()) {
     std::error_code ec;
@@ -368,7 +376,9 @@ FeatureTable load_store(const std::string& dir) {
   for (const auto& plan : s.shards) {
     std::shared_ptr<io::SafetensorsFile> f;
     auto problem = shard_problem(dir, s, plan, &f);
-    if (!problem.empty()) fail("{}: {}{}", dir, problem, problem.find("missing") != std::string::npos ? " (run extract again to finish the store)" : "");
+    if (!problem.empty())
+      fail("{}: {}{}", dir, problem,
+           problem.find("missing") != std::string::npos ? " (run extract again to finish the store)" : "");
     n += f->entry("pair_index").shape[0];
     files.push_back(f);
   }
@@ -429,6 +439,31 @@ FeatureTable load_store(const std::string& dir) {
   return t;
 }
 
+StoreLabels load_store_labels(const std::string& dir) {
+  auto s = read_manifest(dir);
+  if (!s.labels) fail("{}: this {} store has no labels (heading/range) to compare against", dir, s.split);
+  std::map<int64_t, std::pair<double, double>> by_index;
+  for (const auto& plan : s.shards) {
+    std::shared_ptr<io::SafetensorsFile> f;
+    auto problem = shard_problem(dir, s, plan, &f);
+    if (!problem.empty()) fail("{}: {}", dir, problem);
+    auto pi = f->tensor("pair_index"), h = f->tensor("heading"), r = f->tensor("range");
+    for (int64_t i = 0; i < pi.size(0); ++i)
+      by_index[pi[i].item<int64_t>()] = {h[i].item<double>(), r[i].item<double>()};
+  }
+  StoreLabels out;
+  size_t line = 1;
+  std::unordered_map<int64_t, size_t> line_of;
+  for (const auto& r : s.pairs) line_of[r.pair_index] = ++line;
+  for (const auto& [i, hr] : by_index) {
+    out.pair_index.push_back(i);
+    out.heading.push_back(hr.first);
+    out.range.push_back(hr.second);
+    out.tsv_line.push_back(line_of.at(i));
+  }
+  return out;
+}
+
 StoreCheck check_store(const std::string& dir) {
   StoreCheck c;
   StoreSpec s;
@@ -465,9 +500,9 @@ StoreCheck check_store(const std::string& dir) {
   for (const auto& e : fs::directory_iterator(fs::path(dir) / "shards", ec)) {
     auto n = e.path().filename().string();
     if (!names.count(n))
-      c.problems.push_back(fmt::format("{}: not part of the plan ({})", e.path().string(),
-                                       n.find(".tmp.") != std::string::npos ? "temp file of an interrupted run"
-                                                                            : "unknown file"));
+      c.problems.push_back(
+          fmt::format("{}: not part of the plan ({})", e.path().string(),
+                      n.find(".tmp.") != std::string::npos ? "temp file of an interrupted run" : "unknown file"));
   }
   return c;
 }

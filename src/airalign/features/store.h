@@ -33,8 +33,8 @@ struct PairRow {
 };
 
 struct ShardPlan {
-  std::string name;   // file stem under shards/
-  std::string scene;  // every pair of a shard belongs to one scene
+  std::string name;                 // file stem under shards/
+  std::string scene;                // every pair of a shard belongs to one scene
   std::vector<int64_t> pair_index;  // planned pairs, in write order
 };
 
@@ -74,9 +74,9 @@ struct SkippedPair {
 
 struct ShardData {
   std::string name;
-  at::Tensor pair_index;           // [n] int64
-  at::Tensor f_cam, f_pts;         // [n, cam_dim], [n, pts_dim] any float dtype; stored in spec.store_dtype
-  at::Tensor heading, range;       // [n] float64 or undefined
+  at::Tensor pair_index;      // [n] int64
+  at::Tensor f_cam, f_pts;    // [n, cam_dim], [n, pts_dim] any float dtype; stored in spec.store_dtype
+  at::Tensor heading, range;  // [n] float64 or undefined
   std::vector<SkippedPair> skipped;
 };
 
@@ -115,6 +115,15 @@ struct FeatureTable {
 // Loads every shard fully validated (safetensors rules, the manifest's dims/dtype/fingerprint, the planned pair
 // set, finite features and labels); refuses a store with missing or inconsistent shards, naming what is wrong.
 FeatureTable load_store(const std::string& dir);
+
+// Only the labels of a labelled store (pair_index, heading, range; every shard validated, features not read), for
+// `airalign eval`. tsv_line: each row's line in pairs.tsv. Fails for a store without labels.
+struct StoreLabels {
+  std::vector<int64_t> pair_index;
+  std::vector<double> heading, range;
+  std::vector<size_t> tsv_line;
+};
+StoreLabels load_store_labels(const std::string& dir);
 
 struct StoreCheck {
   int64_t shards_planned = 0, shards_complete = 0, pairs_planned = 0, pairs_present = 0, pairs_skipped = 0;
