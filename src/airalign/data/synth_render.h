@@ -1,0 +1,122 @@
+// The procedural scene and the small CPU ray caster behind `airalign synth` (pure C++, no OpenCV, no torch).
+//
+// A scene is a set of convex polyhedra (blocks, gable and pyramid roofs, canopies, tree trunks, outbuildings) and
+// spheres (tree crowns) over an analytic ground plane z = 0 whose texture (grass, roads, paving, parking) is a
+// procedural function. Shading: Lambert under one fixed sun plus a hemispherical ambient term, hard shadows from one
+// shadow ray per sample, a faint distance haze. Everything is a deterministic function of (seed, split, index).
+//
+// Scene-independent orientation cues (the same in every scene, so a model can learn the viewpoint):
+//   - the sun stands in the south-east (compass bearing 135 deg, 55 deg up): sunlit south/east walls, shadows NW;
+//   - a north-south road always runs east of the building; an east-west road south of it ends at that road (T);
+//   - the main block's entrance, with a red canopy and a paved path, faces south;
+//   - south-facing walls carry terracotta bands at every floor slab.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "airalign/data/synth.h"
+
+namespace airalign::data::synth_detail {
+
+struct Vec3 {
+  double x = 0, y = 0, z = 0;
+};
+
+struct Aabb {
+  Vec3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
+};
+
+enum class MaterialKind { Wall, FlatRoof, TileRoof, Canopy, Trunk, Foliage, Door };
+
+struct Material {
+  MaterialKind kind = MaterialKind::Wall;
+  Vec3 color;         // base albedo
+  Vec3 color2;        // secondary (window glass, roof edge, tile joints)
+  double floor_h = 3.5;      // walls: floor height (m)
+  double win_spacing = 3.0;  // walls: window pitch along the wall (m); 0 = no windows
+  double win_frac = 0.55;    // walls: window width as a fraction of the pitch
+  bool windows = true;
+};
+
+// A convex polyhedron: the points x with n_i . x <= d_i for every face i.
+struct Convex {
+  int faces = 0;
+  std::array<Vec3, 8> n{};
+  std::array<double, 8> d{};
+  std::array<int, 8> mat{};
+  Aabb box;
+  int group = -1;     // block this piece belongs to (for the record), -1 none
+  bool entrance = false;  // main block: its south wall has the door
+};
+
+struct Sphere {
+  Vec3 c;
+  double r = 1;
+  int mat = 0;
+};
+
+struct Ground {
+  uint64_t seed = 0;
+  Vec3 grass, grass2;            // grass albedo and its variation
+  double road_ns_x = 40;         // centre line of the north-south road (east of the building)
+  double road_ew_y = -40;        // centre line of the east-west road (south), for x <= road_ns_x
+  double road_half_width = 4.0;  // m
+  double sidewalk = 2.0;         // m of pavement each side of a road
+  Aabb plaza;                    // paved area around the building
+  double path_x0 = 0, path_x1 = 0;  // paved path from the entrance south to the east-west road
+  bool parking = false;
+  Aabb parking_box;
+};
+
+struct Scene {
+  std::string split, id;
+  int index = 0;
+  Vec3 target;
+  std::vector<Material> materials;
+  std::vector<Convex> convexes;
+  std::vector<Sphere> spheres;
+  Ground ground;
+  nlohmann::ordered_json params;  // the generator's choices, recorded in synth.json
+
+  // Acceleration structure over convexes + spheres (built by build_bvh).
+  struct Node {
+    Aabb box;
+    int left = -1, right = -1;  // children, or -1 for a leaf
+    int first = 0, count = 0;   // leaf: range in `refs`
+  };
+  std::vector<Node> nodes;
+  std::vector<int> refs;  // >= 0: convex index; < 0: sphere index -(r + 1)
+};
+
+// The scene of one split/index, from the run's seed.
+Scene make_scene(uint64_t seed, const std::string& split, int index, const std::string& id);
+void build_bvh(Scene& s);
+
+struct Hit {
+  bool hit = false;
+  double t = 0;
+  Vec3 p, n;
+  int ref = 0;   // what was hit: -1 ground, >= 0 convex index, <= -2 sphere -(ref + 2)
+  int face = -1;
+};
+
+// Closest intersection of the ray origin + t dir (t > 0) with the scene (ground included).
+Hit trace(const Scene& s, const Vec3& origin, const Vec3& dir);
+
+// The ray through image point (u, v) (pixel units, see synth.h) of a camera: origin and unit direction in world.
+void camera_ray(const SynthCamera& cam, double u, double v, Vec3& origin, Vec3& dir);
+
+// Renders the image seen by `cam`: interleaved RGB bytes, row-major, height x width x 3.
+std::vector<uint8_t> render(const Scene& s, const SynthCamera& cam, int supersample);
+
+// Encodes interleaved RGB bytes through io::save_image (format by extension, atomic). synth_image_cv.cpp; the
+// _nocv twin fails clearly, and synth_images_supported() says which one was built.
+void save_synth_image(const std::string& path, const std::vector<uint8_t>& rgb, int width, int height, int quality);
+bool synth_images_supported();
+
+}  // namespace airalign::data::synth_detail
