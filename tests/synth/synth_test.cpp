@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <regex>
 #include <set>
@@ -27,7 +28,9 @@ namespace fs = std::filesystem;
 using io::json;
 
 // The closed form, written here from pairuav.md §3.2 independently of the code under test.
-int ref_step(int f) { return f == 1 ? 0 : 4 + 5 * (f - 2); }
+int ref_step(int f) {
+  return f == 1 ? 0 : 4 + 5 * (f - 2);
+}
 
 // Difference of two angles in degrees, wrapped to [-180, 180).
 double angle_diff(double a, double b) {
@@ -45,8 +48,8 @@ struct Cam {
 struct SceneRec {
   std::string split, id;
   double target[3];
-  std::map<int, Cam> cams;                 // frame -> camera
-  std::map<std::string, int> frame_of;     // file (relative to out) -> frame
+  std::map<int, Cam> cams;              // frame -> camera
+  std::map<std::string, int> frame_of;  // file (relative to out) -> frame
 };
 
 std::vector<SceneRec> read_scenes(const fs::path& out) {
@@ -101,15 +104,36 @@ std::string synth_args(const fs::path& out, int seed, const std::string& extra =
          " --train-scenes 2 --test-scenes 1 --frames 6 --image-size 64 --seed " + std::to_string(seed) + " " + extra;
 }
 
-// One tiny data set shared by the layout/label tests (rendered once).
+// The same settings as synth_args, for in-process runs (no CLI start-up cost).
+data::SynthOptions tiny(const fs::path& out, uint64_t seed, int threads = 0) {
+  data::SynthOptions o;
+  o.out_dir = out;
+  o.train_scenes = 2;
+  o.test_scenes = 1;
+  o.frames = 6;
+  o.image_size = 64;
+  o.seed = seed;
+  o.threads = threads;
+  o.progress = false;
+  return o;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+// One tiny data set shared by the layout/label tests, rendered once per test process.
 class SynthRun : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     tmp_ = new test::TempDir();
     out_ = tmp_->path() / "ds";
-    auto r = test::run_cli(synth_args(out_, 7, "--threads 2"));
-    ASSERT_EQ(r.exit_code, 0) << r.err;
-    stdout_ = r.out;
+    result_ = data::generate_synth(tiny(out_, 7, 2));
   }
   static void TearDownTestSuite() {
     delete tmp_;
@@ -117,11 +141,11 @@ class SynthRun : public ::testing::Test {
   }
   static test::TempDir* tmp_;
   static fs::path out_;
-  static std::string stdout_;
+  static data::SynthResult result_;
 };
 test::TempDir* SynthRun::tmp_ = nullptr;
 fs::path SynthRun::out_;
-std::string SynthRun::stdout_;
+data::SynthResult SynthRun::result_;
 
 constexpr int kF = 6;
 
@@ -207,20 +231,28 @@ TEST(SynthRender, RaysFollowTheRecordedCamera) {
         ASSERT_GT(c[2], 0);
         EXPECT_NEAR(K[0] * c[0] / c[2] + K[2], u, 1e-6);
         EXPECT_NEAR(K[4] * c[1] / c[2] + K[5], v, 1e-6);
-        if (h.ref == -1) EXPECT_NEAR(h.p.z, 0.0, 1e-9);  // the ground is z = 0
+        if (h.ref == -1) {
+          EXPECT_NEAR(h.p.z, 0.0, 1e-9);  // the ground is z = 0
+        }
       }
   }
   EXPECT_GT(hits_building, 0);
 }
 
 TEST_F(SynthRun, LayoutAndCounts) {
-  json summary = io::parse_json_strict(stdout_, "stdout");
-  EXPECT_EQ(summary.at("images").get<int>(), 3 * kF);
-  EXPECT_EQ(summary.at("train_pairs").get<int>(), 2 * kF * kF);
-  EXPECT_EQ(summary.at("test_pairs").get<int>(), kF * kF);
+  EXPECT_EQ(result_.images, 3 * kF);
+  EXPECT_EQ(result_.train_pairs, 2 * kF * kF);
+  EXPECT_EQ(result_.test_pairs, kF * kF);
+  ASSERT_EQ(result_.scenes.size(), 3u);
+  EXPECT_EQ(result_.scenes[0].id, "0839");
+  json meta = io::read_json_file((out_ / "synth.json").string());
+  EXPECT_EQ(meta.at("complete"), true);
+  EXPECT_EQ(meta.at("settings").at("frames"), kF);
+  EXPECT_EQ(meta.at("camera_model").at("fov_deg"), data::kSynthFovDeg);
+  EXPECT_EQ(result_.scenes[2].id, "0000");
 
-  EXPECT_EQ(list_names(out_), (std::vector<std::string>{"synth.json", "test", "test_tour", "test_truth.txt", "train",
-                                                        "train_tour"}));
+  EXPECT_EQ(list_names(out_),
+            (std::vector<std::string>{"synth.json", "test", "test_tour", "test_truth.txt", "train", "train_tour"}));
   EXPECT_EQ(list_names(out_ / "train_tour"), (std::vector<std::string>{"0839", "0840"}));
   EXPECT_EQ(list_names(out_ / "train"), (std::vector<std::string>{"0839", "0840"}));
   EXPECT_EQ(list_names(out_ / "test"), (std::vector<std::string>{"0000"}));
@@ -321,7 +353,8 @@ TEST_F(SynthRun, TestTruthFollowsOfficialOrder) {
   for (const auto& ge : fs::directory_iterator(out_ / "test"))
     for (const auto& fe : fs::directory_iterator(ge.path()))
       rows.push_back({order_key(ge.path().filename().string()), order_key(fe.path().stem().string()), fe.path()});
-  std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) { return std::tie(a.g, a.f) < std::tie(b.g, b.f); });
+  std::sort(rows.begin(), rows.end(),
+            [](const Row& a, const Row& b) { return std::tie(a.g, a.f) < std::tie(b.g, b.f); });
 
   auto scenes = read_scenes(out_);
   std::map<std::string, std::pair<const SceneRec*, int>> by_name;  // masked file -> (scene, frame)
@@ -334,7 +367,8 @@ TEST_F(SynthRun, TestTruthFollowsOfficialOrder) {
   size_t i = 0;
   while (std::getline(in, line)) {
     ASSERT_LT(i, rows.size()) << "more truth lines than test JSONs";
-    ASSERT_TRUE(std::regex_match(line, std::regex("-?\\d+\\.\\d{6} -?\\d+\\.\\d{6}"))) << "line " << i + 1 << ": " << line;
+    ASSERT_TRUE(std::regex_match(line, std::regex("-?\\d+\\.\\d{6} -?\\d+\\.\\d{6}")))
+        << "line " << i + 1 << ": " << line;
     double h = 0, r = 0;
     std::istringstream(line) >> h >> r;
     json j = io::read_json_file(rows[i].path.string());
@@ -374,20 +408,34 @@ TEST_F(SynthRun, ImagesDecodeWithTheRightSize) {
   EXPECT_GT((a - c).abs().mean().item<double>(), 0.02);
 }
 
-TEST_F(SynthRun, DeterministicAcrossRunsAndThreads) {
+// The CLI writes exactly what the library writes, and reports it on stdout.
+TEST_F(SynthRun, CliMatchesLibraryAndThreadCount) {
   test::TempDir tmp;
-  auto r1 = test::run_cli(synth_args(tmp.path() / "same", 7, "--threads 1"));
-  ASSERT_EQ(r1.exit_code, 0) << r1.err;
-  auto ref = all_files(out_), again = all_files(tmp.path() / "same");
-  ASSERT_EQ(ref.size(), again.size());
+  auto r = test::run_cli(synth_args(tmp.path() / "cli", 7, "--threads 1"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  json summary = io::parse_json_strict(r.out, "stdout");
+  EXPECT_EQ(summary.at("images").get<int>(), 3 * kF);
+  EXPECT_EQ(summary.at("train_pairs").get<int>(), 2 * kF * kF);
+  EXPECT_EQ(summary.at("test_pairs").get<int>(), kF * kF);
+  EXPECT_EQ(fs::path(summary.at("test_truth").get<std::string>()), tmp.path() / "cli" / "test_truth.txt");
+  auto ref = all_files(out_), cli = all_files(tmp.path() / "cli");
+  ASSERT_EQ(ref.size(), cli.size());
   for (const auto& [k, v] : ref) {
-    ASSERT_TRUE(again.count(k)) << k;
-    EXPECT_TRUE(again[k] == v) << k << " differs between --threads 2 and --threads 1";
+    ASSERT_TRUE(cli.count(k)) << k;
+    EXPECT_TRUE(cli[k] == v) << k << " differs between the library (2 threads) and the CLI (--threads 1)";
   }
-  auto r2 = test::run_cli(synth_args(tmp.path() / "other", 8));
-  ASSERT_EQ(r2.exit_code, 0) << r2.err;
-  auto other = all_files(tmp.path() / "other");
+}
+
+TEST_F(SynthRun, DeterministicPerSeed) {
+  test::TempDir tmp;
+  data::generate_synth(tiny(tmp.path() / "same", 7, 1));
+  EXPECT_TRUE(all_files(out_) == all_files(tmp.path() / "same")) << "same seed, other thread count: other bytes";
+  auto res = data::generate_synth(tiny(tmp.path() / "other", 8));
+  auto ref = all_files(out_), other = all_files(tmp.path() / "other");
   EXPECT_NE(other.at("train_tour/0839/image-01.jpeg"), ref.at("train_tour/0839/image-01.jpeg"));
+  EXPECT_NE(other.at(res.scenes[2].frames[0].file), ref.at(result_.scenes[2].frames[0].file))
+      << "test images depend on the seed";
+  EXPECT_NE(res.scenes[2].frames[0].file, result_.scenes[2].frames[0].file) << "masked names depend on the seed";
   EXPECT_NE(other.at("synth.json"), ref.at("synth.json"));
   EXPECT_NE(other.at("test/0000/0000.json"), ref.at("test/0000/0000.json")) << "masked names depend on the seed";
 }
@@ -395,61 +443,104 @@ TEST_F(SynthRun, DeterministicAcrossRunsAndThreads) {
 TEST_F(SynthRun, RerunSameSettingsAcceptedOthersRefused) {
   test::TempDir tmp;
   const fs::path dir = tmp.path() / "ds";
-  ASSERT_EQ(test::run_cli(synth_args(dir, 7)).exit_code, 0);
+  data::generate_synth(tiny(dir, 7));
   // A leftover temp file of an interrupted run is cleaned; the result equals a fresh run.
   write_file_atomic(dir / "train" / "0839" / ".01_01.json.tmp.1.2.3", "partial");
-  auto again = test::run_cli(synth_args(dir, 7));
-  EXPECT_EQ(again.exit_code, 0) << again.err;
-  auto ref = all_files(out_), now = all_files(dir);
-  EXPECT_EQ(ref.size(), now.size());
-  EXPECT_TRUE(ref == now);
+  EXPECT_NO_THROW(data::generate_synth(tiny(dir, 7)));
+  auto ref = all_files(out_);
+  EXPECT_TRUE(all_files(dir) == ref);
 
-  auto other = test::run_cli(synth_args(dir, 9));
-  EXPECT_EQ(other.exit_code, 1);
-  EXPECT_NE(other.err.find("other settings"), std::string::npos) << other.err;
-  EXPECT_NE(other.err.find("seed"), std::string::npos) << other.err;
+  std::string e = error_of([&] { data::generate_synth(tiny(dir, 9)); });
+  EXPECT_NE(e.find("other settings"), std::string::npos) << e;
+  EXPECT_NE(e.find("seed 9 (have 7)"), std::string::npos) << e;
+  auto o = tiny(dir, 7);
+  o.frames = 5;
+  e = error_of([&] { data::generate_synth(o); });
+  EXPECT_NE(e.find("frames 5 (have 6)"), std::string::npos) << e;
   EXPECT_TRUE(all_files(dir) == ref) << "a refused run must not touch the folder";
+
+  // A synth.json that is not ours, or broken, is refused too.
+  const fs::path foreign = tmp.path() / "foreign";
+  fs::create_directories(foreign);
+  write_file_atomic(foreign / "synth.json", "{\"format\": \"something-else\"}");
+  e = error_of([&] { data::generate_synth(tiny(foreign, 7)); });
+  EXPECT_NE(e.find("not a synth.json written by airalign synth"), std::string::npos) << e;
+  write_file_atomic(foreign / "synth.json", "{\"format\": ");
+  e = error_of([&] { data::generate_synth(tiny(foreign, 7)); });
+  EXPECT_NE(e.find("synth.json"), std::string::npos) << e;
+  EXPECT_EQ(list_names(foreign), std::vector<std::string>{"synth.json"});
 }
 
-TEST(SynthArgs, BadArgumentsFailClearly) {
+TEST(SynthArgs, BadOptionsFailClearly) {
   test::TempDir tmp;
   struct Case {
-    std::string args, needle;
-    int code;
+    std::function<void(data::SynthOptions&)> set;
+    std::string needle;
   };
-  const std::string out = test::shell_quote(tmp.str("x"));
-  for (const Case& c : {
-           Case{"synth --out " + out + " --frames 1", "--frames 1", 2},
-           Case{"synth --out " + out + " --frames 55", "132", 2},
-           Case{"synth --out " + out + " --image-size 15", "--image-size 15", 2},
-           Case{"synth --out " + out + " --train-scenes 0 --test-scenes 0", "at least one", 2},
-           Case{"synth --out " + out + " --train-scenes -1", "--train-scenes -1", 2},
-           Case{"synth --frames 6", "--out", 106},  // CLI11: required option missing
-       }) {
-    auto r = test::run_cli(c.args);
-    EXPECT_NE(r.exit_code, 0) << c.args;
-    if (c.code != 106) EXPECT_EQ(r.exit_code, c.code) << c.args << "\n" << r.err;
-    EXPECT_NE(r.err.find(c.needle), std::string::npos) << c.args << "\n" << r.err;
-    EXPECT_FALSE(fs::exists(tmp.path() / "x")) << c.args << ": no output on bad arguments";
+  const std::vector<Case> cases = {
+      {[](auto& o) { o.frames = 1; }, "--frames 1: need at least 2"},
+      {[](auto& o) { o.frames = 55; }, "up to 134.5 m, beyond PairUAV's +-132 m"},
+      {[](auto& o) { o.frames = 1000; }, "--frames 1000"},
+      {[](auto& o) { o.image_size = 15; }, "--image-size 15"},
+      {[](auto& o) { o.image_size = 100000; }, "--image-size 100000"},
+      {[](auto& o) { o.train_scenes = 0, o.test_scenes = 0; }, "at least one train or test scene"},
+      {[](auto& o) { o.train_scenes = -1; }, "--train-scenes -1"},
+      {[](auto& o) { o.test_scenes = 10001; }, "--test-scenes 10001"},
+      {[](auto& o) { o.train_scenes = 9162; }, "--train-scenes 9162"},
+      {[](auto& o) { o.threads = -2; }, "--threads -2"},
+      {[](auto& o) { o.out_dir.clear(); }, "--out is required"},
+  };
+  for (const auto& c : cases) {
+    auto o = tiny(tmp.path() / "x", 1);
+    c.set(o);
+    bool usage = false;
+    std::string msg;
+    try {
+      data::generate_synth(o);
+    } catch (const UsageError& e) {
+      usage = true;
+      msg = e.what();
+    } catch (const Error& e) {
+      msg = e.what();
+    }
+    EXPECT_TRUE(usage) << c.needle << ": " << msg;
+    EXPECT_NE(msg.find(c.needle), std::string::npos) << msg;
+    EXPECT_FALSE(fs::exists(tmp.path() / "x")) << c.needle << ": no output on bad options";
   }
+  data::validate_synth_options(tiny(tmp.path() / "x", 1));  // and the tiny settings themselves are fine
+  auto o = tiny(tmp.path() / "x", 1);
+  o.frames = 54;
+  data::validate_synth_options(o);
+
   // Not writable: --out below a regular file.
   write_file_atomic(tmp.path() / "file", "x");
-  auto r = test::run_cli(synth_args(tmp.path() / "file" / "sub", 1));
-  EXPECT_EQ(r.exit_code, 1);
-  EXPECT_NE(r.err.find("cannot create --out"), std::string::npos) << r.err;
-  // A folder holding other files.
+  std::string e = error_of([&] { data::generate_synth(tiny(tmp.path() / "file" / "sub", 1)); });
+  EXPECT_NE(e.find("cannot create --out"), std::string::npos) << e;
+  e = error_of([&] { data::generate_synth(tiny(tmp.path() / "file", 1)); });
+  EXPECT_NE(e.find("exists and is not a folder"), std::string::npos) << e;
+  // A folder holding other files is left alone.
+  fs::create_directories(tmp.path() / "busy");
+  write_file_atomic(tmp.path() / "busy" / "notes.txt", "mine");
+  e = error_of([&] { data::generate_synth(tiny(tmp.path() / "busy", 1)); });
+  EXPECT_NE(e.find("not empty"), std::string::npos) << e;
+  EXPECT_EQ(list_names(tmp.path() / "busy"), std::vector<std::string>{"notes.txt"});
+}
+
+// The CLI turns bad values into a clear message and exit code 2 (usage), and folder problems into exit code 1.
+TEST(SynthArgs, CliExitCodes) {
+  test::TempDir tmp;
+  auto r = test::run_cli("synth --out " + test::shell_quote(tmp.str("x")) + " --frames 55");
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("airalign: error: synth: --frames 55"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(tmp.path() / "x"));
+  r = test::run_cli("synth --frames 6");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--out"), std::string::npos) << r.err;
   fs::create_directories(tmp.path() / "busy");
   write_file_atomic(tmp.path() / "busy" / "notes.txt", "mine");
   r = test::run_cli(synth_args(tmp.path() / "busy", 1));
-  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
-  EXPECT_EQ(list_names(tmp.path() / "busy"), std::vector<std::string>{"notes.txt"});
-  // The library refuses the same options.
-  data::SynthOptions o;
-  o.out_dir = tmp.path() / "lib";
-  o.frames = 60;
-  EXPECT_THROW(data::generate_synth(o), UsageError);
-  EXPECT_FALSE(fs::exists(o.out_dir));
 }
 
 }  // namespace

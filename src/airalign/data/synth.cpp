@@ -35,7 +35,9 @@ namespace airalign::data {
 using synth_detail::Scene;
 using ojson = nlohmann::ordered_json;
 
-int synth_trajectory_step(int frame) { return frame <= 1 ? 0 : 4 + 5 * (frame - 2); }
+int synth_trajectory_step(int frame) {
+  return frame <= 1 ? 0 : 4 + 5 * (frame - 2);
+}
 
 double synth_wrap_heading(double degrees) {
   double r = std::fmod(180.0 - degrees, 360.0);  // 180 - wrap into [0, 360) gives (-180, 180]
@@ -87,9 +89,10 @@ void validate_synth_options(const SynthOptions& o) {
   // The spiral's last frame bounds |range_num| (pairuav.md §3.2: ranges lie in [-132, 132]); nothing is clamped.
   const double max_range = kSynthRhoStep * synth_trajectory_step(o.frames);
   if (max_range > kSynthMaxAbsRange)
-    usage_fail("synth: --frames {}: the spiral would give |range_num| up to {} m, beyond PairUAV's +-{} m; use at most "
-               "54 frames",
-               o.frames, max_range, kSynthMaxAbsRange);
+    usage_fail(
+        "synth: --frames {}: the spiral would give |range_num| up to {} m, beyond PairUAV's +-{} m; use at most "
+        "54 frames",
+        o.frames, max_range, kSynthMaxAbsRange);
   const double rho_last = kSynthRho0 - max_range;
   if (rho_last < kSynthMinRho)
     usage_fail("synth: --frames {}: the last frame would be {} m from the building (minimum {} m)", o.frames, rho_last,
@@ -112,10 +115,14 @@ void validate_synth_options(const SynthOptions& o) {
 namespace {
 
 ojson settings_json(const SynthOptions& o) {
-  return {{"version", kSynthVersion},     {"seed", o.seed},
-          {"train_scenes", o.train_scenes}, {"test_scenes", o.test_scenes},
-          {"frames", o.frames},           {"image_size", o.image_size},
-          {"supersample", o.supersample}, {"jpeg_quality", o.jpeg_quality},
+  return {{"version", kSynthVersion},
+          {"seed", o.seed},
+          {"train_scenes", o.train_scenes},
+          {"test_scenes", o.test_scenes},
+          {"frames", o.frames},
+          {"image_size", o.image_size},
+          {"supersample", o.supersample},
+          {"jpeg_quality", o.jpeg_quality},
           {"webp_quality", o.webp_quality}};
 }
 
@@ -136,9 +143,10 @@ void prepare_out_dir(const SynthOptions& o) {
     if (!empty) {
       const fs::path meta = dir / "synth.json";
       if (!fs::exists(meta))
-        fail("{}: --out is not empty and holds no synth.json: refusing to write a synthetic data set over other files "
-             "(use a new or empty folder)",
-             dir.string());
+        fail(
+            "{}: --out is not empty and holds no synth.json: refusing to write a synthetic data set over other files "
+            "(use a new or empty folder)",
+            dir.string());
       io::json prev = io::read_json_file(meta.string());
       const ojson want = settings_json(o);
       if (!prev.is_object() || prev.value("format", "") != "airalign-synth" || !prev.contains("settings") ||
@@ -152,8 +160,8 @@ void prepare_out_dir(const SynthOptions& o) {
                                p.contains(k) ? p[k].dump() : "none");
       }
       if (!diffs.empty())
-        fail("{}: --out holds a synth data set made with other settings ({}); use a new or empty folder",
-             dir.string(), diffs);
+        fail("{}: --out holds a synth data set made with other settings ({}); use a new or empty folder", dir.string(),
+             diffs);
       spdlog::info("synth: {} holds a previous run with the same settings: rewriting it", dir.string());
       for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator();
            it.increment(ec)) {
@@ -216,7 +224,8 @@ void sync_tree(const fs::path& dir) {
 ojson camera_json(const SynthCamera& c) {
   ojson m = ojson::array(), k = ojson::array();
   for (int r = 0; r < 4; ++r)
-    m.push_back({c.cam_to_world[r * 4], c.cam_to_world[r * 4 + 1], c.cam_to_world[r * 4 + 2], c.cam_to_world[r * 4 + 3]});
+    m.push_back(
+        {c.cam_to_world[r * 4], c.cam_to_world[r * 4 + 1], c.cam_to_world[r * 4 + 2], c.cam_to_world[r * 4 + 3]});
   for (int r = 0; r < 3; ++r) k.push_back({c.K[r * 3], c.K[r * 3 + 1], c.K[r * 3 + 2]});
   return {{"cam_to_world", m}, {"K", k}, {"width", c.width}, {"height", c.height}};
 }
@@ -242,7 +251,9 @@ uint64_t stream_seed(uint64_t seed, uint64_t tag) {
   return z ^ (z >> 31);
 }
 
-std::array<double, 3> arr(const synth_detail::Vec3& v) { return {v.x, v.y, v.z}; }
+std::array<double, 3> arr(const synth_detail::Vec3& v) {
+  return {v.x, v.y, v.z};
+}
 
 }  // namespace
 
@@ -250,9 +261,10 @@ SynthResult generate_synth(const SynthOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   validate_synth_options(o);
   if (!synth_detail::synth_images_supported())
-    fail("{}: airalign synth needs image encoding, but this airalign was built without OpenCV; rebuild with "
-         "-DAIRALIGN_WITH_OPENCV=ON",
-         o.out_dir.string());
+    fail(
+        "{}: airalign synth needs image encoding, but this airalign was built without OpenCV; rebuild with "
+        "-DAIRALIGN_WITH_OPENCV=ON",
+        o.out_dir.string());
   prepare_out_dir(o);
   const fs::path& out = o.out_dir;
   const int F = o.frames;
@@ -345,12 +357,8 @@ SynthResult generate_synth(const SynthOptions& o) {
       j.update(camera_json(fr.camera));
       frames.push_back(j);
     }
-    ojson sj = {{"split", sc.split},
-                {"id", sc.id},
-                {"index", sc.index},
-                {"target", sc.target},
-                {"params", scenes[s].params},
-                {"frames", frames}};
+    ojson sj = {{"split", sc.split},          {"id", sc.id},     {"index", sc.index}, {"target", sc.target},
+                {"params", scenes[s].params}, {"frames", frames}};
     scenes_json.push_back(sj);
   }
   meta["scenes"] = scenes_json;
@@ -476,8 +484,8 @@ SynthResult generate_synth(const SynthOptions& o) {
   res.test_pairs = static_cast<int64_t>(o.test_scenes) * F * F;
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   res.images_per_second = res.render_seconds > 0 ? n_images / res.render_seconds : 0;
-  spdlog::info("synth: {} images, {} train + {} test pairs in {:.1f}s ({:.1f} images/s)", res.images,
-               res.train_pairs, res.test_pairs, res.seconds, res.images_per_second);
+  spdlog::info("synth: {} images, {} train + {} test pairs in {:.1f}s ({:.1f} images/s)", res.images, res.train_pairs,
+               res.test_pairs, res.seconds, res.images_per_second);
   return res;
 }
 

@@ -26,12 +26,13 @@ inline constexpr double kSynthAzimuthStepDeg = 4.0;  // degrees per trajectory s
 inline constexpr double kSynthElevationDeg = 45.0;
 // Frame 1 looks north from the south side of the building, in every scene (scene-independent viewpoint).
 inline constexpr double kSynthAzimuth0Deg = -90.0;
-// Square field of view. A 50 m building spans ~63 % of the frame at rho = 124 m (frame 54) and ~31 % at 256 m.
-inline constexpr double kSynthFovDeg = 36.0;
+// Square field of view: a 50 m wide building spans ~75 % of the frame width at rho = 124 m (frame 54) and ~37 %
+// at rho = 256 m (frame 1), so it stays whole and prominent over the descent; the grounds fill the rest.
+inline constexpr double kSynthFovDeg = 30.0;
 inline constexpr double kSynthMaxAbsRange = 132.0;  // PairUAV's range bound (pairuav.md §3.2, t_min/t_max)
 inline constexpr double kSynthMinRho = 64.0;        // closest slant distance we accept (keeps the building in view)
 inline constexpr int kSynthFirstTrainId = 839;      // train building ids start at 0839 like University-1652
-inline constexpr int kSynthVersion = 1;              // bump when the renderer or the layout changes
+inline constexpr int kSynthVersion = 1;             // bump when the renderer or the layout changes
 
 struct SynthOptions {
   std::filesystem::path out_dir;

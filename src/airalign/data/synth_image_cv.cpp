@@ -7,7 +7,9 @@
 
 namespace airalign::data::synth_detail {
 
-bool synth_images_supported() { return true; }
+bool synth_images_supported() {
+  return true;
+}
 
 void save_synth_image(const std::string& path, const std::vector<uint8_t>& rgb, int width, int height, int quality) {
   if (rgb.size() != static_cast<size_t>(width) * static_cast<size_t>(height) * 3)

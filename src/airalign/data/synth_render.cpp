@@ -14,12 +14,24 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kEps = 1e-7;
 
-Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
-Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
-Vec3 operator*(Vec3 a, double s) { return {a.x * s, a.y * s, a.z * s}; }
-double dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-Vec3 normalize(Vec3 a) { return a * (1.0 / std::sqrt(dot(a, a))); }
-Vec3 mix(Vec3 a, Vec3 b, double t) { return a * (1 - t) + b * t; }
+Vec3 operator+(Vec3 a, Vec3 b) {
+  return {a.x + b.x, a.y + b.y, a.z + b.z};
+}
+Vec3 operator-(Vec3 a, Vec3 b) {
+  return {a.x - b.x, a.y - b.y, a.z - b.z};
+}
+Vec3 operator*(Vec3 a, double s) {
+  return {a.x * s, a.y * s, a.z * s};
+}
+double dot(Vec3 a, Vec3 b) {
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+Vec3 normalize(Vec3 a) {
+  return a * (1.0 / std::sqrt(dot(a, a)));
+}
+Vec3 mix(Vec3 a, Vec3 b, double t) {
+  return a * (1 - t) + b * t;
+}
 Vec3 clamp01(Vec3 a) {
   return {std::clamp(a.x, 0.0, 1.0), std::clamp(a.y, 0.0, 1.0), std::clamp(a.z, 0.0, 1.0)};
 }
@@ -62,7 +74,9 @@ double hash01(int64_t x, int64_t y, int64_t z, uint64_t seed) {
   return static_cast<double>(h >> 11) * 0x1.0p-53;
 }
 
-double smooth(double t) { return t * t * (3 - 2 * t); }
+double smooth(double t) {
+  return t * t * (3 - 2 * t);
+}
 
 double value_noise2(double x, double y, uint64_t seed) {
   double fx = std::floor(x), fy = std::floor(y);
@@ -141,6 +155,7 @@ struct Builder {
     add_face(c, {0, 0, 1}, {0, 0, z1}, top);
     add_face(c, {0, 0, -1}, {0, 0, z0}, wall);
     c.box = {{x0, y0, z0}, {x1, y1, z1}};
+    c.is_box = true;
     c.group = group;
     s.convexes.push_back(c);
     return s.convexes.back();
@@ -184,9 +199,9 @@ struct Builder {
 };
 
 const Vec3 kWallPalette[] = {
-    {0.86, 0.81, 0.69}, {0.87, 0.87, 0.85}, {0.70, 0.70, 0.70}, {0.80, 0.70, 0.52}, {0.62, 0.34, 0.26},
-    {0.88, 0.80, 0.56}, {0.62, 0.68, 0.74}, {0.82, 0.61, 0.50}, {0.52, 0.52, 0.54}, {0.76, 0.68, 0.58},
-    {0.70, 0.76, 0.66}, {0.55, 0.42, 0.34},
+    {0.86, 0.81, 0.69}, {0.87, 0.87, 0.85}, {0.70, 0.70, 0.70}, {0.80, 0.70, 0.52},
+    {0.62, 0.34, 0.26}, {0.88, 0.80, 0.56}, {0.62, 0.68, 0.74}, {0.82, 0.61, 0.50},
+    {0.52, 0.52, 0.54}, {0.76, 0.68, 0.58}, {0.70, 0.76, 0.66}, {0.55, 0.42, 0.34},
 };
 const Vec3 kGlassPalette[] = {{0.13, 0.17, 0.24}, {0.18, 0.21, 0.22}, {0.10, 0.13, 0.17}, {0.20, 0.25, 0.32}};
 const Vec3 kTilePalette[] = {{0.56, 0.25, 0.18}, {0.31, 0.31, 0.34}, {0.36, 0.50, 0.45}, {0.46, 0.31, 0.21}};
@@ -200,7 +215,9 @@ Vec3 pick(Rng& r, const Vec3 (&palette)[N]) {
   return palette[static_cast<size_t>(r.int_range(0, static_cast<int>(N) - 1))];
 }
 
-nlohmann::ordered_json vec_json(Vec3 v) { return {v.x, v.y, v.z}; }
+nlohmann::ordered_json vec_json(Vec3 v) {
+  return {v.x, v.y, v.z};
+}
 
 bool overlaps(const Aabb& a, const Aabb& b, double margin) {
   return a.lo.x - margin < b.hi.x && b.lo.x - margin < a.hi.x && a.lo.y - margin < b.hi.y && b.lo.y - margin < a.hi.y;
@@ -283,8 +300,10 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
       double len = rng.range(0.4, 0.9) * (parent.y1 - parent.y0);
       double c = rng.range(parent.y0 + len / 2, parent.y1 - len / 2);
       wgt.y0 = c - len / 2, wgt.y1 = c + len / 2;
-      if (side == 0) wgt.x0 = parent.x1 - 0.01, wgt.x1 = parent.x1 + depth;
-      else wgt.x0 = parent.x0 - depth, wgt.x1 = parent.x0 + 0.01;
+      if (side == 0)
+        wgt.x0 = parent.x1 - 0.01, wgt.x1 = parent.x1 + depth;
+      else
+        wgt.x0 = parent.x0 - depth, wgt.x1 = parent.x0 + 0.01;
     }
     wgt.floors = rng.int_range(2, blocks[0].floors + 1);
     wgt.h = wgt.floors * floor_h + 0.6;
@@ -485,18 +504,18 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
               {"road_north_south_x", gr.road_ns_x},
               {"road_east_west_y", gr.road_ew_y},
               {"parking", gr.parking ? nlohmann::ordered_json{{"min", {gr.parking_box.lo.x, gr.parking_box.lo.y}},
-                                                                {"max", {gr.parking_box.hi.x, gr.parking_box.hi.y}}}
+                                                              {"max", {gr.parking_box.hi.x, gr.parking_box.hi.y}}}
                                      : nlohmann::ordered_json(nullptr)},
               {"outbuildings", out_json},
               {"trees", tree_count},
               {"avenue", avenue},
               {"grass", vec_json(gr.grass)},
               {"primitives", s.convexes.size() + s.spheres.size()}};
-  build_bvh(s);
+  build_accel(s);
   return s;
 }
 
-// ---- BVH ---------------------------------------------------------------------------------------------------------
+// ---- acceleration grid --------------------------------------------------------------------------------------------
 
 namespace {
 
@@ -506,66 +525,49 @@ Aabb ref_box(const Scene& s, int ref) {
   return {{sp.c.x - sp.r, sp.c.y - sp.r, sp.c.z - sp.r}, {sp.c.x + sp.r, sp.c.y + sp.r, sp.c.z + sp.r}};
 }
 
-void grow(Aabb& a, const Aabb& b) {
-  a.lo = {std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)};
-  a.hi = {std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)};
-}
-
-int build_node(Scene& s, std::vector<Aabb>& boxes, int first, int count) {
-  Scene::Node node;
-  for (int i = first; i < first + count; ++i) grow(node.box, boxes[static_cast<size_t>(i)]);
-  int id = static_cast<int>(s.nodes.size());
-  s.nodes.push_back(node);
-  if (count <= 2) {
-    s.nodes[static_cast<size_t>(id)].first = first;
-    s.nodes[static_cast<size_t>(id)].count = count;
-    return id;
-  }
-  Aabb cb;
-  std::vector<Vec3> cent(static_cast<size_t>(count));
-  for (int i = 0; i < count; ++i) {
-    const Aabb& b = boxes[static_cast<size_t>(first + i)];
-    cent[static_cast<size_t>(i)] = (b.lo + b.hi) * 0.5;
-    grow(cb, {cent[static_cast<size_t>(i)], cent[static_cast<size_t>(i)]});
-  }
-  Vec3 ext = cb.hi - cb.lo;
-  int axis = ext.x >= ext.y && ext.x >= ext.z ? 0 : ext.y >= ext.z ? 1 : 2;
-  auto key = [&](int i) {
-    Vec3 c = (boxes[static_cast<size_t>(i)].lo + boxes[static_cast<size_t>(i)].hi) * 0.5;
-    return axis == 0 ? c.x : axis == 1 ? c.y : c.z;
-  };
-  // Sort this range by centroid (stable order for ties: the index), then split at the median.
-  std::vector<int> order(static_cast<size_t>(count));
-  std::iota(order.begin(), order.end(), first);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return key(a) < key(b); });
-  std::vector<int> refs(static_cast<size_t>(count));
-  std::vector<Aabb> bx(static_cast<size_t>(count));
-  for (int i = 0; i < count; ++i) {
-    refs[static_cast<size_t>(i)] = s.refs[static_cast<size_t>(order[static_cast<size_t>(i)])];
-    bx[static_cast<size_t>(i)] = boxes[static_cast<size_t>(order[static_cast<size_t>(i)])];
-  }
-  for (int i = 0; i < count; ++i) {
-    s.refs[static_cast<size_t>(first + i)] = refs[static_cast<size_t>(i)];
-    boxes[static_cast<size_t>(first + i)] = bx[static_cast<size_t>(i)];
-  }
-  int half = count / 2;
-  int l = build_node(s, boxes, first, half);
-  int r = build_node(s, boxes, first + half, count - half);
-  s.nodes[static_cast<size_t>(id)].left = l;
-  s.nodes[static_cast<size_t>(id)].right = r;
-  return id;
-}
-
 }  // namespace
 
-void build_bvh(Scene& s) {
-  s.nodes.clear();
-  s.refs.clear();
-  for (size_t i = 0; i < s.convexes.size(); ++i) s.refs.push_back(static_cast<int>(i));
-  for (size_t i = 0; i < s.spheres.size(); ++i) s.refs.push_back(-static_cast<int>(i) - 1);
+void build_accel(Scene& s) {
+  auto& g = s.grid;
+  g = Scene::Grid();
+  std::vector<int> refs;
+  for (size_t i = 0; i < s.convexes.size(); ++i) refs.push_back(static_cast<int>(i));
+  for (size_t i = 0; i < s.spheres.size(); ++i) refs.push_back(-static_cast<int>(i) - 1);
+  if (refs.empty()) return;
+  Aabb all;
   std::vector<Aabb> boxes;
-  for (int r : s.refs) boxes.push_back(ref_box(s, r));
-  if (!s.refs.empty()) build_node(s, boxes, 0, static_cast<int>(s.refs.size()));
+  for (int r : refs) {
+    boxes.push_back(ref_box(s, r));
+    const Aabb& b = boxes.back();
+    all.lo = {std::min(all.lo.x, b.lo.x), std::min(all.lo.y, b.lo.y), std::min(all.lo.z, b.lo.z)};
+    all.hi = {std::max(all.hi.x, b.hi.x), std::max(all.hi.y, b.hi.y), std::max(all.hi.z, b.hi.z)};
+  }
+  const double ext = std::max(all.hi.x - all.lo.x, all.hi.y - all.lo.y);
+  g.cell = std::max(6.0, ext / 256.0);  // ~ a tree crown across, at most 256 x 256 cells
+  g.x0 = all.lo.x - 1e-6, g.y0 = all.lo.y - 1e-6;
+  g.zmin = all.lo.z, g.zmax = all.hi.z;
+  g.nx = std::max(1, static_cast<int>(std::ceil((all.hi.x - g.x0) / g.cell + 1e-9)));
+  g.ny = std::max(1, static_cast<int>(std::ceil((all.hi.y - g.y0) / g.cell + 1e-9)));
+  const size_t cells = static_cast<size_t>(g.nx) * static_cast<size_t>(g.ny);
+  std::vector<std::vector<int>> lists(cells);
+  g.top.assign(cells, -1e300);
+  auto cell_of = [&](double v, double origin, int n) {
+    return std::clamp(static_cast<int>(std::floor((v - origin) / g.cell)), 0, n - 1);
+  };
+  for (size_t k = 0; k < refs.size(); ++k) {
+    const Aabb& b = boxes[k];
+    for (int iy = cell_of(b.lo.y, g.y0, g.ny); iy <= cell_of(b.hi.y, g.y0, g.ny); ++iy)
+      for (int ix = cell_of(b.lo.x, g.x0, g.nx); ix <= cell_of(b.hi.x, g.x0, g.nx); ++ix) {
+        size_t c = static_cast<size_t>(iy) * static_cast<size_t>(g.nx) + static_cast<size_t>(ix);
+        lists[c].push_back(refs[k]);
+        g.top[c] = std::max(g.top[c], b.hi.z);
+      }
+  }
+  g.start.assign(cells + 1, 0);
+  for (size_t c = 0; c < cells; ++c) {
+    g.start[c + 1] = g.start[c] + static_cast<int>(lists[c].size());
+    g.items.insert(g.items.end(), lists[c].begin(), lists[c].end());
+  }
 }
 
 // ---- ray casting -------------------------------------------------------------------------------------------------
@@ -581,21 +583,27 @@ Ray make_ray(Vec3 o, Vec3 d) {
   return {o, d, {inv(d.x), inv(d.y), inv(d.z)}};
 }
 
-// Slab test; on a hit `tenter` is where the ray enters the box (clipped to kEps).
-inline __attribute__((always_inline)) bool hit_box(const Aabb& b, const Ray& r, double tmax, double& tenter) {
-  double t0 = kEps, t1 = tmax;
-  double a = (b.lo.x - r.o.x) * r.inv.x, c = (b.hi.x - r.o.x) * r.inv.x;
-  t0 = std::max(t0, std::min(a, c)), t1 = std::min(t1, std::max(a, c));
-  a = (b.lo.y - r.o.y) * r.inv.y, c = (b.hi.y - r.o.y) * r.inv.y;
-  t0 = std::max(t0, std::min(a, c)), t1 = std::min(t1, std::max(a, c));
-  a = (b.lo.z - r.o.z) * r.inv.z, c = (b.hi.z - r.o.z) * r.inv.z;
-  t0 = std::max(t0, std::min(a, c)), t1 = std::min(t1, std::max(a, c));
-  tenter = t0;
-  return t0 <= t1;
-}
-
 // Ray against the intersection of half-spaces n.x <= d: the entry point is the last plane entered.
 bool hit_convex(const Convex& c, const Ray& r, double tmax, double& t, int& face) {
+  if (c.is_box) {
+    // Slab test; the entry face is the near slab of the axis entered last (faces +x, -x, +y, -y, +z, -z).
+    double tn = -kInf, tf = tmax;
+    int fn = -1;
+    auto slab = [&](double o, double inv, double lo, double hi, int face_pos) {
+      double ta = (lo - o) * inv, tb = (hi - o) * inv;
+      int f = face_pos + 1;  // entering through the low side (-axis face) when the ray goes up the axis
+      if (ta > tb) std::swap(ta, tb), f = face_pos;
+      if (ta > tn) tn = ta, fn = f;
+      tf = std::min(tf, tb);
+    };
+    slab(r.o.x, r.inv.x, c.box.lo.x, c.box.hi.x, 0);
+    slab(r.o.y, r.inv.y, c.box.lo.y, c.box.hi.y, 2);
+    slab(r.o.z, r.inv.z, c.box.lo.z, c.box.hi.z, 4);
+    if (tn > tf || tn <= kEps) return false;
+    t = tn;
+    face = fn;
+    return true;
+  }
   double tn = -kInf, tf = tmax;
   int fn = -1;
   for (int i = 0; i < c.faces; ++i) {
@@ -632,31 +640,54 @@ bool hit_sphere(const Sphere& sp, const Ray& r, double tmax, double& t) {
   return true;
 }
 
-// Traverses the BVH, nearer child first; with any_hit it returns at the first occluder (shadow rays).
+bool hit_ref(const Scene& s, int rf, const Ray& r, double tmax, double& t, int& f) {
+  return rf >= 0 ? hit_convex(s.convexes[static_cast<size_t>(rf)], r, tmax, t, f)
+                 : hit_sphere(s.spheres[static_cast<size_t>(-rf - 1)], r, tmax, t);
+}
+
+// Walks the grid cells the ray crosses (2D DDA) between where it enters and leaves the primitives' height band,
+// nearest first; with any_hit it returns at the first occluder (shadow rays). A closest hit inside the current cell
+// ends the walk: anything nearer would lie in a cell already visited.
 bool traverse(const Scene& s, const Ray& r, double& tbest, int& ref, int& face, bool any_hit) {
-  if (s.nodes.empty()) return false;
-  struct Entry {
-    int node;
-    double t;
-  };
-  Entry stack[64];
-  int sp = 0;
-  double t_root;
-  if (!hit_box(s.nodes[0].box, r, tbest, t_root)) return false;
-  stack[sp++] = {0, t_root};
+  const auto& g = s.grid;
+  if (g.items.empty()) return false;
+  const Aabb box{{g.x0, g.y0, g.zmin}, {g.x0 + g.nx * g.cell, g.y0 + g.ny * g.cell, g.zmax}};
+  double t0 = kEps, t1 = tbest;
+  for (int a = 0; a < 3; ++a) {
+    const double o = a == 0 ? r.o.x : a == 1 ? r.o.y : r.o.z, inv = a == 0 ? r.inv.x : a == 1 ? r.inv.y : r.inv.z;
+    const double lo = a == 0   ? box.lo.x
+                      : a == 1 ? box.lo.y
+                               : box.lo.z,
+                 hi = a == 0   ? box.hi.x
+                      : a == 1 ? box.hi.y
+                               : box.hi.z;
+    double ta = (lo - o) * inv, tb = (hi - o) * inv;
+    t0 = std::max(t0, std::min(ta, tb)), t1 = std::min(t1, std::max(ta, tb));
+  }
+  if (t0 > t1) return false;
+  const double px = r.o.x + r.d.x * t0, py = r.o.y + r.d.y * t0;
+  int ix = std::clamp(static_cast<int>(std::floor((px - g.x0) / g.cell)), 0, g.nx - 1);
+  int iy = std::clamp(static_cast<int>(std::floor((py - g.y0) / g.cell)), 0, g.ny - 1);
+  const int sx = r.d.x > 0 ? 1 : -1, sy = r.d.y > 0 ? 1 : -1;
+  double tnx = r.d.x > 0   ? (g.x0 + (ix + 1) * g.cell - r.o.x) * r.inv.x
+               : r.d.x < 0 ? (g.x0 + ix * g.cell - r.o.x) * r.inv.x
+                           : kInf;
+  double tny = r.d.y > 0   ? (g.y0 + (iy + 1) * g.cell - r.o.y) * r.inv.y
+               : r.d.y < 0 ? (g.y0 + iy * g.cell - r.o.y) * r.inv.y
+                           : kInf;
+  const double dtx = r.d.x != 0 ? g.cell * std::abs(r.inv.x) : kInf,
+               dty = r.d.y != 0 ? g.cell * std::abs(r.inv.y) : kInf;
+  double tc0 = t0;
   bool found = false;
-  while (sp > 0) {
-    const Entry e = stack[--sp];
-    if (e.t > tbest) continue;  // a closer hit was found after this box was pushed
-    const Scene::Node& n = s.nodes[static_cast<size_t>(e.node)];
-    if (n.left < 0) {
-      for (int i = n.first; i < n.first + n.count; ++i) {
-        int rf = s.refs[static_cast<size_t>(i)];
+  for (;;) {
+    const double tc1 = std::min({tnx, tny, t1});
+    const size_t c = static_cast<size_t>(iy) * static_cast<size_t>(g.nx) + static_cast<size_t>(ix);
+    if (g.start[c] != g.start[c + 1] && std::min(r.o.z + r.d.z * tc0, r.o.z + r.d.z * tc1) <= g.top[c]) {
+      for (int i = g.start[c]; i < g.start[c + 1]; ++i) {
+        const int rf = g.items[static_cast<size_t>(i)];
         double t;
         int f = -1;
-        bool h = rf >= 0 ? hit_convex(s.convexes[static_cast<size_t>(rf)], r, tbest, t, f)
-                         : hit_sphere(s.spheres[static_cast<size_t>(-rf - 1)], r, tbest, t);
-        if (h && t < tbest) {
+        if (hit_ref(s, rf, r, tbest, t, f) && t < tbest) {
           tbest = t;
           ref = rf >= 0 ? rf : rf - 1;  // spheres: -(index + 2), see Hit
           face = f;
@@ -664,23 +695,18 @@ bool traverse(const Scene& s, const Ray& r, double& tbest, int& ref, int& face, 
           if (any_hit) return true;
         }
       }
-      continue;
     }
-    double tl, tr;
-    bool hl = hit_box(s.nodes[static_cast<size_t>(n.left)].box, r, tbest, tl);
-    bool hr = hit_box(s.nodes[static_cast<size_t>(n.right)].box, r, tbest, tr);
-    if (hl && hr) {
-      if (tl <= tr) {
-        stack[sp++] = {n.right, tr};
-        stack[sp++] = {n.left, tl};
-      } else {
-        stack[sp++] = {n.left, tl};
-        stack[sp++] = {n.right, tr};
-      }
-    } else if (hl) {
-      stack[sp++] = {n.left, tl};
-    } else if (hr) {
-      stack[sp++] = {n.right, tr};
+    if (tbest <= tc1 || tc1 >= t1) break;
+    if (tnx <= tny) {
+      ix += sx;
+      if (ix < 0 || ix >= g.nx) break;
+      tc0 = tnx;
+      tnx += dtx;
+    } else {
+      iy += sy;
+      if (iy < 0 || iy >= g.ny) break;
+      tc0 = tny;
+      tny += dty;
     }
   }
   return found;
@@ -879,26 +905,53 @@ Vec3 shade(const Scene& s, const Hit& h, const Vec3& dir) {
 
 }  // namespace
 
+// Adaptive anti-aliasing: one sample at every pixel corner (shared by 4 pixels); where the 4 corners of a pixel
+// differ by more than kRefine in some channel (an edge, a window, a road marking), S x S more samples inside it.
+// About 1.5 rays per pixel instead of S^2 on these scenes, for the same edges as plain S x S supersampling.
 std::vector<uint8_t> render(const Scene& s, const SynthCamera& cam, int supersample) {
   const int W = cam.width, H = cam.height, S = std::max(1, supersample);
+  constexpr double kRefine = 0.04;
   std::vector<uint8_t> out(static_cast<size_t>(W) * static_cast<size_t>(H) * 3);
-  const double inv = 1.0 / (S * S);
+  auto sample = [&](double u, double v) {
+    Vec3 o, d;
+    camera_ray(cam, u, v, o, d);
+    Hit h = trace(s, o, d);
+    return clamp01(h.hit ? shade(s, h, d) : kSky);
+  };
+  auto put = [&](int i, int j, Vec3 c) {
+    uint8_t* px = &out[(static_cast<size_t>(i) * static_cast<size_t>(W) + static_cast<size_t>(j)) * 3];
+    px[0] = static_cast<uint8_t>(std::lround(c.x * 255.0));
+    px[1] = static_cast<uint8_t>(std::lround(c.y * 255.0));
+    px[2] = static_cast<uint8_t>(std::lround(c.z * 255.0));
+  };
+  if (S == 1) {
+    for (int i = 0; i < H; ++i)
+      for (int j = 0; j < W; ++j) put(i, j, sample(j + 0.5, i + 0.5));
+    return out;
+  }
+  std::vector<Vec3> top(static_cast<size_t>(W) + 1), bottom(static_cast<size_t>(W) + 1);
+  for (int j = 0; j <= W; ++j) top[static_cast<size_t>(j)] = sample(j, 0);
   for (int i = 0; i < H; ++i) {
+    for (int j = 0; j <= W; ++j) bottom[static_cast<size_t>(j)] = sample(j, i + 1);
     for (int j = 0; j < W; ++j) {
-      Vec3 acc;
+      const Vec3 c[4] = {top[static_cast<size_t>(j)], top[static_cast<size_t>(j) + 1], bottom[static_cast<size_t>(j)],
+                         bottom[static_cast<size_t>(j) + 1]};
+      Vec3 lo = c[0], hi = c[0], sum;
+      for (const Vec3& v : c) {
+        lo = {std::min(lo.x, v.x), std::min(lo.y, v.y), std::min(lo.z, v.z)};
+        hi = {std::max(hi.x, v.x), std::max(hi.y, v.y), std::max(hi.z, v.z)};
+        sum = sum + v;
+      }
+      if (std::max({hi.x - lo.x, hi.y - lo.y, hi.z - lo.z}) <= kRefine) {
+        put(i, j, sum * 0.25);
+        continue;
+      }
+      Vec3 acc = sum * 0.25;  // the corners count as one sample
       for (int sy = 0; sy < S; ++sy)
-        for (int sx = 0; sx < S; ++sx) {
-          Vec3 o, d;
-          camera_ray(cam, j + (sx + 0.5) / S, i + (sy + 0.5) / S, o, d);
-          Hit h = trace(s, o, d);
-          acc = acc + (h.hit ? shade(s, h, d) : kSky);
-        }
-      Vec3 c = clamp01(acc * inv);
-      uint8_t* px = &out[(static_cast<size_t>(i) * static_cast<size_t>(W) + static_cast<size_t>(j)) * 3];
-      px[0] = static_cast<uint8_t>(std::lround(c.x * 255.0));
-      px[1] = static_cast<uint8_t>(std::lround(c.y * 255.0));
-      px[2] = static_cast<uint8_t>(std::lround(c.z * 255.0));
+        for (int sx = 0; sx < S; ++sx) acc = acc + sample(j + (sx + 0.5) / S, i + (sy + 0.5) / S);
+      put(i, j, acc * (1.0 / (S * S + 1)));
     }
+    std::swap(top, bottom);
   }
   return out;
 }

@@ -35,8 +35,8 @@ enum class MaterialKind { Wall, FlatRoof, TileRoof, Canopy, Trunk, Foliage, Door
 
 struct Material {
   MaterialKind kind = MaterialKind::Wall;
-  Vec3 color;         // base albedo
-  Vec3 color2;        // secondary (window glass, roof edge, tile joints)
+  Vec3 color;                // base albedo
+  Vec3 color2;               // secondary (window glass, roof edge, tile joints)
   double floor_h = 3.5;      // walls: floor height (m)
   double win_spacing = 3.0;  // walls: window pitch along the wall (m); 0 = no windows
   double win_frac = 0.55;    // walls: window width as a fraction of the pitch
@@ -50,7 +50,8 @@ struct Convex {
   std::array<double, 8> d{};
   std::array<int, 8> mat{};
   Aabb box;
-  int group = -1;     // block this piece belongs to (for the record), -1 none
+  bool is_box = false;    // axis-aligned box with faces +x, -x, +y, -y, +z, -z: traced by the cheaper slab test
+  int group = -1;         // block this piece belongs to (for the record), -1 none
   bool entrance = false;  // main block: its south wall has the door
 };
 
@@ -62,12 +63,12 @@ struct Sphere {
 
 struct Ground {
   uint64_t seed = 0;
-  Vec3 grass, grass2;            // grass albedo and its variation
-  double road_ns_x = 40;         // centre line of the north-south road (east of the building)
-  double road_ew_y = -40;        // centre line of the east-west road (south), for x <= road_ns_x
-  double road_half_width = 4.0;  // m
-  double sidewalk = 2.0;         // m of pavement each side of a road
-  Aabb plaza;                    // paved area around the building
+  Vec3 grass, grass2;               // grass albedo and its variation
+  double road_ns_x = 40;            // centre line of the north-south road (east of the building)
+  double road_ew_y = -40;           // centre line of the east-west road (south), for x <= road_ns_x
+  double road_half_width = 4.0;     // m
+  double sidewalk = 2.0;            // m of pavement each side of a road
+  Aabb plaza;                       // paved area around the building
   double path_x0 = 0, path_x1 = 0;  // paved path from the entrance south to the east-west road
   bool parking = false;
   Aabb parking_box;
@@ -83,25 +84,27 @@ struct Scene {
   Ground ground;
   nlohmann::ordered_json params;  // the generator's choices, recorded in synth.json
 
-  // Acceleration structure over convexes + spheres (built by build_bvh).
-  struct Node {
-    Aabb box;
-    int left = -1, right = -1;  // children, or -1 for a leaf
-    int first = 0, count = 0;   // leaf: range in `refs`
-  };
-  std::vector<Node> nodes;
-  std::vector<int> refs;  // >= 0: convex index; < 0: sphere index -(r + 1)
+  // Acceleration structure over convexes + spheres (built by build_accel): a uniform grid over the ground plane;
+  // each cell lists the primitives whose box overlaps it and their highest point. Rays from an aerial camera cross
+  // only the few cells where they are below the roof line, so this beats a BVH over hundreds of trees.
+  struct Grid {
+    double x0 = 0, y0 = 0, cell = 1, zmin = 0, zmax = 0;
+    int nx = 0, ny = 0;
+    std::vector<int> start;   // nx * ny + 1 offsets into items
+    std::vector<int> items;   // >= 0: convex index; < 0: sphere index -(r + 1)
+    std::vector<double> top;  // per cell: highest point of its primitives
+  } grid;
 };
 
 // The scene of one split/index, from the run's seed.
 Scene make_scene(uint64_t seed, const std::string& split, int index, const std::string& id);
-void build_bvh(Scene& s);
+void build_accel(Scene& s);
 
 struct Hit {
   bool hit = false;
   double t = 0;
   Vec3 p, n;
-  int ref = 0;   // what was hit: -1 ground, >= 0 convex index, <= -2 sphere -(ref + 2)
+  int ref = 0;  // what was hit: -1 ground, >= 0 convex index, <= -2 sphere -(ref + 2)
   int face = -1;
 };
 
