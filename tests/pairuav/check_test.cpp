@@ -4,6 +4,7 @@
 
 #include <map>
 
+#include "airalign/data/check.h"
 #include "airalign/io/json.h"
 #include "tree.h"
 
@@ -122,6 +123,28 @@ TEST(DataCheck, MissingSplitFolder) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.out, HasSubstr("test: no such folder"));
   EXPECT_EQ(test::run_cli("data check " + test::shell_quote(t.root()) + " --split sideways").exit_code, 2);
+}
+
+TEST(DataCheck, JsonOutputSurvivesNonUtf8FileNames) {
+  Tree t;
+  t.image("test_tour/x.webp");
+  t.write("test/g\xff/0000.json", "{\"image_a\": \"x.webp\", \"image_b\": ");
+  auto j = run_json("data check " + test::shell_quote(t.root()) + " --split test", 1);
+  EXPECT_EQ(split_of(j, "test").at("counts").at("bad_json"), 1);
+}
+
+TEST(DataCheck, FrameZeroBreaksTheClosedForm) {
+  Tree t;
+  t.image("train_tour/0839/image-00.jpeg");
+  t.image("train_tour/0839/image-01.jpeg");
+  t.write("train/0839/00_01.json",
+          R"({"image_a": "0839/image-00.jpeg", "image_b": "0839/image-01.jpeg", "heading_num": 0, "range_num": 0})");
+  data::CheckOptions o;
+  o.index.cache = data::CacheMode::Off;
+  o.index.progress = false;
+  auto rep = data::check_split(t.root(), data::Split::Train, o);
+  ASSERT_EQ(rep.counts()["closed_form"], 1);
+  EXPECT_THAT(rep.problems[0].message, HasSubstr("frame numbers 0 -> 1 outside 1..54"));
 }
 
 TEST(DataIndex, BuildsTheCacheAndReusesIt) {

@@ -66,6 +66,17 @@ TEST(PairIndexOrder, NumericThenStringForGroupsAndFiles) {
   EXPECT_FALSE(idx.pairs[0].has_label);
 }
 
+TEST(PairIndexOrder, OfficialKey) {
+  EXPECT_TRUE(official_key_less("2", "10"));
+  EXPECT_FALSE(official_key_less("10", "2"));
+  EXPECT_TRUE(official_key_less("x9", "10"));                                       // first run of digits: 9 < 10
+  EXPECT_TRUE(official_key_less("01", "1"));                                        // same number: then the string
+  EXPECT_TRUE(official_key_less("99999999999999999999", "100000000000000000000"));  // beyond 64 bits
+  EXPECT_TRUE(official_key_less("7", "test"));                                      // no digits: after every number
+  EXPECT_TRUE(official_key_less("test", "zeta"));                                   // both without digits: the string
+  EXPECT_FALSE(official_key_less("5", "5"));
+}
+
 TEST(PairIndexOrder, TrainFilesOrderByFirstNumberThenString) {
   Tree t;
   t.image("train_tour/7/image-1.jpeg");

@@ -29,6 +29,11 @@ std::vector<Split> splits_of(const std::string& root, const std::string& which) 
   return v;
 }
 
+// File names need not be UTF-8; JSON output must be (nlohmann throws otherwise): bad bytes become U+FFFD.
+std::string dump(const io::json& j) {
+  return j.dump(1, ' ', false, io::json::error_handler_t::replace);
+}
+
 const char* severity_name(const data::Problem& p) {
   return p.is_error() ? "error" : "warning";
 }
@@ -107,7 +112,7 @@ void setup_check(CLI::App* group) {
     out["warnings"] = warnings;
     out["ok"] = errors == 0;
     if (a->json)
-      std::cout << out.dump(1) << "\n";
+      std::cout << dump(out) << "\n";
     else
       std::cout << fmt::format("data check: {} errors, {} warnings\n", errors, warnings);
     std::cout.flush();
@@ -204,7 +209,7 @@ void setup_index(CLI::App* group) {
         f.commit();
       }
     }
-    if (a->json) std::cout << out.dump(1) << "\n";
+    if (a->json) std::cout << dump(out) << "\n";
   });
 }
 

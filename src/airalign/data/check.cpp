@@ -111,7 +111,14 @@ void check_closed_form(const PairIndex& index, const CheckOptions& opts, std::ve
     if (!p.has_label) continue;
     std::string file = index.path(p.json_path);
     if (p.frame_a < 1 || p.frame_b < 1) {
-      if (unknown++ == 0) first_unknown = file;
+      // "image-00" has a number but no frame (frames count from 1): that is an error, not an unknown frame.
+      auto ra = frame_number(p.image_a), rb = frame_number(p.image_b);
+      if (ra && rb)
+        out.push_back(error("closed_form", file,
+                            fmt::format("{}: frame numbers {} -> {} outside 1..{} (image names {}, {})", file, *ra, *rb,
+                                        opts.frames, p.image_a, p.image_b)));
+      else if (unknown++ == 0)
+        first_unknown = file;
       continue;
     }
     if (p.frame_a > opts.frames || p.frame_b > opts.frames) {

@@ -44,7 +44,7 @@ struct Problem {
 };
 
 enum class ErrorPolicy {
-  Throw,    // the first bad label file / missing image (in row order) is an airalign::Error
+  Throw,    // the first bad label file / missing image (scene folders in order, then file names) is an Error
   Collect,  // every problem goes to PairIndex::problems; bad files are left out of the pairs (`data check`)
 };
 
