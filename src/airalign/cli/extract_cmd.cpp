@@ -1,0 +1,83 @@
+// airalign extract | features check: filling and verifying a feature store.
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+#include "airalign/cli/command.h"
+#include "airalign/common/error.h"
+#include "airalign/features/extract.h"
+#include "airalign/features/store.h"
+#include "airalign/io/json.h"
+
+namespace airalign::cli {
+namespace {
+
+void setup_extract(CLI::App& app) {
+  auto* c = app.add_subcommand("extract", "Extract pi3 geometry features of a PairUAV split into a feature store");
+  auto o = std::make_shared<features::ExtractOptions>();
+  c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
+  c->add_option("--split", o->split, "train | test")->capture_default_str();
+  c->add_option("--weights", o->weights, "pi3 checkpoint (.safetensors)")->required();
+  c->add_option("--config", o->config, "pi3 config JSON (default: from the checkpoint)");
+  c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
+  c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
+  c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
+  c->add_option("--dtype", o->dtype, "compute dtype: f32 | bf16 | f16 | f64 (bf16 on GPU)")->capture_default_str();
+  c->add_option("--store-dtype", o->store_dtype, "f16 | f32")->capture_default_str();
+  c->add_option("--batch", o->batch, "pairs per decoder batch")->capture_default_str();
+  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
+  c->add_option("--shard", o->shard,
+                "this worker's part i/N (default: SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE, "
+                "SLURM_ARRAY_TASK_ID/COUNT)");
+  c->add_option("--scenes", o->scenes, "only these scene folders");
+  c->add_option("--pairs-per-scene", o->pairs_per_scene, "subsample K pairs per scene (0: all)")->capture_default_str();
+  c->add_option("--subsample", o->subsample, "uniform | balanced (over the frame offset)")->capture_default_str();
+  c->add_option("--seed", o->seed, "subsampling seed")->capture_default_str();
+  c->add_option("--on-bad-image", o->on_bad_image, "error | skip (record the skipped pairs and go on)")
+      ->capture_default_str();
+  c->add_option("--shard-pairs", o->shard_pairs, "ordered pairs per shard file at most")->capture_default_str();
+  c->callback([o] {
+    auto s = features::run_extract(*o);
+    spdlog::info(
+        "extract: worker {}/{} done in {:.1f}s: {} shards written ({} were complete), {} pairs ({:.2f} pairs/s), {} "
+        "skipped; {} encoder images, {} decoder runs",
+        s.rank, s.world, s.seconds, s.shards_written, s.shards_already, s.pairs_written, s.pairs_per_second,
+        s.pairs_skipped, s.encoder_images, s.decoder_runs);
+  });
+}
+
+void setup_features(CLI::App& app) {
+  auto* g = app.add_subcommand("features", "Feature-store tools");
+  g->require_subcommand(1);
+  auto* c = g->add_subcommand("check", "Verify that a feature store is complete and consistent");
+  auto dir = std::make_shared<std::string>();
+  auto json_out = std::make_shared<bool>(false);
+  c->add_option("store", *dir, "feature store folder")->required();
+  c->add_flag("--json", *json_out, "print one JSON object");
+  c->callback([=] {
+    auto r = features::check_store(*dir);
+    if (*json_out) {
+      io::json j = {{"store", *dir},
+                    {"complete", r.problems.empty()},
+                    {"shards_planned", r.shards_planned},
+                    {"shards_complete", r.shards_complete},
+                    {"pairs_planned", r.pairs_planned},
+                    {"pairs_present", r.pairs_present},
+                    {"pairs_skipped", r.pairs_skipped},
+                    {"problems", r.problems}};
+      std::cout << j.dump(1) << "\n";
+    } else {
+      std::cout << fmt::format("{}: {}/{} shards complete, {} of {} pairs present, {} skipped (bad images)\n", *dir,
+                               r.shards_complete, r.shards_planned, r.pairs_present, r.pairs_planned, r.pairs_skipped);
+      for (const auto& p : r.problems) std::cout << "  problem: " << p << "\n";
+      std::cout << (r.problems.empty() ? "store is complete and consistent\n" : "store is NOT complete\n");
+    }
+    if (!r.problems.empty()) throw Error(fmt::format("{}: {} problem(s) found", *dir, r.problems.size()));
+  });
+}
+
+AIRALIGN_COMMAND(20, "extract", setup_extract);
+AIRALIGN_COMMAND(21, "features", setup_features);
+
+}  // namespace
+}  // namespace airalign::cli

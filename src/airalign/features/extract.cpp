@@ -1,0 +1,391 @@
+#include "airalign/features/extract.h"
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <set>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/progress.h"
+#include "airalign/common/runtime.h"
+#include "airalign/data/pairuav.h"
+#include "airalign/features/store.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+
+namespace airalign::features {
+
+namespace fs = std::filesystem;
+using io::json;
+
+FeatureExtractor::FeatureExtractor(pi3::Pi3 model, io::ImageSize size, io::ResizeMethod resize)
+    : model_(std::move(model)), size_(size), resize_(resize) {
+  const int64_t p = model_->config().patch_size;
+  if (size_.height <= 0 || size_.width <= 0 || size_.height % p != 0 || size_.width % p != 0)
+    usage_fail("image size {}x{} must be a positive multiple of the patch size {}", size_.height, size_.width, p);
+}
+
+int64_t FeatureExtractor::cam_dim() const {
+  return model_->config().camera_feature_dim();
+}
+int64_t FeatureExtractor::pts_dim() const {
+  return model_->config().point_feature_dim();
+}
+
+at::Tensor FeatureExtractor::load(const std::string& path) const {
+  return io::load_image(path, size_, resize_);
+}
+
+at::Tensor FeatureExtractor::encode(const at::Tensor& images, int64_t batch) const {
+  at::NoGradGuard ng;
+  std::vector<at::Tensor> out;
+  for (int64_t i = 0; i < images.size(0); i += batch)
+    out.push_back(model_->encode(images.narrow(0, i, std::min(batch, images.size(0) - i))));
+  return at::cat(out, 0);
+}
+
+PairViewFeatures FeatureExtractor::decode_pairs(const at::Tensor& tokens,
+                                                const std::vector<std::pair<int64_t, int64_t>>& pairs,
+                                                int64_t batch) const {
+  at::NoGradGuard ng;
+  const int64_t p = model_->config().patch_size, ph = size_.height / p, pw = size_.width / p;
+  std::vector<at::Tensor> cams, pts;
+  for (size_t i = 0; i < pairs.size(); i += static_cast<size_t>(batch)) {
+    size_t n = std::min(pairs.size() - i, static_cast<size_t>(batch));
+    std::vector<int64_t> idx;
+    for (size_t k = i; k < i + n; ++k) {
+      idx.push_back(pairs[k].first);
+      idx.push_back(pairs[k].second);
+    }
+    auto sel = at::tensor(idx, at::kLong).to(tokens.device());
+    auto f = model_->features(tokens.index_select(0, sel), static_cast<int64_t>(n), 2, ph, pw);
+    cams.push_back(f.cam.to(at::kCPU, at::kFloat).reshape({static_cast<int64_t>(n), 2, -1}));
+    pts.push_back(f.pts.to(at::kCPU, at::kFloat).reshape({static_cast<int64_t>(n), 2, -1}));
+  }
+  if (cams.empty()) return {at::empty({0, 2, cam_dim()}), at::empty({0, 2, pts_dim()})};
+  return {at::cat(cams, 0), at::cat(pts, 0)};
+}
+
+std::pair<at::Tensor, at::Tensor> ordered_features(const PairViewFeatures& f, int64_t k, bool swapped) {
+  auto c = f.cam[k], p = f.pts[k];
+  int64_t s = swapped ? 1 : 0, t = swapped ? 0 : 1;
+  return {at::cat({c[s], c[t]}, 0), at::cat({p[s], p[t]}, 0)};
+}
+
+// ---- rank / size --------------------------------------------------------------------------------------------
+
+std::pair<int, int> resolve_rank(const std::string& shard_arg) {
+  auto parse = [](const std::string& v, const char* what) {
+    char* end = nullptr;
+    long n = std::strtol(v.c_str(), &end, 10);
+    if (v.empty() || !end || *end != '\0' || n < 0 || n > 1000000)
+      usage_fail("{}: \"{}\" is not a valid number", what, v);
+    return static_cast<int>(n);
+  };
+  int rank = 0, world = 1;
+  if (!shard_arg.empty()) {
+    auto slash = shard_arg.find('/');
+    if (slash == std::string::npos) usage_fail("--shard must be i/N (e.g. 0/8), got \"{}\"", shard_arg);
+    rank = parse(shard_arg.substr(0, slash), "--shard i");
+    world = parse(shard_arg.substr(slash + 1), "--shard N");
+  } else {
+    auto env = [](const char* k) -> std::string {
+      const char* v = std::getenv(k);
+      return v ? v : "";
+    };
+    const std::pair<const char*, const char*> vars[] = {
+        {"SLURM_PROCID", "SLURM_NTASKS"}, {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"}, {"PMI_RANK", "PMI_SIZE"}};
+    for (auto [r, s] : vars) {
+      if (!env(r).empty() && !env(s).empty() && parse(env(s), s) > 1) {
+        rank = parse(env(r), r);
+        world = parse(env(s), s);
+        break;
+      }
+    }
+    // A Slurm job array whose tasks are single processes: one array task per worker.
+    if (world == 1 && !env("SLURM_ARRAY_TASK_ID").empty() && !env("SLURM_ARRAY_TASK_COUNT").empty()) {
+      int first = env("SLURM_ARRAY_TASK_MIN").empty() ? 0 : parse(env("SLURM_ARRAY_TASK_MIN"), "SLURM_ARRAY_TASK_MIN");
+      rank = parse(env("SLURM_ARRAY_TASK_ID"), "SLURM_ARRAY_TASK_ID") - first;
+      world = parse(env("SLURM_ARRAY_TASK_COUNT"), "SLURM_ARRAY_TASK_COUNT");
+    }
+  }
+  if (world < 1 || rank < 0 || rank >= world) usage_fail("worker rank {} is not in 0..{}", rank, world - 1);
+  return {rank, world};
+}
+
+// ---- the plan -------------------------------------------------------------------------------------------------
+
+namespace {
+
+// One decoder run: an unordered pair {a, b} (a may equal b) and the ordered pairs it serves.
+struct Unit {
+  std::string a, b;              // image paths (relative to ROOT); a is the first view of the run
+  std::vector<size_t> forward;   // index-pairs (a -> b)
+  std::vector<size_t> backward;  // index-pairs (b -> a), empty for self-pairs
+};
+
+std::string sanitize(const std::string& scene) {
+  std::string s;
+  for (char c : scene) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_') ? c : '_';
+  if (s.empty() || s == "_") s = "scene";
+  return s;
+}
+
+struct ScenePlan {
+  std::string scene;
+  std::vector<std::string> images;        // distinct images, in order of first use
+  std::vector<std::vector<Unit>> shards;  // units per shard
+  std::vector<std::string> shard_names;
+};
+
+std::vector<ScenePlan> make_plan(const data::PairIndex& index, int64_t shard_pairs) {
+  std::map<std::string, std::vector<size_t>> by_scene;
+  for (size_t i = 0; i < index.pairs.size(); ++i) by_scene[index.pairs[i].scene].push_back(i);
+  std::vector<ScenePlan> plan;
+  std::set<std::string> used_names;
+  for (const auto& scene : index.scenes) {
+    auto it = by_scene.find(scene);
+    if (it == by_scene.end()) continue;
+    ScenePlan sp;
+    sp.scene = scene;
+    std::map<std::pair<std::string, std::string>, size_t> unit_of;
+    std::vector<Unit> units;
+    std::set<std::string> seen;
+    for (size_t i : it->second) {  // pairs are in official order
+      const auto& p = index.pairs[i];
+      for (const auto* img : {&p.image_a, &p.image_b})
+        if (seen.insert(*img).second) sp.images.push_back(*img);
+      auto key = p.image_a <= p.image_b ? std::make_pair(p.image_a, p.image_b) : std::make_pair(p.image_b, p.image_a);
+      auto u = unit_of.find(key);
+      if (u == unit_of.end()) {
+        u = unit_of.emplace(key, units.size()).first;
+        units.push_back({p.image_a, p.image_b, {}, {}});
+      }
+      Unit& unit = units[u->second];
+      (p.image_a == unit.a ? unit.forward : unit.backward).push_back(i);
+    }
+    std::vector<Unit> cur;
+    int64_t cur_pairs = 0;
+    for (auto& u : units) {
+      int64_t n = static_cast<int64_t>(u.forward.size() + u.backward.size());
+      if (!cur.empty() && cur_pairs + n > shard_pairs) {
+        sp.shards.push_back(std::move(cur));
+        cur.clear();
+        cur_pairs = 0;
+      }
+      cur.push_back(std::move(u));
+      cur_pairs += n;
+    }
+    if (!cur.empty()) sp.shards.push_back(std::move(cur));
+    std::string base = sanitize(scene);
+    if (used_names.count(base)) base += "_" + sha256_bytes(scene).substr(0, 8);
+    used_names.insert(base);
+    for (size_t k = 0; k < sp.shards.size(); ++k)
+      sp.shard_names.push_back(sp.shards.size() == 1 ? base : fmt::format("{}-{:03d}", base, k));
+    plan.push_back(std::move(sp));
+  }
+  return plan;
+}
+
+}  // namespace
+
+ExtractSummary run_extract(const ExtractOptions& o) {
+  auto t0 = std::chrono::steady_clock::now();
+  ExtractSummary sum;
+  std::tie(sum.rank, sum.world) = resolve_rank(o.shard);
+  if (o.batch < 1) usage_fail("--batch must be at least 1");
+  if (o.shard_pairs < 2) usage_fail("--shard-pairs must be at least 2");
+  if (o.on_bad_image != "error" && o.on_bad_image != "skip") usage_fail("--on-bad-image must be error or skip");
+  if (o.store_dtype != "f16" && o.store_dtype != "f32") usage_fail("--store-dtype must be f16 or f32");
+  auto device = parse_device(o.device);
+  auto dtype = parse_dtype(o.dtype);
+  check_dtype_supported(dtype, device);
+  auto resize = io::parse_resize_method(o.resize);
+  if (!io::image_support_built()) fail("extract: this airalign was built without image support (OpenCV)");
+
+  data::IndexOptions io_opts;
+  io_opts.scenes = o.scenes;
+  io_opts.pairs_per_scene = o.pairs_per_scene;
+  if (o.subsample == "uniform")
+    io_opts.subsample = data::SubsampleMode::Uniform;
+  else if (o.subsample == "balanced")
+    io_opts.subsample = data::SubsampleMode::Balanced;
+  else
+    usage_fail("--subsample must be uniform or balanced, got \"{}\"", o.subsample);
+  io_opts.seed = o.seed;
+  auto split = data::parse_split(o.split);
+  auto index = data::load_pair_index(o.data_root, split, io_opts);
+  if (index.pairs.empty()) fail("{}: the {} split selects no pairs", o.data_root, o.split);
+
+  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, device));
+  spdlog::info("extract: pi3 {} ({} parameters, config {}), {} on {}", o.weights, loaded.stats.parameters,
+               loaded.config.source, dtype_name(dtype), device.str());
+  FeatureExtractor fx(loaded.model, {o.image_size, o.image_size}, resize);
+
+  // ---- store spec (identical for every worker) ----
+  auto plan = make_plan(index, o.shard_pairs);
+  StoreSpec spec;
+  spec.split = data::split_name(split);
+  spec.feature_recipe = kFeatureRecipe;
+  spec.recipe_detail = {
+      {"f_cam",
+       "[c_s; c_t]; c_v = pi3 camera head after its residual blocks, the mean over the patch grid and "
+       "more_mlps (the input of fc_t / fc_rot)"},
+      {"f_pts", "[p_s; p_t]; p_v = mean over patch tokens (registers excluded) of the point decoder output"},
+      {"views", "pi3 run on (source, target) as N = 2 views; (b, a) taken from the run of (a, b) by equivariance"}};
+  spec.image_height = spec.image_width = o.image_size;
+  spec.resize_method = io::resize_method_name(resize);
+  spec.backbone_file = fs::path(o.weights).filename().string();
+  spec.backbone_size = fs::file_size(o.weights);
+  spdlog::info("extract: hashing {} ...", o.weights);
+  spec.backbone_sha256 = sha256_file(o.weights);
+  spec.backbone_config = loaded.config.config.to_json();
+  spec.compute_dtype = dtype_name(dtype);
+  spec.store_dtype = o.store_dtype;
+  spec.cam_dim = 2 * fx.cam_dim();
+  spec.pts_dim = 2 * fx.pts_dim();
+  spec.labels = split == data::Split::Train;
+  spec.selection = {{"scenes", o.scenes.empty() ? json("all") : json(o.scenes)},
+                    {"pairs_per_scene", o.pairs_per_scene},
+                    {"subsample", o.subsample},
+                    {"seed", o.seed},
+                    {"shard_pairs", o.shard_pairs},
+                    {"on_bad_image", o.on_bad_image}};
+  for (const auto& p : index.pairs) {
+    if (spec.labels && !p.has_label) fail("{}: training pair without labels", index.path(p.json_path));
+    spec.pairs.push_back({p.index, p.scene, p.json_path, p.image_a, p.image_b});
+  }
+  for (const auto& sp : plan)
+    for (size_t k = 0; k < sp.shards.size(); ++k) {
+      ShardPlan s{sp.shard_names[k], sp.scene, {}};
+      for (const auto& u : sp.shards[k]) {
+        for (size_t i : u.forward) s.pair_index.push_back(index.pairs[i].index);
+        for (size_t i : u.backward) s.pair_index.push_back(index.pairs[i].index);
+      }
+      spec.shards.push_back(std::move(s));
+    }
+  StoreWriter store(o.out, spec);
+  sum.shards_total = static_cast<int64_t>(spec.shards.size());
+
+  // ---- this worker's scenes (split by scene, round robin in official order) and what is left to do ----
+  struct Todo {
+    const ScenePlan* sp;
+    std::vector<size_t> shards;
+  };
+  std::vector<Todo> todo;
+  int64_t pairs_todo = 0;
+  for (size_t s = 0; s < plan.size(); ++s) {
+    if (static_cast<int>(s % static_cast<size_t>(sum.world)) != sum.rank) continue;
+    Todo t{&plan[s], {}};
+    for (size_t k = 0; k < plan[s].shards.size(); ++k) {
+      ++sum.shards_mine;
+      if (store.shard_complete(plan[s].shard_names[k])) {
+        ++sum.shards_already;
+        continue;
+      }
+      t.shards.push_back(k);
+      for (const auto& u : plan[s].shards[k]) pairs_todo += static_cast<int64_t>(u.forward.size() + u.backward.size());
+    }
+    if (!t.shards.empty()) todo.push_back(std::move(t));
+  }
+  spdlog::info("extract: worker {}/{}: {} of {} shards are mine, {} already complete, {} pairs to extract into {}",
+               sum.rank, sum.world, sum.shards_mine, sum.shards_total, sum.shards_already, pairs_todo, o.out);
+
+  Progress progress("extract", pairs_todo, "pairs");
+  for (const auto& t : todo) {
+    const ScenePlan& sp = *t.sp;
+    // Decode every image of the scene (fixed order and batches: reruns compute bit-identical features).
+    std::vector<at::Tensor> imgs;
+    std::map<std::string, int64_t> slot;
+    std::map<std::string, std::string> bad;  // image -> reason
+    for (const auto& img : sp.images) {
+      try {
+        imgs.push_back(fx.load(index.path(img)));
+        slot[img] = static_cast<int64_t>(imgs.size()) - 1;
+      } catch (const Error& e) {
+        if (o.on_bad_image == "error") throw;
+        spdlog::warn("extract: skipping pairs with {}: {}", img, e.what());
+        bad[img] = e.what();
+      }
+    }
+    at::Tensor tokens;
+    if (!imgs.empty()) tokens = fx.encode(at::stack(imgs), o.batch);
+    sum.encoder_images += static_cast<int64_t>(imgs.size());
+    for (size_t k : t.shards) {
+      const auto& units = sp.shards[k];
+      store.remove_stale_temp(sp.shard_names[k]);
+      std::vector<std::pair<int64_t, int64_t>> runs;
+      std::vector<const Unit*> run_units;
+      ShardData d;
+      d.name = sp.shard_names[k];
+      for (const auto& u : units) {
+        auto ba = bad.find(u.a), bb = bad.find(u.b);
+        if (ba != bad.end() || bb != bad.end()) {
+          const auto& why = ba != bad.end() ? *ba : *bb;
+          for (const auto* v : {&u.forward, &u.backward})
+            for (size_t i : *v) d.skipped.push_back({index.pairs[i].index, why.first, why.second});
+          continue;
+        }
+        runs.emplace_back(slot.at(u.a), slot.at(u.b));
+        run_units.push_back(&u);
+      }
+      // Decoder in batches, advancing the progress per batch.
+      PairViewFeatures feats{at::empty({0, 2, fx.cam_dim()}), at::empty({0, 2, fx.pts_dim()})};
+      std::vector<at::Tensor> cams, ptss;
+      for (size_t b = 0; b < runs.size(); b += static_cast<size_t>(o.batch)) {
+        std::vector<std::pair<int64_t, int64_t>> chunk(
+            runs.begin() + static_cast<long>(b),
+            runs.begin() + static_cast<long>(std::min(runs.size(), b + static_cast<size_t>(o.batch))));
+        auto f = fx.decode_pairs(tokens, chunk, o.batch);
+        cams.push_back(f.cam);
+        ptss.push_back(f.pts);
+        int64_t served = 0;
+        for (size_t u = b; u < b + chunk.size(); ++u)
+          served += static_cast<int64_t>(run_units[u]->forward.size() + run_units[u]->backward.size());
+        sum.decoder_runs += static_cast<int64_t>(chunk.size());
+        progress.advance(served);
+      }
+      if (!cams.empty()) feats = {at::cat(cams, 0), at::cat(ptss, 0)};
+      std::vector<int64_t> ids;
+      std::vector<at::Tensor> fc, fp;
+      std::vector<double> hs, rs;
+      for (size_t u = 0; u < run_units.size(); ++u) {
+        for (bool swapped : {false, true}) {
+          for (size_t i : swapped ? run_units[u]->backward : run_units[u]->forward) {
+            auto [c, p] = ordered_features(feats, static_cast<int64_t>(u), swapped);
+            const auto& pr = index.pairs[i];
+            ids.push_back(pr.index);
+            fc.push_back(c);
+            fp.push_back(p);
+            hs.push_back(pr.heading);
+            rs.push_back(pr.range);
+          }
+        }
+      }
+      const auto n = static_cast<int64_t>(ids.size());
+      d.pair_index = at::tensor(ids, at::kLong).reshape({n});
+      d.f_cam = n ? at::stack(fc) : at::empty({0, spec.cam_dim});
+      d.f_pts = n ? at::stack(fp) : at::empty({0, spec.pts_dim});
+      if (spec.labels) {
+        d.heading = at::tensor(hs, at::kDouble).reshape({n});
+        d.range = at::tensor(rs, at::kDouble).reshape({n});
+      }
+      store.write_shard(d);
+      progress.advance(static_cast<int64_t>(d.skipped.size()));
+      ++sum.shards_written;
+      sum.pairs_written += n;
+      sum.pairs_skipped += static_cast<int64_t>(d.skipped.size());
+    }
+  }
+  progress.finish();
+  sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  sum.pairs_per_second = progress.rate();
+  return sum;
+}
+
+}  // namespace airalign::features

@@ -1,0 +1,82 @@
+// Geometry features from the frozen π³ (airalign-method.md §2) and the extraction engine that fills a feature
+// store from a PairUAV split.
+//
+// The engine exploits what π³ is: the encoder output of an image does not depend on its partner, so each image of
+// a scene is encoded once and reused by every pair holding it; π³ is permutation-equivariant, so one decoder run
+// of an unordered pair {a, b} gives the features of both (a, b) and (b, a). Self-pairs run π³ on the image twice.
+// The conf decoder and the pixel heads are not computed on this path.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "airalign/io/image.h"
+#include "airalign/pi3/model.h"
+
+namespace airalign::features {
+
+inline constexpr const char* kFeatureRecipe = "pi3.cam_more_mlps+point_dec_patch_mean.v1";
+
+// Per-view vectors of unordered pairs: for pair k, view 0 is `a` and view 1 is `b`.
+struct PairViewFeatures {
+  at::Tensor cam;  // [P, 2, Dc]
+  at::Tensor pts;  // [P, 2, Dp]
+};
+
+class FeatureExtractor {
+ public:
+  FeatureExtractor(pi3::Pi3 model, io::ImageSize size, io::ResizeMethod resize);
+
+  const pi3::Pi3& model() const { return model_; }
+  io::ImageSize image_size() const { return size_; }
+  io::ResizeMethod resize() const { return resize_; }
+  int64_t cam_dim() const;  // per view
+  int64_t pts_dim() const;
+
+  at::Tensor load(const std::string& path) const;  // decoded + resized [3, H, W] float [0, 1]
+  // Encoder over images [V, 3, H, W] in chunks of `batch` -> patch tokens [V, hw, C] (activation dtype, device).
+  at::Tensor encode(const at::Tensor& images, int64_t batch) const;
+  // Decoder + camera/point feature heads for unordered pairs (index into `tokens`), in chunks of `batch` pairs.
+  PairViewFeatures decode_pairs(const at::Tensor& tokens, const std::vector<std::pair<int64_t, int64_t>>& pairs,
+                                int64_t batch) const;
+
+ private:
+  pi3::Pi3 model_;
+  io::ImageSize size_;
+  io::ResizeMethod resize_;
+};
+
+// f_cam = [c_s; c_t], f_pts = [p_s; p_t] of the ordered pair (view `first` as source), float32 CPU.
+std::pair<at::Tensor, at::Tensor> ordered_features(const PairViewFeatures& f, int64_t k, bool swapped);
+
+struct ExtractOptions {
+  std::string data_root, split = "train", weights, config, out;
+  int64_t image_size = 448;
+  std::string resize = "area";
+  std::string dtype = "f32", store_dtype = "f16", device = "cpu";
+  int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch)
+  std::string shard;  // "i/N"; empty: from SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_*, PMI_*, else 0/1
+  std::vector<std::string> scenes;
+  int64_t pairs_per_scene = 0;
+  std::string subsample = "uniform";
+  uint64_t seed = 0;
+  std::string on_bad_image = "error";  // error | skip
+  int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
+};
+
+struct ExtractSummary {
+  int rank = 0, world = 1;
+  int64_t shards_total = 0, shards_mine = 0, shards_already = 0, shards_written = 0;
+  int64_t pairs_written = 0, pairs_skipped = 0, encoder_images = 0, decoder_runs = 0;
+  double seconds = 0, pairs_per_second = 0;
+};
+
+// Worker rank/size: --shard i/N, else Slurm / Open MPI / PMI environment variables, else 0/1.
+std::pair<int, int> resolve_rank(const std::string& shard_arg);
+
+ExtractSummary run_extract(const ExtractOptions& o);
+
+}  // namespace airalign::features

@@ -1,0 +1,260 @@
+// The extraction engine on a small synthetic PairUAV tree with the tiny fixture weights: official order, features
+// equal to direct pi3 runs (also of the swapped pair, by equivariance), resume after kill -9, sharded runs merging
+// into the store of a single run, bad images (error or skip), refusal to mix settings, rank from the environment.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <thread>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/data/pairuav.h"
+#include "airalign/data/synth.h"
+#include "airalign/features/extract.h"
+#include "airalign/features/store.h"
+#include "airalign/io/image.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
+#include "test_util.h"
+
+namespace airalign::features {
+namespace {
+
+namespace fs = std::filesystem;
+using test::data_path;
+using test::shell_quote;
+
+// One synthetic tree for the whole suite (3 train scenes x 4 frames = 48 train pairs, 1 test scene = 16 pairs).
+class ExtractTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    tmp_ = new test::TempDir();
+    data::SynthOptions o;
+    o.out_dir = tmp_->path() / "data";
+    o.train_scenes = 3;
+    o.test_scenes = 1;
+    o.frames = 4;
+    o.image_size = 64;
+    o.seed = 3;
+    o.progress = false;
+    data::generate_synth(o);
+  }
+  static void TearDownTestSuite() {
+    delete tmp_;
+    tmp_ = nullptr;
+  }
+  static std::string root() { return tmp_->str("data"); }
+  static std::string weights() { return data_path("pi3_tiny/weights.safetensors"); }
+  static std::string config() { return data_path("pi3_tiny/config.json"); }
+  std::string extract_args(const std::string& out, const std::string& extra = "") const {
+    return "extract --data " + shell_quote(root()) + " --weights " + shell_quote(weights()) + " --config " +
+           shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 " + extra;
+  }
+  static test::TempDir* tmp_;
+};
+test::TempDir* ExtractTest::tmp_ = nullptr;
+
+std::map<std::string, std::string> store_files(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = read_file(e.path());
+  return out;
+}
+
+TEST_F(ExtractTest, StoreFollowsTheOfficialOrderAndHoldsEveryPair) {
+  test::TempDir out;
+  auto r = test::run_cli(extract_args(out.str("s"), "--store-dtype f32"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto index = data::load_pair_index(root(), data::Split::Train);
+  auto t = load_store(out.str("s"));
+  ASSERT_EQ(t.size(), static_cast<int64_t>(index.pairs.size()));
+  EXPECT_EQ(t.size(), 3 * 16);
+  for (int64_t i = 0; i < t.size(); ++i) {
+    const auto& p = index.pairs[static_cast<size_t>(i)];
+    EXPECT_EQ(t.rows[i].pair_index, p.index);
+    EXPECT_EQ(t.rows[i].json_path, p.json_path);
+    EXPECT_EQ(t.rows[i].image_a, p.image_a);
+    EXPECT_DOUBLE_EQ(t.heading[i].item<double>(), p.heading);
+    EXPECT_DOUBLE_EQ(t.range[i].item<double>(), p.range);
+  }
+  EXPECT_EQ(t.f_cam.size(1), 2 * 32);
+  EXPECT_EQ(t.f_pts.size(1), 2 * 40);
+  EXPECT_EQ(t.spec.resize_method, "area");
+  EXPECT_EQ(t.spec.backbone_sha256, sha256_file(weights()));
+  auto c = test::run_cli("features check " + shell_quote(out.str("s")));
+  EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
+}
+
+TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
+  test::TempDir out;
+  ASSERT_EQ(test::run_cli(extract_args(out.str("s"), "--store-dtype f32")).exit_code, 0);
+  auto t = load_store(out.str("s"));
+  auto model = pi3::load_pi3(weights(), config(), pi3::Precision::make(at::kFloat, at::kCPU)).model;
+  at::NoGradGuard ng;
+  int checked = 0;
+  for (int64_t i = 0; i < t.size(); i += 7) {
+    const auto& row = t.rows[i];
+    auto a = io::load_image(fs::path(root()) / row.image_a, {56, 56});
+    auto b = io::load_image(fs::path(root()) / row.image_b, {56, 56});
+    for (bool swapped : {false, true}) {
+      // a direct pi3 run of (b, a) must give the swapped features of (a, b): pi3 is permutation-equivariant
+      auto imgs = swapped ? at::stack({b, a}).unsqueeze(0) : at::stack({a, b}).unsqueeze(0);
+      pi3::Taps taps;
+      model->forward(imgs, &taps);
+      auto cam = taps.at("cam_more_mlps"), pts = taps.at("point_dec_patch_mean");
+      int s = swapped ? 1 : 0, d = swapped ? 0 : 1;
+      auto want_cam = at::cat({cam[s], cam[d]}), want_pts = at::cat({pts[s], pts[d]});
+      EXPECT_LE(test::scaled_diff(t.f_cam[i], want_cam), 2e-5) << row.json_path << " swapped=" << swapped;
+      EXPECT_LE(test::scaled_diff(t.f_pts[i], want_pts), 2e-5) << row.json_path << " swapped=" << swapped;
+    }
+    ++checked;
+  }
+  EXPECT_GE(checked, 5);
+  // and through the CLI, as a user would check it: `airalign pi3 --images A B --dump`
+  const auto& row = t.rows[5];
+  auto dump = out.str("d.safetensors");
+  auto r = test::run_cli("pi3 --weights " + shell_quote(weights()) + " --config " + shell_quote(config()) +
+                         " --image-size 56 --images " + shell_quote(root() + "/" + row.image_a) + " " +
+                         shell_quote(root() + "/" + row.image_b) + " --dump " + shell_quote(dump));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto d = io::SafetensorsFile::open(dump);
+  auto cam = d->tensor("cam_more_mlps");
+  EXPECT_LE(test::scaled_diff(t.f_cam[5], at::cat({cam[0], cam[1]})), 2e-5);
+}
+
+TEST_F(ExtractTest, EncoderOncePerImageAndDecoderOncePerUnorderedPair) {
+  features::ExtractOptions o;
+  test::TempDir out;
+  o.data_root = root();
+  o.weights = weights();
+  o.config = config();
+  o.out = out.str("s");
+  o.image_size = 56;
+  auto s = run_extract(o);
+  EXPECT_EQ(s.encoder_images, 3 * 4);      // 4 frames per scene
+  EXPECT_EQ(s.decoder_runs, 3 * (6 + 4));  // 6 unordered pairs + 4 self-pairs per scene
+  EXPECT_EQ(s.pairs_written, 3 * 16);
+  auto again = run_extract(o);  // nothing left to do
+  EXPECT_EQ(again.shards_written, 0);
+  EXPECT_EQ(again.shards_already, 3);
+}
+
+TEST_F(ExtractTest, KilledRunResumesToTheSameStore) {
+  test::TempDir out;
+  auto ref = out.str("ref"), cut = out.str("cut");
+  ASSERT_EQ(test::run_cli(extract_args(ref, "--shard-pairs 2")).exit_code, 0);
+  // kill -9 a run once it has written some but not all shards
+  pid_t pid = fork();
+  if (pid == 0) {
+    std::string cmd = std::string(AIRALIGN_CLI) + " " + extract_args(cut, "--shard-pairs 2") + " >/dev/null 2>&1";
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  bool killed = false;
+  auto t0 = std::chrono::steady_clock::now();
+  while (std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60)) {
+    int n = 0;
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(fs::path(cut) / "shards", ec))
+      n += e.path().extension() == ".safetensors" && e.path().filename().string()[0] != '.';
+    if (n >= 3) {
+      kill(pid, SIGKILL);
+      killed = true;
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(killed) << "the run never wrote 3 shards";
+  auto partial = check_store(cut);
+  // (the run may have finished between the check and the kill on a fast machine; normally it is incomplete)
+  std::cout << "killed with " << partial.shards_complete << "/" << partial.shards_planned << " shards complete\n";
+  // a stale temp file as a kill in mid-write leaves it (for the last shard of the plan)
+  auto last = read_manifest(cut).shards.back().name;
+  fs::remove(shard_path(cut, last));
+  write_file_atomic(fs::path(cut) / "shards" / ("." + last + ".safetensors.tmp.1.2.3"), "half a shard");
+  auto r = test::run_cli(extract_args(cut, "--shard-pairs 2"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(store_files(cut), store_files(ref));
+}
+
+TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
+  test::TempDir out;
+  auto one = out.str("one"), many = out.str("many");
+  ASSERT_EQ(test::run_cli(extract_args(one)).exit_code, 0);
+  auto r0 = test::run_cli(extract_args(many, "--shard 1/2"));
+  ASSERT_EQ(r0.exit_code, 0) << r0.err;
+  auto partial = check_store(many);
+  EXPECT_EQ(partial.shards_complete, 1);  // scenes 1 of 3 (round robin: worker 1 gets the second scene)
+  // the other worker through the environment, as under srun
+  setenv("SLURM_PROCID", "0", 1);  // inherited by the CLI run_cli starts
+  setenv("SLURM_NTASKS", "2", 1);
+  auto r1 = test::run_cli(extract_args(many));
+  unsetenv("SLURM_PROCID");
+  unsetenv("SLURM_NTASKS");
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  EXPECT_EQ(store_files(many), store_files(one));
+}
+
+TEST_F(ExtractTest, OtherSettingsAreRefused) {
+  test::TempDir out;
+  ASSERT_EQ(test::run_cli(extract_args(out.str("s"))).exit_code, 0);
+  auto r =
+      test::run_cli("extract --data " + shell_quote(root()) + " --weights " + shell_quote(weights()) + " --config " +
+                    shell_quote(config()) + " --out " + shell_quote(out.str("s")) + " --image-size 70");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("other settings"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("image_size"), std::string::npos) << r.err;
+}
+
+TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
+  test::TempDir work;
+  fs::copy(root(), work.str("data"), fs::copy_options::recursive);
+  auto bad = work.str("data/train_tour/0840/image-02.jpeg");
+  write_file_atomic(bad, "not a jpeg");
+  auto args = "extract --data " + shell_quote(work.str("data")) + " --weights " + shell_quote(weights()) +
+              " --config " + shell_quote(config()) + " --image-size 56 --out ";
+  auto r = test::run_cli(args + shell_quote(work.str("s1")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find(bad), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("cannot decode"), std::string::npos) << r.err;
+  r = test::run_cli(args + shell_quote(work.str("s2")) + " --on-bad-image skip");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto t = load_store(work.str("s2"));
+  EXPECT_EQ(t.size(), 48 - 7);  // the 7 ordered pairs of scene 0840 that hold frame 2
+  EXPECT_EQ(t.skipped.size(), 7u);
+  for (const auto& s : t.skipped) EXPECT_NE(s.reason.find("cannot decode"), std::string::npos);
+  auto c = test::run_cli("features check " + shell_quote(work.str("s2")));
+  EXPECT_EQ(c.exit_code, 0);
+  EXPECT_NE(c.out.find("7 skipped"), std::string::npos) << c.out;
+}
+
+TEST(ExtractRank, FromFlagOrEnvironment) {
+  EXPECT_EQ(resolve_rank("3/8"), std::make_pair(3, 8));
+  EXPECT_THROW(resolve_rank("8/8"), UsageError);
+  EXPECT_THROW(resolve_rank("x/2"), UsageError);
+  setenv("OMPI_COMM_WORLD_RANK", "2", 1);
+  setenv("OMPI_COMM_WORLD_SIZE", "4", 1);
+  EXPECT_EQ(resolve_rank(""), std::make_pair(2, 4));
+  EXPECT_EQ(resolve_rank("0/1"), std::make_pair(0, 1));  // the flag wins
+  unsetenv("OMPI_COMM_WORLD_RANK");
+  unsetenv("OMPI_COMM_WORLD_SIZE");
+  setenv("SLURM_ARRAY_TASK_ID", "5", 1);
+  setenv("SLURM_ARRAY_TASK_MIN", "4", 1);
+  setenv("SLURM_ARRAY_TASK_COUNT", "3", 1);
+  EXPECT_EQ(resolve_rank(""), std::make_pair(1, 3));
+  unsetenv("SLURM_ARRAY_TASK_ID");
+  unsetenv("SLURM_ARRAY_TASK_MIN");
+  unsetenv("SLURM_ARRAY_TASK_COUNT");
+  EXPECT_EQ(resolve_rank(""), std::make_pair(0, 1));
+}
+
+}  // namespace
+}  // namespace airalign::features
