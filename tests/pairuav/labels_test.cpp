@@ -38,9 +38,11 @@ TEST(ClosedForm, SpecExamples) {
 }
 
 TEST(ClosedForm, HalfTurnIsMinus180AndComparesCircularly) {
-  // |4D| = 180: wrap180 lands on -180; real labels also carry +180, which is the same heading.
-  EXPECT_EQ(closed_form_heading(45), -180.0);
-  EXPECT_EQ(closed_form_heading(-45), -180.0);
+  // |4D| = 180: the closed form gives +180 (headings in (-180, 180]); real labels also carry -180, the same heading.
+  EXPECT_EQ(closed_form_heading(45), 180.0);
+  EXPECT_EQ(closed_form_heading(-45), 180.0);
+  EXPECT_EQ(closed_form_heading(-44), -176.0);
+  EXPECT_FALSE(std::signbit(closed_form_range(0)));
   EXPECT_NEAR(heading_distance(180.0, closed_form_heading(45)), 0.0, 1e-12);
   EXPECT_NEAR(heading_distance(139.99999999999997, 140.0), 0.0, 1e-9);
   EXPECT_NEAR(heading_distance(-2.842170943040401e-14, 0.0), 0.0, 1e-9);

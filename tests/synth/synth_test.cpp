@@ -15,8 +15,13 @@
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/data/check.h"
+#include "airalign/data/labels.h"
+#include "airalign/data/pairuav.h"
 #include "airalign/data/synth.h"
 #include "airalign/data/synth_render.h"
+#include "airalign/eval/circular.h"
+#include "airalign/eval/result_txt.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "test_util.h"
@@ -166,11 +171,11 @@ TEST(SynthClosedForm, StepsAndRealLabels) {
     EXPECT_NEAR(l.range_num, c.r, 1e-12) << c.a << "_" << c.b;
   }
   // Headings lie in (-180, 180]; |D| = 45 steps gives 180 from both sides.
-  EXPECT_EQ(data::synth_wrap_heading(-180.0), 180.0);
-  EXPECT_EQ(data::synth_wrap_heading(180.0), 180.0);
-  EXPECT_EQ(data::synth_wrap_heading(-179.0), -179.0);
-  EXPECT_EQ(data::synth_wrap_heading(540.0), 180.0);
-  EXPECT_EQ(data::synth_wrap_heading(-720.0), 0.0);
+  EXPECT_EQ(eval::wrap_heading(-180.0), 180.0);
+  EXPECT_EQ(eval::wrap_heading(180.0), 180.0);
+  EXPECT_EQ(eval::wrap_heading(-179.0), -179.0);
+  EXPECT_EQ(eval::wrap_heading(540.0), 180.0);
+  EXPECT_EQ(eval::wrap_heading(-720.0), 0.0);
   for (int a = 1; a <= 54; ++a)
     for (int b = 1; b <= 54; ++b) {
       auto l = data::synth_closed_form(a, b);
@@ -541,6 +546,40 @@ TEST(SynthArgs, CliExitCodes) {
   r = test::run_cli(synth_args(tmp.path() / "busy", 1));
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
+}
+
+}  // namespace
+}  // namespace airalign
+
+namespace airalign {
+namespace {
+
+// The generated tree read by the PairUAV loader every later command uses (issue 5: layout vs the loader).
+TEST_F(SynthRun, LoaderReadsTheLayoutWithLabelsAndTruthInOrder) {
+  auto train = data::load_pair_index(out_.string(), data::Split::Train, {});
+  auto test = data::load_pair_index(out_.string(), data::Split::Test, {});
+  const size_t n_train = result_.train_pairs, n_test = result_.test_pairs;
+  ASSERT_EQ(train.pairs.size(), n_train);
+  ASSERT_EQ(test.pairs.size(), n_test);
+  for (const auto& p : train.pairs) {
+    ASSERT_TRUE(p.has_label);
+    auto d = p.offset();
+    ASSERT_TRUE(d.has_value()) << p.json_path;
+    EXPECT_NEAR(data::heading_distance(p.heading, data::closed_form_heading(*d)), 0.0, 1e-9) << p.json_path;
+    EXPECT_DOUBLE_EQ(p.range, data::closed_form_range(*d)) << p.json_path;
+    EXPECT_TRUE(fs::exists(train.path(p.image_a))) << p.image_a;
+  }
+  for (const auto& p : test.pairs) {
+    EXPECT_FALSE(p.has_label);
+    EXPECT_TRUE(fs::exists(test.path(p.image_b))) << p.image_b;
+  }
+  // test_truth.txt has one row per test pair, in the loader's official order
+  auto truth = eval::read_result_txt(result_.test_truth);
+  ASSERT_EQ(truth.size(), n_test);
+  auto check = data::check_split(out_.string(), data::Split::Train, {});
+  EXPECT_EQ(check.errors(), 0);
+  auto check_test = data::check_split(out_.string(), data::Split::Test, {});
+  EXPECT_EQ(check_test.errors(), 0);
 }
 
 }  // namespace

@@ -23,11 +23,11 @@ int64_t frame_offset(int frame_a, int frame_b) {
 }
 
 double closed_form_heading(int64_t offset) {
-  return eval::wrap180(4.0 * static_cast<double>(offset));
+  return eval::wrap_heading(4.0 * static_cast<double>(offset));
 }
 
 double closed_form_range(int64_t offset) {
-  return -0.5 * static_cast<double>(offset);
+  return offset == 0 ? 0.0 : -0.5 * static_cast<double>(offset);  // no "-0.0" for self-pairs
 }
 
 std::vector<int64_t> legal_offsets(int frames) {

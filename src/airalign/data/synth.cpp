@@ -27,7 +27,9 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/progress.h"
+#include "airalign/data/labels.h"
 #include "airalign/data/synth_render.h"
+#include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 
 namespace airalign::data {
@@ -36,21 +38,14 @@ using synth_detail::Scene;
 using ojson = nlohmann::ordered_json;
 
 int synth_trajectory_step(int frame) {
-  return frame <= 1 ? 0 : 4 + 5 * (frame - 2);
+  return static_cast<int>(trajectory_step(frame));
 }
 
-double synth_wrap_heading(double degrees) {
-  double r = std::fmod(180.0 - degrees, 360.0);  // 180 - wrap into [0, 360) gives (-180, 180]
-  if (r < 0) r += 360.0;
-  return 180.0 - r;
-}
-
+// The labels come from the one closed form of data/labels.h; the renderer's cameras realise it (tests check that
+// labels derived from the cameras equal these).
 SynthLabel synth_closed_form(int frame_a, int frame_b) {
-  const int D = synth_trajectory_step(frame_b) - synth_trajectory_step(frame_a);
-  SynthLabel l;
-  l.heading_num = synth_wrap_heading(kSynthAzimuthStepDeg * D);
-  l.range_num = D == 0 ? 0.0 : -kSynthRhoStep * D;  // no "-0.0" in the outputs
-  return l;
+  const int64_t D = frame_offset(frame_a, frame_b);
+  return {closed_form_heading(D), closed_form_range(D)};
 }
 
 std::string synth_frame_stem(int frame, int frames) {

@@ -90,7 +90,6 @@ SynthResult generate_synth(const SynthOptions& o);
 
 // The closed form (pairuav.md §3.2).
 int synth_trajectory_step(int frame);
-double synth_wrap_heading(double degrees);  // into (-180, 180]; both ends of the real data's range occur
 struct SynthLabel {
   double heading_num = 0, range_num = 0;
 };

@@ -29,4 +29,8 @@ T circular_distance(const T& a_mod, const T& b_mod) {
 // Wraps degrees to [-180, 180).
 inline double wrap180(double theta) { return floor_mod360(theta + 180.0) - 180.0; }
 
+// Wraps degrees to (-180, 180]: the convention of PairUAV-style labels written by airalign (the real data holds
+// both +180 and -180; they are the same heading).
+inline double wrap_heading(double theta) { return 180.0 - floor_mod360(180.0 - theta); }
+
 }  // namespace airalign::eval
