@@ -1,0 +1,181 @@
+// Training throughput of AirAlign's heads at the paper's sizes (batch 2048, f_cam 1024, f_pts 2048, h = 1024):
+// one epoch over synthetic pairs stored in f16 exactly as `airalign train` runs it (per-epoch permutation, one
+// index_select per batch, cast to float32, both heads, the full loss, AdamW), plus forward-only scoring of the
+// held-out fold. Reports samples/s, achieved GFLOP/s against a float32 GEMM of the heads' shapes measured in the
+// same run, and the projected time of the paper's schedule (5 folds × 550 epochs on PairUAV's 2,044,116 pairs:
+// each round trains on 4/5 and scores 1/5 after every epoch). Not a test: no assertions on timings.
+#include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
+#include <torch/optim/adamw.h>
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "airalign/align/heads.h"
+#include "airalign/align/losses.h"
+#include "airalign/common/progress.h"
+#include "airalign/common/runtime.h"
+
+using namespace airalign;
+using namespace airalign::align;
+
+namespace {
+
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Median seconds of `reps` calls of f (after one warm-up call).
+template <typename F>
+double median_time(int reps, F&& f) {
+  f();
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    double t0 = now();
+    f();
+    t.push_back(now() - t0);
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"bench_train: AirAlign head training throughput"};
+  int64_t rows = 100000, batch = 2048, cam = 1024, pts = 2048, hidden = 1024, eval_batch = 16384;
+  int64_t full_pairs = 2044116, folds = 5, epochs = 550;
+  std::string device_name = "cpu";
+  app.add_option("--rows", rows, "synthetic training pairs in the timed epoch")->capture_default_str();
+  app.add_option("--batch", batch)->capture_default_str();
+  app.add_option("--cam", cam, "f_cam width")->capture_default_str();
+  app.add_option("--pts", pts, "f_pts width")->capture_default_str();
+  app.add_option("--hidden", hidden)->capture_default_str();
+  app.add_option("--eval-batch", eval_batch)->capture_default_str();
+  app.add_option("--device", device_name)->capture_default_str();
+  app.add_option("--full-pairs", full_pairs, "pairs of the projected schedule")->capture_default_str();
+  app.add_option("--folds", folds)->capture_default_str();
+  app.add_option("--epochs", epochs)->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+
+  const int threads = configure_threads();
+  const auto device = parse_device(device_name);
+  const char* ct = std::getenv("OPENBLAS_CORETYPE");
+  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
+  std::printf("bench_train: device %s, %d threads, OPENBLAS_CORETYPE=%s OPENBLAS_L2_SIZE=%s\n", device.str().c_str(),
+              threads, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
+  std::printf("sizes: batch %lld, f_cam %lld, f_pts %lld, hidden %lld, %lld synthetic pairs (f16 store)\n",
+              (long long)batch, (long long)cam, (long long)pts, (long long)hidden, (long long)rows);
+
+  // ---- float32 GEMM reference: the heads' two shape classes ----
+  auto opts = at::TensorOptions().dtype(at::kFloat).device(device);
+  auto gemm_rate = [&](int64_t m, int64_t k, int64_t n) {
+    auto a = at::randn({m, k}, opts), b = at::randn({k, n}, opts);
+    auto c = at::empty({m, n}, opts);
+    double t = median_time(7, [&] {
+      at::mm_out(c, a, b);
+      if (device.is_cuda()) c.sum().item<float>();
+    });
+    return 2.0 * m * k * n / t / 1e9;
+  };
+  const double g_first = gemm_rate(batch, cam + pts, hidden);
+  const double g_hidden = gemm_rate(batch, hidden, hidden);
+  std::printf("f32 GEMM %lldx%lld @ %lldx%lld: %.1f GFLOP/s;  %lldx%lld @ %lldx%lld: %.1f GFLOP/s\n", (long long)batch,
+              (long long)(cam + pts), (long long)(cam + pts), (long long)hidden, g_first, (long long)batch,
+              (long long)hidden, (long long)hidden, (long long)hidden, g_hidden);
+
+  // ---- synthetic store on the device, in f16 like a real store ----
+  at::Generator gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  auto f_cam = at::randn({rows, cam}, gen, at::kFloat).to(at::kHalf).to(device);
+  auto f_pts = at::randn({rows, pts}, gen, at::kFloat).to(at::kHalf).to(device);
+  auto heading = (at::rand({rows}, gen, at::kDouble) * 360.0 - 180.0);
+  auto range = (at::rand({rows}, gen, at::kDouble) * 264.0 - 132.0);
+  TrainConfig cfg;
+  auto targets = LossTargets{make_loss_targets(heading, range, cfg.t_min, cfg.t_max).table.to(device)};
+  HeadsSpec spec;
+  spec.cam_dim = cam;
+  spec.pts_dim = pts;
+  spec.hidden = hidden;
+  AirAlignHeads model(spec);
+  model->reset_parameters(1);
+  model->to(device);
+  torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(cfg.lr).weight_decay(cfg.weight_decay));
+  auto loss_cfg = LossConfig::from(cfg);
+  auto sync = [&] {
+    if (device.is_cuda()) f_cam.sum().item<float>();
+  };
+  auto step = [&](const at::Tensor& idx) {
+    auto out = model->forward(f_cam.index_select(0, idx).to(at::kFloat), f_pts.index_select(0, idx).to(at::kFloat));
+    auto L = airalign_loss(out.heading_unit, out.trans_norm, targets.index(idx), loss_cfg);
+    opt.zero_grad();
+    L.total.backward();
+    opt.step();
+  };
+  auto perm = at::randperm(rows, gen, at::kLong).to(device);
+  for (int w = 0; w < 2; ++w) step(perm.slice(0, w * batch, (w + 1) * batch));  // warm-up (allocations)
+  sync();
+  double t0 = now();
+  {
+    Progress p("bench epoch", rows, "pairs");
+    for (int64_t b = 0; b < rows; b += batch) {
+      step(perm.slice(0, b, std::min(rows, b + batch)));
+      p.advance(std::min(rows, b + batch) - b);
+    }
+    sync();
+    p.finish();
+  }
+  const double t_train = now() - t0;
+  const double train_rate = static_cast<double>(rows) / t_train;
+
+  // held-out scoring: forward only, no grad
+  double t_eval;
+  {
+    at::NoGradGuard ng;
+    model->eval();
+    t0 = now();
+    for (int64_t b = 0; b < rows; b += eval_batch) {
+      auto idx = perm.slice(0, b, std::min(rows, b + eval_batch));
+      auto out = model->forward(f_cam.index_select(0, idx).to(at::kFloat), f_pts.index_select(0, idx).to(at::kFloat));
+      auto h = heading_degrees(out.heading_unit).to(at::kCPU, at::kDouble);
+      (void)h;
+    }
+    sync();
+    t_eval = now() - t0;
+  }
+  const double eval_rate = static_cast<double>(rows) / t_eval;
+
+  // model FLOPs per sample: forward 2·in·out per layer; backward = weight grads (as forward) + input grads (all
+  // layers but the first of each head: the features need no gradient)
+  const double in_h = static_cast<double>(spec.heading_in()), in_t = static_cast<double>(spec.translation_in());
+  const double H = static_cast<double>(hidden);
+  const double first = 2 * in_h * H + 2 * in_t * H;
+  const double rest = (2 * H * H + 2 * H * 2) + (2 * H * H + 2 * H * 1);  // layers 2 and 4 of both heads
+  const double fwd = first + rest;
+  const double train_flops = fwd + fwd + rest;
+  const double achieved = train_flops * train_rate / 1e9;
+  const double gemm = std::max(g_first, g_hidden);
+  std::printf(
+      "train: %.0f samples/s (%.2f s for the epoch of %lld pairs, %lld batches), %.1f GFLOP/s = %.2f of the "
+      "f32 GEMM rate (%.1f GFLOP/s; %.2f GFLOP per sample fwd+bwd)\n",
+      train_rate, t_train, (long long)rows, (long long)((rows + batch - 1) / batch), achieved, achieved / gemm, gemm,
+      train_flops / 1e9);
+  std::printf("held-out scoring: %.0f samples/s (forward only, batch %lld), %.1f GFLOP/s\n", eval_rate,
+              (long long)eval_batch, fwd * eval_rate / 1e9);
+
+  // projection: each of K rounds trains on (K-1)/K of the pairs and scores 1/K after every epoch
+  const double n = static_cast<double>(full_pairs);
+  const double per_epoch = n * (folds - 1) / folds / train_rate + n / folds / eval_rate;
+  const double total = per_epoch * static_cast<double>(epochs) * static_cast<double>(folds);
+  std::printf(
+      "projected: one epoch of one round on %lld pairs: %s; the paper's schedule (%lld folds x %lld epochs): "
+      "%s (%.1f days) on this machine\n",
+      (long long)full_pairs, format_duration(per_epoch).c_str(), (long long)folds, (long long)epochs,
+      format_duration(total).c_str(), total / 86400.0);
+  std::printf("features on the device: %.1f GB for the full store in f16\n", n * (cam + pts) * 2 / 1e9);
+  std::printf("peak RSS %.2f GB\n", peak_rss_bytes() / 1e9);
+  return 0;
+}

@@ -1,0 +1,204 @@
+#include "airalign/align/config.h"
+
+#include <cmath>
+#include <set>
+#include <variant>
+
+#include "airalign/common/error.h"
+#include "airalign/io/json.h"
+
+namespace airalign::align {
+
+using nlohmann::json;
+
+namespace {
+
+// One table of fields drives reading, writing and the unknown-key check, so a new field cannot be forgotten in
+// one of them.
+using Member = std::variant<int64_t TrainConfig::*, uint64_t TrainConfig::*, double TrainConfig::*, bool TrainConfig::*,
+                            std::string TrainConfig::*>;
+struct Field {
+  const char* name;
+  Member member;
+};
+
+const std::vector<Field>& fields() {
+  static const std::vector<Field> f = {
+      {"folds", &TrainConfig::folds},
+      {"epochs", &TrainConfig::epochs},
+      {"batch", &TrainConfig::batch},
+      {"lr", &TrainConfig::lr},
+      {"weight_decay", &TrainConfig::weight_decay},
+      {"adam_beta1", &TrainConfig::adam_beta1},
+      {"adam_beta2", &TrainConfig::adam_beta2},
+      {"adam_eps", &TrainConfig::adam_eps},
+      {"schedule", &TrainConfig::schedule},
+      {"lr_min", &TrainConfig::lr_min},
+      {"seed", &TrainConfig::seed},
+      {"hidden", &TrainConfig::hidden},
+      {"activation", &TrainConfig::activation},
+      {"heading_input", &TrainConfig::heading_input},
+      {"translation_input", &TrainConfig::translation_input},
+      {"standardize", &TrainConfig::standardize},
+      {"t_min", &TrainConfig::t_min},
+      {"t_max", &TrainConfig::t_max},
+      {"eps", &TrainConfig::eps},
+      {"lambda_ang", &TrainConfig::lambda_ang},
+      {"lambda_dist", &TrainConfig::lambda_dist},
+      {"smooth_l1_beta", &TrainConfig::smooth_l1_beta},
+      {"rel_ang_loss", &TrainConfig::rel_ang_loss},
+      {"rel_dist_loss", &TrainConfig::rel_dist_loss},
+      {"selection_rule", &TrainConfig::selection_rule},
+      {"device", &TrainConfig::device},
+      {"eval_batch", &TrainConfig::eval_batch},
+  };
+  return f;
+}
+
+const Field* find_field(const std::string& key) {
+  for (const auto& f : fields())
+    if (key == f.name) return &f;
+  return nullptr;
+}
+
+std::string known_keys() {
+  std::string s;
+  for (const auto& f : fields()) s += (s.empty() ? "" : ", ") + std::string(f.name);
+  return s;
+}
+
+void read_field(TrainConfig& c, const Field& f, const json& j, const std::string& what) {
+  const std::string w = what;
+  std::visit(
+      [&](auto m) {
+        using T = std::decay_t<decltype(c.*m)>;
+        if constexpr (std::is_same_v<T, int64_t>) {
+          c.*m = io::require_int(j, f.name, w);
+        } else if constexpr (std::is_same_v<T, uint64_t>) {
+          int64_t v = io::require_int(j, f.name, w);
+          if (v < 0) fail("{}: field \"{}\" must be a non-negative integer, got {}", w, f.name, v);
+          c.*m = static_cast<uint64_t>(v);
+        } else if constexpr (std::is_same_v<T, double>) {
+          c.*m = io::require_number(j, f.name, w);
+        } else if constexpr (std::is_same_v<T, bool>) {
+          c.*m = io::require_bool(j, f.name, w);
+        } else {
+          c.*m = io::require_string(j, f.name, w);
+        }
+      },
+      f.member);
+}
+
+void one_of(const std::string& v, std::initializer_list<const char*> allowed, const char* key,
+            const std::string& what) {
+  std::string list;
+  for (const char* a : allowed) {
+    if (v == a) return;
+    list += (list.empty() ? "" : " | ") + std::string(a);
+  }
+  fail("{}: field \"{}\" is \"{}\"; expected {}", what, key, v, list);
+}
+
+}  // namespace
+
+const std::vector<std::string>& train_config_keys() {
+  static const std::vector<std::string> k = [] {
+    std::vector<std::string> v;
+    for (const auto& f : fields()) v.push_back(f.name);
+    return v;
+  }();
+  return k;
+}
+
+void TrainConfig::validate(const std::string& what) const {
+  auto positive_int = [&](int64_t v, const char* key) {
+    if (v < 1) fail("{}: field \"{}\" must be at least 1, got {}", what, key, v);
+  };
+  auto finite = [&](double v, const char* key) {
+    if (!std::isfinite(v)) fail("{}: field \"{}\" must be finite", what, key);
+  };
+  if (folds < 2) fail("{}: field \"folds\" must be at least 2 (K-fold cross-validation), got {}", what, folds);
+  positive_int(epochs, "epochs");
+  positive_int(batch, "batch");
+  positive_int(hidden, "hidden");
+  positive_int(eval_batch, "eval_batch");
+  for (auto [v, k] : {std::pair{lr, "lr"}, std::pair{weight_decay, "weight_decay"}, std::pair{adam_beta1, "adam_beta1"},
+                      std::pair{adam_beta2, "adam_beta2"}, std::pair{adam_eps, "adam_eps"}, std::pair{lr_min, "lr_min"},
+                      std::pair{t_min, "t_min"}, std::pair{t_max, "t_max"}, std::pair{eps, "eps"},
+                      std::pair{lambda_ang, "lambda_ang"}, std::pair{lambda_dist, "lambda_dist"},
+                      std::pair{smooth_l1_beta, "smooth_l1_beta"}})
+    finite(v, k);
+  if (!(lr > 0)) fail("{}: field \"lr\" must be positive, got {}", what, lr);
+  if (weight_decay < 0) fail("{}: field \"weight_decay\" must be >= 0, got {}", what, weight_decay);
+  if (!(adam_beta1 >= 0 && adam_beta1 < 1))
+    fail("{}: field \"adam_beta1\" must be in [0, 1), got {}", what, adam_beta1);
+  if (!(adam_beta2 >= 0 && adam_beta2 < 1))
+    fail("{}: field \"adam_beta2\" must be in [0, 1), got {}", what, adam_beta2);
+  if (adam_eps < 0) fail("{}: field \"adam_eps\" must be >= 0, got {}", what, adam_eps);
+  if (lr_min < 0 || lr_min > lr) fail("{}: field \"lr_min\" must be in [0, lr], got {}", what, lr_min);
+  if (!(t_max > t_min)) fail("{}: t_max ({}) must be greater than t_min ({})", what, t_max, t_min);
+  if (eps < 0) fail("{}: field \"eps\" must be >= 0, got {}", what, eps);
+  if (lambda_ang < 0) fail("{}: field \"lambda_ang\" must be >= 0, got {}", what, lambda_ang);
+  if (lambda_dist < 0) fail("{}: field \"lambda_dist\" must be >= 0, got {}", what, lambda_dist);
+  if (!(smooth_l1_beta > 0)) fail("{}: field \"smooth_l1_beta\" must be positive, got {}", what, smooth_l1_beta);
+  one_of(schedule, {"constant", "cosine"}, "schedule", what);
+  one_of(activation, {"gelu", "gelu_tanh", "relu", "silu"}, "activation", what);
+  one_of(heading_input, {"cam", "cam+pts"}, "heading_input", what);
+  one_of(translation_input, {"cam+pts", "cam", "pts"}, "translation_input", what);
+  one_of(selection_rule, {"default", "lamp", "clamp1"}, "selection_rule", what);
+  if (device.empty()) fail("{}: field \"device\" is empty", what);
+}
+
+json TrainConfig::to_json() const {
+  json j = json::object();
+  for (const auto& f : fields()) std::visit([&](auto m) { j[f.name] = this->*m; }, f.member);
+  return j;
+}
+
+json TrainConfig::identity_json() const {
+  json j = to_json();
+  j.erase("device");
+  j.erase("eval_batch");
+  return j;
+}
+
+TrainConfig TrainConfig::from_json(const json& j, const std::string& what) {
+  if (!j.is_object()) fail("{}: a training config must be a JSON object", what);
+  TrainConfig c;
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    const Field* f = find_field(it.key());
+    if (!f) fail("{}: unknown key \"{}\" (known keys: {})", what, it.key(), known_keys());
+    read_field(c, *f, j, what);
+  }
+  c.validate(what);
+  return c;
+}
+
+void TrainConfig::set(const std::string& kv) {
+  auto eq = kv.find('=');
+  if (eq == std::string::npos || eq == 0)
+    usage_fail("--set \"{}\": expected key=value (known keys: {})", kv, known_keys());
+  std::string key = kv.substr(0, eq), text = kv.substr(eq + 1);
+  const Field* f = find_field(key);
+  if (!f) usage_fail("--set {}: unknown key \"{}\" (known keys: {})", kv, key, known_keys());
+  json value;
+  bool is_string_field = std::holds_alternative<std::string TrainConfig::*>(f->member);
+  if (is_string_field) {
+    value = text;  // strings are taken verbatim, so "cam+pts" or "1" need no quoting
+  } else {
+    try {
+      value = io::parse_json_strict(text, "--set " + kv);
+    } catch (const Error&) {
+      value = text;  // reported as a type error below
+    }
+  }
+  json j = to_json();
+  j[key] = value;
+  *this = from_json(j, "--set " + kv);
+}
+
+TrainConfig read_train_config(const std::string& path) {
+  return TrainConfig::from_json(io::read_json_file(path), path);
+}
+
+}  // namespace airalign::align

@@ -1,0 +1,67 @@
+// The training configuration: every hyperparameter of AirAlign's heads, losses, folds and optimiser in one place
+// (airalign-method.md §3–§5), with the paper's values as defaults and its ablations as switches (§7).
+// Read from a flat JSON object whose keys are the field names below; a key this struct does not know is an
+// error naming the key, and so is a value of the wrong type or out of range. Pure C++: no torch.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace airalign::align {
+
+struct TrainConfig {
+  // ---- folds and schedule (method §5) ----
+  int64_t folds = 5;     // K scene-disjoint folds (paper: 5; ablations 3 and 7)
+  int64_t epochs = 550;  // per round
+  int64_t batch = 2048;
+  double lr = 2e-3;
+  double weight_decay = 0.01;                                    // not given by the paper: PyTorch's AdamW default
+  double adam_beta1 = 0.9, adam_beta2 = 0.999, adam_eps = 1e-8;  // PyTorch's AdamW defaults
+  std::string schedule = "constant";  // constant | cosine (per epoch, from lr down to lr_min at the last epoch)
+  double lr_min = 0.0;                // cosine floor
+  uint64_t seed = 0;                  // folds, initialisation and batch order derive from it
+
+  // ---- heads (method §3) ----
+  int64_t hidden = 1024;                      // h: not given by the paper
+  std::string activation = "gelu";            // gelu (exact erf) | gelu_tanh | relu | silu
+  std::string heading_input = "cam";          // cam | cam+pts (ablation "heading head with point features")
+  std::string translation_input = "cam+pts";  // cam+pts | cam | pts (ablations "w/o camera/point features")
+  // Per-feature standardisation (x - mean) / std with mean/std from the training rows of each round, stored with
+  // the model. The paper describes none, so it is off by default; π³ features are O(1) already.
+  bool standardize = false;
+
+  // ---- losses (method §4) ----
+  double t_min = -132.0, t_max = 132.0;  // translation normalisation range
+  double eps = 1e-6;                     // ε of the relative terms
+  double lambda_ang = 0.4, lambda_dist = 0.6;
+  double smooth_l1_beta = 1.0;  // β of both smooth-L1 terms (PyTorch default)
+  bool rel_ang_loss = true;     // ablation "w/o rel-ang"
+  bool rel_dist_loss = true;    // ablation "w/o rel-dist"
+
+  // ---- model selection and run time ----
+  std::string selection_rule = "default";  // metric rule for the best epoch: default | lamp | clamp1 (method §6)
+  std::string device = "cpu";              // cpu | cuda[:N]
+  int64_t eval_batch = 16384;              // rows per forward pass when scoring the held-out fold
+
+  // Fails (naming the key) on any value out of range or not in its vocabulary.
+  void validate(const std::string& what) const;
+  nlohmann::json to_json() const;
+  // Starts from the defaults and applies the keys of `j` (a partial config is fine); unknown keys are errors.
+  static TrainConfig from_json(const nlohmann::json& j, const std::string& what);
+  // Applies one "key=value" override: the value is read as JSON when it parses (2e-3, true, 7), else as a string
+  // (cam+pts), then type-checked like a config file entry.
+  void set(const std::string& key_equals_value);
+  // Keys that change results (everything but device and eval_batch): what a resumed run must agree on.
+  nlohmann::json identity_json() const;
+};
+
+// The known keys, in declaration order (for messages and docs).
+const std::vector<std::string>& train_config_keys();
+
+// Reads a config file (strict JSON object, partial allowed) on top of the defaults.
+TrainConfig read_train_config(const std::string& path);
+
+}  // namespace airalign::align

@@ -1,0 +1,169 @@
+#include "airalign/align/ensemble.h"
+
+#include <filesystem>
+
+#include "airalign/align/heads.h"
+#include "airalign/align/trainer.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/eval/circular.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+
+namespace airalign::align {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+Combined combine_members(const at::Tensor& unit_in, const at::Tensor& range_in) {
+  if (unit_in.dim() != 3 || unit_in.size(2) != 2 || range_in.dim() != 2 || range_in.size(0) != unit_in.size(0) ||
+      range_in.size(1) != unit_in.size(1) || unit_in.size(0) < 1)
+    fail("ensemble: member outputs must be unit [M, N, 2] and range [M, N] with M >= 1, got {} and {}",
+         c10::str(unit_in.sizes()), c10::str(range_in.sizes()));
+  auto unit = unit_in.to(at::kCPU, at::kDouble);
+  auto range = range_in.to(at::kCPU, at::kDouble);
+  Combined c;
+  auto mean = unit.mean(0);  // [N, 2]
+  c.heading = at::atan2(mean.select(1, 1), mean.select(1, 0)) * (180.0 / M_PI);
+  auto member_heading = at::atan2(unit.select(2, 1), unit.select(2, 0)) * (180.0 / M_PI);  // [M, N]
+  auto mod = [](const at::Tensor& deg) { return at::where(deg < 0, deg + 360.0, deg); };
+  c.heading_spread_deg = eval::circular_distance(mod(member_heading), mod(c.heading).unsqueeze(0)).mean(0);
+  c.range = range.mean(0);
+  c.range_std = range.std(0, /*unbiased=*/false);
+  return c;
+}
+
+struct Ensemble::Impl {
+  std::string run_dir;
+  c10::Device device{c10::kCPU};
+  std::vector<AirAlignHeads> models;
+  std::vector<double> t_min, t_max;
+  std::vector<EnsembleMember> members;
+  int64_t cam_dim = 0, pts_dim = 0;
+  json store;
+};
+
+Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
+  auto impl = std::make_shared<Impl>();
+  impl->run_dir = run_dir;
+  impl->device = device;
+  const fs::path run(run_dir);
+  if (!fs::is_directory(run)) fail("{}: no such model folder (expected the --out folder of `airalign train`)", run_dir);
+  const auto summary_path = (run / kSummaryFile).string();
+  if (!fs::exists(summary_path))
+    fail(
+        "{}: no {}: the training run is incomplete (not finished, or not an airalign run); finish it by rerunning "
+        "`airalign train` with the same --out",
+        run_dir, kSummaryFile);
+  auto summary = io::read_json_file(summary_path);
+  const auto& folds = io::require_field(summary, "folds", summary_path);
+  if (!folds.is_array() || folds.empty()) fail("{}: \"folds\" must be a non-empty list", summary_path);
+  for (const auto& f : folds) {
+    const int fold = static_cast<int>(io::require_int(f, "fold", summary_path));
+    const fs::path dir = run / fold_dir_name(fold);
+    const auto cfg_path = (dir / "config.json").string();
+    if (!fs::exists(cfg_path)) fail("{}: missing: the fold {} model of {} is incomplete", cfg_path, fold, run_dir);
+    auto cfg = io::read_json_file(cfg_path);
+    if (io::get_string(cfg, "format", "", cfg_path) != kModelFormat) fail("{}: not an airalign heads config", cfg_path);
+    if (io::require_int(cfg, "format_version", cfg_path) != kModelFormatVersion)
+      fail("{}: format_version {} is not supported", cfg_path, io::require_int(cfg, "format_version", cfg_path));
+    auto spec = HeadsSpec::from_json(io::require_field(cfg, "heads", cfg_path), cfg_path + " heads");
+    const auto weights = (dir / io::require_string(cfg, "weights", cfg_path)).string();
+    if (!fs::exists(weights)) fail("{}: missing: the fold {} weights named by {}", weights, fold, cfg_path);
+    if (sha256_file(weights) != io::require_string(cfg, "weights_sha256", cfg_path))
+      fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);
+    auto file = io::SafetensorsFile::open(weights);
+    std::vector<std::pair<std::string, at::Tensor>> ts;
+    for (const auto& e : file->tensors()) ts.emplace_back(e.name, file->tensor(e.name));
+    AirAlignHeads m(spec);
+    load_named_state(m, ts, weights);
+    m->to(device);
+    m->eval();
+    if (impl->models.empty()) {
+      impl->cam_dim = spec.cam_dim;
+      impl->pts_dim = spec.pts_dim;
+      impl->store = cfg.value("store", json::object());
+    } else if (spec.cam_dim != impl->cam_dim || spec.pts_dim != impl->pts_dim) {
+      fail("{}: fold {} expects features of widths {} / {}, fold {} {} / {}", run_dir, fold, spec.cam_dim, spec.pts_dim,
+           impl->members[0].fold, impl->cam_dim, impl->pts_dim);
+    }
+    impl->models.push_back(m);
+    impl->t_min.push_back(io::require_number(cfg, "t_min", cfg_path));
+    impl->t_max.push_back(io::require_number(cfg, "t_max", cfg_path));
+    impl->members.push_back(
+        {fold, io::require_int(cfg, "epoch", cfg_path), io::require_number(cfg, "score", cfg_path), dir.string()});
+  }
+  Ensemble e;
+  e.impl_ = impl;
+  return e;
+}
+
+BatchPrediction Ensemble::predict_batch(const at::Tensor& f_cam, const at::Tensor& f_pts, int64_t chunk) const {
+  const auto& I = *impl_;
+  if (f_cam.dim() != 2 || f_pts.dim() != 2 || f_cam.size(0) != f_pts.size(0))
+    fail("ensemble: f_cam and f_pts must be [N, width] with the same N, got {} and {}", c10::str(f_cam.sizes()),
+         c10::str(f_pts.sizes()));
+  if (f_cam.size(1) != I.cam_dim || f_pts.size(1) != I.pts_dim)
+    fail(
+        "ensemble: the features have widths f_cam {} / f_pts {}, but the models in {} were trained on f_cam {} / "
+        "f_pts {}",
+        f_cam.size(1), f_pts.size(1), I.run_dir, I.cam_dim, I.pts_dim);
+  if (chunk < 1) fail("ensemble: chunk must be positive");
+  at::NoGradGuard ng;
+  const int64_t n = f_cam.size(0);
+  BatchPrediction out;
+  for (int64_t b = 0; b < n; b += chunk) {
+    const int64_t e = std::min(n, b + chunk);
+    auto c = f_cam.slice(0, b, e).to(I.device).to(at::kFloat);
+    auto p = f_pts.slice(0, b, e).to(I.device).to(at::kFloat);
+    std::vector<at::Tensor> units, ranges;
+    for (size_t m = 0; m < I.models.size(); ++m) {
+      auto o = I.models[m]->forward(c, p);
+      units.push_back(o.heading_unit.to(at::kDouble));
+      ranges.push_back(denormalize_translation(o.trans_norm.to(at::kDouble), I.t_min[m], I.t_max[m]));
+    }
+    auto comb = combine_members(at::stack(units), at::stack(ranges));
+    auto push = [&](std::vector<double>& v, const at::Tensor& t) {
+      auto x = t.contiguous();
+      v.insert(v.end(), x.data_ptr<double>(), x.data_ptr<double>() + x.numel());
+    };
+    push(out.heading_deg, comb.heading);
+    push(out.range_m, comb.range);
+    push(out.heading_spread_deg, comb.heading_spread_deg);
+    push(out.range_std, comb.range_std);
+  }
+  return out;
+}
+
+Prediction Ensemble::predict(const at::Tensor& f_cam, const at::Tensor& f_pts) const {
+  auto c = f_cam.dim() == 1 ? f_cam.unsqueeze(0) : f_cam;
+  auto p = f_pts.dim() == 1 ? f_pts.unsqueeze(0) : f_pts;
+  if (c.size(0) != 1 || p.size(0) != 1)
+    fail("ensemble: predict() takes one pair ([width] or [1, width]); use predict_batch for {} rows", c.size(0));
+  auto b = predict_batch(c, p, 1);
+  return {b.heading_deg[0], b.range_m[0], b.heading_spread_deg[0], b.range_std[0]};
+}
+
+int64_t Ensemble::cam_dim() const {
+  return impl_->cam_dim;
+}
+int64_t Ensemble::pts_dim() const {
+  return impl_->pts_dim;
+}
+size_t Ensemble::size() const {
+  return impl_->models.size();
+}
+const std::vector<EnsembleMember>& Ensemble::members() const {
+  return impl_->members;
+}
+const nlohmann::json& Ensemble::store_info() const {
+  return impl_->store;
+}
+const std::string& Ensemble::run_dir() const {
+  return impl_->run_dir;
+}
+c10::Device Ensemble::device() const {
+  return impl_->device;
+}
+
+}  // namespace airalign::align

@@ -1,0 +1,99 @@
+// AirAlign's two heads (airalign-method.md §3): 3-layer MLPs Linear(in, h) → act → Linear(h, h) → act →
+// Linear(h, out) on the frozen π³ pair features.
+//   heading_head:     input f_cam (or [f_cam; f_pts]), 2 outputs L2-normalised to ĥ = (cos θ̂, sin θ̂).
+//   translation_head: input [f_cam; f_pts] (or f_cam, or f_pts), 1 output through a sigmoid: t̂ ∈ (0, 1).
+// Parameter names follow PyTorch's nn.Sequential numbering (heading_head.0.weight, heading_head.2.bias, ...), so
+// named_parameters() is the key list of best.safetensors. With standardisation on, the per-feature mean/std of
+// the round's training rows are buffers (norm.cam_mean, norm.cam_std, norm.pts_mean, norm.pts_std) applied in
+// forward(), so they travel with the weights.
+#pragma once
+
+#include <ATen/ATen.h>
+#include <torch/nn/module.h>
+#include <torch/nn/pimpl.h>
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+
+namespace airalign::align {
+
+struct HeadsSpec {
+  int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts
+  int64_t hidden = 1024;
+  std::string activation = "gelu";
+  std::string heading_input = "cam";
+  std::string translation_input = "cam+pts";
+  bool standardize = false;
+
+  int64_t heading_in() const;      // input width of the heading head
+  int64_t translation_in() const;  // input width of the translation head
+  nlohmann::json to_json() const;
+  static HeadsSpec from_json(const nlohmann::json& j, const std::string& what);
+};
+
+// One Linear layer with PyTorch's parameter names (weight [out, in], bias [out]).
+class DenseImpl : public torch::nn::Module {
+ public:
+  DenseImpl(int64_t in, int64_t out);
+  at::Tensor forward(const at::Tensor& x) const { return at::linear(x, weight, bias); }
+  // PyTorch's nn.Linear initialisation (kaiming_uniform with a = √5 → U(±1/√in) for weight and bias), seeded.
+  void reset(at::Generator& gen);
+  at::Tensor weight, bias;
+  int64_t in_features, out_features;
+};
+TORCH_MODULE(Dense);
+
+class MlpImpl : public torch::nn::Module {
+ public:
+  MlpImpl(int64_t in, int64_t hidden, int64_t out, std::string activation);
+  at::Tensor forward(const at::Tensor& x) const;
+  void reset(at::Generator& gen);
+  Dense l0{nullptr}, l2{nullptr}, l4{nullptr};  // registered as "0", "2", "4"
+
+ private:
+  std::string activation_;
+};
+TORCH_MODULE(Mlp);
+
+struct HeadsOutput {
+  at::Tensor heading_raw;   // [N, 2] before normalisation
+  at::Tensor heading_unit;  // [N, 2] ĥ
+  at::Tensor trans_logit;   // [N]
+  at::Tensor trans_norm;    // [N] t̂ = sigmoid(logit)
+};
+
+// ĥ = raw / max(‖raw‖₂, 1e-12), as torch.nn.functional.normalize.
+at::Tensor unit_heading(const at::Tensor& raw);
+// θ̂ in degrees, in (-180, 180], from a (cos, sin) vector (method §3: atan2(ĥ₂, ĥ₁)).
+at::Tensor heading_degrees(const at::Tensor& unit);
+// t̃ = t̂ (t_max − t_min) + t_min (method §3).
+at::Tensor denormalize_translation(const at::Tensor& t_norm, double t_min, double t_max);
+
+class AirAlignHeadsImpl : public torch::nn::Module {
+ public:
+  explicit AirAlignHeadsImpl(HeadsSpec spec);
+  // f_cam [N, cam_dim], f_pts [N, pts_dim] in the parameters' dtype and device.
+  HeadsOutput forward(const at::Tensor& f_cam, const at::Tensor& f_pts) const;
+  // Re-initialises every layer from `seed` (heading head first, then translation head, layer by layer).
+  void reset_parameters(uint64_t seed);
+  // Sets the standardisation buffers (only when spec.standardize); std values are clamped to >= 1e-6.
+  void set_standardization(const at::Tensor& cam_mean, const at::Tensor& cam_std, const at::Tensor& pts_mean,
+                           const at::Tensor& pts_std);
+  const HeadsSpec& spec() const { return spec_; }
+
+  Mlp heading_head{nullptr}, translation_head{nullptr};
+
+ private:
+  HeadsSpec spec_;
+};
+TORCH_MODULE(AirAlignHeads);
+
+// Every parameter and buffer by its full name ("heading_head.0.weight", "norm.cam_mean", ...), in a fixed order.
+std::vector<std::pair<std::string, at::Tensor>> named_state(const AirAlignHeads& m);
+// Copies `tensors` (name → tensor) into the model's parameters and buffers with shape checks: every name must be
+// present, none may be extra. `what` names the file in errors.
+void load_named_state(AirAlignHeads& m, const std::vector<std::pair<std::string, at::Tensor>>& tensors,
+                      const std::string& what);
+
+}  // namespace airalign::align

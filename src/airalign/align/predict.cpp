@@ -1,0 +1,203 @@
+#include "airalign/align/predict.h"
+
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <filesystem>
+
+#include "airalign/align/ensemble.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/eval/metric.h"
+#include "airalign/eval/predictions_csv.h"
+#include "airalign/eval/report.h"
+#include "airalign/eval/result_txt.h"
+#include "airalign/eval/submission.h"
+#include "airalign/features/store.h"
+
+namespace airalign::align {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+// The store must describe the same features the models were trained on; other dims can never work, another recipe
+// or backbone would silently give nonsense.
+void check_features_match(const Ensemble& ens, const features::FeatureTable& t, const std::string& store) {
+  const auto& s = t.spec;
+  if (s.cam_dim != ens.cam_dim() || s.pts_dim != ens.pts_dim())
+    fail(
+        "{}: the store's features have widths f_cam {} / f_pts {}, but the models in {} were trained on f_cam {} / "
+        "f_pts {}: extract features with the training store's settings",
+        store, s.cam_dim, s.pts_dim, ens.run_dir(), ens.cam_dim(), ens.pts_dim());
+  const auto& i = ens.store_info();
+  auto differs = [&](const char* key, const json& mine) { return i.contains(key) && i[key] != mine; };
+  std::string diff;
+  auto note = [&](const char* key, const json& mine) {
+    if (differs(key, mine))
+      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, i[key].dump(), mine.dump());
+  };
+  note("feature_recipe", s.feature_recipe);
+  note("recipe", s.recipe_detail);
+  note("image_size", json::array({s.image_height, s.image_width}));
+  note("resize_method", s.resize_method);
+  note("backbone_sha256", s.backbone_sha256);
+  if (!diff.empty())
+    fail("{}: the store's features were made with other settings than the training store of {}: {}", store,
+         ens.run_dir(), diff);
+  if (differs("compute_dtype", s.compute_dtype))
+    spdlog::warn("predict: the store's features were computed in {}, the training store's in {}", s.compute_dtype,
+                 i["compute_dtype"].get<std::string>());
+}
+
+// A result.txt row is a pair of the split in the official order (pairuav.md §5): the store must hold every row.
+void check_covers_split(const features::FeatureTable& t, const std::string& store) {
+  const std::string why = "no result.txt can be made: it needs one line for every pair of the split, in order";
+  if (!t.skipped.empty())
+    fail("{}: {} pair(s) were skipped at extraction (first: pair {}, {}: {}); {}", store, t.skipped.size(),
+         t.skipped[0].pair_index, t.skipped[0].image, t.skipped[0].reason, why);
+  const auto& sel = t.spec.selection;
+  if (sel.is_object()) {
+    if (sel.contains("scenes") && sel["scenes"].is_array() && !sel["scenes"].empty())
+      fail("{}: the store holds a selection of {} scene(s) of the split, not all of it; {}", store,
+           sel["scenes"].size(), why);
+    if (sel.contains("pairs_per_scene") && sel["pairs_per_scene"].is_number() &&
+        sel["pairs_per_scene"].get<double>() > 0)
+      fail("{}: the store holds a subsample ({} pairs per scene); {}", store, sel["pairs_per_scene"].dump(), why);
+    for (const char* k : {"total_pairs", "split_pairs"})
+      if (sel.contains(k) && sel[k].is_number_integer() && sel[k].get<int64_t>() != t.size())
+        fail("{}: the store holds {} of the split's {} pairs; {}", store, t.size(), sel[k].get<int64_t>(), why);
+  }
+  if (t.size() == 0) fail("{}: the store holds no pairs; {}", store, why);
+  auto pi = t.pair_index.contiguous();
+  const int64_t* p = pi.data_ptr<int64_t>();
+  for (int64_t i = 0; i < t.size(); ++i)
+    if (p[i] != i)
+      fail("{}: pair {} is missing (row {} holds pair {}{}); {}", store, i, i, p[i],
+           i == 0 ? ", the store does not start at pair 0" : fmt::format(", after pair {}", p[i - 1]), why);
+}
+
+// A temp folder beside DIR, removed unless committed.
+class Staging {
+ public:
+  explicit Staging(fs::path out) : out_(std::move(out)) {
+    auto parent = out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
+    fs::create_directories(parent);
+    dir_ = parent / fmt::format(".{}.tmp.{}", out_.filename().string(), ::getpid());
+    fs::remove_all(dir_);
+    fs::create_directory(dir_);
+  }
+  ~Staging() {
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  fs::path path(const std::string& name) const { return dir_ / name; }
+  // Moves the staged files into DIR (each rename is atomic), and removes `stale` outputs of an earlier run that
+  // this run does not produce, so DIR never mixes two runs.
+  void commit(const std::vector<std::string>& files, const std::vector<std::string>& stale) {
+    if (fs::exists(out_) && !fs::is_directory(out_)) fail("{}: exists and is not a folder", out_.string());
+    fs::create_directories(out_);
+    for (const auto& s : stale) {
+      std::error_code ec;
+      if (fs::exists(out_ / s)) {
+        spdlog::info("predict: removing {} of an earlier run (this store gives none)", (out_ / s).string());
+        fs::remove(out_ / s, ec);
+      }
+    }
+    for (const auto& f : files) fs::rename(dir_ / f, out_ / f);
+    fsync_path(out_, true);
+  }
+
+ private:
+  fs::path out_, dir_;
+};
+
+}  // namespace
+
+PredictResult run_predict(const PredictOptions& o) {
+  if (o.features.empty() || o.model.empty() || o.out.empty())
+    usage_fail("predict: --features, --model and --out are required");
+  if (!o.snap.empty() && o.snap != "pairuav") usage_fail("--snap \"{}\": the only snapping rule is pairuav", o.snap);
+  if (o.batch < 1) usage_fail("--batch must be positive");
+  auto device = parse_device(o.device);
+  auto ens = Ensemble::load(o.model, device);
+  spdlog::info("predict: ensemble of {} fold model(s) from {} on {}", ens.size(), o.model, device.str());
+  auto t = features::load_store(o.features);
+  check_features_match(ens, t, o.features);
+  const bool test_store = !t.has_labels();
+  if (test_store) check_covers_split(t, o.features);  // before any work or output
+
+  auto b = ens.predict_batch(t.f_cam, t.f_pts, o.batch);
+  PredictResult res;
+  res.rows = b.size();
+  size_t snapped = 0;
+  for (size_t i = 0; i < b.size(); ++i) {
+    if (t.rows[i].is_self()) {  // same image: no motion (pairuav.md §3.2), exactly 0 0 (§7)
+      b.heading_deg[i] = b.range_m[i] = b.heading_spread_deg[i] = b.range_std[i] = 0.0;
+      ++res.self_pairs;
+      continue;
+    }
+    if (o.snap == "pairuav") {
+      auto s = snap_pairuav(b.heading_deg[i], b.range_m[i], o.snap_options);
+      snapped += (s.heading != b.heading_deg[i] || s.range != b.range_m[i]);
+      b.heading_deg[i] = s.heading;
+      b.range_m[i] = s.range;
+    }
+  }
+  json info = {{"model", fs::absolute(o.model).lexically_normal().string()},
+               {"members", json::array()},
+               {"store", fs::absolute(o.features).lexically_normal().string()},
+               {"store_fingerprint", t.spec.fp()},
+               {"split", t.spec.split},
+               {"rows", res.rows},
+               {"self_pairs", res.self_pairs},
+               {"snap", o.snap.empty() ? json(nullptr) : json(o.snap)}};
+  for (const auto& m : ens.members())
+    info["members"].push_back({{"fold", m.fold}, {"epoch", m.epoch}, {"score", m.score}});
+  if (!o.snap.empty())
+    info["snap_sigma"] = {{"heading_deg", o.snap_options.sigma_heading_deg}, {"range_m", o.snap_options.sigma_range_m}};
+  if (!test_store) {
+    auto h = t.heading.contiguous(), r = t.range.contiguous();
+    std::vector<double> th(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());
+    std::vector<double> tr(r.data_ptr<double>(), r.data_ptr<double>() + r.numel());
+    auto m = eval::evaluate(b.heading_deg, b.range_m, th, tr, eval::Rule::Default);
+    res.score = m.score;
+    info["metrics"] = eval::metrics_json(m);
+    spdlog::info(
+        "predict: the store has labels: dist {:.6f}, ang {:.6f}, score {:.6f} (rule default; {} / {} rows "
+        "left out of dist / ang)",
+        m.dist, m.ang, m.score, m.skipped_dist, m.skipped_ang);
+  }
+
+  Staging stage{fs::path(o.out)};
+  std::vector<eval::PredictionRow> rows;
+  rows.reserve(b.size());
+  auto pi = t.pair_index.contiguous();
+  for (size_t i = 0; i < b.size(); ++i)
+    rows.push_back(
+        {pi.data_ptr<int64_t>()[i], b.heading_deg[i], b.range_m[i], b.heading_spread_deg[i], b.range_std[i]});
+  eval::write_predictions_csv(stage.path("predictions.csv"), rows);
+  std::vector<std::string> files = {"predictions.csv"}, stale;
+  if (test_store) {
+    eval::write_result_txt(stage.path("result.txt"), b.heading_deg, b.range_m);
+    eval::write_submission_zip(stage.path("submission.zip"), stage.path("result.txt"), b.size());
+    files.push_back("result.txt");
+    files.push_back("submission.zip");
+    res.wrote_result_txt = true;
+  } else {
+    stale = {"result.txt", "submission.zip"};
+  }
+  write_file_atomic(stage.path("predict.json"), info.dump(2) + "\n");
+  files.push_back("predict.json");
+  stage.commit(files, stale);
+  spdlog::info("predict: {} pairs ({} self-pairs set to 0 0{}) -> {}{}", res.rows, res.self_pairs,
+               o.snap.empty() ? "" : fmt::format(", {} snapped to a legal frame offset", snapped), o.out,
+               test_store ? " (predictions.csv, result.txt, submission.zip)" : " (predictions.csv)");
+  if (test_store && res.rows != 2773116 && t.spec.split == "test")
+    spdlog::warn("predict: result.txt has {} rows; the PairUAV test set has 2,773,116 (pairuav.md §4)", res.rows);
+  return res;
+}
+
+}  // namespace airalign::align

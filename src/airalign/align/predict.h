@@ -1,0 +1,38 @@
+// `airalign predict`: the ensemble of a training run applied to a feature store.
+//   DIR/predictions.csv   pair_index, heading, range, heading_spread_deg, range_std (eval/predictions_csv.h), rows
+//                         sorted by pair_index; self-pairs exactly heading 0, range 0, spreads 0
+//   DIR/result.txt        only for a store without labels (a test store): one "%.6f %.6f" line per pair in the
+//                         official row order (pairuav.md §5, §7). The store must hold rows 0..n−1 of its split with
+//                         no gap (no skipped pair, no scene or pair subset), else no result.txt can be made and
+//                         predict refuses, saying why
+//   DIR/submission.zip    holding only result.txt (pairuav.md §7)
+//   DIR/predict.json      provenance: model run, store, snap, row counts (and the metric for a labelled store)
+// Nothing is written on any error: outputs are staged in a temp folder beside DIR and moved in at the end.
+#pragma once
+
+#include <optional>
+#include <string>
+
+#include "airalign/align/snap.h"
+
+namespace airalign::align {
+
+struct PredictOptions {
+  std::string features;  // STORE
+  std::string model;     // RUN (the --out of `airalign train`)
+  std::string out;       // DIR
+  std::string snap;      // "" (off) | "pairuav"
+  SnapOptions snap_options;
+  std::string device = "cpu";
+  int64_t batch = 16384;  // rows per forward pass
+};
+
+struct PredictResult {
+  size_t rows = 0, self_pairs = 0;
+  bool wrote_result_txt = false;
+  std::optional<double> score;  // labelled store: the default-rule score of the predictions
+};
+
+PredictResult run_predict(const PredictOptions& options);
+
+}  // namespace airalign::align

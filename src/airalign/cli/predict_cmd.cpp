@@ -1,0 +1,34 @@
+// airalign predict: the fold-model ensemble on a feature store (align/predict.h).
+#include <memory>
+
+#include "airalign/align/predict.h"
+#include "airalign/cli/command.h"
+
+namespace airalign::cli {
+namespace {
+
+void setup_predict(CLI::App& app) {
+  auto* c = app.add_subcommand(
+      "predict",
+      "Predict heading and range for every pair of a feature store with the ensemble of a training run; for a test "
+      "store also write result.txt and submission.zip");
+  auto o = std::make_shared<align::PredictOptions>();
+  c->add_option("--features", o->features, "feature store (labelled or not)")->required();
+  c->add_option("--model", o->model, "training run folder (the --out of `airalign train`)")->required();
+  c->add_option("--out", o->out, "output folder")->required();
+  c->add_option("--snap", o->snap,
+                "pairuav: replace each prediction by the labels of the legal PairUAV frame offset that explains it "
+                "best (PairUAV-specific; off by default)");
+  c->add_option("--snap-sigma-heading", o->snap_options.sigma_heading_deg, "σ_h of the snap cost, degrees")
+      ->capture_default_str();
+  c->add_option("--snap-sigma-range", o->snap_options.sigma_range_m, "σ_r of the snap cost, metres")
+      ->capture_default_str();
+  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
+  c->add_option("--batch", o->batch, "rows per forward pass")->capture_default_str();
+  c->callback([=] { align::run_predict(*o); });
+}
+
+AIRALIGN_COMMAND(31, "predict", setup_predict);
+
+}  // namespace
+}  // namespace airalign::cli

@@ -1,0 +1,130 @@
+// Training config: the paper's defaults, strict keys, overrides.
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "airalign/align/config.h"
+#include "airalign/common/error.h"
+#include "airalign/io/json.h"
+#include "test_util.h"
+
+namespace airalign::align {
+namespace {
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(TrainConfig, DefaultsAreThePapers) {
+  TrainConfig c;  // airalign-method.md §3–§5
+  EXPECT_EQ(c.folds, 5);
+  EXPECT_EQ(c.epochs, 550);
+  EXPECT_EQ(c.batch, 2048);
+  EXPECT_DOUBLE_EQ(c.lr, 2e-3);
+  EXPECT_DOUBLE_EQ(c.weight_decay, 0.01);
+  EXPECT_EQ(c.schedule, "constant");
+  EXPECT_EQ(c.hidden, 1024);
+  EXPECT_EQ(c.activation, "gelu");
+  EXPECT_DOUBLE_EQ(c.eps, 1e-6);
+  EXPECT_DOUBLE_EQ(c.lambda_ang, 0.4);
+  EXPECT_DOUBLE_EQ(c.lambda_dist, 0.6);
+  EXPECT_DOUBLE_EQ(c.t_min, -132);
+  EXPECT_DOUBLE_EQ(c.t_max, 132);
+  EXPECT_DOUBLE_EQ(c.smooth_l1_beta, 1.0);
+  EXPECT_TRUE(c.rel_ang_loss);
+  EXPECT_TRUE(c.rel_dist_loss);
+  EXPECT_EQ(c.heading_input, "cam");
+  EXPECT_EQ(c.translation_input, "cam+pts");
+  EXPECT_EQ(c.selection_rule, "default");
+  EXPECT_NO_THROW(c.validate("defaults"));
+}
+
+TEST(TrainConfig, RoundTripsThroughJsonWithEveryKey) {
+  TrainConfig c;
+  c.folds = 7;
+  c.lr = 1e-4;
+  c.heading_input = "cam+pts";
+  c.rel_dist_loss = false;
+  c.seed = 99;
+  auto j = c.to_json();
+  EXPECT_EQ(j.size(), train_config_keys().size());
+  auto d = TrainConfig::from_json(j, "x");
+  EXPECT_EQ(d.to_json(), j);
+}
+
+TEST(TrainConfig, UnknownKeyIsAnErrorNamingIt) {
+  auto msg = error_of([] { TrainConfig::from_json(nlohmann::json{{"lr", 1e-3}, {"learning_rate", 1}}, "c.json"); });
+  EXPECT_NE(msg.find("c.json"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("unknown key \"learning_rate\""), std::string::npos) << msg;
+  TrainConfig c;
+  EXPECT_THROW(c.set("hiden=12"), UsageError);
+}
+
+TEST(TrainConfig, WrongTypesAndRangesAreErrors) {
+  using nlohmann::json;
+  for (const auto& [j, key] : std::vector<std::pair<json, std::string>>{
+           {{{"folds", 1}}, "folds"},
+           {{{"folds", "five"}}, "folds"},
+           {{{"lr", -1.0}}, "lr"},
+           {{{"hidden", 0}}, "hidden"},
+           {{{"t_min", 10.0}, {"t_max", 10.0}}, "t_max"},
+           {{{"activation", "tanh"}}, "activation"},
+           {{{"heading_input", "pts"}}, "heading_input"},
+           {{{"translation_input", "both"}}, "translation_input"},
+           {{{"selection_rule", "mine"}}, "selection_rule"},
+           {{{"schedule", "step"}}, "schedule"},
+           {{{"rel_ang_loss", 1}}, "rel_ang_loss"},
+           {{{"seed", -3}}, "seed"},
+       }) {
+    auto msg = error_of([&] { TrainConfig::from_json(j, "cfg"); });
+    EXPECT_NE(msg.find(key), std::string::npos) << j.dump() << " -> " << msg;
+  }
+  EXPECT_THROW(TrainConfig::from_json(nlohmann::json::array(), "cfg"), Error);
+}
+
+TEST(TrainConfig, SetParsesValuesByTheKeysType) {
+  TrainConfig c;
+  c.set("lr=5e-4");
+  c.set("folds=3");
+  c.set("rel_ang_loss=false");
+  c.set("translation_input=pts");
+  c.set("device=cuda:1");
+  EXPECT_DOUBLE_EQ(c.lr, 5e-4);
+  EXPECT_EQ(c.folds, 3);
+  EXPECT_FALSE(c.rel_ang_loss);
+  EXPECT_EQ(c.translation_input, "pts");
+  EXPECT_EQ(c.device, "cuda:1");
+  EXPECT_THROW(c.set("lr=fast"), Error);
+  EXPECT_THROW(c.set("folds=2.5"), Error);
+  EXPECT_THROW(c.set("noequals"), Error);
+  EXPECT_DOUBLE_EQ(c.lr, 5e-4);  // a failed set leaves the config unchanged
+}
+
+TEST(TrainConfig, PartialFileKeepsDefaults) {
+  test::TempDir tmp;
+  auto p = tmp.str("c.json");
+  std::ofstream(p) << R"({"epochs": 12, "standardize": true})";
+  auto c = read_train_config(p);
+  EXPECT_EQ(c.epochs, 12);
+  EXPECT_TRUE(c.standardize);
+  EXPECT_EQ(c.batch, 2048);
+  std::ofstream(p) << R"({"epochs": 12, "epochs": 13})";
+  EXPECT_THROW(read_train_config(p), Error);  // strict JSON: duplicate key
+}
+
+TEST(TrainConfig, IdentityLeavesOutDeviceAndEvalBatch) {
+  TrainConfig a, b;
+  b.device = "cuda";
+  b.eval_batch = 7;
+  EXPECT_EQ(a.identity_json(), b.identity_json());
+  b.lr = 1e-3;
+  EXPECT_NE(a.identity_json(), b.identity_json());
+}
+
+}  // namespace
+}  // namespace airalign::align

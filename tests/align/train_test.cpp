@@ -1,0 +1,524 @@
+// `airalign train` and `airalign predict` end to end on synthetic stores: learning, model selection, the run folder,
+// resume after kill -9, the ensemble, result.txt / submission.zip, and refusals of bad input without partial output.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+
+#include "airalign/align/ensemble.h"
+#include "airalign/align/snap.h"
+#include "airalign/common/fs.h"
+#include "airalign/config.h"
+#include "airalign/eval/metric.h"
+#include "airalign/eval/predictions_csv.h"
+#include "airalign/features/store.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+#include "synthetic_store.h"
+#include "test_util.h"
+
+#if AIRALIGN_HAVE_LIBZIP
+#include <zip.h>
+#endif
+
+namespace airalign::align {
+namespace {
+
+namespace fs = std::filesystem;
+using test::shell_quote;
+
+std::vector<std::string> lines_of(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> out;
+  std::string l;
+  while (std::getline(in, l)) out.push_back(l);
+  return out;
+}
+
+std::vector<std::vector<std::string>> csv(const std::string& path) {
+  std::vector<std::vector<std::string>> rows;
+  for (const auto& l : lines_of(path)) {
+    std::vector<std::string> f;
+    std::stringstream ss(l);
+    std::string x;
+    while (std::getline(ss, x, ',')) f.push_back(x);
+    rows.push_back(f);
+  }
+  return rows;
+}
+
+std::string train_cmd(const std::string& store, const std::string& run, const std::string& extra) {
+  return "train --features " + shell_quote(store) + " --out " + shell_quote(run) + " " + extra;
+}
+
+// The learnable run, trained once for the whole suite.
+class TrainedRun : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    tmp_ = new test::TempDir();
+    store_ = tmp_->str("train_store");
+    rows_ = test::write_synth_store(store_, opts());
+    run_ = tmp_->str("run");
+    result_ = new test::RunResult(test::run_cli(train_cmd(
+        store_, run_, "--folds 3 --epochs 40 --batch 128 --hidden 64 --lr 3e-3 --seed 5 --set standardize=true")));
+  }
+  static void TearDownTestSuite() {
+    delete result_;
+    delete tmp_;
+  }
+  static test::SynthOptions opts() {
+    test::SynthOptions o;
+    o.scenes = 6;
+    o.pairs_per_scene = 400;
+    return o;
+  }
+  void SetUp() override { ASSERT_EQ(result_->exit_code, 0) << result_->err; }
+
+  static test::TempDir* tmp_;
+  static std::string store_, run_;
+  static std::vector<test::SynthRow> rows_;
+  static test::RunResult* result_;
+};
+test::TempDir* TrainedRun::tmp_ = nullptr;
+std::string TrainedRun::store_, TrainedRun::run_;
+std::vector<test::SynthRow> TrainedRun::rows_;
+test::RunResult* TrainedRun::result_ = nullptr;
+
+TEST_F(TrainedRun, LearnsASmoothFunctionToAHeldOutScoreBelow002) {
+  auto s = io::read_json_file(run_ + "/summary.json");
+  const double cv = s["cv"]["score"].get<double>();
+  EXPECT_LT(cv, 0.02) << s.dump(1);
+  ASSERT_EQ(s["folds"].size(), 3u);
+  for (const auto& f : s["folds"]) EXPECT_LT(f["score"].get<double>(), 0.03) << f.dump();
+  // the pooled score is the metric of the out-of-fold predictions against the labels
+  auto oof = eval::read_predictions_csv(run_ + "/heldout_predictions.csv");
+  ASSERT_EQ(oof.rows.size(), rows_.size());
+  std::vector<double> ph, pr, th, tr;
+  for (const auto& r : oof.rows) {
+    ph.push_back(r.heading);
+    pr.push_back(r.range);
+    th.push_back(rows_[static_cast<size_t>(r.pair_index)].heading);
+    tr.push_back(rows_[static_cast<size_t>(r.pair_index)].range);
+  }
+  auto m = eval::evaluate(ph, pr, th, tr, eval::Rule::Default);
+  EXPECT_NEAR(m.score, cv, 1e-9);
+  EXPECT_GT(m.skipped_ang, 0u);  // self-pairs and the heading-zero rows are left out, as the metric says
+  // progress with a rate and an ETA went to stderr
+  EXPECT_NE(result_->err.find("pairs/s"), std::string::npos) << result_->err;
+  EXPECT_NE(result_->err.find("ETA"), std::string::npos) << result_->err;
+  EXPECT_NE(result_->err.find("leaves out"), std::string::npos) << result_->err;
+}
+
+TEST_F(TrainedRun, RunFolderHoldsFoldsLogPlotsAndTheSelectedEpochs) {
+  // folds.json: scene-disjoint, covering, balanced
+  auto folds = io::read_json_file(run_ + "/folds.json");
+  std::set<std::string> seen;
+  for (const auto& f : folds["folds"]) {
+    EXPECT_EQ(f["scenes"].size(), 2u);
+    for (const auto& sc : f["scenes"]) EXPECT_TRUE(seen.insert(sc.get<std::string>()).second);
+  }
+  EXPECT_EQ(seen.size(), 6u);
+  // log.csv: one row per fold and epoch; the selected epoch of every fold is the first argmin of its score
+  auto log = csv(run_ + "/log.csv");
+  ASSERT_EQ(log.size(), 1u + 3 * 40);
+  const auto& head = log[0];
+  auto col = [&](const std::string& name) {
+    auto it = std::find(head.begin(), head.end(), name);
+    EXPECT_NE(it, head.end()) << name;
+    return static_cast<size_t>(it - head.begin());
+  };
+  auto summary = io::read_json_file(run_ + "/summary.json");
+  for (int k = 0; k < 3; ++k) {
+    double best = INFINITY;
+    int64_t best_epoch = 0;
+    for (size_t i = 1; i < log.size(); ++i)
+      if (std::stoi(log[i][col("fold")]) == k) {
+        double v = std::stod(log[i][col("val_score")]);
+        EXPECT_TRUE(std::isfinite(std::stod(log[i][col("l_rel_ang")])));
+        if (v < best) best = v, best_epoch = std::stoll(log[i][col("epoch")]);
+      }
+    EXPECT_EQ(summary["folds"][k]["best_epoch"].get<int64_t>(), best_epoch);
+    EXPECT_NEAR(summary["folds"][k]["score"].get<double>(), best, 1e-8 * std::max(1.0, best));
+    auto cfg = io::read_json_file(run_ + "/fold_" + std::to_string(k) + "/config.json");
+    EXPECT_EQ(cfg["epoch"].get<int64_t>(), best_epoch);
+    EXPECT_TRUE(fs::exists(run_ + "/fold_" + std::to_string(k) + "/best.safetensors"));
+    auto st = io::SafetensorsFile::open(run_ + "/fold_" + std::to_string(k) + "/best.safetensors");
+    EXPECT_TRUE(st->contains("norm.cam_mean"));  // standardisation travels with the weights
+    EXPECT_TRUE(st->contains("heading_head.0.weight"));
+  }
+  for (const char* f : {"curves.svg", "fold_0/curves.svg", "config.json", "run.json"})
+    EXPECT_TRUE(fs::exists(run_ + "/" + f)) << f;
+  auto svg = read_file(run_ + "/curves.svg");
+  EXPECT_NE(svg.find("<svg"), std::string::npos);
+  EXPECT_NE(svg.find("fold 2"), std::string::npos);
+  // RUN/config.json is a complete config usable as --config
+  auto c = io::read_json_file(run_ + "/config.json");
+  EXPECT_EQ(c["hidden"], 64);
+  EXPECT_EQ(c["folds"], 3);
+  EXPECT_EQ(c["standardize"], true);
+}
+
+TEST_F(TrainedRun, RerunningAFinishedRunRetrainsNothing) {
+  auto before = read_file(run_ + "/fold_0/last.safetensors");
+  auto r = test::run_cli(train_cmd(store_, run_,
+                                   "--folds 3 --epochs 40 --batch 128 --hidden 64 --lr 3e-3 --seed 5 --set "
+                                   "standardize=true"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("already finished"), std::string::npos) << r.err;
+  EXPECT_EQ(read_file(run_ + "/fold_0/last.safetensors"), before);
+  // another config on the same RUN is refused, naming what differs
+  auto o = test::run_cli(train_cmd(store_, run_, "--folds 3 --epochs 41 --batch 128 --hidden 64 --lr 3e-3 --seed 5"));
+  EXPECT_NE(o.exit_code, 0);
+  EXPECT_NE(o.err.find("epochs"), std::string::npos) << o.err;
+  EXPECT_EQ(read_file(run_ + "/fold_0/last.safetensors"), before);
+}
+
+TEST_F(TrainedRun, PredictOnATestStoreWritesResultTxtInOfficialOrder) {
+  auto o = opts();
+  o.labels = false;
+  o.shards_per_scene = 3;
+  auto store = tmp_->str("test_store");
+  auto rows = test::write_synth_store(store, o);
+  auto out = tmp_->str("pred_test");
+  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(run_) + " --out " +
+                         shell_quote(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto res = lines_of(out + "/result.txt");
+  ASSERT_EQ(res.size(), rows.size());
+  auto pred = eval::read_predictions_csv(out + "/predictions.csv");
+  ASSERT_EQ(pred.rows.size(), rows.size());
+  const std::regex line(R"(^-?[0-9]+\.[0-9]{6} -?[0-9]+\.[0-9]{6}$)");
+  auto f6 = [](double v) {  // "%.6f", a value that prints as -0.000000 is zero
+    auto s = fmt::format("{:.6f}", v);
+    return s == "-0.000000" ? std::string("0.000000") : s;
+  };
+  size_t self = 0;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    EXPECT_EQ(pred.rows[i].pair_index, static_cast<int64_t>(i));  // sorted by pair_index
+    EXPECT_TRUE(std::regex_match(res[i], line)) << i << ": " << res[i];
+    EXPECT_EQ(res[i], f6(pred.rows[i].heading) + " " + f6(pred.rows[i].range)) << i;
+    if (rows[i].fa == rows[i].fb) {
+      ++self;
+      EXPECT_EQ(res[i], "0.000000 0.000000") << i;
+      EXPECT_EQ(pred.rows[i].heading, 0.0);
+      EXPECT_EQ(pred.rows[i].range, 0.0);
+      EXPECT_EQ(pred.rows[i].heading_spread_deg, 0.0);
+    } else {
+      // learnt: close to the label the features encode (the test store has the same feature function)
+      EXPECT_LT(eval::circular_distance(eval::floor_mod360(pred.rows[i].heading), eval::floor_mod360(rows[i].heading)),
+                10.0)
+          << i;
+      EXPECT_LT(std::abs(pred.rows[i].range - rows[i].range), 5.0) << i;
+    }
+  }
+  EXPECT_EQ(self, 6u * 8u);
+  // the ensemble called directly on one pair's features gives the same numbers as predict
+  auto t = features::load_store(store);
+  auto ens = Ensemble::load(run_);
+  EXPECT_EQ(ens.size(), 3u);
+  for (int64_t i : {9, 250, 2399}) {
+    auto p = ens.predict(t.f_cam[i], t.f_pts[i]);
+    EXPECT_NEAR(p.heading_deg, pred.rows[static_cast<size_t>(i)].heading, 1e-9);
+    EXPECT_NEAR(p.range_m, pred.rows[static_cast<size_t>(i)].range, 1e-9);
+    EXPECT_NEAR(p.range_std, pred.rows[static_cast<size_t>(i)].range_std, 1e-9);
+    EXPECT_NEAR(p.heading_spread_deg, pred.rows[static_cast<size_t>(i)].heading_spread_deg, 1e-9);
+    EXPECT_GE(p.heading_spread_deg, 0.0);
+  }
+#if AIRALIGN_HAVE_LIBZIP
+  int err = 0;
+  zip_t* z = zip_open((out + "/submission.zip").c_str(), ZIP_RDONLY, &err);
+  ASSERT_NE(z, nullptr);
+  ASSERT_EQ(zip_get_num_entries(z, 0), 1);
+  EXPECT_STREQ(zip_get_name(z, 0, 0), "result.txt");
+  zip_close(z);
+#else
+  EXPECT_TRUE(fs::exists(out + "/submission.zip"));
+#endif
+}
+
+TEST_F(TrainedRun, PredictOnALabelledStoreScoresAndWritesNoResultTxt) {
+  auto out = tmp_->str("pred_train");
+  fs::create_directories(out);
+  write_file_atomic(out + "/result.txt", "stale\n");
+  auto r = test::run_cli("predict --features " + shell_quote(store_) + " --model " + shell_quote(run_) + " --out " +
+                         shell_quote(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(out + "/predictions.csv"));
+  EXPECT_FALSE(fs::exists(out + "/result.txt"));  // a stale one of an earlier run is removed
+  EXPECT_NE(r.err.find("score"), std::string::npos);
+  auto info = io::read_json_file(out + "/predict.json");
+  EXPECT_TRUE(info.contains("metrics"));
+}
+
+TEST_F(TrainedRun, SnapPairUavPutsEveryPredictionOnTheLegalGrid) {
+  auto out = tmp_->str("pred_snap");
+  auto r = test::run_cli("predict --snap pairuav --features " + shell_quote(store_) + " --model " + shell_quote(run_) +
+                         " --out " + shell_quote(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto cont = io::read_json_file(tmp_->str("pred_train") + "/predict.json");
+  auto info = io::read_json_file(out + "/predict.json");
+  auto pred = eval::read_predictions_csv(out + "/predictions.csv");
+  const auto& legal = pairuav_offsets();
+  for (const auto& p : pred.rows) {
+    const double d = -2.0 * p.range;
+    ASSERT_EQ(d, std::round(d));
+    EXPECT_TRUE(std::binary_search(legal.begin(), legal.end(), static_cast<int64_t>(d))) << d;
+    EXPECT_EQ(p.heading, eval::wrap180(4.0 * d));
+  }
+  if (cont.contains("metrics"))  // snapping the learnt predictions can only help on this grid-valued data
+    EXPECT_LE(info["metrics"]["score"].get<double>(), cont["metrics"]["score"].get<double>());
+}
+
+TEST_F(TrainedRun, PredictRefusesAStoreWithGaps) {
+  auto o = opts();
+  o.labels = false;
+  o.drop = {5};
+  auto store = tmp_->str("gap_store");
+  test::write_synth_store(store, o);
+  auto out = tmp_->str("pred_gap");
+  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(run_) + " --out " +
+                         shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("pair 5 is missing"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("no result.txt"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  // a store that starts after pair 0
+  o.drop = {0};
+  auto store0 = tmp_->str("gap0_store");
+  test::write_synth_store(store0, o);
+  r = test::run_cli("predict --features " + shell_quote(store0) + " --model " + shell_quote(run_) + " --out " +
+                    shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("pair 0 is missing"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST_F(TrainedRun, PredictRefusesMismatchedDimsAndIncompleteRuns) {
+  auto o = opts();
+  o.scenes = 3;
+  o.pairs_per_scene = 20;
+  o.cam_dim = 8;
+  auto store = tmp_->str("dims_store");
+  test::write_synth_store(store, o);
+  auto out = tmp_->str("pred_bad");
+  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(run_) + " --out " +
+                         shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("widths f_cam 8"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  // other feature recipe, same dims
+  auto o2 = opts();
+  o2.scenes = 3;
+  o2.pairs_per_scene = 20;
+  o2.recipe = "another-recipe";
+  auto store2 = tmp_->str("recipe_store");
+  test::write_synth_store(store2, o2);
+  r = test::run_cli("predict --features " + shell_quote(store2) + " --model " + shell_quote(run_) + " --out " +
+                    shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("feature_recipe"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  // incomplete RUN folders
+  auto broken = tmp_->str("broken_run");
+  for (const char* missing : {"fold_1/best.safetensors", "summary.json", "fold_2/config.json"}) {
+    fs::remove_all(broken);
+    fs::copy(run_, broken, fs::copy_options::recursive);
+    fs::remove(broken + "/" + missing);
+    r = test::run_cli("predict --features " + shell_quote(store_) + " --model " + shell_quote(broken) + " --out " +
+                      shell_quote(out));
+    EXPECT_NE(r.exit_code, 0) << missing;
+    EXPECT_NE(r.err.find(missing == std::string("summary.json") ? "incomplete" : missing), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(out)) << missing;
+  }
+  // replaced weights
+  fs::remove_all(broken);
+  fs::copy(run_, broken, fs::copy_options::recursive);
+  fs::copy_file(broken + "/fold_0/best.safetensors", broken + "/fold_1/best.safetensors",
+                fs::copy_options::overwrite_existing);
+  r = test::run_cli("predict --features " + shell_quote(store_) + " --model " + shell_quote(broken) + " --out " +
+                    shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("SHA-256"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+}
+
+// ---- resume -------------------------------------------------------------------------------------------------------
+
+const char* kSmallArgs = "--folds 3 --epochs 4 --batch 32 --hidden 16 --lr 3e-3 --seed 3";
+
+test::SynthOptions small_opts() {
+  test::SynthOptions o;
+  o.scenes = 4;
+  o.pairs_per_scene = 50;
+  o.self_per_scene = 2;
+  o.cam_dim = 6;
+  o.pts_dim = 5;
+  return o;
+}
+
+// A run's results, minus what legitimately differs between runs (the seconds column of log.csv).
+struct RunFiles {
+  std::string summary, folds, log, heldout;
+  std::vector<std::vector<std::pair<std::string, at::Tensor>>> best;
+};
+
+RunFiles read_run(const std::string& run) {
+  RunFiles f;
+  f.summary = read_file(run + "/summary.json");
+  f.folds = read_file(run + "/folds.json");
+  f.heldout = read_file(run + "/heldout_predictions.csv");
+  for (const auto& l : lines_of(run + "/log.csv")) f.log += l.substr(0, l.rfind(',')) + "\n";
+  for (int k = 0; k < 3; ++k) {
+    auto st = io::SafetensorsFile::open(run + "/fold_" + std::to_string(k) + "/best.safetensors");
+    std::vector<std::pair<std::string, at::Tensor>> ts;
+    for (const auto& e : st->tensors()) ts.emplace_back(e.name, st->tensor(e.name).clone());
+    f.best.push_back(ts);
+  }
+  return f;
+}
+
+void expect_same_run(const RunFiles& a, const RunFiles& b, const std::string& what) {
+  EXPECT_EQ(a.summary, b.summary) << what;
+  EXPECT_EQ(a.folds, b.folds) << what;
+  EXPECT_EQ(a.log, b.log) << what;
+  EXPECT_EQ(a.heldout, b.heldout) << what;
+  ASSERT_EQ(a.best.size(), b.best.size());
+  for (size_t k = 0; k < a.best.size(); ++k) {
+    ASSERT_EQ(a.best[k].size(), b.best[k].size());
+    for (size_t i = 0; i < a.best[k].size(); ++i) {
+      EXPECT_EQ(a.best[k][i].first, b.best[k][i].first);
+      EXPECT_TRUE(at::equal(a.best[k][i].second, b.best[k][i].second))
+          << what << " fold " << k << " " << a.best[k][i].first;
+    }
+  }
+}
+
+class Resume : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    tmp_ = new test::TempDir();
+    store_ = tmp_->str("store");
+    test::write_synth_store(store_, small_opts());
+    auto r = test::run_cli(train_cmd(store_, tmp_->str("ref"), kSmallArgs));
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    ref_ = new RunFiles(read_run(tmp_->str("ref")));
+  }
+  static void TearDownTestSuite() {
+    delete ref_;
+    delete tmp_;
+  }
+  static test::TempDir* tmp_;
+  static std::string store_;
+  static RunFiles* ref_;
+};
+test::TempDir* Resume::tmp_ = nullptr;
+std::string Resume::store_;
+RunFiles* Resume::ref_ = nullptr;
+
+TEST_F(Resume, SameSeedSameResult) {
+  auto run = tmp_->str("again");
+  auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expect_same_run(*ref_, read_run(run), "second uninterrupted run");
+  // and another seed gives other folds / models (the comparison above is not vacuous)
+  auto other = tmp_->str("other_seed");
+  r = test::run_cli(train_cmd(store_, other, "--folds 3 --epochs 4 --batch 32 --hidden 16 --lr 3e-3 --seed 4"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(read_run(other).summary, ref_->summary);
+}
+
+TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
+  // fold:epoch:point, see crash_point() in trainer.cpp
+  for (const char* at : {"0:1:batch", "0:2:eval", "0:3:checkpoint", "0:4:finalize", "1:1:batch", "1:4:checkpoint",
+                         "2:2:eval", "2:4:finalize"}) {
+    auto run = tmp_->str(std::string("crash_") + at);
+    setenv("AIRALIGN_TRAIN_CRASH", at, 1);
+    auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
+    unsetenv("AIRALIGN_TRAIN_CRASH");
+    ASSERT_NE(r.exit_code, 0) << at << " did not crash";
+    EXPECT_FALSE(fs::exists(run + "/summary.json")) << at;
+    r = test::run_cli(train_cmd(store_, run, kSmallArgs));
+    ASSERT_EQ(r.exit_code, 0) << at << ": " << r.err;
+    EXPECT_NE(r.err.find("resuming"), std::string::npos) << at << ": " << r.err;
+    expect_same_run(*ref_, read_run(run), at);
+  }
+}
+
+TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
+  auto run = tmp_->str("kill9");
+  const std::string cmd = std::string(AIRALIGN_CLI) + " " + train_cmd(store_, run, kSmallArgs) + " >/dev/null 2>&1";
+  int kills = 0;
+  for (double t : {0.3, 0.6, 0.9, 1.2, 1.5, 1.8, 2.1, 2.4, 2.7, 3.0}) {
+    if (fs::exists(run + "/summary.json")) break;
+    int rc = std::system(("timeout -s KILL " + std::to_string(t) + " " + cmd).c_str());
+    if (rc != 0) ++kills;
+  }
+  auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_GT(kills, 0);
+  expect_same_run(*ref_, read_run(run), "kill -9");
+}
+
+// ---- bad input ----------------------------------------------------------------------------------------------------
+
+TEST(TrainBadInput, RefusedWithAClearErrorAndNoRunFolder) {
+  test::TempDir tmp;
+  auto good = tmp.str("good");
+  test::write_synth_store(good, small_opts());
+  struct Case {
+    std::string name, store, extra, expect;
+  };
+  // missing shard
+  auto missing = tmp.str("missing");
+  test::write_synth_store(missing, small_opts());
+  for (const auto& e : fs::directory_iterator(missing + "/shards")) {
+    fs::remove(e.path());
+    break;
+  }
+  // NaN features
+  auto nan = tmp.str("nan");
+  auto no = small_opts();
+  no.nan_feature = true;
+  test::write_synth_store(nan, no);
+  // no labels
+  auto unl = tmp.str("unlabelled");
+  auto uo = small_opts();
+  uo.labels = false;
+  test::write_synth_store(unl, uo);
+  // a config with an unknown key
+  auto cfg = tmp.str("c.json");
+  write_file_atomic(cfg, R"({"epochs": 2, "lamda_ang": 0.3})");
+  std::vector<Case> cases = {
+      {"missing shard", missing, "--epochs 1", "missing"},
+      {"NaN features", nan, "--epochs 1", "NaN"},
+      {"no labels", unl, "--epochs 1", "no labels"},
+      {"unknown key", good, "--config " + cfg, "unknown key \"lamda_ang\""},
+      {"unknown --set key", good, "--set foo=1", "unknown key \"foo\""},
+      {"bad value", good, "--set heading_input=pts", "heading_input"},
+      {"too few scenes", good, "--folds 5 --epochs 1", "4 scene(s) cannot be split into 5"},
+      {"no store", tmp.str("nowhere"), "--epochs 1", "not a feature store"},
+  };
+  for (const auto& c : cases) {
+    auto run = tmp.str("run_" + std::to_string(&c - &cases[0]));
+    auto r = test::run_cli(train_cmd(c.store, run, c.extra));
+    EXPECT_NE(r.exit_code, 0) << c.name;
+    EXPECT_NE(r.err.find(c.expect), std::string::npos) << c.name << ": " << r.err;
+    EXPECT_FALSE(fs::exists(run)) << c.name << ": left a run folder";
+  }
+  // a non-empty folder that is not a run is not trained into
+  auto busy = tmp.str("busy");
+  fs::create_directories(busy);
+  write_file_atomic(busy + "/notes.txt", "mine\n");
+  auto r = test::run_cli(train_cmd(good, busy, "--epochs 1 --folds 2"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
+  EXPECT_EQ(fs::directory_iterator(busy) != fs::directory_iterator(), true);
+  EXPECT_FALSE(fs::exists(busy + "/run.json"));
+}
+
+}  // namespace
+}  // namespace airalign::align
