@@ -13,6 +13,8 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
+#include <string>
 #include <vector>
 
 #include "airalign/align/heads.h"
@@ -68,6 +70,12 @@ int main(int argc, char** argv) {
   const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
   std::printf("bench_train: device %s, %d threads, OPENBLAS_CORETYPE=%s OPENBLAS_L2_SIZE=%s\n", device.str().c_str(),
               threads, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
+  {
+    std::ifstream la("/proc/loadavg");  // other jobs on a shared machine slow every figure below
+    std::string l1, l5;
+    la >> l1 >> l5;
+    std::printf("load average at start: %s (1 min), %s (5 min)\n", l1.c_str(), l5.c_str());
+  }
   std::printf("sizes: batch %lld, f_cam %lld, f_pts %lld, hidden %lld, %lld synthetic pairs (f16 store)\n",
               (long long)batch, (long long)cam, (long long)pts, (long long)hidden, (long long)rows);
 
@@ -160,7 +168,7 @@ int main(int argc, char** argv) {
   const double gemm = std::max(g_first, g_hidden);
   std::printf(
       "train: %.0f samples/s (%.2f s for the epoch of %lld pairs, %lld batches), %.1f GFLOP/s = %.2f of the "
-      "f32 GEMM rate (%.1f GFLOP/s; %.2f GFLOP per sample fwd+bwd)\n",
+      "f32 GEMM rate (%.1f GFLOP/s; %.4f GFLOP per sample fwd+bwd)\n",
       train_rate, t_train, (long long)rows, (long long)((rows + batch - 1) / batch), achieved, achieved / gemm, gemm,
       train_flops / 1e9);
   std::printf("held-out scoring: %.0f samples/s (forward only, batch %lld), %.1f GFLOP/s\n", eval_rate,

@@ -46,7 +46,7 @@ TEST(Ensemble, VectorAveragingAcrossTheWrap) {
 
 TEST(Ensemble, SpreadsAreMeanAngularDeviationAndPopulationStd) {
   auto c = combine_members(units({{30, 5}, {30, -5}, {30, 5}, {30, -5}}),
-                           at::tensor({{10.0, 1.0}, {20.0, 1.0}, {30.0, 1.0}, {40.0, 1.0}}, at::kDouble));
+                           at::tensor({10.0, 1.0, 20.0, 1.0, 30.0, 1.0, 40.0, 1.0}, at::kDouble).view({4, 2}));
   EXPECT_NEAR(c.heading[0].item<double>(), 30.0, 1e-9);
   EXPECT_NEAR(c.heading_spread_deg[0].item<double>(), 0.0, 1e-9);
   EXPECT_NEAR(c.heading[1].item<double>(), 0.0, 1e-9);
@@ -54,7 +54,7 @@ TEST(Ensemble, SpreadsAreMeanAngularDeviationAndPopulationStd) {
   EXPECT_NEAR(c.range[0].item<double>(), 25.0, 1e-12);
   EXPECT_NEAR(c.range_std[0].item<double>(), std::sqrt((225.0 + 25 + 25 + 225) / 4.0), 1e-12);
   EXPECT_NEAR(c.range_std[1].item<double>(), 0.0, 1e-12);
-  auto one = combine_members(units({{123}}), at::tensor({{7.5}}, at::kDouble));
+  auto one = combine_members(units({{123}}), at::tensor({7.5}, at::kDouble).view({1, 1}));
   EXPECT_NEAR(one.heading[0].item<double>(), 123.0, 1e-9);
   EXPECT_EQ(one.heading_spread_deg[0].item<double>(), 0.0);
   EXPECT_EQ(one.range_std[0].item<double>(), 0.0);
@@ -71,6 +71,9 @@ TEST(Snap, LegalOffsetsOfPairUav) {
   EXPECT_FALSE(std::binary_search(d.begin(), d.end(), 1));  // no two frames are one step apart
 }
 
+// σ of one step of D in each quantity (4° and 0.5 m)
+const SnapOptions kSteps{4.0, 0.5};
+
 TEST(Snap, RecoversTheOffsetFromNoisyPredictions) {
   // labels checked by hand in pairuav.md §3.2: 20_14 -> D = -30 -> (-120°, +15 m); 01_30 -> (-144°, -72 m);
   // 13_01 -> (124°, 29.5 m); 02_01 -> (-16°, +2 m)
@@ -79,21 +82,28 @@ TEST(Snap, RecoversTheOffsetFromNoisyPredictions) {
     int64_t d;
   };
   for (auto c : {Case{-120, 15, -30}, Case{-144, -72, 144}, Case{124, 29.5, -59}, Case{-16, 2, -4}}) {
-    auto s = snap_pairuav(c.h + 1.3, c.r - 0.2);
+    auto s = snap_pairuav(c.h + 1.3, c.r - 0.2, kSteps);
     EXPECT_EQ(s.offset, c.d);
     EXPECT_NEAR(s.heading, c.h, 1e-12);
     EXPECT_NEAR(s.range, c.r, 1e-12);
   }
   // heading alone is ambiguous every 90 steps; the range decides: D = 90 gives (0°, −45 m)
-  auto s = snap_pairuav(359.0, -44.8);
+  auto s = snap_pairuav(359.0, -44.8, kSteps);
   EXPECT_EQ(s.offset, 90);
   EXPECT_EQ(s.heading, 0.0);
   EXPECT_EQ(s.range, -45.0);
   // the cost: (Δh/σ_h)² + (Δr/σ_r)²
-  auto t = snap_pairuav(-118.0, 15.25);
+  auto t = snap_pairuav(-118.0, 15.25, kSteps);
   EXPECT_EQ(t.offset, -30);
   EXPECT_NEAR(t.cost, (2.0 / 4.0) * (2.0 / 4.0) + (0.25 / 0.5) * (0.25 / 0.5), 1e-12);
-  EXPECT_THROW(snap_pairuav(NAN, 0), Error);
+  EXPECT_THROW(snap_pairuav(NAN, 0, kSteps), Error);
+  EXPECT_THROW(snap_pairuav(0, 0, SnapOptions{}), Error);  // σ must be given
+  // a precise heading and a rough range: the heading decides D modulo 90 and the range only picks among those
+  auto u = snap_pairuav(-119.5, 14.0, SnapOptions{0.1, 5.0});
+  EXPECT_EQ(u.offset, -30);
+  auto v = snap_pairuav(-119.5, 14.0, SnapOptions{50.0, 0.1});  // the other way round: the range decides
+  EXPECT_NE(v.offset, -30);
+  EXPECT_EQ(v.offset, -29);  // range 14.5 m
 }
 
 }  // namespace

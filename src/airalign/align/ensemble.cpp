@@ -40,7 +40,7 @@ struct Ensemble::Impl {
   std::vector<double> t_min, t_max;
   std::vector<EnsembleMember> members;
   int64_t cam_dim = 0, pts_dim = 0;
-  json store;
+  json store, summary;
 };
 
 Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
@@ -56,6 +56,7 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
         "`airalign train` with the same --out",
         run_dir, kSummaryFile);
   auto summary = io::read_json_file(summary_path);
+  impl->summary = summary;
   const auto& folds = io::require_field(summary, "folds", summary_path);
   if (!folds.is_array() || folds.empty()) fail("{}: \"folds\" must be a non-empty list", summary_path);
   for (const auto& f : folds) {
@@ -158,6 +159,9 @@ const std::vector<EnsembleMember>& Ensemble::members() const {
 }
 const nlohmann::json& Ensemble::store_info() const {
   return impl_->store;
+}
+const nlohmann::json& Ensemble::summary() const {
+  return impl_->summary;
 }
 const std::string& Ensemble::run_dir() const {
   return impl_->run_dir;

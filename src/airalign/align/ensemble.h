@@ -62,6 +62,8 @@ class Ensemble {
   const std::vector<EnsembleMember>& members() const;
   // The feature settings the models were trained on (the training store's recipe, image size, backbone, ...).
   const nlohmann::json& store_info() const;
+  // RUN/summary.json as training wrote it (per-fold scores, cross-validated score, held-out RMS errors).
+  const nlohmann::json& summary() const;
   const std::string& run_dir() const;
   c10::Device device() const;
 

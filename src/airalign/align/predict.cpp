@@ -1,7 +1,11 @@
 #include "airalign/align/predict.h"
 
+#include <signal.h>
 #include <spdlog/spdlog.h>
 #include <unistd.h>
+
+#include <cerrno>
+#include <cstdlib>
 
 #include <filesystem>
 
@@ -85,7 +89,15 @@ class Staging {
   explicit Staging(fs::path out) : out_(std::move(out)) {
     auto parent = out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
     fs::create_directories(parent);
-    dir_ = parent / fmt::format(".{}.tmp.{}", out_.filename().string(), ::getpid());
+    const std::string prefix = fmt::format(".{}.tmp.", out_.filename().string());
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator(parent, ec)) {  // staging folders of killed runs
+      auto n = e.path().filename().string();
+      if (n.compare(0, prefix.size(), prefix) != 0) continue;
+      long pid = std::strtol(n.c_str() + prefix.size(), nullptr, 10);
+      if (pid > 0 && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) fs::remove_all(e.path(), ec);
+    }
+    dir_ = parent / (prefix + std::to_string(::getpid()));
     fs::remove_all(dir_);
     fs::create_directory(dir_);
   }
@@ -129,6 +141,20 @@ PredictResult run_predict(const PredictOptions& o) {
   const bool test_store = !t.has_labels();
   if (test_store) check_covers_split(t, o.features);  // before any work or output
 
+  SnapOptions snap = o.snap_options;
+  if (o.snap == "pairuav" && (snap.sigma_heading_deg <= 0 || snap.sigma_range_m <= 0)) {
+    const auto& rms = ens.summary().value("heldout_rms", json::object());
+    if (!rms.contains("heading_deg") || !rms.contains("range_m"))
+      fail(
+          "{}: summary.json has no held-out RMS errors to weigh the snap cost; give --snap-sigma-heading and "
+          "--snap-sigma-range",
+          o.model);
+    // a perfect held-out fit would give 0: keep the cost finite
+    if (snap.sigma_heading_deg <= 0) snap.sigma_heading_deg = std::max(1e-6, rms["heading_deg"].get<double>());
+    if (snap.sigma_range_m <= 0) snap.sigma_range_m = std::max(1e-6, rms["range_m"].get<double>());
+    spdlog::info("predict: snapping to PairUAV's legal frame offsets with σ_h = {:.4g}°, σ_r = {:.4g} m",
+                 snap.sigma_heading_deg, snap.sigma_range_m);
+  }
   auto b = ens.predict_batch(t.f_cam, t.f_pts, o.batch);
   PredictResult res;
   res.rows = b.size();
@@ -140,7 +166,7 @@ PredictResult run_predict(const PredictOptions& o) {
       continue;
     }
     if (o.snap == "pairuav") {
-      auto s = snap_pairuav(b.heading_deg[i], b.range_m[i], o.snap_options);
+      auto s = snap_pairuav(b.heading_deg[i], b.range_m[i], snap);
       snapped += (s.heading != b.heading_deg[i] || s.range != b.range_m[i]);
       b.heading_deg[i] = s.heading;
       b.range_m[i] = s.range;
@@ -156,8 +182,7 @@ PredictResult run_predict(const PredictOptions& o) {
                {"snap", o.snap.empty() ? json(nullptr) : json(o.snap)}};
   for (const auto& m : ens.members())
     info["members"].push_back({{"fold", m.fold}, {"epoch", m.epoch}, {"score", m.score}});
-  if (!o.snap.empty())
-    info["snap_sigma"] = {{"heading_deg", o.snap_options.sigma_heading_deg}, {"range_m", o.snap_options.sigma_range_m}};
+  if (!o.snap.empty()) info["snap_sigma"] = {{"heading_deg", snap.sigma_heading_deg}, {"range_m", snap.sigma_range_m}};
   if (!test_store) {
     auto h = t.heading.contiguous(), r = t.range.contiguous();
     std::vector<double> th(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());

@@ -3,8 +3,10 @@
 // metres, with D one of the 211 values two frames of 1..54 can give. Snapping replaces a continuous prediction
 // (ĥ, r̂) by the labels of the legal D that minimises
 //     cost(D) = (circular_distance(ĥ, 4 D) / σ_h)² + ((r̂ − (−0.5 D)) / σ_r)²,
-// σ_h = 4° and σ_r = 0.5 m by default: one step of D in either quantity costs 1, so both count alike. Ties go to
-// the smaller D. This uses no other pair and no hidden label: a per-row function of the prediction.
+// the negative log-likelihood of independent Gaussian errors. `predict` takes σ_h and σ_r from the training run's
+// held-out RMS errors (RUN/summary.json "heldout_rms"), so the more precise of the two predictions decides; LaMP
+// fits the same two weights on validation (pairuav.md §9.1). Ties go to the smaller D. A per-row function of the
+// prediction: no other pair, no hidden label.
 #pragma once
 
 #include <cstdint>
@@ -13,8 +15,8 @@
 namespace airalign::align {
 
 struct SnapOptions {
-  double sigma_heading_deg = 4.0;
-  double sigma_range_m = 0.5;
+  double sigma_heading_deg = 0;  // <= 0 in PredictOptions: from the run's held-out RMS errors
+  double sigma_range_m = 0;
 };
 
 struct Snapped {
@@ -27,6 +29,7 @@ struct Snapped {
 // The legal offsets of PairUAV (54 frames), ascending.
 const std::vector<int64_t>& pairuav_offsets();
 
-Snapped snap_pairuav(double heading_deg, double range_m, const SnapOptions& options = {});
+// σ_h and σ_r must be positive.
+Snapped snap_pairuav(double heading_deg, double range_m, const SnapOptions& options);
 
 }  // namespace airalign::align

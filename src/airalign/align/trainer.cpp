@@ -6,10 +6,16 @@
 #include <spdlog/spdlog.h>
 #include <torch/optim/adamw.h>
 
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -23,6 +29,7 @@
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 #include "airalign/config.h"
+#include "airalign/eval/circular.h"
 #include "airalign/eval/metric.h"
 #include "airalign/eval/plot.h"
 #include "airalign/eval/predictions_csv.h"
@@ -220,6 +227,9 @@ class Trainer {
         loss_cfg_(LossConfig::from(cfg_)),
         rule_(eval::parse_rule(cfg_.selection_rule)) {}
 
+  ~Trainer() {
+    if (lock_fd_ >= 0) ::close(lock_fd_);
+  }
   TrainSummary run();
 
  private:
@@ -242,6 +252,8 @@ class Trainer {
   eval::Rule rule_;
   RunData d_;
   std::vector<FoldState> states_;
+  int lock_fd_ = -1;
+  std::chrono::steady_clock::time_point last_report_ = std::chrono::steady_clock::now();
 };
 
 std::string Trainer::identity() const {
@@ -260,6 +272,22 @@ void Trainer::check_inputs() {
   d_.device = device;
 }
 
+namespace {
+// Temp files of common/fs.h's atomic writers (".<name>.tmp.<pid>.<n>.<t>"): what a killed run leaves behind.
+bool is_temp_name(const std::string& n) {
+  return n.size() > 1 && n[0] == '.' && n.find(".tmp.") != std::string::npos;
+}
+
+void remove_stale_temps(const fs::path& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (is_temp_name(e.path().filename().string())) {
+      spdlog::debug("train: removing {} left by an interrupted run", e.path().string());
+      fs::remove_all(e.path(), ec);
+    }
+}
+}  // namespace
+
 void Trainer::prepare_run_dir() {
   const fs::path run(run_);
   json run_j = {{"format", kRunFormat},
@@ -269,6 +297,8 @@ void Trainer::prepare_run_dir() {
                 {"config", cfg_.identity_json()},
                 {"store", store_json(table_.spec, store_dir_)}};
   const auto run_file = run / kRunFile;
+  if (fs::exists(run) && !fs::is_directory(run)) fail("{}: exists and is not a folder", run_);
+  // Decide before writing anything.
   if (fs::exists(run_file)) {
     auto old = io::read_json_file(run_file.string());
     if (io::get_string(old, "format", "", run_file.string()) != kRunFormat)
@@ -291,19 +321,28 @@ void Trainer::prepare_run_dir() {
           run_, diff);
     }
     spdlog::info("train: resuming {} (same config and store)", run_);
-  } else {
-    if (fs::exists(run) && !fs::is_directory(run)) fail("{}: exists and is not a folder", run_);
-    if (fs::exists(run) && !fs::is_empty(run))
-      fail("{}: the folder is not empty and holds no {}: not an airalign run; use another --out", run_, kRunFile);
-    fs::create_directories(run);
-    write_file_atomic(run / "config.json", cfg_.to_json().dump(2) + "\n");
-    write_file_atomic(run / "folds.json", d_.folds.to_json().dump(1) + "\n");
-    write_file_atomic(run_file, run_j.dump(2) + "\n");  // last: marks the folder as this run
+  } else if (fs::exists(run)) {
+    for (const auto& e : fs::directory_iterator(run)) {
+      auto n = e.path().filename().string();
+      if (n != ".lock" && !is_temp_name(n))
+        fail("{}: the folder is not empty and holds no {}: not an airalign run; use another --out", run_, kRunFile);
+    }
   }
-  // folds.json is derived from the store and the seed; rewrite it if it went missing or was edited.
+  fs::create_directories(run);
+  // One trainer per RUN: a second one would interleave checkpoints.
+  const auto lock = (run / ".lock").string();
+  lock_fd_ = ::open(lock.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (lock_fd_ < 0) fail("{}: cannot create: {}", lock, std::strerror(errno));
+  if (::flock(lock_fd_, LOCK_EX | LOCK_NB) != 0) fail("{}: another `airalign train` is using this run folder", run_);
+  remove_stale_temps(run);
+  if (!fs::exists(run_file)) write_file_atomic(run_file, run_j.dump(2) + "\n");  // first: marks the folder as this run
+  // folds.json is derived from the store and the seed; config.json may differ in device / eval_batch.
   write_file_atomic(run / "folds.json", d_.folds.to_json().dump(1) + "\n");
-  write_file_atomic(run / "config.json", cfg_.to_json().dump(2) + "\n");  // device / eval_batch may have changed
-  for (int k = 0; k < cfg_.folds; ++k) fs::create_directories(run / fold_dir_name(k));
+  write_file_atomic(run / "config.json", cfg_.to_json().dump(2) + "\n");
+  for (int k = 0; k < cfg_.folds; ++k) {
+    fs::create_directories(run / fold_dir_name(k));
+    remove_stale_temps(run / fold_dir_name(k));
+  }
 }
 
 void Trainer::load_data() {
@@ -578,7 +617,13 @@ void Trainer::train_fold(int fold, Progress& progress) {
     st.epochs_done = ep1;
     save_checkpoint(fold, model, opt, st);
     crash_point("checkpoint", fold, ep1);
-    write_log_and_plots();
+    // log.csv and the plots are derived from the checkpoints (rebuilt on resume): refresh them at most every 10 s
+    // during a round and always at its end, so tiny epochs are not dominated by file syncs.
+    const auto now = std::chrono::steady_clock::now();
+    if (ep1 == cfg_.epochs || now - last_report_ >= std::chrono::seconds(10)) {
+      write_log_and_plots();
+      last_report_ = now;
+    }
     progress.set_note(fmt::format("fold {}/{} epoch {}/{} loss {:.4g} held-out {:.5f} (best {:.5f} @ {})", fold + 1,
                                   cfg_.folds, ep1, cfg_.epochs, rec.loss, m.score, st.best_score, st.best_epoch));
     spdlog::debug(
@@ -701,6 +746,18 @@ TrainSummary Trainer::run() {
     sum.folds.push_back(fr);
   }
   auto pooled = eval::evaluate(oof_h, oof_r, d_.heading, d_.range, rule_);
+  // RMS held-out errors of the non-self pairs: the per-run error scales `predict --snap` weighs its cost with.
+  double se_h = 0, se_r = 0;
+  size_t n_res = 0;
+  for (size_t i = 0; i < n; ++i) {
+    if (d_.is_self[i]) continue;
+    const double dh = eval::circular_distance(eval::floor_mod360(oof_h[i]), eval::floor_mod360(d_.heading[i]));
+    se_h += dh * dh;
+    se_r += (oof_r[i] - d_.range[i]) * (oof_r[i] - d_.range[i]);
+    ++n_res;
+  }
+  const double rms_h = n_res ? std::sqrt(se_h / static_cast<double>(n_res)) : 0.0;
+  const double rms_r = n_res ? std::sqrt(se_r / static_cast<double>(n_res)) : 0.0;
   sum.cv_score = pooled.score;
   sum.cv_dist = pooled.dist;
   sum.cv_ang = pooled.ang;
@@ -735,6 +792,11 @@ TrainSummary Trainer::run() {
                 {"what", "one eval::evaluate over the out-of-fold predictions of all rows"},
                 {"metrics", eval::metrics_json(pooled)}}},
               {"mean_fold_score", sum.mean_fold_score},
+              {"heldout_rms",
+               {{"heading_deg", rms_h},
+                {"range_m", rms_r},
+                {"rows", n_res},
+                {"what", "RMS out-of-fold errors of the non-self pairs (circular degrees, metres)"}}},
               {"identity", identity()}};
   write_file_atomic(fs::path(run_) / kSummaryFile, sum.json.dump(2) + "\n");
   spdlog::info(

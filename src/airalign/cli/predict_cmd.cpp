@@ -19,10 +19,10 @@ void setup_predict(CLI::App& app) {
   c->add_option("--snap", o->snap,
                 "pairuav: replace each prediction by the labels of the legal PairUAV frame offset that explains it "
                 "best (PairUAV-specific; off by default)");
-  c->add_option("--snap-sigma-heading", o->snap_options.sigma_heading_deg, "σ_h of the snap cost, degrees")
-      ->capture_default_str();
-  c->add_option("--snap-sigma-range", o->snap_options.sigma_range_m, "σ_r of the snap cost, metres")
-      ->capture_default_str();
+  c->add_option("--snap-sigma-heading", o->snap_options.sigma_heading_deg,
+                "σ_h of the snap cost, degrees (default: the run's held-out RMS heading error)");
+  c->add_option("--snap-sigma-range", o->snap_options.sigma_range_m,
+                "σ_r of the snap cost, metres (default: the run's held-out RMS range error)");
   c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--batch", o->batch, "rows per forward pass")->capture_default_str();
   c->callback([=] { align::run_predict(*o); });
