@@ -308,6 +308,27 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("widths f_cam 8"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
+  // a store with a missing shard, and one with NaN features
+  auto o3 = opts();
+  o3.scenes = 3;
+  o3.pairs_per_scene = 20;
+  o3.labels = false;
+  auto holed = g->tmp.str("holed_store");
+  test::write_synth_store(holed, o3);
+  fs::remove(holed + "/shards/s101_0.safetensors");
+  r = test::run_cli("predict --features " + shell_quote(holed) + " --model " + shell_quote(g->run) + " --out " +
+                    shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("shard s101_0 is missing"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  o3.nan_feature = true;
+  auto nan = g->tmp.str("nan_store");
+  test::write_synth_store(nan, o3);
+  r = test::run_cli("predict --features " + shell_quote(nan) + " --model " + shell_quote(g->run) + " --out " +
+                    shell_quote(out));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("NaN"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
   // other feature recipe, same dims
   auto o2 = opts();
   o2.scenes = 3;
@@ -510,6 +531,35 @@ TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_GT(mid_training, 0) << kills << " kills, none after training had started";
   expect_same_run(*ref_, read_run(run), "kill -9");
+}
+
+TEST_F(Resume, AblationSwitchesAndTheCosineScheduleReachTheRun) {
+  auto run = tmp_->str("ablation");
+  auto r = test::run_cli(train_cmd(store_, run,
+                                   std::string(kSmallArgs) +
+                                       " --set schedule=cosine --set lr_min=1e-4 --set rel_ang_loss=false --set "
+                                       "heading_input=cam+pts --set translation_input=pts --set activation=relu"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto log = csv(run + "/log.csv");
+  ASSERT_EQ(log.size(), 1u + 3 * 4);
+  for (size_t i = 1; i < log.size(); ++i) {
+    const double e = std::stod(log[i][1]) - 1;                                        // epochs are 1-based in the log
+    const double want = 1e-4 + 0.5 * (3e-3 - 1e-4) * (1 + std::cos(M_PI * e / 4.0));  // cosine from lr to lr_min
+    EXPECT_NEAR(std::stod(log[i][2]), want, 1e-8 * want) << i;  // log.csv keeps 9 significant digits
+    EXPECT_EQ(std::stod(log[i][5]), 0.0) << "l_rel_ang is off";
+    EXPECT_GT(std::stod(log[i][7]), 0.0) << "l_rel_dist is on";
+  }
+  auto cfg = io::read_json_file(run + "/fold_1/config.json");
+  EXPECT_EQ(cfg["heads"]["heading_input"], "cam+pts");
+  EXPECT_EQ(cfg["heads"]["translation_input"], "pts");
+  EXPECT_EQ(cfg["heads"]["activation"], "relu");
+  auto st = io::SafetensorsFile::open(run + "/fold_1/best.safetensors");
+  EXPECT_EQ(st->entry("heading_head.0.weight").shape, (std::vector<int64_t>{16, 11}));     // f_cam 6 + f_pts 5
+  EXPECT_EQ(st->entry("translation_head.0.weight").shape, (std::vector<int64_t>{16, 5}));  // f_pts only
+  // and the ensemble runs the ablated heads
+  auto t = features::load_store(store_);
+  auto p = Ensemble::load(run).predict(t.f_cam[3], t.f_pts[3]);
+  EXPECT_TRUE(std::isfinite(p.heading_deg) && std::isfinite(p.range_m));
 }
 
 // ---- bad input ----------------------------------------------------------------------------------------------------
