@@ -165,7 +165,11 @@ int main(int argc, char** argv) {
   const double fwd = first + rest;
   const double train_flops = fwd + fwd + rest;
   const double achieved = train_flops * train_rate / 1e9;
-  const double gemm = std::max(g_first, g_hidden);
+  // the GEMM again after the epoch: on a shared machine the load changes; the ratio uses the better of the two
+  const double g_first_after = gemm_rate(batch, cam + pts, hidden);
+  std::printf("f32 GEMM %lldx%lld @ %lldx%lld after the epoch: %.1f GFLOP/s\n", (long long)batch,
+              (long long)(cam + pts), (long long)(cam + pts), (long long)hidden, g_first_after);
+  const double gemm = std::max({g_first, g_hidden, g_first_after});
   std::printf(
       "train: %.0f samples/s (%.2f s for the epoch of %lld pairs, %lld batches), %.1f GFLOP/s = %.2f of the "
       "f32 GEMM rate (%.1f GFLOP/s; %.4f GFLOP per sample fwd+bwd)\n",
