@@ -8,6 +8,7 @@
 
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
+#include "airalign/eval/metric.h"
 
 namespace airalign::align {
 namespace {
@@ -195,6 +196,31 @@ TEST(AirAlignLoss, GradientsThroughTheHeadsMatchFiniteDifferences) {
         w.detach());
     EXPECT_LT((analytic - numeric).abs().max().item<double>(), 1e-6) << p.key();
   }
+}
+
+TEST(LossTargets, LeaveOutTheRowsTheMetricLeavesOut) {
+  // labels around the thresholds: float noise on both sides of 0, values just above and below 1e-9, 360 multiples
+  std::vector<double> h = {0.0,
+                           2.842170943040401e-14,
+                           -2.842170943040401e-14,
+                           1e-9,
+                           2e-9,
+                           360.0,
+                           -360.0,
+                           720.0 + 1e-10,
+                           -1e-10,
+                           180.0,
+                           -180.0,
+                           45.0};
+  std::vector<double> r = {0.0, 1e-9, -1e-9, 2e-9, -2e-9, 1e-12, -0.0, 5.0, -5.0, 0.5, 132.0, -132.0};
+  auto tg = make_loss_targets(at::tensor(h, at::kDouble), at::tensor(r, at::kDouble), -132, 132, at::kDouble);
+  auto c = count_left_out(tg);
+  std::vector<double> pred(h.size(), 10.0);
+  auto m = eval::evaluate(pred, pred, h, r, eval::Rule::Default);
+  EXPECT_EQ(static_cast<size_t>(c.left_out_ang), m.skipped_ang);
+  EXPECT_EQ(static_cast<size_t>(c.left_out_dist), m.skipped_dist);
+  EXPECT_GT(c.left_out_ang, 2);  // the case list exercises the rule
+  EXPECT_GT(c.left_out_dist, 2);
 }
 
 TEST(LossTargets, ColumnsFromTheLabels) {
