@@ -28,7 +28,9 @@ void setup_train(CLI::App& app) {
   c->add_option("--features", a->features, "feature store with labels (the --out of `airalign extract`)")->required();
   c->add_option("--out", a->out, "run folder (models, folds.json, log.csv, curves.svg, summary.json)")->required();
   c->add_option("--config", a->config, "training config JSON (keys as in RUN/config.json; partial is fine)");
-  c->add_option("--set", a->sets, "override one config key: --set key=value (repeatable; applied after --config)");
+  c->add_option("--set", a->sets, "override one config key: --set key=value (repeatable; applied after --config)")
+      ->expected(1)
+      ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   auto* o_folds = c->add_option("--folds", a->folds, "K, number of scene-disjoint folds (default 5)");
   auto* o_epochs = c->add_option("--epochs", a->epochs, "epochs per fold (default 550)");
   auto* o_lr = c->add_option("--lr", a->lr, "AdamW learning rate (default 2e-3)");
