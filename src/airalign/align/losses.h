@@ -10,6 +10,8 @@
 // that term. The circular difference is eval::circular_distance, the metric's own helper.
 #pragma once
 
+#include "airalign/eval/metric.h"
+
 #include <ATen/ATen.h>
 
 #include <cstdint>
@@ -19,7 +21,7 @@
 namespace airalign::align {
 
 // The metric's default validity threshold (method §6), used by the relative loss terms.
-inline constexpr double kValidityThreshold = 1e-9;
+inline constexpr double kValidityThreshold = eval::kDefaultZero;
 
 struct LossConfig {
   double t_min = -132.0, t_max = 132.0;

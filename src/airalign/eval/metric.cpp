@@ -10,7 +10,6 @@ namespace airalign::eval {
 
 namespace {
 
-constexpr double kDefaultZero = 1e-9;  // airalign-method.md §6
 constexpr double kLampEps = 1e-12;     // LaMP's compute_metrics_np eps (pairuav.md §6)
 
 // Neumaier-compensated sum: millions of terms of very different sizes (pairuav.md §4: 2.77M test rows).

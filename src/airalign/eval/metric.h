@@ -25,6 +25,11 @@ namespace airalign::eval {
 
 enum class Rule { Default, Lamp, Clamp1 };
 
+// The default rule's validity threshold (airalign-method.md §6): a row counts in the distance mean when
+// |true range| > this, in the angle mean when the true heading mod 360 > this. The training loss's relative terms
+// use the same rule (§4).
+inline constexpr double kDefaultZero = 1e-9;
+
 Rule parse_rule(const std::string& name);  // "default" | "lamp" | "clamp1"; fails otherwise
 const char* rule_name(Rule rule);
 // One line on what the rule does with zero truths, for reports ("left out when |range| <= 1e-9", ...).

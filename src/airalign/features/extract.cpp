@@ -255,7 +255,8 @@ ExtractSummary run_extract(const ExtractOptions& o) {
                     {"subsample", o.subsample},
                     {"seed", o.seed},
                     {"shard_pairs", o.shard_pairs},
-                    {"on_bad_image", o.on_bad_image}};
+                    {"on_bad_image", o.on_bad_image},
+                    {"total_pairs", index.total_pairs}};  // pairs of the whole split: a subset store can be told
   for (const auto& p : index.pairs) {
     if (spec.labels && !p.has_label) fail("{}: training pair without labels", index.path(p.json_path));
     spec.pairs.push_back({p.index, p.scene, p.json_path, p.image_a, p.image_b});

@@ -1,0 +1,366 @@
+// airalign demo: AirAlign end to end on data it makes itself (issue 5). Synthesises PairUAV-style orbit scenes,
+// uses the official checkpoint if given (else a small π³ of the real architecture with seeded random weights: the
+// same code path), extracts features, trains the K folds on a short schedule, predicts the test split, scores the
+// written result.txt against the written truth with the function `airalign eval` uses, compares with a trivial
+// baseline (the training mean), prints a table, and writes a report and OUT/summary.json.
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+
+#include "airalign/align/predict.h"
+#include "airalign/align/trainer.h"
+#include "airalign/cli/command.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/data/synth.h"
+#include "airalign/eval/metric.h"
+#include "airalign/eval/pair_table.h"
+#include "airalign/eval/plot.h"
+#include "airalign/eval/report.h"
+#include "airalign/eval/result_txt.h"
+#include "airalign/features/extract.h"
+#include "airalign/features/store.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
+
+namespace airalign::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using io::json;
+
+struct DemoOptions {
+  std::string out = "airalign-demo";
+  std::string weights, config, device = "cpu", dtype = "f32";
+  bool quick = false;
+  uint64_t seed = 1;
+  // sizes (0: from the preset)
+  int train_scenes = 0, test_scenes = 0, frames = 0, synth_size = 0;
+  int64_t image_size = 0, epochs = 0;
+};
+
+struct Preset {
+  int train_scenes, test_scenes, frames, synth_size;
+  int64_t image_size, epochs, hidden, batch;
+};
+
+// Sized for this 2-core machine: full < 10 min, quick < 2 min (the test suite runs quick).
+Preset preset(bool quick) {
+  if (quick) return {8, 2, 10, 128, 112, 60, 256, 256};
+  return {16, 4, 18, 256, 224, 150, 512, 512};
+}
+
+// A small π³ of the real architecture (the tiny fixture's dimensions): every module and key of the published
+// model, smaller numbers. Its weights are seeded random, so its features carry image statistics but no learned
+// geometry; the demo says so.
+pi3::Pi3Config demo_pi3_config() {
+  pi3::Pi3Config c;
+  c.model = "pi3_demo_small";
+  c.encoder.embed_dim = 64;
+  c.encoder.depth = 2;
+  c.encoder.num_heads = 4;
+  c.decoder.dim = 64;
+  c.decoder.depth = 4;
+  c.decoder.num_heads = 4;
+  for (auto* td : {&c.point_decoder, &c.conf_decoder, &c.camera_decoder}) {
+    td->in_dim = 128;
+    td->embed_dim = 48;
+    td->depth = 2;
+    td->num_heads = 4;
+    td->out_dim = 40;
+  }
+  c.camera_decoder.out_dim = 32;
+  c.point_head.in_dim = 40;
+  c.conf_head.in_dim = 40;
+  c.camera_head.dim = 32;
+  c.validate("demo pi3 config");
+  return c;
+}
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+json metric_obj(const eval::Metrics& m) {
+  return {{"dist", m.dist}, {"ang", m.ang}, {"score", m.score}};
+}
+
+// Scores two files exactly as `airalign eval` does: read back as written, matched by row, default rule.
+eval::Metrics score_files(const fs::path& pred, const fs::path& truth) {
+  auto p = eval::load_pair_table(pred), t = eval::load_pair_table(truth);
+  auto m = eval::match_pairs(p, t);
+  return eval::evaluate(m.pred_heading, m.pred_range, m.true_heading, m.true_range, eval::Rule::Default);
+}
+
+std::string html_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '<')
+      o += "&lt;";
+    else if (c == '>')
+      o += "&gt;";
+    else if (c == '&')
+      o += "&amp;";
+    else
+      o += c;
+  }
+  return o;
+}
+
+void run_demo(const DemoOptions& o) {
+  auto t_all = std::chrono::steady_clock::now();
+  Preset p = preset(o.quick);
+  if (o.train_scenes) p.train_scenes = o.train_scenes;
+  if (o.test_scenes) p.test_scenes = o.test_scenes;
+  if (o.frames) p.frames = o.frames;
+  if (o.synth_size) p.synth_size = o.synth_size;
+  if (o.image_size) p.image_size = o.image_size;
+  if (o.epochs) p.epochs = o.epochs;
+  const fs::path out = fs::absolute(o.out);
+  fs::create_directories(out);
+  json timings = json::object();
+
+  // 1. synthetic PairUAV-style data
+  auto t0 = std::chrono::steady_clock::now();
+  data::SynthOptions so;
+  so.out_dir = out / "data";
+  so.train_scenes = p.train_scenes;
+  so.test_scenes = p.test_scenes;
+  so.frames = p.frames;
+  so.image_size = p.synth_size;
+  so.seed = o.seed;
+  auto synth = data::generate_synth(so);
+  timings["synth_s"] = since(t0);
+  spdlog::info(
+      "demo: [1/6] synthesised {} train + {} test scenes x {} frames at {} px ({} train pairs, {} test pairs) "
+      "in {:.1f}s",
+      p.train_scenes, p.test_scenes, p.frames, p.synth_size, synth.train_pairs, synth.test_pairs, since(t0));
+
+  // 2. backbone
+  std::string weights = o.weights, backbone_note;
+  if (weights.empty()) {
+    weights = (out / "pi3-small-random.safetensors").string();
+    auto cfg = demo_pi3_config();
+    if (!fs::exists(weights)) {
+      pi3::Pi3 m(cfg);
+      pi3::init_random_weights(*m, o.seed);
+      io::NamedTensors ts;
+      for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
+      for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
+      io::write_safetensors(weights, ts,
+                            {{"airalign_config", cfg.to_json().dump()},
+                             {"airalign_random_seed", std::to_string(o.seed)},
+                             {"note", "random weights in the pi3 layout, not a trained model"}});
+    }
+    backbone_note = fmt::format(
+        "NO CHECKPOINT GIVEN: a small pi3 of the real architecture (same modules, keys and code path; encoder dim 64, "
+        "decoder 4 blocks) with SEEDED RANDOM WEIGHTS ({}), not the trained pi3. Its features carry image "
+        "statistics but no learned geometry, so expect scores far from the paper's. Pass --weights model.safetensors "
+        "(the official pi3 checkpoint) for the real method.",
+        weights);
+  } else {
+    backbone_note = "pi3 checkpoint: " + weights;
+  }
+  spdlog::warn("demo: [2/6] {}", backbone_note);
+
+  // 3. features
+  t0 = std::chrono::steady_clock::now();
+  for (const char* split : {"train", "test"}) {
+    features::ExtractOptions e;
+    e.data_root = so.out_dir.string();
+    e.split = split;
+    e.weights = weights;
+    e.config = o.config;
+    e.out = (out / "features" / split).string();
+    e.image_size = p.image_size;
+    e.device = o.device;
+    e.dtype = o.dtype;
+    e.batch = 8;
+    e.shard = "0/1";
+    auto s = features::run_extract(e);
+    spdlog::info("demo: [3/6] {} features: {} pairs ({} decoder runs, {} encoder images) at {:.1f} pairs/s", split,
+                 s.pairs_written + s.shards_already, s.decoder_runs, s.encoder_images, s.pairs_per_second);
+  }
+  timings["extract_s"] = since(t0);
+
+  // 4. train the K folds
+  t0 = std::chrono::steady_clock::now();
+  align::TrainConfig tc;
+  tc.epochs = p.epochs;
+  tc.hidden = p.hidden;
+  tc.batch = p.batch;
+  tc.seed = o.seed;
+  tc.device = o.device;
+  auto run_dir = (out / "run").string();
+  auto ts = align::train_from_store((out / "features" / "train").string(), run_dir, tc);
+  timings["train_s"] = since(t0);
+  spdlog::info("demo: [4/6] trained {} folds x {} epochs in {:.1f}s; cross-validated score {:.6f}", ts.folds.size(),
+               p.epochs, since(t0), ts.cv_score);
+
+  // 5. predict the test split
+  t0 = std::chrono::steady_clock::now();
+  align::PredictOptions po;
+  po.features = (out / "features" / "test").string();
+  po.model = run_dir;
+  po.out = (out / "predict").string();
+  po.device = o.device;
+  align::run_predict(po);
+  const fs::path result_txt = out / "predict" / "result.txt", truth_txt = synth.test_truth;
+  timings["predict_s"] = since(t0);
+
+  // baseline: the training mean (circular mean of the headings, arithmetic mean of the ranges), every test row
+  auto train_table = eval::load_pair_table(out / "features" / "train");
+  double sx = 0, sy = 0, sr = 0;
+  for (size_t i = 0; i < train_table.size(); ++i) {
+    sx += std::cos(train_table.heading[i] * M_PI / 180.0);
+    sy += std::sin(train_table.heading[i] * M_PI / 180.0);
+    sr += train_table.range[i];
+  }
+  const double mean_h = std::atan2(sy, sx) * 180.0 / M_PI, mean_r = sr / static_cast<double>(train_table.size());
+  auto truth_rows = eval::read_result_txt(truth_txt);
+  const fs::path baseline_txt = out / "baseline" / "result.txt";
+  fs::create_directories(baseline_txt.parent_path());
+  eval::write_result_txt(baseline_txt, std::vector<double>(truth_rows.size(), mean_h),
+                         std::vector<double>(truth_rows.size(), mean_r));
+
+  // 6. score the files as written
+  auto ens = score_files(result_txt, truth_txt);
+  auto base = score_files(baseline_txt, truth_txt);
+
+  // report: curves (written by train), error plots, table
+  auto pred_rows = eval::read_result_txt(result_txt);
+  std::vector<double> herr, rerr;
+  for (size_t i = 0; i < pred_rows.size(); ++i) {
+    double d = std::fmod(pred_rows.heading[i] - truth_rows.heading[i] + 540.0, 360.0) - 180.0;
+    herr.push_back(d);
+    rerr.push_back(pred_rows.range[i] - truth_rows.range[i]);
+  }
+  fs::create_directories(out / "report");
+  eval::write_svg(out / "report" / "range_scatter.svg",
+                  eval::scatter_svg({"Test range: predicted vs true", "true range (m)", "predicted range (m)",
+                                     truth_rows.range, pred_rows.range, true, 20000}));
+  eval::write_svg(out / "report" / "heading_scatter.svg",
+                  eval::scatter_svg({"Test heading: predicted vs true", "true heading (deg)", "predicted heading (deg)",
+                                     truth_rows.heading, pred_rows.heading, true, 20000}));
+  eval::write_svg(out / "report" / "heading_error_hist.svg",
+                  eval::histogram_svg({"Test heading error (pred - true, wrapped)", "degrees", "pairs", herr, 60, {}}));
+  eval::write_svg(out / "report" / "range_error_hist.svg",
+                  eval::histogram_svg({"Test range error (pred - true)", "metres", "pairs", rerr, 60, {}}));
+  if (fs::exists(fs::path(run_dir) / "curves.svg"))
+    fs::copy_file(fs::path(run_dir) / "curves.svg", out / "report" / "curves.svg",
+                  fs::copy_options::overwrite_existing);
+
+  std::string table;
+  table += fmt::format("{:<26} {:>10} {:>10} {:>10}\n", "", "dist", "ang", "score");
+  for (const auto& f : ts.folds)
+    table +=
+        fmt::format("{:<26} {:>10} {:>10} {:>10.6f}\n", fmt::format("fold {} (best epoch {})", f.fold, f.best_epoch),
+                    fmt::format("{:.6f}", f.dist), fmt::format("{:.6f}", f.ang), f.score);
+  table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "cross-validated (train)", ts.cv_dist, ts.cv_ang,
+                       ts.cv_score);
+  table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "ENSEMBLE, test split", ens.dist, ens.ang, ens.score);
+  table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "baseline (training mean)", base.dist, base.ang,
+                       base.score);
+
+  json summary = {
+      {"ensemble", metric_obj(ens)},
+      {"baseline", metric_obj(base)},
+      {"baseline_prediction", {{"heading", mean_h}, {"range", mean_r}}},
+      {"folds", json::array()},
+      {"cross_validated", {{"dist", ts.cv_dist}, {"ang", ts.cv_ang}, {"score", ts.cv_score}}},
+      {"result_txt", fs::relative(result_txt, out).string()},
+      {"truth_txt", fs::relative(truth_txt, out).string()},
+      {"baseline_txt", fs::relative(baseline_txt, out).string()},
+      {"rows", ens.rows},
+      {"skipped_dist", ens.skipped_dist},
+      {"skipped_ang", ens.skipped_ang},
+      {"backbone", {{"weights", weights}, {"random", o.weights.empty()}, {"note", backbone_note}}},
+      {"settings",
+       {{"quick", o.quick},
+        {"train_scenes", p.train_scenes},
+        {"test_scenes", p.test_scenes},
+        {"frames", p.frames},
+        {"synth_image_size", p.synth_size},
+        {"pi3_image_size", p.image_size},
+        {"epochs", p.epochs},
+        {"hidden", p.hidden},
+        {"batch", p.batch},
+        {"folds", tc.folds},
+        {"seed", o.seed},
+        {"device", o.device},
+        {"dtype", o.dtype}}},
+      {"beats_baseline", ens.score < base.score},
+      {"report", "report/index.html"},
+  };
+  for (const auto& f : ts.folds)
+    summary["folds"].push_back({{"fold", f.fold},
+                                {"best_epoch", f.best_epoch},
+                                {"score", f.score},
+                                {"dist", f.dist},
+                                {"ang", f.ang},
+                                {"scenes", f.scenes}});
+  timings["total_s"] = since(t_all);
+  summary["timings"] = timings;
+
+  std::string html =
+      "<!doctype html><html><head><meta charset=\"utf-8\"><title>airalign demo</title><style>"
+      "body{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}"
+      "pre{background:#f4f4f4;padding:1em}img{max-width:100%;border:1px solid #ddd;margin:.5em 0}"
+      "</style></head><body><h1>airalign demo</h1>\n";
+  html +=
+      "<p>AirAlign end to end on synthetic PairUAV-style orbit scenes: features from pi3, heading and translation "
+      "heads trained on " +
+      std::to_string(tc.folds) +
+      " scene-disjoint folds, the ensemble scored on the test "
+      "split with the challenge metric (default rule), against a trivial baseline.</p>\n";
+  html += "<p><b>Backbone.</b> " + html_escape(backbone_note) + "</p>\n";
+  html += "<h2>Scores</h2><pre>" + html_escape(table) + "</pre>\n";
+  html += "<p>Recompute: <code>airalign eval --pred " + html_escape(result_txt.string()) + " --truth " +
+          html_escape(truth_txt.string()) + "</code></p>\n";
+  html += "<h2>Training curves</h2><img src=\"curves.svg\" alt=\"held-out score per epoch\">\n";
+  html +=
+      "<h2>Test errors</h2><img src=\"range_scatter.svg\"><img src=\"heading_scatter.svg\">"
+      "<img src=\"heading_error_hist.svg\"><img src=\"range_error_hist.svg\">\n";
+  html += "<h2>Settings</h2><pre>" + html_escape(summary["settings"].dump(2)) + "</pre>\n";
+  html += "<h2>Timings (s)</h2><pre>" + html_escape(timings.dump(2)) + "</pre></body></html>\n";
+  write_file_atomic(out / "report" / "index.html", html);
+  write_file_atomic(out / "summary.json", summary.dump(2) + "\n");
+
+  std::cout << "\nairalign demo: "
+            << (o.weights.empty() ? "small pi3 with RANDOM weights (no checkpoint given)" : "pi3 checkpoint " + weights)
+            << "\n\n"
+            << table << "\n"
+            << (ens.score < base.score ? "The ensemble beats the baseline" : "The ensemble does NOT beat the baseline")
+            << fmt::format(" ({:.6f} vs {:.6f}; lower is better).\n", ens.score, base.score)
+            << "Predictions: " << result_txt.string() << "\nTruth:       " << truth_txt.string()
+            << "\nReport:      " << (out / "report" / "index.html").string()
+            << "\nSummary:     " << (out / "summary.json").string() << fmt::format("\nTook {:.0f}s.\n", since(t_all));
+}
+
+void setup_demo(CLI::App& app) {
+  auto* c = app.add_subcommand("demo", "Run AirAlign end to end on synthetic PairUAV-style scenes it makes itself");
+  auto o = std::make_shared<DemoOptions>();
+  c->add_option("--out", o->out, "output folder")->capture_default_str();
+  c->add_option("--weights", o->weights, "the official pi3 checkpoint (default: a small random-weight pi3)");
+  c->add_option("--config", o->config, "pi3 config for --weights (default: from the checkpoint)");
+  c->add_flag("--quick", o->quick, "a smaller run (under 2 minutes on 2 cores; what the test suite runs)");
+  c->add_option("--seed", o->seed, "seed of scenes, random weights and training")->capture_default_str();
+  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
+  c->add_option("--dtype", o->dtype, "pi3 compute dtype")->capture_default_str();
+  c->add_option("--train-scenes", o->train_scenes, "override the preset");
+  c->add_option("--test-scenes", o->test_scenes, "override the preset");
+  c->add_option("--frames", o->frames, "override the preset");
+  c->add_option("--synth-size", o->synth_size, "rendered image size (override the preset)");
+  c->add_option("--image-size", o->image_size, "pi3 input size (override the preset)");
+  c->add_option("--epochs", o->epochs, "training epochs per fold (override the preset)");
+  c->callback([o] { run_demo(*o); });
+}
+
+AIRALIGN_COMMAND(1, "demo", setup_demo);
+
+}  // namespace
+}  // namespace airalign::cli
