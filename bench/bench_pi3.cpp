@@ -3,13 +3,16 @@
 // (pi3/flops.h) and its ratio to a GEMM of the decoder's MLP shape ([2058 x 1024] · [1024 x 4096]) measured in the
 // same run; the feature path (decoder + camera/point decoders, encoder excluded); peak RSS; checkpoint load time.
 //
-//   build/bench/bench_pi3 [--weights W.safetensors] [--size 448] [--no-load] [google-benchmark flags]
+//   build/bench/bench_pi3 [--weights W.safetensors] [--size 448] [--dtype f32|bf16|both] [--no-load]
+//                         [google-benchmark flags]
 //
-// Without --weights a full-size random checkpoint is written to $TMPDIR (3.8 GB) to time a real load.
+// Without --weights a full-size random checkpoint is written to $TMPDIR (3.8 GB) to time a real load. The GEMM is
+// measured before and after the model runs and the faster of the two is the reference (this VM's speed drifts).
+// Peak RSS is per process: run with --dtype f32 and --dtype bf16 separately for each precision's own peak.
 #include <ATen/ATen.h>
 #include <benchmark/benchmark.h>
-#include <torch/version.h>
 #include <spdlog/spdlog.h>
+#include <torch/version.h>
 
 #include <chrono>
 #include <cstdlib>
@@ -45,8 +48,12 @@ void gemm(benchmark::State& st, c10::ScalarType dt) {
   st.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-void BM_GemmF32(benchmark::State& st) { gemm(st, at::kFloat); }
-void BM_GemmBF16(benchmark::State& st) { gemm(st, at::kBFloat16); }
+void BM_GemmF32(benchmark::State& st) {
+  gemm(st, at::kFloat);
+}
+void BM_GemmBF16(benchmark::State& st) {
+  gemm(st, at::kBFloat16);
+}
 
 at::Tensor pair_images() {
   auto g = at::make_generator<at::CPUGeneratorImpl>(42);
@@ -85,10 +92,18 @@ void features(benchmark::State& st, pi3::Pi3& m) {
   st.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-void BM_Pi3ForwardF32(benchmark::State& st) { forward(st, g_f32); }
-void BM_Pi3ForwardBF16(benchmark::State& st) { forward(st, g_bf16); }
-void BM_Pi3FeaturePathF32(benchmark::State& st) { features(st, g_f32); }
-void BM_Pi3FeaturePathBF16(benchmark::State& st) { features(st, g_bf16); }
+void BM_Pi3ForwardF32(benchmark::State& st) {
+  forward(st, g_f32);
+}
+void BM_Pi3ForwardBF16(benchmark::State& st) {
+  forward(st, g_bf16);
+}
+void BM_Pi3FeaturePathF32(benchmark::State& st) {
+  features(st, g_f32);
+}
+void BM_Pi3FeaturePathBF16(benchmark::State& st) {
+  features(st, g_bf16);
+}
 
 // Prints the ratio lines after the run, from the reporter's results.
 class RatioReporter : public benchmark::ConsoleReporter {
@@ -102,20 +117,25 @@ class RatioReporter : public benchmark::ConsoleReporter {
       double v = it->second.value;
       std::string name = r.benchmark_name();
       if (name.find("Gemm") != std::string::npos) {
-        (name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32) = v;
+        double& g = name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32;
+        g = std::max(g, v);
       } else {
-        double g = name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32;
-        if (g > 0) lines.push_back(fmt::format("{}: {:.1f} GFLOP/s = {:.1f}% of the same-run GEMM ({:.1f} GFLOP/s)", name, v,
-                                               100.0 * v / g, g));
+        model_runs.emplace_back(name, v);
       }
     }
   }
   void Finalize() override {
     ConsoleReporter::Finalize();
-    for (const auto& l : lines) std::cout << l << "\n";
+    for (const auto& [name, v] : model_runs) {
+      double g = name.find("BF16") != std::string::npos ? gemm_bf16 : gemm_f32;
+      if (g > 0)
+        std::cout << fmt::format(
+            "{}: {:.1f} GFLOP/s = {:.1f}% of the same-run GEMM ({:.1f} GFLOP/s, best of before/after)\n", name, v,
+            100.0 * v / g, g);
+    }
   }
   double gemm_f32 = 0, gemm_bf16 = 0;
-  std::vector<std::string> lines;
+  std::vector<std::pair<std::string, double>> model_runs;
 };
 
 }  // namespace
@@ -123,11 +143,17 @@ class RatioReporter : public benchmark::ConsoleReporter {
 int main(int argc, char** argv) {
   benchmark::Initialize(&argc, argv);
   bool do_load = true;
+  std::string which = "both";
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
-    if (a == "--weights" && i + 1 < argc) g_weights = argv[++i];
-    else if (a == "--size" && i + 1 < argc) g_size = std::atoll(argv[++i]);
-    else if (a == "--no-load") do_load = false;
+    if (a == "--weights" && i + 1 < argc)
+      g_weights = argv[++i];
+    else if (a == "--size" && i + 1 < argc)
+      g_size = std::atoll(argv[++i]);
+    else if (a == "--no-load")
+      do_load = false;
+    else if (a == "--dtype" && i + 1 < argc)
+      which = argv[++i];
     else {
       std::cerr << "bench_pi3: unknown argument " << a << "\n";
       return 2;
@@ -158,26 +184,54 @@ int main(int argc, char** argv) {
     auto t0 = std::chrono::steady_clock::now();
     auto l = pi3::load_pi3(path, "", pi3::Precision::make(at::kFloat, at::kCPU));
     double load = seconds_since(t0);
-    std::cout << fmt::format("checkpoint load (f32, mmap): {:.3f}s for {} tensors ({} zero-copy), {} parameters\n", load,
-                             l.stats.tensors, l.stats.zero_copy, l.stats.parameters);
-    g_f32 = l.model;
-    t0 = std::chrono::steady_clock::now();
-    auto lb = pi3::load_pi3(path, "", pi3::Precision::make(at::kBFloat16, at::kCPU));
-    std::cout << fmt::format("checkpoint load (bf16 trunk, converted): {:.3f}s\n", seconds_since(t0));
-    g_bf16 = lb.model;
+    std::cout << fmt::format("checkpoint load (f32, mmap): {:.3f}s for {} tensors ({} zero-copy), {} parameters\n",
+                             load, l.stats.tensors, l.stats.zero_copy, l.stats.parameters);
+    if (which != "bf16") g_f32 = l.model;
+    l.model = pi3::Pi3(nullptr);
+    if (which != "f32") {
+      t0 = std::chrono::steady_clock::now();
+      auto lb = pi3::load_pi3(path, "", pi3::Precision::make(at::kBFloat16, at::kCPU));
+      std::cout << fmt::format("checkpoint load (bf16 trunk, converted): {:.3f}s\n", seconds_since(t0));
+      g_bf16 = lb.model;
+    }
   } else {
-    g_f32 = pi3::Pi3(pi3::Pi3Config::full());
-    pi3::init_random_weights(*g_f32, 0);
-    g_bf16 = pi3::Pi3(pi3::Pi3Config::full());
-    pi3::init_random_weights(*g_bf16, 0);
-    g_bf16->set_precision(pi3::Precision::make(at::kBFloat16, at::kCPU));
+    if (which != "bf16") {
+      g_f32 = pi3::Pi3(pi3::Pi3Config::full());
+      pi3::init_random_weights(*g_f32, 0);
+    }
+    if (which != "f32") {
+      g_bf16 = pi3::Pi3(pi3::Pi3Config::full());
+      pi3::init_random_weights(*g_bf16, 0);
+      g_bf16->set_precision(pi3::Precision::make(at::kBFloat16, at::kCPU));
+    }
   }
   benchmark::RegisterBenchmark("GemmF32", BM_GemmF32)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
   benchmark::RegisterBenchmark("GemmBF16", BM_GemmBF16)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
-  benchmark::RegisterBenchmark("Pi3ForwardF32", BM_Pi3ForwardF32)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
-  benchmark::RegisterBenchmark("Pi3ForwardBF16", BM_Pi3ForwardBF16)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
-  benchmark::RegisterBenchmark("Pi3FeaturePathF32", BM_Pi3FeaturePathF32)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
-  benchmark::RegisterBenchmark("Pi3FeaturePathBF16", BM_Pi3FeaturePathBF16)->Unit(benchmark::kSecond)->Iterations(2)->UseRealTime();
+  if (which != "bf16") {
+    benchmark::RegisterBenchmark("Pi3ForwardF32", BM_Pi3ForwardF32)
+        ->Unit(benchmark::kSecond)
+        ->Iterations(2)
+        ->UseRealTime();
+    benchmark::RegisterBenchmark("Pi3FeaturePathF32", BM_Pi3FeaturePathF32)
+        ->Unit(benchmark::kSecond)
+        ->Iterations(2)
+        ->UseRealTime();
+  }
+  if (which != "f32") {
+    benchmark::RegisterBenchmark("Pi3ForwardBF16", BM_Pi3ForwardBF16)
+        ->Unit(benchmark::kSecond)
+        ->Iterations(2)
+        ->UseRealTime();
+    benchmark::RegisterBenchmark("Pi3FeaturePathBF16", BM_Pi3FeaturePathBF16)
+        ->Unit(benchmark::kSecond)
+        ->Iterations(2)
+        ->UseRealTime();
+  }
+  benchmark::RegisterBenchmark("GemmF32/after", BM_GemmF32)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+  benchmark::RegisterBenchmark("GemmBF16/after", BM_GemmBF16)
+      ->Unit(benchmark::kMillisecond)
+      ->MinTime(2.0)
+      ->UseRealTime();
   RatioReporter rep;
   benchmark::RunSpecifiedBenchmarks(&rep);
   std::cout << fmt::format("peak RSS: {:.2f} GB\n", peak_rss_bytes() / 1e9);

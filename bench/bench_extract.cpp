@@ -1,0 +1,170 @@
+// Extraction engine vs the naive plan on one synthetic scene: the engine (features/extract.h: encoder once per
+// image, decoder once per unordered pair, no conf decoder or pixel heads) against a full π³ forward per ordered
+// pair, in the same run, over all N² ordered pairs of N images (self-pairs included). Reports pairs/s, the
+// speed-up, achieved GFLOP/s of each plan (analytic counts, pi3/flops.h) and their ratio to a GEMM of the
+// decoder's shape measured in the same run. The naive plan gets its images decoded once, so only compute differs.
+//
+//   build/bench/bench_extract [--config tiny|full|FILE] [--images 54] [--image-size 448] [--dtype f32|bf16]
+//
+// tiny = the fixture's small π³ (tests/data/pi3_tiny/config.json dims); full = the published size (use fewer
+// images there: 2916 full-size pairs take hours on 2 cores).
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+#include <torch/version.h>
+#include <CLI/CLI.hpp>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+
+#include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/data/pairuav.h"
+#include "airalign/data/synth.h"
+#include "airalign/features/extract.h"
+#include "airalign/io/image.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/flops.h"
+#include "airalign/pi3/model.h"
+
+using namespace airalign;
+namespace fs = std::filesystem;
+
+namespace {
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+double gemm_gflops(c10::ScalarType dt, int64_t M) {
+  auto a = at::randn({M, 1024}).to(dt), w = at::randn({4096, 1024}).to(dt);
+  auto c = at::empty({M, 4096}, dt);
+  double best = 0;
+  for (int rep = 0; rep < 3; ++rep) {
+    at::mm_out(c, a, w.t());
+    auto t0 = std::chrono::steady_clock::now();
+    const int n = 5;
+    for (int i = 0; i < n; ++i) at::mm_out(c, a, w.t());
+    best = std::max(best, 2.0 * M * 1024 * 4096 * n / since(t0) * 1e-9);
+  }
+  return best;
+}
+
+pi3::Pi3Config tiny_config() {
+  pi3::Pi3Config c;
+  c.encoder.embed_dim = 64;
+  c.encoder.depth = 2;
+  c.encoder.num_heads = 4;
+  c.decoder.dim = 64;
+  c.decoder.depth = 4;
+  c.decoder.num_heads = 4;
+  for (auto* td : {&c.point_decoder, &c.conf_decoder, &c.camera_decoder}) {
+    td->in_dim = 128;
+    td->embed_dim = 48;
+    td->depth = 2;
+    td->num_heads = 4;
+    td->out_dim = 40;
+  }
+  c.camera_decoder.out_dim = 32;
+  c.point_head.in_dim = c.conf_head.in_dim = 40;
+  c.camera_head.dim = 32;
+  return c;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"extraction engine vs naive per-pair pi3"};
+  std::string config = "tiny", dtype_s = "f32";
+  int images = 54;
+  int64_t size = 448;
+  app.add_option("--config", config, "tiny | full | a pi3 config JSON")->capture_default_str();
+  app.add_option("--images", images, "images in the scene (all N^2 ordered pairs are extracted)")
+      ->capture_default_str();
+  app.add_option("--image-size", size, "pi3 input size")->capture_default_str();
+  app.add_option("--dtype", dtype_s, "f32 | bf16")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  spdlog::set_level(spdlog::level::warn);
+  int threads = configure_threads();
+  const char* ct = std::getenv("OPENBLAS_CORETYPE");
+  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
+  std::cout << fmt::format("bench_extract: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}\n",
+                           threads, TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
+  pi3::Pi3Config cfg = config == "tiny"   ? tiny_config()
+                       : config == "full" ? pi3::Pi3Config::full()
+                                          : pi3::Pi3Config::from_file(config);
+  auto dtype = parse_dtype(dtype_s);
+  auto tmp = fs::temp_directory_path() / fmt::format("airalign-bench-extract-{}", ::getpid());
+  fs::create_directories(tmp);
+  data::SynthOptions so;
+  so.out_dir = tmp / "data";
+  so.train_scenes = 1;
+  so.test_scenes = 0;
+  so.frames = images;
+  so.image_size = static_cast<int>(size);
+  so.progress = false;
+  data::generate_synth(so);
+  auto weights = (tmp / "w.safetensors").string();
+  {
+    pi3::Pi3 m(cfg);
+    pi3::init_random_weights(*m, 0);
+    io::NamedTensors ts;
+    for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
+    for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
+    io::write_safetensors(weights, ts, {{"airalign_config", cfg.to_json().dump()}});
+  }
+  const int64_t n_pairs = static_cast<int64_t>(images) * images;
+  const int64_t unordered = static_cast<int64_t>(images) * (images - 1) / 2 + images;
+  const int64_t L = 2 * (size / 14) * (size / 14) + 10;
+  std::cout << fmt::format(
+      "scene: {} images at {}x{}, {} ordered pairs ({} decoder runs for the engine), {} config, {}\n", images, size,
+      size, n_pairs, unordered, config, dtype_s);
+  const double gemm_before = gemm_gflops(dtype, L);
+
+  // engine
+  features::ExtractOptions e;
+  e.data_root = so.out_dir.string();
+  e.weights = weights;
+  e.out = (tmp / "store").string();
+  e.image_size = size;
+  e.dtype = dtype_s;
+  e.batch = 4;
+  e.shard = "0/1";
+  auto t0 = std::chrono::steady_clock::now();
+  auto s = features::run_extract(e);
+  const double t_engine = since(t0);
+
+  // naive: full π³ per ordered pair, images decoded once beforehand
+  auto index = data::load_pair_index(so.out_dir.string(), data::Split::Train);
+  auto model = pi3::load_pi3(weights, "", pi3::Precision::make(dtype, at::kCPU)).model;
+  std::map<std::string, at::Tensor> decoded;
+  for (const auto& img : index.images()) decoded[img] = io::load_image(index.path(img), {size, size});
+  at::NoGradGuard ng;
+  t0 = std::chrono::steady_clock::now();
+  int64_t done = 0;
+  for (const auto& p : index.pairs) {
+    auto out = model->forward(at::stack({decoded.at(p.image_a), decoded.at(p.image_b)}).unsqueeze(0));
+    (void)out;
+    ++done;
+  }
+  const double t_naive = since(t0);
+  const double gemm_after = gemm_gflops(dtype, L);
+  const double gemm = std::max(gemm_before, gemm_after);
+
+  const double f_naive = n_pairs * pi3::forward_flops(cfg, 1, 2, size, size).total();
+  const double f_engine = images * pi3::encoder_flops_per_image(cfg, size, size) +
+                          unordered * pi3::feature_flops_per_pair(cfg, size, size).total();
+  std::cout << fmt::format("engine: {:.2f}s, {:.2f} pairs/s, {:.1f} GFLOP/s ({:.1f}% of GEMM), {} shards\n", t_engine,
+                           n_pairs / t_engine, f_engine / t_engine * 1e-9, 100 * f_engine / t_engine * 1e-9 / gemm,
+                           s.shards_written);
+  std::cout << fmt::format("naive:  {:.2f}s, {:.2f} pairs/s, {:.1f} GFLOP/s ({:.1f}% of GEMM)\n", t_naive,
+                           n_pairs / t_naive, f_naive / t_naive * 1e-9, 100 * f_naive / t_naive * 1e-9 / gemm);
+  std::cout << fmt::format(
+      "speed-up: {:.2f}x (FLOP ratio {:.2f}x); GEMM [{} x 1024]·[1024 x 4096] {}: {:.1f} GFLOP/s "
+      "(best of before {:.1f} / after {:.1f})\n",
+      t_naive / t_engine, f_naive / f_engine, L, dtype_s, gemm, gemm_before, gemm_after);
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+  return 0;
+}
