@@ -67,7 +67,6 @@ void forward(benchmark::State& st, pi3::Pi3& m) {
   }
   at::NoGradGuard ng;
   auto imgs = pair_images();
-  m->forward(imgs);  // warm-up: first touch of weights and buffers
   for (auto _ : st) benchmark::DoNotOptimize(m->forward(imgs).points.data_ptr());
   double flops = pi3::forward_flops(m->config(), 1, 2, g_size, g_size).total();
   st.counters["TFLOP/pair"] = flops * 1e-12;
@@ -85,7 +84,6 @@ void features(benchmark::State& st, pi3::Pi3& m) {
   auto imgs = pair_images()[0];
   auto tokens = m->encode(imgs);
   const int64_t ph = g_size / 14;
-  m->features(tokens, 1, 2, ph, ph);
   for (auto _ : st) benchmark::DoNotOptimize(m->features(tokens, 1, 2, ph, ph).cam.data_ptr());
   double flops = pi3::feature_flops_per_pair(m->config(), g_size, g_size).total();
   st.counters["TFLOP/pair"] = flops * 1e-12;
@@ -111,7 +109,7 @@ class RatioReporter : public benchmark::ConsoleReporter {
   void ReportRuns(const std::vector<Run>& runs) override {
     ConsoleReporter::ReportRuns(runs);
     for (const auto& r : runs) {
-      if (r.aggregate_name != "" && r.aggregate_name != "median") continue;
+      if (r.aggregate_name != "median") continue;  // medians of 3 repetitions
       auto it = r.counters.find("GFLOP/s");
       if (it == r.counters.end()) continue;
       double v = it->second.value;
@@ -205,33 +203,63 @@ int main(int argc, char** argv) {
       g_bf16->set_precision(pi3::Precision::make(at::kBFloat16, at::kCPU));
     }
   }
-  benchmark::RegisterBenchmark("GemmF32", BM_GemmF32)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
-  benchmark::RegisterBenchmark("GemmBF16", BM_GemmBF16)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+  benchmark::RegisterBenchmark("GemmF32", BM_GemmF32)
+      ->Unit(benchmark::kMillisecond)
+      ->MinTime(2.0)
+      ->Repetitions(3)
+      ->ReportAggregatesOnly(true)
+      ->UseRealTime();
+  benchmark::RegisterBenchmark("GemmBF16", BM_GemmBF16)
+      ->Unit(benchmark::kMillisecond)
+      ->MinTime(2.0)
+      ->Repetitions(3)
+      ->ReportAggregatesOnly(true)
+      ->UseRealTime();
   if (which != "bf16") {
     benchmark::RegisterBenchmark("Pi3ForwardF32", BM_Pi3ForwardF32)
         ->Unit(benchmark::kSecond)
-        ->Iterations(2)
+        ->Iterations(1)
+        ->Repetitions(3)
+        ->ReportAggregatesOnly(true)
         ->UseRealTime();
     benchmark::RegisterBenchmark("Pi3FeaturePathF32", BM_Pi3FeaturePathF32)
         ->Unit(benchmark::kSecond)
-        ->Iterations(2)
+        ->Iterations(1)
+        ->Repetitions(3)
+        ->ReportAggregatesOnly(true)
         ->UseRealTime();
   }
   if (which != "f32") {
     benchmark::RegisterBenchmark("Pi3ForwardBF16", BM_Pi3ForwardBF16)
         ->Unit(benchmark::kSecond)
-        ->Iterations(2)
+        ->Iterations(1)
+        ->Repetitions(3)
+        ->ReportAggregatesOnly(true)
         ->UseRealTime();
     benchmark::RegisterBenchmark("Pi3FeaturePathBF16", BM_Pi3FeaturePathBF16)
         ->Unit(benchmark::kSecond)
-        ->Iterations(2)
+        ->Iterations(1)
+        ->Repetitions(3)
+        ->ReportAggregatesOnly(true)
         ->UseRealTime();
   }
-  benchmark::RegisterBenchmark("GemmF32/after", BM_GemmF32)->Unit(benchmark::kMillisecond)->MinTime(2.0)->UseRealTime();
+  benchmark::RegisterBenchmark("GemmF32/after", BM_GemmF32)
+      ->Unit(benchmark::kMillisecond)
+      ->MinTime(2.0)
+      ->Repetitions(3)
+      ->ReportAggregatesOnly(true)
+      ->UseRealTime();
   benchmark::RegisterBenchmark("GemmBF16/after", BM_GemmBF16)
       ->Unit(benchmark::kMillisecond)
       ->MinTime(2.0)
       ->UseRealTime();
+  {
+    // warm-up outside the timed runs: first touch of the (mapped) weights and of the work buffers
+    at::NoGradGuard ng;
+    auto imgs = pair_images();
+    for (auto* m : {&g_f32, &g_bf16})
+      if (!m->is_empty()) (*m)->forward(imgs);
+  }
   RatioReporter rep;
   benchmark::RunSpecifiedBenchmarks(&rep);
   std::cout << fmt::format("peak RSS: {:.2f} GB\n", peak_rss_bytes() / 1e9);

@@ -264,7 +264,7 @@ void SnapPairUavPutsEveryPredictionOnTheLegalGrid() {
     const double d = -2.0 * p.range;
     ASSERT_EQ(d, std::round(d));
     EXPECT_TRUE(std::binary_search(legal.begin(), legal.end(), static_cast<int64_t>(d))) << d;
-    EXPECT_EQ(p.heading, eval::wrap180(4.0 * d));
+    EXPECT_EQ(p.heading, data::closed_form_heading(static_cast<int64_t>(d)));
   }
   if (cont.contains("metrics")) {  // snapping the learnt predictions can only help on this grid-valued data
     EXPECT_LE(info["metrics"]["score"].get<double>(), cont["metrics"]["score"].get<double>());
@@ -517,9 +517,10 @@ TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
 TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
   auto run = tmp_->str("kill9");
   const std::string cmd = std::string(AIRALIGN_CLI) + " " + train_cmd(store_, run, kSmallArgs) + " >/dev/null 2>&1";
-  // Kill after 0.5 s, 0.8 s, ... until a run gets to finish: the kills land at whatever the trainer is doing then.
+  // Kill after 0.5 s, 0.6 s, 0.8 s, ... (x1.25 each time, so a loaded machine still gets kills mid-training) until
+  // a run gets to finish: the kills land at whatever the trainer is doing then.
   int kills = 0, mid_training = 0;
-  for (double t = 0.5; t < 8.0 && !fs::exists(run + "/summary.json"); t += 0.3) {
+  for (double t = 0.5; t < 90.0 && !fs::exists(run + "/summary.json"); t *= 1.25) {
     int rc = std::system(("timeout -s KILL " + std::to_string(t) + " " + cmd).c_str());
     if (rc == 0) break;
     ++kills;

@@ -168,6 +168,10 @@ json store_json(const features::StoreSpec& s, const std::string& dir) {
           {"image_size", {s.image_height, s.image_width}},
           {"resize_method", s.resize_method},
           {"backbone_sha256", s.backbone_sha256},
+          // what `airalign align` needs to make the same features from images on board
+          {"backbone",
+           {{"file", s.backbone_file}, {"size", s.backbone_size}, {"sha256", s.backbone_sha256},
+            {"config", s.backbone_config}}},
           {"compute_dtype", s.compute_dtype},
           {"store_dtype", s.store_dtype},
           {"dims", {{"f_cam", s.cam_dim}, {"f_pts", s.pts_dim}}},

@@ -1,0 +1,110 @@
+// The README's main command in its quick form (what the test suite runs), and `align` agreeing with
+// extract + predict on the pairs of a store.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "airalign/common/fs.h"
+#include "airalign/eval/predictions_csv.h"
+#include "airalign/features/store.h"
+#include "airalign/io/json.h"
+#include "test_util.h"
+
+namespace airalign {
+namespace {
+
+namespace fs = std::filesystem;
+using test::shell_quote;
+
+class DemoQuick : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    tmp_ = new test::TempDir();
+    out_ = tmp_->str("demo");
+    result_ = new test::RunResult(test::run_cli("demo --quick --out " + shell_quote(out_)));
+  }
+  static void TearDownTestSuite() {
+    delete result_;
+    delete tmp_;
+  }
+  static test::TempDir* tmp_;
+  static std::string out_;
+  static test::RunResult* result_;
+};
+test::TempDir* DemoQuick::tmp_ = nullptr;
+std::string DemoQuick::out_;
+test::RunResult* DemoQuick::result_ = nullptr;
+
+TEST_F(DemoQuick, RunsToItsTableAndBeatsTheBaseline) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  const auto& o = result_->out;
+  for (const char* s : {"fold 0 (best epoch", "fold 4 (best epoch", "ENSEMBLE, test split", "baseline (training mean)",
+                        "RANDOM weights", "Report:"})
+    EXPECT_NE(o.find(s), std::string::npos) << "missing '" << s << "' in:\n" << o;
+  auto s = io::read_json_file(out_ + "/summary.json");
+  for (const char* k : {"ensemble", "baseline"})
+    for (const char* m : {"dist", "ang", "score"}) EXPECT_TRUE(s[k][m].is_number()) << k << "." << m;
+  ASSERT_EQ(s["folds"].size(), 5u);
+  for (const auto& f : s["folds"]) {
+    EXPECT_GE(f["best_epoch"].get<int>(), 1);
+    EXPECT_TRUE(f["score"].is_number());
+  }
+  EXPECT_LT(s["ensemble"]["score"].get<double>(), s["baseline"]["score"].get<double>());
+  EXPECT_TRUE(fs::exists(fs::path(out_) / s["report"].get<std::string>()));
+  EXPECT_TRUE(fs::exists(fs::path(out_) / "report" / "curves.svg"));
+}
+
+TEST_F(DemoQuick, SummaryNumbersAreWhatEvalGivesOnTheWrittenFiles) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  auto s = io::read_json_file(out_ + "/summary.json");
+  auto pred = (fs::path(out_) / s["result_txt"].get<std::string>()).string();
+  auto truth = (fs::path(out_) / s["truth_txt"].get<std::string>()).string();
+  auto r = test::run_cli("eval --pred " + shell_quote(pred) + " --truth " + shell_quote(truth) + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto e = io::parse_json_strict(r.out, "eval stdout");
+  for (const char* m : {"dist", "ang", "score"}) EXPECT_EQ(e[m].get<double>(), s["ensemble"][m].get<double>()) << m;
+  auto base = (fs::path(out_) / s["baseline_txt"].get<std::string>()).string();
+  r = test::run_cli("eval --pred " + shell_quote(base) + " --truth " + shell_quote(truth) + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  e = io::parse_json_strict(r.out, "eval stdout");
+  EXPECT_EQ(e["score"].get<double>(), s["baseline"]["score"].get<double>());
+}
+
+TEST_F(DemoQuick, AlignAgreesWithExtractAndPredict) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  // a float32 store of a few training pairs, predicted by the demo's ensemble
+  auto weights = out_ + "/pi3-small-random.safetensors";
+  auto store = tmp_->str("f32store"), pred = tmp_->str("pred");
+  auto r = test::run_cli("extract --data " + shell_quote(out_ + "/data") + " --weights " + shell_quote(weights) +
+                         " --out " + shell_quote(store) +
+                         " --image-size 112 --store-dtype f32 --scenes 0839 --pairs-per-scene 6 --seed 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(out_ + "/run") + " --out " +
+                    shell_quote(pred));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto preds = eval::read_predictions_csv(pred + "/predictions.csv");
+  auto rows = features::read_pairs_tsv(store + "/pairs.tsv");
+  ASSERT_EQ(preds.rows.size(), rows.size());
+  int compared = 0;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    if (rows[i].is_self()) continue;
+    auto a = test::run_cli("align --weights " + shell_quote(weights) + " --model " + shell_quote(out_ + "/run") + " " +
+                           shell_quote(out_ + "/data/" + rows[i].image_a) + " " +
+                           shell_quote(out_ + "/data/" + rows[i].image_b) + " --json");
+    ASSERT_EQ(a.exit_code, 0) << a.err;
+    auto j = io::parse_json_strict(a.out, "align stdout");
+    const auto& p = preds.rows[i];
+    ASSERT_EQ(p.pair_index, rows[i].pair_index);
+    double dh = std::fmod(std::abs(j["heading_deg"].get<double>() - p.heading) + 180.0, 360.0) - 180.0;
+    EXPECT_LE(std::abs(dh), 1e-3) << rows[i].json_path;
+    EXPECT_NEAR(j["range_m"].get<double>(), p.range, 1e-3) << rows[i].json_path;
+    EXPECT_NEAR(j["range_std"].get<double>(), p.range_std, 1e-3) << rows[i].json_path;
+    EXPECT_TRUE(j["timings"].contains("encoder_ms"));
+    if (++compared == 3) break;
+  }
+  EXPECT_EQ(compared, 3);
+}
+
+}  // namespace
+}  // namespace airalign
