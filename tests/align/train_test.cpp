@@ -15,6 +15,7 @@
 #include "airalign/align/snap.h"
 #include "airalign/common/fs.h"
 #include "airalign/config.h"
+#include "airalign/data/labels.h"
 #include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
