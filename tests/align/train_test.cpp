@@ -2,6 +2,9 @@
 // resume after kill -9, the ensemble, result.txt / submission.zip, and refusals of bad input without partial output.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <fmt/format.h>
 
@@ -518,20 +521,32 @@ TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
 TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
   auto run = tmp_->str("kill9");
   const std::string cmd = std::string(AIRALIGN_CLI) + " " + train_cmd(store_, run, kSmallArgs) + " >/dev/null 2>&1";
-  // Kill after 0.5 s, 0.6 s, 0.8 s, ... (x1.25 each time, so a loaded machine still gets kills mid-training) until
-  // a run gets to finish: the kills land at whatever the trainer is doing then.
-  int kills = 0, mid_training = 0;
+  // 1. A kill in mid-training for certain: start a run, watch for its first epoch checkpoint, kill -9 at once.
+  pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  bool caught = false;
+  for (int i = 0; i < 60000 && !caught; ++i) {
+    for (int k = 0; k < 3; ++k) caught |= fs::exists(run + "/fold_" + std::to_string(k) + "/last.safetensors");
+    if (!caught) usleep(1000);
+  }
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(caught) << "the run wrote no checkpoint within 60 s";
+  EXPECT_FALSE(fs::exists(run + "/summary.json")) << "killed after the end: the watch was too slow";
+  // 2. Kills after 0.5 s, 0.6 s, 0.8 s, ... (x1.25 each time) until a run gets to finish: they land at whatever
+  // the trainer is doing then (loading, mid-epoch, checkpointing, finalising).
+  int kills = 1;
   for (double t = 0.5; t < 90.0 && !fs::exists(run + "/summary.json"); t *= 1.25) {
     int rc = std::system(("timeout -s KILL " + std::to_string(t) + " " + cmd).c_str());
     if (rc == 0) break;
     ++kills;
-    bool some_checkpoint = false;
-    for (int k = 0; k < 3; ++k) some_checkpoint |= fs::exists(run + "/fold_" + std::to_string(k) + "/last.safetensors");
-    mid_training += some_checkpoint && !fs::exists(run + "/summary.json");
   }
   auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
-  ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_GT(mid_training, 0) << kills << " kills, none after training had started";
+  ASSERT_EQ(r.exit_code, 0) << r.err << " after " << kills << " kills";
   expect_same_run(*ref_, read_run(run), "kill -9");
 }
 
