@@ -138,7 +138,6 @@ if(AIRALIGN_BUILD_TESTS)
   set(AIRALIGN_CLI_PATH ${CMAKE_BINARY_DIR}/airalign)
   configure_file(tests/test_paths.h.in ${CMAKE_BINARY_DIR}/generated/test_paths.h @ONLY)
   find_package(GTest REQUIRED)
-  include(GoogleTest)
   # One test binary per module (tests/<module>/*.cpp), so a change in one module relinks one binary.
   file(GLOB AIRALIGN_TEST_DIRS LIST_DIRECTORIES true RELATIVE ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/tests/*)
   foreach(dir ${AIRALIGN_TEST_DIRS})
@@ -149,7 +148,12 @@ if(AIRALIGN_BUILD_TESTS)
       target_compile_options(test_${dir} PRIVATE -Wall -Wextra)
       target_link_libraries(test_${dir} PRIVATE airalign_lib GTest::gtest GTest::gtest_main ${AIRALIGN_TCMALLOC})
       add_dependencies(test_${dir} airalign)
-      gtest_discover_tests(test_${dir} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
+      # One CTest test per binary (not per case): suites share expensive set-ups (the demo run, a trained
+      # reference run) that a process per case would repeat.
+      add_test(NAME ${dir} COMMAND test_${dir} --gtest_color=no)
+      # ctest -j runs binaries side by side on few cores: one thread each avoids OpenMP spin-waiting against a
+      # descheduled sibling (several times slower for the small test models).
+      set_tests_properties(${dir} PROPERTIES LABELS ${dir} TIMEOUT 1800 ENVIRONMENT "AIRALIGN_THREADS=1")
     endif()
   endforeach()
 endif()
