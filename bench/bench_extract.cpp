@@ -51,27 +51,6 @@ double gemm_gflops(c10::ScalarType dt, int64_t M) {
   return best;
 }
 
-pi3::Pi3Config tiny_config() {
-  pi3::Pi3Config c;
-  c.encoder.embed_dim = 64;
-  c.encoder.depth = 2;
-  c.encoder.num_heads = 4;
-  c.decoder.dim = 64;
-  c.decoder.depth = 4;
-  c.decoder.num_heads = 4;
-  for (auto* td : {&c.point_decoder, &c.conf_decoder, &c.camera_decoder}) {
-    td->in_dim = 128;
-    td->embed_dim = 48;
-    td->depth = 2;
-    td->num_heads = 4;
-    td->out_dim = 40;
-  }
-  c.camera_decoder.out_dim = 32;
-  c.point_head.in_dim = c.conf_head.in_dim = 40;
-  c.camera_head.dim = 32;
-  return c;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -91,7 +70,7 @@ int main(int argc, char** argv) {
   const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
   std::cout << fmt::format("bench_extract: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}\n",
                            threads, TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
-  pi3::Pi3Config cfg = config == "tiny"   ? tiny_config()
+  pi3::Pi3Config cfg = config == "tiny"   ? pi3::Pi3Config::small()
                        : config == "full" ? pi3::Pi3Config::full()
                                           : pi3::Pi3Config::from_file(config);
   auto dtype = parse_dtype(dtype_s);

@@ -137,9 +137,9 @@ TEST(Pi3Config, RejectsInconsistentConfigs) {
 
 TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
   test::TempDir d;
-  for (auto [fixture, dtype, tol] : {std::tuple{"outputs.safetensors", "f64", 1e-10},
-                                     std::tuple{"outputs_b2n3.safetensors", "f64", 1e-10},
-                                     std::tuple{"outputs_b2n3.safetensors", "f32", 2e-5}}) {
+  for (auto [fixture, dtype, tol] :
+       {std::tuple{"outputs.safetensors", "f64", 1e-10}, std::tuple{"outputs_b2n3.safetensors", "f64", 1e-10},
+        std::tuple{"outputs_b2n3.safetensors", "f32", 2e-5}}) {
     auto in = data_path(std::string("pi3_tiny/") + fixture);
     auto out = d.str(std::string(dtype) + fixture);
     auto r = test::run_cli("pi3 --weights " + shell_quote(data_path("pi3_tiny/weights.safetensors")) + " --config " +
@@ -148,9 +148,9 @@ TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
     ASSERT_EQ(r.exit_code, 0) << r.err;
     auto ref = io::SafetensorsFile::open(in);
     auto got = io::SafetensorsFile::open(out);
-    for (const char* name : {"enc_patch_tokens", "dec_pos", "dec_out", "point_dec_out", "conf_dec_out",
-                             "camera_dec_out", "point_dec_patch_mean", "cam_avgpool", "cam_more_mlps",
-                             "camera_poses", "local_points", "conf", "points"}) {
+    for (const char* name :
+         {"enc_patch_tokens", "dec_pos", "dec_out", "point_dec_out", "conf_dec_out", "camera_dec_out",
+          "point_dec_patch_mean", "cam_avgpool", "cam_more_mlps", "camera_poses", "local_points", "conf", "points"}) {
       ASSERT_TRUE(got->contains(name)) << name;
       EXPECT_LE(scaled_diff(got->tensor(name), ref->tensor(name)), tol) << fixture << " " << dtype << " " << name;
     }
@@ -201,7 +201,8 @@ TEST(Pi3Cli, BadInputsFailClearly) {
   test::TempDir d;
   auto w = shell_quote(data_path("pi3_tiny/weights.safetensors"));
   auto c = shell_quote(data_path("pi3_tiny/config.json"));
-  auto r = test::run_cli("pi3 --weights " + w + " --config " + c + " --input " + w + " --dump " + shell_quote(d.str("x")));
+  auto r =
+      test::run_cli("pi3 --weights " + w + " --config " + c + " --input " + w + " --dump " + shell_quote(d.str("x")));
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("no tensor named \"images\""), std::string::npos) << r.err;
   r = test::run_cli("pi3 --weights " + w + " --config " + c + " --dtype f8 --input " +
@@ -209,6 +210,20 @@ TEST(Pi3Cli, BadInputsFailClearly) {
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("unknown dtype"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(d.str("x")));
+}
+
+}  // namespace
+}  // namespace airalign::pi3
+
+namespace airalign::pi3 {
+namespace {
+
+TEST(Pi3Config, SmallPresetIsTheTinyFixtureArchitecture) {
+  auto fixture = Pi3Config::from_file(test::data_path("pi3_tiny/config.json")).to_json();
+  auto small = Pi3Config::small().to_json();
+  fixture.erase("model");
+  small.erase("model");
+  EXPECT_EQ(small, fixture);
 }
 
 }  // namespace

@@ -54,33 +54,6 @@ Preset preset(bool quick) {
   return {16, 4, 18, 256, 224, 150, 512, 512};
 }
 
-// A small π³ of the real architecture (the tiny fixture's dimensions): every module and key of the published
-// model, smaller numbers. Its weights are seeded random, so its features carry image statistics but no learned
-// geometry; the demo says so.
-pi3::Pi3Config demo_pi3_config() {
-  pi3::Pi3Config c;
-  c.model = "pi3_demo_small";
-  c.encoder.embed_dim = 64;
-  c.encoder.depth = 2;
-  c.encoder.num_heads = 4;
-  c.decoder.dim = 64;
-  c.decoder.depth = 4;
-  c.decoder.num_heads = 4;
-  for (auto* td : {&c.point_decoder, &c.conf_decoder, &c.camera_decoder}) {
-    td->in_dim = 128;
-    td->embed_dim = 48;
-    td->depth = 2;
-    td->num_heads = 4;
-    td->out_dim = 40;
-  }
-  c.camera_decoder.out_dim = 32;
-  c.point_head.in_dim = 40;
-  c.conf_head.in_dim = 40;
-  c.camera_head.dim = 32;
-  c.validate("demo pi3 config");
-  return c;
-}
-
 double since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
@@ -144,7 +117,7 @@ void run_demo(const DemoOptions& o) {
   std::string weights = o.weights, backbone_note;
   if (weights.empty()) {
     weights = (out / "pi3-small-random.safetensors").string();
-    auto cfg = demo_pi3_config();
+    auto cfg = pi3::Pi3Config::small();
     if (!fs::exists(weights)) {
       pi3::Pi3 m(cfg);
       pi3::init_random_weights(*m, o.seed);

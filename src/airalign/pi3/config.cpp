@@ -125,7 +125,33 @@ Pi3Config Pi3Config::from_json(const json& j, const std::string& what) {
   return c;
 }
 
-Pi3Config Pi3Config::from_file(const std::string& path) { return from_json(io::read_json_file(path), path); }
+Pi3Config Pi3Config::small() {
+  Pi3Config c;
+  c.model = "pi3_small";
+  c.encoder.embed_dim = 64;
+  c.encoder.depth = 2;
+  c.encoder.num_heads = 4;
+  c.decoder.dim = 64;
+  c.decoder.depth = 4;
+  c.decoder.num_heads = 4;
+  for (auto* td : {&c.point_decoder, &c.conf_decoder, &c.camera_decoder}) {
+    td->in_dim = 128;
+    td->embed_dim = 48;
+    td->depth = 2;
+    td->num_heads = 4;
+    td->out_dim = 40;
+  }
+  c.camera_decoder.out_dim = 32;
+  c.point_head.in_dim = 40;
+  c.conf_head.in_dim = 40;
+  c.camera_head.dim = 32;
+  c.validate("small pi3 config");
+  return c;
+}
+
+Pi3Config Pi3Config::from_file(const std::string& path) {
+  return from_json(io::read_json_file(path), path);
+}
 
 json Pi3Config::to_json() const {
   const auto& e = encoder;
@@ -136,19 +162,39 @@ json Pi3Config::to_json() const {
       {"image_mean", image_mean},
       {"image_std", image_std},
       {"encoder",
-       {{"type", e.type}, {"img_size", e.img_size}, {"pos_embed_grid", e.pos_embed_grid}, {"embed_dim", e.embed_dim},
-        {"depth", e.depth}, {"num_heads", e.num_heads}, {"mlp_ratio", e.mlp_ratio},
-        {"num_register_tokens", e.num_register_tokens}, {"layerscale", e.layerscale}, {"qkv_bias", e.qkv_bias},
-        {"proj_bias", e.proj_bias}, {"ffn_bias", e.ffn_bias}, {"ln_eps", e.ln_eps},
-        {"interpolate_antialias", e.interpolate_antialias}, {"interpolate_offset", e.interpolate_offset},
+       {{"type", e.type},
+        {"img_size", e.img_size},
+        {"pos_embed_grid", e.pos_embed_grid},
+        {"embed_dim", e.embed_dim},
+        {"depth", e.depth},
+        {"num_heads", e.num_heads},
+        {"mlp_ratio", e.mlp_ratio},
+        {"num_register_tokens", e.num_register_tokens},
+        {"layerscale", e.layerscale},
+        {"qkv_bias", e.qkv_bias},
+        {"proj_bias", e.proj_bias},
+        {"ffn_bias", e.ffn_bias},
+        {"ln_eps", e.ln_eps},
+        {"interpolate_antialias", e.interpolate_antialias},
+        {"interpolate_offset", e.interpolate_offset},
         {"interpolate_mode", e.interpolate_mode}}},
       {"decoder",
-       {{"dim", d.dim}, {"depth", d.depth}, {"num_heads", d.num_heads}, {"mlp_ratio", d.mlp_ratio},
-        {"layerscale", d.layerscale}, {"qk_norm", d.qk_norm}, {"qk_norm_eps", d.qk_norm_eps}, {"ln_eps", d.ln_eps},
-        {"num_register_tokens", d.num_register_tokens}, {"even_blocks", d.even_blocks},
-        {"odd_blocks", d.odd_blocks}, {"concat_last_n", d.concat_last_n}}},
+       {{"dim", d.dim},
+        {"depth", d.depth},
+        {"num_heads", d.num_heads},
+        {"mlp_ratio", d.mlp_ratio},
+        {"layerscale", d.layerscale},
+        {"qk_norm", d.qk_norm},
+        {"qk_norm_eps", d.qk_norm_eps},
+        {"ln_eps", d.ln_eps},
+        {"num_register_tokens", d.num_register_tokens},
+        {"even_blocks", d.even_blocks},
+        {"odd_blocks", d.odd_blocks},
+        {"concat_last_n", d.concat_last_n}}},
       {"rope",
-       {{"freq", rope.freq}, {"F0", rope.F0}, {"pos_shift", rope.pos_shift},
+       {{"freq", rope.freq},
+        {"F0", rope.F0},
+        {"pos_shift", rope.pos_shift},
         {"special_token_pos", rope.special_token_pos}}},
       {"point_decoder", td_json(point_decoder)},
       {"conf_decoder", td_json(conf_decoder)},
@@ -184,8 +230,8 @@ void Pi3Config::validate(const std::string& what) const {
   heads_ok(decoder.dim, decoder.num_heads, "decoder", true);
   positive(decoder.depth, "decoder depth");
   if (decoder.dim != encoder.embed_dim)
-    fail("{}: decoder dim {} must equal encoder embed_dim {} (pi3 has no projection between them)", what,
-         decoder.dim, encoder.embed_dim);
+    fail("{}: decoder dim {} must equal encoder embed_dim {} (pi3 has no projection between them)", what, decoder.dim,
+         encoder.embed_dim);
   for (const auto* kind : {&decoder.even_blocks, &decoder.odd_blocks})
     if (*kind != "frame" && *kind != "global")
       fail("{}: decoder block kind \"{}\" must be \"frame\" or \"global\"", what, *kind);
@@ -204,8 +250,8 @@ void Pi3Config::validate(const std::string& what) const {
       fail("{}: {} in_dim {} must equal the decoder output width {} (dim x concat_last_n)", what, name, td->in_dim,
            dec_out);
   }
-  for (auto [h, td, name] : {std::tuple{&point_head, &point_decoder, "point_head"},
-                             std::tuple{&conf_head, &conf_decoder, "conf_head"}}) {
+  for (auto [h, td, name] :
+       {std::tuple{&point_head, &point_decoder, "point_head"}, std::tuple{&conf_head, &conf_decoder, "conf_head"}}) {
     if (h->in_dim != td->out_dim)
       fail("{}: {} in_dim {} must equal its transformer decoder's out_dim {}", what, name, h->in_dim, td->out_dim);
     if (h->patch_size != patch_size)
@@ -244,13 +290,16 @@ struct ShapeView {
       if (e.name.compare(0, prefix.size(), prefix) != 0) continue;
       size_t p = prefix.size(), q = p;
       while (q < e.name.size() && std::isdigit(static_cast<unsigned char>(e.name[q]))) ++q;
-      if (q > p && q < e.name.size() && e.name[q] == '.') n = std::max<int64_t>(n, std::stoll(e.name.substr(p, q - p)) + 1);
+      if (q > p && q < e.name.size() && e.name[q] == '.')
+        n = std::max<int64_t>(n, std::stoll(e.name.substr(p, q - p)) + 1);
     }
     return n;
   }
 };
 
-int64_t heads_for(int64_t dim, int64_t head_dim) { return dim % head_dim == 0 ? dim / head_dim : 1; }
+int64_t heads_for(int64_t dim, int64_t head_dim) {
+  return dim % head_dim == 0 ? dim / head_dim : 1;
+}
 
 TransformerDecoderConfig infer_td(const ShapeView& s, const std::string& n, int64_t head_dim) {
   TransformerDecoderConfig c;
@@ -286,8 +335,8 @@ ResolvedConfig infer_config(const io::SafetensorsFile& file) {
   c.encoder.pos_embed_grid = grid;
   c.encoder.img_size = grid * c.patch_size;
   c.encoder.depth = s.count("encoder.blocks.");
-  c.encoder.mlp_ratio = static_cast<double>(s.dim("encoder.blocks.0.mlp.fc1.weight", 0)) /
-                        static_cast<double>(c.encoder.embed_dim);
+  c.encoder.mlp_ratio =
+      static_cast<double>(s.dim("encoder.blocks.0.mlp.fc1.weight", 0)) / static_cast<double>(c.encoder.embed_dim);
   c.encoder.num_register_tokens = s.has("encoder.register_tokens") ? s.dim("encoder.register_tokens", 1) : 0;
   c.encoder.type = c.encoder.num_register_tokens > 0 ? "dinov2_vit_reg" : "dinov2_vit";
   c.encoder.layerscale = s.has("encoder.blocks.0.ls1.gamma");

@@ -98,6 +98,10 @@ struct Pi3Config {
 
   // The published π³ (yyfz233/Pi3), pi3-architecture.md §8.
   static Pi3Config full() { return Pi3Config{}; }
+  // A small π³ of the real architecture (every module and key of the published model, the tiny fixture's
+  // dimensions: encoder 64-d x 2 blocks, decoder 64-d x 4, transformer decoders 48-d x 2): the demo's random
+  // backbone and the benchmarks' "tiny".
+  static Pi3Config small();
 
   // Throws airalign::Error naming `what` and the offending field.
   static Pi3Config from_json(const nlohmann::json& j, const std::string& what);
