@@ -6,6 +6,8 @@ option(AIRALIGN_WITH_OPENCV "Image decoding/encoding through OpenCV (JPEG, PNG, 
 option(AIRALIGN_BUILD_TESTS "Build the GoogleTest suite (CTest)" ON)
 option(AIRALIGN_BUILD_BENCH "Build the benchmarks in bench/" ON)
 option(AIRALIGN_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(AIRALIGN_FUZZ "Build the libFuzzer targets in tests/fuzz/ (clang; implies AIRALIGN_SANITIZE)" OFF)
+set(AIRALIGN_FUZZ_SECONDS 20 CACHE STRING "Seconds per fuzz target in the CTest run (scripts/fuzz.sh runs longer)")
 option(AIRALIGN_USE_TCMALLOC "Link tcmalloc (big speed-up for attention on these VMs)" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -28,8 +30,26 @@ find_package(Threads REQUIRED)
 # Torch's flags carry the C++ ABI choice (_GLIBCXX_USE_CXX11_ABI): every TU must agree with libtorch.
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 
+if(AIRALIGN_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "AIRALIGN_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  set(AIRALIGN_SANITIZE ON)
+  # Coverage instrumentation for every TU (the fuzz targets link libFuzzer itself); the ASan runtime gives the
+  # instrumented test binaries no-op coverage hooks, so one build tree serves the sanitized suite and the fuzzers.
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+set(AIRALIGN_SANITIZED 0)
 if(AIRALIGN_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  set(AIRALIGN_SANITIZED 1)
+  # -O1 and line tables only: readable reports at a fraction of the compile time of -O3 -g with torch's headers.
+  # Every UB report is an error (no recovery), so a UBSan finding fails its test.
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -O1)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    add_compile_options(-gline-tables-only)
+  else()
+    add_compile_options(-g1)
+  endif()
   add_link_options(-fsanitize=address,undefined)
   set(AIRALIGN_USE_TCMALLOC OFF)
 endif()
@@ -131,6 +151,16 @@ target_compile_options(airalign PRIVATE -Wall -Wextra)
 target_link_libraries(airalign PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
 set_target_properties(airalign PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
+# Sanitizer settings for every test (and the CLI runs they spawn): stop at the first report, with a stack;
+# tests/sanitizers/lsan.supp lists the leaks of the uninstrumented libraries (libtorch, OpenMP) at exit.
+set(AIRALIGN_SANITIZER_ENV "")
+if(AIRALIGN_SANITIZE)
+  set(AIRALIGN_SANITIZER_ENV
+    "ASAN_OPTIONS=abort_on_error=0:detect_leaks=1:strict_string_checks=1:detect_stack_use_after_return=0"
+    "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1"
+    "LSAN_OPTIONS=suppressions=${CMAKE_SOURCE_DIR}/tests/sanitizers/lsan.supp:print_suppressions=0")
+endif()
+
 # ---- tests -------------------------------------------------------------------------------------------------------
 if(AIRALIGN_BUILD_TESTS)
   enable_testing()
@@ -153,7 +183,29 @@ if(AIRALIGN_BUILD_TESTS)
       add_test(NAME ${dir} COMMAND test_${dir} --gtest_color=no)
       # ctest -j runs binaries side by side on few cores: one thread each avoids OpenMP spin-waiting against a
       # descheduled sibling (several times slower for the small test models).
-      set_tests_properties(${dir} PROPERTIES LABELS ${dir} TIMEOUT 1800 ENVIRONMENT "AIRALIGN_THREADS=1")
+      set(test_env AIRALIGN_THREADS=1 ${AIRALIGN_SANITIZER_ENV})
+      set_tests_properties(${dir} PROPERTIES LABELS ${dir} TIMEOUT 1800 ENVIRONMENT "${test_env}")
+    endif()
+  endforeach()
+endif()
+
+# ---- fuzz targets: tests/fuzz/fuzz_<name>.cpp with its seed corpus in tests/fuzz/<name>/ ----------------------
+if(AIRALIGN_FUZZ)
+  file(GLOB AIRALIGN_FUZZ_SOURCES CONFIGURE_DEPENDS tests/fuzz/fuzz_*.cpp)
+  foreach(src ${AIRALIGN_FUZZ_SOURCES})
+    get_filename_component(name ${src} NAME_WE)
+    string(REGEX REPLACE "^fuzz_" "" corpus ${name})
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE airalign_lib)
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+    set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+    if(AIRALIGN_BUILD_TESTS)
+      # CI's bounded run: the seed corpus (read-only) plus a scratch corpus in the build tree for new inputs.
+      set(scratch ${CMAKE_BINARY_DIR}/fuzz/corpus/${corpus})
+      file(MAKE_DIRECTORY ${scratch})
+      add_test(NAME ${name} COMMAND ${name} -max_total_time=${AIRALIGN_FUZZ_SECONDS} -timeout=10 -rss_limit_mb=2048
+        -print_final_stats=1 -artifact_prefix=${CMAKE_BINARY_DIR}/fuzz/ ${scratch} ${CMAKE_SOURCE_DIR}/tests/fuzz/${corpus})
+      set_tests_properties(${name} PROPERTIES LABELS fuzz TIMEOUT 600 ENVIRONMENT "${AIRALIGN_SANITIZER_ENV}")
     endif()
   endforeach()
 endif()
