@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <iostream>
+#include <new>
 #include <vector>
 
 #include "airalign/cli/command.h"
@@ -60,6 +61,12 @@ int main(int argc, char** argv) {
   } catch (const UsageError& e) {
     std::cerr << "airalign: error: " << e.what() << "\n";
     return 2;
+  } catch (const std::bad_alloc&) {
+    // Sizes read from files are bounded by what the file holds before anything is allocated; this is the
+    // last line of defence (a machine out of memory, a ulimit), still a message and exit 1, never a signal.
+    std::cerr << "airalign: error: out of memory (std::bad_alloc); the input may be larger than this machine or "
+                 "its memory limit allows\n";
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << "airalign: error: " << describe_exception(e) << "\n";
     return 1;

@@ -1,11 +1,15 @@
 #include "airalign/common/fs.h"
 
 #include <fcntl.h>
+#include <signal.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <cctype>
 #include <cerrno>
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
 #include <vector>
 
@@ -19,18 +23,73 @@
 namespace airalign {
 
 std::string read_file(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail("{}: cannot open for reading: {}", path.string(), std::strerror(errno));
-  std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) fail("{}: read error", path.string());
+  // open(2) + fstat rather than a stream: a folder "opens" as a stream and reads as empty, and a device such as
+  // /dev/zero never ends; both are refused here, naming the file. The buffer is sized by the file's real size.
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) fail("{}: cannot open for reading: {}", path.string(), std::strerror(errno));
+  struct FdCloser {
+    int fd;
+    ~FdCloser() { ::close(fd); }
+  } closer{fd};
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) fail("{}: cannot stat: {}", path.string(), std::strerror(errno));
+  if (S_ISDIR(st.st_mode)) fail("{}: is a directory, not a file", path.string());
+  if (!S_ISREG(st.st_mode)) fail("{}: not a regular file (a device, pipe or socket)", path.string());
+  std::string s;
+  try {
+    s.resize(static_cast<size_t>(st.st_size));
+  } catch (const std::bad_alloc&) {
+    fail("{}: file of {} bytes does not fit in memory", path.string(), st.st_size);
+  }
+  size_t got = 0;
+  while (got < s.size()) {
+    ssize_t r = ::read(fd, s.data() + got, s.size() - got);
+    if (r < 0 && errno == EINTR) continue;
+    if (r < 0) fail("{}: read error: {}", path.string(), std::strerror(errno));
+    if (r == 0) break;  // the file shrank while being read
+    got += static_cast<size_t>(r);
+  }
+  s.resize(got);
+  return s;
+}
+
+std::string temp_host_tag() {
+  char h[256] = {0};
+  if (::gethostname(h, sizeof h - 1) != 0 || !h[0]) return "localhost";
+  std::string s(h);
+  for (auto& c : s)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-') c = '_';
   return s;
 }
 
 fs::path temp_path_for(const fs::path& path) {
   static std::atomic<uint64_t> counter{0};
+  static const std::string host = temp_host_tag();
   auto now = std::chrono::steady_clock::now().time_since_epoch().count();
-  auto name = fmt::format(".{}.tmp.{}.{}.{}", path.filename().string(), ::getpid(), counter++, now % 1000000);
+  auto name = fmt::format(".{}.tmp.{}.{}.{}.{}", path.filename().string(), ::getpid(), counter++, now % 1000000, host);
   return path.parent_path() / name;
+}
+
+void remove_stale_temps(const fs::path& path) {
+  static const std::string host = temp_host_tag();
+  const std::string prefix = "." + path.filename().string() + ".tmp.";
+  const std::string suffix = "." + host;
+  std::error_code ec;
+  auto dir = path.parent_path().empty() ? fs::path(".") : path.parent_path();
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string n = it->path().filename().string();
+    if (n.size() <= prefix.size() + suffix.size() || n.compare(0, prefix.size(), prefix) != 0 ||
+        n.compare(n.size() - suffix.size(), suffix.size(), suffix) != 0)
+      continue;
+    // Only this host's temps whose writer is gone: another host's pid means nothing here, and a live
+    // writer (or a pid now reused) keeps its file.
+    char* endp = nullptr;
+    long pid = std::strtol(n.c_str() + prefix.size(), &endp, 10);
+    if (pid <= 0 || !endp || *endp != '.' || pid == ::getpid()) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;
+    std::error_code rm;
+    fs::remove(it->path(), rm);
+  }
 }
 
 void fsync_path(const fs::path& path, bool directory) {
@@ -45,6 +104,7 @@ void fsync_path(const fs::path& path, bool directory) {
 }
 
 AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)), tmp_(temp_path_for(path_)) {
+  remove_stale_temps(path_);
   out_.open(tmp_, std::ios::binary | std::ios::trunc);
   if (!out_) fail("{}: cannot create temp file {}: {}", path_.string(), tmp_.string(), std::strerror(errno));
 }
@@ -119,7 +179,9 @@ std::string sha256_bytes(std::string_view bytes) {
 std::string sha256_file(const fs::path& path) {
   fail("{}: cannot hash: this build has no OpenSSL (install libssl-dev and rebuild)", path.string());
 }
-std::string sha256_bytes(std::string_view) { fail("cannot hash: this build has no OpenSSL"); }
+std::string sha256_bytes(std::string_view) {
+  fail("cannot hash: this build has no OpenSSL");
+}
 #endif
 
 }  // namespace airalign

@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -311,11 +312,55 @@ std::string shard_problem(const std::string& dir, const StoreSpec& spec, const S
   return "";
 }
 
+// SHA-256 over the shard's tensors in name order (name, dtype, shape, raw bytes of each), recorded in the shard's
+// metadata as content_sha256. The safetensors rules catch a truncated or re-laid-out shard; this catches a flipped
+// byte inside the data, which no structural check can see.
+// `data` is the start of the data section the entries' offsets refer to.
+std::string shard_content_sha256(const std::vector<io::TensorEntry>& tensors, const uint8_t* data) {
+  std::vector<const io::TensorEntry*> es;
+  for (const auto& e : tensors) es.push_back(&e);
+  std::sort(es.begin(), es.end(), [](const auto* a, const auto* b) { return a->name < b->name; });
+  std::string buf;
+  for (const auto* e : es) {
+    buf += e->name + '\0' + e->dtype + '\0' + c10::str(c10::IntArrayRef(e->shape)) + '\0';
+    buf.append(reinterpret_cast<const char*>(data + e->begin), e->end - e->begin);
+  }
+  return sha256_bytes(buf);
+}
+std::string shard_content_sha256(const io::SafetensorsFile& f) {
+  // data(e) - e.begin is the data section's start (no byte is read there when the section is empty).
+  const uint8_t* base = f.tensors().empty() ? nullptr : f.data(f.tensors().front()) - f.tensors().front().begin;
+  return shard_content_sha256(f.tensors(), base);
+}
+
+// "" when the shard's content checksum matches, else the problem (a build without OpenSSL cannot check).
+std::string shard_content_problem(const io::SafetensorsFile& f) {
+#if AIRALIGN_HAVE_OPENSSL
+  auto it = f.metadata().find("content_sha256");
+  if (it == f.metadata().end())
+    return fmt::format(
+        "{}: no content checksum (content_sha256) in its metadata: not written by this airalign's "
+        "extract; run extract again",
+        f.path());
+  if (it->second != shard_content_sha256(f))
+    return fmt::format(
+        "{}: content checksum mismatch: the shard's data was modified or corrupted after it was "
+        "written; delete it and run extract again",
+        f.path());
+#else
+  (void)f;
+#endif
+  return "";
+}
+
 }  // namespace
 
 bool StoreWriter::shard_complete(const std::string& name) const {
   for (const auto& p : spec_.shards)
-    if (p.name == name) return shard_problem(dir_, spec_, p).empty();
+    if (p.name == name) {
+      std::shared_ptr<io::SafetensorsFile> f;
+      return shard_problem(dir_, spec_, p, &f).empty() && shard_content_problem(*f).empty();
+    }
   fail("{}: no shard named {} in the plan", dir_, name);
 }
 
@@ -357,9 +402,24 @@ void StoreWriter::write_shard(const ShardData& d) const {
     ts.emplace_back("range", d.range.to(at::kCPU, at::kDouble));
   }
   auto path = shard_path(dir_, d.name);
-  io::write_safetensors(
-      path, ts, {{"fingerprint", spec_.fp()}, {"shard", d.name}, {"scene", plan->scene}, {"skipped", sk_j.dump()}});
-  auto problem = shard_problem(dir_, spec_, *plan);
+  std::map<std::string, std::string> meta = {
+      {"fingerprint", spec_.fp()}, {"shard", d.name}, {"scene", plan->scene}, {"skipped", sk_j.dump()}};
+#if AIRALIGN_HAVE_OPENSSL
+  {
+    // The checksum is computed from the encoded bytes, exactly as a reader will see them.
+    auto bytes = io::encode_safetensors(ts);
+    uint64_t n_header = 0;
+    std::memcpy(&n_header, bytes.data(), 8);
+    io::SafetensorsHeader h =
+        io::parse_safetensors_header(std::string_view(bytes).substr(8, n_header), bytes.size(), path);
+    meta["content_sha256"] =
+        shard_content_sha256(h.tensors, reinterpret_cast<const uint8_t*>(bytes.data()) + 8 + n_header);
+  }
+#endif
+  io::write_safetensors(path, ts, meta);
+  std::shared_ptr<io::SafetensorsFile> written;
+  auto problem = shard_problem(dir_, spec_, *plan, &written);
+  if (problem.empty()) problem = shard_content_problem(*written);
   if (!problem.empty()) {
     std::error_code ec;
     fs::remove(path, ec);
@@ -431,6 +491,8 @@ FeatureTable load_store(const std::string& dir) {
       t.heading.index_copy_(0, idx, h);
       t.range.index_copy_(0, idx, r);
     }
+    auto content = shard_content_problem(*f);
+    if (!content.empty()) fail("{}", content);
   }
   std::vector<int64_t> ids;
   ids.reserve(t.rows.size());
@@ -448,6 +510,11 @@ StoreLabels load_store_labels(const std::string& dir) {
     auto problem = shard_problem(dir, s, plan, &f);
     if (!problem.empty()) fail("{}: {}", dir, problem);
     auto pi = f->tensor("pair_index"), h = f->tensor("heading"), r = f->tensor("range");
+    for (auto [x, name] : {std::pair{h, "heading"}, std::pair{r, "range"}})
+      if (x.numel() && !at::isfinite(x).all().item<bool>())
+        fail("{}: {} holds NaN or infinite values", f->path(), name);
+    auto content = shard_content_problem(*f);
+    if (!content.empty()) fail("{}", content);
     for (int64_t i = 0; i < pi.size(0); ++i)
       by_index[pi[i].item<int64_t>()] = {h[i].item<double>(), r[i].item<double>()};
   }
@@ -489,6 +556,8 @@ StoreCheck check_store(const std::string& dir) {
       for (const char* k : {"f_cam", "f_pts"})
         if (!at::isfinite(f->tensor(k)).all().item<bool>())
           c.problems.push_back(fmt::format("{}: {} holds NaN or infinite values", f->path(), k));
+      auto content = shard_content_problem(*f);
+      if (!content.empty()) c.problems.push_back(content);
     } catch (const std::exception& e) {
       c.problems.push_back(describe_exception(e));
     }

@@ -1,5 +1,7 @@
-#include "airalign/common/error.h"
 #include "airalign/io/image.h"
+#include "airalign/common/error.h"
+
+#include <cstdint>
 
 namespace airalign::io {
 
@@ -9,6 +11,83 @@ ResizeMethod parse_resize_method(const std::string& s) {
   usage_fail("unknown resize method '{}': use area or bicubic-aa", s);
 }
 
-std::string resize_method_name(ResizeMethod m) { return m == ResizeMethod::Area ? "area" : "bicubic-aa"; }
+std::string resize_method_name(ResizeMethod m) {
+  return m == ResizeMethod::Area ? "area" : "bicubic-aa";
+}
+
+namespace {
+
+uint32_t be16(const unsigned char* p) {
+  return (uint32_t{p[0]} << 8) | p[1];
+}
+uint32_t be32(const unsigned char* p) {
+  return (be16(p) << 16) | be16(p + 2);
+}
+uint32_t le16(const unsigned char* p) {
+  return uint32_t{p[0]} | (uint32_t{p[1]} << 8);
+}
+uint32_t le24(const unsigned char* p) {
+  return le16(p) | (uint32_t{p[2]} << 16);
+}
+
+ImageSize jpeg_size(const unsigned char* p, size_t n) {
+  // Markers after SOI: FF xx [length (2, big-endian, includes itself)] ...; the frame header SOFn holds
+  // precision (1), height (2), width (2). Scanning stops at the first SOF or at start of scan.
+  size_t i = 2;
+  while (i + 4 <= n) {
+    if (p[i] != 0xFF) return {};
+    unsigned char m = p[i + 1];
+    if (m == 0xFF) {  // fill byte
+      ++i;
+      continue;
+    }
+    if (m == 0xD8 || (m >= 0xD0 && m <= 0xD7) || m == 0x01) {  // markers without a length
+      i += 2;
+      continue;
+    }
+    if (m == 0xDA || m == 0xD9) return {};  // scan data or end before any frame header
+    size_t len = be16(p + i + 2);
+    if (len < 2) return {};
+    bool sof = m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC;
+    if (sof) {
+      if (i + 9 > n) return {};
+      return {static_cast<int64_t>(be16(p + i + 5)), static_cast<int64_t>(be16(p + i + 7))};
+    }
+    i += 2 + len;
+  }
+  return {};
+}
+
+}  // namespace
+
+ImageSize image_header_size(std::string_view bytes) {
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  const size_t n = bytes.size();
+  // PNG: signature (8), then the IHDR chunk: length (4), "IHDR", width (4), height (4), all big-endian.
+  if (n >= 24 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n" && bytes.substr(12, 4) == "IHDR")
+    return {static_cast<int64_t>(be32(p + 20)), static_cast<int64_t>(be32(p + 16))};
+  if (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) return jpeg_size(p, n);
+  // WebP: "RIFF" size "WEBP", then a VP8 (lossy), VP8L (lossless) or VP8X (extended) chunk.
+  if (n >= 30 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") {
+    auto chunk = bytes.substr(12, 4);
+    if (chunk == "VP8X") return {int64_t{le24(p + 27)} + 1, int64_t{le24(p + 24)} + 1};
+    if (chunk == "VP8L" && p[20] == 0x2F) {
+      uint32_t b = le16(p + 21) | (uint32_t{p[23]} << 16) | (uint32_t{p[24]} << 24);
+      return {static_cast<int64_t>(((b >> 14) & 0x3FFF) + 1), static_cast<int64_t>((b & 0x3FFF) + 1)};
+    }
+    if (chunk == "VP8 " && p[23] == 0x9D && p[24] == 0x01 && p[25] == 0x2A)
+      return {static_cast<int64_t>(le16(p + 28) & 0x3FFF), static_cast<int64_t>(le16(p + 26) & 0x3FFF)};
+  }
+  return {};
+}
+
+void check_image_header(std::string_view bytes, const std::string& path) {
+  ImageSize s = image_header_size(bytes);
+  if (s.width > 0 && s.height > 0 && s.width * s.height > kMaxImagePixels)
+    fail(
+        "{}: image header declares {}x{} pixels, more than the {} pixel bound (corrupt, or not a camera frame); "
+        "refused before decoding",
+        path, s.width, s.height, kMaxImagePixels);
+}
 
 }  // namespace airalign::io

@@ -1,7 +1,7 @@
+#include <ATen/ATen.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <ATen/ATen.h>
 
 #include <cerrno>
 #include <cstring>
@@ -13,8 +13,9 @@
 
 namespace airalign::io {
 
-bool image_support_built() { return true; }
-
+bool image_support_built() {
+  return true;
+}
 
 namespace {
 
@@ -24,6 +25,9 @@ cv::Mat decode(const std::string& path, int flags) {
   if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
   std::string bytes = read_file(path);
   if (bytes.empty()) fail("{}: image file is empty", path);
+  if (bytes.size() > static_cast<size_t>(INT32_MAX))
+    fail("{}: image file of {} bytes is too large", path, bytes.size());
+  check_image_header(bytes, path);  // a pixel bound before the decoder allocates what the header claims
   cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
   cv::Mat img;
   try {
@@ -68,9 +72,7 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
 
 void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W]");
-  at::Tensor u8 = rgb.scalar_type() == at::kByte
-                      ? rgb
-                      : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
+  at::Tensor u8 = rgb.scalar_type() == at::kByte ? rgb : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
   u8 = u8.permute({1, 2, 0}).contiguous().cpu();
   cv::Mat m(static_cast<int>(u8.size(0)), static_cast<int>(u8.size(1)), CV_8UC3, u8.data_ptr());
   cv::Mat bgr;
@@ -78,9 +80,12 @@ void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   std::string ext = std::filesystem::path(path).extension().string();
   for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   std::vector<int> params;
-  if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
-  else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};
-  else if (ext != ".png") fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
+  if (ext == ".jpg" || ext == ".jpeg")
+    params = {cv::IMWRITE_JPEG_QUALITY, quality};
+  else if (ext == ".webp")
+    params = {cv::IMWRITE_WEBP_QUALITY, quality};
+  else if (ext != ".png")
+    fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
   std::vector<uchar> buf;
   if (!cv::imencode(ext, bgr, buf, params)) fail("{}: cannot encode image", path);
   write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));

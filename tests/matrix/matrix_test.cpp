@@ -1,0 +1,781 @@
+// The bad-input matrix (docs/errors.md): one test per row, each running the real CLI on hostile input as a user
+// would, under a virtual-memory limit (ulimit -v; not in the ASan build, whose shadow memory needs terabytes). Each
+// asserts the documented exit code (1..127, never a signal), that stderr names the file (and tensor, line or
+// field) and the problem by a stable fragment of the message, that no output or temp file is left behind (or an
+// existing output is untouched), and, for inspect and eval, a generous wall-time bound as a hang guard (the real
+// figures are printed at the end of the run).
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "airalign/common/fs.h"
+#include "airalign/config.h"
+#include "airalign/data/synth.h"
+#include "airalign/features/store.h"
+#include "airalign/io/safetensors.h"
+#include "align/synthetic_store.h"
+#include "pairuav/tree.h"
+#include "test_util.h"
+
+namespace airalign::test {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Address-space limit of every CLI run. A plain `airalign inspect` of a small file peaks at about 0.9 GB of
+// address space (libtorch, OpenBLAS and OpenCV reserve it at start-up; measured with VmPeak, see docs/errors.md);
+// the heaviest rows here (a tiny pi3 forward, extraction, training on a few hundred rows) stay under 1.6 GB.
+// 3 GiB leaves room for that and is far below what a lying header asks for (a 1e12-element tensor: 4 TB).
+constexpr long kVmLimitKB = 3L * 1024 * 1024;
+constexpr double kHangGuardSeconds = 3.0;  // inspect/eval on small files; the real figures are printed
+
+struct Cli {
+  int code = -1;
+  std::string out, err;
+  double seconds = 0;
+  std::string all() const { return out + err; }
+};
+
+std::map<std::string, double>& timings() {
+  static std::map<std::string, double> t;
+  return t;
+}
+
+// Runs `airalign <args>` through /bin/sh with `prefix` (ulimit, trap, setpriv) in front; a signal shows as
+// 128 + n, as a shell reports it.
+Cli run(const std::string& args, const std::string& prefix = "") {
+  TempDir tmp;
+  std::string o = tmp.str("stdout"), e = tmp.str("stderr");
+  std::string cmd = "(";
+#if !AIRALIGN_SANITIZED
+  cmd += "ulimit -v " + std::to_string(kVmLimitKB) + "; ";
+#endif
+  cmd += prefix + " " + std::string(AIRALIGN_CLI) + " " + args + ") >" + o + " 2>" + e;
+  auto t0 = std::chrono::steady_clock::now();
+  int rc = std::system(cmd.c_str());
+  Cli r;
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.code = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + (WIFSIGNALED(rc) ? WTERMSIG(rc) : 0);
+  auto slurp = [](const std::string& p) {
+    std::ifstream in(p, std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  r.out = slurp(o);
+  r.err = slurp(e);
+  return r;
+}
+
+// inspect/eval: record the wall time under the test's name and guard against a hang.
+Cli timed(const std::string& args) {
+  Cli r = run(args);
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  auto& t = timings()[info ? info->name() : "?"];
+  t = std::max(t, r.seconds);
+  EXPECT_LT(r.seconds, kHangGuardSeconds) << args;
+  return r;
+}
+
+std::string q(const std::string& s) {
+  return shell_quote(s);
+}
+
+// The documented outcome: exit code, and every fragment in stderr (or in stdout + stderr for the commands whose
+// report lists its problems on stdout: data check, features check).
+void expect_refused(const Cli& r, int code, const std::vector<std::string>& fragments, bool in_report = false) {
+  EXPECT_EQ(r.code, code) << "stderr:\n" << r.err;
+  EXPECT_GE(r.code, 1);
+  EXPECT_LT(r.code, 128) << "killed by a signal";
+  const std::string& hay = in_report ? r.all() : r.err;
+  for (const auto& f : fragments) EXPECT_NE(hay.find(f), std::string::npos) << "missing \"" << f << "\" in:\n" << hay;
+  EXPECT_EQ(r.err.find("std::bad_alloc"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("Traceback"), std::string::npos) << r.err;
+}
+
+void put(const fs::path& p, const std::string& bytes) {
+  fs::create_directories(p.parent_path());
+  std::ofstream out(p, std::ios::binary | std::ios::trunc);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  ASSERT_TRUE(out.good()) << p;
+}
+
+// Every file under `dir` (relative path -> content), to show that a failed run left nothing behind.
+std::map<std::string, std::string> snapshot(const fs::path& dir) {
+  std::map<std::string, std::string> m;
+  std::error_code ec;
+  if (!fs::exists(dir, ec)) return m;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) m[fs::relative(e.path(), dir).string()] = read_file(e.path());
+  return m;
+}
+
+std::string le64(uint64_t v) {
+  std::string s(8, '\0');
+  for (int i = 0; i < 8; ++i) s[i] = static_cast<char>((v >> (8 * i)) & 0xFF);
+  return s;
+}
+// A safetensors file with a hand-written header (no validation: that is the point).
+std::string craft(const std::string& header, const std::string& data) {
+  return le64(header.size()) + header + data;
+}
+
+std::string tiny_weights() {
+  return data_path("pi3_tiny/weights.safetensors");
+}
+std::string tiny_config() {
+  return data_path("pi3_tiny/config.json");
+}
+
+std::string random_bytes(size_t n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::string s(n, '\0');
+  for (auto& c : s) c = static_cast<char>(rng() & 0xFF);
+  return s;
+}
+
+class Matrix : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    suite_ = new TempDir();
+    // A labelled synthetic store (2 scenes x 20 pairs, 2 shards per scene), the reference for the tamper rows.
+    SynthOptions o;
+    o.scenes = 2;
+    o.pairs_per_scene = 20;
+    o.self_per_scene = 2;
+    write_synth_store(suite_->str("store"), o);
+    // A small PairUAV tree made by `synth` (2 train scenes x 3 frames, 1 test scene), for extract.
+    data::SynthOptions so;
+    so.out_dir = suite_->path() / "data";
+    so.train_scenes = 2;
+    so.test_scenes = 1;
+    so.frames = 3;
+    so.image_size = 48;
+    so.seed = 5;
+    so.progress = false;
+    data::generate_synth(so);
+  }
+  static void TearDownTestSuite() {
+    delete suite_;
+    suite_ = nullptr;
+    std::cout << "[matrix] wall time per inspect/eval row (s):";
+    for (const auto& [name, s] : timings()) std::cout << " " << name << "=" << s;
+    std::cout << "\n[matrix] ulimit -v "
+              << (AIRALIGN_SANITIZED ? std::string("off (sanitized build)") : std::to_string(kVmLimitKB) + " KB")
+              << "\n";
+  }
+  // A fresh copy of the reference store.
+  std::string store_copy(const std::string& name = "store") {
+    auto dst = tmp_.path() / name;
+    fs::copy(suite_->path() / "store", dst, fs::copy_options::recursive);
+    return dst.string();
+  }
+  static std::string first_shard(const std::string& store) {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(fs::path(store) / "shards")) names.push_back(e.path().string());
+    std::sort(names.begin(), names.end());
+    return names.front();
+  }
+  // Rewrites a shard with one tensor replaced, keeping its metadata (fingerprint): written behind the writer's
+  // back, as a tool or a hand edit would.
+  static void rewrite_shard(const std::string& path, const std::string& key, const at::Tensor& value) {
+    auto f = io::SafetensorsFile::open(path);
+    io::NamedTensors ts;
+    for (const auto& e : f->tensors()) ts.emplace_back(e.name, e.name == key ? value : f->tensor(e.name).clone());
+    auto meta = f->metadata();
+    f.reset();
+    io::write_safetensors(path, ts, meta);
+  }
+  std::string file(const std::string& name, const std::string& bytes) {
+    auto p = tmp_.path() / name;
+    put(p, bytes);
+    return p.string();
+  }
+  std::string inspect(const std::string& name, const std::string& bytes) { return file(name, bytes); }
+  std::string data_root() const { return suite_->str("data"); }
+  std::string extract_args(const std::string& weights, const std::string& out) const {
+    return "extract --data " + q(data_root()) + " --split test --weights " + q(weights) + " --config " +
+           q(tiny_config()) + " --out " + q(out) + " --image-size 28 --batch 2";
+  }
+
+  static TempDir* suite_;
+  TempDir tmp_;
+};
+TempDir* Matrix::suite_ = nullptr;
+
+// A valid two-tensor file: "a" F32 [2, 3] (24 bytes) then "b" I64 [2] (16 bytes); data section 40 bytes.
+const std::string kData40 = std::string(40, '\x01');
+const std::string kGoodHeader =
+    R"({"a":{"dtype":"F32","shape":[2,3],"data_offsets":[0,24]},"b":{"dtype":"I64","shape":[2],"data_offsets":[24,40]}})";
+
+// ---- checkpoints and any file given to inspect ------------------------------------------------------------------
+
+TEST_F(Matrix, CheckpointControlIsValid) {
+  auto r = timed("inspect " + q(inspect("ok.safetensors", craft(kGoodHeader, kData40))));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("valid safetensors"), std::string::npos);
+  auto t = timed("inspect " + q(tiny_weights()) + " --limit 1");
+  EXPECT_EQ(t.code, 0) << t.err;
+  EXPECT_NE(t.out.find("pi3"), std::string::npos);
+}
+
+TEST_F(Matrix, CheckpointShorterThanItsLengthField) {
+  auto p = inspect("short.safetensors", "\x10\x00\x00");
+  expect_refused(timed("inspect " + q(p)), 1, {p, "too short for the 8-byte safetensors header length"});
+}
+
+TEST_F(Matrix, CheckpointTruncatedMidHeader) {
+  auto whole = craft(kGoodHeader, kData40);
+  auto p = inspect("cut_header.safetensors", whole.substr(0, 8 + kGoodHeader.size() / 2));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "runs past the end of the file", "truncated?"});
+}
+
+TEST_F(Matrix, CheckpointTruncatedMidData) {
+  auto whole = craft(kGoodHeader, kData40);
+  auto p = inspect("cut_data.safetensors", whole.substr(0, whole.size() - 10));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"b\"", "run past the end of the data section"});
+}
+
+TEST_F(Matrix, CheckpointHeaderLengthOverTheBound) {
+  auto p = inspect("huge_len.safetensors", le64(200'000'000) + std::string(64, '{'));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "exceeds the 100000000 byte bound"});
+}
+
+TEST_F(Matrix, CheckpointHeaderLengthPastEof) {
+  auto p = inspect("len_past_eof.safetensors", le64(5000) + kGoodHeader + kData40);
+  expect_refused(timed("inspect " + q(p)), 1, {p, "header length 5000 runs past the end of the file"});
+}
+
+TEST_F(Matrix, CheckpointHeaderNotJson) {
+  auto p = inspect("not_json.safetensors", craft(R"({"a": {"dtype": "F32", "shape": [2, }     )", ""));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "safetensors header", "invalid JSON"});
+}
+
+TEST_F(Matrix, CheckpointHeaderNotAnObject) {
+  auto p = inspect("array.safetensors", craft("[1, 2, 3]", ""));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "safetensors header must start with '{'"});
+  auto e = inspect("entry.safetensors", craft(R"({"a": 7})", ""));
+  expect_refused(timed("inspect " + q(e)), 1, {e, "tensor \"a\"", "header entry must be an object"});
+}
+
+TEST_F(Matrix, CheckpointHeaderTooDeep) {
+  std::string deep = R"({"__metadata__": )" + std::string(100, '[') + std::string(100, ']') + "}";
+  auto p = inspect("deep.safetensors", craft(deep, ""));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "nesting deeper than"});
+}
+
+TEST_F(Matrix, CheckpointDuplicateTensorName) {
+  auto p = inspect("dup.safetensors", craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
+                                            R"("a":{"dtype":"F32","shape":[2],"data_offsets":[8,16]}})",
+                                            std::string(16, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "duplicate key \"a\""});
+}
+
+TEST_F(Matrix, CheckpointOverlappingOffsets) {
+  auto p = inspect("overlap.safetensors", craft(R"({"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]},)"
+                                                R"("b":{"dtype":"F32","shape":[2],"data_offsets":[8,16]}})",
+                                                std::string(16, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"b\"", "overlap tensor \"a\""});
+}
+
+TEST_F(Matrix, CheckpointOffsetsOutOfRange) {
+  auto p = inspect("range.safetensors",
+                   craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[4096,4104]}})", std::string(8, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"a\"", "run past the end of the data section"});
+}
+
+TEST_F(Matrix, CheckpointHoleOrTrailingBytes) {
+  auto p = inspect("hole.safetensors",
+                   craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[8,16]}})", std::string(16, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"a\"", "belong to no tensor"});
+  auto t = inspect("trailing.safetensors",
+                   craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})", std::string(24, '\0')));
+  expect_refused(timed("inspect " + q(t)), 1, {t, "trailing bytes belong to no tensor"});
+}
+
+TEST_F(Matrix, CheckpointUnknownDtype) {
+  auto p = inspect("dtype.safetensors",
+                   craft(R"({"w":{"dtype":"F99","shape":[2],"data_offsets":[0,8]}})", std::string(8, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"w\"", "unknown dtype \"F99\""});
+}
+
+TEST_F(Matrix, CheckpointShapeDisagreesWithByteRange) {
+  auto p = inspect("shape.safetensors",
+                   craft(R"({"w":{"dtype":"F32","shape":[3,3],"data_offsets":[0,32]}})", std::string(32, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"w\"", "needs 36 bytes", "wrong shape or offsets"});
+}
+
+TEST_F(Matrix, CheckpointElementCountOverflow) {
+  auto p = inspect(
+      "overflow.safetensors",
+      craft(R"({"w":{"dtype":"F32","shape":[4294967296,4294967296,16],"data_offsets":[0,8]}})", std::string(8, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"w\"", "overflows the element count"});
+}
+
+TEST_F(Matrix, CheckpointLyingTrillionElementTensor) {
+  // Shape and offsets agree (4e12 bytes) but the file holds 8: refused from the header, nothing allocated (the
+  // run is under ulimit -v, so an allocation of that size would show as an out-of-memory error).
+  auto p = inspect("liar.safetensors",
+                   craft(R"({"w":{"dtype":"F32","shape":[1000000,1000000],"data_offsets":[0,4000000000000]}})",
+                         std::string(8, '\0')));
+  expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"w\"", "run past the end of the data section"});
+  EXPECT_EQ(timed("inspect --json " + q(p)).code, 1);
+}
+
+TEST_F(Matrix, InspectAnyFile) {
+  // what a user may point inspect at by mistake: random bytes, an image, text, an empty file, a folder, a device,
+  // a missing path
+  auto rnd = inspect("random.bin", random_bytes(4096, 1));
+  expect_refused(timed("inspect " + q(rnd)), 1, {rnd});
+  auto png = inspect("image.png", std::string("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16) + random_bytes(200, 2));
+  expect_refused(timed("inspect " + q(png)), 1, {png, "exceeds the 100000000 byte bound"});
+  auto txt = inspect("notes.txt", "heading range\n1 2\n3 4\n");
+  expect_refused(timed("inspect " + q(txt)), 1, {txt});
+  auto empty = inspect("empty.safetensors", "");
+  expect_refused(timed("inspect " + q(empty)), 1, {empty, "too short"});
+  fs::create_directories(tmp_.path() / "folder.safetensors");
+  expect_refused(timed("inspect " + q(tmp_.str("folder.safetensors"))), 1,
+                 {"folder.safetensors", "not a regular file"});
+  expect_refused(timed("inspect /dev/zero"), 1, {"/dev/zero", "not a regular file"});
+  expect_refused(timed("inspect " + q(tmp_.str("nothere.safetensors"))), 1,
+                 {"nothere.safetensors", "cannot open", "No such file"});
+}
+
+// ---- wrong layout: a valid file that is not the model the command needs -----------------------------------------
+
+class MatrixLayout : public Matrix {
+ protected:
+  // The tiny fixture weights with one edit; `pi3` on a valid [1, 2, 3, 28, 28] input must refuse to load them.
+  std::string edited_weights(const std::string& what) {
+    auto f = io::SafetensorsFile::open(tiny_weights());
+    io::NamedTensors ts;
+    for (const auto& e : f->tensors()) {
+      auto t = f->tensor(e.name).clone();
+      if (what == "missing" && e.name == "encoder.norm.weight") continue;
+      if (what == "mismatched" && e.name == "encoder.norm.bias") t = at::zeros({t.numel() + 1}, t.options());
+      ts.emplace_back(e.name, t);
+    }
+    if (what == "unexpected") ts.emplace_back("encoder.extra_head.weight", at::zeros({2}));
+    auto meta = f->metadata();
+    auto p = tmp_.str(what + ".safetensors");
+    io::write_safetensors(p, ts, meta);
+    return p;
+  }
+  std::string input() {
+    auto p = tmp_.str("images.safetensors");
+    io::write_safetensors(p, {{"images", at::rand({1, 2, 3, 28, 28})}});
+    return p;
+  }
+  void expect_pi3_refuses(const std::string& weights, const std::vector<std::string>& fragments) {
+    auto dump = tmp_.str("out/dump.safetensors");
+    fs::create_directories(tmp_.path() / "out");
+    auto r = run("pi3 --weights " + q(weights) + " --config " + q(tiny_config()) + " --input " + q(input()) +
+                 " --dump " + q(dump));
+    expect_refused(r, 1, fragments);
+    EXPECT_TRUE(snapshot(tmp_.path() / "out").empty()) << "pi3 left an output";
+  }
+};
+
+TEST_F(MatrixLayout, Pi3WeightsMissingKey) {
+  auto w = edited_weights("missing");
+  expect_pi3_refuses(w, {w, "missing keys (1)", "encoder.norm.weight"});
+}
+
+TEST_F(MatrixLayout, Pi3WeightsUnexpectedKey) {
+  auto w = edited_weights("unexpected");
+  expect_pi3_refuses(w, {w, "unexpected keys (1)", "encoder.extra_head.weight"});
+}
+
+TEST_F(MatrixLayout, Pi3WeightsMismatchedShape) {
+  auto w = edited_weights("mismatched");
+  expect_pi3_refuses(w, {w, "mismatched keys (1)", "encoder.norm.bias"});
+}
+
+TEST_F(MatrixLayout, ExtractRefusesWrongLayoutAndWritesNoStore) {
+  auto w = edited_weights("missing");
+  auto out = tmp_.str("feats");
+  auto r = run(extract_args(w, out));
+  expect_refused(r, 1, {w, "missing keys (1)", "encoder.norm.weight"});
+  EXPECT_TRUE(snapshot(out).empty()) << "extract left files in " << out;
+}
+
+TEST_F(MatrixLayout, InspectReportsTheLayoutWithoutLoadingAModel) {
+  auto w = edited_weights("missing");
+  auto r = timed("inspect --json " + q(w));
+  EXPECT_EQ(r.code, 0) << r.err;  // a valid file: inspect describes it, the layout problem is in the report
+  EXPECT_NE(r.out.find("\"loadable\": false"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("encoder.norm.weight"), std::string::npos);
+}
+
+// ---- images ---------------------------------------------------------------------------------------------------
+
+class MatrixImages : public MatrixLayout {
+ protected:
+  void expect_image_refused(const std::string& bad, const std::vector<std::string>& fragments) {
+    auto good = (fs::path(data_root()) / "train_tour").string();
+    std::string some;
+    for (const auto& e : fs::recursive_directory_iterator(good))
+      if (e.is_regular_file()) some = e.path().string();
+    ASSERT_FALSE(some.empty());
+    fs::create_directories(tmp_.path() / "out");
+    auto r = run("pi3 --weights " + q(tiny_weights()) + " --config " + q(tiny_config()) + " --image-size 28 --images " +
+                 q(some) + " " + q(bad) + " --dump " + q(tmp_.str("out/dump.safetensors")));
+    expect_refused(r, 1, fragments);
+    EXPECT_TRUE(snapshot(tmp_.path() / "out").empty());
+  }
+};
+
+TEST_F(MatrixImages, MissingImage) {
+  auto p = tmp_.str("gone.jpg");
+  expect_image_refused(p, {p, "image not found"});
+}
+
+TEST_F(MatrixImages, CorruptImage) {
+  auto p = file("noise.jpg", random_bytes(3000, 3));
+  expect_image_refused(p, {p, "cannot decode image"});
+  auto t = file("cut.jpg", std::string("\xff\xd8\xff\xe0\x00\x10JFIF", 10));
+  expect_image_refused(t, {t, "cannot decode image"});
+  auto e = file("empty.png", "");
+  expect_image_refused(e, {e, "image file is empty"});
+}
+
+TEST_F(MatrixImages, OversizedImageIsRefusedBeforeDecoding) {
+  // a PNG whose IHDR claims 100000 x 100000 pixels (3e10 bytes decoded): refused by the pixel bound, from the
+  // header, under ulimit -v
+  std::string ihdr = std::string("\x89PNG\r\n\x1a\n", 8) + std::string("\0\0\0\x0dIHDR", 8) +
+                     std::string("\x00\x01\x86\xa0\x00\x01\x86\xa0\x08\x02\x00\x00\x00", 13) + std::string(4, '\0');
+  auto p = file("bomb.png", ihdr + random_bytes(512, 4));
+  expect_image_refused(p, {p, "100000x100000", "pixel bound", "refused before decoding"});
+  // the same claim in a JPEG frame header (SOF0: precision 8, height 60000, width 60000)
+  std::string jpg = std::string("\xff\xd8\xff\xc0\x00\x11\x08\xea\x60\xea\x60\x03", 12) + random_bytes(64, 5);
+  auto j = file("bomb.jpg", jpg);
+  expect_image_refused(j, {j, "60000x60000", "pixel bound"});
+}
+
+// ---- data check on a tree with broken label files ----------------------------------------------------------------
+
+TEST_F(Matrix, DataCheckMalformedLabelJson) {
+  Tree t;
+  t.train_scene("0001", 3);
+  t.write("train/0001/01_02.json", R"({"image_a": "0001/image-01.jpeg", "image_b": )");
+  auto r = run("data check --split train " + q(t.root()));
+  expect_refused(r, 1, {"data check: 1 error(s) in " + t.root()});
+  EXPECT_NE(r.all().find(t.path("train/0001/01_02.json").string()), std::string::npos) << r.all();
+  EXPECT_NE(r.all().find("invalid JSON"), std::string::npos) << r.all();
+}
+
+TEST_F(Matrix, DataCheckReportsEveryBrokenLabelFile) {
+  Tree t;
+  t.train_scene("0001", 3);
+  t.write("train/0001/01_02.json", "{ not json");
+  t.write("train/0001/01_03.json", "[1, 2]");
+  t.write(
+      "train/0001/02_03.json",
+      R"({"image_a": "0001/image-02.jpeg", "image_b": "0001/image-03.jpeg", "heading_num": "east", "range_num": 1})");
+  t.write(
+      "train/0001/03_01.json",
+      R"({"image_a": "0001/image-03.jpeg", "image_b": "0001/image-01.jpeg", "heading_num": 1e999, "range_num": 1})");
+  t.write("train/0001/03_02.json", std::string("{\"image_a\": \"0001/\0\", \"image_b\": 1}", 34));
+  auto r = run("data check --split train --max-problems 100 " + q(t.root()));
+  expect_refused(r, 1, {"error(s) in " + t.root()});
+  for (const char* f : {"01_02.json", "01_03.json", "02_03.json", "03_01.json", "03_02.json"})
+    EXPECT_NE(r.all().find(t.path(std::string("train/0001/") + f).string()), std::string::npos)
+        << f << " not reported:\n"
+        << r.all();
+  auto j = run("data check --json --split train " + q(t.root()));
+  EXPECT_EQ(j.code, 1);
+  EXPECT_NE(j.out.find("\"ok\": false"), std::string::npos) << j.out;
+}
+
+// ---- NaN / inf and wrong dims in features and result files -------------------------------------------------------
+
+TEST_F(Matrix, StoreNanFeaturesAreRefused) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto f = io::SafetensorsFile::open(shard);
+  auto x = f->tensor("f_pts").clone();
+  f.reset();
+  x[0][1] = NAN;
+  rewrite_shard(shard, "f_pts", x);
+  auto c = run("features check " + q(s));
+  expect_refused(c, 1, {"problem(s) found"});
+  EXPECT_NE(c.all().find(shard + ": f_pts holds NaN or infinite values"), std::string::npos) << c.all();
+  auto out = tmp_.str("run");
+  auto t = run("train --features " + q(s) + " --out " + q(out));
+  expect_refused(t, 1, {shard, "f_pts holds NaN or infinite values"});
+  EXPECT_TRUE(snapshot(out).empty()) << "train left files behind";
+}
+
+TEST_F(Matrix, StoreInfiniteLabelsAreRefusedByEval) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto f = io::SafetensorsFile::open(shard);
+  auto h = f->tensor("heading").clone();
+  f.reset();
+  h[0] = INFINITY;
+  rewrite_shard(shard, "heading", h);
+  auto pred = file("pred.txt", "1 1\n");
+  expect_refused(timed("eval --pred " + q(pred) + " --truth " + q(s)), 1, {shard, "heading holds NaN or infinite"});
+}
+
+TEST_F(Matrix, NanOrInfInResultFiles) {
+  auto good = file("good.txt", "1 2\n3 4\n");
+  auto nan = file("nan.txt", "1 2\n3 nan\n");
+  expect_refused(timed("eval --pred " + q(nan) + " --truth " + q(good)), 1, {nan + ":2: field 2"});
+  auto inf = file("inf.txt", "inf 2\n3 4\n");
+  expect_refused(timed("eval --pred " + q(good) + " --truth " + q(inf)), 1, {inf + ":1: field 1"});
+  auto csv = file("pred.csv", "pair_index,heading,range,heading_spread_deg,range_std\n0,1,1,0,0\n1,NaN,1,0,0\n");
+  expect_refused(timed("eval --pred " + q(csv) + " --truth " + q(good)), 1, {csv + ":3", "heading"});
+}
+
+TEST_F(Matrix, StoreFeaturesOfTheWrongWidth) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto f = io::SafetensorsFile::open(shard);
+  auto x = f->tensor("f_cam");
+  auto wide = at::zeros({x.size(0), x.size(1) + 3}, x.options());
+  f.reset();
+  rewrite_shard(shard, "f_cam", wide);
+  auto c = run("features check " + q(s));
+  expect_refused(c, 1, {"problem(s) found"});
+  EXPECT_NE(c.all().find(shard + ": f_cam has shape"), std::string::npos) << c.all();
+  EXPECT_NE(c.all().find("mismatched dims"), std::string::npos);
+  auto pred = file("pred.txt", "1 1\n");
+  expect_refused(timed("eval --pred " + q(pred) + " --truth " + q(s)), 1, {shard, "mismatched dims"});
+}
+
+TEST_F(Matrix, ResultTxtWithWrongColumnsOrRows) {
+  auto good = file("good.txt", "1 2\n3 4\n");
+  auto three = file("three.txt", "1 2\n3 4 5\n");
+  expect_refused(timed("eval --pred " + q(three) + " --truth " + q(good)), 1, {three + ":2: a third field"});
+  auto one = file("one.txt", "1 2\n3\n");
+  expect_refused(timed("eval --pred " + q(one) + " --truth " + q(good)), 1, {one + ":2: missing second field"});
+  auto rows = file("rows.txt", "1 2\n3 4\n5 6\n");
+  expect_refused(timed("eval --pred " + q(rows) + " --truth " + q(good)), 1,
+                 {rows + " (result.txt) has 3 rows", good + " (result.txt) has 2 rows"});
+}
+
+// ---- eval on any pair of files -----------------------------------------------------------------------------------
+
+TEST_F(Matrix, EvalOnAnyPairOfFiles) {
+  auto good = file("good.txt", "1 2\n3 4\n");
+  auto garbage = file("garbage.bin", std::string("\x7f"
+                                                 "ELF\x02\x01\x01\0",
+                                                 8) +
+                                         random_bytes(4096, 6));
+  expect_refused(timed("eval --pred " + q(garbage) + " --truth " + q(good)), 1, {garbage + ":1:"});
+  auto ckpt = tiny_weights();
+  expect_refused(timed("eval --pred " + q(good) + " --truth " + q(ckpt)), 1, {ckpt + ":1:"});
+  auto empty = file("empty.txt", "");
+  expect_refused(timed("eval --pred " + q(empty) + " --truth " + q(good)), 1, {empty, "has 0 rows"});
+  fs::create_directories(tmp_.path() / "folder");
+  expect_refused(timed("eval --pred " + q(tmp_.str("folder")) + " --truth " + q(good)), 1,
+                 {tmp_.str("folder"), "not a feature store (no manifest.json)"});
+  expect_refused(timed("eval --pred " + q(good) + " --truth " + q(tmp_.str("missing.txt"))), 1,
+                 {tmp_.str("missing.txt"), "cannot open for reading", "No such file"});
+  expect_refused(timed("eval --pred /dev/zero --truth " + q(good)), 1, {"/dev/zero", "not a regular file"});
+  auto huge = file("huge_line.txt", std::string(20'000'000, '7') + " 1\n");
+  expect_refused(timed("eval --pred " + q(huge) + " --truth " + q(good)), 1, {huge + ":1: field 1"});
+  auto wide = file("wide_line.txt", "1 " + std::string(20'000'000, ' ') + "2\n3 4\n");
+  auto w = timed("eval --pred " + q(wide) + " --truth " + q(good));
+  EXPECT_LT(w.code, 128);
+}
+
+// ---- a tampered feature store ------------------------------------------------------------------------------------
+
+class MatrixStore : public Matrix {
+ protected:
+  // features check, eval (labels only) and train (everything) must all refuse, naming `where` and `what`.
+  void expect_store_refused(const std::string& s, const std::vector<std::string>& fragments) {
+    auto c = run("features check " + q(s));
+    expect_refused(c, 1, {"problem(s) found"});
+    for (const auto& f : fragments) EXPECT_NE(c.all().find(f), std::string::npos) << f << " in:\n" << c.all();
+    auto pred = file("pred.txt", "1 1\n");
+    expect_refused(timed("eval --pred " + q(pred) + " --truth " + q(s)), 1, fragments);
+    auto out = tmp_.str("run");
+    expect_refused(run("train --features " + q(s) + " --out " + q(out)), 1, fragments);
+    EXPECT_TRUE(snapshot(out).empty()) << "train left files behind";
+  }
+};
+
+TEST_F(MatrixStore, ControlStoreIsComplete) {
+  auto s = store_copy();
+  auto c = run("features check " + q(s));
+  EXPECT_EQ(c.code, 0) << c.all();
+}
+
+TEST_F(MatrixStore, ShardTruncated) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto bytes = read_file(shard);
+  put(shard, bytes.substr(0, bytes.size() - 100));
+  expect_store_refused(s, {shard, "run past the end of the data section"});
+}
+
+TEST_F(MatrixStore, ShardByteFlippedInData) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto bytes = read_file(shard);
+  bytes[bytes.size() - 20] ^= 0x10;  // inside the last tensor's data: structurally still a valid file
+  put(shard, bytes);
+  expect_store_refused(s, {shard, "content checksum mismatch"});
+}
+
+TEST_F(MatrixStore, ShardByteFlippedInHeader) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto bytes = read_file(shard);
+  auto at = bytes.find("\"F64\"");
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 3] = '5';  // "F64" -> "F65"
+  put(shard, bytes);
+  expect_store_refused(s, {shard, "unknown dtype \"F65\""});
+}
+
+TEST_F(MatrixStore, ShardMissing) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  fs::remove(shard);
+  expect_store_refused(s, {shard, "is missing"});
+}
+
+TEST_F(MatrixStore, ManifestEdited) {
+  auto s = store_copy();
+  auto mp = (fs::path(s) / "manifest.json").string();
+  auto m = read_file(mp);
+  auto at = m.find("\"split\": \"train\"");
+  ASSERT_NE(at, std::string::npos) << m.substr(0, 400);
+  m.replace(at, 16, "\"split\": \"test\"");
+  put(mp, m);
+  expect_store_refused(s, {mp, "fingerprint mismatch"});
+  put(mp, m.substr(0, m.size() / 2));
+  expect_store_refused(s, {mp, "invalid JSON"});
+}
+
+TEST_F(MatrixStore, PairsTsvEdited) {
+  auto s = store_copy();
+  auto tp = (fs::path(s) / "pairs.tsv").string();
+  auto t = read_file(tp);
+  auto at = t.find("image-");
+  ASSERT_NE(at, std::string::npos);
+  t[at + 6] = t[at + 6] == '9' ? '8' : '9';
+  put(tp, t);
+  expect_store_refused(s, {"manifest.json", "fingerprint mismatch"});
+  put(tp, t + "garbage line without tabs\n");
+  expect_store_refused(s, {tp, "expected 6 tab-separated fields"});
+}
+
+// ---- disk full, permission denied, interrupted writes ------------------------------------------------------------
+
+// RLIMIT_FSIZE with SIGXFSZ ignored: a write past 64 blocks fails with EFBIG, as on a full disk.
+const std::string kDiskFull = "trap '' XFSZ; ulimit -f 64;";
+
+TEST_F(Matrix, DiskFullLeavesNoPartialOutput) {
+  auto dir = tmp_.path() / "out";
+  fs::create_directories(dir);
+  auto w = (dir / "w.safetensors").string();
+  auto r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), kDiskFull);
+  expect_refused(r, 1, {w, "write failed"});
+  EXPECT_TRUE(snapshot(dir).empty()) << "a partial or temp file was left";
+  // an existing output stays as it was
+  put(w, "previous output");
+  r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), kDiskFull);
+  expect_refused(r, 1, {w, "write failed"});
+  auto after = snapshot(dir);
+  ASSERT_EQ(after.size(), 1u);
+  EXPECT_EQ(after.begin()->second, "previous output");
+  // and without the limit the same command succeeds (the failure was the limit)
+  EXPECT_EQ(run("make-weights --config " + q(tiny_config()) + " --out " + q(w)).code, 0);
+}
+
+TEST_F(Matrix, DiskFullDuringExtractionLeavesNoPartialShard) {
+  auto out = tmp_.str("feats");
+  auto r = run(extract_args(tiny_weights(), out), kDiskFull);
+  expect_refused(r, 1, {out, "write failed"});
+  for (const auto& [name, bytes] : snapshot(out)) {
+    EXPECT_EQ(name.find(".tmp."), std::string::npos) << "temp file left: " << name;
+    if (name.rfind("shards/", 0) == 0) {
+      // any shard present is complete: it validates
+      EXPECT_NO_THROW(io::SafetensorsFile::open((fs::path(out) / name).string())) << name;
+    }
+  }
+}
+
+// Tests run as root (here and in CI), where permission bits do not apply: drop to nobody for the command.
+bool can_drop_root() {
+  return ::geteuid() == 0 && std::system("setpriv --reuid=65534 --regid=65534 --clear-groups true") == 0;
+}
+const std::string kAsNobody = "setpriv --reuid=65534 --regid=65534 --clear-groups";
+
+TEST_F(Matrix, PermissionDeniedOnTheOutputFolder) {
+  if (!can_drop_root() && ::geteuid() == 0) GTEST_SKIP() << "root without setpriv: permission bits cannot be tested";
+  const std::string prefix = ::geteuid() == 0 ? kAsNobody : "";
+  auto dir = tmp_.path() / "locked";
+  fs::create_directories(dir);
+  fs::permissions(dir, fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec | fs::perms::others_read |
+                           fs::perms::others_exec);
+  auto w = (dir / "w.safetensors").string();
+  auto r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), prefix);
+  expect_refused(r, 1, {w, "Permission denied"});
+  EXPECT_TRUE(snapshot(dir).empty());
+}
+
+TEST_F(Matrix, PermissionDeniedOnAnInput) {
+  if (!can_drop_root() && ::geteuid() == 0) GTEST_SKIP() << "root without setpriv: permission bits cannot be tested";
+  const std::string prefix = ::geteuid() == 0 ? kAsNobody : "";
+  auto ck = inspect("secret.safetensors", craft(kGoodHeader, kData40));
+  auto txt = file("secret.txt", "1 2\n");
+  for (const auto& p : {ck, txt}) fs::permissions(p, fs::perms::owner_read | fs::perms::owner_write);
+  expect_refused(run("inspect " + q(ck), prefix), 1, {ck, "cannot open", "Permission denied"});
+  expect_refused(run("eval --pred " + q(txt) + " --truth " + q(txt), prefix), 1,
+                 {txt, "cannot open for reading", "Permission denied"});
+}
+
+TEST_F(Matrix, InterruptedWriteLeftoverIsNeitherReadNorKept) {
+  // a killed writer's temp file (a dead pid) beside the output: never taken for the output, removed by the next
+  // write of that output
+  auto dir = tmp_.path() / "out";
+  auto w = (dir / "w.safetensors").string();
+  auto partial = craft(kGoodHeader, kData40).substr(0, 50);
+  // pid 4194303 is the largest Linux allows (pid_max); the name follows common/fs.h's temp_path_for
+  auto leftover = (dir / (".w.safetensors.tmp.4194303.0.123." + temp_host_tag())).string();
+  put(leftover, partial);
+  expect_refused(timed("inspect " + q(w)), 1, {w, "No such file"});
+  ASSERT_EQ(run("make-weights --config " + q(tiny_config()) + " --out " + q(w)).code, 0);
+  EXPECT_EQ(timed("inspect " + q(w)).code, 0);
+  EXPECT_FALSE(fs::exists(leftover)) << "the stale temp file was kept";
+  EXPECT_EQ(snapshot(dir).size(), 1u);
+}
+
+TEST_F(Matrix, InterruptedShardWriteInAStore) {
+  auto s = store_copy();
+  auto shard = first_shard(s);
+  auto name = fs::path(shard).filename().string();
+  auto leftover = (fs::path(s) / "shards" / ("." + name + ".tmp.4194303.0.77." + temp_host_tag())).string();
+  put(leftover, read_file(shard).substr(0, 100));
+  auto c = run("features check " + q(s));
+  expect_refused(c, 1, {"problem(s) found"});
+  EXPECT_NE(c.all().find(leftover + ": not part of the plan (temp file of an interrupted run)"), std::string::npos)
+      << c.all();
+  // readers take the store's shards only: the leftover is not read as a result
+  auto pred = file("pred.txt", "1 1\n");
+  auto e = timed("eval --pred " + q(pred) + " --truth " + q(s));
+  EXPECT_EQ(e.code, 1);
+  EXPECT_NE(e.err.find("has 1 rows"), std::string::npos) << e.err;  // the store's 40 rows, not the leftover
+}
+
+}  // namespace
+}  // namespace airalign::test
