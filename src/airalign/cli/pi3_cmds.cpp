@@ -1,6 +1,6 @@
 // airalign pi3 | inspect | make-weights | reconstruct: the frozen backbone on its own.
-#include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
+#include <ATen/ATen.h>
 
 #include <filesystem>
 #include <set>
@@ -56,7 +56,8 @@ at::Tensor load_input_tensor(const std::string& path) {
   auto f = io::SafetensorsFile::open(path);
   if (!f->contains("images")) fail("{}: no tensor named \"images\" (expected [B, N, 3, H, W] in [0, 1])", path);
   auto t = f->tensor("images");
-  if (t.dim() != 5 || t.size(2) != 3) fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
+  if (t.dim() != 5 || t.size(2) != 3)
+    fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
   if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
   return t.clone();  // detach from the mapping
 }
@@ -146,10 +147,8 @@ void setup_inspect(CLI::App& app) {
         for (const auto& [k, shape] : layout) {
           model_keys.insert(k);
           const auto* e = f->find(k);
-          if (!e)
-            missing.push_back(k);
-          else if (e->shape != shape)
-            mismatched.push_back(k);
+          if (!e) missing.push_back(k);
+          else if (e->shape != shape) mismatched.push_back(k);
         }
         std::vector<std::string> unexpected;
         for (const auto& e : f->tensors())
@@ -168,10 +167,14 @@ void setup_inspect(CLI::App& app) {
             if (!e || e->shape != shape) is_full = false;
           }
         }
-        j["pi3"] = {{"config", rc.config.to_json()}, {"config_source", rc.source},
-                    {"config_notes", rc.notes},      {"parameters", pi3::count_parameters(*model)},
-                    {"loadable", loadable},          {"missing_keys", missing},
-                    {"unexpected_keys", unexpected}, {"mismatched_keys", mismatched},
+        j["pi3"] = {{"config", rc.config.to_json()},
+                    {"config_source", rc.source},
+                    {"config_notes", rc.notes},
+                    {"parameters", pi3::count_parameters(*model)},
+                    {"loadable", loadable},
+                    {"missing_keys", missing},
+                    {"unexpected_keys", unexpected},
+                    {"mismatched_keys", mismatched},
                     {"full_pi3_layout", is_full}};
       } catch (const std::exception& e) {
         pi3_error = describe_exception(e);
@@ -205,13 +208,13 @@ void setup_inspect(CLI::App& app) {
       if (p.contains("error")) {
         std::cout << "pi3: looks like a pi3 checkpoint but no config fits it: " << pi3_error << "\n";
       } else {
-        std::cout << fmt::format(
-            "pi3 checkpoint: {} parameters; config {}{}\n", p["parameters"].get<int64_t>(),
-            p["config_source"].get<std::string>(),
-            p["config_notes"].get<std::string>().empty() ? "" : " (" + p["config_notes"].get<std::string>() + ")");
+        std::cout << fmt::format("pi3 checkpoint: {} parameters; config {}{}\n", p["parameters"].get<int64_t>(),
+                                 p["config_source"].get<std::string>(),
+                                 p["config_notes"].get<std::string>().empty()
+                                     ? ""
+                                     : " (" + p["config_notes"].get<std::string>() + ")");
         std::cout << fmt::format("  loadable with that config: {}; full published pi3 layout: {}\n",
-                                 p["loadable"].get<bool>() ? "yes" : "no",
-                                 p["full_pi3_layout"].get<bool>() ? "yes" : "no");
+                                 p["loadable"].get<bool>() ? "yes" : "no", p["full_pi3_layout"].get<bool>() ? "yes" : "no");
         std::cout << "  config: " << p["config"].dump() << "\n";
       }
     }
@@ -221,8 +224,8 @@ void setup_inspect(CLI::App& app) {
 // ---- make-weights -------------------------------------------------------------------------------------------------
 
 void setup_make_weights(CLI::App& app) {
-  auto* c = app.add_subcommand(
-      "make-weights", "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
+  auto* c = app.add_subcommand("make-weights",
+                               "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
   auto config = std::make_shared<std::string>();
   auto preset = std::make_shared<std::string>();
   auto out = std::make_shared<std::string>();
@@ -235,12 +238,9 @@ void setup_make_weights(CLI::App& app) {
   c->add_option("--dtype", *dtype, "stored dtype: f32 | bf16 | f16 | f64")->capture_default_str();
   c->callback([=] {
     pi3::Pi3Config cfg;
-    if (!config->empty())
-      cfg = pi3::Pi3Config::from_file(*config);
-    else if (*preset == "full" || preset->empty())
-      cfg = pi3::Pi3Config::full();
-    else
-      usage_fail("unknown --preset '{}': use full, or pass --config", *preset);
+    if (!config->empty()) cfg = pi3::Pi3Config::from_file(*config);
+    else if (*preset == "full" || preset->empty()) cfg = pi3::Pi3Config::full();
+    else usage_fail("unknown --preset '{}': use full, or pass --config", *preset);
     auto st = parse_dtype(*dtype);
     pi3::Pi3 model(cfg);
     pi3::init_random_weights(*model, *seed);

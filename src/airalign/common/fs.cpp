@@ -179,9 +179,7 @@ std::string sha256_bytes(std::string_view bytes) {
 std::string sha256_file(const fs::path& path) {
   fail("{}: cannot hash: this build has no OpenSSL (install libssl-dev and rebuild)", path.string());
 }
-std::string sha256_bytes(std::string_view) {
-  fail("cannot hash: this build has no OpenSSL");
-}
+std::string sha256_bytes(std::string_view) { fail("cannot hash: this build has no OpenSSL"); }
 #endif
 
 }  // namespace airalign

@@ -1,5 +1,5 @@
-#include "airalign/io/image.h"
 #include "airalign/common/error.h"
+#include "airalign/io/image.h"
 
 #include <cstdint>
 
@@ -11,9 +11,7 @@ ResizeMethod parse_resize_method(const std::string& s) {
   usage_fail("unknown resize method '{}': use area or bicubic-aa", s);
 }
 
-std::string resize_method_name(ResizeMethod m) {
-  return m == ResizeMethod::Area ? "area" : "bicubic-aa";
-}
+std::string resize_method_name(ResizeMethod m) { return m == ResizeMethod::Area ? "area" : "bicubic-aa"; }
 
 namespace {
 

@@ -1,7 +1,7 @@
-#include <ATen/ATen.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <ATen/ATen.h>
 
 #include <cerrno>
 #include <cstring>
@@ -13,9 +13,8 @@
 
 namespace airalign::io {
 
-bool image_support_built() {
-  return true;
-}
+bool image_support_built() { return true; }
+
 
 namespace {
 
@@ -72,7 +71,9 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
 
 void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W]");
-  at::Tensor u8 = rgb.scalar_type() == at::kByte ? rgb : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
+  at::Tensor u8 = rgb.scalar_type() == at::kByte
+                      ? rgb
+                      : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
   u8 = u8.permute({1, 2, 0}).contiguous().cpu();
   cv::Mat m(static_cast<int>(u8.size(0)), static_cast<int>(u8.size(1)), CV_8UC3, u8.data_ptr());
   cv::Mat bgr;
@@ -80,12 +81,9 @@ void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   std::string ext = std::filesystem::path(path).extension().string();
   for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
   std::vector<int> params;
-  if (ext == ".jpg" || ext == ".jpeg")
-    params = {cv::IMWRITE_JPEG_QUALITY, quality};
-  else if (ext == ".webp")
-    params = {cv::IMWRITE_WEBP_QUALITY, quality};
-  else if (ext != ".png")
-    fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
+  if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
+  else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};
+  else if (ext != ".png") fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
   std::vector<uchar> buf;
   if (!cv::imencode(ext, bgr, buf, params)) fail("{}: cannot encode image", path);
   write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));
