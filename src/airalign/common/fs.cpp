@@ -53,6 +53,9 @@ std::string read_file(const fs::path& path) {
   return s;
 }
 
+namespace {
+
+// The temp name's last part: gethostname with characters other than [A-Za-z0-9-] replaced by '_'.
 std::string temp_host_tag() {
   char h[256] = {0};
   if (::gethostname(h, sizeof h - 1) != 0 || !h[0]) return "localhost";
@@ -62,6 +65,8 @@ std::string temp_host_tag() {
   return s;
 }
 
+}  // namespace
+
 fs::path temp_path_for(const fs::path& path) {
   static std::atomic<uint64_t> counter{0};
   static const std::string host = temp_host_tag();
@@ -70,6 +75,10 @@ fs::path temp_path_for(const fs::path& path) {
   return path.parent_path() / name;
 }
 
+namespace {
+
+// Removes the temp files of `path` that a killed writer on this host left (its pid no longer exists). Another
+// host's temps (a shared folder on a cluster) and those of live processes are kept.
 void remove_stale_temps(const fs::path& path) {
   static const std::string host = temp_host_tag();
   const std::string prefix = "." + path.filename().string() + ".tmp.";
@@ -91,6 +100,8 @@ void remove_stale_temps(const fs::path& path) {
     fs::remove(it->path(), rm);
   }
 }
+
+}  // namespace
 
 void fsync_path(const fs::path& path, bool directory) {
   int fd = ::open(path.empty() ? "." : path.c_str(), directory ? (O_RDONLY | O_DIRECTORY) : O_RDONLY);

@@ -38,15 +38,8 @@ class AtomicFile {
   bool committed_ = false;
 };
 
-// A unique temp name beside `path` (same folder, so rename() is atomic):
-// ".<name>.tmp.<pid>.<counter>.<clock>.<host>" (host: gethostname with characters other than [A-Za-z0-9-]
-// replaced by '_').
+// A unique temp name beside `path` (same folder, so rename() is atomic).
 fs::path temp_path_for(const fs::path& path);
-std::string temp_host_tag();
-
-// Removes the temp files of `path` that a killed writer on this host left (its pid no longer exists). Another
-// host's temps (a shared folder on a cluster) and those of live processes are kept. AtomicFile calls it.
-void remove_stale_temps(const fs::path& path);
 
 // fsync a file or folder by path; errors are reported, not ignored.
 void fsync_path(const fs::path& path, bool directory);

@@ -1,5 +1,6 @@
 #include "airalign/common/error.h"
 #include "airalign/io/image.h"
+#include "airalign/io/image_header.h"
 
 #include <cstdint>
 

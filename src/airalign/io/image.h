@@ -6,7 +6,6 @@
 
 #include <cstdint>
 #include <string>
-#include <string_view>
 
 namespace airalign::io {
 
@@ -34,17 +33,5 @@ ImageSize probe_image(const std::string& path);
 void save_image(const std::string& path, const at::Tensor& rgb, int quality = 92);
 
 bool image_support_built();
-
-// Decoding allocates height x width x channels before the first pixel is read, and the size comes from the file:
-// images claiming more pixels than this are refused from their header, before any decoder runs. 2^28 pixels
-// (16384 x 16384) is far above any camera frame PairUAV or a drone produces.
-inline constexpr int64_t kMaxImagePixels = int64_t{1} << 28;
-
-// The width and height a PNG, JPEG or WebP file declares in its header (no decoding), or {0, 0} when the bytes are
-// none of these or too short to tell. Never trusts a length field beyond the bytes given.
-ImageSize image_header_size(std::string_view bytes);
-
-// Throws airalign::Error naming `path` when the header declares more than kMaxImagePixels pixels.
-void check_image_header(std::string_view bytes, const std::string& path);
 
 }  // namespace airalign::io

@@ -10,6 +10,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/image.h"
+#include "airalign/io/image_header.h"
 
 namespace airalign::io {
 
