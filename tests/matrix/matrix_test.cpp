@@ -6,6 +6,7 @@
 // figures are printed at the end of the run).
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -41,18 +42,32 @@ namespace fs = std::filesystem;
 // the heaviest rows here (a tiny pi3 forward, extraction, training on a few hundred rows) stay under 1.6 GB.
 // 3 GiB leaves room for that and is far below what a lying header asks for (a 1e12-element tensor: 4 TB).
 constexpr long kVmLimitKB = 3L * 1024 * 1024;
-constexpr double kHangGuardSeconds = 3.0;  // inspect/eval on small files; the real figures are printed
+// inspect/eval on small files answer in well under a second of CPU; the bounds below are hang guards only (the
+// machine running the tests may be shared and loaded, so wall time gets a wider one). Real figures are printed.
+constexpr double kCpuGuardSeconds = 3.0;
+constexpr double kWallGuardSeconds = 30.0;
 
 struct Cli {
   int code = -1;
   std::string out, err;
-  double seconds = 0;
+  double seconds = 0;      // wall
+  double cpu_seconds = 0;  // user + system of the shell and the CLI
   std::string all() const { return out + err; }
 };
 
-std::map<std::string, double>& timings() {
-  static std::map<std::string, double> t;
+struct Timing {
+  double wall = 0, cpu = 0;
+};
+std::map<std::string, Timing>& timings() {
+  static std::map<std::string, Timing> t;
   return t;
+}
+
+double children_cpu_seconds() {
+  struct rusage u {};
+  ::getrusage(RUSAGE_CHILDREN, &u);
+  auto sec = [](const timeval& t) { return static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_usec); };
+  return sec(u.ru_utime) + sec(u.ru_stime);
 }
 
 // Runs `airalign <args>` through /bin/sh with `prefix` (ulimit, trap, setpriv) in front; a signal shows as
@@ -66,9 +81,11 @@ Cli run(const std::string& args, const std::string& prefix = "") {
 #endif
   cmd += prefix + " " + std::string(AIRALIGN_CLI) + " " + args + ") >" + o + " 2>" + e;
   auto t0 = std::chrono::steady_clock::now();
+  const double c0 = children_cpu_seconds();
   int rc = std::system(cmd.c_str());
   Cli r;
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.cpu_seconds = children_cpu_seconds() - c0;
   r.code = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + (WIFSIGNALED(rc) ? WTERMSIG(rc) : 0);
   auto slurp = [](const std::string& p) {
     std::ifstream in(p, std::ios::binary);
@@ -85,9 +102,11 @@ Cli run(const std::string& args, const std::string& prefix = "") {
 Cli timed(const std::string& args) {
   Cli r = run(args);
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  auto& t = timings()[info ? info->name() : "?"];
-  t = std::max(t, r.seconds);
-  EXPECT_LT(r.seconds, kHangGuardSeconds) << args;
+  auto& t = timings()[info ? std::string(info->test_suite_name()) + "." + info->name() : "?"];
+  t.wall = std::max(t.wall, r.seconds);
+  t.cpu = std::max(t.cpu, r.cpu_seconds);
+  EXPECT_LT(r.cpu_seconds, kCpuGuardSeconds) << args;
+  EXPECT_LT(r.seconds, kWallGuardSeconds) << args;
   return r;
 }
 
@@ -159,6 +178,25 @@ std::string random_bytes(size_t n, uint32_t seed) {
   return s;
 }
 
+// Prints the measured figures once, after every suite.
+class TimingReport : public ::testing::Environment {
+ public:
+  void TearDown() override {
+    double wall = 0, cpu = 0;
+    for (const auto& [name, t] : timings()) {
+      std::cout << "[matrix] " << name << ": slowest inspect/eval call " << t.wall << " s wall, " << t.cpu
+                << " s CPU\n";
+      wall = std::max(wall, t.wall);
+      cpu = std::max(cpu, t.cpu);
+    }
+    std::cout << "[matrix] slowest inspect/eval call overall: " << wall << " s wall, " << cpu << " s CPU";
+    std::cout << "\n[matrix] ulimit -v "
+              << (AIRALIGN_SANITIZED ? std::string("off (sanitized build)") : std::to_string(kVmLimitKB) + " KB")
+              << "\n";
+  }
+};
+const auto* const kTimingReport = ::testing::AddGlobalTestEnvironment(new TimingReport);
+
 class Matrix : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -183,11 +221,6 @@ class Matrix : public ::testing::Test {
   static void TearDownTestSuite() {
     delete suite_;
     suite_ = nullptr;
-    std::cout << "[matrix] wall time per inspect/eval row (s):";
-    for (const auto& [name, s] : timings()) std::cout << " " << name << "=" << s;
-    std::cout << "\n[matrix] ulimit -v "
-              << (AIRALIGN_SANITIZED ? std::string("off (sanitized build)") : std::to_string(kVmLimitKB) + " KB")
-              << "\n";
   }
   // A fresh copy of the reference store.
   std::string store_copy(const std::string& name = "store") {
@@ -464,13 +497,32 @@ TEST_F(MatrixImages, CorruptImage) {
   expect_image_refused(e, {e, "image file is empty"});
 }
 
+// CRC-32 (ISO-HDLC, as PNG chunks use), bit by bit: test data only.
+uint32_t crc32(const std::string& s) {
+  uint32_t c = 0xFFFFFFFFu;
+  for (unsigned char b : s) {
+    c ^= b;
+    for (int k = 0; k < 8; ++k) c = (c >> 1) ^ (0xEDB88320u & (0u - (c & 1u)));
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+std::string be32(uint32_t v) {
+  return {static_cast<char>(v >> 24), static_cast<char>(v >> 16), static_cast<char>(v >> 8), static_cast<char>(v)};
+}
+// A PNG signature and a well-formed IHDR chunk (correct CRC) claiming width x height RGB8, then junk: a decoder
+// trusts the header and allocates the image before it finds the data missing.
+std::string png_claiming(uint32_t width, uint32_t height) {
+  std::string body = "IHDR" + be32(width) + be32(height) + std::string("\x08\x02\x00\x00\x00", 5);
+  return std::string("\x89PNG\r\n\x1a\n", 8) + be32(13) + body + be32(crc32(body)) + random_bytes(512, 4);
+}
+
 TEST_F(MatrixImages, OversizedImageIsRefusedBeforeDecoding) {
-  // a PNG whose IHDR claims 100000 x 100000 pixels (3e10 bytes decoded): refused by the pixel bound, from the
-  // header, under ulimit -v
-  std::string ihdr = std::string("\x89PNG\r\n\x1a\n", 8) + std::string("\0\0\0\x0dIHDR", 8) +
-                     std::string("\x00\x01\x86\xa0\x00\x01\x86\xa0\x08\x02\x00\x00\x00", 13) + std::string(4, '\0');
-  auto p = file("bomb.png", ihdr + random_bytes(512, 4));
+  // 100000 x 100000 (3e10 bytes decoded) and 20000 x 20000 (1.2 GB, under OpenCV's own 2^30-pixel limit): refused
+  // by the pixel bound, from the header, under ulimit -v
+  auto p = file("bomb.png", png_claiming(100000, 100000));
   expect_image_refused(p, {p, "100000x100000", "pixel bound", "refused before decoding"});
+  auto m = file("bomb20k.png", png_claiming(20000, 20000));
+  expect_image_refused(m, {m, "20000x20000", "pixel bound", "refused before decoding"});
   // the same claim in a JPEG frame header (SOF0: precision 8, height 60000, width 60000)
   std::string jpg = std::string("\xff\xd8\xff\xc0\x00\x11\x08\xea\x60\xea\x60\x03", 12) + random_bytes(64, 5);
   auto j = file("bomb.jpg", jpg);
@@ -500,7 +552,7 @@ TEST_F(Matrix, DataCheckReportsEveryBrokenLabelFile) {
   t.write(
       "train/0001/03_01.json",
       R"({"image_a": "0001/image-03.jpeg", "image_b": "0001/image-01.jpeg", "heading_num": 1e999, "range_num": 1})");
-  t.write("train/0001/03_02.json", std::string("{\"image_a\": \"0001/\0\", \"image_b\": 1}", 34));
+  t.write("train/0001/03_02.json", std::string("{\"image_a\": \"0001/\0\", \"image_b\": 1}", 35));
   auto r = run("data check --split train --max-problems 100 " + q(t.root()));
   expect_refused(r, 1, {"error(s) in " + t.root()});
   for (const char* f : {"01_02.json", "01_03.json", "02_03.json", "03_01.json", "03_02.json"})
@@ -714,16 +766,19 @@ TEST_F(Matrix, DiskFullLeavesNoPartialOutput) {
 }
 
 TEST_F(Matrix, DiskFullDuringExtractionLeavesNoPartialShard) {
+  // A store whose manifest and pairs.tsv exist (a first run) and whose shard is to be written: with the disk full
+  // (1 KB left; the shard is about 3 KB), extract fails, leaves no partial shard and no temp file, and leaves
+  // the rest of the store as it was; once there is room, a rerun completes the store.
   auto out = tmp_.str("feats");
-  auto r = run(extract_args(tiny_weights(), out), kDiskFull);
-  expect_refused(r, 1, {out, "write failed"});
-  for (const auto& [name, bytes] : snapshot(out)) {
-    EXPECT_EQ(name.find(".tmp."), std::string::npos) << "temp file left: " << name;
-    if (name.rfind("shards/", 0) == 0) {
-      // any shard present is complete: it validates
-      EXPECT_NO_THROW(io::SafetensorsFile::open((fs::path(out) / name).string())) << name;
-    }
-  }
+  ASSERT_EQ(run(extract_args(tiny_weights(), out)).code, 0);
+  auto shard = first_shard(out);
+  fs::remove(shard);
+  auto before = snapshot(out);
+  auto r = run(extract_args(tiny_weights(), out), "trap '' XFSZ; ulimit -f 2;");
+  expect_refused(r, 1, {shard, "write failed"});
+  EXPECT_EQ(snapshot(out), before) << "extract left a partial shard or a temp file";
+  ASSERT_EQ(run(extract_args(tiny_weights(), out)).code, 0);
+  EXPECT_EQ(run("features check " + q(out)).code, 0);
 }
 
 // Tests run as root (here and in CI), where permission bits do not apply: drop to nobody for the command.
