@@ -7,6 +7,7 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -79,7 +80,8 @@ Cli run(const std::string& args, const std::string& prefix = "") {
 #if !AIRALIGN_SANITIZED
   cmd += "ulimit -v " + std::to_string(kVmLimitKB) + "; ";
 #endif
-  cmd += prefix + " " + std::string(AIRALIGN_CLI) + " " + args + ") >" + o + " 2>" + e;
+  // timeout: a hang ends as exit 124 (137 if it ignores SIGTERM) and fails the row instead of stalling the suite
+  cmd += prefix + " timeout -k 5 120 " + std::string(AIRALIGN_CLI) + " " + args + ") >" + o + " 2>" + e;
   auto t0 = std::chrono::steady_clock::now();
   const double c0 = children_cpu_seconds();
   int rc = std::system(cmd.c_str());
@@ -395,6 +397,9 @@ TEST_F(Matrix, InspectAnyFile) {
   expect_refused(timed("inspect " + q(tmp_.str("folder.safetensors"))), 1,
                  {"folder.safetensors", "not a regular file"});
   expect_refused(timed("inspect /dev/zero"), 1, {"/dev/zero", "not a regular file"});
+  auto fifo = tmp_.str("pipe.safetensors");  // no writer will ever come: must not hang in open()
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  expect_refused(timed("inspect " + q(fifo)), 1, {fifo, "not a regular file"});
   expect_refused(timed("inspect " + q(tmp_.str("nothere.safetensors"))), 1,
                  {"nothere.safetensors", "cannot open", "No such file"});
 }
@@ -651,6 +656,9 @@ TEST_F(Matrix, EvalOnAnyPairOfFiles) {
   expect_refused(timed("eval --pred " + q(good) + " --truth " + q(tmp_.str("missing.txt"))), 1,
                  {tmp_.str("missing.txt"), "cannot open for reading", "No such file"});
   expect_refused(timed("eval --pred /dev/zero --truth " + q(good)), 1, {"/dev/zero", "not a regular file"});
+  auto fifo = tmp_.str("pipe.txt");
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  expect_refused(timed("eval --pred " + q(good) + " --truth " + q(fifo)), 1, {fifo, "not a regular file"});
   auto huge = file("huge_line.txt", std::string(20'000'000, '7') + " 1\n");
   expect_refused(timed("eval --pred " + q(huge) + " --truth " + q(good)), 1, {huge + ":1: field 1"});
   auto wide = file("wide_line.txt", "1 " + std::string(20'000'000, ' ') + "2\n3 4\n");

@@ -25,7 +25,8 @@ namespace airalign {
 std::string read_file(const fs::path& path) {
   // open(2) + fstat rather than a stream: a folder "opens" as a stream and reads as empty, and a device such as
   // /dev/zero never ends; both are refused here, naming the file. The buffer is sized by the file's real size.
-  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  // O_NONBLOCK: a FIFO must not block the open (no writer may ever come); it has no effect on regular files.
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (fd < 0) fail("{}: cannot open for reading: {}", path.string(), std::strerror(errno));
   struct FdCloser {
     int fd;
