@@ -38,10 +38,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Address-space limit of every CLI run. A plain `airalign inspect` of a small file peaks at about 0.9 GB of
-// address space (libtorch, OpenBLAS and OpenCV reserve it at start-up; measured with VmPeak, see docs/errors.md);
-// the heaviest rows here (a tiny pi3 forward, extraction, training on a few hundred rows) stay under 1.6 GB.
-// 3 GiB leaves room for that and is far below what a lying header asks for (a 1e12-element tensor: 4 TB).
+// Address-space limit of every CLI run. A plain `airalign inspect` of a small file peaks at about 0.88 GB of
+// address space (libtorch, OpenBLAS and OpenCV reserve it at start-up; VmPeak, see docs/errors.md); the heaviest
+// commands here (a tiny pi3 forward, extraction, a short training) peak at 1.0-1.1 GB. 3 GiB leaves room for that
+// and is far below what a lying header asks for (a 1e12-element tensor: 4 TB).
 constexpr long kVmLimitKB = 3L * 1024 * 1024;
 // inspect/eval on small files answer in well under a second of CPU; the bounds below are hang guards only (the
 // machine running the tests may be shared and loaded, so wall time gets a wider one). Real figures are printed.
