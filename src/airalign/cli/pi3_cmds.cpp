@@ -153,18 +153,25 @@ void setup_inspect(CLI::App& app) {
         std::vector<std::string> unexpected;
         for (const auto& e : f->tensors())
           if (!model_keys.count(e.name)) unexpected.push_back(e.name);
-        pi3::Pi3 full(pi3::Pi3Config::full());
-        auto full_layout = pi3::state_layout(*full);
-        bool is_full = full_layout.size() == f->tensors().size();
-        for (const auto& [k, shape] : full_layout) {
-          const auto* e = f->find(k);
-          if (!e || e->shape != shape) is_full = false;
+        const bool loadable = missing.empty() && mismatched.empty() && unexpected.empty();
+        // The full layout holds 958,696,732 elements: a file with far fewer cannot have it, and building the
+        // full-size model to compare (3.8 GB of address space) is left to files that could. This keeps inspect
+        // of a small file small and fast.
+        bool is_full = false;
+        if (total > 100'000'000) {
+          pi3::Pi3 full(pi3::Pi3Config::full());
+          auto full_layout = pi3::state_layout(*full);
+          is_full = full_layout.size() == f->tensors().size();
+          for (const auto& [k, shape] : full_layout) {
+            const auto* e = f->find(k);
+            if (!e || e->shape != shape) is_full = false;
+          }
         }
         j["pi3"] = {{"config", rc.config.to_json()},
                     {"config_source", rc.source},
                     {"config_notes", rc.notes},
                     {"parameters", pi3::count_parameters(*model)},
-                    {"loadable", missing.empty() && mismatched.empty() && unexpected.empty()},
+                    {"loadable", loadable},
                     {"missing_keys", missing},
                     {"unexpected_keys", unexpected},
                     {"mismatched_keys", mismatched},

@@ -10,6 +10,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/image.h"
+#include "airalign/io/image_header.h"
 
 namespace airalign::io {
 
@@ -24,6 +25,9 @@ cv::Mat decode(const std::string& path, int flags) {
   if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
   std::string bytes = read_file(path);
   if (bytes.empty()) fail("{}: image file is empty", path);
+  if (bytes.size() > static_cast<size_t>(INT32_MAX))
+    fail("{}: image file of {} bytes is too large", path, bytes.size());
+  check_image_header(bytes, path);  // a pixel bound before the decoder allocates what the header claims
   cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
   cv::Mat img;
   try {
