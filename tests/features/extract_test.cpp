@@ -1,5 +1,6 @@
 // The extraction engine on a small synthetic PairUAV tree with the tiny fixture weights: official order, features
-// equal to direct pi3 runs (also of the swapped pair, by equivariance), resume after kill -9, sharded runs merging
+// equal to direct pi3 runs (also of the swapped pair, by equivariance), resume after kill -9 (once, and at seeded
+// random moments with a reader checking that no final-named file is ever partial), sharded runs merging
 // into the store of a single run, bad images (error or skip), refusal to mix settings, rank from the environment.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -10,6 +11,8 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <random>
+#include <stdexcept>
 #include <thread>
 
 #include "airalign/common/error.h"
@@ -21,6 +24,7 @@
 #include "airalign/io/image.h"
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/model.h"
+#include "crash_watch.h"
 #include "test_util.h"
 
 namespace airalign::features {
@@ -48,17 +52,34 @@ class ExtractTest : public ::testing::Test {
   static void TearDownTestSuite() {
     delete tmp_;
     tmp_ = nullptr;
+    ref_.clear();
+  }
+  // The store of an uninterrupted run with --shard-pairs 2 (many small shards), made once for the suite, and how
+  // long that run took.
+  static const std::string& ref_store() {
+    if (ref_.empty()) {
+      auto t0 = std::chrono::steady_clock::now();
+      auto r = test::run_cli(extract_args(tmp_->str("ref"), "--shard-pairs 2"));
+      if (r.exit_code != 0) throw std::runtime_error("the reference extraction failed: " + r.err);
+      ref_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      ref_ = tmp_->str("ref");
+    }
+    return ref_;
   }
   static std::string root() { return tmp_->str("data"); }
   static std::string weights() { return data_path("pi3_tiny/weights.safetensors"); }
   static std::string config() { return data_path("pi3_tiny/config.json"); }
-  std::string extract_args(const std::string& out, const std::string& extra = "") const {
+  static std::string extract_args(const std::string& out, const std::string& extra = "") {
     return "extract --data " + shell_quote(root()) + " --weights " + shell_quote(weights()) + " --config " +
            shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 " + extra;
   }
   static test::TempDir* tmp_;
+  static std::string ref_;
+  static double ref_seconds_;
 };
 test::TempDir* ExtractTest::tmp_ = nullptr;
+std::string ExtractTest::ref_;
+double ExtractTest::ref_seconds_ = 0;
 
 std::map<std::string, std::string> store_files(const std::string& dir) {
   std::map<std::string, std::string> out;
@@ -147,8 +168,8 @@ TEST_F(ExtractTest, EncoderOncePerImageAndDecoderOncePerUnorderedPair) {
 
 TEST_F(ExtractTest, KilledRunResumesToTheSameStore) {
   test::TempDir out;
-  auto ref = out.str("ref"), cut = out.str("cut");
-  ASSERT_EQ(test::run_cli(extract_args(ref, "--shard-pairs 2")).exit_code, 0);
+  const auto& ref = ref_store();
+  auto cut = out.str("cut");
   // kill -9 a run once it has written some but not all shards
   pid_t pid = fork();
   if (pid == 0) {
@@ -183,6 +204,116 @@ TEST_F(ExtractTest, KilledRunResumesToTheSameStore) {
   auto r = test::run_cli(extract_args(cut, "--shard-pairs 2"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(store_files(cut), store_files(ref));
+}
+
+// Final-named and temp-named files of a folder, apart.
+std::pair<std::map<std::string, std::string>, std::vector<std::string>> finals_and_temps(const std::string& dir) {
+  std::map<std::string, std::string> finals;
+  std::vector<std::string> temps;
+  for (auto& [rel, bytes] : store_files(dir)) {
+    if (test::is_temp_name(fs::path(rel).filename().string()))
+      temps.push_back(rel);
+    else
+      finals[rel] = bytes;
+  }
+  return {finals, temps};
+}
+
+// The names of the files that differ between two folders' final files (bytes can be binary: names only).
+std::vector<std::string> differing_files(const std::map<std::string, std::string>& got,
+                                         const std::map<std::string, std::string>& want) {
+  std::vector<std::string> out;
+  for (const auto& [rel, bytes] : want) {
+    auto it = got.find(rel);
+    if (it == got.end())
+      out.push_back(rel + " is missing");
+    else if (it->second != bytes)
+      out.push_back(rel + " differs");
+  }
+  for (const auto& [rel, bytes] : got)
+    if (!want.count(rel)) out.push_back(rel + " is extra");
+  return out;
+}
+
+// kill -9 at seeded random moments, each followed by a rerun that may be killed in turn: in start-up, while
+// pairs.tsv / manifest.json are written, in mid-shard-write, between shards, anywhere. A reader thread polls the
+// store all along: every final-named file it ever sees must be complete and already hold the uninterrupted run's
+// bytes (the design: a shard is complete or absent, reruns compute bit-identical features). The last rerun must
+// complete the store to the reference's bytes, with no temp file left and `features check` passing.
+TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPartialFile) {
+  const uint64_t seed = test::crash_seed();
+  std::cout << "crash seed " << seed << " (AIRALIGN_CRASH_SEED=" << seed << " replays this kill plan)\n";
+  SCOPED_TRACE("AIRALIGN_CRASH_SEED=" + std::to_string(seed));
+  std::mt19937_64 rng(seed);
+  auto uniform = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  auto pick = [&](int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); };
+
+  const auto want = store_files(ref_store());
+  const double ref_seconds = ref_seconds_;
+  test::TempDir out;
+  const auto cut = out.str("cut");
+  const std::string cmd = std::string(AIRALIGN_CLI) + " " + extract_args(cut, "--shard-pairs 2") + " >>" +
+                          shell_quote(out.str("log")) + " 2>&1";
+  auto same_as_ref = [&](const std::string& rel, const std::string& bytes) -> std::string {
+    auto it = want.find(rel);
+    if (it == want.end()) return "a file the uninterrupted run does not write";
+    return it->second == bytes ? "" : "differs from the uninterrupted run's file";
+  };
+  auto manifest_has_pairs = [](const fs::path& root) -> std::string {
+    if (fs::exists(root / "manifest.json") && !fs::exists(root / "pairs.tsv"))  // pairs.tsv is written first
+      return "manifest.json without pairs.tsv";
+    return "";
+  };
+
+  using K = test::KillAt;
+  // start-up (libtorch, the model, hashing the weights) is a good part of a run of this tiny store
+  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds),
+                         K::writing(pick(0, 1) ? ".manifest.json.tmp" : ".pairs.tsv.tmp")};
+  std::shuffle(plan.begin(), plan.end(), rng);
+  std::vector<K> later = {K::writing(".safetensors.tmp", pick(1, 6)), K::finished("shards/", pick(2, 6))};
+  std::shuffle(later.begin(), later.end(), rng);
+  later.push_back(K::after(uniform(0.3, 1.2) * ref_seconds));  // anywhere (runs under the reader are slower)
+  plan.insert(plan.end(), later.begin(), later.end());
+
+  test::OutputWatch watch(cut, same_as_ref, manifest_has_pairs);
+  int kills = 0, mid_write = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto budget = std::chrono::duration<double>(8 * ref_seconds);  // a killed run takes at most one run's time
+  std::cout << "the uninterrupted run took " << ref_seconds << " s\n";
+  for (size_t i = 0; i < plan.size(); ++i) {
+    auto at = plan[i];
+    // pairs.tsv and manifest.json are written once, by the first run that gets that far
+    const bool manifest_write =
+        at.kind == K::kWriting && (at.pattern == ".manifest.json.tmp" || at.pattern == ".pairs.tsv.tmp");
+    if (manifest_write && fs::exists(fs::path(cut) / "manifest.json")) at = K::after(uniform(0.02, 0.3) * ref_seconds);
+    auto res = test::run_and_kill(cmd, cut, at, 120);
+    std::cout << "run " << i + 1 << ", kill " << at.describe() << ": " << (res.killed ? "killed at " : "finished at ")
+              << res.seconds << " s; " << res.moment << "\n";
+    ASSERT_NE(res.exit_code, -1) << res.moment;
+    if (!res.killed) {
+      EXPECT_EQ(res.exit_code, 0) << read_file(out.str("log"));
+      break;  // it finished before the moment came: the store is complete
+    }
+    ++kills;
+    mid_write += res.mid_write;
+    auto problems = test::output_problems(cut, same_as_ref, manifest_has_pairs);
+    EXPECT_TRUE(problems.empty()) << "after kill " << kills << " (" << res.moment << "):" << test::joined(problems);
+    if (std::chrono::steady_clock::now() - t0 > budget) break;
+  }
+  auto r = test::run_cli(extract_args(cut, "--shard-pairs 2"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto seen = watch.stop();
+  std::cout << kills << " kills (" << mid_write << " with a write in flight); the reader read " << watch.reads()
+            << " file versions in " << watch.sweeps() << " sweeps\n";
+  EXPECT_GE(kills, 3) << "the runs finished before most kill moments came";
+  EXPECT_TRUE(seen.empty()) << test::joined(seen);
+  EXPECT_GT(watch.reads(), 0);
+  auto [finals, temps] = finals_and_temps(cut);
+  auto diff = differing_files(finals, want);
+  EXPECT_TRUE(diff.empty()) << "the resumed store differs from the uninterrupted run's:" << test::joined(diff);
+  EXPECT_TRUE(temps.empty()) << "temp files left by the killed runs:" << test::joined(temps);
+  auto c = test::run_cli("features check " + shell_quote(cut));
+  EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
 }
 
 TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {

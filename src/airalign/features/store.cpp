@@ -222,6 +222,35 @@ StoreSpec read_manifest(const std::string& dir) {
   return s;
 }
 
+namespace {
+
+// pairs.tsv and manifest.json are written by every worker of a job, with the same bytes. A worker whose temp file
+// was removed as stale by another (below) finds the same bytes in place, and that is as good as its own rename.
+void write_shared_file(const std::string& path, const std::string& bytes) {
+  try {
+    write_file_atomic(path, bytes);
+  } catch (const std::exception&) {
+    std::error_code ec;
+    if (!fs::exists(path, ec) || read_file(path) != bytes) throw;
+  }
+}
+
+// Once manifest.json is in place (so is pairs.tsv), temp files of the two are leftovers of a killed run, or a
+// concurrent worker's identical copy in flight (which write_shared_file lets go). Shard temps are removed shard by
+// shard (remove_stale_temp), by the worker that owns the shard.
+void remove_manifest_temps(const std::string& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const auto n = e.path().filename().string();
+    if (n.rfind(".pairs.tsv.tmp.", 0) == 0 || n.rfind(".manifest.json.tmp.", 0) == 0) {
+      spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
+      fs::remove(e.path(), ec);
+    }
+  }
+}
+
+}  // namespace
+
 StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir)), spec_(std::move(spec)) {
   store_scalar(spec_.store_dtype, dir_);
   std::sort(spec_.pairs.begin(), spec_.pairs.end(),
@@ -242,11 +271,13 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
           "or remove the store",
           dir_, diff);
     }
+    remove_manifest_temps(dir_);
     return;
   }
   // pairs.tsv first: a manifest always has its pairs.tsv. Concurrent workers write identical bytes.
-  write_file_atomic(pairs_path(dir_), pairs_tsv(spec_));
-  write_file_atomic(mp, spec_.to_manifest().dump(1) + "\n");
+  write_shared_file(pairs_path(dir_), pairs_tsv(spec_));
+  write_shared_file(mp, spec_.to_manifest().dump(1) + "\n");
+  remove_manifest_temps(dir_);
 }
 
 namespace {
