@@ -5,13 +5,15 @@
 // appears or changes: complete and valid by the rule of its kind (file_problem), plus a test's own rules (e.g.
 // "bytes equal the reference run's"). Any bad observation is recorded, naming the file.
 //
-// run_and_kill: runs a CLI command in its own process and kill -9s it at a chosen moment (after a time, while a
-// file matching a pattern is being written, after the n-th finished file). The process is frozen first (SIGSTOP)
-// so that the moment of the kill is known exactly and reported.
+// run_and_kill: runs a CLI command in its own process and kill -9s it at a chosen moment (after a time, when the
+// temp file of a write matching a pattern is created (inotify), after the n-th finished file). The process is
+// frozen first (SIGSTOP) so that the moment of the kill is known exactly and reported.
 #pragma once
 
 #include <fmt/format.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/inotify.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -215,9 +217,61 @@ class OutputWatch {
   std::thread thread_;
 };
 
-// When to kill: after `seconds`; on seeing the `nth` write of a file whose temp name contains `pattern` (the kill
-// lands in mid-write or just after it); or once `nth` new versions of final files whose path contains `pattern`
-// have appeared.
+// The files created under a folder tree, from inotify (subfolders are watched as they appear).
+class Inotify {
+ public:
+  Inotify() : fd_(inotify_init1(IN_NONBLOCK | IN_CLOEXEC)) {}
+  ~Inotify() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  Inotify(const Inotify&) = delete;
+  Inotify& operator=(const Inotify&) = delete;
+  void watch_tree(const cfs::path& root) {
+    root_ = root;
+    add("");
+    std::error_code ec;
+    for (cfs::recursive_directory_iterator it(root, ec), end; !ec && it != end; it.increment(ec))
+      if (it->is_directory(ec)) add(it->path().lexically_relative(root).string());
+  }
+  // Paths (relative to the root) of the files created since the last call; waits up to `timeout_ms` for one.
+  std::vector<std::string> created(int timeout_ms) {
+    std::vector<std::string> out;
+    struct pollfd p {
+      fd_, POLLIN, 0
+    };
+    if (fd_ < 0 || ::poll(&p, 1, timeout_ms) <= 0) return out;
+    alignas(struct inotify_event) char buf[16384];
+    for (;;) {
+      const ssize_t n = ::read(fd_, buf, sizeof buf);
+      if (n <= 0) break;
+      for (ssize_t i = 0; i < n;) {
+        const auto* e = reinterpret_cast<const struct inotify_event*>(buf + i);
+        i += static_cast<ssize_t>(sizeof(struct inotify_event) + e->len);
+        auto dir = dirs_.find(e->wd);
+        if (e->len == 0 || dir == dirs_.end()) continue;
+        const auto rel = (cfs::path(dir->second) / e->name).string();
+        if (e->mask & IN_ISDIR)
+          add(rel);
+        else
+          out.push_back(rel);
+      }
+    }
+    return out;
+  }
+
+ private:
+  void add(const std::string& rel) {
+    const int wd = inotify_add_watch(fd_, (root_ / rel).c_str(), IN_CREATE | IN_ONLYDIR);
+    if (wd >= 0) dirs_[wd] = rel;
+  }
+  int fd_;
+  cfs::path root_;
+  std::map<int, std::string> dirs_;
+};
+
+// When to kill: after `seconds`; on the creation of the `nth` temp file whose name contains `pattern` (the kill
+// lands in mid-write, or just after the rename for a very small file); or once `nth` new versions of final files whose
+// path contains `pattern` have appeared.
 struct KillAt {
   enum Kind { kAfter, kWriting, kFinished } kind = kAfter;
   double seconds = 0;
@@ -245,6 +299,10 @@ struct KillResult {
 // (kill, exit_code -1) after `limit_s`.
 inline KillResult run_and_kill(const std::string& command, const cfs::path& root, const KillAt& at, double limit_s) {
   const std::string sh = "exec " + command;  // built before fork: the child only calls execl
+  // kWriting: inotify reports each file created under `root` (folders as they appear) within microseconds; a
+  // small write with its fsync takes well under a millisecond, too short for polling the folder.
+  Inotify ino;
+  if (at.kind == KillAt::kWriting) ino.watch_tree(root);
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   pid_t pid = fork();
@@ -288,7 +346,7 @@ inline KillResult run_and_kill(const std::string& command, const cfs::path& root
     int status = 0;
     waitpid(pid, &status, 0);
   };
-  std::set<std::string> writes_seen;
+  int64_t writes_seen = 0;
   // A version of a file: its path, inode and mtime (an inode number can be reused by the next rename).
   using Version = std::tuple<std::string, ino_t, int64_t>;
   auto versions = [&](const Listing& l) {
@@ -327,19 +385,19 @@ inline KillResult run_and_kill(const std::string& command, const cfs::path& root
       kill_frozen(list_outputs(root));
       return r;
     }
-    auto l = list_outputs(root);
     if (at.kind == KillAt::kWriting) {
-      // Tight loop: a small write and its fsync take well under a millisecond. The kill follows the sighting by
-      // the time to freeze the process: mostly in mid-write, sometimes just after the rename.
-      std::string sighted;
-      for (const auto& t : l.temps)
-        if (own(t) && t.find(at.pattern) != std::string::npos && writes_seen.insert(t).second) sighted = t;
-      if (sighted.empty() || static_cast<int>(writes_seen.size()) < at.nth) continue;
-      if (!freeze()) return r;
-      kill_frozen(list_outputs(root));
-      if (!r.mid_write) r.moment += " (the write of " + sighted + " had just ended)";
-      return r;
+      for (const auto& rel : ino.created(1)) {
+        const auto name = cfs::path(rel).filename().string();
+        if (!is_temp_name(name) || !own(name) || name.find(at.pattern) == std::string::npos) continue;
+        if (static_cast<int>(++writes_seen) < at.nth) continue;
+        if (!freeze()) return r;
+        kill_frozen(list_outputs(root));
+        if (!r.mid_write) r.moment += " (the write of " + rel + " had just ended)";
+        return r;
+      }
+      continue;
     }
+    auto l = list_outputs(root);
     for (const auto& v : versions(l))  // kFinished
       if (!versions_before.count(v)) versions_new.insert(v);
     if (static_cast<int>(versions_new.size()) >= at.nth) {

@@ -1,5 +1,7 @@
 // `airalign train` and `airalign predict` end to end on synthetic stores: learning, model selection, the run folder,
-// resume after kill -9, the ensemble, result.txt / submission.zip, and refusals of bad input without partial output.
+// resume after kill -9 (at fixed points, at timed moments, at seeded random moments under a reader that checks no
+// final-named file is ever partial), the ensemble, result.txt / submission.zip, and refusals of bad input without
+// partial output.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <signal.h>
@@ -8,10 +10,14 @@
 
 #include <fmt/format.h>
 
+#include <chrono>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <random>
 #include <regex>
+#include <set>
 #include <sstream>
 
 #include "airalign/align/ensemble.h"
@@ -24,6 +30,7 @@
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "crash_watch.h"
 #include "synthetic_store.h"
 #include "test_util.h"
 
@@ -473,7 +480,9 @@ class Resume : public ::testing::Test {
     tmp_ = new test::TempDir();
     store_ = tmp_->str("store");
     test::write_synth_store(store_, small_opts());
+    auto t0 = std::chrono::steady_clock::now();
     auto r = test::run_cli(train_cmd(store_, tmp_->str("ref"), kSmallArgs));
+    ref_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     ASSERT_EQ(r.exit_code, 0) << r.err;
     ref_ = new RunFiles(read_run(tmp_->str("ref")));
   }
@@ -484,10 +493,12 @@ class Resume : public ::testing::Test {
   static test::TempDir* tmp_;
   static std::string store_;
   static RunFiles* ref_;
+  static double ref_seconds_;  // the uninterrupted reference run's wall time
 };
 test::TempDir* Resume::tmp_ = nullptr;
 std::string Resume::store_;
 RunFiles* Resume::ref_ = nullptr;
+double Resume::ref_seconds_ = 0;
 
 TEST_F(Resume, SameSeedSameResult) {
   auto run = tmp_->str("again");
@@ -548,6 +559,127 @@ TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
   auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
   ASSERT_EQ(r.exit_code, 0) << r.err << " after " << kills << " kills";
   expect_same_run(*ref_, read_run(run), "kill -9");
+}
+
+// Every final-named file of a folder: relative path -> bytes.
+std::map<std::string, std::string> final_files(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& rel : test::list_outputs(dir).finals) out[rel] = read_file(fs::path(dir) / rel);
+  return out;
+}
+
+// A log.csv row without its last field (seconds, which legitimately differs between runs).
+std::string without_seconds(const std::string& row) {
+  return row.substr(0, row.rfind(','));
+}
+
+// kill -9 at seeded random moments across folds and epochs: in start-up, in mid-checkpoint-write, between epochs,
+// anywhere, while a fold is finalised (best.safetensors, held-out predictions, log.csv), while summary.json is
+// written. Each kill is followed by a rerun (killed in turn). A reader thread polls RUN all along and checks what
+// the design promises: every final-named file is complete; the files written once (run.json, config.json,
+// folds.json, a fold's best.safetensors / heldout_predictions.csv / config.json, summary.json, the pooled held-out
+// predictions) already hold the uninterrupted run's bytes when first seen; log.csv only ever holds rows of the
+// uninterrupted run (seconds aside), each (fold, epoch) once; summary.json appears only after every fold's files,
+// a fold's config.json only after its best.safetensors and predictions. The final rerun equals the reference run.
+TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartialFile) {
+  const uint64_t seed = test::crash_seed();
+  std::cout << "crash seed " << seed << " (AIRALIGN_CRASH_SEED=" << seed << " replays this kill plan)\n";
+  SCOPED_TRACE("AIRALIGN_CRASH_SEED=" + std::to_string(seed));
+  std::mt19937_64 rng(seed);
+  auto uniform = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
+  auto pick = [&](int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); };
+
+  const auto want = final_files(tmp_->str("ref"));
+  std::set<std::string> want_rows;
+  {
+    std::stringstream ss(want.at("log.csv"));
+    for (std::string l; std::getline(ss, l);) want_rows.insert(without_seconds(l));
+  }
+  std::set<std::string> written_once = {"run.json", "config.json", "folds.json", "summary.json",
+                                        "heldout_predictions.csv"};
+  for (int k = 0; k < 3; ++k)
+    for (const char* f : {"best.safetensors", "heldout_predictions.csv", "config.json"})
+      written_once.insert("fold_" + std::to_string(k) + "/" + f);
+  auto file_rule = [&](const std::string& rel, const std::string& bytes) -> std::string {
+    if (written_once.count(rel)) return bytes == want.at(rel) ? "" : "differs from the uninterrupted run's file";
+    if (rel == "log.csv") {
+      std::stringstream ss(bytes);
+      std::set<std::string> keys;
+      for (std::string l; std::getline(ss, l);) {
+        if (!want_rows.count(without_seconds(l))) return "a row the uninterrupted run does not have: " + l;
+        if (!keys.insert(l.substr(0, l.find(',', l.find(',') + 1))).second) return "a (fold, epoch) twice: " + l;
+      }
+      return "";
+    }
+    if (!want.count(rel)) return "a file the uninterrupted run does not write";
+    return "";  // last.safetensors and the plots change as training goes on
+  };
+  auto order_rule = [](const fs::path& run) -> std::string {
+    // checked in reverse order of writing: the files a later one relies on are never removed
+    if (fs::exists(run / "summary.json"))
+      for (int k = 0; k < 3; ++k)
+        if (!fs::exists(run / ("fold_" + std::to_string(k)) / "config.json"))
+          return "summary.json before fold_" + std::to_string(k) + "/config.json";
+    for (int k = 0; k < 3; ++k) {
+      const auto fold = run / ("fold_" + std::to_string(k));
+      if (fs::exists(fold / "config.json"))
+        for (const char* f : {"best.safetensors", "heldout_predictions.csv"})
+          if (!fs::exists(fold / f)) return fmt::format("fold_{}/config.json before fold_{}/{}", k, k, f);
+    }
+    auto l = test::list_outputs(run);
+    if (!l.finals.empty() && !fs::exists(run / "run.json")) return "outputs before run.json: " + l.finals[0];
+    return "";
+  };
+
+  using K = test::KillAt;
+  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 4)), K::finished("last.safetensors", pick(1, 3))};
+  std::shuffle(mid.begin(), mid.end(), rng);
+  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_)};  // start-up: libtorch, the store
+  plan.insert(plan.end(), mid.begin(), mid.end());
+  plan.push_back(K::after(uniform(0.2, 0.8) * ref_seconds_));  // anywhere (a resumed run is shorter)
+  const char* finalising[] = {".best.safetensors.tmp", ".heldout_predictions.csv.tmp", ".log.csv.tmp"};
+  plan.push_back(K::writing(finalising[pick(0, 2)], pick(1, 2)));
+  plan.push_back(K::writing(".summary.json.tmp"));
+
+  auto run = tmp_->str("random_kills");
+  const std::string cmd = std::string(AIRALIGN_CLI) + " " + train_cmd(store_, run, kSmallArgs) + " >>" +
+                          shell_quote(tmp_->str("random_kills.log")) + " 2>&1";
+  fs::create_directories(run);  // for the reader; an empty folder is a fine RUN
+  test::OutputWatch watch(run, file_rule, order_rule);
+  int kills = 0, mid_write = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto budget = std::chrono::duration<double>(10 * ref_seconds_);  // a killed run takes at most one run's time
+  std::cout << "the uninterrupted run took " << ref_seconds_ << " s\n";
+  for (size_t i = 0; i < plan.size(); ++i) {
+    auto res = test::run_and_kill(cmd, run, plan[i], 120);
+    std::cout << "run " << i + 1 << ", kill " << plan[i].describe() << ": "
+              << (res.killed ? "killed at " : "finished at ") << res.seconds << " s; " << res.moment << "\n";
+    ASSERT_NE(res.exit_code, -1) << res.moment;
+    if (!res.killed) {
+      EXPECT_EQ(res.exit_code, 0) << read_file(tmp_->str("random_kills.log"));
+      break;  // it finished before the moment came
+    }
+    ++kills;
+    mid_write += res.mid_write;
+    EXPECT_FALSE(fs::exists(run + "/summary.json")) << "a killed run wrote summary.json";
+    auto problems = test::output_problems(run, file_rule, order_rule);
+    EXPECT_TRUE(problems.empty()) << "after kill " << kills << " (" << res.moment << "):" << test::joined(problems);
+    if (std::chrono::steady_clock::now() - t0 > budget) break;
+  }
+  auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto seen = watch.stop();
+  std::cout << kills << " kills (" << mid_write << " with a write in flight); the reader read " << watch.reads()
+            << " file versions in " << watch.sweeps() << " sweeps\n";
+  EXPECT_GE(kills, 4) << "the runs finished before most kill moments came";
+  EXPECT_TRUE(seen.empty()) << test::joined(seen);
+  EXPECT_GT(watch.reads(), 0);
+  expect_same_run(*ref_, read_run(run), "random kill -9");
+  auto l = test::list_outputs(run);
+  EXPECT_TRUE(l.temps.empty()) << "temp files left by the killed runs:" << test::joined(l.temps);
+  std::set<std::string> got(l.finals.begin(), l.finals.end()), names;
+  for (const auto& [rel, bytes] : want) names.insert(rel);
+  EXPECT_EQ(got, names);
 }
 
 TEST_F(Resume, AblationSwitchesAndTheCosineScheduleReachTheRun) {

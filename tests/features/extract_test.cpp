@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <random>
 #include <stdexcept>
 #include <thread>
@@ -235,6 +236,43 @@ std::vector<std::string> differing_files(const std::map<std::string, std::string
   return out;
 }
 
+// The crash tests' reader is not vacuous: it flags truncated files of every kind, and a file written in place
+// (not temp + rename) while it watches.
+TEST_F(ExtractTest, TheCrashReaderFlagsPartialFiles) {
+  const auto ref = store_files(ref_store());
+  int shards = 0;
+  for (const auto& [rel, bytes] : ref) {
+    EXPECT_EQ(test::file_problem(rel, bytes), "") << rel;
+    shards += rel.rfind("shards/", 0) == 0;
+    for (size_t cut : {size_t{0}, size_t{7}, bytes.size() / 2, bytes.size() - 1})
+      EXPECT_NE(test::file_problem(rel, bytes.substr(0, cut)), "") << rel << " cut at " << cut;
+  }
+  EXPECT_GT(shards, 20);
+  EXPECT_NE(test::file_problem("log.csv", "a,b\n1,2\n3"), "");
+  EXPECT_NE(test::file_problem("log.csv", "a,b\n1,2\n3\n"), "");
+  EXPECT_EQ(test::file_problem("log.csv", "a,b\n1,2\n3,4\n"), "");
+  EXPECT_NE(test::file_problem("curves.svg", "<?xml version=\"1.0\"?>\n<svg>"), "");
+  EXPECT_NE(test::file_problem("notes.txt", "hello\n"), "");
+
+  test::TempDir dir;
+  const auto& shard = ref.rbegin()->second;  // shards/... sort after manifest.json and pairs.tsv
+  test::OutputWatch watch(dir.path());
+  {
+    std::ofstream out(dir.path() / "in_place.safetensors", std::ios::binary);
+    out.write(shard.data(), static_cast<std::streamsize>(shard.size() / 2));
+    out.flush();
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    out.write(shard.data() + shard.size() / 2, static_cast<std::streamsize>(shard.size() - shard.size() / 2));
+  }
+  write_file_atomic(dir.path() / "atomic.safetensors", shard);
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  auto seen = watch.stop();
+  ASSERT_FALSE(seen.empty());  // the half-written file (perhaps also its empty start), never the atomic one
+  for (const auto& p : seen) EXPECT_NE(p.find("in_place.safetensors"), std::string::npos) << p;
+  EXPECT_GE(watch.reads(), 3);  // the half file, the whole one, the atomic one
+  EXPECT_TRUE(test::output_problems(dir.path()).empty());
+}
+
 // kill -9 at seeded random moments, each followed by a rerun that may be killed in turn: in start-up, while
 // pairs.tsv / manifest.json are written, in mid-shard-write, between shards, anywhere. A reader thread polls the
 // store all along: every final-named file it ever sees must be complete and already hold the uninterrupted run's
@@ -275,6 +313,7 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   later.push_back(K::after(uniform(0.3, 1.2) * ref_seconds));  // anywhere (runs under the reader are slower)
   plan.insert(plan.end(), later.begin(), later.end());
 
+  fs::create_directories(cut);  // for the reader and the killer's inotify; extract takes an empty folder
   test::OutputWatch watch(cut, same_as_ref, manifest_has_pairs);
   int kills = 0, mid_write = 0;
   const auto t0 = std::chrono::steady_clock::now();
