@@ -632,11 +632,12 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
   };
 
   using K = test::KillAt;
-  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 4)), K::finished("last.safetensors", pick(1, 3))};
+  // start-up (libtorch, the store); anywhere, while most of the work is left (so that the run cannot finish
+  // first); at / after the n-th of the 12 checkpoint writes; then in the finalisation; in the summary write
+  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_), K::after(uniform(0.3, 0.8) * ref_seconds_)};
+  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 5)), K::finished("last.safetensors", pick(2, 5))};
   std::shuffle(mid.begin(), mid.end(), rng);
-  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_)};  // start-up: libtorch, the store
   plan.insert(plan.end(), mid.begin(), mid.end());
-  plan.push_back(K::after(uniform(0.2, 0.8) * ref_seconds_));  // anywhere (a resumed run is shorter)
   const char* finalising[] = {".best.safetensors.tmp", ".heldout_predictions.csv.tmp", ".log.csv.tmp"};
   plan.push_back(K::writing(finalising[pick(0, 2)], pick(1, 2)));
   plan.push_back(K::writing(".summary.json.tmp"));

@@ -308,9 +308,10 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds),
                          K::writing(pick(0, 1) ? ".manifest.json.tmp" : ".pairs.tsv.tmp")};
   std::shuffle(plan.begin(), plan.end(), rng);
+  // anywhere, while most of the work is left (so that the run cannot finish first), then at shard writes
+  plan.push_back(K::after(uniform(0.3, 1.0) * ref_seconds));
   std::vector<K> later = {K::writing(".safetensors.tmp", pick(1, 6)), K::finished("shards/", pick(2, 6))};
   std::shuffle(later.begin(), later.end(), rng);
-  later.push_back(K::after(uniform(0.3, 1.2) * ref_seconds));  // anywhere (runs under the reader are slower)
   plan.insert(plan.end(), later.begin(), later.end());
 
   fs::create_directories(cut);  // for the reader and the killer's inotify; extract takes an empty folder
