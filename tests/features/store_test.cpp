@@ -93,6 +93,27 @@ TEST(FeatureStore, ReopeningWithSameSettingsKeepsCompleteShardsUntouched) {
   EXPECT_EQ(read_file(path), bytes);
 }
 
+// What a run killed while writing pairs.tsv / manifest.json leaves (a temp file) is removed by the next run, on a
+// fresh store and on a resumed one; nothing else is touched.
+TEST(FeatureStore, TempFilesOfAKilledManifestWriteAreRemoved) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  fs::create_directories(dir + "/shards");
+  auto spec = make_spec();
+  write_file_atomic(dir + "/.pairs.tsv.tmp.4242.0.1", "half a pairs");
+  write_file_atomic(dir + "/shards/.b.safetensors.tmp.4242.1.1", "half a shard");  // removed when b is redone
+  { StoreWriter w(dir, spec); }
+  EXPECT_FALSE(fs::exists(dir + "/.pairs.tsv.tmp.4242.0.1"));
+  EXPECT_TRUE(fs::exists(dir + "/shards/.b.safetensors.tmp.4242.1.1"));
+  const auto manifest = read_file(dir + "/manifest.json");
+  write_file_atomic(dir + "/.manifest.json.tmp.4243.0.1", "{\"form");
+  write_file_atomic(dir + "/notes.txt", "mine\n");
+  { StoreWriter w(dir, spec); }
+  EXPECT_FALSE(fs::exists(dir + "/.manifest.json.tmp.4243.0.1"));
+  EXPECT_EQ(read_file(dir + "/manifest.json"), manifest);
+  EXPECT_TRUE(fs::exists(dir + "/notes.txt"));
+}
+
 TEST(FeatureStore, RefusesOtherSettings) {
   test::TempDir tmp;
   auto dir = tmp.str("store");
