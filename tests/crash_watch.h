@@ -277,12 +277,19 @@ struct KillAt {
   double seconds = 0;
   std::string pattern;
   int nth = 1;
-  static KillAt after(double seconds) { return {kAfter, seconds, "", 1}; }
-  static KillAt writing(std::string pattern, int nth = 1) { return {kWriting, 0, std::move(pattern), nth}; }
-  static KillAt finished(std::string pattern, int nth) { return {kFinished, 0, std::move(pattern), nth}; }
+  double fraction = 0;  // kFinished: then wait this fraction of the time between versions n-1 and n (n >= 2)
+  static KillAt after(double seconds) { return {kAfter, seconds, "", 1, 0}; }
+  static KillAt writing(std::string pattern, int nth = 1) { return {kWriting, 0, std::move(pattern), nth, 0}; }
+  // `fraction` in [0, 1) puts the kill inside the work that follows the n-th file (the next epoch, shard, ...),
+  // at a moment that scales with the machine's speed, so that the run cannot finish before it.
+  static KillAt finished(std::string pattern, int nth, double fraction = 0) {
+    return {kFinished, 0, std::move(pattern), nth, fraction};
+  }
   std::string describe() const {
     if (kind == kAfter) return fmt::format("after {:.3f} s", seconds);
     if (kind == kWriting) return fmt::format("during write #{} of a file matching \"{}\"", nth, pattern);
+    if (fraction > 0)
+      return fmt::format("{:.2f} of a file's time after {} new file(s) matching \"{}\"", fraction, nth, pattern);
     return fmt::format("after {} new file(s) matching \"{}\"", nth, pattern);
   }
 };
@@ -359,6 +366,8 @@ inline KillResult run_and_kill(const std::string& command, const cfs::path& root
     return v;
   };
   std::set<Version> versions_before, versions_new;
+  std::vector<double> seen_at;  // when each new version was seen
+  double deadline = -1;
   if (at.kind == KillAt::kFinished) versions_before = versions(list_outputs(root));
   for (;;) {
     int status = 0;
@@ -397,13 +406,23 @@ inline KillResult run_and_kill(const std::string& command, const cfs::path& root
       }
       continue;
     }
-    auto l = list_outputs(root);
-    for (const auto& v : versions(l))  // kFinished
-      if (!versions_before.count(v)) versions_new.insert(v);
-    if (static_cast<int>(versions_new.size()) >= at.nth) {
+    if (deadline >= 0) {  // kFinished, the n-th file seen: wait for the moment inside the work that follows
+      if (elapsed() < deadline) {
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+        continue;
+      }
       if (!freeze()) return r;
       kill_frozen(list_outputs(root));
       return r;
+    }
+    auto l = list_outputs(root);
+    for (const auto& v : versions(l))  // kFinished
+      if (!versions_before.count(v) && versions_new.insert(v).second) seen_at.push_back(elapsed());
+    if (static_cast<int>(versions_new.size()) >= at.nth) {
+      // (a first file's time would include start-up: it does not count)
+      const double gap = seen_at.size() > 1 ? seen_at.back() - seen_at[seen_at.size() - 2] : 0.0;
+      deadline = elapsed() + at.fraction * gap;
+      continue;
     }
     std::this_thread::sleep_for(std::chrono::microseconds(100));
   }

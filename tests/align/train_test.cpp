@@ -573,10 +573,10 @@ std::string without_seconds(const std::string& row) {
   return row.substr(0, row.rfind(','));
 }
 
-// kill -9 at seeded random moments across folds and epochs: in start-up, in mid-checkpoint-write, between epochs,
-// anywhere, while a fold is finalised (best.safetensors, held-out predictions, log.csv), while summary.json is
-// written. Each kill is followed by a rerun (killed in turn). A reader thread polls RUN all along and checks what
-// the design promises: every final-named file is complete; the files written once (run.json, config.json,
+// kill -9 at seeded random moments across folds and epochs: in start-up, in mid-checkpoint-write, right after a
+// checkpoint, inside an epoch, while a fold is finalised (best.safetensors, held-out predictions, log.csv), while
+// summary.json is written. Each kill is followed by a rerun (killed in turn). A reader thread polls RUN all along and
+// checks what the design promises: every final-named file is complete; the files written once (run.json, config.json,
 // folds.json, a fold's best.safetensors / heldout_predictions.csv / config.json, summary.json, the pooled held-out
 // predictions) already hold the uninterrupted run's bytes when first seen; log.csv only ever holds rows of the
 // uninterrupted run (seconds aside), each (fold, epoch) once; summary.json appears only after every fold's files,
@@ -632,10 +632,11 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
   };
 
   using K = test::KillAt;
-  // start-up (libtorch, the store); anywhere, while most of the work is left (so that the run cannot finish
-  // first); at / after the n-th of the 12 checkpoint writes; then in the finalisation; in the summary write
-  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_), K::after(uniform(0.3, 0.8) * ref_seconds_)};
-  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 5)), K::finished("last.safetensors", pick(2, 5))};
+  // start-up (libtorch, the store); at the n-th checkpoint write, right after it, inside the epoch after it (at most
+  // 9 of the 12 epochs are done by then); then in the finalisation; in the summary write
+  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_)};
+  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 3)), K::finished("last.safetensors", pick(1, 3)),
+                        K::finished("last.safetensors", pick(2, 3), uniform(0.05, 0.95))};
   std::shuffle(mid.begin(), mid.end(), rng);
   plan.insert(plan.end(), mid.begin(), mid.end());
   const char* finalising[] = {".best.safetensors.tmp", ".heldout_predictions.csv.tmp", ".log.csv.tmp"};
@@ -649,7 +650,8 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
   test::OutputWatch watch(run, file_rule, order_rule);
   int kills = 0, mid_write = 0;
   const auto t0 = std::chrono::steady_clock::now();
-  const auto budget = std::chrono::duration<double>(10 * ref_seconds_);  // a killed run takes at most one run's time
+  // a killed run takes at most one run's time: the budget only stops a pathologically slow machine
+  const auto budget = std::chrono::duration<double>(std::max(60.0, 20 * ref_seconds_));
   std::cout << "the uninterrupted run took " << ref_seconds_ << " s\n";
   for (size_t i = 0; i < plan.size(); ++i) {
     auto res = test::run_and_kill(cmd, run, plan[i], 120);
@@ -672,7 +674,7 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
   auto seen = watch.stop();
   std::cout << kills << " kills (" << mid_write << " with a write in flight); the reader read " << watch.reads()
             << " file versions in " << watch.sweeps() << " sweeps\n";
-  EXPECT_GE(kills, 4) << "the runs finished before most kill moments came";
+  EXPECT_EQ(kills, static_cast<int>(plan.size())) << "a run finished before its kill moment came";
   EXPECT_TRUE(seen.empty()) << test::joined(seen);
   EXPECT_GT(watch.reads(), 0);
   expect_same_run(*ref_, read_run(run), "random kill -9");

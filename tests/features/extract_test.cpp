@@ -274,7 +274,8 @@ TEST_F(ExtractTest, TheCrashReaderFlagsPartialFiles) {
 }
 
 // kill -9 at seeded random moments, each followed by a rerun that may be killed in turn: in start-up, while
-// pairs.tsv / manifest.json are written, in mid-shard-write, between shards, anywhere. A reader thread polls the
+// pairs.tsv / manifest.json are written, in mid-shard-write, right after a shard, inside the pi3 work between
+// two shards. A reader thread polls the
 // store all along: every final-named file it ever sees must be complete and already hold the uninterrupted run's
 // bytes (the design: a shard is complete or absent, reruns compute bit-identical features). The last rerun must
 // complete the store to the reference's bytes, with no temp file left and `features check` passing.
@@ -308,9 +309,9 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds),
                          K::writing(pick(0, 1) ? ".manifest.json.tmp" : ".pairs.tsv.tmp")};
   std::shuffle(plan.begin(), plan.end(), rng);
-  // anywhere, while most of the work is left (so that the run cannot finish first), then at shard writes
-  plan.push_back(K::after(uniform(0.3, 1.0) * ref_seconds));
-  std::vector<K> later = {K::writing(".safetensors.tmp", pick(1, 6)), K::finished("shards/", pick(2, 6))};
+  // at shard writes, right after one, inside the pi3 work between two (at most 18 of the 30 shards are done by then)
+  std::vector<K> later = {K::writing(".safetensors.tmp", pick(1, 6)), K::finished("shards/", pick(1, 6)),
+                          K::finished("shards/", pick(2, 6), uniform(0.05, 0.95))};
   std::shuffle(later.begin(), later.end(), rng);
   plan.insert(plan.end(), later.begin(), later.end());
 
@@ -318,7 +319,8 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   test::OutputWatch watch(cut, same_as_ref, manifest_has_pairs);
   int kills = 0, mid_write = 0;
   const auto t0 = std::chrono::steady_clock::now();
-  const auto budget = std::chrono::duration<double>(8 * ref_seconds);  // a killed run takes at most one run's time
+  // a killed run takes at most one run's time: the budget only stops a pathologically slow machine
+  const auto budget = std::chrono::duration<double>(std::max(60.0, 20 * ref_seconds));
   std::cout << "the uninterrupted run took " << ref_seconds << " s\n";
   for (size_t i = 0; i < plan.size(); ++i) {
     auto at = plan[i];
@@ -345,7 +347,7 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   auto seen = watch.stop();
   std::cout << kills << " kills (" << mid_write << " with a write in flight); the reader read " << watch.reads()
             << " file versions in " << watch.sweeps() << " sweeps\n";
-  EXPECT_GE(kills, 3) << "the runs finished before most kill moments came";
+  EXPECT_EQ(kills, static_cast<int>(plan.size())) << "a run finished before its kill moment came";
   EXPECT_TRUE(seen.empty()) << test::joined(seen);
   EXPECT_GT(watch.reads(), 0);
   auto [finals, temps] = finals_and_temps(cut);
