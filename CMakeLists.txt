@@ -203,8 +203,13 @@ if(AIRALIGN_FUZZ)
       # CI's bounded run: the seed corpus (read-only) plus a scratch corpus in the build tree for new inputs.
       set(scratch ${CMAKE_BINARY_DIR}/fuzz/corpus/${corpus})
       file(MAKE_DIRECTORY ${scratch})
+      set(dict "")
+      if(EXISTS ${CMAKE_SOURCE_DIR}/tests/fuzz/${corpus}.dict)
+        set(dict -dict=${CMAKE_SOURCE_DIR}/tests/fuzz/${corpus}.dict)
+      endif()
       add_test(NAME ${name} COMMAND ${name} -max_total_time=${AIRALIGN_FUZZ_SECONDS} -timeout=10 -rss_limit_mb=2048
-        -print_final_stats=1 -artifact_prefix=${CMAKE_BINARY_DIR}/fuzz/ ${scratch} ${CMAKE_SOURCE_DIR}/tests/fuzz/${corpus})
+        -print_final_stats=1 -artifact_prefix=${CMAKE_BINARY_DIR}/fuzz/ ${dict} ${scratch}
+        ${CMAKE_SOURCE_DIR}/tests/fuzz/${corpus})
       set_tests_properties(${name} PROPERTIES LABELS fuzz TIMEOUT 600 ENVIRONMENT "${AIRALIGN_SANITIZER_ENV}")
     endif()
   endforeach()

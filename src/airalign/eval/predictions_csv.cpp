@@ -121,25 +121,29 @@ Predictions read_predictions_csv(const std::filesystem::path& path) {
   return parse_predictions_csv(read_file(path), path.string());
 }
 
-void write_predictions_csv(const std::filesystem::path& path, const std::vector<PredictionRow>& rows) {
+std::string encode_predictions_csv(const std::vector<PredictionRow>& rows, const std::string& name) {
   std::string out = std::string(kPredictionsHeader) + "\n";
   out.reserve(rows.size() * 48 + out.size());
   std::unordered_set<int64_t> seen;
   for (size_t i = 0; i < rows.size(); ++i) {
     const auto& r = rows[i];
-    if (r.pair_index < 0) fail("{}: row {}: negative pair_index {}", path.string(), i, r.pair_index);
+    if (r.pair_index < 0) fail("{}: row {}: negative pair_index {}", name, i, r.pair_index);
     if (!std::isfinite(r.heading) || !std::isfinite(r.range) || !std::isfinite(r.heading_spread_deg) ||
         !std::isfinite(r.range_std))
-      fail("{}: row {} (pair_index {}) is not finite: heading {}, range {}, heading_spread_deg {}, range_std {}",
-           path.string(), i, r.pair_index, r.heading, r.range, r.heading_spread_deg, r.range_std);
+      fail("{}: row {} (pair_index {}) is not finite: heading {}, range {}, heading_spread_deg {}, range_std {}", name,
+           i, r.pair_index, r.heading, r.range, r.heading_spread_deg, r.range_std);
     if (r.heading_spread_deg < 0 || r.range_std < 0)
-      fail("{}: row {} (pair_index {}) has a negative spread", path.string(), i, r.pair_index);
-    if (!seen.insert(r.pair_index).second) fail("{}: pair_index {} repeated (row {})", path.string(), r.pair_index, i);
+      fail("{}: row {} (pair_index {}) has a negative spread", name, i, r.pair_index);
+    if (!seen.insert(r.pair_index).second) fail("{}: pair_index {} repeated (row {})", name, r.pair_index, i);
     // fmt's "{}" is the shortest representation that reads back to the same double, locale-independent.
     fmt::format_to(std::back_inserter(out), "{},{},{},{},{}\n", r.pair_index, r.heading, r.range, r.heading_spread_deg,
                    r.range_std);
   }
-  write_file_atomic(path, out);
+  return out;
+}
+
+void write_predictions_csv(const std::filesystem::path& path, const std::vector<PredictionRow>& rows) {
+  write_file_atomic(path, encode_predictions_csv(rows, path.string()));
 }
 
 }  // namespace airalign::eval

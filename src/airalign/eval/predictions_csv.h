@@ -46,5 +46,7 @@ Predictions parse_predictions_csv(std::string_view text, const std::string& name
 // file back gives the same doubles). Fails on a non-finite value, a negative spread or pair_index, or a repeated
 // pair_index, naming the row.
 void write_predictions_csv(const std::filesystem::path& path, const std::vector<PredictionRow>& rows);
+// The bytes write_predictions_csv writes, with the same checks; `name` names the file in errors.
+std::string encode_predictions_csv(const std::vector<PredictionRow>& rows, const std::string& name);
 
 }  // namespace airalign::eval

@@ -153,8 +153,15 @@ std::string shard_path(const std::string& dir, const std::string& name) {
 }
 
 std::vector<PairRow> read_pairs_tsv(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) fail("{}: cannot open", path);
+  std::ifstream f(path, std::ios::binary);
+  if (!f) fail("{}: cannot open", path);
+  std::ostringstream text;
+  text << f.rdbuf();
+  return parse_pairs_tsv(text.str(), path);
+}
+
+std::vector<PairRow> parse_pairs_tsv(std::string_view text, const std::string& path) {
+  std::istringstream in{std::string(text)};
   std::string line;
   if (!std::getline(in, line) || line != kPairsHeader)
     fail("{}: line 1: expected the header \"{}\"", path, kPairsHeader);

@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace airalign::features {
@@ -134,5 +135,7 @@ StoreCheck check_store(const std::string& dir);
 StoreSpec read_manifest(const std::string& dir);
 std::string shard_path(const std::string& dir, const std::string& name);
 std::vector<PairRow> read_pairs_tsv(const std::string& path);
+// pairs.tsv's text; `what` names the file in errors.
+std::vector<PairRow> parse_pairs_tsv(std::string_view text, const std::string& what);
 
 }  // namespace airalign::features

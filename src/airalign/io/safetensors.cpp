@@ -198,6 +198,23 @@ SafetensorsHeader parse_safetensors_header(std::string_view header, uint64_t fil
   return h;
 }
 
+uint64_t safetensors_header_length(std::string_view prefix, uint64_t file_size, const std::string& file) {
+  if (file_size < 8 || prefix.size() < 8)
+    fail("{}: file is {} bytes, too short for the 8-byte safetensors header length (truncated?)", file, file_size);
+  uint64_t n = read_le64(reinterpret_cast<const uint8_t*>(prefix.data()));
+  if (n > kMaxSafetensorsHeader)
+    fail("{}: header length {} exceeds the {} byte bound (corrupt or not a safetensors file)", file, n,
+         kMaxSafetensorsHeader);
+  if (n > file_size - 8)
+    fail("{}: header length {} runs past the end of the file ({} bytes; truncated?)", file, n, file_size);
+  return n;
+}
+
+SafetensorsHeader parse_safetensors(std::string_view file_bytes, const std::string& file) {
+  uint64_t n = safetensors_header_length(file_bytes.substr(0, 8), file_bytes.size(), file);
+  return parse_safetensors_header(file_bytes.substr(8, n), file_bytes.size(), file);
+}
+
 std::shared_ptr<SafetensorsFile> SafetensorsFile::open(const std::string& path) {
   std::shared_ptr<SafetensorsFile> f(new SafetensorsFile());
   f->path_ = path;
@@ -211,17 +228,10 @@ std::shared_ptr<SafetensorsFile> SafetensorsFile::open(const std::string& path) 
   if (::fstat(fd, &st) != 0) fail("{}: cannot stat: {}", path, std::strerror(errno));
   if (!S_ISREG(st.st_mode)) fail("{}: not a regular file", path);
   f->file_size_ = static_cast<uint64_t>(st.st_size);
-  if (f->file_size_ < 8)
-    fail("{}: file is {} bytes, too short for the 8-byte safetensors header length (truncated?)", path,
-         f->file_size_);
-  uint8_t len_bytes[8];
-  if (::pread(fd, len_bytes, 8, 0) != 8) fail("{}: cannot read the header length", path);
-  uint64_t n = read_le64(len_bytes);
-  if (n > kMaxSafetensorsHeader)
-    fail("{}: header length {} exceeds the {} byte bound (corrupt or not a safetensors file)", path, n,
-         kMaxSafetensorsHeader);
-  if (n > f->file_size_ - 8)
-    fail("{}: header length {} runs past the end of the file ({} bytes; truncated?)", path, n, f->file_size_);
+  char len_bytes[8];
+  bool has_len = f->file_size_ >= 8;
+  if (has_len && ::pread(fd, len_bytes, 8, 0) != 8) fail("{}: cannot read the header length", path);
+  uint64_t n = safetensors_header_length(std::string_view(len_bytes, has_len ? 8 : 0), f->file_size_, path);
   std::string header(n, '\0');
   size_t got = 0;
   while (got < n) {

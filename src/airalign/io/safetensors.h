@@ -50,6 +50,11 @@ std::string torch_to_safetensors(c10::ScalarType t);
 
 // Validates the header (bytes after the 8-byte length) against the file size. `file` names the file in errors.
 SafetensorsHeader parse_safetensors_header(std::string_view header, uint64_t file_size, const std::string& file);
+// Validates the 8-byte little-endian header length (`prefix`, the file's first min(8, size) bytes) against the
+// file size and the 100 MB bound; returns the header length. SafetensorsFile::open uses it before reading the header.
+uint64_t safetensors_header_length(std::string_view prefix, uint64_t file_size, const std::string& file);
+// The whole validation of open() for a file held in memory: length prefix, then header against the byte count.
+SafetensorsHeader parse_safetensors(std::string_view file_bytes, const std::string& file);
 
 class SafetensorsFile : public std::enable_shared_from_this<SafetensorsFile> {
  public:
