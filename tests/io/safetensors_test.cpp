@@ -27,17 +27,25 @@ std::string write_tmp(const test::TempDir& d, const std::string& name, const std
   return p;
 }
 
-// Expects open() to fail with a message containing every `needles` entry and the file path.
+// Expects open() to fail with a message containing every `needles` entry and the file path, and the in-memory
+// reader (parse_safetensors, what the fuzzer drives) to fail on the same bytes with the same message.
 void expect_rejected(const std::string& bytes, std::vector<std::string> needles) {
   test::TempDir d;
   auto p = write_tmp(d, "bad.safetensors", bytes);
+  std::string m;
   try {
     SafetensorsFile::open(p);
     ADD_FAILURE() << "accepted a malformed file; expected: " << needles[0];
   } catch (const Error& e) {
-    std::string m = e.what();
+    m = e.what();
     EXPECT_NE(m.find(p), std::string::npos) << "message does not name the file: " << m;
     for (const auto& n : needles) EXPECT_NE(m.find(n), std::string::npos) << "missing '" << n << "' in: " << m;
+  }
+  try {
+    parse_safetensors(bytes, p);
+    ADD_FAILURE() << "parse_safetensors accepted what open() refused: " << m;
+  } catch (const Error& e) {
+    EXPECT_EQ(std::string(e.what()), m);
   }
 }
 
@@ -113,6 +121,24 @@ TEST(Safetensors, AcceptsSpacePaddingAndEmptyTensorsAnywhere) {
   auto f = SafetensorsFile::open(write_tmp(d, "p.safetensors", bytes));
   EXPECT_EQ(f->tensor("e").numel(), 0);
   EXPECT_EQ(f->tensor("e").sizes(), (std::vector<int64_t>{0, 5}));
+}
+
+TEST(Safetensors, InMemoryReaderMatchesOpen) {
+  test::TempDir d;
+  auto bytes = encode_safetensors({{"a", at::arange(6, at::kFloat).reshape({2, 3})}, {"b", at::ones({4}, at::kLong)}},
+                                  {{"k", "v"}});
+  auto f = SafetensorsFile::open(write_tmp(d, "ok.safetensors", bytes));
+  auto h = parse_safetensors(bytes, "mem.safetensors");
+  EXPECT_EQ(h.header_len, f->header().header_len);
+  EXPECT_EQ(h.data_size, f->header().data_size);
+  EXPECT_EQ(h.metadata, f->metadata());
+  ASSERT_EQ(h.tensors.size(), f->tensors().size());
+  for (size_t i = 0; i < h.tensors.size(); ++i) {
+    EXPECT_EQ(h.tensors[i].name, f->tensors()[i].name);
+    EXPECT_EQ(h.tensors[i].shape, f->tensors()[i].shape);
+    EXPECT_EQ(h.tensors[i].begin, f->tensors()[i].begin);
+    EXPECT_EQ(h.tensors[i].end, f->tensors()[i].end);
+  }
 }
 
 TEST(SafetensorsMalformed, Truncated) {

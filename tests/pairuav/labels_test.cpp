@@ -184,5 +184,17 @@ TEST(LabelFile, ImageValuesAreNormalised) {
   EXPECT_EQ(check_image_value("0839/image-01.jpeg/", kFile, "image_a"), "0839/image-01.jpeg");
 }
 
+// Fuzz finding (fuzz_labels' invariant: a normalised value passes check_image_value unchanged): "./C:x" normalised
+// to the drive path "C:x". The exact input is tests/fuzz/labels/regress_dot_slash_drive.json.
+TEST(LabelFile, NormalisingCannotExposeADrivePath) {
+  const std::string text = R"({"image_a": "./C:x", "image_b": "b", "heading_num": 0, "range_num": 0})";
+  std::string msg = error_of(text);
+  EXPECT_THAT(msg, AllOf(HasSubstr(kFile), HasSubstr("field \"image_a\" = \"./C:x\" is a drive path once normalised")));
+  for (const char* v : {".//z:/x", "././D:"}) EXPECT_THROW(check_image_value(v, kFile, "image_b"), Error) << v;
+  // A colon elsewhere is an ordinary file name character.
+  EXPECT_EQ(check_image_value("./ab:c", kFile, "image_a"), "ab:c");
+  EXPECT_EQ(check_image_value("x/./C:/y", kFile, "image_a"), "x/C:/y");
+}
+
 }  // namespace
 }  // namespace airalign::data

@@ -181,9 +181,10 @@ std::string check_image_value(const std::string& value, const std::string& what,
     if (c == '\\') fail("{}: field \"{}\" = \"{}\" contains a backslash (paths use '/')", what, field, value);
   }
   if (value[0] == '/') fail("{}: field \"{}\" = \"{}\" is an absolute path", what, field, value);
-  if (value.size() >= 2 && value[1] == ':' &&
-      ((value[0] >= 'A' && value[0] <= 'Z') || (value[0] >= 'a' && value[0] <= 'z')))
-    fail("{}: field \"{}\" = \"{}\" is a drive path", what, field, value);
+  auto drive = [](const std::string& v) {
+    return v.size() >= 2 && v[1] == ':' && ((v[0] >= 'A' && v[0] <= 'Z') || (v[0] >= 'a' && v[0] <= 'z'));
+  };
+  if (drive(value)) fail("{}: field \"{}\" = \"{}\" is a drive path", what, field, value);
   std::string out;
   size_t pos = 0;
   while (pos <= value.size()) {
@@ -199,6 +200,8 @@ std::string check_image_value(const std::string& value, const std::string& what,
     pos = end + 1;
   }
   if (out.empty()) fail("{}: field \"{}\" = \"{}\" names no file", what, field, value);
+  // Normalising can expose a drive prefix ("./C:x" -> "C:x"): the returned value must pass this check itself.
+  if (drive(out)) fail("{}: field \"{}\" = \"{}\" is a drive path once normalised", what, field, value);
   return out;
 }
 
