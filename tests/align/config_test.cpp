@@ -105,6 +105,29 @@ TEST(TrainConfig, SetParsesValuesByTheKeysType) {
   EXPECT_DOUBLE_EQ(c.lr, 5e-4);  // a failed set leaves the config unchanged
 }
 
+// Fuzz finding (fuzz_train_config, input tests/fuzz/train_config/regress_set_bool_not_utf8.txt): a --set value that
+// is not UTF-8 made the "must be true or false, got ..." message call json::dump(), which threw
+// nlohmann::type_error (std::terminate in the CLI). Now a clear error; and a device name that is not printable ASCII
+// is refused, since the config is written back as JSON.
+TEST(TrainConfig, SetValuesThatAreNotUtf8AreClearErrors) {
+  TrainConfig c;
+  auto msg = error_of([&] {
+    c.set(
+        "rel_ang_loss=f\xff"
+        "a,lse");
+  });
+  EXPECT_NE(msg.find("field \"rel_ang_loss\" must be true or false"), std::string::npos) << msg;
+  msg = error_of([&] { c.set("folds=\xfe"); });
+  EXPECT_NE(msg.find("field \"folds\" must be an integer"), std::string::npos) << msg;
+  msg = error_of([&] { c.set("device=cuda\xff"); });
+  EXPECT_NE(msg.find("field \"device\" must be printable ASCII"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("0xFF"), std::string::npos) << msg;
+  EXPECT_THROW(c.set("device=cu da\n"), Error);
+  EXPECT_EQ(c.device, "cpu");
+  EXPECT_TRUE(c.rel_ang_loss);
+  EXPECT_NO_THROW(c.to_json().dump());
+}
+
 TEST(TrainConfig, PartialFileKeepsDefaults) {
   test::TempDir tmp;
   auto p = tmp.str("c.json");

@@ -8,6 +8,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/features/store.h"
+#include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
 #include "test_util.h"
 
@@ -171,6 +172,63 @@ TEST(FeatureStore, EditedPairsTsvIsDetected) {
   s.replace(s.find("img1"), 4, "imgX");
   write_file_atomic(p, s);
   EXPECT_THROW(read_manifest(dir), Error);
+}
+
+// The manifest.json of the fuzz seed corpus (tests/fuzz/manifest/manifest.json, compact), with one field replaced.
+std::string seed_manifest(const std::string& field, const std::string& value) {
+  nlohmann::json j = nlohmann::json::parse(R"({"backbone":{"config":{"dim":64},"file":"pi3.safetensors",
+    "sha256":"abababababababababababababababababababababababababababababababab","size":1234},"compute_dtype":"f32",
+    "counts":{"pairs":2,"scenes":1,"shards":1},"dims":{"f_cam":8,"f_pts":4},"feature_recipe":"pi3-cam-pts-v1",
+    "fingerprint":"00","format":"airalign-feature-store","format_version":1,"image_size":[448,448],"labels":true,
+    "recipe":{"pool":"mean"},"resize_method":"area","selection":{"scenes":null,"pairs_per_scene":0,"seed":0},
+    "shards":[{"name":"0839","pairs":2,"scene":"0839"}],"split":"train","store_dtype":"f16","tool_version":"0.1.0"})");
+  j[nlohmann::json::json_pointer(field)] = nlohmann::json::parse(value);
+  return j.dump();
+}
+
+std::string manifest_error(const std::string& text) {
+  try {
+    StoreSpec::from_manifest(io::parse_json_strict(text, "STORE/manifest.json"), "STORE/manifest.json");
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(accepted)";
+}
+
+// Found with fuzz_manifest's round-trip invariant (a manifest that reads must read again once rewritten): a negative
+// backbone size was cast to a huge uint64 (-5 -> 18446744073709551611), which to_manifest wrote and from_manifest
+// then refused; a negative or zero image size was accepted as is. Inputs: tests/fuzz/manifest/regress_*.json.
+TEST(FeatureStore, ManifestRefusesNegativeSizes) {
+  EXPECT_EQ(manifest_error(seed_manifest("/backbone/size", "1234")), "(accepted)");
+  auto msg = manifest_error(seed_manifest("/backbone/size", "-5"));
+  EXPECT_NE(msg.find("STORE/manifest.json backbone: field \"size\" must be a byte count >= 0, got -5"),
+            std::string::npos)
+      << msg;
+  for (const char* size : {"[-448, 448]", "[448, 0]", "[448.5, 448]", "[448, 9223372036854775808]"}) {
+    msg = manifest_error(seed_manifest("/image_size", size));
+    EXPECT_NE(msg.find("STORE/manifest.json: image_size must be [height, width] in pixels"), std::string::npos)
+        << size << ": " << msg;
+  }
+  // What is accepted reads back from its own rewrite.
+  auto s = StoreSpec::from_manifest(io::parse_json_strict(seed_manifest("/backbone/size", "0"), "m"), "m");
+  s.fingerprint_value = s.fingerprint();
+  EXPECT_EQ(StoreSpec::from_manifest(s.to_manifest(), "m (rewritten)").settings(), s.settings());
+}
+
+TEST(FeatureStore, PairsTsvFromBytesMatchesTheFileReader) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec(false));
+  auto p = (std::filesystem::path(dir) / "pairs.tsv").string();
+  auto from_file = read_pairs_tsv(p);
+  auto from_bytes = parse_pairs_tsv(read_file(p), p);
+  ASSERT_EQ(from_file.size(), from_bytes.size());
+  ASSERT_FALSE(from_file.empty());
+  for (size_t i = 0; i < from_file.size(); ++i) {
+    EXPECT_EQ(from_file[i].pair_index, from_bytes[i].pair_index);
+    EXPECT_EQ(from_file[i].image_b, from_bytes[i].image_b);
+  }
+  EXPECT_THROW(parse_pairs_tsv("pair_index\tscene\n", "x.tsv"), Error);
 }
 
 }  // namespace

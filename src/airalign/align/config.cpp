@@ -147,6 +147,11 @@ void TrainConfig::validate(const std::string& what) const {
   one_of(translation_input, {"cam+pts", "cam", "pts"}, "translation_input", what);
   one_of(selection_rule, {"default", "lamp", "clamp1"}, "selection_rule", what);
   if (device.empty()) fail("{}: field \"device\" is empty", what);
+  // A --set value is taken verbatim; the config is written back as JSON (run folders, checkpoints), which needs
+  // valid text: device names are printable ASCII (cpu, cuda, cuda:N).
+  for (unsigned char ch : device)
+    if (ch < 0x20 || ch >= 0x7f)
+      fail("{}: field \"device\" must be printable ASCII (cpu, cuda or cuda:N), got byte 0x{:02X}", what, ch);
 }
 
 json TrainConfig::to_json() const {

@@ -118,12 +118,17 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   const auto& is = io::require_field(j, "image_size", what);
   if (!is.is_array() || is.size() != 2 || !is[0].is_number_integer() || !is[1].is_number_integer())
     fail("{}: image_size must be [height, width]", what);
+  if (!is[0].is_number_unsigned() || !is[1].is_number_unsigned() || is[0].get<uint64_t>() == 0 ||
+      is[1].get<uint64_t>() == 0 || is[0].get<uint64_t>() > 1'000'000 || is[1].get<uint64_t>() > 1'000'000)
+    fail("{}: image_size must be [height, width] in pixels, positive (up to 1000000), got {}", what, is.dump());
   s.image_height = is[0].get<int64_t>();
   s.image_width = is[1].get<int64_t>();
   s.resize_method = io::require_string(j, "resize_method", what);
   const auto& b = io::require_field(j, "backbone", what);
   s.backbone_file = io::require_string(b, "file", what + " backbone");
-  s.backbone_size = static_cast<uint64_t>(io::require_int(b, "size", what + " backbone"));
+  auto backbone_size = io::require_int(b, "size", what + " backbone");
+  if (backbone_size < 0) fail("{} backbone: field \"size\" must be a byte count >= 0, got {}", what, backbone_size);
+  s.backbone_size = static_cast<uint64_t>(backbone_size);
   s.backbone_sha256 = io::require_string(b, "sha256", what + " backbone");
   s.backbone_config = b.value("config", json::object());
   s.compute_dtype = io::require_string(j, "compute_dtype", what);

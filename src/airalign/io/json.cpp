@@ -10,6 +10,12 @@
 namespace airalign::io {
 
 namespace {
+// A value as JSON text for an error message. Values built in memory (a --set override taken verbatim) can hold
+// bytes that are not UTF-8, on which plain dump() throws; those bytes become U+FFFD here.
+std::string dump_for_message(const json& v) {
+  return v.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
 struct DepthError {
   int depth;
 };
@@ -95,12 +101,12 @@ int64_t require_int(const json& obj, const char* key, const std::string& what) {
     double d = v.get<double>();
     if (std::isfinite(d) && d == std::floor(d) && std::fabs(d) < 9.0e15) return static_cast<int64_t>(d);
   }
-  fail("{}: field \"{}\" must be an integer, got {}", what, key, v.dump());
+  fail("{}: field \"{}\" must be an integer, got {}", what, key, dump_for_message(v));
 }
 
 bool require_bool(const json& obj, const char* key, const std::string& what) {
   const auto& v = require_field(obj, key, what);
-  if (!v.is_boolean()) fail("{}: field \"{}\" must be true or false, got {}", what, key, v.dump());
+  if (!v.is_boolean()) fail("{}: field \"{}\" must be true or false, got {}", what, key, dump_for_message(v));
   return v.get<bool>();
 }
 
