@@ -81,7 +81,8 @@ TEST(TrainConfig, WrongTypesAndRangesAreErrors) {
            {{{"rel_ang_loss", 1}}, "rel_ang_loss"},
            {{{"seed", -3}}, "seed"},
        }) {
-    auto msg = error_of([&] { TrainConfig::from_json(j, "cfg"); });
+    // Capture by name: a lambda may not capture a structured binding before C++20 (clang refuses it).
+    auto msg = error_of([&j = j] { TrainConfig::from_json(j, "cfg"); });
     EXPECT_NE(msg.find(key), std::string::npos) << j.dump() << " -> " << msg;
   }
   EXPECT_THROW(TrainConfig::from_json(nlohmann::json::array(), "cfg"), Error);
