@@ -204,13 +204,14 @@ TEST(FeatureStore, ManifestRefusesNegativeSizes) {
   EXPECT_NE(msg.find("STORE/manifest.json backbone: field \"size\" must be a byte count >= 0, got -5"),
             std::string::npos)
       << msg;
-  for (const char* size : {"[-448, 448]", "[448, 0]", "[448.5, 448]", "[448, 9223372036854775808]"}) {
+  for (const char* size : {"[-448, 448]", "[448, 0]", "[448.5, 448]", "[448, 9223372036854775808]", "[1000001, 1]"}) {
     msg = manifest_error(seed_manifest("/image_size", size));
-    EXPECT_NE(msg.find("STORE/manifest.json: image_size must be [height, width] in pixels"), std::string::npos)
+    EXPECT_NE(msg.find("STORE/manifest.json: image_size must be [height, width]"), std::string::npos)
         << size << ": " << msg;
   }
-  // What is accepted reads back from its own rewrite.
+  // What is accepted reads back from its own rewrite (to_manifest writes the image size as signed integers).
   auto s = StoreSpec::from_manifest(io::parse_json_strict(seed_manifest("/backbone/size", "0"), "m"), "m");
+  EXPECT_EQ(s.image_height, 448);
   s.fingerprint_value = s.fingerprint();
   EXPECT_EQ(StoreSpec::from_manifest(s.to_manifest(), "m (rewritten)").settings(), s.settings());
 }

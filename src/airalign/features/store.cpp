@@ -118,8 +118,11 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   const auto& is = io::require_field(j, "image_size", what);
   if (!is.is_array() || is.size() != 2 || !is[0].is_number_integer() || !is[1].is_number_integer())
     fail("{}: image_size must be [height, width]", what);
-  if (!is[0].is_number_unsigned() || !is[1].is_number_unsigned() || is[0].get<uint64_t>() == 0 ||
-      is[1].get<uint64_t>() == 0 || is[0].get<uint64_t>() > 1'000'000 || is[1].get<uint64_t>() > 1'000'000)
+  auto pixels = [](const json& v) {  // to_manifest writes signed integers; huge unsigned ones are refused too
+    return !(v.is_number_unsigned() && v.get<uint64_t>() > 1'000'000) && v.get<int64_t>() >= 1 &&
+           v.get<int64_t>() <= 1'000'000;
+  };
+  if (!pixels(is[0]) || !pixels(is[1]))
     fail("{}: image_size must be [height, width] in pixels, positive (up to 1000000), got {}", what, is.dump());
   s.image_height = is[0].get<int64_t>();
   s.image_width = is[1].get<int64_t>();
