@@ -54,7 +54,7 @@ done
 build=${AIRALIGN_FUZZ_BUILD_DIR:-build-san}
 cxx=$(command -v clang++ || command -v clang++-14 || true)
 cc=$(command -v clang || command -v clang-14 || true)
-[ -n "$cxx" ] && [ -n "$cc" ] || { echo "fuzz.sh: clang not found (scripts/setup.sh installs clang-14)" >&2; exit 2; }
+[ -n "$cxx" ] && [ -n "$cc" ] || { echo "fuzz.sh: clang not found (scripts/setup.sh installs clang)" >&2; exit 2; }
 launcher=()
 command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
 if [ ! -f "$build/build.ninja" ]; then
@@ -64,7 +64,7 @@ fi
 ninja -C "$build" -j "${AIRALIGN_FUZZ_JOBS:-2}" "${targets[@]/#/fuzz_}"
 
 # The sanitizer settings of the CTest run (CMakeLists.txt, AIRALIGN_SANITIZER_ENV).
-export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=0:detect_leaks=1:strict_string_checks=1:detect_stack_use_after_return=0}
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:strict_string_checks=1:malloc_context_size=6:quarantine_size_mb=64}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$root/tests/sanitizers/lsan.supp:print_suppressions=0}
 
