@@ -96,10 +96,26 @@ if(AIRALIGN_USE_TCMALLOC)
   endif()
 endif()
 
-# ---- the library -----------------------------------------------------------------------------------------------
+# ---- the libraries -------------------------------------------------------------------------------------------
+# airalign_core: everything that only reads and writes files (safetensors reader, PairUAV labels and index, the
+# feature-store reader, eval and the metric, pi3 configs and layouts). It links no libtorch, so the front binary
+# built from it starts at once. airalign_lib: the rest (π³, extraction, training, images), on libtorch.
+set(AIRALIGN_CORE_SOURCES
+  src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/progress.cpp
+  src/airalign/io/json.cpp src/airalign/io/safetensors_file.cpp
+  src/airalign/data/labels.cpp src/airalign/data/index_cache.cpp src/airalign/data/pairuav.cpp
+  src/airalign/data/subsample.cpp src/airalign/data/check.cpp
+  src/airalign/features/store_read.cpp
+  src/airalign/pi3/config.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp)
+file(GLOB AIRALIGN_EVAL_SOURCES CONFIGURE_DEPENDS src/airalign/eval/*.cpp)
+list(APPEND AIRALIGN_CORE_SOURCES ${AIRALIGN_EVAL_SOURCES})
+
 file(GLOB AIRALIGN_SOURCES CONFIGURE_DEPENDS
   src/airalign/common/*.cpp src/airalign/io/*.cpp src/airalign/pi3/*.cpp src/airalign/data/*.cpp
-  src/airalign/features/*.cpp src/airalign/align/*.cpp src/airalign/eval/*.cpp)
+  src/airalign/features/*.cpp src/airalign/align/*.cpp)
+foreach(core_src ${AIRALIGN_CORE_SOURCES})
+  list(REMOVE_ITEM AIRALIGN_SOURCES ${CMAKE_SOURCE_DIR}/${core_src})
+endforeach()
 # Sources that need OpenCV carry the suffix _cv.cpp; without OpenCV their _nocv.cpp twins (clear errors) are used.
 set(AIRALIGN_CV_SOURCES ${AIRALIGN_SOURCES})
 list(FILTER AIRALIGN_CV_SOURCES INCLUDE REGEX "_cv\\.cpp$")
@@ -127,29 +143,39 @@ if(libzip_FOUND)
 endif()
 configure_file(src/airalign/config.h.in ${CMAKE_BINARY_DIR}/generated/airalign/config.h @ONLY)
 
+add_library(airalign_core STATIC ${AIRALIGN_CORE_SOURCES})
+target_include_directories(airalign_core PUBLIC src ${CMAKE_BINARY_DIR}/generated)
+target_compile_options(airalign_core PRIVATE -Wall -Wextra)
+target_link_libraries(airalign_core PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog_header_only Threads::Threads)
+if(OpenSSL_FOUND)
+  target_link_libraries(airalign_core PUBLIC OpenSSL::Crypto)
+endif()
+if(libzip_FOUND)
+  target_include_directories(airalign_core SYSTEM PRIVATE ${AIRALIGN_LIBZIP_INCLUDE})
+  target_link_libraries(airalign_core PUBLIC ${AIRALIGN_LIBZIP_LIB})
+endif()
+
 add_library(airalign_lib STATIC ${AIRALIGN_SOURCES})
-target_include_directories(airalign_lib PUBLIC src ${CMAKE_BINARY_DIR}/generated)
 target_compile_options(airalign_lib PRIVATE -Wall -Wextra)
-target_link_libraries(airalign_lib PUBLIC ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json
-  spdlog::spdlog_header_only Threads::Threads)
+target_link_libraries(airalign_lib PUBLIC airalign_core ${TORCH_LIBRARIES})
 if(AIRALIGN_WITH_OPENCV)
   target_include_directories(airalign_lib SYSTEM PRIVATE ${AIRALIGN_OPENCV_INCLUDE})
   target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_OPENCV_LIBS})
 endif()
-if(OpenSSL_FOUND)
-  target_link_libraries(airalign_lib PUBLIC OpenSSL::Crypto)
-endif()
-if(libzip_FOUND)
-  target_include_directories(airalign_lib SYSTEM PRIVATE ${AIRALIGN_LIBZIP_INCLUDE})
-  target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_LIBZIP_LIB})
-endif()
 
-# ---- the CLI: build/airalign ---------------------------------------------------------------------------------
+# ---- the CLI: build/airalign (front, no libtorch) and build/airalign-torch (every command) -------------------
+# cli/<name>_cmd.cpp files listed here only read files and are linked into both binaries; see cli/app.h.
+set(AIRALIGN_FRONT_COMMANDS src/airalign/cli/inspect_cmd.cpp src/airalign/cli/eval_cmd.cpp)
 file(GLOB AIRALIGN_CLI_SOURCES CONFIGURE_DEPENDS src/airalign/cli/*.cpp)
-add_executable(airalign ${AIRALIGN_CLI_SOURCES})
+list(REMOVE_ITEM AIRALIGN_CLI_SOURCES ${CMAKE_SOURCE_DIR}/src/airalign/cli/main_front.cpp)
+add_executable(airalign-torch ${AIRALIGN_CLI_SOURCES})
+target_compile_options(airalign-torch PRIVATE -Wall -Wextra)
+target_link_libraries(airalign-torch PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
+add_executable(airalign src/airalign/cli/main_front.cpp src/airalign/cli/app.cpp ${AIRALIGN_FRONT_COMMANDS})
 target_compile_options(airalign PRIVATE -Wall -Wextra)
-target_link_libraries(airalign PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
-set_target_properties(airalign PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(airalign PRIVATE airalign_core CLI11::CLI11)
+add_dependencies(airalign airalign-torch)  # `build/airalign` alone is no CLI without its torch half
+set_target_properties(airalign airalign-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 # Sanitizer settings for every test (and the CLI runs they spawn): stop at the first report, with a stack; short
 # allocation stacks and a smaller quarantine make the allocation-heavy torch tests ~30% faster under ASan;

@@ -10,7 +10,9 @@
 
 namespace airalign::test {
 
-std::string data_path(const std::string& rel) { return std::string(AIRALIGN_TEST_DATA) + "/" + rel; }
+std::string data_path(const std::string& rel) {
+  return std::string(AIRALIGN_TEST_DATA) + "/" + rel;
+}
 
 double scaled_diff(const at::Tensor& a, const at::Tensor& ref) {
   auto r = ref.to(torch::kDouble);
@@ -36,16 +38,19 @@ TempDir::~TempDir() {
 std::string shell_quote(const std::string& s) {
   std::string out = "'";
   for (char c : s) {
-    if (c == '\'') out += "'\\''";
-    else out += c;
+    if (c == '\'')
+      out += "'\\''";
+    else
+      out += c;
   }
   return out + "'";
 }
 
-RunResult run_cli(const std::string& args) {
+RunResult run_cli(const std::string& args, const std::string& env) {
   TempDir tmp;
   std::string out_path = tmp.str("stdout"), err_path = tmp.str("stderr");
-  std::string cmd = std::string(AIRALIGN_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
+  std::string cmd =
+      (env.empty() ? "" : env + " ") + std::string(AIRALIGN_CLI) + " " + args + " >" + out_path + " 2>" + err_path;
   int rc = std::system(cmd.c_str());
   RunResult r;
   r.exit_code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;

@@ -34,8 +34,8 @@ struct RunResult {
   std::string out;  // stdout
   std::string err;  // stderr
 };
-// Runs `airalign <args>` (args already shell-quoted as needed).
-RunResult run_cli(const std::string& args);
+// Runs `airalign <args>` (args already shell-quoted as needed); `env`: assignments put before it ("A=1 B=2").
+RunResult run_cli(const std::string& args, const std::string& env = "");
 
 std::string shell_quote(const std::string& s);
 

@@ -107,8 +107,9 @@ TEST(Safetensors, AcceptsAnyTensorOrderInTheDataSection) {
   std::memcpy(&data[0], &two, 4);
   std::memcpy(&data[4], &one, 4);
   std::memcpy(&data[8], &one, 4);
-  auto bytes = craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[4,12]},"b":{"dtype":"F32","shape":[],"data_offsets":[0,4]}})",
-                     data);
+  auto bytes = craft(
+      R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[4,12]},"b":{"dtype":"F32","shape":[],"data_offsets":[0,4]}})",
+      data);
   test::TempDir d;
   auto f = SafetensorsFile::open(write_tmp(d, "o.safetensors", bytes));
   EXPECT_FLOAT_EQ(f->tensor("b").item<float>(), 2.0f);
@@ -116,7 +117,9 @@ TEST(Safetensors, AcceptsAnyTensorOrderInTheDataSection) {
 }
 
 TEST(Safetensors, AcceptsSpacePaddingAndEmptyTensorsAnywhere) {
-  auto bytes = craft(R"({"e":{"dtype":"F32","shape":[0,5],"data_offsets":[8,8]},"x":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}}   )", k8);
+  auto bytes = craft(
+      R"({"e":{"dtype":"F32","shape":[0,5],"data_offsets":[8,8]},"x":{"dtype":"I64","shape":[1],"data_offsets":[0,8]}}   )",
+      k8);
   test::TempDir d;
   auto f = SafetensorsFile::open(write_tmp(d, "p.safetensors", bytes));
   EXPECT_EQ(f->tensor("e").numel(), 0);
@@ -174,8 +177,11 @@ TEST(SafetensorsMalformed, BadJson) {
 }
 
 TEST(SafetensorsMalformed, DuplicateTensorName) {
-  expect_rejected(craft(R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"x":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})", k8),
-                  {"duplicate key \"x\""});
+  expect_rejected(
+      craft(
+          R"({"x":{"dtype":"F32","shape":[1],"data_offsets":[0,4]},"x":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})",
+          k8),
+      {"duplicate key \"x\""});
 }
 
 TEST(SafetensorsMalformed, NestingBomb) {
@@ -184,7 +190,8 @@ TEST(SafetensorsMalformed, NestingBomb) {
 }
 
 TEST(SafetensorsMalformed, UnknownDtype) {
-  expect_rejected(craft(R"({"x":{"dtype":"F33","shape":[2],"data_offsets":[0,8]}})", k8), {"\"x\"", "unknown dtype \"F33\""});
+  expect_rejected(craft(R"({"x":{"dtype":"F33","shape":[2],"data_offsets":[0,8]}})", k8),
+                  {"\"x\"", "unknown dtype \"F33\""});
   expect_rejected(craft(R"({"x":{"dtype":7,"shape":[2],"data_offsets":[0,8]}})", k8), {"\"dtype\" must be a string"});
 }
 
@@ -201,25 +208,35 @@ TEST(SafetensorsMalformed, KnownButUnsupportedDtypeIsAClearError) {
 }
 
 TEST(SafetensorsMalformed, OverlappingOffsets) {
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"b":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})", k8),
-                  {"overlap"});
+  expect_rejected(
+      craft(
+          R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"b":{"dtype":"F32","shape":[1],"data_offsets":[4,8]}})",
+          k8),
+      {"overlap"});
 }
 
 TEST(SafetensorsMalformed, OutOfRangeOffsets) {
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}})", k8), {"\"a\"", "run past the end"});
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[18446744073709551612,4]}})", k8), {"begin > end"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}})", k8),
+                  {"\"a\"", "run past the end"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[18446744073709551612,4]}})", k8),
+                  {"begin > end"});
   expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[1],"data_offsets":[-4,0]}})", k8), {"non-negative integers"});
 }
 
 TEST(SafetensorsMalformed, WrongShape) {
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})", k8), {"\"a\"", "needs 12 bytes", "span 8"});
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[-2],"data_offsets":[0,8]}})", k8), {"not a non-negative integer"});
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[2.0],"data_offsets":[0,8]}})", k8), {"not a non-negative integer"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}})", k8),
+                  {"\"a\"", "needs 12 bytes", "span 8"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[-2],"data_offsets":[0,8]}})", k8),
+                  {"not a non-negative integer"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[2.0],"data_offsets":[0,8]}})", k8),
+                  {"not a non-negative integer"});
   expect_rejected(craft(R"({"a":{"dtype":"F32","shape":"2","data_offsets":[0,8]}})", k8), {"\"shape\" must be a list"});
   // element count overflow: 2^32 * 2^32
-  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[4294967296,4294967296],"data_offsets":[0,8]}})", k8), {"overflows"});
+  expect_rejected(craft(R"({"a":{"dtype":"F32","shape":[4294967296,4294967296],"data_offsets":[0,8]}})", k8),
+                  {"overflows"});
   // element count fits but x itemsize overflows
-  expect_rejected(craft(R"({"a":{"dtype":"F64","shape":[4611686018427387904],"data_offsets":[0,8]}})", k8), {"overflows"});
+  expect_rejected(craft(R"({"a":{"dtype":"F64","shape":[4611686018427387904],"data_offsets":[0,8]}})", k8),
+                  {"overflows"});
 }
 
 TEST(SafetensorsMalformed, OffsetsNotTwoIntegers) {
@@ -273,6 +290,24 @@ TEST(SafetensorsCli, InspectReportsValidAndInvalidFiles) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("needs 12 bytes"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find(bad), std::string::npos) << r.err;
+}
+
+// describe_exception cuts libtorch's C++ stack off by text (common/error.cpp has no libtorch to dynamic_cast with).
+TEST(DescribeException, DropsTheLibtorchBacktraceKeepsTheMessage) {
+  std::string raw, described;
+  try {
+    (void)at::ones({2}).view({3});
+  } catch (const std::exception& e) {
+    raw = e.what();
+    described = describe_exception(e);
+  }
+  ASSERT_FALSE(raw.empty()) << "view() of 2 elements as [3] did not throw";
+  EXPECT_NE(described.find("shape '[3]' is invalid"), std::string::npos) << described;
+  EXPECT_EQ(described.find("Exception raised from"), std::string::npos) << described;
+  EXPECT_EQ(described.find("frame #"), std::string::npos) << described;
+  EXPECT_EQ(described, raw.substr(0, described.size()));
+  // our own errors pass through whole
+  EXPECT_EQ(describe_exception(Error("a.safetensors: header\nsecond line")), "a.safetensors: header\nsecond line");
 }
 
 }  // namespace

@@ -38,14 +38,16 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Address-space limit of every CLI run. A plain `airalign inspect` of a small file peaks at about 0.88 GB of
-// address space (libtorch, OpenBLAS and OpenCV reserve it at start-up; VmPeak, see docs/errors.md); the heaviest
-// commands here (a tiny pi3 forward, extraction, a short training) peak at 1.0-1.1 GB. 3 GiB leaves room for that
-// and is far below what a lying header asks for (a 1e12-element tensor: 4 TB).
+// Address-space limit of every CLI run. inspect and eval run in the front binary, which links no libtorch (a few
+// tens of MB of address space); the torch commands here (a tiny pi3 forward, extraction, a short training) peak at
+// 1.0-1.1 GB, most of it reserved by libtorch, OpenBLAS and OpenCV at start-up. 3 GiB leaves room for that and is
+// far below what a lying header asks for (a 1e12-element tensor: 4 TB).
 constexpr long kVmLimitKB = 3L * 1024 * 1024;
-// inspect/eval on small files answer in well under a second of CPU; the bounds below are hang guards only (the
-// machine running the tests may be shared and loaded, so wall time gets a wider one). Real figures are printed.
-constexpr double kCpuGuardSeconds = 3.0;
+// inspect/eval on small files answer in milliseconds (no libtorch to load: FrontBinary.LinksNoLibtorch). The CPU
+// bound catches a regression that loads or builds a model again (that costs a second and more); sanitizers slow
+// everything several times, hence their wider bound. Wall time gets a hang guard only (the machine may be loaded).
+// Real figures are printed.
+constexpr double kCpuGuardSeconds = AIRALIGN_SANITIZED ? 5.0 : 0.5;
 constexpr double kWallGuardSeconds = 30.0;
 
 struct Cli {

@@ -9,7 +9,10 @@
 #include <set>
 #include <sstream>
 
+#include "airalign/common/error.h"
+#include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/layout.h"
 #include "airalign/pi3/model.h"
 #include "test_util.h"
 
@@ -164,6 +167,79 @@ TEST(Pi3Layout, FullModelKeysEqualReferenceList) {
   }
   for (const auto& [k, s] : ours) EXPECT_TRUE(ref.count(k)) << "unexpected " << k;
   EXPECT_EQ(count_parameters(*model), 958696732);
+  // the torch-free layout (what `inspect` uses) is the model's, key for key, in the same order
+  auto plain = checkpoint_layout(Pi3Config::full());
+  EXPECT_EQ(plain.tensors, layout);
+  EXPECT_EQ(plain.parameters, 958696732);
+  EXPECT_EQ(plain.buffers, 2u);
+}
+
+// checkpoint_layout must follow every switch the model's constructors follow: run both over configs that flip them.
+TEST(Pi3Layout, TorchFreeLayoutEqualsTheModelForEveryConfigSwitch) {
+  auto base = Pi3Config::from_file(data_path("pi3_tiny/config.json")).to_json();
+  std::vector<std::pair<std::string, nlohmann::json>> variants = {{"tiny fixture", base}};
+  auto with = [&](const std::string& label, auto edit) {
+    auto j = base;
+    edit(j);
+    variants.emplace_back(label, j);
+  };
+  with("no encoder registers", [](auto& j) { j["encoder"]["num_register_tokens"] = 0; });
+  with("no layerscale anywhere", [](auto& j) {
+    j["encoder"]["layerscale"] = false;
+    j["decoder"]["layerscale"] = false;
+  });
+  with("biases off in the encoder", [](auto& j) {
+    j["encoder"]["qkv_bias"] = false;
+    j["encoder"]["proj_bias"] = false;
+    j["encoder"]["ffn_bias"] = false;
+  });
+  with("qk-norm off in the decoder, on in the transformer decoders", [](auto& j) {
+    j["decoder"]["qk_norm"] = false;
+    for (const char* k : {"point_decoder", "conf_decoder", "camera_decoder"}) {
+      j[k]["qk_norm"] = true;
+      j[k]["layerscale"] = true;
+    }
+  });
+  with("odd mlp ratio, other depths and heads", [](auto& j) {
+    j["encoder"]["mlp_ratio"] = 2.5;
+    j["encoder"]["depth"] = 3;
+    j["decoder"]["depth"] = 5;
+    j["camera_head"]["num_res_blocks"] = 3;
+    j["point_decoder"]["depth"] = 1;
+  });
+  with("another patch size and grid", [](auto& j) {
+    j["patch_size"] = 8;
+    j["point_head"]["patch_size"] = 8;
+    j["conf_head"]["patch_size"] = 8;
+    j["encoder"]["pos_embed_grid"] = 5;
+  });
+  variants.emplace_back("small preset", Pi3Config::small().to_json());
+  for (const auto& [label, j] : variants) {
+    Pi3Config cfg;
+    try {
+      cfg = Pi3Config::from_json(j, label);
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << label << ": " << e.what();
+      continue;
+    }
+    Pi3 model(cfg);
+    auto plain = checkpoint_layout(cfg);
+    EXPECT_EQ(plain.tensors, state_layout(*model)) << label;
+    EXPECT_EQ(plain.parameters, count_parameters(*model)) << label;
+  }
+}
+
+TEST(Pi3Layout, HostileConfigsAreRefusedNotOverflowedOrLooped) {
+  auto cfg = Pi3Config::from_file(data_path("pi3_tiny/config.json"));
+  auto huge = cfg;
+  huge.encoder.embed_dim = huge.decoder.dim = int64_t{1} << 40;  // [3·dim, dim] overflows int64
+  huge.encoder.num_heads = huge.decoder.num_heads = 1 << 20;
+  huge.point_decoder.in_dim = huge.conf_decoder.in_dim = huge.camera_decoder.in_dim =
+      huge.decoder.dim * huge.decoder.concat_last_n;
+  EXPECT_THROW(checkpoint_layout(huge), airalign::Error);
+  auto deep = cfg;
+  deep.decoder.depth = int64_t{1} << 40;  // would loop for hours
+  EXPECT_THROW(checkpoint_layout(deep), airalign::Error);
 }
 
 }  // namespace

@@ -11,7 +11,7 @@ namespace airalign::cli {
 
 struct CommandSpec {
   int order;         // position in `airalign --help`
-  const char* name;  // for the registry only; the setup function creates the subcommand
+  const char* name;  // the subcommand the setup function creates (the front binary dispatches on it)
   std::function<void(CLI::App&)> setup;
 };
 
@@ -21,5 +21,6 @@ bool register_command(CommandSpec spec);
 
 #define AIRALIGN_CONCAT_INNER(a, b) a##b
 #define AIRALIGN_CONCAT(a, b) AIRALIGN_CONCAT_INNER(a, b)
-#define AIRALIGN_COMMAND(order, name, fn) \
-  static const bool AIRALIGN_CONCAT(airalign_cmd_registered_, __LINE__) = ::airalign::cli::register_command({order, name, fn})
+#define AIRALIGN_COMMAND(order, name, fn)                                 \
+  static const bool AIRALIGN_CONCAT(airalign_cmd_registered_, __LINE__) = \
+      ::airalign::cli::register_command({order, name, fn})

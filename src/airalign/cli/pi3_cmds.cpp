@@ -1,9 +1,8 @@
-// airalign pi3 | inspect | make-weights | reconstruct: the frozen backbone on its own.
-#include <spdlog/spdlog.h>
+// airalign pi3 | make-weights | reconstruct: the frozen backbone on its own (inspect: inspect_cmd.cpp).
 #include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
 
 #include <filesystem>
-#include <set>
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
@@ -56,8 +55,7 @@ at::Tensor load_input_tensor(const std::string& path) {
   auto f = io::SafetensorsFile::open(path);
   if (!f->contains("images")) fail("{}: no tensor named \"images\" (expected [B, N, 3, H, W] in [0, 1])", path);
   auto t = f->tensor("images");
-  if (t.dim() != 5 || t.size(2) != 3)
-    fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
+  if (t.dim() != 5 || t.size(2) != 3) fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
   if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
   return t.clone();  // detach from the mapping
 }
@@ -103,129 +101,11 @@ void setup_pi3(CLI::App& app) {
   });
 }
 
-// ---- inspect ------------------------------------------------------------------------------------------------------
-
-bool looks_like_pi3(const io::SafetensorsFile& f) {
-  return f.contains("encoder.patch_embed.proj.weight") && f.contains("register_token");
-}
-
-void setup_inspect(CLI::App& app) {
-  auto* c = app.add_subcommand("inspect", "Validate a safetensors file; list its tensors; describe a pi3 checkpoint");
-  auto file = std::make_shared<std::string>();
-  auto json_out = std::make_shared<bool>(false);
-  auto limit = std::make_shared<int64_t>(-1);
-  c->add_option("file", *file, "a .safetensors file")->required();
-  c->add_flag("--json", *json_out, "print one JSON object");
-  c->add_option("--limit", *limit, "list at most this many tensors (-1: all)");
-  c->callback([=] {
-    auto f = io::SafetensorsFile::open(*file);  // full validation; throws with the rule broken
-    io::json j;
-    j["file"] = *file;
-    j["valid"] = true;
-    j["file_size"] = f->file_size();
-    j["header_bytes"] = f->header().header_len;
-    j["metadata"] = f->metadata();
-    std::map<std::string, uint64_t> by_dtype;
-    uint64_t total = 0;
-    io::json list = io::json::array();
-    for (const auto& e : f->tensors()) {
-      by_dtype[e.dtype] += e.numel;
-      total += e.numel;
-      list.push_back({{"name", e.name}, {"dtype", e.dtype}, {"shape", e.shape}});
-    }
-    j["tensor_count"] = f->tensors().size();
-    j["elements"] = total;
-    j["elements_by_dtype"] = by_dtype;
-    std::string pi3_error;
-    if (looks_like_pi3(*f)) {
-      try {
-        auto rc = pi3::infer_config(*f);
-        pi3::Pi3 model(rc.config);
-        auto layout = pi3::state_layout(*model);
-        std::set<std::string> model_keys;
-        std::vector<std::string> missing, mismatched;
-        for (const auto& [k, shape] : layout) {
-          model_keys.insert(k);
-          const auto* e = f->find(k);
-          if (!e) missing.push_back(k);
-          else if (e->shape != shape) mismatched.push_back(k);
-        }
-        std::vector<std::string> unexpected;
-        for (const auto& e : f->tensors())
-          if (!model_keys.count(e.name)) unexpected.push_back(e.name);
-        const bool loadable = missing.empty() && mismatched.empty() && unexpected.empty();
-        // The full layout holds 958,696,732 elements: a file with far fewer cannot have it, and building the
-        // full-size model to compare (3.8 GB of address space) is left to files that could. This keeps inspect
-        // of a small file small and fast.
-        bool is_full = false;
-        if (total > 100'000'000) {
-          pi3::Pi3 full(pi3::Pi3Config::full());
-          auto full_layout = pi3::state_layout(*full);
-          is_full = full_layout.size() == f->tensors().size();
-          for (const auto& [k, shape] : full_layout) {
-            const auto* e = f->find(k);
-            if (!e || e->shape != shape) is_full = false;
-          }
-        }
-        j["pi3"] = {{"config", rc.config.to_json()},
-                    {"config_source", rc.source},
-                    {"config_notes", rc.notes},
-                    {"parameters", pi3::count_parameters(*model)},
-                    {"loadable", loadable},
-                    {"missing_keys", missing},
-                    {"unexpected_keys", unexpected},
-                    {"mismatched_keys", mismatched},
-                    {"full_pi3_layout", is_full}};
-      } catch (const std::exception& e) {
-        pi3_error = describe_exception(e);
-        j["pi3"] = {{"error", pi3_error}};
-      }
-    }
-    if (*json_out) {
-      j["tensors"] = list;
-      std::cout << j.dump(1) << "\n";
-      return;
-    }
-    std::cout << fmt::format("{}: valid safetensors, {} bytes, header {} bytes, {} tensors, {} elements\n", *file,
-                             f->file_size(), f->header().header_len, f->tensors().size(), total);
-    for (const auto& [d, n] : by_dtype) std::cout << fmt::format("  {:>5}: {} elements\n", d, n);
-    if (!f->metadata().empty()) {
-      std::cout << "metadata:\n";
-      for (const auto& [k, v] : f->metadata())
-        std::cout << fmt::format("  {} = {}\n", k, v.size() > 100 ? v.substr(0, 97) + "..." : v);
-    }
-    std::cout << "tensors:\n";
-    int64_t shown = 0;
-    for (const auto& e : f->tensors()) {
-      if (*limit >= 0 && shown++ >= *limit) {
-        std::cout << fmt::format("  ... {} more\n", f->tensors().size() - static_cast<size_t>(*limit));
-        break;
-      }
-      std::cout << fmt::format("  {:<60} {:>5} {}\n", e.name, e.dtype, c10::str(c10::IntArrayRef(e.shape)));
-    }
-    if (j.contains("pi3")) {
-      const auto& p = j["pi3"];
-      if (p.contains("error")) {
-        std::cout << "pi3: looks like a pi3 checkpoint but no config fits it: " << pi3_error << "\n";
-      } else {
-        std::cout << fmt::format("pi3 checkpoint: {} parameters; config {}{}\n", p["parameters"].get<int64_t>(),
-                                 p["config_source"].get<std::string>(),
-                                 p["config_notes"].get<std::string>().empty()
-                                     ? ""
-                                     : " (" + p["config_notes"].get<std::string>() + ")");
-        std::cout << fmt::format("  loadable with that config: {}; full published pi3 layout: {}\n",
-                                 p["loadable"].get<bool>() ? "yes" : "no", p["full_pi3_layout"].get<bool>() ? "yes" : "no");
-        std::cout << "  config: " << p["config"].dump() << "\n";
-      }
-    }
-  });
-}
-
 // ---- make-weights -------------------------------------------------------------------------------------------------
 
 void setup_make_weights(CLI::App& app) {
-  auto* c = app.add_subcommand("make-weights",
-                               "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
+  auto* c = app.add_subcommand(
+      "make-weights", "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
   auto config = std::make_shared<std::string>();
   auto preset = std::make_shared<std::string>();
   auto out = std::make_shared<std::string>();
@@ -238,9 +118,12 @@ void setup_make_weights(CLI::App& app) {
   c->add_option("--dtype", *dtype, "stored dtype: f32 | bf16 | f16 | f64")->capture_default_str();
   c->callback([=] {
     pi3::Pi3Config cfg;
-    if (!config->empty()) cfg = pi3::Pi3Config::from_file(*config);
-    else if (*preset == "full" || preset->empty()) cfg = pi3::Pi3Config::full();
-    else usage_fail("unknown --preset '{}': use full, or pass --config", *preset);
+    if (!config->empty())
+      cfg = pi3::Pi3Config::from_file(*config);
+    else if (*preset == "full" || preset->empty())
+      cfg = pi3::Pi3Config::full();
+    else
+      usage_fail("unknown --preset '{}': use full, or pass --config", *preset);
     auto st = parse_dtype(*dtype);
     pi3::Pi3 model(cfg);
     pi3::init_random_weights(*model, *seed);
@@ -287,7 +170,6 @@ void setup_reconstruct(CLI::App& app) {
 
 AIRALIGN_COMMAND(10, "pi3", setup_pi3);
 AIRALIGN_COMMAND(11, "reconstruct", setup_reconstruct);
-AIRALIGN_COMMAND(12, "inspect", setup_inspect);
 AIRALIGN_COMMAND(13, "make-weights", setup_make_weights);
 
 }  // namespace

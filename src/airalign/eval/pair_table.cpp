@@ -8,7 +8,7 @@
 #include "airalign/common/fs.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/result_txt.h"
-#include "airalign/features/store.h"
+#include "airalign/features/store_read.h"
 
 namespace airalign::eval {
 

@@ -1,72 +1,16 @@
 #include "airalign/io/safetensors.h"
 
-#include <fcntl.h>
-#include <sys/mman.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
 #include <ATen/ATen.h>
 #include <torch/version.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <cstring>
-#include <numeric>
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/json.h"
 
 namespace airalign::io {
-
-static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "safetensors data is little-endian");
-
-namespace {
-
-struct DTypeRow {
-  const char* name;
-  size_t itemsize;
-};
-// Every dtype the format names (safetensors 0.4+); the sub-byte float types have no whole-byte item size.
-constexpr DTypeRow kDTypes[] = {
-    {"BOOL", 1}, {"U8", 1},       {"I8", 1},       {"F8_E5M2", 1}, {"F8_E4M3", 1}, {"F8_E8M0", 1},
-    {"I16", 2},  {"U16", 2},      {"F16", 2},      {"BF16", 2},    {"I32", 4},     {"U32", 4},
-    {"F32", 4},  {"F64", 8},      {"I64", 8},      {"U64", 8},     {"C64", 8},     {"F4", 0},
-    {"F6_E2M3", 0}, {"F6_E3M2", 0},
-};
-
-bool known_dtype(const std::string& d) {
-  return std::any_of(std::begin(kDTypes), std::end(kDTypes), [&](const DTypeRow& r) { return d == r.name; });
-}
-
-uint64_t read_le64(const uint8_t* p) {
-  uint64_t v = 0;
-  std::memcpy(&v, p, 8);
-  return v;
-}
-
-// A non-negative JSON integer as uint64, or a description of what is wrong with it.
-bool as_u64(const json& v, uint64_t& out) {
-  if (v.is_number_unsigned()) {
-    out = v.get<uint64_t>();
-    return true;
-  }
-  if (v.is_number_integer()) {
-    int64_t s = v.get<int64_t>();
-    if (s < 0) return false;
-    out = static_cast<uint64_t>(s);
-    return true;
-  }
-  return false;
-}
-
-}  // namespace
-
-size_t safetensors_itemsize(const std::string& dtype) {
-  for (const auto& r : kDTypes)
-    if (dtype == r.name) return r.itemsize;
-  return 0;
-}
 
 c10::ScalarType safetensors_to_torch(const std::string& d, const std::string& context) {
   if (d == "F64") return c10::kDouble;
@@ -79,194 +23,37 @@ c10::ScalarType safetensors_to_torch(const std::string& d, const std::string& co
   if (d == "I8") return c10::kChar;
   if (d == "U8") return c10::kByte;
   if (d == "BOOL") return c10::kBool;
-  if (known_dtype(d))
-    fail("{}: dtype {} is valid safetensors but not supported by airalign (libtorch {} has no such type)", context,
-         d, TORCH_VERSION);
+  if (safetensors_known_dtype(d))
+    fail("{}: dtype {} is valid safetensors but not supported by airalign (libtorch {} has no such type)", context, d,
+         TORCH_VERSION);
   fail("{}: unknown dtype \"{}\"", context, d);
 }
 
 std::string torch_to_safetensors(c10::ScalarType t) {
   switch (t) {
-    case c10::kDouble: return "F64";
-    case c10::kFloat: return "F32";
-    case c10::kHalf: return "F16";
-    case c10::kBFloat16: return "BF16";
-    case c10::kLong: return "I64";
-    case c10::kInt: return "I32";
-    case c10::kShort: return "I16";
-    case c10::kChar: return "I8";
-    case c10::kByte: return "U8";
-    case c10::kBool: return "BOOL";
-    default: fail("safetensors: cannot store tensors of type {}", c10::toString(t));
+    case c10::kDouble:
+      return "F64";
+    case c10::kFloat:
+      return "F32";
+    case c10::kHalf:
+      return "F16";
+    case c10::kBFloat16:
+      return "BF16";
+    case c10::kLong:
+      return "I64";
+    case c10::kInt:
+      return "I32";
+    case c10::kShort:
+      return "I16";
+    case c10::kChar:
+      return "I8";
+    case c10::kByte:
+      return "U8";
+    case c10::kBool:
+      return "BOOL";
+    default:
+      fail("safetensors: cannot store tensors of type {}", c10::toString(t));
   }
-}
-
-SafetensorsHeader parse_safetensors_header(std::string_view header, uint64_t file_size, const std::string& file) {
-  SafetensorsHeader h;
-  h.header_len = header.size();
-  h.data_size = file_size - 8 - header.size();
-  if (header.empty() || header.front() != '{')
-    fail("{}: safetensors header must start with '{{' (is this a safetensors file?)", file);
-  size_t end = header.find_last_not_of(' ');
-  if (end == std::string_view::npos || header[end] != '}')
-    fail("{}: safetensors header must be one JSON object padded only with trailing spaces", file);
-  json j = parse_json_strict(header.substr(0, end + 1), file + ": safetensors header", JsonLimits{16});
-  if (!j.is_object()) fail("{}: safetensors header is not a JSON object", file);
-
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const std::string& name = it.key();
-    const json& v = it.value();
-    if (name == "__metadata__") {
-      if (!v.is_object()) fail("{}: __metadata__ must be an object of strings, got {}", file, v.type_name());
-      for (auto m = v.begin(); m != v.end(); ++m) {
-        if (!m.value().is_string())
-          fail("{}: __metadata__ value of \"{}\" must be a string, got {}", file, m.key(), m.value().type_name());
-        h.metadata[m.key()] = m.value().get<std::string>();
-      }
-      continue;
-    }
-    auto ctx = fmt::format("{}: tensor \"{}\"", file, name);
-    if (!v.is_object()) fail("{}: header entry must be an object, got {}", ctx, v.type_name());
-    TensorEntry e;
-    e.name = name;
-    auto dt = v.find("dtype");
-    if (dt == v.end()) fail("{}: missing \"dtype\"", ctx);
-    if (!dt->is_string()) fail("{}: \"dtype\" must be a string, got {}", ctx, dt->dump());
-    e.dtype = dt->get<std::string>();
-    if (!known_dtype(e.dtype)) fail("{}: unknown dtype \"{}\"", ctx, e.dtype);
-    e.itemsize = safetensors_itemsize(e.dtype);
-    if (e.itemsize == 0) fail("{}: dtype {} (sub-byte packed) is not supported by airalign", ctx, e.dtype);
-
-    auto sh = v.find("shape");
-    if (sh == v.end()) fail("{}: missing \"shape\"", ctx);
-    if (!sh->is_array()) fail("{}: \"shape\" must be a list of non-negative integers, got {}", ctx, sh->dump());
-    uint64_t numel = 1;
-    bool overflow = false;
-    for (const auto& d : *sh) {
-      uint64_t dim = 0;
-      if (!as_u64(d, dim) || dim > static_cast<uint64_t>(INT64_MAX))
-        fail("{}: shape {} has a dimension that is not a non-negative integer", ctx, sh->dump());
-      e.shape.push_back(static_cast<int64_t>(dim));
-      if (__builtin_mul_overflow(numel, dim, &numel)) overflow = true;
-    }
-    if (overflow) fail("{}: shape {} overflows the element count", ctx, sh->dump());
-    e.numel = numel;
-
-    auto off = v.find("data_offsets");
-    if (off == v.end()) fail("{}: missing \"data_offsets\"", ctx);
-    if (!off->is_array() || off->size() != 2)
-      fail("{}: \"data_offsets\" must be a list of exactly two non-negative integers, got {}", ctx, off->dump());
-    if (!as_u64((*off)[0], e.begin) || !as_u64((*off)[1], e.end))
-      fail("{}: \"data_offsets\" {} must be non-negative integers", ctx, off->dump());
-    if (e.begin > e.end) fail("{}: data_offsets {} has begin > end", ctx, off->dump());
-    // Other fields are ignored, as the reference implementation does.
-
-    uint64_t nbytes = 0;
-    if (__builtin_mul_overflow(numel, static_cast<uint64_t>(e.itemsize), &nbytes))
-      fail("{}: shape {} x {} bytes overflows", ctx, sh->dump(), e.itemsize);
-    if (nbytes != e.end - e.begin)
-      fail("{}: shape {} of {} needs {} bytes but data_offsets [{}, {}] span {} bytes (wrong shape or offsets)", ctx,
-           sh->dump(), e.dtype, nbytes, e.begin, e.end, e.end - e.begin);
-    if (e.end > h.data_size)
-      fail("{}: data_offsets [{}, {}] run past the end of the data section ({} bytes)", ctx, e.begin, e.end,
-           h.data_size);
-    h.tensors.push_back(std::move(e));
-  }
-
-  // Ranges: sorted by start, each must begin where the previous one ended (no overlap, no hole).
-  std::vector<const TensorEntry*> order;
-  for (const auto& e : h.tensors)
-    if (e.end > e.begin) order.push_back(&e);
-  std::sort(order.begin(), order.end(), [](const TensorEntry* a, const TensorEntry* b) {
-    return a->begin != b->begin ? a->begin < b->begin : a->end < b->end;
-  });
-  uint64_t pos = 0;
-  const TensorEntry* prev = nullptr;
-  for (const TensorEntry* e : order) {
-    if (e->begin < pos)
-      fail("{}: tensor \"{}\": data_offsets [{}, {}] overlap tensor \"{}\" [{}, {}]", file, e->name, e->begin, e->end,
-           prev->name, prev->begin, prev->end);
-    if (e->begin > pos)
-      fail("{}: tensor \"{}\": bytes [{}, {}) of the data section belong to no tensor (safetensors forbids holes)",
-           file, e->name, pos, e->begin);
-    pos = e->end;
-    prev = e;
-  }
-  if (pos != h.data_size)
-    fail("{}: the data section has {} bytes but the tensors cover only {} (trailing bytes belong to no tensor)", file,
-         h.data_size, pos);
-  return h;
-}
-
-uint64_t safetensors_header_length(std::string_view prefix, uint64_t file_size, const std::string& file) {
-  if (file_size < 8 || prefix.size() < 8)
-    fail("{}: file is {} bytes, too short for the 8-byte safetensors header length (truncated?)", file, file_size);
-  uint64_t n = read_le64(reinterpret_cast<const uint8_t*>(prefix.data()));
-  if (n > kMaxSafetensorsHeader)
-    fail("{}: header length {} exceeds the {} byte bound (corrupt or not a safetensors file)", file, n,
-         kMaxSafetensorsHeader);
-  if (n > file_size - 8)
-    fail("{}: header length {} runs past the end of the file ({} bytes; truncated?)", file, n, file_size);
-  return n;
-}
-
-SafetensorsHeader parse_safetensors(std::string_view file_bytes, const std::string& file) {
-  uint64_t n = safetensors_header_length(file_bytes.substr(0, 8), file_bytes.size(), file);
-  return parse_safetensors_header(file_bytes.substr(8, n), file_bytes.size(), file);
-}
-
-std::shared_ptr<SafetensorsFile> SafetensorsFile::open(const std::string& path) {
-  std::shared_ptr<SafetensorsFile> f(new SafetensorsFile());
-  f->path_ = path;
-  // O_NONBLOCK: opening a FIFO must not wait for a writer (it is refused as not a regular file just below);
-  // the flag changes nothing for regular files.
-  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
-  if (fd < 0) fail("{}: cannot open: {}", path, std::strerror(errno));
-  struct FdCloser {
-    int fd;
-    ~FdCloser() { ::close(fd); }
-  } closer{fd};
-  struct stat st {};
-  if (::fstat(fd, &st) != 0) fail("{}: cannot stat: {}", path, std::strerror(errno));
-  if (!S_ISREG(st.st_mode)) fail("{}: not a regular file", path);
-  f->file_size_ = static_cast<uint64_t>(st.st_size);
-  char len_bytes[8];
-  bool has_len = f->file_size_ >= 8;
-  if (has_len && ::pread(fd, len_bytes, 8, 0) != 8) fail("{}: cannot read the header length", path);
-  uint64_t n = safetensors_header_length(std::string_view(len_bytes, has_len ? 8 : 0), f->file_size_, path);
-  std::string header(n, '\0');
-  size_t got = 0;
-  while (got < n) {
-    ssize_t r = ::pread(fd, header.data() + got, n - got, static_cast<off_t>(8 + got));
-    if (r <= 0) fail("{}: cannot read the header: {}", path, r < 0 ? std::strerror(errno) : "unexpected end");
-    got += static_cast<size_t>(r);
-  }
-  f->header_ = parse_safetensors_header(header, f->file_size_, path);
-  for (size_t i = 0; i < f->header_.tensors.size(); ++i) f->index_[f->header_.tensors[i].name] = i;
-
-  f->map_len_ = static_cast<size_t>(f->file_size_);
-  // Private writable mapping: pages stay shared with the page cache until written; a stray write can never reach
-  // the file, and tensors aliasing the mapping behave like ordinary (writable) tensors.
-  void* m = ::mmap(nullptr, f->map_len_, PROT_READ | PROT_WRITE, MAP_PRIVATE, fd, 0);
-  if (m == MAP_FAILED) fail("{}: mmap failed: {}", path, std::strerror(errno));
-  f->map_ = m;
-  f->data_ = static_cast<const uint8_t*>(m) + 8 + n;
-  return f;
-}
-
-SafetensorsFile::~SafetensorsFile() {
-  if (map_) ::munmap(map_, map_len_);
-}
-
-const TensorEntry* SafetensorsFile::find(const std::string& name) const {
-  auto it = index_.find(name);
-  return it == index_.end() ? nullptr : &header_.tensors[it->second];
-}
-
-const TensorEntry& SafetensorsFile::entry(const std::string& name) const {
-  const TensorEntry* e = find(name);
-  if (!e) fail("{}: no tensor named \"{}\"", path_, name);
-  return *e;
 }
 
 at::Tensor SafetensorsFile::tensor(const std::string& name) const {
@@ -277,7 +64,8 @@ at::Tensor SafetensorsFile::tensor(const std::string& name) const {
   auto* p = const_cast<uint8_t*>(data_ + e.begin);
   if (reinterpret_cast<uintptr_t>(p) % e.itemsize == 0) {
     auto self = shared_from_this();  // the mapping lives as long as any tensor that aliases it
-    return at::from_blob(p, e.shape, [self](void*) {}, opts);
+    return at::from_blob(
+        p, e.shape, [self](void*) {}, opts);
   }
   auto t = at::empty(e.shape, opts);
   std::memcpy(t.data_ptr(), p, e.end - e.begin);
@@ -287,7 +75,7 @@ at::Tensor SafetensorsFile::tensor(const std::string& name) const {
 namespace {
 
 struct Prepared {
-  std::string header;  // length prefix + JSON + space padding
+  std::string header;                                       // length prefix + JSON + space padding
   std::vector<std::pair<std::string, at::Tensor>> tensors;  // in data order
 };
 
@@ -305,13 +93,15 @@ Prepared prepare(const NamedTensors& tensors, const std::map<std::string, std::s
     return ia != ib ? ia > ib : a.first < b.first;
   });
   for (size_t i = 1; i < p.tensors.size(); ++i)
-    if (p.tensors[i].first == p.tensors[i - 1].first) fail("{}: tensor name \"{}\" given twice", ctx, p.tensors[i].first);
+    if (p.tensors[i].first == p.tensors[i - 1].first)
+      fail("{}: tensor name \"{}\" given twice", ctx, p.tensors[i].first);
   json h = json::object();
   if (!metadata.empty()) h["__metadata__"] = metadata;
   uint64_t pos = 0;
   for (const auto& [name, t] : p.tensors) {
     uint64_t nbytes = static_cast<uint64_t>(t.numel()) * static_cast<uint64_t>(t.element_size());
-    h[name] = {{"dtype", torch_to_safetensors(t.scalar_type())}, {"shape", t.sizes().vec()},
+    h[name] = {{"dtype", torch_to_safetensors(t.scalar_type())},
+               {"shape", t.sizes().vec()},
                {"data_offsets", {pos, pos + nbytes}}};
     pos += nbytes;
   }

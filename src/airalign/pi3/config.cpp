@@ -9,7 +9,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
-#include "airalign/io/safetensors.h"
+#include "airalign/io/safetensors_file.h"
 
 namespace airalign::pi3 {
 

@@ -1,4 +1,6 @@
-// airalign: geometry-aware relative-pose alignment for UAV last-meter navigation (AirAlign on π³).
+// The command line shared by both binaries (app.h): the registry, global flags, parsing and error reporting.
+#include "airalign/cli/app.h"
+
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -10,7 +12,6 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
-#include "airalign/common/runtime.h"
 #include "airalign/config.h"
 
 namespace airalign::cli {
@@ -25,10 +26,13 @@ bool register_command(CommandSpec spec) {
   return true;
 }
 
-}  // namespace airalign::cli
+bool has_command(const std::string& name) {
+  for (const auto& spec : registry())
+    if (name == spec.name) return true;
+  return false;
+}
 
-int main(int argc, char** argv) {
-  using namespace airalign;
+int run_app(int argc, char** argv, const std::function<void()>& after_parse) {
   // Logs go to stderr so that stdout stays clean for machine-readable output (--json).
   auto logger = spdlog::stderr_color_mt("airalign");
   spdlog::set_default_logger(logger);
@@ -45,10 +49,10 @@ int main(int argc, char** argv) {
   app.parse_complete_callback([&] {
     if (verbose) spdlog::set_level(spdlog::level::debug);
     if (quiet) spdlog::set_level(spdlog::level::warn);
-    configure_threads();
+    if (after_parse) after_parse();
   });
 
-  auto& reg = cli::registry();
+  auto& reg = registry();
   std::sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.order < b.order; });
   for (auto& spec : reg) spec.setup(app);
 
@@ -73,3 +77,5 @@ int main(int argc, char** argv) {
   }
   return 0;
 }
+
+}  // namespace airalign::cli

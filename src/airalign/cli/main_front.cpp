@@ -1,0 +1,52 @@
+// build/airalign: geometry-aware relative-pose alignment for UAV last-meter navigation (AirAlign on π³).
+//
+// The front binary links no libtorch, so the commands that only read files (inspect, eval) start in milliseconds
+// instead of the second libtorch's loading takes. Any other command line goes, unchanged, to airalign-torch
+// beside this binary (or $AIRALIGN_TORCH_BINARY) through execv: same process, same arguments, same exit code.
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <iostream>
+#include <string>
+#include <string_view>
+
+#include "airalign/cli/app.h"
+
+namespace {
+
+// -v, -q, --verbose, --quiet and clusters of them (-vq): the global flags that may precede the command.
+bool is_global_flag(std::string_view a) {
+  if (a == "--verbose" || a == "--quiet") return true;
+  if (a.size() < 2 || a[0] != '-' || a[1] == '-') return false;
+  return a.substr(1).find_first_not_of("vq") == std::string_view::npos;
+}
+
+std::string torch_binary() {
+  if (const char* p = std::getenv("AIRALIGN_TORCH_BINARY"); p && *p) return p;
+  std::error_code ec;
+  auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) return "airalign-torch";  // no /proc: left to PATH lookup by execvp
+  return (self.parent_path() / "airalign-torch").string();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    std::string_view a = argv[i];
+    if (is_global_flag(a)) continue;
+    if (!a.empty() && a[0] != '-' && airalign::cli::has_command(std::string(a)))
+      return airalign::cli::run_app(argc, argv);
+    break;
+  }
+  const std::string target = torch_binary();
+  ::execvp(target.c_str(), argv);
+  const int err = errno;
+  std::cerr << "airalign: error: cannot run " << target << " (" << std::strerror(err)
+            << "), which serves every command but inspect and eval: build it (scripts/build.sh puts it beside "
+               "airalign) or point AIRALIGN_TORCH_BINARY at it\n";
+  return 1;
+}

@@ -1,0 +1,101 @@
+// The CLI is two binaries (src/airalign/cli/app.h): build/airalign links no libtorch and serves inspect and eval
+// itself; every other command line goes unchanged to build/airalign-torch. These tests pin both halves down.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "airalign/common/fs.h"
+#include "test_util.h"
+
+namespace airalign {
+namespace {
+
+namespace fs = std::filesystem;
+using test::shell_quote;
+
+// Every shared library the dynamic loader maps for `binary`, direct or indirect (ldd's list).
+std::string loaded_libraries(const std::string& binary) {
+  test::TempDir tmp;
+  const std::string out = tmp.str("ldd.txt");
+  const int rc = std::system(("ldd " + shell_quote(binary) + " >" + shell_quote(out) + " 2>&1").c_str());
+  EXPECT_EQ(rc, 0) << "ldd " << binary;
+  std::ifstream in(out);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string torch_binary() {
+  return (fs::path(AIRALIGN_CLI).parent_path() / "airalign-torch").string();
+}
+
+TEST(FrontBinary, LinksNoLibtorch) {
+  const auto front = loaded_libraries(AIRALIGN_CLI);
+  EXPECT_NE(front.find("libstdc++"), std::string::npos) << front;  // the list is real
+  for (const char* lib : {"libtorch", "libc10", "libopencv"})
+    EXPECT_EQ(front.find(lib), std::string::npos) << AIRALIGN_CLI << " loads " << lib << ":\n" << front;
+  // the same check on the torch half finds it: the test can fail
+  EXPECT_NE(loaded_libraries(torch_binary()).find("libtorch"), std::string::npos);
+}
+
+// With the torch binary out of reach, inspect and eval still work: they run in the front binary.
+TEST(FrontBinary, InspectAndEvalNeedNoTorchBinary) {
+  const std::string gone = "AIRALIGN_TORCH_BINARY=/nonexistent/airalign-torch";
+  auto r = test::run_cli("inspect --json " + shell_quote(test::data_path("pi3_tiny/weights.safetensors")), gone);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["valid"], true);
+  EXPECT_EQ(j["pi3"]["loadable"], true) << j["pi3"].dump();
+  EXPECT_EQ(j["pi3"]["full_pi3_layout"], false);
+
+  test::TempDir tmp;
+  write_file_atomic(tmp.str("pred.txt"), "100 50\n-10 -20\n");
+  write_file_atomic(tmp.str("truth.txt"), "90 40\n20 -25\n");
+  r = test::run_cli(
+      "eval --json --pred " + shell_quote(tmp.str("pred.txt")) + " --truth " + shell_quote(tmp.str("truth.txt")), gone);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["rows"], 2);
+
+  // a bad file is refused by the front itself: its message, not a failed hand-over
+  write_file_atomic(tmp.str("bad.safetensors"), "not a checkpoint");
+  r = test::run_cli("-v inspect " + shell_quote(tmp.str("bad.safetensors")), gone);
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("bad.safetensors"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("nonexistent"), std::string::npos) << r.err;
+}
+
+TEST(FrontBinary, OtherCommandsAreHandedOverUnchanged) {
+  // A stand-in for the torch binary that echoes its argv and exits 7.
+  test::TempDir tmp;
+  const std::string fake = tmp.str("fake-torch");
+  write_file_atomic(fake, "#!/bin/sh\nprintf '%s|' \"$@\"\nexit 7\n");
+  ASSERT_EQ(::chmod(fake.c_str(), 0755), 0);
+  auto r = test::run_cli("-q train --config 'a b.json' --set x=1", "AIRALIGN_TORCH_BINARY=" + shell_quote(fake));
+  EXPECT_EQ(r.exit_code, 7) << r.err;
+  // every argument arrives as given (a script sees its own path as $0, so argv[0] is not checked here)
+  EXPECT_EQ(r.out, "-q|train|--config|a b.json|--set|x=1|") << r.err;
+  // no command, --help and --version go to the torch binary too (it knows every command)
+  for (const char* args : {"", "--help", "--version"}) {
+    r = test::run_cli(args, "AIRALIGN_TORCH_BINARY=" + shell_quote(fake));
+    EXPECT_EQ(r.exit_code, 7) << args;
+  }
+}
+
+TEST(FrontBinary, MissingTorchBinaryIsAClearError) {
+  auto r = test::run_cli("synth --help", "AIRALIGN_TORCH_BINARY=/nonexistent/airalign-torch");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("/nonexistent/airalign-torch"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("AIRALIGN_TORCH_BINARY"), std::string::npos) << r.err;
+  // and the real hand-over works: --version answers through the torch binary
+  r = test::run_cli("--version");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out.rfind("airalign ", 0), 0u) << r.out;
+}
+
+}  // namespace
+}  // namespace airalign
