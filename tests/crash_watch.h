@@ -11,6 +11,7 @@
 #pragma once
 
 #include <fmt/format.h>
+#include <gtest/gtest.h>
 #include <poll.h>
 #include <signal.h>
 #include <sys/inotify.h>
@@ -433,6 +434,21 @@ inline uint64_t crash_seed() {
   if (const char* s = std::getenv("AIRALIGN_CRASH_SEED")) return std::strtoull(s, nullptr, 10);
   return (static_cast<uint64_t>(std::random_device{}()) << 32) ^ std::random_device{}();
 }
+
+// The random source of a crash test's kill plan: seeded by crash_seed(), the seed printed and added to every
+// failure message of the test, so that AIRALIGN_CRASH_SEED=<seed> replays the plan.
+struct KillPlanRandom {
+  KillPlanRandom()
+      : seed(crash_seed()), rng(seed), trace(__FILE__, __LINE__, "AIRALIGN_CRASH_SEED=" + std::to_string(seed)) {
+    std::cout << "crash seed " << seed << " (AIRALIGN_CRASH_SEED=" << seed << " replays this kill plan)\n";
+  }
+  double uniform(double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); }
+  int pick(int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); }
+
+  const uint64_t seed;
+  std::mt19937_64 rng;
+  ::testing::ScopedTrace trace;
+};
 
 inline std::string joined(const std::vector<std::string>& v) {
   std::string s;

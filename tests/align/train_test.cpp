@@ -582,12 +582,7 @@ std::string without_seconds(const std::string& row) {
 // uninterrupted run (seconds aside), each (fold, epoch) once; summary.json appears only after every fold's files,
 // a fold's config.json only after its best.safetensors and predictions. The final rerun equals the reference run.
 TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartialFile) {
-  const uint64_t seed = test::crash_seed();
-  std::cout << "crash seed " << seed << " (AIRALIGN_CRASH_SEED=" << seed << " replays this kill plan)\n";
-  SCOPED_TRACE("AIRALIGN_CRASH_SEED=" + std::to_string(seed));
-  std::mt19937_64 rng(seed);
-  auto uniform = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
-  auto pick = [&](int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); };
+  test::KillPlanRandom dice;
 
   const auto want = final_files(tmp_->str("ref"));
   std::set<std::string> want_rows;
@@ -634,13 +629,14 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
   using K = test::KillAt;
   // start-up (libtorch, the store); at the n-th checkpoint write, right after it, inside the epoch after it (at most
   // 9 of the 12 epochs are done by then); then in the finalisation; in the summary write
-  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds_)};
-  std::vector<K> mid = {K::writing(".last.safetensors.tmp", pick(1, 3)), K::finished("last.safetensors", pick(1, 3)),
-                        K::finished("last.safetensors", pick(2, 3), uniform(0.05, 0.95))};
-  std::shuffle(mid.begin(), mid.end(), rng);
+  std::vector<K> plan = {K::after(dice.uniform(0.02, 0.3) * ref_seconds_)};
+  std::vector<K> mid = {K::writing(".last.safetensors.tmp", dice.pick(1, 3)),
+                        K::finished("last.safetensors", dice.pick(1, 3)),
+                        K::finished("last.safetensors", dice.pick(2, 3), dice.uniform(0.05, 0.95))};
+  std::shuffle(mid.begin(), mid.end(), dice.rng);
   plan.insert(plan.end(), mid.begin(), mid.end());
   const char* finalising[] = {".best.safetensors.tmp", ".heldout_predictions.csv.tmp", ".log.csv.tmp"};
-  plan.push_back(K::writing(finalising[pick(0, 2)], pick(1, 2)));
+  plan.push_back(K::writing(finalising[dice.pick(0, 2)], dice.pick(1, 2)));
   plan.push_back(K::writing(".summary.json.tmp"));
 
   auto run = tmp_->str("random_kills");

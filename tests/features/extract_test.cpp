@@ -280,12 +280,7 @@ TEST_F(ExtractTest, TheCrashReaderFlagsPartialFiles) {
 // bytes (the design: a shard is complete or absent, reruns compute bit-identical features). The last rerun must
 // complete the store to the reference's bytes, with no temp file left and `features check` passing.
 TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPartialFile) {
-  const uint64_t seed = test::crash_seed();
-  std::cout << "crash seed " << seed << " (AIRALIGN_CRASH_SEED=" << seed << " replays this kill plan)\n";
-  SCOPED_TRACE("AIRALIGN_CRASH_SEED=" + std::to_string(seed));
-  std::mt19937_64 rng(seed);
-  auto uniform = [&](double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); };
-  auto pick = [&](int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); };
+  test::KillPlanRandom dice;
 
   const auto want = store_files(ref_store());
   const double ref_seconds = ref_seconds_;
@@ -306,13 +301,13 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
 
   using K = test::KillAt;
   // start-up (libtorch, the model, hashing the weights) is a good part of a run of this tiny store
-  std::vector<K> plan = {K::after(uniform(0.02, 0.3) * ref_seconds),
-                         K::writing(pick(0, 1) ? ".manifest.json.tmp" : ".pairs.tsv.tmp")};
-  std::shuffle(plan.begin(), plan.end(), rng);
+  std::vector<K> plan = {K::after(dice.uniform(0.02, 0.3) * ref_seconds),
+                         K::writing(dice.pick(0, 1) ? ".manifest.json.tmp" : ".pairs.tsv.tmp")};
+  std::shuffle(plan.begin(), plan.end(), dice.rng);
   // at shard writes, right after one, inside the pi3 work between two (at most 18 of the 30 shards are done by then)
-  std::vector<K> later = {K::writing(".safetensors.tmp", pick(1, 6)), K::finished("shards/", pick(1, 6)),
-                          K::finished("shards/", pick(2, 6), uniform(0.05, 0.95))};
-  std::shuffle(later.begin(), later.end(), rng);
+  std::vector<K> later = {K::writing(".safetensors.tmp", dice.pick(1, 6)), K::finished("shards/", dice.pick(1, 6)),
+                          K::finished("shards/", dice.pick(2, 6), dice.uniform(0.05, 0.95))};
+  std::shuffle(later.begin(), later.end(), dice.rng);
   plan.insert(plan.end(), later.begin(), later.end());
 
   fs::create_directories(cut);  // for the reader and the killer's inotify; extract takes an empty folder
@@ -327,7 +322,8 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
     // pairs.tsv and manifest.json are written once, by the first run that gets that far
     const bool manifest_write =
         at.kind == K::kWriting && (at.pattern == ".manifest.json.tmp" || at.pattern == ".pairs.tsv.tmp");
-    if (manifest_write && fs::exists(fs::path(cut) / "manifest.json")) at = K::after(uniform(0.02, 0.3) * ref_seconds);
+    if (manifest_write && fs::exists(fs::path(cut) / "manifest.json"))
+      at = K::after(dice.uniform(0.02, 0.3) * ref_seconds);
     auto res = test::run_and_kill(cmd, cut, at, 120);
     std::cout << "run " << i + 1 << ", kill " << at.describe() << ": " << (res.killed ? "killed at " : "finished at ")
               << res.seconds << " s; " << res.moment << "\n";

@@ -164,17 +164,6 @@ std::string tiny_config() {
   return data_path("pi3_tiny/config.json");
 }
 
-// The last part of the temp names common/fs.cpp's temp_path_for writes: ".<name>.tmp.<pid>.<n>.<t>.<host>", host
-// being gethostname with characters other than [A-Za-z0-9-] replaced by '_'.
-std::string temp_host_tag() {
-  char h[256] = {0};
-  if (::gethostname(h, sizeof h - 1) != 0 || !h[0]) return "localhost";
-  std::string s(h);
-  for (auto& c : s)
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-') c = '_';
-  return s;
-}
-
 std::string random_bytes(size_t n, uint32_t seed) {
   std::mt19937 rng(seed);
   std::string s(n, '\0');

@@ -54,9 +54,6 @@ std::string read_file(const fs::path& path) {
   return s;
 }
 
-namespace {
-
-// The temp name's last part: gethostname with characters other than [A-Za-z0-9-] replaced by '_'.
 std::string temp_host_tag() {
   char h[256] = {0};
   if (::gethostname(h, sizeof h - 1) != 0 || !h[0]) return "localhost";
@@ -65,8 +62,6 @@ std::string temp_host_tag() {
     if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-') c = '_';
   return s;
 }
-
-}  // namespace
 
 fs::path temp_path_for(const fs::path& path) {
   static std::atomic<uint64_t> counter{0};

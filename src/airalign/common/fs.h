@@ -38,8 +38,11 @@ class AtomicFile {
   bool committed_ = false;
 };
 
-// A unique temp name beside `path` (same folder, so rename() is atomic).
+// A unique temp name beside `path` (same folder, so rename() is atomic): ".<name>.tmp.<pid>.<n>.<t>.<host>".
 fs::path temp_path_for(const fs::path& path);
+// The <host> part: gethostname with characters other than [A-Za-z0-9-] replaced by '_'. A temp file is removed as
+// stale only when it carries this host's tag and its writer's pid is gone.
+std::string temp_host_tag();
 
 // fsync a file or folder by path; errors are reported, not ignored.
 void fsync_path(const fs::path& path, bool directory);
