@@ -32,6 +32,12 @@ bool has_command(const std::string& name) {
   return false;
 }
 
+std::vector<std::string> command_names() {
+  std::vector<std::string> names;
+  for (const auto& spec : registry()) names.emplace_back(spec.name);
+  return names;
+}
+
 int run_app(int argc, char** argv, const std::function<void()>& after_parse) {
   // Logs go to stderr so that stdout stays clean for machine-readable output (--json).
   auto logger = spdlog::stderr_color_mt("airalign");

@@ -7,11 +7,14 @@
 
 #include <functional>
 #include <string>
+#include <vector>
 
 namespace airalign::cli {
 
 // Whether a command with this name (its CLI subcommand name) is linked into this binary.
 bool has_command(const std::string& name);
+// The names of the commands linked into this binary, in registration order.
+std::vector<std::string> command_names();
 
 // Builds the CLI from the registered commands, parses argv and runs the command: 0 on success, 2 for a usage
 // error, 1 for any other failure (with "airalign: error: ..." on stderr). `after_parse` runs once the global

@@ -12,6 +12,7 @@
 #include <iostream>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "airalign/cli/app.h"
 
@@ -45,8 +46,10 @@ int main(int argc, char** argv) {
   const std::string target = torch_binary();
   ::execvp(target.c_str(), argv);
   const int err = errno;
+  std::string own;
+  for (const auto& n : airalign::cli::command_names()) own += (own.empty() ? "" : ", ") + n;
   std::cerr << "airalign: error: cannot run " << target << " (" << std::strerror(err)
-            << "), which serves every command but inspect and eval: build it (scripts/build.sh puts it beside "
-               "airalign) or point AIRALIGN_TORCH_BINARY at it\n";
+            << "), which serves every command but " << own
+            << ": build it (scripts/build.sh puts it beside airalign) or point AIRALIGN_TORCH_BINARY at it\n";
   return 1;
 }

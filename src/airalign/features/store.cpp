@@ -30,14 +30,6 @@ c10::ScalarType store_scalar(const std::string& d, const std::string& what) {
   return d == "f16" ? at::kHalf : at::kFloat;
 }
 
-std::set<int64_t> as_set(const std::vector<int64_t>& v) {
-  return {v.begin(), v.end()};
-}
-
-}  // namespace
-
-namespace {
-
 // pairs.tsv and manifest.json are written by every worker of a job, with the same bytes. A worker whose temp file
 // was removed as stale by another (below) finds the same bytes in place, and that is as good as its own rename.
 void write_shared_file(const std::string& path, const std::string& bytes) {

@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -19,6 +20,8 @@ std::string manifest_path(const std::string& dir);
 std::string pairs_path(const std::string& dir);
 // pairs.tsv text for a spec (rows sorted by pair_index, each with its shard name).
 std::string pairs_tsv(const StoreSpec& s);
+// The values of an I64 tensor (pair_index, skipped_pair_index) as a set.
+std::set<int64_t> as_set(const std::vector<int64_t>& v);
 // Throws unless the store dtype is "f16" or "f32".
 void check_store_dtype(const std::string& d, const std::string& what);
 // Validates one shard file against the spec; "" when it is complete and consistent (the file is then in *out).

@@ -31,11 +31,11 @@ void check_field(const std::string& v, const char* what) {
     fail("feature store: {} \"{}\" contains a tab or line break, which pairs.tsv cannot hold", what, v);
 }
 
+}  // namespace
+
 std::set<int64_t> as_set(const std::vector<int64_t>& v) {
   return {v.begin(), v.end()};
 }
-
-}  // namespace
 
 std::string manifest_path(const std::string& dir) {
   return (fs::path(dir) / "manifest.json").string();

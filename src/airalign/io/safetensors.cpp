@@ -12,17 +12,19 @@
 
 namespace airalign::io {
 
+namespace {
+
+// The dtypes libtorch has, both ways (the format names more: U16/U32/U64/F8... in libtorch 1.13 have no type).
+constexpr std::pair<const char*, c10::ScalarType> kTorchTypes[] = {
+    {"F64", c10::kDouble}, {"F32", c10::kFloat}, {"F16", c10::kHalf}, {"BF16", c10::kBFloat16}, {"I64", c10::kLong},
+    {"I32", c10::kInt},    {"I16", c10::kShort}, {"I8", c10::kChar},  {"U8", c10::kByte},       {"BOOL", c10::kBool},
+};
+
+}  // namespace
+
 c10::ScalarType safetensors_to_torch(const std::string& d, const std::string& context) {
-  if (d == "F64") return c10::kDouble;
-  if (d == "F32") return c10::kFloat;
-  if (d == "F16") return c10::kHalf;
-  if (d == "BF16") return c10::kBFloat16;
-  if (d == "I64") return c10::kLong;
-  if (d == "I32") return c10::kInt;
-  if (d == "I16") return c10::kShort;
-  if (d == "I8") return c10::kChar;
-  if (d == "U8") return c10::kByte;
-  if (d == "BOOL") return c10::kBool;
+  for (const auto& [name, type] : kTorchTypes)
+    if (d == name) return type;
   if (safetensors_known_dtype(d))
     fail("{}: dtype {} is valid safetensors but not supported by airalign (libtorch {} has no such type)", context, d,
          TORCH_VERSION);
@@ -30,30 +32,9 @@ c10::ScalarType safetensors_to_torch(const std::string& d, const std::string& co
 }
 
 std::string torch_to_safetensors(c10::ScalarType t) {
-  switch (t) {
-    case c10::kDouble:
-      return "F64";
-    case c10::kFloat:
-      return "F32";
-    case c10::kHalf:
-      return "F16";
-    case c10::kBFloat16:
-      return "BF16";
-    case c10::kLong:
-      return "I64";
-    case c10::kInt:
-      return "I32";
-    case c10::kShort:
-      return "I16";
-    case c10::kChar:
-      return "I8";
-    case c10::kByte:
-      return "U8";
-    case c10::kBool:
-      return "BOOL";
-    default:
-      fail("safetensors: cannot store tensors of type {}", c10::toString(t));
-  }
+  for (const auto& [name, type] : kTorchTypes)
+    if (t == type) return name;
+  fail("safetensors: cannot store tensors of type {}", c10::toString(t));
 }
 
 at::Tensor SafetensorsFile::tensor(const std::string& name) const {
