@@ -9,6 +9,8 @@ option(AIRALIGN_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitiz
 option(AIRALIGN_FUZZ "Build the libFuzzer targets in tests/fuzz/ (clang; implies AIRALIGN_SANITIZE)" OFF)
 set(AIRALIGN_FUZZ_SECONDS 20 CACHE STRING "Seconds per fuzz target in the CTest run (scripts/fuzz.sh runs longer)")
 option(AIRALIGN_USE_TCMALLOC "Link tcmalloc (big speed-up for attention on these VMs)" ON)
+option(AIRALIGN_UNITY "Unity build: a handful of source files per translation unit (halves the build on 2 cores)" ON)
+option(AIRALIGN_REQUIRE_CUDA "Fail at configure time unless the libtorch found has CUDA (scripts/build-cuda.sh)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -17,6 +19,11 @@ set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# Most of a TU's compile time is libtorch's, CLI11's and nlohmann-json's headers and the templates they instantiate;
+# a unity build pays for them once per batch instead of once per file. Sources keep unity-safe names (no clashing
+# file-local helpers in one target). -DAIRALIGN_UNITY=OFF builds file by file.
+set(CMAKE_UNITY_BUILD ${AIRALIGN_UNITY})
+set(CMAKE_UNITY_BUILD_BATCH_SIZE 6)
 
 # ---- dependencies ----------------------------------------------------------------------------------------------
 # The core (safetensors, pi3, the `pi3`/`inspect` commands on tensor input, training, eval) needs only libtorch and
@@ -29,6 +36,15 @@ find_package(Threads REQUIRED)
 
 # Torch's flags carry the C++ ABI choice (_GLIBCXX_USE_CXX11_ABI): every TU must agree with libtorch.
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
+# A CUDA libtorch (PyTorch's own, 2.x) defines the torch_cuda target; Debian's libtorch-dev is CPU-only.
+set(AIRALIGN_HAVE_CUDA 0)
+if(TARGET torch_cuda)
+  set(AIRALIGN_HAVE_CUDA 1)
+endif()
+if(AIRALIGN_REQUIRE_CUDA AND NOT AIRALIGN_HAVE_CUDA)
+  message(FATAL_ERROR "AIRALIGN_REQUIRE_CUDA: the libtorch at ${Torch_DIR} has no CUDA (no torch_cuda target)")
+endif()
+message(STATUS "airalign: libtorch ${Torch_VERSION} at ${Torch_DIR}, CUDA ${AIRALIGN_HAVE_CUDA}")
 
 if(AIRALIGN_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -116,17 +132,25 @@ file(GLOB AIRALIGN_SOURCES CONFIGURE_DEPENDS
 foreach(core_src ${AIRALIGN_CORE_SOURCES})
   list(REMOVE_ITEM AIRALIGN_SOURCES ${CMAKE_SOURCE_DIR}/${core_src})
 endforeach()
-# Sources that need OpenCV carry the suffix _cv.cpp; without OpenCV their _nocv.cpp twins (clear errors) are used.
-set(AIRALIGN_CV_SOURCES ${AIRALIGN_SOURCES})
-list(FILTER AIRALIGN_CV_SOURCES INCLUDE REGEX "_cv\\.cpp$")
-set(AIRALIGN_NOCV_SOURCES ${AIRALIGN_SOURCES})
-list(FILTER AIRALIGN_NOCV_SOURCES INCLUDE REGEX "_nocv\\.cpp$")
-list(FILTER AIRALIGN_SOURCES EXCLUDE REGEX "_(no)?cv\\.cpp$")
-if(AIRALIGN_WITH_OPENCV)
-  list(APPEND AIRALIGN_SOURCES ${AIRALIGN_CV_SOURCES})
-else()
-  list(APPEND AIRALIGN_SOURCES ${AIRALIGN_NOCV_SOURCES})
-endif()
+# Sources with a build variant come in twins: NAME_<tag>.cpp (built when `enabled`) and NAME_no<tag>.cpp (else).
+# _cv / _nocv: image decoding through OpenCV, or clear errors without it. _cuda / _nocuda: the CUDA runtime API
+# (device properties), only in builds against a CUDA libtorch.
+function(airalign_pick_variant list_var tag enabled)
+  set(all ${${list_var}})
+  set(with ${all})
+  list(FILTER with INCLUDE REGEX "_${tag}\\.cpp$")
+  set(without ${all})
+  list(FILTER without INCLUDE REGEX "_no${tag}\\.cpp$")
+  list(FILTER all EXCLUDE REGEX "_(no)?${tag}\\.cpp$")
+  if(enabled)
+    list(APPEND all ${with})
+  else()
+    list(APPEND all ${without})
+  endif()
+  set(${list_var} ${all} PARENT_SCOPE)
+endfunction()
+airalign_pick_variant(AIRALIGN_SOURCES cv ${AIRALIGN_WITH_OPENCV})
+airalign_pick_variant(AIRALIGN_SOURCES cuda ${AIRALIGN_HAVE_CUDA})
 
 # Build switches go through a generated header, not -D flags, so that every target can share one precompiled header.
 set(AIRALIGN_HAVE_OPENCV 0)
@@ -195,15 +219,20 @@ if(AIRALIGN_BUILD_TESTS)
   set(AIRALIGN_CLI_PATH ${CMAKE_BINARY_DIR}/airalign)
   configure_file(tests/test_paths.h.in ${CMAKE_BINARY_DIR}/generated/test_paths.h @ONLY)
   find_package(GTest REQUIRED)
+  # The helpers every test binary shares (tests/test_util.*), compiled once.
+  add_library(airalign_testlib STATIC tests/test_util.cpp)
+  target_include_directories(airalign_testlib PUBLIC tests)
+  target_compile_options(airalign_testlib PRIVATE -Wall -Wextra)
+  target_link_libraries(airalign_testlib PUBLIC airalign_lib GTest::gtest)
   # One test binary per module (tests/<module>/*.cpp), so a change in one module relinks one binary.
   file(GLOB AIRALIGN_TEST_DIRS LIST_DIRECTORIES true RELATIVE ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/tests/*)
   foreach(dir ${AIRALIGN_TEST_DIRS})
     file(GLOB test_sources CONFIGURE_DEPENDS tests/${dir}/*_test.cpp)
     if(test_sources)
-      add_executable(test_${dir} ${test_sources} tests/test_util.cpp)
+      add_executable(test_${dir} ${test_sources})
       target_include_directories(test_${dir} PRIVATE tests)
       target_compile_options(test_${dir} PRIVATE -Wall -Wextra)
-      target_link_libraries(test_${dir} PRIVATE airalign_lib GTest::gtest GTest::gtest_main ${AIRALIGN_TCMALLOC})
+      target_link_libraries(test_${dir} PRIVATE airalign_testlib GTest::gtest_main ${AIRALIGN_TCMALLOC})
       add_dependencies(test_${dir} airalign)
       # One CTest test per binary (not per case): suites share expensive set-ups (the demo run, a trained
       # reference run) that a process per case would repeat.

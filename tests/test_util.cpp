@@ -1,5 +1,7 @@
 #include "test_util.h"
 
+#include "airalign/common/error.h"
+
 #include <torch/torch.h>
 #include <unistd.h>
 
@@ -44,6 +46,29 @@ std::string shell_quote(const std::string& s) {
       out += c;
   }
   return out + "'";
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+void expect_error(const std::function<void()>& f, const std::string& starts_with,
+                  const std::vector<std::string>& parts) {
+  try {
+    f();
+    ADD_FAILURE() << "no error (expected one starting with \"" << starts_with << "\")";
+  } catch (const Error& e) {
+    const std::string msg = e.what();
+    if (!starts_with.empty()) {
+      EXPECT_EQ(msg.rfind(starts_with, 0), 0u) << msg;
+    }
+    for (const auto& p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "no \"" << p << "\" in: " << msg;
+  }
 }
 
 RunResult run_cli(const std::string& args, const std::string& env) {

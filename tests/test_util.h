@@ -6,11 +6,15 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <string>
+#include <vector>
 
 #include "test_paths.h"
 
 namespace airalign::test {
+
+inline constexpr double kPi = 3.14159265358979323846;
 
 std::string data_path(const std::string& rel);  // tests/data/<rel>
 
@@ -38,5 +42,13 @@ struct RunResult {
 RunResult run_cli(const std::string& args, const std::string& env = "");
 
 std::string shell_quote(const std::string& s);
+
+// The message of the airalign::Error `f` throws, or "(no error)".
+std::string error_of(const std::function<void()>& f);
+
+// `f` must throw airalign::Error whose message starts with `starts_with` (unless empty) and contains each of
+// `parts`; otherwise the test fails with the message it got.
+void expect_error(const std::function<void()>& f, const std::string& starts_with,
+                  const std::vector<std::string>& parts = {});
 
 }  // namespace airalign::test

@@ -11,14 +11,7 @@
 namespace airalign::align {
 namespace {
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using test::error_of;
 
 TEST(TrainConfig, DefaultsAreThePapers) {
   TrainConfig c;  // airalign-method.md §3–§5

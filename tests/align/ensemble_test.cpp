@@ -12,7 +12,7 @@
 namespace airalign::align {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using test::kPi;
 
 // members' headings (degrees) for one pair each column: unit [M, N, 2]
 at::Tensor units(const std::vector<std::vector<double>>& deg) {

@@ -13,7 +13,7 @@
 namespace airalign::align {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using test::kPi;
 double rad(double d) {
   return d * kPi / 180.0;
 }

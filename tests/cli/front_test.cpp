@@ -50,8 +50,15 @@ TEST(FrontBinary, InspectAndEvalNeedNoTorchBinary) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["valid"], true);
-  EXPECT_EQ(j["pi3"]["loadable"], true) << j["pi3"].dump();
+  // The tiny fixture is no published pi3 and carries no config: the report says so (and what would be needed).
+  EXPECT_EQ(j["pi3"]["loadable"], false) << j["pi3"].dump();
+  EXPECT_EQ(j["pi3"]["runnable_without_config"], false);
   EXPECT_EQ(j["pi3"]["full_pi3_layout"], false);
+  r = test::run_cli("inspect --json --config " + shell_quote(test::data_path("pi3_tiny/config.json")) + " " +
+                        shell_quote(test::data_path("pi3_tiny/weights.safetensors")),
+                    gone);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["pi3"]["loadable"], true) << r.out;
 
   test::TempDir tmp;
   write_file_atomic(tmp.str("pred.txt"), "100 50\n-10 -20\n");

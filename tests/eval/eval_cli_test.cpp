@@ -11,7 +11,7 @@ namespace {
 
 using nlohmann::json;
 
-const std::string kHeader = "pair_index,heading,range,heading_spread_deg,range_std\n";
+const std::string kCliCsvHeader = "pair_index,heading,range,heading_spread_deg,range_std\n";
 
 class EvalCli : public ::testing::Test {
  protected:
@@ -102,12 +102,12 @@ TEST_F(EvalCli, Rules) {
 }
 
 TEST_F(EvalCli, CsvAgainstResultTxtAndCsv) {
-  auto csv = put("predictions.csv", kHeader + "2,3,0.5,0.1,0.1\n0,100,50,0,0\n1,-10,-20,1,1\n");
+  auto csv = put("predictions.csv", kCliCsvHeader + "2,3,0.5,0.1,0.1\n0,100,50,0,0\n1,-10,-20,1,1\n");
   auto txt = put("truth.txt", "90 40\n20 -25\n0 0\n");
   auto r = eval(csv, txt, "--json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NEAR(json::parse(r.out)["dist"].get<double>(), 0.225, 1e-12);
-  auto tcsv = put("truth.csv", kHeader + "1,20,-25,0,0\n2,0,0,0,0\n0,90,40,0,0\n");
+  auto tcsv = put("truth.csv", kCliCsvHeader + "1,20,-25,0,0\n2,0,0,0,0\n0,90,40,0,0\n");
   auto r2 = eval(csv, tcsv, "--json");
   ASSERT_EQ(r2.exit_code, 0) << r2.err;
   EXPECT_NEAR(json::parse(r2.out)["ang"].get<double>(), (10.0 / 90 + 1.5) / 2, 1e-12);
@@ -132,9 +132,9 @@ TEST_F(EvalCli, MalformedInputPrintsNoScore) {
 }
 
 TEST_F(EvalCli, IndexMismatch) {
-  auto csv = put("p.csv", kHeader + "0,1,1,0,0\n1,1,1,0,0\n3,1,1,0,0\n");
+  auto csv = put("p.csv", kCliCsvHeader + "0,1,1,0,0\n1,1,1,0,0\n3,1,1,0,0\n");
   expect_input_error(eval(csv, put("t.txt", "1 1\n2 2\n3 3\n")), {"pair_index 2", "is missing from"});
-  expect_input_error(eval(csv, put("t.csv", kHeader + "0,1,1,0,0\n1,1,1,0,0\n2,1,1,0,0\n")),
+  expect_input_error(eval(csv, put("t.csv", kCliCsvHeader + "0,1,1,0,0\n1,1,1,0,0\n2,1,1,0,0\n")),
                      {"pair_index 2", "t.csv (predictions.csv)", "is missing from", "p.csv"});
 }
 

@@ -15,14 +15,7 @@ namespace {
 
 const std::string kHeader = "pair_index,heading,range,heading_spread_deg,range_std\n";
 
-std::string error_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using test::error_of;
 
 class PairTableTest : public ::testing::Test {
  protected:

@@ -14,26 +14,19 @@
 namespace airalign::eval {
 namespace {
 
-const std::string kHeader = "pair_index,heading,range,heading_spread_deg,range_std\n";
+const std::string kCsvHeader = "pair_index,heading,range,heading_spread_deg,range_std\n";
 
-Predictions parse(const std::string& text) {
+Predictions parse_csv(const std::string& text) {
   return parse_predictions_csv(text, "p.csv");
 }
 
-void expect_error(const std::string& text, size_t line, const std::string& what) {
+void expect_csv_error(const std::string& text, size_t line, const std::string& what) {
   SCOPED_TRACE(text);
-  try {
-    parse(text);
-    FAIL() << "accepted";
-  } catch (const Error& e) {
-    std::string msg = e.what();
-    EXPECT_EQ(msg.rfind("p.csv:" + std::to_string(line) + ":", 0), 0u) << msg;
-    EXPECT_NE(msg.find(what), std::string::npos) << msg;
-  }
+  test::expect_error([&] { parse_csv(text); }, "p.csv:" + std::to_string(line) + ":", {what});
 }
 
 TEST(PredictionsCsv, ReadsRows) {
-  auto p = parse(kHeader + "0,12.5,-3,0.25,0.1\n2,-180,132,0,0\n1,1e-3,.5,1.5e1,2\n");
+  auto p = parse_csv(kCsvHeader + "0,12.5,-3,0.25,0.1\n2,-180,132,0,0\n1,1e-3,.5,1.5e1,2\n");
   ASSERT_EQ(p.rows.size(), 3u);
   EXPECT_EQ(p.rows[0].pair_index, 0);
   EXPECT_EQ(p.rows[0].heading, 12.5);
@@ -49,26 +42,26 @@ TEST(PredictionsCsv, ReadsRows) {
 }
 
 TEST(PredictionsCsv, CrlfAndNoFinalNewline) {
-  auto p = parse("pair_index,heading,range,heading_spread_deg,range_std\r\n0,1,2,3,4\r\n1,5,6,7,8");
+  auto p = parse_csv("pair_index,heading,range,heading_spread_deg,range_std\r\n0,1,2,3,4\r\n1,5,6,7,8");
   ASSERT_EQ(p.rows.size(), 2u);
   EXPECT_EQ(p.rows[1].range_std, 8.0);
 }
 
 TEST(PredictionsCsv, HeaderOnlyIsZeroRows) {
-  EXPECT_TRUE(parse(kHeader).rows.empty());
+  EXPECT_TRUE(parse_csv(kCsvHeader).rows.empty());
 }
 
 TEST(PredictionsCsv, NamedExtraColumnsAreTolerated) {
-  auto p = parse("pair_index,heading,range,heading_spread_deg,range_std,scene,model.count\n0,1,2,3,4,0839,5\n");
+  auto p = parse_csv("pair_index,heading,range,heading_spread_deg,range_std,scene,model.count\n0,1,2,3,4,0839,5\n");
   ASSERT_EQ(p.rows.size(), 1u);
   EXPECT_EQ(p.extra_columns, (std::vector<std::string>{"scene", "model.count"}));
   // The extra fields must be there.
-  expect_error("pair_index,heading,range,heading_spread_deg,range_std,scene\n0,1,2,3,4\n", 2,
+  expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,scene\n0,1,2,3,4\n", 2,
                "5 fields, the header has 6 columns");
 }
 
 TEST(PredictionsCsv, Detection) {
-  EXPECT_TRUE(looks_like_predictions_csv(kHeader));
+  EXPECT_TRUE(looks_like_predictions_csv(kCsvHeader));
   EXPECT_TRUE(looks_like_predictions_csv("pair_index,foo\r\n"));
   EXPECT_TRUE(looks_like_predictions_csv("pair_index"));
   EXPECT_FALSE(looks_like_predictions_csv("1 2\n"));
@@ -78,81 +71,81 @@ TEST(PredictionsCsv, Detection) {
 
 TEST(PredictionsCsvReject, EmptyFile) {
   try {
-    parse("");
+    parse_csv("");
     FAIL();
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("p.csv: empty file"), std::string::npos) << e.what();
   }
 }
 TEST(PredictionsCsvReject, WrongHeaderOrder) {
-  expect_error("pair_index,range,heading,heading_spread_deg,range_std\n", 1, "header must start with");
+  expect_csv_error("pair_index,range,heading,heading_spread_deg,range_std\n", 1, "header must start with");
 }
 TEST(PredictionsCsvReject, ShortHeader) {
-  expect_error("pair_index,heading,range\n0,1,2\n", 1, "header must start with");
+  expect_csv_error("pair_index,heading,range\n0,1,2\n", 1, "header must start with");
 }
 TEST(PredictionsCsvReject, BlanksInHeader) {
-  expect_error("pair_index, heading,range,heading_spread_deg,range_std\n", 1, "header must start with");
+  expect_csv_error("pair_index, heading,range,heading_spread_deg,range_std\n", 1, "header must start with");
 }
 TEST(PredictionsCsvReject, UnnamedExtraColumn) {
-  expect_error("pair_index,heading,range,heading_spread_deg,range_std,\n0,1,2,3,4,\n", 1,
+  expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,\n0,1,2,3,4,\n", 1,
                "extra column 6 needs a name");
 }
 TEST(PredictionsCsvReject, DuplicateColumn) {
-  expect_error("pair_index,heading,range,heading_spread_deg,range_std,heading\n", 1, "\"heading\" appears twice");
+  expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,heading\n", 1, "\"heading\" appears twice");
 }
 TEST(PredictionsCsvReject, TooManyFields) {
-  expect_error(kHeader + "0,1,2,3,4,5\n", 2, "6 fields, the header has 5");
+  expect_csv_error(kCsvHeader + "0,1,2,3,4,5\n", 2, "6 fields, the header has 5");
 }
 TEST(PredictionsCsvReject, TooFewFields) {
-  expect_error(kHeader + "0,1,2,3,4\n1,1,2,3\n", 3, "4 fields");
+  expect_csv_error(kCsvHeader + "0,1,2,3,4\n1,1,2,3\n", 3, "4 fields");
 }
 TEST(PredictionsCsvReject, EmptyLine) {
-  expect_error(kHeader + "0,1,2,3,4\n\n", 3, "empty line");
+  expect_csv_error(kCsvHeader + "0,1,2,3,4\n\n", 3, "empty line");
 }
 TEST(PredictionsCsvReject, BlankLine) {
-  expect_error(kHeader + "  \n", 2, "blank line");
+  expect_csv_error(kCsvHeader + "  \n", 2, "blank line");
 }
 TEST(PredictionsCsvReject, NegativeIndex) {
-  expect_error(kHeader + "-1,1,2,3,4\n", 2, "not a non-negative integer");
+  expect_csv_error(kCsvHeader + "-1,1,2,3,4\n", 2, "not a non-negative integer");
 }
 TEST(PredictionsCsvReject, FractionalIndex) {
-  expect_error(kHeader + "1.0,1,2,3,4\n", 2, "not a non-negative integer");
+  expect_csv_error(kCsvHeader + "1.0,1,2,3,4\n", 2, "not a non-negative integer");
 }
 TEST(PredictionsCsvReject, EmptyIndex) {
-  expect_error(kHeader + ",1,2,3,4\n", 2, "empty pair_index");
+  expect_csv_error(kCsvHeader + ",1,2,3,4\n", 2, "empty pair_index");
 }
 TEST(PredictionsCsvReject, HugeIndex) {
-  expect_error(kHeader + "99999999999999999999,1,2,3,4\n", 2, "too large");
+  expect_csv_error(kCsvHeader + "99999999999999999999,1,2,3,4\n", 2, "too large");
 }
 TEST(PredictionsCsvReject, DuplicateIndex) {
-  expect_error(kHeader + "0,1,2,3,4\n1,1,2,3,4\n0,1,2,3,4\n", 4, "pair_index 0 repeated (first on line 2)");
+  expect_csv_error(kCsvHeader + "0,1,2,3,4\n1,1,2,3,4\n0,1,2,3,4\n", 4, "pair_index 0 repeated (first on line 2)");
 }
 TEST(PredictionsCsvReject, TrailingCharacters) {
-  expect_error(kHeader + "0,12.5x,2,3,4\n", 2, "column heading: trailing characters \"x\"");
+  expect_csv_error(kCsvHeader + "0,12.5x,2,3,4\n", 2, "column heading: trailing characters \"x\"");
 }
 TEST(PredictionsCsvReject, NaN) {
-  expect_error(kHeader + "0,1,nan,3,4\n", 2, "column range: NaN is not allowed");
+  expect_csv_error(kCsvHeader + "0,1,nan,3,4\n", 2, "column range: NaN is not allowed");
 }
 TEST(PredictionsCsvReject, Inf) {
-  expect_error(kHeader + "0,1,2,inf,4\n", 2, "column heading_spread_deg: infinity");
+  expect_csv_error(kCsvHeader + "0,1,2,inf,4\n", 2, "column heading_spread_deg: infinity");
 }
 TEST(PredictionsCsvReject, Overflow) {
-  expect_error(kHeader + "0,1,2,3,1e999\n", 2, "column range_std: \"1e999\" overflows");
+  expect_csv_error(kCsvHeader + "0,1,2,3,1e999\n", 2, "column range_std: \"1e999\" overflows");
 }
 TEST(PredictionsCsvReject, EmptyNumber) {
-  expect_error(kHeader + "0,,2,3,4\n", 2, "column heading: empty number");
+  expect_csv_error(kCsvHeader + "0,,2,3,4\n", 2, "column heading: empty number");
 }
 TEST(PredictionsCsvReject, BlankAroundNumber) {
-  expect_error(kHeader + "0, 1,2,3,4\n", 2, "column heading: not a number");
+  expect_csv_error(kCsvHeader + "0, 1,2,3,4\n", 2, "column heading: not a number");
 }
 TEST(PredictionsCsvReject, NegativeSpread) {
-  expect_error(kHeader + "0,1,2,-3,4\n", 2, "negative spread");
+  expect_csv_error(kCsvHeader + "0,1,2,-3,4\n", 2, "negative spread");
 }
 TEST(PredictionsCsvReject, Nul) {
-  expect_error(kHeader + std::string("0,1,2\0,3,4\n", 11), 2, "2:6: NUL byte");
+  expect_csv_error(kCsvHeader + std::string("0,1,2\0,3,4\n", 11), 2, "2:6: NUL byte");
 }
 TEST(PredictionsCsvReject, NonAscii) {
-  expect_error(kHeader + "0,1,2,3,4\xC3\xA9\n", 2, "invalid character (byte 0xC3)");
+  expect_csv_error(kCsvHeader + "0,1,2,3,4\xC3\xA9\n", 2, "invalid character (byte 0xC3)");
 }
 
 TEST(PredictionsCsvWrite, RoundTripIsExact) {
@@ -164,7 +157,7 @@ TEST(PredictionsCsvWrite, RoundTripIsExact) {
                                   {7, -180, 1.7976931348623157e308, 3.0, 1.0 / 3}};
   write_predictions_csv(path, rows);
   std::string text = read_file(path);
-  EXPECT_EQ(text.rfind(kHeader, 0), 0u);
+  EXPECT_EQ(text.rfind(kCsvHeader, 0), 0u);
   auto p = read_predictions_csv(path);
   ASSERT_EQ(p.rows.size(), rows.size());
   for (size_t i = 0; i < rows.size(); ++i) {

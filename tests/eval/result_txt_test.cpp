@@ -17,13 +17,13 @@
 namespace airalign::eval {
 namespace {
 
-ResultRows parse(const std::string& text) {
+ResultRows parse_result(const std::string& text) {
   return parse_result_txt(text, "r.txt");
 }
 
-void expect_rows(const std::string& text, std::vector<double> heading, std::vector<double> range) {
+void expect_result_rows(const std::string& text, std::vector<double> heading, std::vector<double> range) {
   SCOPED_TRACE(text);
-  ResultRows r = parse(text);
+  ResultRows r = parse_result(text);
   ASSERT_EQ(r.size(), heading.size());
   for (size_t i = 0; i < heading.size(); ++i) {
     EXPECT_EQ(r.heading[i], heading[i]) << "row " << i;
@@ -32,78 +32,71 @@ void expect_rows(const std::string& text, std::vector<double> heading, std::vect
 }
 
 // The error message must start with "r.txt:<line>:" and contain `what`.
-void expect_error(const std::string& text, size_t line, const std::string& what) {
+void expect_result_error(const std::string& text, size_t line, const std::string& what) {
   SCOPED_TRACE(test::shell_quote(text));
-  try {
-    parse(text);
-    FAIL() << "accepted";
-  } catch (const Error& e) {
-    std::string msg = e.what();
-    EXPECT_EQ(msg.rfind("r.txt:" + std::to_string(line) + ":", 0), 0u) << msg;
-    EXPECT_NE(msg.find(what), std::string::npos) << msg;
-  }
+  test::expect_error([&] { parse_result(text); }, "r.txt:" + std::to_string(line) + ":", {what});
 }
 
 // ---- accepted forms ----------------------------------------------------------------------------------------------
 
 TEST(ResultTxtAccept, SpaceSeparated) {
-  expect_rows("1 2\n", {1}, {2});
+  expect_result_rows("1 2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, TabSeparated) {
-  expect_rows("1\t2\n", {1}, {2});
+  expect_result_rows("1\t2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, SeveralBlanks) {
-  expect_rows("1  \t 2\n", {1}, {2});
+  expect_result_rows("1  \t 2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, Comma) {
-  expect_rows("1,2\n", {1}, {2});
+  expect_result_rows("1,2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, CommaThenBlank) {
-  expect_rows("120.0, 35.5\n", {120}, {35.5});
+  expect_result_rows("120.0, 35.5\n", {120}, {35.5});
 }  // pairuav.md §7
 TEST(ResultTxtAccept, BlankThenComma) {
-  expect_rows("1 ,2\n", {1}, {2});
+  expect_result_rows("1 ,2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, BlanksAroundComma) {
-  expect_rows("1 \t, \t2\n", {1}, {2});
+  expect_result_rows("1 \t, \t2\n", {1}, {2});
 }
 TEST(ResultTxtAccept, NoFinalNewline) {
-  expect_rows("1 2\n3 4", {1, 3}, {2, 4});
+  expect_result_rows("1 2\n3 4", {1, 3}, {2, 4});
 }
 TEST(ResultTxtAccept, Crlf) {
-  expect_rows("1 2\r\n3 4\r\n", {1, 3}, {2, 4});
+  expect_result_rows("1 2\r\n3 4\r\n", {1, 3}, {2, 4});
 }
 TEST(ResultTxtAccept, CrlfWithoutFinalNewline) {
-  expect_rows("1 2\r\n3 4", {1, 3}, {2, 4});
+  expect_result_rows("1 2\r\n3 4", {1, 3}, {2, 4});
 }
 TEST(ResultTxtAccept, MixedLineEnds) {
-  expect_rows("1 2\r\n3 4\n5 6\r\n", {1, 3, 5}, {2, 4, 6});
+  expect_result_rows("1 2\r\n3 4\n5 6\r\n", {1, 3, 5}, {2, 4, 6});
 }
 TEST(ResultTxtAccept, Signs) {
-  expect_rows("-1.5 -2\n+1.5 +2\n", {-1.5, 1.5}, {-2, 2});
+  expect_result_rows("-1.5 -2\n+1.5 +2\n", {-1.5, 1.5}, {-2, 2});
 }
 TEST(ResultTxtAccept, LeadingAndTrailingDot) {
-  expect_rows(".5 5.\n-.25 -3.\n", {0.5, -0.25}, {5, -3});
+  expect_result_rows(".5 5.\n-.25 -3.\n", {0.5, -0.25}, {5, -3});
 }
 TEST(ResultTxtAccept, Exponents) {
-  expect_rows("1e3 -2.5E-2\n1E+2 .5e1\n", {1000, 100}, {-0.025, 5});
+  expect_result_rows("1e3 -2.5E-2\n1E+2 .5e1\n", {1000, 100}, {-0.025, 5});
 }
 TEST(ResultTxtAccept, LeadingZeros) {
-  expect_rows("007.50 -000\n", {7.5}, {0});
+  expect_result_rows("007.50 -000\n", {7.5}, {0});
 }
 TEST(ResultTxtAccept, SixDecimals) {
-  expect_rows("-143.999999 -72.000000\n0.000000 0.000000\n", {-143.999999, 0}, {-72, 0});
+  expect_result_rows("-143.999999 -72.000000\n0.000000 0.000000\n", {-143.999999, 0}, {-72, 0});
 }
 TEST(ResultTxtAccept, CorrectlyRounded) {
   // The decimal expansion of the double 0.1 and a long tail both read back as exactly 0.1.
-  expect_rows("0.1000000000000000055511151231257827 0.10000000000000000000001\n", {0.1}, {0.1});
-  expect_rows("-2.842170943040401e-14 139.99999999999997\n", {-2.842170943040401e-14}, {139.99999999999997});
+  expect_result_rows("0.1000000000000000055511151231257827 0.10000000000000000000001\n", {0.1}, {0.1});
+  expect_result_rows("-2.842170943040401e-14 139.99999999999997\n", {-2.842170943040401e-14}, {139.99999999999997});
 }
 TEST(ResultTxtAccept, LargestDouble) {
-  expect_rows("1.7976931348623157e308 -1e308\n", {1.7976931348623157e308}, {-1e308});
+  expect_result_rows("1.7976931348623157e308 -1e308\n", {1.7976931348623157e308}, {-1e308});
 }
 TEST(ResultTxtAccept, SubnormalAndUnderflow) {
-  ResultRows r = parse("4e-320 1e-400\n-1e-400 0.0001e-330\n");
+  ResultRows r = parse_result("4e-320 1e-400\n-1e-400 0.0001e-330\n");
   EXPECT_EQ(r.heading[0], 4e-320);  // subnormal, kept
   EXPECT_EQ(r.range[0], 0.0);       // below the smallest subnormal: 0, like Python's float()
   EXPECT_EQ(r.heading[1], 0.0);
@@ -111,139 +104,139 @@ TEST(ResultTxtAccept, SubnormalAndUnderflow) {
   EXPECT_EQ(r.range[1], 0.0);
 }
 TEST(ResultTxtAccept, EmptyFileIsZeroRows) {
-  EXPECT_EQ(parse("").size(), 0u);
+  EXPECT_EQ(parse_result("").size(), 0u);
 }
 
 // ---- rejections --------------------------------------------------------------------------------------------------
 
 TEST(ResultTxtReject, EmptyLineInside) {
-  expect_error("1 2\n\n3 4\n", 2, "empty line");
+  expect_result_error("1 2\n\n3 4\n", 2, "empty line");
 }
 TEST(ResultTxtReject, EmptyLineAtEnd) {
-  expect_error("1 2\n\n", 2, "empty line");
+  expect_result_error("1 2\n\n", 2, "empty line");
 }
 TEST(ResultTxtReject, EmptyCrlfLine) {
-  expect_error("1 2\r\n\r\n", 2, "empty line");
+  expect_result_error("1 2\r\n\r\n", 2, "empty line");
 }
 TEST(ResultTxtReject, OnlyANewline) {
-  expect_error("\n", 1, "empty line");
+  expect_result_error("\n", 1, "empty line");
 }
 TEST(ResultTxtReject, BlankLine) {
-  expect_error("1 2\n \t \n", 2, "blank line");
+  expect_result_error("1 2\n \t \n", 2, "blank line");
 }
 TEST(ResultTxtReject, LeadingBlank) {
-  expect_error(" 1 2\n", 1, "blank before the first number");
+  expect_result_error(" 1 2\n", 1, "blank before the first number");
 }
 TEST(ResultTxtReject, TrailingBlank) {
-  expect_error("1 2\n3 4 \n", 2, "blank after the second number");
+  expect_result_error("1 2\n3 4 \n", 2, "blank after the second number");
 }
 TEST(ResultTxtReject, MissingSecondField) {
-  expect_error("1 2\n3\n", 2, "missing second field");
+  expect_result_error("1 2\n3\n", 2, "missing second field");
 }
 TEST(ResultTxtReject, TruncatedLastLine) {
-  expect_error("1 2\n3", 2, "missing second field");
+  expect_result_error("1 2\n3", 2, "missing second field");
 }
 TEST(ResultTxtReject, MissingFirstField) {
-  expect_error(",2\n", 1, "missing first field");
+  expect_result_error(",2\n", 1, "missing first field");
 }
 TEST(ResultTxtReject, EmptyFieldAfterComma) {
-  expect_error("1,\n", 1, "empty second field after the comma");
+  expect_result_error("1,\n", 1, "empty second field after the comma");
 }
 TEST(ResultTxtReject, EmptyFieldAfterCommaAndBlank) {
-  expect_error("1, \n", 1, "empty second field after the comma");
+  expect_result_error("1, \n", 1, "empty second field after the comma");
 }
 TEST(ResultTxtReject, TwoCommas) {
-  expect_error("1,,2\n", 1, "more than one comma");
+  expect_result_error("1,,2\n", 1, "more than one comma");
 }
 TEST(ResultTxtReject, TwoCommasWithBlanks) {
-  expect_error("1 , , 2\n", 1, "more than one comma");
+  expect_result_error("1 , , 2\n", 1, "more than one comma");
 }
 TEST(ResultTxtReject, ThirdFieldBlank) {
-  expect_error("1 2 3\n", 1, "a third field \"3\"");
+  expect_result_error("1 2 3\n", 1, "a third field \"3\"");
 }
 TEST(ResultTxtReject, ThirdFieldComma) {
-  expect_error("1,2,3\n", 1, "a third field \",3\"");
+  expect_result_error("1,2,3\n", 1, "a third field \",3\"");
 }
 TEST(ResultTxtReject, TrailingCharacters) {
-  expect_error("12.5x 3\n", 1, "field 1: trailing characters \"x\" after the number \"12.5\"");
+  expect_result_error("12.5x 3\n", 1, "field 1: trailing characters \"x\" after the number \"12.5\"");
 }
 TEST(ResultTxtReject, TrailingCharactersSecondField) {
-  expect_error("1 2\n3 12.5x\n", 2, "field 2: trailing characters \"x\" after the number \"12.5\"");
+  expect_result_error("1 2\n3 12.5x\n", 2, "field 2: trailing characters \"x\" after the number \"12.5\"");
 }
 TEST(ResultTxtReject, SecondDot) {
-  expect_error("1.2.3 4\n", 1, "trailing characters \".3\" after the number \"1.2\"");
+  expect_result_error("1.2.3 4\n", 1, "trailing characters \".3\" after the number \"1.2\"");
 }
 TEST(ResultTxtReject, Hex) {
-  expect_error("0x10 4\n", 1, "trailing characters \"x10\" after the number \"0\"");
+  expect_result_error("0x10 4\n", 1, "trailing characters \"x10\" after the number \"0\"");
 }
 TEST(ResultTxtReject, DigitSeparator) {
-  expect_error("1_000 4\n", 1, "trailing characters \"_000\"");
+  expect_result_error("1_000 4\n", 1, "trailing characters \"_000\"");
 }
 TEST(ResultTxtReject, NotANumber) {
-  expect_error("abc 4\n", 1, "field 1: not a number: \"abc\"");
+  expect_result_error("abc 4\n", 1, "field 1: not a number: \"abc\"");
 }
 TEST(ResultTxtReject, SignOnly) {
-  expect_error("1 -\n", 1, "field 2: not a number: \"-\"");
+  expect_result_error("1 -\n", 1, "field 2: not a number: \"-\"");
 }
 TEST(ResultTxtReject, DoubleSign) {
-  expect_error("+-1 4\n", 1, "not a number: \"+-1\"");
+  expect_result_error("+-1 4\n", 1, "not a number: \"+-1\"");
 }
 TEST(ResultTxtReject, DotOnly) {
-  expect_error(". 4\n", 1, "not a number: \".\"");
+  expect_result_error(". 4\n", 1, "not a number: \".\"");
 }
 TEST(ResultTxtReject, IncompleteExponent) {
-  expect_error("1e 4\n", 1, "incomplete exponent in \"1e\"");
+  expect_result_error("1e 4\n", 1, "incomplete exponent in \"1e\"");
 }
 TEST(ResultTxtReject, IncompleteSignedExponent) {
-  expect_error("1 1e+\n", 1, "incomplete exponent in \"1e+\"");
+  expect_result_error("1 1e+\n", 1, "incomplete exponent in \"1e+\"");
 }
 TEST(ResultTxtReject, NaN) {
-  expect_error("nan 4\n", 1, "NaN is not allowed");
+  expect_result_error("nan 4\n", 1, "NaN is not allowed");
 }
 TEST(ResultTxtReject, NaNUpperSigned) {
-  expect_error("1 2\n4 -NaN\n", 2, "NaN is not allowed");
+  expect_result_error("1 2\n4 -NaN\n", 2, "NaN is not allowed");
 }
 TEST(ResultTxtReject, Inf) {
-  expect_error("inf 4\n", 1, "infinity is not allowed");
+  expect_result_error("inf 4\n", 1, "infinity is not allowed");
 }
 TEST(ResultTxtReject, Infinity) {
-  expect_error("1 -Infinity\n", 1, "infinity is not allowed");
+  expect_result_error("1 -Infinity\n", 1, "infinity is not allowed");
 }
 TEST(ResultTxtReject, Overflow) {
-  expect_error("1e309 4\n", 1, "\"1e309\" overflows a double");
+  expect_result_error("1e309 4\n", 1, "\"1e309\" overflows a double");
 }
 TEST(ResultTxtReject, NegativeOverflow) {
-  expect_error("1 -2e400\n", 1, "\"-2e400\" overflows a double");
+  expect_result_error("1 -2e400\n", 1, "\"-2e400\" overflows a double");
 }
 TEST(ResultTxtReject, OverflowLongMantissa) {
-  expect_error("1 " + std::string(400, '9') + "\n", 1, "overflows a double");
+  expect_result_error("1 " + std::string(400, '9') + "\n", 1, "overflows a double");
 }
 TEST(ResultTxtReject, NulByte) {
-  expect_error(std::string("1 2\n3\0 4\n", 9), 2, "2:2: NUL byte");
+  expect_result_error(std::string("1 2\n3\0 4\n", 9), 2, "2:2: NUL byte");
 }
 TEST(ResultTxtReject, NulByteAfterRows) {
-  expect_error(std::string("1 2\n3 4\n\0", 9), 3, "3:1: NUL byte");
+  expect_result_error(std::string("1 2\n3 4\n\0", 9), 3, "3:1: NUL byte");
 }
 TEST(ResultTxtReject, ControlCharacter) {
-  expect_error("1 2\x01\n", 1, "1:4: invalid character (byte 0x01)");
+  expect_result_error("1 2\x01\n", 1, "1:4: invalid character (byte 0x01)");
 }
 TEST(ResultTxtReject, NonAscii) {
-  expect_error("1 2\n3 4\xC2\xB5\n", 2, "2:4: invalid character (byte 0xC2)");
+  expect_result_error("1 2\n3 4\xC2\xB5\n", 2, "2:4: invalid character (byte 0xC2)");
 }
 TEST(ResultTxtReject, ByteOrderMark) {
-  expect_error(
+  expect_result_error(
       "\xEF\xBB\xBF"
       "1 2\n",
       1, "byte-order mark");
 }
 TEST(ResultTxtReject, LoneCarriageReturn) {
-  expect_error("1\r2\n", 1, "1:2: carriage return");
+  expect_result_error("1\r2\n", 1, "1:2: carriage return");
 }
 TEST(ResultTxtReject, CarriageReturnAtEndWithoutNewline) {
-  expect_error("1 2\r", 1, "1:4: carriage return");
+  expect_result_error("1 2\r", 1, "1:4: carriage return");
 }
 TEST(ResultTxtReject, VerticalTab) {
-  expect_error("1\v2\n", 1, "invalid character (byte 0x0B)");
+  expect_result_error("1\v2\n", 1, "invalid character (byte 0x0B)");
 }
 
 TEST(ResultTxtReject, FileErrorsNameThePath) {
@@ -283,7 +276,7 @@ TEST(ResultTxtGrammar, RandomLinesAgreeWithARegexAndStrtod) {
       overflow = std::isinf(a) || std::isinf(b);
     }
     try {
-      ResultRows r = parse(line + "\n");
+      ResultRows r = parse_result(line + "\n");
       ASSERT_TRUE(matches && !overflow) << "accepted " << test::shell_quote(line);
       ASSERT_EQ(r.size(), 1u);
       ASSERT_EQ(r.heading[0], a) << line;

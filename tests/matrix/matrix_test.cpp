@@ -453,9 +453,49 @@ TEST_F(MatrixLayout, ExtractRefusesWrongLayoutAndWritesNoStore) {
   EXPECT_TRUE(snapshot(out).empty()) << "extract left files in " << out;
 }
 
+// A checkpoint that is neither the published pi3 nor carries its config (the tiny fixture's weights: their shapes
+// do not tell the head counts of the encoder and the transformer decoders) is refused by every command that loads
+// pi3 weights, before it writes anything, and each runs once the config is given (docs/pi3.md §9).
+TEST_F(MatrixLayout, EveryCommandThatLoadsPi3RefusesAConfigItWouldHaveToGuess) {
+  const auto w = tiny_weights();
+  std::vector<std::string> images;
+  for (const auto& e : fs::recursive_directory_iterator(fs::path(data_root()) / "train_tour"))
+    if (e.is_regular_file()) images.push_back(e.path().string());
+  std::sort(images.begin(), images.end());
+  ASSERT_GE(images.size(), 2u);
+  const auto out = tmp_.path() / "out";
+  const std::string in = input(), o = out.string();
+  struct Row {
+    const char* command;
+    std::string args;
+  };
+  const std::vector<Row> rows = {
+      {"pi3", "pi3 --weights " + q(w) + " --input " + q(in) + " --dump " + q(o + "/dump.safetensors")},
+      {"reconstruct", "reconstruct --weights " + q(w) + " --image-size 28 --out " + q(o + "/rec") + " --images " +
+                          q(images[0]) + " " + q(images[1])},
+      {"extract", "extract --data " + q(data_root()) + " --split test --weights " + q(w) + " --out " +
+                      q(o + "/feats") + " --image-size 28"},
+      {"align", "align --weights " + q(w) + " --model " + q(o + "/no-run") + " " + q(images[0]) + " " + q(images[1])},
+      {"demo", "demo --quick --weights " + q(w) + " --out " + q(o + "/demo")},
+  };
+  for (const auto& row : rows) {
+    SCOPED_TRACE(row.command);
+    auto r = run(row.args);
+    expect_refused(r, 1, {w, "cannot run this pi3 checkpoint without a config", "encoder.num_heads", "--config"});
+    EXPECT_TRUE(snapshot(out).empty()) << row.command << " left files in " << out;
+    EXPECT_FALSE(fs::exists(out)) << row.command << " made " << out;
+  }
+  // With the config the same pi3 and extract runs go through.
+  fs::create_directories(out);
+  ASSERT_EQ(run(rows[0].args + " --config " + q(tiny_config())).code, 0);
+  EXPECT_TRUE(fs::exists(out / "dump.safetensors"));
+  ASSERT_EQ(run(rows[2].args + " --config " + q(tiny_config()) + " --batch 2").code, 0);
+  EXPECT_TRUE(fs::exists(out / "feats" / "manifest.json"));
+}
+
 TEST_F(MatrixLayout, InspectReportsTheLayoutWithoutLoadingAModel) {
   auto w = edited_weights("missing");
-  auto r = timed("inspect --json " + q(w));
+  auto r = timed("inspect --json --config " + q(data_path("pi3_tiny/config.json")) + " " + q(w));
   EXPECT_EQ(r.code, 0) << r.err;  // a valid file: inspect describes it, the layout problem is in the report
   EXPECT_NE(r.out.find("\"loadable\": false"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("encoder.norm.weight"), std::string::npos);

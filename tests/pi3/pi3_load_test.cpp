@@ -96,28 +96,6 @@ TEST(Pi3Load, ReducedPrecisionKeepsHeadsAndNormsInFloat32) {
   EXPECT_LE(scaled_diff(taps.at("cam_more_mlps"), ref->tensor("cam_more_mlps")), 0.1);
 }
 
-TEST(Pi3Config, InferredFromShapesMatchesPublishedDefaultsForFullLayout) {
-  // A full-size layout written with no config metadata: inference must give the published config.
-  Pi3 full(Pi3Config::full());
-  auto a = Pi3Config::full().to_json();
-  // the tiny checkpoint without metadata: dims and depths are read off the shapes
-  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
-  auto rc = infer_config(*f);
-  auto tiny = Pi3Config::from_file(data_path("pi3_tiny/config.json"));
-  EXPECT_EQ(rc.source, "inferred from shapes");
-  EXPECT_EQ(rc.config.encoder.embed_dim, tiny.encoder.embed_dim);
-  EXPECT_EQ(rc.config.encoder.depth, tiny.encoder.depth);
-  EXPECT_EQ(rc.config.encoder.pos_embed_grid, 37);
-  EXPECT_EQ(rc.config.decoder.depth, tiny.decoder.depth);
-  EXPECT_EQ(rc.config.decoder.num_heads, tiny.decoder.num_heads);
-  EXPECT_EQ(rc.config.point_decoder.embed_dim, 48);
-  EXPECT_EQ(rc.config.camera_decoder.out_dim, 32);
-  EXPECT_EQ(rc.config.camera_head.num_res_blocks, 2);
-  EXPECT_EQ(rc.config.decoder.concat_last_n, 2);
-  EXPECT_NE(rc.notes.find("head"), std::string::npos);
-  EXPECT_EQ(a["decoder"]["depth"], 36);
-}
-
 TEST(Pi3Config, RejectsInconsistentConfigs) {
   auto j = io::read_json_file(data_path("pi3_tiny/config.json"));
   j["decoder"]["dim"] = 96;
@@ -187,7 +165,7 @@ TEST(Pi3Cli, RunsAnyConfigTheCheckpointImplies) {
                     shell_quote(dump));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto l = load_pi3(w, "", Precision::make(at::kDouble, at::kCPU));
-  EXPECT_EQ(l.config.source, "checkpoint metadata");
+  EXPECT_EQ(l.config.source, "checkpoint metadata (airalign_config)");
   auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors"));
   at::NoGradGuard ng;
   auto o = l.model->forward(ref->tensor("images"));

@@ -123,14 +123,7 @@ data::SynthOptions tiny(const fs::path& out, uint64_t seed, int threads = 0) {
   return o;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using test::error_of;
 
 // One tiny data set shared by the layout/label tests, rendered once per test process.
 class SynthRun : public ::testing::Test {

@@ -17,6 +17,7 @@
 #include "airalign/features/extract.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
+#include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/model.h"
 
 namespace airalign::cli {
@@ -41,6 +42,12 @@ void run_align(const AlignArgs& a) {
   auto t0 = std::chrono::steady_clock::now();
   json timings = json::object();
   auto device = parse_device(a.device);
+  {
+    // The backbone's config first (cheap, no model): a checkpoint that would need a guessed one is refused
+    // before anything else is loaded (docs/pi3.md §9).
+    auto f = io::SafetensorsFile::open(a.weights);
+    pi3::resolve_config(a.config, *f);
+  }
   auto ens = align::Ensemble::load(a.model, device);
   const json& info = ens.store_info();
   timings["load_heads_ms"] = ms_since(t0);
@@ -113,11 +120,13 @@ void run_align(const AlignArgs& a) {
       timings["decoder_features_ms"].get<double>(), timings["heads_ms"].get<double>());
 }
 
+}  // namespace
+
 void setup_align(CLI::App& app) {
   auto* c = app.add_subcommand("align", "One image pair in: relative heading and range from the trained ensemble");
   auto a = std::make_shared<AlignArgs>();
   c->add_option("--weights", a->weights, "pi3 checkpoint the heads were trained on")->required();
-  c->add_option("--config", a->config, "pi3 config (default: from the checkpoint)");
+  c->add_option("--config", a->config, pi3::kConfigOptionHelp);
   c->add_option("--model", a->model, "training run folder (the --out of `airalign train`)")->required();
   c->add_option("source", a->source, "source image (current view)")->required();
   c->add_option("target", a->target, "target image")->required();
@@ -128,7 +137,4 @@ void setup_align(CLI::App& app) {
   c->callback([a] { run_align(*a); });
 }
 
-AIRALIGN_COMMAND(40, "align", setup_align);
-
-}  // namespace
 }  // namespace airalign::cli

@@ -4,41 +4,29 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
-#include <algorithm>
 #include <cstdlib>
 #include <iostream>
 #include <new>
 #include <vector>
 
-#include "airalign/cli/command.h"
 #include "airalign/common/error.h"
 #include "airalign/config.h"
 
 namespace airalign::cli {
 
-static std::vector<CommandSpec>& registry() {
-  static std::vector<CommandSpec> r;
-  return r;
-}
-
-bool register_command(CommandSpec spec) {
-  registry().push_back(std::move(spec));
-  return true;
-}
-
-bool has_command(const std::string& name) {
-  for (const auto& spec : registry())
-    if (name == spec.name) return true;
+bool has_command(const CommandTable& commands, const std::string& name) {
+  for (const auto& c : commands)
+    if (name == c.name) return true;
   return false;
 }
 
-std::vector<std::string> command_names() {
+std::vector<std::string> command_names(const CommandTable& commands) {
   std::vector<std::string> names;
-  for (const auto& spec : registry()) names.emplace_back(spec.name);
+  for (const auto& c : commands) names.emplace_back(c.name);
   return names;
 }
 
-int run_app(int argc, char** argv, const std::function<void()>& after_parse) {
+int run_app(int argc, char** argv, const CommandTable& commands, const std::function<void()>& after_parse) {
   // Logs go to stderr so that stdout stays clean for machine-readable output (--json).
   auto logger = spdlog::stderr_color_mt("airalign");
   spdlog::set_default_logger(logger);
@@ -58,9 +46,7 @@ int run_app(int argc, char** argv, const std::function<void()>& after_parse) {
     if (after_parse) after_parse();
   });
 
-  auto& reg = registry();
-  std::sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.order < b.order; });
-  for (auto& spec : reg) spec.setup(app);
+  for (const auto& c : commands) c.setup(app);
 
   try {
     app.parse(argc, argv);

@@ -1,26 +1,37 @@
-// Subcommand registry: each cli/<name>.cpp registers itself with AIRALIGN_COMMAND, so adding a command means
-// adding a file. Commands throw airalign::Error for user-facing failures; main() prints them and exits 1.
+// The subcommands of the CLI. Each one is a setup function, defined in cli/<name>_cmd.cpp, that adds the
+// subcommand (its options and its callback) to the app; each `main` lists the commands it serves in an explicit
+// table, in the order `airalign --help` shows them. Commands throw airalign::Error for user-facing failures;
+// run_app prints them and exits 1.
 #pragma once
 
 #include <CLI/CLI.hpp>
 
-#include <functional>
-#include <string>
+#include <vector>
 
 namespace airalign::cli {
 
-struct CommandSpec {
-  int order;         // position in `airalign --help`
-  const char* name;  // the subcommand the setup function creates (the front binary dispatches on it)
-  std::function<void(CLI::App&)> setup;
+struct Command {
+  const char* name;  // the subcommand its setup function creates (the front binary dispatches on it)
+  void (*setup)(CLI::App&);
 };
+using CommandTable = std::vector<Command>;
 
-bool register_command(CommandSpec spec);
+// The file-only commands, linked into both binaries (cli/inspect_cmd.cpp, cli/eval_cmd.cpp).
+void setup_inspect(CLI::App& app);
+void setup_eval(CLI::App& app);
+
+// The commands that need libtorch (build/airalign-torch only).
+void setup_demo(CLI::App& app);
+void setup_synth(CLI::App& app);
+void setup_data(CLI::App& app);
+void setup_extract(CLI::App& app);
+void setup_features(CLI::App& app);
+void setup_train(CLI::App& app);
+void setup_predict(CLI::App& app);
+void setup_align(CLI::App& app);
+void setup_pi3(CLI::App& app);
+void setup_reconstruct(CLI::App& app);
+void setup_make_weights(CLI::App& app);
+void setup_info(CLI::App& app);
 
 }  // namespace airalign::cli
-
-#define AIRALIGN_CONCAT_INNER(a, b) a##b
-#define AIRALIGN_CONCAT(a, b) AIRALIGN_CONCAT_INNER(a, b)
-#define AIRALIGN_COMMAND(order, name, fn)                                 \
-  static const bool AIRALIGN_CONCAT(airalign_cmd_registered_, __LINE__) = \
-      ::airalign::cli::register_command({order, name, fn})

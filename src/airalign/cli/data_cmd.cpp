@@ -213,6 +213,8 @@ void setup_index(CLI::App* group) {
   });
 }
 
+}  // namespace
+
 void setup_data(CLI::App& app) {
   auto* g = app.add_subcommand("data", "PairUAV data: check a tree, build its index cache");
   g->require_subcommand(1);
@@ -220,7 +222,4 @@ void setup_data(CLI::App& app) {
   setup_index(g);
 }
 
-AIRALIGN_COMMAND(20, "data", setup_data);
-
-}  // namespace
 }  // namespace airalign::cli

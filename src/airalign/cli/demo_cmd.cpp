@@ -94,6 +94,11 @@ void run_demo(const DemoOptions& o) {
   if (o.image_size) p.image_size = o.image_size;
   if (o.epochs) p.epochs = o.epochs;
   const fs::path out = fs::absolute(o.out);
+  if (!o.weights.empty()) {
+    // A checkpoint whose config cannot be known is refused before anything is made (docs/pi3.md §9).
+    auto f = io::SafetensorsFile::open(o.weights);
+    pi3::resolve_config(o.config, *f);
+  }
   fs::create_directories(out);
   json timings = json::object();
 
@@ -118,7 +123,15 @@ void run_demo(const DemoOptions& o) {
   if (weights.empty()) {
     weights = (out / "pi3-small-random.safetensors").string();
     auto cfg = pi3::Pi3Config::small();
-    if (!fs::exists(weights)) {
+    if (fs::exists(weights)) {
+      // A rerun reuses the backbone it made, which must be the one this --seed makes.
+      auto f = io::SafetensorsFile::open(weights);
+      auto it = f->metadata().find("airalign_random_seed");
+      if (it == f->metadata().end() || it->second != std::to_string(o.seed))
+        fail("{}: made with random seed {}, not --seed {}: remove it (or the whole {}) or pass the seed it was made "
+             "with",
+             weights, it == f->metadata().end() ? "(none recorded)" : it->second, o.seed, out.string());
+    } else {
       pi3::Pi3 m(cfg);
       pi3::init_random_weights(*m, o.seed);
       io::NamedTensors ts;
@@ -314,12 +327,14 @@ void run_demo(const DemoOptions& o) {
             << "\nSummary:     " << (out / "summary.json").string() << fmt::format("\nTook {:.0f}s.\n", since(t_all));
 }
 
+}  // namespace
+
 void setup_demo(CLI::App& app) {
   auto* c = app.add_subcommand("demo", "Run AirAlign end to end on synthetic PairUAV-style scenes it makes itself");
   auto o = std::make_shared<DemoOptions>();
   c->add_option("--out", o->out, "output folder")->capture_default_str();
   c->add_option("--weights", o->weights, "the official pi3 checkpoint (default: a small random-weight pi3)");
-  c->add_option("--config", o->config, "pi3 config for --weights (default: from the checkpoint)");
+  c->add_option("--config", o->config, pi3::kConfigOptionHelp);
   c->add_flag("--quick", o->quick, "a smaller run (under 2 minutes on 2 cores; what the test suite runs)");
   c->add_option("--seed", o->seed, "seed of scenes, random weights and training")->capture_default_str();
   c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
@@ -333,7 +348,4 @@ void setup_demo(CLI::App& app) {
   c->callback([o] { run_demo(*o); });
 }
 
-AIRALIGN_COMMAND(1, "demo", setup_demo);
-
-}  // namespace
 }  // namespace airalign::cli

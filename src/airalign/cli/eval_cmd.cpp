@@ -41,6 +41,8 @@ void run_eval(const EvalArgs& a) {
   if (!std::cout) fail("cannot write to stdout");
 }
 
+}  // namespace
+
 void setup_eval(CLI::App& app) {
   auto* c = app.add_subcommand("eval", "Score predictions against truths with the challenge metric (dist, ang, score)");
   auto a = std::make_shared<EvalArgs>();
@@ -55,7 +57,4 @@ void setup_eval(CLI::App& app) {
   c->callback([a] { run_eval(*a); });
 }
 
-AIRALIGN_COMMAND(40, "eval", setup_eval);
-
-}  // namespace
 }  // namespace airalign::cli

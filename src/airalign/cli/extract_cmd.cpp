@@ -8,9 +8,9 @@
 #include "airalign/features/extract.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
+#include "airalign/pi3/config.h"
 
 namespace airalign::cli {
-namespace {
 
 void setup_extract(CLI::App& app) {
   auto* c = app.add_subcommand("extract", "Extract pi3 geometry features of a PairUAV split into a feature store");
@@ -18,7 +18,7 @@ void setup_extract(CLI::App& app) {
   c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
   c->add_option("--split", o->split, "train | test")->capture_default_str();
   c->add_option("--weights", o->weights, "pi3 checkpoint (.safetensors)")->required();
-  c->add_option("--config", o->config, "pi3 config JSON (default: from the checkpoint)");
+  c->add_option("--config", o->config, pi3::kConfigOptionHelp);
   c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
   c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
   c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
@@ -76,8 +76,4 @@ void setup_features(CLI::App& app) {
   });
 }
 
-AIRALIGN_COMMAND(20, "extract", setup_extract);
-AIRALIGN_COMMAND(21, "features", setup_features);
-
-}  // namespace
 }  // namespace airalign::cli

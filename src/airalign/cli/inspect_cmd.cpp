@@ -24,6 +24,8 @@ bool looks_like_pi3(const io::SafetensorsFile& f) {
   return f.contains("encoder.patch_embed.proj.weight") && f.contains("register_token");
 }
 
+}  // namespace
+
 void setup_inspect(CLI::App& app) {
   auto* c = app.add_subcommand("inspect", "Validate a safetensors file; list its tensors; describe a pi3 checkpoint");
   auto file = std::make_shared<std::string>();
@@ -32,6 +34,8 @@ void setup_inspect(CLI::App& app) {
   c->add_option("file", *file, "a .safetensors file")->required();
   c->add_flag("--json", *json_out, "print one JSON object");
   c->add_option("--limit", *limit, "list at most this many tensors (-1: all)");
+  auto config = std::make_shared<std::string>();
+  c->add_option("--config", *config, "check this pi3 config JSON against the file (default: the file's own, if any)");
   c->callback([=] {
     auto f = io::SafetensorsFile::open(*file);  // full validation; throws with the rule broken
     io::json j;
@@ -52,34 +56,42 @@ void setup_inspect(CLI::App& app) {
     j["elements"] = total;
     j["elements_by_dtype"] = by_dtype;
     std::string pi3_error;
-    if (looks_like_pi3(*f)) {
+    pi3::ConfigReport report;
+    if (looks_like_pi3(*f) || !config->empty()) {
       try {
-        auto rc = pi3::infer_config(*f);
-        const auto layout = pi3::checkpoint_layout(rc.config);
-        std::set<std::string> model_keys;
-        std::vector<std::string> missing, mismatched;
-        for (const auto& [k, shape] : layout.tensors) {
-          model_keys.insert(k);
-          const auto* e = f->find(k);
-          if (!e)
-            missing.push_back(k);
-          else if (e->shape != shape)
-            mismatched.push_back(k);
+        report = pi3::describe_config(*config, *f);
+        io::json pj;
+        pj["config_source"] = report.resolved ? io::json(report.result.source) : io::json(nullptr);
+        pj["runnable_without_config"] = report.resolved && config->empty();
+        pj["config_origins"] = report.origins;
+        pj["full_pi3_layout"] = pi3::has_published_layout(*f);
+        if (report.resolved) {
+          // The layout comes from the config alone (pi3/layout.h): no model is built and libtorch is not loaded.
+          const auto layout = pi3::checkpoint_layout(report.result.config);
+          std::set<std::string> model_keys;
+          std::vector<std::string> missing, mismatched, unexpected;
+          for (const auto& [k, shape] : layout.tensors) {
+            model_keys.insert(k);
+            const auto* e = f->find(k);
+            if (!e)
+              missing.push_back(k);
+            else if (e->shape != shape)
+              mismatched.push_back(k);
+          }
+          for (const auto& e : f->tensors())
+            if (!model_keys.count(e.name)) unexpected.push_back(e.name);
+          pj["config"] = report.result.config.to_json();
+          pj["parameters"] = layout.parameters;
+          pj["loadable"] = missing.empty() && mismatched.empty() && unexpected.empty();
+          pj["missing_keys"] = missing;
+          pj["unexpected_keys"] = unexpected;
+          pj["mismatched_keys"] = mismatched;
+        } else {
+          pj["loadable"] = false;
+          pj["needs_config"] = report.unknown;
+          pj["problem"] = report.problem;
         }
-        std::vector<std::string> unexpected;
-        for (const auto& e : f->tensors())
-          if (!model_keys.count(e.name)) unexpected.push_back(e.name);
-        const bool loadable = missing.empty() && mismatched.empty() && unexpected.empty();
-        // The layout comes from the config alone (pi3/layout.h): no model is built and libtorch is not loaded.
-        const auto full = pi3::checkpoint_layout(pi3::Pi3Config::full());
-        bool is_full = full.tensors.size() == f->tensors().size();
-        for (const auto& [k, shape] : full.tensors) {
-          const auto* e = f->find(k);
-          if (!e || e->shape != shape) is_full = false;
-        }
-        j["pi3"] = {{"config", rc.config.to_json()},   {"config_source", rc.source},    {"config_notes", rc.notes},
-                    {"parameters", layout.parameters}, {"loadable", loadable},          {"missing_keys", missing},
-                    {"unexpected_keys", unexpected},   {"mismatched_keys", mismatched}, {"full_pi3_layout", is_full}};
+        j["pi3"] = pj;
       } catch (const std::exception& e) {
         pi3_error = describe_exception(e);
         j["pi3"] = {{"error", pi3_error}};
@@ -111,21 +123,25 @@ void setup_inspect(CLI::App& app) {
       const auto& p = j["pi3"];
       if (p.contains("error")) {
         std::cout << "pi3: looks like a pi3 checkpoint but no config fits it: " << pi3_error << "\n";
+      } else if (!report.resolved) {
+        std::cout << "pi3 checkpoint: CANNOT RUN WITHOUT A CONFIG. " << report.problem << "\n";
+        std::cout << "  values its shapes fix:\n";
+        for (const auto& [k, o] : report.origins.items())
+          if (o["source"] != "unknown") std::cout << fmt::format("    {} = {} ({})\n", k, o["value"].dump(),
+                                                                 o["source"].get<std::string>());
       } else {
-        std::cout << fmt::format(
-            "pi3 checkpoint: {} parameters; config {}{}\n", p["parameters"].get<int64_t>(),
-            p["config_source"].get<std::string>(),
-            p["config_notes"].get<std::string>().empty() ? "" : " (" + p["config_notes"].get<std::string>() + ")");
+        std::cout << fmt::format("pi3 checkpoint: {} parameters; config from {}\n", p["parameters"].get<int64_t>(),
+                                 report.result.source);
         std::cout << fmt::format("  loadable with that config: {}; full published pi3 layout: {}\n",
                                  p["loadable"].get<bool>() ? "yes" : "no",
                                  p["full_pi3_layout"].get<bool>() ? "yes" : "no");
-        std::cout << "  config: " << p["config"].dump() << "\n";
+        std::cout << "  config values (source; * = confirmed by the checkpoint's shapes or buffers):\n";
+        for (const auto& [k, o] : report.origins.items())
+          std::cout << fmt::format("    {:<36} {:<24} {}{}\n", k, o["value"].dump(), o["source"].get<std::string>(),
+                                   o["checked"].get<bool>() ? " *" : "");
       }
     }
   });
 }
 
-AIRALIGN_COMMAND(12, "inspect", setup_inspect);
-
-}  // namespace
 }  // namespace airalign::cli

@@ -18,6 +18,12 @@
 
 namespace {
 
+// The commands this binary serves itself: they only read files (cli/command.h).
+const airalign::cli::CommandTable kFrontCommands = {
+    {"eval", airalign::cli::setup_eval},
+    {"inspect", airalign::cli::setup_inspect},
+};
+
 // -v, -q, --verbose, --quiet and clusters of them (-vq): the global flags that may precede the command.
 bool is_global_flag(std::string_view a) {
   if (a == "--verbose" || a == "--quiet") return true;
@@ -39,15 +45,15 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     std::string_view a = argv[i];
     if (is_global_flag(a)) continue;
-    if (!a.empty() && a[0] != '-' && airalign::cli::has_command(std::string(a)))
-      return airalign::cli::run_app(argc, argv);
+    if (!a.empty() && a[0] != '-' && airalign::cli::has_command(kFrontCommands, std::string(a)))
+      return airalign::cli::run_app(argc, argv, kFrontCommands);
     break;
   }
   const std::string target = torch_binary();
   ::execvp(target.c_str(), argv);
   const int err = errno;
   std::string own;
-  for (const auto& n : airalign::cli::command_names()) own += (own.empty() ? "" : ", ") + n;
+  for (const auto& n : airalign::cli::command_names(kFrontCommands)) own += (own.empty() ? "" : ", ") + n;
   std::cerr << "airalign: error: cannot run " << target << " (" << std::strerror(err)
             << "), which serves every command but " << own
             << ": build it (scripts/build.sh puts it beside airalign) or point AIRALIGN_TORCH_BINARY at it\n";

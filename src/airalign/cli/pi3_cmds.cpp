@@ -26,7 +26,7 @@ struct ModelArgs {
 void add_model_options(CLI::App* c, ModelArgs& a, bool weights_required = true) {
   auto* w = c->add_option("--weights", a.weights, "pi3 checkpoint (.safetensors, e.g. the official model.safetensors)");
   if (weights_required) w->required();
-  c->add_option("--config", a.config, "pi3 config JSON (default: from the checkpoint's metadata or its shapes)");
+  c->add_option("--config", a.config, pi3::kConfigOptionHelp);
   c->add_option("--dtype", a.dtype, "f32 | f64 | bf16 | f16 (default f32)")->capture_default_str();
   c->add_option("--device", a.device, "cpu | cuda[:N] (default cpu)")->capture_default_str();
 }
@@ -36,9 +36,8 @@ pi3::LoadedPi3 load_model(const ModelArgs& a) {
   auto dtype = parse_dtype(a.dtype);
   check_dtype_supported(dtype, device);
   auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
-  spdlog::info("pi3: {} ({} parameters, config {}{}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
-               a.weights, loaded.stats.parameters, loaded.config.source,
-               loaded.config.notes.empty() ? "" : ": " + loaded.config.notes, dtype_name(dtype), device.str(),
+  spdlog::info("pi3: {} ({} parameters, config from {}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
+               a.weights, loaded.stats.parameters, loaded.config.source, dtype_name(dtype), device.str(),
                loaded.stats.seconds, loaded.stats.zero_copy, loaded.stats.converted);
   return loaded;
 }
@@ -61,6 +60,8 @@ at::Tensor load_input_tensor(const std::string& path) {
 }
 
 // ---- pi3 ----------------------------------------------------------------------------------------------------------
+
+}  // namespace
 
 void setup_pi3(CLI::App& app) {
   auto* c = app.add_subcommand("pi3", "Run pi3 on images or an image tensor and dump its intermediates");
@@ -168,9 +169,4 @@ void setup_reconstruct(CLI::App& app) {
   });
 }
 
-AIRALIGN_COMMAND(10, "pi3", setup_pi3);
-AIRALIGN_COMMAND(11, "reconstruct", setup_reconstruct);
-AIRALIGN_COMMAND(13, "make-weights", setup_make_weights);
-
-}  // namespace
 }  // namespace airalign::cli

@@ -5,8 +5,6 @@
 #include "airalign/cli/command.h"
 
 namespace airalign::cli {
-namespace {
-
 void setup_predict(CLI::App& app) {
   auto* c = app.add_subcommand(
       "predict",
@@ -28,7 +26,4 @@ void setup_predict(CLI::App& app) {
   c->callback([=] { align::run_predict(*o); });
 }
 
-AIRALIGN_COMMAND(31, "predict", setup_predict);
-
-}  // namespace
 }  // namespace airalign::cli

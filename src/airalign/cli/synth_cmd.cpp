@@ -9,8 +9,6 @@
 #include "airalign/io/json.h"
 
 namespace airalign::cli {
-namespace {
-
 void setup_synth(CLI::App& app) {
   auto* c = app.add_subcommand(
       "synth",
@@ -48,7 +46,4 @@ void setup_synth(CLI::App& app) {
   });
 }
 
-AIRALIGN_COMMAND(20, "synth", setup_synth);
-
-}  // namespace
 }  // namespace airalign::cli

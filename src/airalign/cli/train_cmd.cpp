@@ -19,6 +19,8 @@ struct TrainArgs {
   std::string device;
 };
 
+}  // namespace
+
 void setup_train(CLI::App& app) {
   auto* c = app.add_subcommand("train",
                                "Train AirAlign's heads with scene-disjoint K-fold cross-validation; keep the best "
@@ -56,7 +58,4 @@ void setup_train(CLI::App& app) {
   });
 }
 
-AIRALIGN_COMMAND(30, "train", setup_train);
-
-}  // namespace
 }  // namespace airalign::cli

@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <fstream>
 
+#include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 
 namespace airalign {
@@ -46,12 +47,19 @@ c10::Device parse_device(const std::string& name) {
     usage_fail("unknown device '{}': use cpu or cuda (cuda:N)", name);
   }
   if (d.is_cuda()) {
-    if (!torch::cuda::is_available())
-      usage_fail("--device {}: this airalign is linked against a libtorch without CUDA, or no GPU is visible; "
-                 "build against a CUDA libtorch (cmake -DCMAKE_PREFIX_PATH=/path/to/libtorch) or use --device cpu",
-                 name);
-    if (d.has_index() && d.index() >= static_cast<int>(torch::cuda::device_count()))
-      usage_fail("--device {}: only {} CUDA device(s) visible", name, torch::cuda::device_count());
+    // A valid flag the machine cannot serve: exit 1 (like a missing file), checked before any output is made.
+    if (!torch::cuda::is_available()) {
+      if (!torch_build_info().cuda)
+        fail("--device {}: this airalign is built against libtorch {} without CUDA; build it with "
+             "scripts/build-cuda.sh (PyTorch's CUDA libtorch) or use --device cpu",
+             name, TORCH_VERSION);
+      fail("--device {}: no CUDA GPU is visible to libtorch {} (built with CUDA; the driver reports 0 devices); "
+           "use --device cpu, or run where a GPU and its driver are present",
+           name, TORCH_VERSION);
+    }
+    const auto n = static_cast<int>(torch::cuda::device_count());
+    if (d.has_index() && d.index() >= n)
+      fail("--device {}: only {} CUDA device(s) visible (cuda:0..cuda:{})", name, n, n - 1);
   } else if (!d.is_cpu()) {
     usage_fail("unsupported device '{}': use cpu or cuda", name);
   }

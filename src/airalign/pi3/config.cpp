@@ -3,13 +3,15 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <cstring>
+#include <optional>
 #include <map>
-#include <regex>
 #include <set>
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors_file.h"
+#include "airalign/pi3/layout.h"
 
 namespace airalign::pi3 {
 
@@ -17,23 +19,65 @@ using io::json;
 
 namespace {
 
-const json& section(const json& j, const char* key, const std::string& what) {
-  const auto& s = io::require_field(j, key, what);
-  if (!s.is_object()) fail("{}: \"{}\" must be an object", what, key);
-  return s;
-}
+// One JSON object of the config, read strictly: every key read is marked, finish() rejects the rest.
+class Section {
+ public:
+  Section(const json& j, std::string what) : j_(j), what_(std::move(what)) {
+    if (!j_.is_object()) fail("{}: must be a JSON object", what_);
+  }
+  int64_t i(const char* k) { return mark(k), io::require_int(j_, k, what_); }
+  double n(const char* k) { return mark(k), io::require_number(j_, k, what_); }
+  bool b(const char* k) { return mark(k), io::require_bool(j_, k, what_); }
+  std::string s(const char* k) { return mark(k), io::require_string(j_, k, what_); }
+  double n_or(const char* k, double def) { return mark(k), io::get_number(j_, k, def, what_); }
+  std::string s_or(const char* k, const std::string& def) { return mark(k), io::get_string(j_, k, def, what_); }
+  Section sub(const char* k) {
+    mark(k);
+    return Section(io::require_field(j_, k, what_), what_ + " " + k);
+  }
+  std::array<double, 3> three(const char* k) {
+    mark(k);
+    const auto& a = io::require_field(j_, k, what_);
+    if (!a.is_array() || a.size() != 3) fail("{}: \"{}\" must be a list of 3 numbers", what_, k);
+    std::array<double, 3> out{};
+    for (size_t x = 0; x < 3; ++x) {
+      if (!a[x].is_number()) fail("{}: \"{}\" must be a list of 3 numbers", what_, k);
+      out[x] = a[x].get<double>();
+    }
+    return out;
+  }
+  void allow(const char* k) { mark(k); }
+  // Unknown keys are refused: a misspelt "ln_esp" must not leave ln_eps at a value nobody chose.
+  void finish(const std::vector<std::string>& known) const {
+    for (auto it = j_.begin(); it != j_.end(); ++it)
+      if (!seen_.count(it.key())) {
+        std::string list;
+        for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+        fail("{}: unknown key \"{}\" (known keys: {})", what_, it.key(), list);
+      }
+  }
+  std::vector<std::string> known() const { return {seen_.begin(), seen_.end()}; }
+  void finish() const { finish(known()); }
 
-void read_td(const json& j, TransformerDecoderConfig& c, const std::string& what) {
-  c.in_dim = io::get_int(j, "in_dim", c.in_dim, what);
-  c.embed_dim = io::get_int(j, "embed_dim", c.embed_dim, what);
-  c.depth = io::get_int(j, "depth", c.depth, what);
-  c.num_heads = io::get_int(j, "num_heads", c.num_heads, what);
-  c.mlp_ratio = io::get_number(j, "mlp_ratio", c.mlp_ratio, what);
-  c.out_dim = io::get_int(j, "out_dim", c.out_dim, what);
-  c.layerscale = io::get_bool(j, "layerscale", c.layerscale, what);
-  c.qk_norm = io::get_bool(j, "qk_norm", c.qk_norm, what);
-  c.qk_norm_eps = io::get_number(j, "qk_norm_eps", c.qk_norm_eps, what);
-  c.ln_eps = io::get_number(j, "ln_eps", c.ln_eps, what);
+ private:
+  void mark(const char* k) { seen_.insert(k); }
+  const json& j_;
+  std::string what_;
+  std::set<std::string> seen_;
+};
+
+void read_td(Section s, TransformerDecoderConfig& c) {
+  c.in_dim = s.i("in_dim");
+  c.embed_dim = s.i("embed_dim");
+  c.depth = s.i("depth");
+  c.num_heads = s.i("num_heads");
+  c.mlp_ratio = s.n("mlp_ratio");
+  c.out_dim = s.i("out_dim");
+  c.layerscale = s.b("layerscale");
+  c.qk_norm = s.b("qk_norm");
+  c.qk_norm_eps = c.qk_norm ? s.n("qk_norm_eps") : s.n_or("qk_norm_eps", c.qk_norm_eps);
+  c.ln_eps = s.n("ln_eps");
+  s.finish();
 }
 
 json td_json(const TransformerDecoderConfig& c) {
@@ -43,84 +87,78 @@ json td_json(const TransformerDecoderConfig& c) {
           {"ln_eps", c.ln_eps}};
 }
 
-void read_head(const json& j, PointHeadConfig& c, const std::string& what) {
-  c.in_dim = io::get_int(j, "in_dim", c.in_dim, what);
-  c.output_dim = io::get_int(j, "output_dim", c.output_dim, what);
-  c.patch_size = io::get_int(j, "patch_size", c.patch_size, what);
-}
-
-std::array<double, 3> read3(const json& j, const char* key, std::array<double, 3> def, const std::string& what) {
-  if (!j.contains(key)) return def;
-  const auto& a = j.at(key);
-  if (!a.is_array() || a.size() != 3) fail("{}: \"{}\" must be a list of 3 numbers", what, key);
-  std::array<double, 3> out{};
-  for (size_t i = 0; i < 3; ++i) {
-    if (!a[i].is_number()) fail("{}: \"{}\" must be a list of 3 numbers", what, key);
-    out[i] = a[i].get<double>();
-  }
-  return out;
+void read_head(Section s, PointHeadConfig& c) {
+  c.in_dim = s.i("in_dim");
+  c.output_dim = s.i("output_dim");
+  c.patch_size = s.i("patch_size");
+  s.finish();
 }
 
 }  // namespace
 
 Pi3Config Pi3Config::from_json(const json& j, const std::string& what) {
-  if (!j.is_object()) fail("{}: a pi3 config must be a JSON object", what);
+  Section top(j, what);
   Pi3Config c;
-  c.model = io::get_string(j, "model", c.model, what);
-  c.patch_size = io::get_int(j, "patch_size", c.patch_size, what);
-  c.image_mean = read3(j, "image_mean", c.image_mean, what);
-  c.image_std = read3(j, "image_std", c.image_std, what);
+  c.model = top.s_or("model", c.model);
+  // Descriptive keys a config file may carry (the fixture's provenance); they change nothing.
+  top.allow("reference_repo");
+  top.allow("reference_commit");
+  top.allow("comment");
+  c.patch_size = top.i("patch_size");
+  c.image_mean = top.three("image_mean");
+  c.image_std = top.three("image_std");
 
-  const auto& e = section(j, "encoder", what);
-  auto ew = what + " encoder";
-  c.encoder.type = io::get_string(e, "type", c.encoder.type, ew);
-  c.encoder.img_size = io::get_int(e, "img_size", c.encoder.img_size, ew);
-  c.encoder.pos_embed_grid = io::get_int(e, "pos_embed_grid", c.encoder.img_size / c.patch_size, ew);
-  c.encoder.embed_dim = io::get_int(e, "embed_dim", c.encoder.embed_dim, ew);
-  c.encoder.depth = io::get_int(e, "depth", c.encoder.depth, ew);
-  c.encoder.num_heads = io::get_int(e, "num_heads", c.encoder.num_heads, ew);
-  c.encoder.mlp_ratio = io::get_number(e, "mlp_ratio", c.encoder.mlp_ratio, ew);
-  c.encoder.num_register_tokens = io::get_int(e, "num_register_tokens", c.encoder.num_register_tokens, ew);
-  c.encoder.layerscale = io::get_bool(e, "layerscale", c.encoder.layerscale, ew);
-  c.encoder.qkv_bias = io::get_bool(e, "qkv_bias", c.encoder.qkv_bias, ew);
-  c.encoder.proj_bias = io::get_bool(e, "proj_bias", c.encoder.proj_bias, ew);
-  c.encoder.ffn_bias = io::get_bool(e, "ffn_bias", c.encoder.ffn_bias, ew);
-  c.encoder.ln_eps = io::get_number(e, "ln_eps", c.encoder.ln_eps, ew);
-  c.encoder.interpolate_antialias = io::get_bool(e, "interpolate_antialias", c.encoder.interpolate_antialias, ew);
-  c.encoder.interpolate_offset = io::get_number(e, "interpolate_offset", c.encoder.interpolate_offset, ew);
-  c.encoder.interpolate_mode = io::get_string(e, "interpolate_mode", c.encoder.interpolate_mode, ew);
+  auto e = top.sub("encoder");
+  c.encoder.type = e.s("type");
+  c.encoder.img_size = e.i("img_size");
+  c.encoder.pos_embed_grid = e.i("pos_embed_grid");
+  c.encoder.embed_dim = e.i("embed_dim");
+  c.encoder.depth = e.i("depth");
+  c.encoder.num_heads = e.i("num_heads");
+  c.encoder.mlp_ratio = e.n("mlp_ratio");
+  c.encoder.num_register_tokens = e.i("num_register_tokens");
+  c.encoder.layerscale = e.b("layerscale");
+  c.encoder.qkv_bias = e.b("qkv_bias");
+  c.encoder.proj_bias = e.b("proj_bias");
+  c.encoder.ffn_bias = e.b("ffn_bias");
+  c.encoder.ln_eps = e.n("ln_eps");
+  c.encoder.interpolate_antialias = e.b("interpolate_antialias");
+  c.encoder.interpolate_offset = e.n("interpolate_offset");
+  c.encoder.interpolate_mode = e.s("interpolate_mode");
+  e.finish();
 
-  const auto& d = section(j, "decoder", what);
-  auto dw = what + " decoder";
-  c.decoder.dim = io::get_int(d, "dim", c.decoder.dim, dw);
-  c.decoder.depth = io::get_int(d, "depth", c.decoder.depth, dw);
-  c.decoder.num_heads = io::get_int(d, "num_heads", c.decoder.num_heads, dw);
-  c.decoder.mlp_ratio = io::get_number(d, "mlp_ratio", c.decoder.mlp_ratio, dw);
-  c.decoder.layerscale = io::get_bool(d, "layerscale", c.decoder.layerscale, dw);
-  c.decoder.qk_norm = io::get_bool(d, "qk_norm", c.decoder.qk_norm, dw);
-  c.decoder.qk_norm_eps = io::get_number(d, "qk_norm_eps", c.decoder.qk_norm_eps, dw);
-  c.decoder.ln_eps = io::get_number(d, "ln_eps", c.decoder.ln_eps, dw);
-  c.decoder.num_register_tokens = io::get_int(d, "num_register_tokens", c.decoder.num_register_tokens, dw);
-  c.decoder.even_blocks = io::get_string(d, "even_blocks", c.decoder.even_blocks, dw);
-  c.decoder.odd_blocks = io::get_string(d, "odd_blocks", c.decoder.odd_blocks, dw);
-  c.decoder.concat_last_n = io::get_int(d, "concat_last_n", c.decoder.concat_last_n, dw);
+  auto d = top.sub("decoder");
+  c.decoder.dim = d.i("dim");
+  c.decoder.depth = d.i("depth");
+  c.decoder.num_heads = d.i("num_heads");
+  c.decoder.mlp_ratio = d.n("mlp_ratio");
+  c.decoder.layerscale = d.b("layerscale");
+  c.decoder.qk_norm = d.b("qk_norm");
+  c.decoder.qk_norm_eps = c.decoder.qk_norm ? d.n("qk_norm_eps") : d.n_or("qk_norm_eps", c.decoder.qk_norm_eps);
+  c.decoder.ln_eps = d.n("ln_eps");
+  c.decoder.num_register_tokens = d.i("num_register_tokens");
+  c.decoder.even_blocks = d.s("even_blocks");
+  c.decoder.odd_blocks = d.s("odd_blocks");
+  c.decoder.concat_last_n = d.i("concat_last_n");
+  d.finish();
 
-  if (j.contains("rope")) {
-    const auto& r = section(j, "rope", what);
-    auto rw = what + " rope";
-    c.rope.freq = io::get_number(r, "freq", c.rope.freq, rw);
-    c.rope.F0 = io::get_number(r, "F0", c.rope.F0, rw);
-    c.rope.pos_shift = io::get_int(r, "pos_shift", c.rope.pos_shift, rw);
-    c.rope.special_token_pos = io::get_int(r, "special_token_pos", c.rope.special_token_pos, rw);
-  }
-  read_td(section(j, "point_decoder", what), c.point_decoder, what + " point_decoder");
-  read_td(section(j, "conf_decoder", what), c.conf_decoder, what + " conf_decoder");
-  read_td(section(j, "camera_decoder", what), c.camera_decoder, what + " camera_decoder");
-  read_head(section(j, "point_head", what), c.point_head, what + " point_head");
-  read_head(section(j, "conf_head", what), c.conf_head, what + " conf_head");
-  const auto& ch = section(j, "camera_head", what);
-  c.camera_head.dim = io::get_int(ch, "dim", c.camera_head.dim, what + " camera_head");
-  c.camera_head.num_res_blocks = io::get_int(ch, "num_res_blocks", c.camera_head.num_res_blocks, what + " camera_head");
+  auto r = top.sub("rope");
+  c.rope.freq = r.n("freq");
+  c.rope.F0 = r.n_or("F0", c.rope.F0);  // unused by RoPE2D
+  c.rope.pos_shift = r.i("pos_shift");
+  c.rope.special_token_pos = r.i("special_token_pos");
+  r.finish();
+
+  read_td(top.sub("point_decoder"), c.point_decoder);
+  read_td(top.sub("conf_decoder"), c.conf_decoder);
+  read_td(top.sub("camera_decoder"), c.camera_decoder);
+  read_head(top.sub("point_head"), c.point_head);
+  read_head(top.sub("conf_head"), c.conf_head);
+  auto ch = top.sub("camera_head");
+  c.camera_head.dim = ch.i("dim");
+  c.camera_head.num_res_blocks = ch.i("num_res_blocks");
+  ch.finish();
+  top.finish();
   c.validate(what);
   return c;
 }
@@ -266,120 +304,313 @@ void Pi3Config::validate(const std::string& what) const {
     if (!(s > 0)) fail("{}: image_std values must be positive", what);
 }
 
-// ---- inference from shapes -----------------------------------------------------------------------------------
+// ---- where a config comes from (docs/pi3.md §9) -------------------------------------------------------------
 
 namespace {
 
-struct ShapeView {
-  const io::SafetensorsFile& f;
-  std::vector<int64_t> shape(const std::string& k) const {
+// Dotted leaf keys of a config JSON: {"encoder": {"depth": 24}} -> "encoder.depth" = 24. Arrays are leaves.
+void flatten(const json& j, const std::string& prefix, std::map<std::string, json>& out) {
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    const std::string k = prefix.empty() ? it.key() : prefix + "." + it.key();
+    if (it->is_object())
+      flatten(*it, k, out);
+    else
+      out[k] = *it;
+  }
+}
+
+// Equal, numbers within `rel` (relative): 1e-6 for ratios read off shapes, the stored dtype's rounding for buffers.
+bool same_value(const json& a, const json& b, double rel = 1e-6) {
+  if (a.is_number() && b.is_number()) {
+    const double x = a.get<double>(), y = b.get<double>();
+    return std::abs(x - y) <= rel * std::max(std::abs(x), std::abs(y)) + 1e-12;
+  }
+  if (a.is_array() && b.is_array() && a.size() == b.size()) {
+    for (size_t i = 0; i < a.size(); ++i)
+      if (!same_value(a[i], b[i], rel)) return false;
+    return true;
+  }
+  return a == b;
+}
+
+// What the checkpoint itself fixes: values read off tensor shapes (and the presence of keys), and the
+// image_mean / image_std buffers. Keys whose tensors are missing are left out; the strict load names those.
+struct CheckpointFacts {
+  std::map<std::string, json> shapes;     // dotted config key -> value
+  std::map<std::string, json> buffers;    // image_mean, image_std
+  std::map<std::string, double> rounding;  // per buffer: the relative rounding of its stored dtype
+};
+
+std::optional<std::vector<double>> values_of(const io::SafetensorsFile& f, const std::string& name) {
+  const auto* e = f.find(name);
+  if (!e) return std::nullopt;
+  std::vector<double> v(static_cast<size_t>(e->numel));
+  const uint8_t* p = f.data(*e);
+  for (size_t i = 0; i < v.size(); ++i) {
+    if (e->dtype == "F64") {
+      double d;
+      std::memcpy(&d, p + 8 * i, 8);
+      v[i] = d;
+    } else if (e->dtype == "F32") {
+      float x;
+      std::memcpy(&x, p + 4 * i, 4);
+      v[i] = x;
+    } else if (e->dtype == "BF16") {
+      uint16_t h;
+      std::memcpy(&h, p + 2 * i, 2);
+      uint32_t bits = static_cast<uint32_t>(h) << 16;
+      float x;
+      std::memcpy(&x, &bits, 4);
+      v[i] = x;
+    } else {
+      return std::nullopt;  // F16 buffers: not worth a decoder here; the value then stays unchecked
+    }
+  }
+  return v;
+}
+
+CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
+  CheckpointFacts out;
+  auto& s = out.shapes;
+  auto shape = [&](const std::string& k) -> const std::vector<int64_t>* {
     const auto* e = f.find(k);
-    if (!e) fail("{}: cannot infer the pi3 config: tensor \"{}\" is missing (pass --config)", f.path(), k);
-    return e->shape;
-  }
-  int64_t dim(const std::string& k, size_t i) const {
-    auto s = shape(k);
-    if (i >= s.size()) fail("{}: cannot infer the pi3 config: tensor \"{}\" has rank {}", f.path(), k, s.size());
-    return s[i];
-  }
-  bool has(const std::string& k) const { return f.contains(k); }
-  // Number of blocks: 1 + the largest N among keys "<prefix>N.".
-  int64_t count(const std::string& prefix) const {
+    return e ? &e->shape : nullptr;
+  };
+  auto dim = [&](const std::string& k, size_t i) -> std::optional<int64_t> {
+    const auto* sh = shape(k);
+    if (!sh || i >= sh->size()) return std::nullopt;
+    return (*sh)[i];
+  };
+  auto has = [&](const std::string& k) { return f.contains(k); };
+  // 1 + the largest N among keys "<prefix>N."
+  auto count = [&](const std::string& prefix) {
     int64_t n = 0;
     for (const auto& e : f.tensors()) {
       if (e.name.compare(0, prefix.size(), prefix) != 0) continue;
       size_t p = prefix.size(), q = p;
-      while (q < e.name.size() && std::isdigit(static_cast<unsigned char>(e.name[q]))) ++q;
+      while (q < e.name.size() && q - p < 9 && std::isdigit(static_cast<unsigned char>(e.name[q]))) ++q;
       if (q > p && q < e.name.size() && e.name[q] == '.')
         n = std::max<int64_t>(n, std::stoll(e.name.substr(p, q - p)) + 1);
     }
     return n;
-  }
-};
+  };
+  auto ratio = [](int64_t a, int64_t b) { return static_cast<double>(a) / static_cast<double>(b); };
 
-int64_t heads_for(int64_t dim, int64_t head_dim) {
-  return dim % head_dim == 0 ? dim / head_dim : 1;
+  const auto patch = dim("encoder.patch_embed.proj.weight", 2);
+  const auto enc_dim = dim("encoder.patch_embed.proj.weight", 0);
+  if (patch) s["patch_size"] = *patch;
+  if (enc_dim) s["encoder.embed_dim"] = *enc_dim;
+  if (auto n = dim("encoder.pos_embed", 1); n && *n >= 1) {
+    const int64_t slots = *n - 1;
+    const auto g = static_cast<int64_t>(std::llround(std::sqrt(static_cast<double>(slots))));
+    if (g * g == slots) {
+      s["encoder.pos_embed_grid"] = g;
+      if (patch) s["encoder.img_size"] = g * *patch;
+    }
+  }
+  if (has("encoder.patch_embed.proj.weight")) {
+    s["encoder.depth"] = count("encoder.blocks.");
+    const bool reg = has("encoder.register_tokens");
+    s["encoder.num_register_tokens"] = reg ? dim("encoder.register_tokens", 1).value_or(0) : 0;
+    s["encoder.type"] = reg ? "dinov2_vit_reg" : "dinov2_vit";
+    s["encoder.layerscale"] = has("encoder.blocks.0.ls1.gamma");
+    s["encoder.qkv_bias"] = has("encoder.blocks.0.attn.qkv.bias");
+    s["encoder.proj_bias"] = has("encoder.blocks.0.attn.proj.bias");
+    s["encoder.ffn_bias"] = has("encoder.blocks.0.mlp.fc1.bias");
+    if (auto h = dim("encoder.blocks.0.mlp.fc1.weight", 0); h && enc_dim && *enc_dim > 0)
+      s["encoder.mlp_ratio"] = ratio(*h, *enc_dim);
+  }
+  const auto dec_dim = dim("decoder.0.norm1.weight", 0);
+  if (dec_dim) {
+    s["decoder.dim"] = *dec_dim;
+    s["decoder.depth"] = count("decoder.");
+    s["decoder.layerscale"] = has("decoder.0.ls1.gamma");
+    const bool qk = has("decoder.0.attn.q_norm.weight");
+    s["decoder.qk_norm"] = qk;
+    if (auto hd = dim("decoder.0.attn.q_norm.weight", 0); qk && hd && *hd > 0 && *dec_dim % *hd == 0)
+      s["decoder.num_heads"] = *dec_dim / *hd;
+    if (auto h = dim("decoder.0.mlp.fc1.weight", 0); h && *dec_dim > 0) s["decoder.mlp_ratio"] = ratio(*h, *dec_dim);
+    if (auto r = dim("register_token", 2)) s["decoder.num_register_tokens"] = *r;
+    if (auto in = dim("point_decoder.projects.weight", 1); in && *dec_dim > 0 && *in % *dec_dim == 0)
+      s["decoder.concat_last_n"] = *in / *dec_dim;
+  }
+  for (const char* n : {"point_decoder", "conf_decoder", "camera_decoder"}) {
+    const std::string p = n;
+    const auto in = dim(p + ".projects.weight", 1), emb = dim(p + ".projects.weight", 0);
+    if (!in || !emb) continue;
+    s[p + ".in_dim"] = *in;
+    s[p + ".embed_dim"] = *emb;
+    s[p + ".depth"] = count(p + ".blocks.");
+    if (auto o = dim(p + ".linear_out.weight", 0)) s[p + ".out_dim"] = *o;
+    if (auto h = dim(p + ".blocks.0.mlp.fc1.weight", 0); h && *emb > 0) s[p + ".mlp_ratio"] = ratio(*h, *emb);
+    s[p + ".layerscale"] = has(p + ".blocks.0.ls1.gamma");
+    const bool qk = has(p + ".blocks.0.attn.q_norm.weight");
+    s[p + ".qk_norm"] = qk;
+    if (auto hd = dim(p + ".blocks.0.attn.q_norm.weight", 0); qk && hd && *hd > 0 && *emb % *hd == 0)
+      s[p + ".num_heads"] = *emb / *hd;
+  }
+  for (auto [head, k] : {std::pair{"point_head", 3}, std::pair{"conf_head", 1}}) {
+    const std::string p = head;
+    if (auto in = dim(p + ".proj.weight", 1)) s[p + ".in_dim"] = *in;
+    if (auto rows = dim(p + ".proj.weight", 0); rows && patch && *patch > 0 && *rows % (*patch * *patch) == 0) {
+      s[p + ".output_dim"] = *rows / (*patch * *patch);
+      s[p + ".patch_size"] = *patch;
+    }
+    (void)k;
+  }
+  if (auto c = dim("camera_head.fc_t.weight", 1)) {
+    s["camera_head.dim"] = *c;
+    s["camera_head.num_res_blocks"] = count("camera_head.res_conv.");
+  }
+  for (const char* b : {"image_mean", "image_std"})
+    if (auto v = values_of(f, b); v && v->size() == 3) {
+      out.buffers[b] = *v;
+      const auto& dt = f.find(b)->dtype;
+      out.rounding[b] = dt == "BF16" ? 1.0 / 256 : dt == "F32" ? 1e-6 : 1e-12;
+    }
+  return out;
 }
 
-TransformerDecoderConfig infer_td(const ShapeView& s, const std::string& n, int64_t head_dim) {
-  TransformerDecoderConfig c;
-  c.in_dim = s.dim(n + ".projects.weight", 1);
-  c.embed_dim = s.dim(n + ".projects.weight", 0);
-  c.depth = s.count(n + ".blocks.");
-  c.num_heads = heads_for(c.embed_dim, head_dim);
-  c.mlp_ratio = static_cast<double>(s.dim(n + ".blocks.0.mlp.fc1.weight", 0)) / static_cast<double>(c.embed_dim);
-  c.out_dim = s.dim(n + ".linear_out.weight", 0);
-  c.layerscale = s.has(n + ".blocks.0.ls1.gamma");
-  c.qk_norm = s.has(n + ".blocks.0.attn.q_norm.weight");
-  if (c.qk_norm) c.num_heads = heads_for(c.embed_dim, s.dim(n + ".blocks.0.attn.q_norm.weight", 0));
-  return c;
+// The config values no tensor shape can fix, given what the shapes show: the reason a file without a config is
+// refused (docs/pi3.md §9).
+std::vector<std::string> unfixed_values(const CheckpointFacts& facts) {
+  std::map<std::string, json> all;
+  flatten(Pi3Config::full().to_json(), "", all);
+  std::vector<std::string> out;
+  for (const auto& [k, v] : all) {
+    if (facts.shapes.count(k) || facts.buffers.count(k)) continue;
+    if (k == "model" || k == "rope.F0") continue;  // a name; unused by RoPE2D
+    if (k.size() > 12 && k.compare(k.size() - 12, 12, ".qk_norm_eps") == 0) {
+      auto q = facts.shapes.find(k.substr(0, k.size() - 12) + ".qk_norm");
+      if (q != facts.shapes.end() && q->second == false) continue;  // no q/k-norm: the eps is not used
+    }
+    out.push_back(k);
+  }
+  return out;
+}
+
+json origins_of(const std::map<std::string, json>& values, const CheckpointFacts& facts,
+                const std::string& given_source) {
+  json o = json::object();
+  for (const auto& [k, v] : values) {
+    json e{{"value", v}};
+    if (facts.shapes.count(k)) {
+      e["source"] = given_source.empty() ? "shapes" : given_source;
+      e["checked"] = true;
+    } else if (facts.buffers.count(k)) {
+      e["source"] = given_source.empty() ? "checkpoint buffers" : given_source;
+      e["checked"] = true;
+    } else {
+      e["source"] = given_source.empty() ? "unknown" : given_source;
+      e["checked"] = false;
+    }
+    o[k] = e;
+  }
+  return o;
+}
+
+// A given config must agree with everything the checkpoint fixes.
+void check_against_facts(const Pi3Config& c, const CheckpointFacts& facts, const std::string& file,
+                         const std::string& source) {
+  std::map<std::string, json> values;
+  flatten(c.to_json(), "", values);
+  std::vector<std::string> conflicts;
+  for (const auto* m : {&facts.shapes, &facts.buffers})
+    for (const auto& [k, fact] : *m) {
+      auto it = values.find(k);
+      const double rel = m == &facts.buffers ? facts.rounding.at(k) : 1e-6;
+      if (it == values.end() || !same_value(it->second, fact, rel))
+        conflicts.push_back(fmt::format("{}: the config says {}, the checkpoint's {} {}", k,
+                                        it == values.end() ? "(none)" : it->second.dump(),
+                                        m == &facts.shapes ? "shapes give" : "buffer holds", fact.dump()));
+    }
+  if (!conflicts.empty()) {
+    std::string list;
+    for (const auto& x : conflicts) list += "\n  " + x;
+    fail("{}: the pi3 config from {} does not fit this checkpoint:{}", file, source, list);
+  }
 }
 
 }  // namespace
 
-ResolvedConfig infer_config(const io::SafetensorsFile& file) {
+bool has_published_layout(const io::SafetensorsFile& file) {
+  const auto full = checkpoint_layout(Pi3Config::full());
+  if (full.tensors.size() != file.tensors().size()) return false;
+  for (const auto& [k, shape] : full.tensors) {
+    const auto* e = file.find(k);
+    if (!e || e->shape != shape) return false;
+  }
+  return true;
+}
+
+ConfigReport describe_config(const std::string& config_path, const io::SafetensorsFile& file) {
+  ConfigReport r;
+  const auto facts = checkpoint_facts(file);
+  // The normalisation that runs is the one the checkpoint's buffers hold (the strict load copies them into the
+  // model): the config records those values whenever they differ from the given ones by more than float noise
+  // (a bf16 checkpoint rounds 0.485 to 0.484375; a fine-tune may have changed them).
+  auto take_buffers = [&](Pi3Config& c) {
+    for (auto [key, dst] : {std::pair{"image_mean", &c.image_mean}, std::pair{"image_std", &c.image_std}}) {
+      auto it = facts.buffers.find(key);
+      if (it != facts.buffers.end() && !same_value(json(*dst), it->second))
+        for (size_t i = 0; i < 3; ++i) (*dst)[i] = it->second[i].get<double>();
+    }
+  };
+  auto finish = [&](Pi3Config c, const std::string& source, const std::string& origin_name) {
+    check_against_facts(c, facts, file.path(), source);
+    take_buffers(c);
+    std::map<std::string, json> values;
+    flatten(c.to_json(), "", values);
+    r.resolved = true;
+    r.result = {std::move(c), source, origins_of(values, facts, origin_name)};
+    r.origins = r.result.origins;
+  };
+  if (!config_path.empty()) {
+    finish(Pi3Config::from_file(config_path), "--config " + config_path, "config file");
+    return r;
+  }
   auto meta = file.metadata().find("airalign_config");
   if (meta != file.metadata().end()) {
-    auto what = file.path() + " (__metadata__ airalign_config)";
-    return {Pi3Config::from_json(io::parse_json_strict(meta->second, what), what), "checkpoint metadata", ""};
+    const auto what = file.path() + " (__metadata__ airalign_config)";
+    finish(Pi3Config::from_json(io::parse_json_strict(meta->second, what), what),
+           "checkpoint metadata (airalign_config)", "checkpoint metadata");
+    return r;
   }
-  ShapeView s{file};
-  Pi3Config c;
-  std::vector<std::string> notes;
-  c.model = "pi3";
-  c.patch_size = s.dim("encoder.patch_embed.proj.weight", 2);
-  c.encoder.embed_dim = s.dim("encoder.patch_embed.proj.weight", 0);
-  int64_t n_pos = s.dim("encoder.pos_embed", 1) - 1;
-  auto grid = static_cast<int64_t>(std::llround(std::sqrt(static_cast<double>(std::max<int64_t>(n_pos, 0)))));
-  if (grid * grid != n_pos) fail("{}: encoder.pos_embed holds {} grid slots, not a square grid", file.path(), n_pos);
-  c.encoder.pos_embed_grid = grid;
-  c.encoder.img_size = grid * c.patch_size;
-  c.encoder.depth = s.count("encoder.blocks.");
-  c.encoder.mlp_ratio =
-      static_cast<double>(s.dim("encoder.blocks.0.mlp.fc1.weight", 0)) / static_cast<double>(c.encoder.embed_dim);
-  c.encoder.num_register_tokens = s.has("encoder.register_tokens") ? s.dim("encoder.register_tokens", 1) : 0;
-  c.encoder.type = c.encoder.num_register_tokens > 0 ? "dinov2_vit_reg" : "dinov2_vit";
-  c.encoder.layerscale = s.has("encoder.blocks.0.ls1.gamma");
-  c.encoder.qkv_bias = s.has("encoder.blocks.0.attn.qkv.bias");
-  c.encoder.proj_bias = s.has("encoder.blocks.0.attn.proj.bias");
-  c.encoder.ffn_bias = s.has("encoder.blocks.0.mlp.fc1.bias");
-
-  c.decoder.dim = s.dim("decoder.0.norm1.weight", 0);
-  c.decoder.depth = s.count("decoder.");
-  c.decoder.qk_norm = s.has("decoder.0.attn.q_norm.weight");
-  int64_t head_dim = 64;
-  if (c.decoder.qk_norm) {
-    head_dim = s.dim("decoder.0.attn.q_norm.weight", 0);
-  } else {
-    notes.push_back("decoder head dim 64 assumed (no q_norm to read it from)");
+  if (has_published_layout(file)) {
+    // A file with the published keys and shapes is the published architecture; its normalisation is whatever
+    // its buffers hold (a fine-tune may have changed them), so those are taken from the file.
+    auto c = Pi3Config::full();
+    take_buffers(c);
+    std::map<std::string, json> values;
+    flatten(c.to_json(), "", values);
+    auto o = origins_of(values, facts, "");
+    for (auto it = o.begin(); it != o.end(); ++it)
+      if ((*it)["source"] == "unknown") (*it)["source"] = "published layout";
+    r.resolved = true;
+    r.result = {std::move(c), "published pi3 layout", o};
+    r.origins = o;
+    return r;
   }
-  c.decoder.num_heads = heads_for(c.decoder.dim, head_dim);
-  c.decoder.mlp_ratio = static_cast<double>(s.dim("decoder.0.mlp.fc1.weight", 0)) / static_cast<double>(c.decoder.dim);
-  c.decoder.layerscale = s.has("decoder.0.ls1.gamma");
-  c.decoder.num_register_tokens = s.dim("register_token", 2);
-  c.encoder.num_heads = heads_for(c.encoder.embed_dim, head_dim);
-  notes.push_back(fmt::format("head counts assume head dim {} everywhere (encoder {} heads, decoder {})", head_dim,
-                              c.encoder.num_heads, c.decoder.num_heads));
-
-  c.point_decoder = infer_td(s, "point_decoder", head_dim);
-  c.conf_decoder = infer_td(s, "conf_decoder", head_dim);
-  c.camera_decoder = infer_td(s, "camera_decoder", head_dim);
-  if (c.point_decoder.in_dim % c.decoder.dim == 0) c.decoder.concat_last_n = c.point_decoder.in_dim / c.decoder.dim;
-  const int64_t pp = c.patch_size * c.patch_size;
-  c.point_head = {s.dim("point_head.proj.weight", 1), s.dim("point_head.proj.weight", 0) / pp, c.patch_size};
-  c.conf_head = {s.dim("conf_head.proj.weight", 1), s.dim("conf_head.proj.weight", 0) / pp, c.patch_size};
-  c.camera_head.dim = s.dim("camera_head.fc_t.weight", 1);
-  c.camera_head.num_res_blocks = s.count("camera_head.res_conv.");
-  notes.push_back("eps values, RoPE base 100 and frame/global block order are the published model's");
-  std::string joined;
-  for (const auto& n : notes) joined += (joined.empty() ? "" : "; ") + n;
-  c.validate(file.path() + " (inferred config)");
-  return {c, "inferred from shapes", joined};
+  std::map<std::string, json> values = facts.shapes;
+  for (const auto& [k, v] : facts.buffers) values[k] = v;
+  r.unknown = unfixed_values(facts);
+  for (const auto& k : r.unknown) values[k] = nullptr;
+  r.origins = origins_of(values, facts, "");
+  std::string list;
+  for (const auto& k : r.unknown) list += (list.empty() ? "" : ", ") + k;
+  r.problem = fmt::format(
+      "{}: cannot run this pi3 checkpoint without a config: it is not the published pi3 (not exactly its {} tensors "
+      "and shapes) and has no \"airalign_config\" metadata, and its tensor shapes do not fix {}; pass --config "
+      "CONFIG.json (the schema of docs/pi3.md §8) or store the config in the checkpoint's __metadata__ under "
+      "\"airalign_config\" (docs/pi3.md §9)",
+      file.path(), checkpoint_layout(Pi3Config::full()).tensors.size(), list);
+  return r;
 }
 
 ResolvedConfig resolve_config(const std::string& config_path, const io::SafetensorsFile& file) {
-  if (!config_path.empty()) return {Pi3Config::from_file(config_path), "--config " + config_path, ""};
-  return infer_config(file);
+  auto r = describe_config(config_path, file);
+  if (!r.resolved) throw Error(r.problem);
+  return r.result;
 }
 
 }  // namespace airalign::pi3

@@ -1,6 +1,7 @@
-// π³ configuration: every dimension, depth and numerical constant of the network (pi3-architecture.md §1, §8).
-// Read from JSON (the fixture / full-model schema), inferred from a checkpoint's shapes, or embedded in the
-// `__metadata__` of checkpoints airalign writes ("airalign_config").
+// π³ configuration: every dimension, depth and numerical constant of the network (docs/pi3.md §1, §8). Read from
+// JSON (the schema of docs/pi3.md §8, strictly: every value that changes the numbers must be there, unknown keys
+// are errors), embedded in a checkpoint's `__metadata__` ("airalign_config"), or the published model's when a
+// checkpoint has exactly its layout (docs/pi3.md §9).
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -8,6 +9,7 @@
 #include <array>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace airalign::io {
 class SafetensorsFile;
@@ -103,7 +105,8 @@ struct Pi3Config {
   // backbone and the benchmarks' "tiny".
   static Pi3Config small();
 
-  // Throws airalign::Error naming `what` and the offending field.
+  // Throws airalign::Error naming `what` and the offending field: a missing value (only `model`, `rope.F0` and the
+  // qk_norm_eps of blocks without qk-norm may be left out), a wrong type, an unknown key, an inconsistent config.
   static Pi3Config from_json(const nlohmann::json& j, const std::string& what);
   static Pi3Config from_file(const std::string& path);
   nlohmann::json to_json() const;
@@ -116,19 +119,41 @@ struct Pi3Config {
   int64_t point_feature_dim() const { return point_decoder.out_dim; }
 };
 
-// How a config was obtained, for logs and `inspect`.
+// Where a config came from and what backs each of its values (docs/pi3.md §9).
 struct ResolvedConfig {
   Pi3Config config;
-  std::string source;  // "--config FILE", "checkpoint metadata", "inferred from shapes"
-  std::string notes;   // assumptions made by inference (head counts, eps values)
+  // "--config FILE", "checkpoint metadata (airalign_config)" or "published pi3 layout"
+  std::string source;
+  // Per config value (dotted key, e.g. "decoder.num_heads"): {"value", "source", "checked"}. source is "config
+  // file", "checkpoint metadata", "published layout", "shapes" (read off tensor shapes) or "checkpoint buffers"
+  // (image_mean / image_std); checked: whether the checkpoint's shapes or buffers confirm a given value.
+  nlohmann::json origins;
 };
 
-// Config from the checkpoint's own metadata if present, else inferred from its tensor shapes. Shapes do not give
-// head counts (head dim 64 is assumed where no q_norm shows it), eps values, the RoPE base or the block order:
-// those take the published model's values and are listed in `notes`.
-ResolvedConfig infer_config(const io::SafetensorsFile& file);
+// What `inspect` shows for a checkpoint: the resolution, or why there is none. Never throws for a file that merely
+// cannot run without a config.
+struct ConfigReport {
+  bool resolved = false;
+  ResolvedConfig result;             // when resolved
+  std::vector<std::string> unknown;  // config values neither given nor fixed by the shapes (when not resolved)
+  nlohmann::json origins;            // as ResolvedConfig::origins; "unknown" where nothing gives the value
+  std::string problem;               // why it is not resolved: the message resolve_config would throw
+};
 
-// --config if given, else infer_config(file).
+// The π³ config to run `file` with, from the first of: `config_path` (--config), the checkpoint's __metadata__
+// "airalign_config", the published π³ when the file holds exactly its keys and shapes. Anything else is refused
+// with an airalign::Error that names the file, the values the shapes cannot fix and --config. The values the shapes
+// do fix (dims, depths, register counts, patch size, grid, switches shown by which keys exist; head counts where
+// q_norm shows the head dim) and the image_mean / image_std buffers are checked against the config used.
 ResolvedConfig resolve_config(const std::string& config_path, const io::SafetensorsFile& file);
+ConfigReport describe_config(const std::string& config_path, const io::SafetensorsFile& file);
+
+// The --config help of every command that loads π³ weights.
+inline constexpr const char* kConfigOptionHelp =
+    "pi3 config JSON (default: the checkpoint's airalign_config metadata, or the published pi3's for a checkpoint "
+    "with exactly its layout; any other checkpoint needs one: docs/pi3.md §9)";
+
+// Whether the file holds exactly the published π³'s keys with their shapes (docs/pi3.md §6).
+bool has_published_layout(const io::SafetensorsFile& file);
 
 }  // namespace airalign::pi3

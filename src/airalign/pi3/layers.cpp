@@ -116,6 +116,24 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
   return torch::cat(outs, 0);
 }
 
+std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
+#if TORCH_VERSION_MAJOR >= 2
+  auto q = at::zeros({1, 2, 8, 64}, at::TensorOptions().dtype(dtype).device(device));
+  switch (at::_fused_sdp_choice(q, q, q)) {
+    case 0: return "sdpa:math";
+    case 1: return "sdpa:flash_attention";
+    case 2: return "sdpa:efficient_attention";
+    case 3: return "sdpa:cudnn_attention";
+    case 4: return "sdpa:overrideable";
+    default: return "sdpa:none";
+  }
+#else
+  (void)device;
+  (void)dtype;
+  return "math";
+#endif
+}
+
 AttentionImpl::AttentionImpl(int64_t dim, int64_t heads, bool qkv_bias, bool proj_bias, bool qk_norm,
                              double qk_norm_eps)
     : num_heads(heads) {

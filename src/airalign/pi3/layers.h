@@ -65,6 +65,11 @@ at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
 // softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]; chunked over sequences to bound the score matrix memory.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
 
+// The kernel `attention` runs on this device and dtype, for π³'s head dim 64: with libtorch 2.x its fused
+// scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...); with 1.13
+// "math" (matmul, softmax, matmul; chunked over sequences).
+std::string attention_backend(c10::Device device, c10::ScalarType dtype);
+
 class AttentionImpl : public torch::nn::Module {
  public:
   AttentionImpl(int64_t dim, int64_t num_heads, bool qkv_bias, bool proj_bias, bool qk_norm, double qk_norm_eps);

@@ -401,7 +401,7 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
     if (!missing.empty()) msg += fmt::format("\n  missing keys ({}):{}", missing.size(), list(missing));
     if (!unexpected.empty()) msg += fmt::format("\n  unexpected keys ({}):{}", unexpected.size(), list(unexpected));
     if (!mismatched.empty()) msg += fmt::format("\n  mismatched keys ({}):{}", mismatched.size(), list(mismatched));
-    msg += "\n  (is --config right for this checkpoint? without --config the config is inferred from the shapes)";
+    msg += "\n  (is the pi3 config right for this checkpoint? see docs/pi3.md §9)";
     throw Error(msg);
   }
 
