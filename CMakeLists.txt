@@ -34,6 +34,28 @@ find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Threads REQUIRED)
 
+# PyTorch's own libtorch ships a fmt (12.x) in its include folder for its internals; our code and spdlog use the
+# system's (Debian 12: fmt 9). libtorch's include folder comes first on the command line, so a folder holding only a
+# link to the system's fmt goes before it: every #include <fmt/...> then finds the fmt that spdlog was built with.
+if(EXISTS "${TORCH_INSTALL_PREFIX}/include/fmt")
+  get_target_property(airalign_fmt_inc fmt::fmt INTERFACE_INCLUDE_DIRECTORIES)
+  list(GET airalign_fmt_inc 0 airalign_fmt_inc)
+  if(NOT EXISTS "${airalign_fmt_inc}/fmt/format.h")
+    message(FATAL_ERROR "fmt headers not found at ${airalign_fmt_inc} (libfmt-dev)")
+  endif()
+  set(AIRALIGN_FMT_SHIM ${CMAKE_BINARY_DIR}/fmt-shim)
+  file(MAKE_DIRECTORY ${AIRALIGN_FMT_SHIM})
+  file(CREATE_LINK "${airalign_fmt_inc}/fmt" "${AIRALIGN_FMT_SHIM}/fmt" SYMBOLIC)
+  include_directories(BEFORE SYSTEM ${AIRALIGN_FMT_SHIM})
+endif()
+
+# PyTorch's libraries are built with a newer GCC (a devtoolset) and export their own copies of parts of libstdc++
+# (std::filesystem among them). Resolved first, those copies crash our code (std::filesystem::remove_all jumps to
+# null). Naming libstdc++ first among an executable's libraries makes the dynamic linker take the system's.
+if(Torch_VERSION VERSION_GREATER_EQUAL 2 AND NOT AIRALIGN_SANITIZE)
+  add_link_options("LINKER:--push-state,--no-as-needed,-lstdc++,--pop-state")
+endif()
+
 # Torch's flags carry the C++ ABI choice (_GLIBCXX_USE_CXX11_ABI): every TU must agree with libtorch.
 set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 # A CUDA libtorch (PyTorch's own, 2.x) defines the torch_cuda target; Debian's libtorch-dev is CPU-only.

@@ -76,8 +76,12 @@ archs=${AIRALIGN_CUDA_ARCHS:-8.0;9.0}
 export TORCH_CUDA_ARCH_LIST="$archs"
 if [ ! -f "$build_dir/CMakeCache.txt" ] || ! grep -q "^Torch_DIR:PATH=$torch_dir/share/cmake/Torch$" "$build_dir/CMakeCache.txt"; then
   rm -f "$build_dir/CMakeCache.txt"
+  # Torch_DIR alone is not enough where Debian's libtorch-dev is installed too: TorchConfig.cmake looks for Caffe2
+  # and for libtorch.so with find_package/find_library, which try the system paths before its own folder. The
+  # prefix path puts PyTorch's first, and Caffe2_DIR pins its config.
   cmake -S . -B "$build_dir" "${generator[@]}" "${launcher[@]}" -DCMAKE_BUILD_TYPE=Release \
-    -DTorch_DIR="$torch_dir/share/cmake/Torch" -DAIRALIGN_REQUIRE_CUDA=ON "$@"
+    -DCMAKE_PREFIX_PATH="$torch_dir" -DTorch_DIR="$torch_dir/share/cmake/Torch" \
+    -DCaffe2_DIR="$torch_dir/share/cmake/Caffe2" -DAIRALIGN_REQUIRE_CUDA=ON "$@"
 elif [ $# -gt 0 ]; then
   cmake -S . -B "$build_dir" "$@"
 fi

@@ -1,6 +1,7 @@
 #include "test_util.h"
 
 #include "airalign/common/error.h"
+#include "airalign/common/runtime.h"
 
 #include <torch/torch.h>
 #include <unistd.h>
@@ -16,9 +17,19 @@ std::string data_path(const std::string& rel) {
   return std::string(AIRALIGN_TEST_DATA) + "/" + rel;
 }
 
+c10::Device device() {
+  static const c10::Device d = [] {
+    const char* e = std::getenv("AIRALIGN_TEST_DEVICE");
+    return parse_device(e && *e ? e : "cpu");  // fails clearly when the device is not there
+  }();
+  return d;
+}
+
+std::string device_flag() { return device().str(); }
+
 double scaled_diff(const at::Tensor& a, const at::Tensor& ref) {
-  auto r = ref.to(torch::kDouble);
-  auto x = a.to(torch::kDouble);
+  auto r = ref.to(torch::kCPU, torch::kDouble);
+  auto x = a.to(torch::kCPU, torch::kDouble);
   if (x.sizes() != r.sizes()) return INFINITY;
   if (r.numel() == 0) return 0.0;
   double denom = std::max(1.0, r.abs().max().item<double>());

@@ -3,7 +3,9 @@
 #pragma once
 
 #include <ATen/core/Tensor.h>
+#include <c10/core/Device.h>
 #include <gtest/gtest.h>
+#include <torch/version.h>
 
 #include <filesystem>
 #include <functional>
@@ -16,7 +18,19 @@ namespace airalign::test {
 
 inline constexpr double kPi = 3.14159265358979323846;
 
+// The pi3 fixture tolerances (scaled diff against the float64 reference; tests/pi3/pi3_fixture_test.cpp says why
+// float64 differs by stack): float64 runs, float64 runs given the reference's resized pos-embed, float32 runs.
+inline constexpr double kFixtureF64Tol = TORCH_VERSION_MAJOR >= 2 ? 1e-7 : 1e-10;
+inline constexpr double kFixtureF64GivenTheIsland = 1e-10;
+inline constexpr double kFixtureF32Tol = 2e-5;
+
 std::string data_path(const std::string& rel);  // tests/data/<rel>
+
+// The device the device-taking tests run on: $AIRALIGN_TEST_DEVICE (cpu, cuda, cuda:N), default cpu. A device this
+// machine cannot serve fails the test run (never a silent fall-back to the CPU).
+c10::Device device();
+// The device as the CLI spells it ("cpu", "cuda:0"), for tests that run commands with --device.
+std::string device_flag();
 
 // max |a - b| / max(1, max |ref|): the fixture README's comparison.
 double scaled_diff(const at::Tensor& a, const at::Tensor& ref);

@@ -73,16 +73,24 @@ TEST_F(DemoQuick, SummaryNumbersAreWhatEvalGivesOnTheWrittenFiles) {
 
 TEST_F(DemoQuick, AlignAgreesWithExtractAndPredict) {
   ASSERT_EQ(result_->exit_code, 0) << result_->err;
-  // a float32 store of a few training pairs, predicted by the demo's ensemble
+  // a store of a few training pairs made as the training store was (f16 storage), predicted by the demo's ensemble
   auto weights = out_ + "/pi3-small-random.safetensors";
-  auto store = tmp_->str("f32store"), pred = tmp_->str("pred");
-  auto r = test::run_cli("extract --data " + shell_quote(out_ + "/data") + " --weights " + shell_quote(weights) +
-                         " --out " + shell_quote(store) +
-                         " --image-size 112 --store-dtype f32 --scenes 0839 --pairs-per-scene 6 --seed 2");
+  auto store = tmp_->str("store"), pred = tmp_->str("pred");
+  const std::string extract = "extract --data " + shell_quote(out_ + "/data") + " --weights " + shell_quote(weights) +
+                              " --image-size 112 --scenes 0839 --pairs-per-scene 6 --seed 2 --out ";
+  auto r = test::run_cli(extract + shell_quote(store));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(out_ + "/run") + " --out " +
                     shell_quote(pred));
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  // features stored in another dtype than the training store's are other numbers: predict refuses them
+  auto f32 = tmp_->str("f32store");
+  ASSERT_EQ(test::run_cli(extract + shell_quote(f32) + " --store-dtype f32").exit_code, 0);
+  r = test::run_cli("predict --features " + shell_quote(f32) + " --model " + shell_quote(out_ + "/run") + " --out " +
+                    shell_quote(tmp_->str("pred32")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("store_dtype (model: \"f16\", store: \"f32\")"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(tmp_->str("pred32")));
   auto preds = eval::read_predictions_csv(pred + "/predictions.csv");
   auto rows = features::read_pairs_tsv(store + "/pairs.tsv");
   ASSERT_EQ(preds.rows.size(), rows.size());

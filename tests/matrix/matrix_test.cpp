@@ -42,7 +42,9 @@ namespace fs = std::filesystem;
 // tens of MB of address space); the torch commands here (a tiny pi3 forward, extraction, a short training) peak at
 // 1.0-1.1 GB, most of it reserved by libtorch, OpenBLAS and OpenCV at start-up. 3 GiB leaves room for that and is
 // far below what a lying header asks for (a 1e12-element tensor: 4 TB).
-constexpr long kVmLimitKB = 3L * 1024 * 1024;
+// A CUDA build maps libtorch_cuda, cuDNN, cuBLAS and NCCL at start-up: `airalign-torch info` there peaks at 3.19 GB
+// of address space before it does anything (1.01 GB without CUDA), so the limit is 3 GiB more there.
+constexpr long kVmLimitKB = (AIRALIGN_HAVE_CUDA ? 6L : 3L) * 1024 * 1024;
 // inspect/eval on small files answer in milliseconds (no libtorch to load: FrontBinary.LinksNoLibtorch). The CPU
 // bound catches a regression that loads or builds a model again (that costs a second and more); sanitizers slow
 // everything several times, hence their wider bound. Wall time gets a hang guard only (the machine may be loaded).

@@ -3,6 +3,7 @@
 // model's key layout, and view-order equivariance.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <torch/version.h>
 
 #include <fstream>
 #include <iostream>
@@ -22,13 +23,28 @@ namespace {
 using test::data_path;
 using test::scaled_diff;
 
+// Tolerances (scaled diff, the fixture README's measure) against the float64 reference. The reference ran
+// libtorch 1.13's float32 pos-embed resize (docs/pi3.md §3); libtorch 2.x's kernel gives results about one float32
+// ulp away (measured: 2.5e-8 on the 4x3 grid), and a float64 run carries that into every later tensor at the same
+// size. So a float64 run matches at 1e-10 on 1.13, and at 1e-7 on 2.x; with the reference's resized table put in
+// (kF64GivenTheIsland) every tensor matches at 1e-10 on both, which is what shows that the rest of the 2.x path
+// (fused attention included) computes the same numbers.
+constexpr double kF64Tol = test::kFixtureF64Tol;
+constexpr double kF64GivenTheIsland = test::kFixtureF64GivenTheIsland;
+constexpr double kF32Tol = test::kFixtureF32Tol;
+
 struct Tiny {
   Pi3 model{nullptr};
   explicit Tiny(c10::ScalarType dtype) {
     auto cfg = Pi3Config::from_file(data_path("pi3_tiny/config.json"));
     auto file = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
     model = Pi3(cfg);
-    load_weights(*model, file, Precision::make(dtype, at::kCPU));
+    load_weights(*model, file, Precision::make(dtype, test::device()));
+  }
+  // The reference's own resized pos-embed table for the fixture's 4x3 grid.
+  void use_reference_pos_embed() const {
+    auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs.safetensors"));
+    model->encoder->set_pos_embed_for(4, 3, ref->tensor("enc_pos_embed_interp"));
   }
 };
 
@@ -59,25 +75,36 @@ Taps run(const Tiny& t, const std::string& fixture, c10::ScalarType dtype) {
   auto ref = io::SafetensorsFile::open(data_path(fixture));
   at::NoGradGuard ng;
   Taps taps;
-  t.model->forward(ref->tensor("images").to(dtype), &taps);
+  t.model->forward(ref->tensor("images").to(test::device(), dtype), &taps);
   return taps;
 }
 
 TEST(Pi3Fixture, Float64MatchesReferenceB1N2) {
   Tiny t(at::kDouble);
-  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kDouble), "pi3_tiny/outputs.safetensors", 1e-10, "f64 b1n2");
+  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kDouble), "pi3_tiny/outputs.safetensors", kF64Tol,
+              "f64 b1n2");
 }
 
 TEST(Pi3Fixture, Float64MatchesReferenceB2N3) {
   Tiny t(at::kDouble);
-  compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kDouble), "pi3_tiny/outputs_b2n3.safetensors", 1e-10,
+  compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kDouble), "pi3_tiny/outputs_b2n3.safetensors", kF64Tol,
               "f64 b2n3");
+}
+
+TEST(Pi3Fixture, Float64GivenTheReferencePosEmbedMatchesAt1e10OnEveryStack) {
+  Tiny t(at::kDouble);
+  t.use_reference_pos_embed();
+  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kDouble), "pi3_tiny/outputs.safetensors", kF64GivenTheIsland,
+              "f64 b1n2, reference pos-embed");
+  compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kDouble), "pi3_tiny/outputs_b2n3.safetensors",
+              kF64GivenTheIsland, "f64 b2n3, reference pos-embed");
 }
 
 TEST(Pi3Fixture, Float32MatchesReferenceBothCases) {
   Tiny t(at::kFloat);
-  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kFloat), "pi3_tiny/outputs.safetensors", 2e-5, "f32 b1n2");
-  compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kFloat), "pi3_tiny/outputs_b2n3.safetensors", 2e-5,
+  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kFloat), "pi3_tiny/outputs.safetensors", kF32Tol,
+              "f32 b1n2");
+  compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kFloat), "pi3_tiny/outputs_b2n3.safetensors", kF32Tol,
               "f32 b2n3");
 }
 
@@ -125,11 +152,12 @@ TEST(Pi3Unit, PosEmbedInterpolationMatchesReference) {
   auto pe = w->tensor("encoder.pos_embed");
   auto a = interpolate_pos_embed(pe, 4, 3, true, 0.0, "bicubic", at::kFloat);
   auto b = interpolate_pos_embed(pe, 27, 48, true, 0.0, "bicubic", at::kFloat);
-  EXPECT_LE(scaled_diff(a, f->tensor("pos_embed_interp_4x3")), 1e-6);
-  EXPECT_LE(scaled_diff(b, f->tensor("pos_embed_interp_27x48")), 1e-6);
-  // float64 model dtype keeps the float32 island: same values as the f32 result, upcast
+  // Equal on 1.13 (the reference's kernel); about one float32 ulp off on 2.x.
+  EXPECT_LE(scaled_diff(a, f->tensor("pos_embed_interp_4x3")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
+  EXPECT_LE(scaled_diff(b, f->tensor("pos_embed_interp_27x48")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
+  // float64 model dtype keeps the float32 island: exactly the f32 result, upcast
   auto c = interpolate_pos_embed(pe.to(at::kDouble), 4, 3, true, 0.0, "bicubic", at::kDouble);
-  EXPECT_EQ(scaled_diff(c, f->tensor("pos_embed_interp_4x3")), 0.0);
+  EXPECT_EQ(scaled_diff(c, a), 0.0);
   // the non-antialiased kernel is far off (what the check exists to catch)
   auto wrong = interpolate_pos_embed(pe, 4, 3, false, 0.0, "bicubic", at::kFloat);
   EXPECT_GT(scaled_diff(wrong, f->tensor("pos_embed_interp_4x3")), 1e-2);

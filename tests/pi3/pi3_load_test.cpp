@@ -116,13 +116,14 @@ TEST(Pi3Config, RejectsInconsistentConfigs) {
 TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
   test::TempDir d;
   for (auto [fixture, dtype, tol] :
-       {std::tuple{"outputs.safetensors", "f64", 1e-10}, std::tuple{"outputs_b2n3.safetensors", "f64", 1e-10},
-        std::tuple{"outputs_b2n3.safetensors", "f32", 2e-5}}) {
+       {std::tuple{"outputs.safetensors", "f64", test::kFixtureF64Tol},
+        std::tuple{"outputs_b2n3.safetensors", "f64", test::kFixtureF64Tol},
+        std::tuple{"outputs_b2n3.safetensors", "f32", test::kFixtureF32Tol}}) {
     auto in = data_path(std::string("pi3_tiny/") + fixture);
     auto out = d.str(std::string(dtype) + fixture);
     auto r = test::run_cli("pi3 --weights " + shell_quote(data_path("pi3_tiny/weights.safetensors")) + " --config " +
                            shell_quote(data_path("pi3_tiny/config.json")) + " --input " + shell_quote(in) +
-                           " --dtype " + dtype + " --dump " + shell_quote(out));
+                           " --dtype " + dtype + " --device " + test::device_flag() + " --dump " + shell_quote(out));
     ASSERT_EQ(r.exit_code, 0) << r.err;
     auto ref = io::SafetensorsFile::open(in);
     auto got = io::SafetensorsFile::open(out);

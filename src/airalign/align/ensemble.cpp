@@ -84,6 +84,11 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
       impl->cam_dim = spec.cam_dim;
       impl->pts_dim = spec.pts_dim;
       impl->store = cfg.value("store", json::object());
+    } else if (cfg.value("store", json::object()).value("fingerprint", "") != impl->store.value("fingerprint", "")) {
+      // The ensemble averages models of one training store; folds of different runs cannot be mixed.
+      fail("{}: fold {} was trained on another feature store (fingerprint {}) than fold {} ({})", run_dir, fold,
+           cfg.value("store", json::object()).value("fingerprint", "(none)"), impl->members[0].fold,
+           impl->store.value("fingerprint", "(none)"));
     } else if (spec.cam_dim != impl->cam_dim || spec.pts_dim != impl->pts_dim) {
       fail("{}: fold {} expects features of widths {} / {}, fold {} {} / {}", run_dir, fold, spec.cam_dim, spec.pts_dim,
            impl->members[0].fold, impl->cam_dim, impl->pts_dim);

@@ -27,8 +27,10 @@ using nlohmann::json;
 
 namespace {
 
-// The store must describe the same features the models were trained on; other dims can never work, another recipe
-// or backbone would silently give nonsense.
+// The store must describe the same features the models were trained on: other widths can never work, and another
+// recipe, image size, resize method, backbone (weights or config), compute dtype or storage dtype gives other
+// numbers that the heads would take without a word. Every one of these is recorded by training (the fold's `store`
+// record) and compared here; a record without one of them is refused rather than assumed to match.
 void check_features_match(const Ensemble& ens, const features::FeatureTable& t, const std::string& store) {
   const auto& s = t.spec;
   if (s.cam_dim != ens.cam_dim() || s.pts_dim != ens.pts_dim())
@@ -37,23 +39,36 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
         "f_pts {}: extract features with the training store's settings",
         store, s.cam_dim, s.pts_dim, ens.run_dir(), ens.cam_dim(), ens.pts_dim());
   const auto& i = ens.store_info();
-  auto differs = [&](const char* key, const json& mine) { return i.contains(key) && i[key] != mine; };
-  std::string diff;
-  auto note = [&](const char* key, const json& mine) {
-    if (differs(key, mine))
-      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, i[key].dump(), mine.dump());
-  };
-  note("feature_recipe", s.feature_recipe);
-  note("recipe", s.recipe_detail);
-  note("image_size", json::array({s.image_height, s.image_width}));
-  note("resize_method", s.resize_method);
-  note("backbone_sha256", s.backbone_sha256);
+  const std::vector<std::pair<const char*, json>> mine = {
+      {"feature_recipe", s.feature_recipe},
+      {"recipe", s.recipe_detail},
+      {"image_size", json::array({s.image_height, s.image_width})},
+      {"resize_method", s.resize_method},
+      {"backbone_sha256", s.backbone_sha256},
+      {"backbone_config", s.backbone_config},
+      {"compute_dtype", s.compute_dtype},
+      {"store_dtype", s.store_dtype}};
+  std::string missing, diff;
+  for (const auto& [key, value] : mine) {
+    const json* rec = nullptr;
+    if (std::string(key) == "backbone_config") {
+      if (i.contains("backbone") && i["backbone"].is_object() && i["backbone"].contains("config"))
+        rec = &i["backbone"]["config"];
+    } else if (i.contains(key)) {
+      rec = &i[key];
+    }
+    if (!rec)
+      missing += (missing.empty() ? "" : ", ") + std::string(key);
+    else if (*rec != value)
+      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec->dump(), value.dump());
+  }
+  if (!missing.empty())
+    fail("{}: the training store record of {} lacks {}: it was made by an older airalign; train the heads again",
+         store, ens.run_dir(), missing);
   if (!diff.empty())
-    fail("{}: the store's features were made with other settings than the training store of {}: {}", store,
-         ens.run_dir(), diff);
-  if (differs("compute_dtype", s.compute_dtype))
-    spdlog::warn("predict: the store's features were computed in {}, the training store's in {}", s.compute_dtype,
-                 i["compute_dtype"].get<std::string>());
+    fail("{}: the store's features were made with other settings than the training store of {}: {}; extract them "
+         "with the training store's settings",
+         store, ens.run_dir(), diff);
 }
 
 // A result.txt row is a pair of the split in the official order (pairuav.md §5): the store must hold every row.
@@ -179,7 +194,10 @@ PredictResult run_predict(const PredictOptions& o) {
                {"split", t.spec.split},
                {"rows", res.rows},
                {"self_pairs", res.self_pairs},
-               {"snap", o.snap.empty() ? json(nullptr) : json(o.snap)}};
+               {"snap", o.snap.empty() ? json(nullptr) : json(o.snap)},
+               {"device", device.str()},
+               {"batch", o.batch},
+               {"run_identity", ens.summary().value("identity", json(nullptr))}};
   for (const auto& m : ens.members())
     info["members"].push_back({{"fold", m.fold}, {"epoch", m.epoch}, {"score", m.score}});
   if (!o.snap.empty()) info["snap_sigma"] = {{"heading_deg", snap.sigma_heading_deg}, {"range_m", snap.sigma_range_m}};
@@ -187,13 +205,17 @@ PredictResult run_predict(const PredictOptions& o) {
     auto h = t.heading.contiguous(), r = t.range.contiguous();
     std::vector<double> th(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());
     std::vector<double> tr(r.data_ptr<double>(), r.data_ptr<double>() + r.numel());
-    auto m = eval::evaluate(b.heading_deg, b.range_m, th, tr, eval::Rule::Default);
+    // Scored with the rule the run selected its epochs by (summary.json "rule"), so that the score is comparable
+    // with the run's own held-out scores.
+    const std::string rule = io::require_string(ens.summary(), "rule", o.model + "/summary.json");
+    auto m = eval::evaluate(b.heading_deg, b.range_m, th, tr, eval::parse_rule(rule));
     res.score = m.score;
     info["metrics"] = eval::metrics_json(m);
+    info["rule"] = rule;
     spdlog::info(
-        "predict: the store has labels: dist {:.6f}, ang {:.6f}, score {:.6f} (rule default; {} / {} rows "
-        "left out of dist / ang)",
-        m.dist, m.ang, m.score, m.skipped_dist, m.skipped_ang);
+        "predict: the store has labels: dist {:.6f}, ang {:.6f}, score {:.6f} (rule {}, the run's selection rule; "
+        "{} / {} rows left out of dist / ang)",
+        m.dist, m.ang, m.score, rule, m.skipped_dist, m.skipped_ang);
   }
 
   Staging stage{fs::path(o.out)};

@@ -6,7 +6,8 @@
 //                         no gap (no skipped pair, no scene or pair subset), else no result.txt can be made and
 //                         predict refuses, saying why
 //   DIR/submission.zip    holding only result.txt (pairuav.md §7)
-//   DIR/predict.json      provenance: model run, store, snap, row counts (and the metric for a labelled store)
+//   DIR/predict.json      provenance: model run and its identity, store, snap, device, batch, row counts (and, for
+//                         a labelled store, the metric under the run's selection rule)
 // Nothing is written on any error: outputs are staged in a temp folder beside DIR and moved in at the end.
 #pragma once
 
@@ -30,7 +31,7 @@ struct PredictOptions {
 struct PredictResult {
   size_t rows = 0, self_pairs = 0;
   bool wrote_result_txt = false;
-  std::optional<double> score;  // labelled store: the default-rule score of the predictions
+  std::optional<double> score;  // labelled store: the score of the predictions under the run's selection rule
 };
 
 PredictResult run_predict(const PredictOptions& options);

@@ -5,6 +5,7 @@
 #include <c10/util/string_utils.h>
 #include <spdlog/spdlog.h>
 #include <torch/optim/adamw.h>
+#include <torch/version.h>
 
 #include <fcntl.h>
 #include <sys/file.h>
@@ -217,9 +218,17 @@ eval::Metrics score_rows(const RunData& d, const std::vector<int64_t>& rows, con
   return eval::evaluate(ph, pr, th, tr, rule);
 }
 
+// The key libtorch's optimizers file a parameter's state under: its TensorImpl address, as a string in 1.13, the
+// pointer itself in 2.x.
+#if TORCH_VERSION_MAJOR >= 2
+void* adam_key(const at::Tensor& p) {
+  return p.unsafeGetTensorImpl();
+}
+#else
 std::string adam_key(const at::Tensor& p) {
   return c10::guts::to_string(p.unsafeGetTensorImpl());
 }
+#endif
 
 class Trainer {
  public:

@@ -56,16 +56,31 @@ void run_align(const AlignArgs& a) {
   const auto isz = info.at("image_size");
   const io::ImageSize size{isz.at(0).get<int64_t>(), isz.at(1).get<int64_t>()};
   const auto resize = io::parse_resize_method(info.at("resize_method").get<std::string>());
-  const std::string dtype_name_s = a.dtype.empty() ? info.value("compute_dtype", std::string("f32")) : a.dtype;
+  const std::string what = a.model + " (training store record)";
+  const std::string train_dtype = io::require_string(info, "compute_dtype", what);
+  const std::string store_dtype = io::require_string(info, "store_dtype", what);
+  if (io::require_string(info, "feature_recipe", what) != features::kFeatureRecipe)
+    fail("{}: the heads were trained on features \"{}\"; this airalign makes \"{}\"", a.model,
+         info.at("feature_recipe").get<std::string>(), features::kFeatureRecipe);
+  const std::string dtype_name_s = a.dtype.empty() ? train_dtype : a.dtype;
   auto dtype = parse_dtype(dtype_name_s);
   check_dtype_supported(dtype, device);
+  if (dtype_name(dtype) != train_dtype)
+    spdlog::warn("align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "
+                 "differences from predict",
+                 dtype_name(dtype), train_dtype);
   const auto& bb = info.at("backbone");
   const uint64_t size_bytes = fs::file_size(a.weights);
   if (size_bytes != bb.at("size").get<uint64_t>())
     fail("{}: this checkpoint ({} bytes) is not the one the heads in {} were trained on ({}, {} bytes)", a.weights,
          size_bytes, a.model, bb.at("file").get<std::string>(), bb.at("size").get<uint64_t>());
-  if (a.verify && sha256_file(a.weights) != bb.at("sha256").get<std::string>())
-    fail("{}: SHA-256 differs from the training backbone's ({})", a.weights, bb.at("sha256").get<std::string>());
+  // The backbone is identified by its content, always: a fine-tune of the same size would give other features.
+  // (SHA-256 runs at ~1.3 GB/s here: about 3 s for the published checkpoint, once per process.)
+  const std::string sha = sha256_file(a.weights);
+  if (sha != bb.at("sha256").get<std::string>())
+    fail("{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
+         "on",
+         a.weights, sha, bb.at("sha256").get<std::string>(), a.model);
   auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
   if (bb.contains("config") && loaded.config.config.to_json() != bb.at("config"))
     fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
@@ -85,6 +100,10 @@ void run_align(const AlignArgs& a) {
   auto views = fx.decode_pairs(tokens, {{0, 1}}, 1);
   timings["decoder_features_ms"] = ms_since(t0);
   auto [f_cam, f_pts] = features::ordered_features(views, 0, false);
+  // The heads were trained on features stored in the store's dtype: round these the same way.
+  const auto st = parse_dtype(store_dtype);
+  f_cam = f_cam.to(st).to(at::kFloat);
+  f_pts = f_pts.to(st).to(at::kFloat);
   align::Prediction p;
   // A self-pair (the same file twice) gets exactly 0 0, as in `predict`.
   const bool self = fs::weakly_canonical(a.source) == fs::weakly_canonical(a.target);
@@ -104,6 +123,10 @@ void run_align(const AlignArgs& a) {
               {"models", ens.size()},
               {"device", device.str()},
               {"dtype", dtype_name(dtype)},
+              {"training_dtype", train_dtype},
+              {"feature_rounding", store_dtype},
+              {"backbone_sha256", sha},
+              {"run_identity", ens.summary().value("identity", json(nullptr))},
               {"image_size", {size.height, size.width}},
               {"timings", timings}};
   if (a.json_out) {
@@ -132,7 +155,8 @@ void setup_align(CLI::App& app) {
   c->add_option("target", a->target, "target image")->required();
   c->add_option("--device", a->device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--dtype", a->dtype, "pi3 compute dtype (default: the training store's)");
-  c->add_flag("--verify-weights", a->verify, "also compare the checkpoint's SHA-256 with the training backbone's");
+  c->add_flag("--verify-weights", a->verify,
+              "compare the checkpoint's SHA-256 with the training backbone's (always done now; kept for scripts)");
   c->add_flag("--json", a->json_out, "print one JSON object");
   c->callback([a] { run_align(*a); });
 }

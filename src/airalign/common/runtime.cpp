@@ -60,6 +60,10 @@ c10::Device parse_device(const std::string& name) {
     const auto n = static_cast<int>(torch::cuda::device_count());
     if (d.has_index() && d.index() >= n)
       fail("--device {}: only {} CUDA device(s) visible (cuda:0..cuda:{})", name, n, n - 1);
+    // f32 means f32: libtorch lets cuDNN convolutions (the patch embedding) run in TF32 by default, 10 mantissa
+    // bits; matmuls already default to full precision.
+    at::globalContext().setAllowTF32CuDNN(false);
+    at::globalContext().setFloat32MatmulPrecision("highest");
   } else if (!d.is_cpu()) {
     usage_fail("unsupported device '{}': use cpu or cuda", name);
   }

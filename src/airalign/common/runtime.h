@@ -12,7 +12,8 @@ namespace airalign {
 // may run on, unless the user set OMP_NUM_THREADS / AIRALIGN_THREADS. Returns the thread count in use.
 int configure_threads();
 
-// Parses "cpu", "cuda", "cuda:1"; fails clearly when this libtorch has no CUDA or no such GPU.
+// Parses "cpu", "cuda", "cuda:1"; fails clearly (exit 1) when this libtorch has no CUDA or no such GPU. For CUDA it
+// also turns TF32 off, so that f32 computes in f32.
 c10::Device parse_device(const std::string& name);
 
 // Parses f32 | f64 | bf16 | f16 (also float32, float64, bfloat16, float16).

@@ -71,6 +71,16 @@ at::Tensor EncoderImpl::pos_embed_for(int64_t ph, int64_t pw, c10::ScalarType dt
   return t;
 }
 
+void EncoderImpl::set_pos_embed_for(int64_t ph, int64_t pw, const at::Tensor& table) const {
+  const int64_t D = pos_embed.size(2);
+  if (table.dim() != 3 || table.size(0) != 1 || table.size(1) != 1 + ph * pw || table.size(2) != D)
+    fail("pos-embed table for a {}x{} grid must be [1, {}, {}], got {}", ph, pw, 1 + ph * pw, D, c10::str(table.sizes()));
+  const auto act = cls_token.scalar_type();
+  std::lock_guard<std::mutex> lock(cache_mu_);
+  pos_cache_[std::make_tuple(ph, pw, static_cast<int>(act), pos_embed.device().str())] =
+      table.to(pos_embed.device(), act);
+}
+
 at::Tensor EncoderImpl::forward(const at::Tensor& x, Taps* taps) const {
   const int64_t V = x.size(0), ph = x.size(2) / patch_size, pw = x.size(3) / patch_size, hw = ph * pw;
   const auto act = cls_token.scalar_type();

@@ -58,6 +58,10 @@ class EncoderImpl : public torch::nn::Module {
   // images normalised, [V, 3, H, W] -> final-norm patch tokens [V, ph*pw, dim]
   at::Tensor forward(const at::Tensor& x, Taps* taps) const;
   at::Tensor pos_embed_for(int64_t ph, int64_t pw, c10::ScalarType dtype) const;  // cached per grid size
+  // Uses `table` ([1, 1 + ph*pw, dim]) as the resized pos-embed for this grid from now on: the fixture tests use it
+  // to separate libtorch's own float32 resize kernel (which differs between libtorch releases by about one float32
+  // ulp, docs/pi3.md §3) from everything after it.
+  void set_pos_embed_for(int64_t ph, int64_t pw, const at::Tensor& table) const;
   void clear_cache() const {
     std::lock_guard<std::mutex> lock(cache_mu_);
     pos_cache_.clear();
