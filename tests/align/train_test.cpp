@@ -69,7 +69,8 @@ std::vector<std::vector<std::string>> csv(const std::string& path) {
 }
 
 std::string train_cmd(const std::string& store, const std::string& run, const std::string& extra) {
-  return "train --features " + shell_quote(store) + " --out " + shell_quote(run) + " " + extra;
+  return "train --features " + shell_quote(store) + " --out " + shell_quote(run) + " --device " + test::device_flag() +
+         " " + extra;
 }
 
 // The learnable run, trained once (ctest runs each TEST in its own process, so the checks that use this run are
@@ -186,7 +187,7 @@ void PredictOnATestStoreWritesResultTxtInOfficialOrder() {
   auto store = g->tmp.str("test_store");
   auto rows = test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_test");
-  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
                          shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto res = lines_of(out + "/result.txt");
@@ -252,7 +253,7 @@ void PredictOnALabelledStoreScoresAndWritesNoResultTxt() {
   auto out = g->tmp.str("pred_train");
   fs::create_directories(out);
   write_file_atomic(out + "/result.txt", "stale\n");
-  auto r = test::run_cli("predict --features " + shell_quote(g->store) + " --model " + shell_quote(g->run) + " --out " +
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(g->run) + " --out " +
                          shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(fs::exists(out + "/predictions.csv"));
@@ -264,7 +265,7 @@ void PredictOnALabelledStoreScoresAndWritesNoResultTxt() {
 
 void SnapPairUavPutsEveryPredictionOnTheLegalGrid() {
   auto out = g->tmp.str("pred_snap");
-  auto r = test::run_cli("predict --snap pairuav --features " + shell_quote(g->store) + " --model " +
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --snap pairuav --features " + shell_quote(g->store) + " --model " +
                          shell_quote(g->run) + " --out " + shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto cont = io::read_json_file(g->tmp.str("pred_train") + "/predict.json");
@@ -289,7 +290,7 @@ void PredictRefusesAStoreWithGaps() {
   auto store = g->tmp.str("gap_store");
   test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_gap");
-  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
                          shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("pair 5 is missing"), std::string::npos) << r.err;
@@ -299,7 +300,7 @@ void PredictRefusesAStoreWithGaps() {
   o.drop = {0};
   auto store0 = g->tmp.str("gap0_store");
   test::write_synth_store(store0, o);
-  r = test::run_cli("predict --features " + shell_quote(store0) + " --model " + shell_quote(g->run) + " --out " +
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store0) + " --model " + shell_quote(g->run) + " --out " +
                     shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("pair 0 is missing"), std::string::npos) << r.err;
@@ -314,7 +315,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   auto store = g->tmp.str("dims_store");
   test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_bad");
-  auto r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
                          shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("widths f_cam 8"), std::string::npos) << r.err;
@@ -327,7 +328,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   auto holed = g->tmp.str("holed_store");
   test::write_synth_store(holed, o3);
   fs::remove(holed + "/shards/s101_0.safetensors");
-  r = test::run_cli("predict --features " + shell_quote(holed) + " --model " + shell_quote(g->run) + " --out " +
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(holed) + " --model " + shell_quote(g->run) + " --out " +
                     shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("shard s101_0 is missing"), std::string::npos) << r.err;
@@ -335,7 +336,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   o3.nan_feature = true;
   auto nan = g->tmp.str("nan_store");
   test::write_synth_store(nan, o3);
-  r = test::run_cli("predict --features " + shell_quote(nan) + " --model " + shell_quote(g->run) + " --out " +
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(nan) + " --model " + shell_quote(g->run) + " --out " +
                     shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("NaN"), std::string::npos) << r.err;
@@ -347,7 +348,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   o2.recipe = "another-recipe";
   auto store2 = g->tmp.str("recipe_store");
   test::write_synth_store(store2, o2);
-  r = test::run_cli("predict --features " + shell_quote(store2) + " --model " + shell_quote(g->run) + " --out " +
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store2) + " --model " + shell_quote(g->run) + " --out " +
                     shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("feature_recipe"), std::string::npos) << r.err;
@@ -358,7 +359,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
     fs::remove_all(broken);
     fs::copy(g->run, broken, fs::copy_options::recursive);
     fs::remove(broken + "/" + missing);
-    r = test::run_cli("predict --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
+    r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
                       shell_quote(out));
     EXPECT_NE(r.exit_code, 0) << missing;
     EXPECT_NE(r.err.find(missing == std::string("summary.json") ? "incomplete" : missing), std::string::npos) << r.err;
@@ -369,7 +370,7 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   fs::copy(g->run, broken, fs::copy_options::recursive);
   fs::copy_file(broken + "/fold_0/best.safetensors", broken + "/fold_1/best.safetensors",
                 fs::copy_options::overwrite_existing);
-  r = test::run_cli("predict --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
                     shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("SHA-256"), std::string::npos) << r.err;

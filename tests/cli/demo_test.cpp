@@ -1,11 +1,13 @@
 // The README's main command in its quick form (what the test suite runs), and `align` agreeing with
 // extract + predict on the pairs of a store.
 #include <gtest/gtest.h>
+#include <torch/cuda.h>
 
 #include <filesystem>
 #include <fstream>
 
 #include "airalign/common/fs.h"
+#include "airalign/config.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
@@ -22,7 +24,7 @@ class DemoQuick : public ::testing::Test {
   static void SetUpTestSuite() {
     tmp_ = new test::TempDir();
     out_ = tmp_->str("demo");
-    result_ = new test::RunResult(test::run_cli("demo --quick --out " + shell_quote(out_)));
+    result_ = new test::RunResult(test::run_cli("demo --quick --device " + test::device_flag() + " --out " + shell_quote(out_)));
   }
   static void TearDownTestSuite() {
     delete result_;
@@ -69,6 +71,41 @@ TEST_F(DemoQuick, SummaryNumbersAreWhatEvalGivesOnTheWrittenFiles) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   e = io::parse_json_strict(r.out, "eval stdout");
   EXPECT_EQ(e["score"].get<double>(), s["baseline"]["score"].get<double>());
+}
+
+// Without a GPU, --device cuda is a clear error in every command that takes a device: exit 1, a message naming the
+// device (a CUDA build says no GPU is visible, a CPU build that it has no CUDA), and nothing written.
+TEST_F(DemoQuick, DeviceCudaWithoutAGpuIsAClearErrorInEveryCommand) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  if (torch::cuda::is_available()) GTEST_SKIP() << "a GPU is present: AIRALIGN_TEST_DEVICE=cuda runs the suite on it";
+  const auto w = shell_quote(out_ + "/pi3-small-random.safetensors");
+  std::vector<std::string> images;
+  for (const auto& e : fs::recursive_directory_iterator(out_ + "/data/train_tour"))
+    if (e.is_regular_file()) images.push_back(e.path().string());
+  std::sort(images.begin(), images.end());
+  ASSERT_GE(images.size(), 2u);
+  const auto two = shell_quote(images[0]) + " " + shell_quote(images[1]);
+  const auto o = tmp_->str("cuda-out");
+  const std::vector<std::string> commands = {
+      "pi3 --weights " + w + " --input " + shell_quote(test::data_path("pi3_tiny/outputs.safetensors")) +
+          " --dump " + shell_quote(o + "/dump.safetensors"),
+      "reconstruct --weights " + w + " --image-size 56 --out " + shell_quote(o + "/rec") + " --images " + two,
+      "extract --data " + shell_quote(out_ + "/data") + " --weights " + w + " --image-size 56 --out " +
+          shell_quote(o + "/feats"),
+      "train --features " + shell_quote(out_ + "/features/train") + " --out " + shell_quote(o + "/run"),
+      "predict --features " + shell_quote(out_ + "/features/test") + " --model " + shell_quote(out_ + "/run") +
+          " --out " + shell_quote(o + "/pred"),
+      "align --weights " + w + " --model " + shell_quote(out_ + "/run") + " " + two,
+      "demo --quick --out " + shell_quote(o + "/demo"),
+  };
+  for (const auto& c : commands) {
+    SCOPED_TRACE(c);
+    auto r = test::run_cli(c + " --device cuda");
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    EXPECT_NE(r.err.find("--device cuda"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(AIRALIGN_HAVE_CUDA ? "no CUDA GPU is visible" : "without CUDA"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(o)) << "wrote " << o;
+  }
 }
 
 TEST_F(DemoQuick, AlignAgreesWithExtractAndPredict) {

@@ -72,7 +72,8 @@ class ExtractTest : public ::testing::Test {
   static std::string config() { return data_path("pi3_tiny/config.json"); }
   static std::string extract_args(const std::string& out, const std::string& extra = "") {
     return "extract --data " + shell_quote(root()) + " --weights " + shell_quote(weights()) + " --config " +
-           shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 " + extra;
+           shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 --device " +
+           test::device_flag() + " " + extra;
   }
   static test::TempDir* tmp_;
   static std::string ref_;
@@ -117,7 +118,7 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
   test::TempDir out;
   ASSERT_EQ(test::run_cli(extract_args(out.str("s"), "--store-dtype f32")).exit_code, 0);
   auto t = load_store(out.str("s"));
-  auto model = pi3::load_pi3(weights(), config(), pi3::Precision::make(at::kFloat, at::kCPU)).model;
+  auto model = pi3::load_pi3(weights(), config(), pi3::Precision::make(at::kFloat, test::device())).model;
   at::NoGradGuard ng;
   int checked = 0;
   for (int64_t i = 0; i < t.size(); i += 7) {
@@ -128,7 +129,7 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
       // a direct pi3 run of (b, a) must give the swapped features of (a, b): pi3 is permutation-equivariant
       auto imgs = swapped ? at::stack({b, a}).unsqueeze(0) : at::stack({a, b}).unsqueeze(0);
       pi3::Taps taps;
-      model->forward(imgs, &taps);
+      model->forward(imgs.to(test::device()), &taps);
       auto cam = taps.at("cam_more_mlps"), pts = taps.at("point_dec_patch_mean");
       int s = swapped ? 1 : 0, d = swapped ? 0 : 1;
       auto want_cam = at::cat({cam[s], cam[d]}), want_pts = at::cat({pts[s], pts[d]});

@@ -15,6 +15,7 @@
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
 #include "airalign/data/synth.h"
 #include "airalign/eval/metric.h"
 #include "airalign/eval/pair_table.h"
@@ -94,6 +95,9 @@ void run_demo(const DemoOptions& o) {
   if (o.image_size) p.image_size = o.image_size;
   if (o.epochs) p.epochs = o.epochs;
   const fs::path out = fs::absolute(o.out);
+  // Flags that can fail are checked before anything is made.
+  parse_device(o.device);
+  if (!o.dtype.empty()) parse_dtype(o.dtype);
   if (!o.weights.empty()) {
     // A checkpoint whose config cannot be known is refused before anything is made (docs/pi3.md §9).
     auto f = io::SafetensorsFile::open(o.weights);
