@@ -28,6 +28,11 @@ set(CMAKE_UNITY_BUILD_BATCH_SIZE 6)
 # ---- dependencies ----------------------------------------------------------------------------------------------
 # The core (safetensors, pi3, the `pi3`/`inspect` commands on tensor input, training, eval) needs only libtorch and
 # header-only libraries, so that it builds on a GPU machine that has a CUDA libtorch and nothing else.
+# Folders searched first for every dependency (scripts/gpu-check.sh points it at its unpacked package bundle).
+set(AIRALIGN_EXTRA_PREFIX_PATH "" CACHE STRING "Prefixes searched first for dependencies (;-separated)")
+if(AIRALIGN_EXTRA_PREFIX_PATH)
+  list(PREPEND CMAKE_PREFIX_PATH ${AIRALIGN_EXTRA_PREFIX_PATH})
+endif()
 find_package(Torch REQUIRED)
 find_package(nlohmann_json 3.9 REQUIRED)
 find_package(CLI11 REQUIRED)

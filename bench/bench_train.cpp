@@ -8,6 +8,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/optim/adamw.h>
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <chrono>
@@ -19,6 +20,7 @@
 
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
+#include "airalign/common/fs.h"
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 
@@ -62,6 +64,8 @@ int main(int argc, char** argv) {
   app.add_option("--full-pairs", full_pairs, "pairs of the projected schedule")->capture_default_str();
   app.add_option("--folds", folds)->capture_default_str();
   app.add_option("--epochs", epochs)->capture_default_str();
+  std::string json_out;
+  app.add_option("--json", json_out, "also write the results as JSON here");
   CLI11_PARSE(app, argc, argv);
 
   const int threads = configure_threads();
@@ -189,5 +193,21 @@ int main(int argc, char** argv) {
       format_duration(total).c_str(), total / 86400.0);
   std::printf("features on the device: %.1f GB for the full store in f16\n", n * (cam + pts) * 2 / 1e9);
   std::printf("peak RSS %.2f GB\n", peak_rss_bytes() / 1e9);
+  if (!json_out.empty()) {
+    nlohmann::json j{{"device", device.str()},
+                     {"batch", batch},
+                     {"f_cam", cam},
+                     {"f_pts", pts},
+                     {"hidden", hidden},
+                     {"rows", rows},
+                     {"train_samples_per_s", train_rate},
+                     {"eval_samples_per_s", eval_rate},
+                     {"train_gflops", achieved},
+                     {"fraction_of_f32_gemm", achieved / gemm},
+                     {"f32_gemm_gflops", gemm},
+                     {"projected_schedule_days", total / 86400.0},
+                     {"schedule", {{"pairs", full_pairs}, {"folds", folds}, {"epochs", epochs}}}};
+    write_file_atomic(json_out, j.dump(1) + "\n");
+  }
   return 0;
 }

@@ -14,7 +14,7 @@
 # The pin is PyTorch 2.11.0: its PyPI wheel is built for CUDA 13.0, the toolkit of these machines and of the GPU
 # machines (which carry 2.11.0+cu130 themselves), and with the C++11 ABI that Debian's libraries use.
 # Environment: AIRALIGN_TORCH_VERSION (default 2.11.0), AIRALIGN_CUDA_BUILD_DIR (default build-cuda),
-# AIRALIGN_CUDA_ARCHS (default "8.0;9.0": A100, H100/H200), AIRALIGN_BUILD_JOBS.
+# AIRALIGN_CUDA_ARCHS (default "8.0;9.0": A100, H100/H200), AIRALIGN_BUILD_JOBS, AIRALIGN_BUILD_TARGETS.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -86,4 +86,6 @@ elif [ $# -gt 0 ]; then
   cmake -S . -B "$build_dir" "$@"
 fi
 jobs=${AIRALIGN_BUILD_JOBS:-$(nproc)}
-cmake --build "$build_dir" -j "$jobs"
+targets=()
+for t in ${AIRALIGN_BUILD_TARGETS:-}; do targets+=(--target "$t"); done
+cmake --build "$build_dir" -j "$jobs" "${targets[@]}"

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Configures and builds airalign into build/ (the CLI lands at build/airalign). Extra arguments go to CMake,
-# e.g. -DCMAKE_PREFIX_PATH=/opt/libtorch for a CUDA libtorch 2.x.
+# Configures and builds airalign into build/ (the CLI lands at build/airalign). Extra arguments go to CMake.
+# Environment: AIRALIGN_BUILD_DIR (default build), AIRALIGN_BUILD_JOBS (default: the core count),
+# AIRALIGN_BUILD_TARGETS (default: everything, tests and benchmarks included; scripts/demo.sh builds only the CLI).
+# For PyTorch's CUDA libtorch use scripts/build-cuda.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 build_dir=${AIRALIGN_BUILD_DIR:-build}
@@ -14,4 +16,6 @@ elif [ $# -gt 0 ]; then
   cmake -S . -B "$build_dir" "$@"
 fi
 jobs=${AIRALIGN_BUILD_JOBS:-$(nproc)}
-cmake --build "$build_dir" -j "$jobs"
+targets=()
+for t in ${AIRALIGN_BUILD_TARGETS:-}; do targets+=(--target "$t"); done
+cmake --build "$build_dir" -j "$jobs" "${targets[@]}"

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Installs every Debian 12 package that airalign's build, tests and benchmarks need. Idempotent: packages
-# already present are left alone, so a second run costs one dpkg query.
+# Installs the Debian 12 packages airalign needs. Idempotent: packages already present are left alone, so a second
+# run costs one dpkg query.
+#   scripts/setup.sh          everything: the CLI, the tests, the benchmarks, the sanitizer job (scripts/test.sh)
+#   scripts/setup.sh --demo   only what the CLI needs (scripts/demo.sh)
 set -euo pipefail
 
 packages=(
@@ -8,9 +10,14 @@ packages=(
   libtorch-dev libopenblas0-openmp libtcmalloc-minimal4
   libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev libfmt-dev
-  libgtest-dev libgmock-dev libbenchmark-dev libzip-dev libssl-dev zip ccache python3-numpy
-  clang libclang-rt-14-dev  # the sanitizer job and scripts/fuzz.sh: clang, libFuzzer, ASan, UBSan
+  libzip-dev libssl-dev zip ccache
 )
+if [ "${1:-}" != "--demo" ]; then
+  packages+=(
+    libgtest-dev libgmock-dev libbenchmark-dev python3-numpy
+    clang libclang-rt-14-dev  # the sanitizer job and scripts/fuzz.sh: clang, libFuzzer, ASan, UBSan
+  )
+fi
 
 missing=()
 for p in "${packages[@]}"; do

@@ -110,11 +110,15 @@ TEST(TrainConfig, PartialFileKeepsDefaults) {
   EXPECT_THROW(read_train_config(p), Error);  // strict JSON: duplicate key
 }
 
-TEST(TrainConfig, IdentityLeavesOutDeviceAndEvalBatch) {
+TEST(TrainConfig, IdentityHoldsTheDeviceKindAndEvalBatch) {
   TrainConfig a, b;
   b.device = "cuda";
-  b.eval_batch = 7;
-  EXPECT_EQ(a.identity_json(), b.identity_json());
+  EXPECT_NE(a.identity_json(), b.identity_json());  // other kernels: a CPU run does not resume on a GPU
+  TrainConfig c = b;
+  c.device = "cuda:1";
+  EXPECT_EQ(b.identity_json(), c.identity_json());  // which GPU does not matter
+  c.eval_batch = 7;
+  EXPECT_NE(b.identity_json(), c.identity_json());  // other summation order of the held-out scores
   b.lr = 1e-3;
   EXPECT_NE(a.identity_json(), b.identity_json());
 }

@@ -162,8 +162,8 @@ json TrainConfig::to_json() const {
 
 json TrainConfig::identity_json() const {
   json j = to_json();
-  j.erase("device");
-  j.erase("eval_batch");
+  // The kind of device changes the numbers (other kernels, other summation orders); which GPU does not.
+  j["device"] = device.rfind("cuda", 0) == 0 ? "cuda" : device;
   return j;
 }
 

@@ -54,7 +54,9 @@ struct TrainConfig {
   // Applies one "key=value" override: the value is read as JSON when it parses (2e-3, true, 7), else as a string
   // (cam+pts), then type-checked like a config file entry.
   void set(const std::string& key_equals_value);
-  // Keys that change results (everything but device and eval_batch): what a resumed run must agree on.
+  // Every key, with the device reduced to its kind (cpu, cuda): what a resumed run must agree on. The device and
+  // eval_batch change the numbers too (kernels and summation orders), so a run started on the CPU resumes on the
+  // CPU; any CUDA GPU may take over from another.
   nlohmann::json identity_json() const;
 };
 

@@ -200,7 +200,12 @@ PredictResult run_predict(const PredictOptions& o) {
                {"run_identity", ens.summary().value("identity", json(nullptr))}};
   for (const auto& m : ens.members())
     info["members"].push_back({{"fold", m.fold}, {"epoch", m.epoch}, {"score", m.score}});
-  if (!o.snap.empty()) info["snap_sigma"] = {{"heading_deg", snap.sigma_heading_deg}, {"range_m", snap.sigma_range_m}};
+  if (!o.snap.empty()) {
+    info["snap_sigma"] = {{"heading_deg", snap.sigma_heading_deg}, {"range_m", snap.sigma_range_m}};
+    // what "pairuav" means: the offsets two of PairUAV's 54 frames can give (docs/pairuav.md §3.2)
+    info["snap_frames"] = 54;
+    info["snap_offsets"] = pairuav_offsets().size();
+  }
   if (!test_store) {
     auto h = t.heading.contiguous(), r = t.range.contiguous();
     std::vector<double> th(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());

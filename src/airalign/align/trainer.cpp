@@ -171,8 +171,11 @@ json store_json(const features::StoreSpec& s, const std::string& dir) {
           {"backbone_sha256", s.backbone_sha256},
           // what `airalign align` needs to make the same features from images on board
           {"backbone",
-           {{"file", s.backbone_file}, {"size", s.backbone_size}, {"sha256", s.backbone_sha256},
-            {"config", s.backbone_config}}},
+           {{"file", s.backbone_file},
+            {"size", s.backbone_size},
+            {"sha256", s.backbone_sha256},
+            {"config", s.backbone_config},
+            {"config_source", s.backbone_config_source}}},
           {"compute_dtype", s.compute_dtype},
           {"store_dtype", s.store_dtype},
           {"dims", {{"f_cam", s.cam_dim}, {"f_pts", s.pts_dim}}},
@@ -349,7 +352,7 @@ void Trainer::prepare_run_dir() {
   if (::flock(lock_fd_, LOCK_EX | LOCK_NB) != 0) fail("{}: another `airalign train` is using this run folder", run_);
   remove_stale_temps(run);
   if (!fs::exists(run_file)) write_file_atomic(run_file, run_j.dump(2) + "\n");  // first: marks the folder as this run
-  // folds.json is derived from the store and the seed; config.json may differ in device / eval_batch.
+  // folds.json is derived from the store and the seed; config.json may differ in the GPU index only.
   write_file_atomic(run / "folds.json", d_.folds.to_json().dump(1) + "\n");
   write_file_atomic(run / "config.json", cfg_.to_json().dump(2) + "\n");
   for (int k = 0; k < cfg_.folds; ++k) {

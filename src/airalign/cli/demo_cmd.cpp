@@ -52,7 +52,7 @@ struct Preset {
 // Sized for this 2-core machine: full < 10 min, quick < 2 min (the test suite runs quick).
 Preset preset(bool quick) {
   if (quick) return {8, 2, 10, 128, 112, 60, 256, 256};
-  return {16, 4, 18, 256, 224, 150, 512, 512};
+  return {16, 4, 18, 256, 224, 150, 256, 512};
 }
 
 double since(std::chrono::steady_clock::time_point t0) {

@@ -1,8 +1,10 @@
 // The CUDA devices of a CUDA libtorch, with their properties from the CUDA runtime (common/device_info.h).
 #include <ATen/cuda/CUDAContext.h>
+#include <c10/cuda/CUDACachingAllocator.h>
 #include <c10/cuda/CUDAFunctions.h>
 
 #include "airalign/common/device_info.h"
+#include "airalign/common/runtime.h"
 
 namespace airalign {
 
@@ -22,6 +24,23 @@ std::vector<CudaDeviceInfo> cuda_devices() {
     out.push_back(d);
   }
   return out;
+}
+
+void device_synchronize(c10::Device device) {
+  if (device.is_cuda()) c10::cuda::device_synchronize();
+}
+
+int64_t device_peak_memory_bytes(c10::Device device) {
+  if (!device.is_cuda()) return peak_rss_bytes();
+  const auto idx = device.has_index() ? device.index() : c10::cuda::current_device();
+  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(idx);
+  return stats.allocated_bytes[static_cast<size_t>(c10::CachingAllocator::StatType::AGGREGATE)].peak;
+}
+
+void reset_device_peak_memory(c10::Device device) {
+  if (!device.is_cuda()) return;
+  c10::cuda::CUDACachingAllocator::resetPeakStats(device.has_index() ? device.index()
+                                                                      : c10::cuda::current_device());
 }
 
 }  // namespace airalign

@@ -25,6 +25,13 @@ struct CudaDeviceInfo {
 // The CUDA devices libtorch sees (empty without a CUDA build or without a GPU). common/cuda_devices_cuda.cpp.
 std::vector<CudaDeviceInfo> cuda_devices();
 
+// Waits until `device` has finished its queued work (no-op on the CPU): honest wall times on a GPU.
+void device_synchronize(c10::Device device);
+// Peak memory allocated on `device` since the last reset: the CUDA caching allocator's peak of allocated bytes;
+// on the CPU the process's peak resident set (which cannot be reset).
+int64_t device_peak_memory_bytes(c10::Device device);
+void reset_device_peak_memory(c10::Device device);
+
 struct CpuInfo {
   std::string model;                 // /proc/cpuinfo "model name"
   std::vector<std::string> flags;    // the ones that decide speed: avx2, avx512f, avx512_bf16, amx_bf16, ...

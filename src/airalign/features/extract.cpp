@@ -245,6 +245,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spdlog::info("extract: hashing {} ...", o.weights);
   spec.backbone_sha256 = sha256_file(o.weights);
   spec.backbone_config = loaded.config.config.to_json();
+  spec.backbone_config_source = loaded.config.source;
   spec.compute_dtype = dtype_name(dtype);
   spec.store_dtype = o.store_dtype;
   spec.cam_dim = 2 * fx.cam_dim();

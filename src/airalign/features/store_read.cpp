@@ -166,7 +166,11 @@ json StoreSpec::settings() const {
       {"image_size", {image_height, image_width}},
       {"resize_method", resize_method},
       {"backbone",
-       {{"file", backbone_file}, {"size", backbone_size}, {"sha256", backbone_sha256}, {"config", backbone_config}}},
+       {{"file", backbone_file},
+        {"size", backbone_size},
+        {"sha256", backbone_sha256},
+        {"config", backbone_config},
+        {"config_source", backbone_config_source}}},
       {"compute_dtype", compute_dtype},
       {"store_dtype", store_dtype},
       {"dims", {{"f_cam", cam_dim}, {"f_pts", pts_dim}}},
@@ -210,7 +214,7 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   StoreSpec s;
   s.split = io::require_string(j, "split", what);
   s.feature_recipe = io::require_string(j, "feature_recipe", what);
-  s.recipe_detail = j.value("recipe", json::object());
+  s.recipe_detail = io::require_field(j, "recipe", what);
   const auto& is = io::require_field(j, "image_size", what);
   if (!is.is_array() || is.size() != 2 || !is[0].is_number_integer() || !is[1].is_number_integer())
     fail("{}: image_size must be [height, width]", what);
@@ -229,7 +233,9 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   if (backbone_size < 0) fail("{} backbone: field \"size\" must be a byte count >= 0, got {}", what, backbone_size);
   s.backbone_size = static_cast<uint64_t>(backbone_size);
   s.backbone_sha256 = io::require_string(b, "sha256", what + " backbone");
-  s.backbone_config = b.value("config", json::object());
+  s.backbone_config = io::require_field(b, "config", what + " backbone");
+  if (!s.backbone_config.is_object()) fail("{} backbone: field \"config\" must be an object", what);
+  s.backbone_config_source = io::require_string(b, "config_source", what + " backbone");
   s.compute_dtype = io::require_string(j, "compute_dtype", what);
   s.store_dtype = io::require_string(j, "store_dtype", what);
   check_store_dtype(s.store_dtype, what);
@@ -238,7 +244,7 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   s.pts_dim = io::require_int(d, "f_pts", what + " dims");
   if (s.cam_dim <= 0 || s.pts_dim <= 0) fail("{}: dims must be positive", what);
   s.labels = io::require_bool(j, "labels", what);
-  s.selection = j.value("selection", json::object());
+  s.selection = io::require_field(j, "selection", what);
   const auto& sh = io::require_field(j, "shards", what);
   if (!sh.is_array()) fail("{}: shards must be a list", what);
   for (const auto& e : sh) {

@@ -13,7 +13,7 @@
 namespace airalign::features {
 
 inline constexpr const char* kStoreFormat = "airalign-feature-store";
-inline constexpr int kStoreFormatVersion = 1;
+inline constexpr int kStoreFormatVersion = 2;  // 2: backbone.config_source; recipe, config, selection required
 
 struct PairRow {
   int64_t pair_index = 0;
@@ -38,6 +38,7 @@ struct StoreSpec {
   uint64_t backbone_size = 0;
   std::string backbone_sha256;
   nlohmann::json backbone_config = nlohmann::json::object();
+  std::string backbone_config_source;  // where the π³ config came from (pi3/config.h ResolvedConfig::source)
   std::string compute_dtype = "f32";
   std::string store_dtype = "f16";
   int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts (2 × the per-view widths)

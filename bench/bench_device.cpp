@@ -1,0 +1,166 @@
+// π³ throughput on one device (cpu or cuda) at several batch sizes, as the GPU check needs it: the full forward of
+// B pairs (2B views) and the feature path of B unordered pairs (decoder + camera/point decoders on B view-pairs whose
+// encoder tokens are ready), in each dtype, with seconds per call, pairs/s, TFLOP/s from the analytic counts
+// (pi3/flops.h), the fraction of the same run's bf16 GEMM rate (and of the dtype's own), and the device's peak
+// memory. A configuration that does not fit is reported as such, not fatal.
+//
+//   build/bench/bench_device [--device cuda] [--config full|tiny] [--size 448] [--dtypes bf16,f32]
+//                            [--batches 1,4,16,64] [--reps 3] [--json out.json]
+//
+// Random weights in the real layout (the numbers do not depend on the weights). Medians of --reps timed calls after
+// one warm-up call; every timed call ends with a device synchronisation.
+#include <ATen/ATen.h>
+#include <fmt/format.h>
+#include <torch/version.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "airalign/common/device_info.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/pi3/flops.h"
+#include "airalign/pi3/model.h"
+
+using namespace airalign;
+
+namespace {
+
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+template <typename F>
+double median_seconds(int reps, c10::Device dev, F&& f) {
+  f();
+  device_synchronize(dev);
+  std::vector<double> t;
+  for (int i = 0; i < reps; ++i) {
+    const double t0 = now();
+    f();
+    device_synchronize(dev);
+    t.push_back(now() - t0);
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
+}
+
+// GEMM of the decoder MLP's shape ([tokens x 1024] · [1024 x 4096]) at a size that fills the device.
+double gemm_tflops(c10::ScalarType dt, c10::Device dev, int64_t m) {
+  auto o = at::TensorOptions().dtype(dt).device(dev);
+  auto a = at::randn({m, 1024}, o), b = at::randn({1024, 4096}, o), c = at::empty({m, 4096}, o);
+  const double s = median_seconds(5, dev, [&] { at::mm_out(c, a, b); });
+  return 2.0 * m * 1024 * 4096 / s * 1e-12;
+}
+
+std::vector<int64_t> parse_list(const std::string& s) {
+  std::vector<int64_t> out;
+  std::stringstream ss(s);
+  for (std::string x; std::getline(ss, x, ',');) out.push_back(std::stoll(x));
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"bench_device: pi3 forward and feature path per batch of pairs on one device"};
+  std::string device_s = "cpu", config = "full", dtypes_s = "bf16,f32", batches_s = "1,4,16,64", json_out;
+  int64_t size = 448;
+  int reps = 3;
+  app.add_option("--device", device_s)->capture_default_str();
+  app.add_option("--config", config, "full | tiny | a pi3 config JSON")->capture_default_str();
+  app.add_option("--size", size, "input size (square, multiple of 14)")->capture_default_str();
+  app.add_option("--dtypes", dtypes_s)->capture_default_str();
+  app.add_option("--batches", batches_s, "pairs per call")->capture_default_str();
+  app.add_option("--reps", reps)->capture_default_str();
+  app.add_option("--json", json_out, "also write the results as JSON here");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const int threads = configure_threads();
+    const auto dev = parse_device(device_s);
+    pi3::Pi3Config cfg = config == "full"   ? pi3::Pi3Config::full()
+                         : config == "tiny" ? pi3::Pi3Config::small()
+                                            : pi3::Pi3Config::from_file(config);
+    const auto info = runtime_info();
+    const std::string dev_name = dev.is_cuda() && !info["cuda_devices"].empty()
+                                     ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
+                                     : info["cpu"]["model"].get<std::string>();
+    std::cout << fmt::format("bench_device: {} ({}), libtorch {}, {} threads, config {}, {}x{}\n", dev.str(), dev_name,
+                             TORCH_VERSION, threads, config, size, size);
+    const int64_t ph = size / 14;
+    const int64_t tokens = 2 * (ph * ph + cfg.decoder.num_register_tokens);
+    const int64_t gemm_m = dev.is_cuda() ? 16384 : 2 * tokens;
+    const double gemm_bf16 = gemm_tflops(c10::kBFloat16, dev, gemm_m);
+    const double gemm_f32 = gemm_tflops(c10::kFloat, dev, gemm_m);
+    std::cout << fmt::format("GEMM [{} x 1024]·[1024 x 4096]: bf16 {:.2f} TFLOP/s, f32 {:.2f} TFLOP/s\n", gemm_m,
+                             gemm_bf16, gemm_f32);
+    nlohmann::json j{{"device", dev.str()},
+                     {"device_name", dev_name},
+                     {"libtorch", TORCH_VERSION},
+                     {"threads", threads},
+                     {"config", config},
+                     {"image_size", size},
+                     {"gemm_tflops", {{"bf16", gemm_bf16}, {"f32", gemm_f32}}},
+                     {"runs", nlohmann::json::array()}};
+    const double fwd_flops = pi3::forward_flops(cfg, 1, 2, size, size).total();
+    const double feat_flops = pi3::feature_flops_per_pair(cfg, size, size).total();
+    pi3::Pi3 m(cfg);
+    pi3::init_random_weights(*m, 0);
+    for (const auto& dts : [&] {
+           std::vector<std::string> v;
+           std::stringstream ss(dtypes_s);
+           for (std::string x; std::getline(ss, x, ',');) v.push_back(x);
+           return v;
+         }()) {
+      const auto dt = parse_dtype(dts);
+      m->set_precision(pi3::Precision::make(dt, dev));
+      for (int64_t B : parse_list(batches_s)) {
+        for (const char* what : {"forward", "features"}) {
+          nlohmann::json r{{"dtype", dts}, {"batch_pairs", B}, {"what", what}};
+          try {
+            at::NoGradGuard ng;
+            reset_device_peak_memory(dev);
+            auto imgs = at::rand({B, 2, 3, size, size}, at::TensorOptions().device(dev));
+            double s;
+            if (std::string(what) == "forward") {
+              s = median_seconds(reps, dev, [&] { (void)m->forward(imgs); });
+            } else {
+              auto tok = m->encode(imgs.flatten(0, 1));
+              s = median_seconds(reps, dev, [&] { (void)m->features(tok, B, 2, ph, ph); });
+            }
+            const double flops = B * (std::string(what) == "forward" ? fwd_flops : feat_flops);
+            const double tf = flops / s * 1e-12;
+            const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
+            r.update({{"seconds", s},
+                      {"pairs_per_s", B / s},
+                      {"tflop_per_pair", flops / B * 1e-12},
+                      {"tflops", tf},
+                      {"fraction_of_bf16_gemm", tf / gemm_bf16},
+                      {"fraction_of_own_gemm", tf / own},
+                      {"peak_memory_gb", static_cast<double>(device_peak_memory_bytes(dev)) / 1e9}});
+            std::cout << fmt::format(
+                "{:<8} {:>4} {:>3} pairs: {:.4f} s/call, {:.2f} pairs/s, {:.2f} TFLOP/s = {:.1f}% of bf16 GEMM "
+                "({:.1f}% of {} GEMM), peak {:.2f} GB\n",
+                what, dts, B, s, B / s, tf, 100 * tf / gemm_bf16, 100 * tf / own, dts,
+                r["peak_memory_gb"].get<double>());
+          } catch (const std::exception& e) {
+            // Out of memory (or any failure) at this size: say so and go on with the next one.
+            r["error"] = describe_exception(e).substr(0, 300);
+            std::cout << fmt::format("{:<8} {:>4} {:>3} pairs: FAILED: {}\n", what, dts, B, r["error"].get<std::string>());
+          }
+          j["runs"].push_back(r);
+        }
+      }
+    }
+    if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
+  } catch (const std::exception& e) {
+    std::cerr << "bench_device: error: " << describe_exception(e) << "\n";
+    return 1;
+  }
+  return 0;
+}
