@@ -1,4 +1,4 @@
-// Shared test helpers: fixture paths, tensor comparison with the fixture README's scaled tolerance, running the
+// Shared test helpers: fixture paths, tensor comparison with tests/data/pi3_tiny/README.md's scaled tolerance, running the
 // CLI, temp folders.
 #pragma once
 
@@ -32,7 +32,7 @@ c10::Device device();
 // The device as the CLI spells it ("cpu", "cuda:0"), for tests that run commands with --device.
 std::string device_flag();
 
-// max |a - b| / max(1, max |ref|): the fixture README's comparison.
+// max |a - b| / max(1, max |ref|): tests/data/pi3_tiny/README.md's comparison.
 double scaled_diff(const at::Tensor& a, const at::Tensor& ref);
 
 // A fresh folder under the system temp dir, removed at destruction.

@@ -14,7 +14,7 @@ namespace {
 using test::error_of;
 
 TEST(TrainConfig, DefaultsAreThePapers) {
-  TrainConfig c;  // airalign-method.md §3–§5
+  TrainConfig c;  // docs/method.md §3–§5
   EXPECT_EQ(c.folds, 5);
   EXPECT_EQ(c.epochs, 550);
   EXPECT_EQ(c.batch, 2048);

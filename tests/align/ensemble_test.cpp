@@ -1,4 +1,4 @@
-// The ensemble's combination rule (airalign-method.md §5) and the PairUAV snap (pairuav.md §3.2).
+// The ensemble's combination rule (docs/method.md §5) and the PairUAV snap (docs/pairuav.md §3.2).
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
@@ -63,7 +63,7 @@ TEST(Ensemble, SpreadsAreMeanAngularDeviationAndPopulationStd) {
 
 TEST(Snap, LegalOffsetsOfPairUav) {
   const auto& d = pairuav_offsets();
-  EXPECT_EQ(d.size(), 211u);  // pairuav.md §3.2
+  EXPECT_EQ(d.size(), 211u);  // docs/pairuav.md §3.2
   EXPECT_EQ(d.front(), -264);
   EXPECT_EQ(d.back(), 264);
   EXPECT_TRUE(std::binary_search(d.begin(), d.end(), 0));
@@ -75,7 +75,7 @@ TEST(Snap, LegalOffsetsOfPairUav) {
 const SnapOptions kSteps{4.0, 0.5};
 
 TEST(Snap, RecoversTheOffsetFromNoisyPredictions) {
-  // labels checked by hand in pairuav.md §3.2: 20_14 -> D = -30 -> (-120°, +15 m); 01_30 -> (-144°, -72 m);
+  // labels checked by hand in docs/pairuav.md §3.2: 20_14 -> D = -30 -> (-120°, +15 m); 01_30 -> (-144°, -72 m);
   // 13_01 -> (124°, 29.5 m); 02_01 -> (-16°, +2 m)
   struct Case {
     double h, r;

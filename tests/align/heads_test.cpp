@@ -1,4 +1,4 @@
-// The heads (airalign-method.md §3): shapes, unit-norm heading, sigmoid translation, input switches, names,
+// The heads (docs/method.md §3): shapes, unit-norm heading, sigmoid translation, input switches, names,
 // seeded initialisation, standardisation.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// AirAlign's loss (airalign-method.md §4): hand-computed values, the 0/360 wrap, the validity rule, the switches,
+// AirAlign's loss (docs/method.md §4): hand-computed values, the 0/360 wrap, the validity rule, the switches,
 // and gradients against central finite differences in float64.
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
@@ -81,7 +81,7 @@ TEST(AirAlignLoss, RelativeAngleWrapsAcrossZero) {
 TEST(AirAlignLoss, FloatNoiseAndZeroTruthsFollowTheMetricsValidityRule) {
   LossConfig c;
   c.eps = 0;
-  // −2.842e−14 mod 360 = 360 exactly (method §6): the row counts with denominator 360; a prediction of 1° errs by 1°
+  // −2.842e−14 mod 360 = 360 exactly (docs/method.md §6): the row counts with denominator 360; a prediction of 1° errs by 1°
   auto L =
       airalign_loss(unit_at({1.0}), at::tensor({0.5}, at::kDouble), targets({-2.842170943040401e-14}, {5.0}, c), c);
   EXPECT_NEAR(L.rel_ang.item<double>(), 1.0 / 360.0, 1e-9);
@@ -229,7 +229,7 @@ TEST(LossTargets, ColumnsFromTheLabels) {
   EXPECT_NEAR(t.h()[0][0].item<double>(), 0.0, 1e-15);
   EXPECT_NEAR(t.h()[0][1].item<double>(), -1.0, 1e-15);
   EXPECT_EQ(t.theta_mod()[0].item<double>(), 270.0);
-  EXPECT_EQ(t.theta_mod()[1].item<double>(), 360.0);  // floored mod in double (method §6)
+  EXPECT_EQ(t.theta_mod()[1].item<double>(), 360.0);  // floored mod in double (docs/method.md §6)
   EXPECT_EQ(t.ang_valid()[1].item<double>(), 1.0);
   EXPECT_NEAR(t.t_bar()[0].item<double>(), 198.0 / 264.0, 1e-15);
   EXPECT_EQ(t.dist_valid()[1].item<double>(), 0.0);

@@ -1,5 +1,5 @@
 // Synthetic feature stores for the align tests: PairUAV-like labels (frame offset D of two frames 1..54,
-// heading = wrap180(4 D) with the real labels' float noise, range = −0.5 D, pairuav.md §3.2) and features that are
+// heading = wrap180(4 D) with the real labels' float noise, range = −0.5 D, docs/pairuav.md §3.2) and features that are
 // a smooth invertible function of (cos θ, sin θ, range / 132): f = tanh(A z + b) with fixed random A, b. So the
 // labels are a smooth function of the features and the heads can learn them.
 #pragma once
@@ -58,7 +58,7 @@ inline std::vector<SynthRow> synth_rows(const SynthOptions& o) {
         while (r.fb == r.fa) r.fb = frame(rng);
       const int64_t d = synth_step(r.fb) - synth_step(r.fa);
       r.heading = eval::wrap180(4.0 * static_cast<double>(d));
-      // the real labels carry float noise around the grid values (pairuav.md §3.2)
+      // the real labels carry float noise around the grid values (docs/pairuav.md §3.2)
       if (r.heading == 0.0 && d != 0) r.heading = (p % 2) ? -2.842170943040401e-14 : 2.842170943040401e-14;
       r.range = -0.5 * static_cast<double>(d);
       rows.push_back(r);

@@ -218,7 +218,7 @@ void PredictOnATestStoreWritesResultTxtInOfficialOrder() {
     }
   }
   // learnt: typical errors are small (the test store has the training store's feature function). The extremes
-  // near ±132 m sit at the sigmoid's asymptotes (t_min/t_max, method §3) and are learnt last, hence medians.
+  // near ±132 m sit at the sigmoid's asymptotes (t_min/t_max, docs/method.md §3) and are learnt last, hence medians.
   std::sort(herr.begin(), herr.end());
   std::sort(rerr.begin(), rerr.end());
   EXPECT_LT(herr[herr.size() / 2], 2.0);

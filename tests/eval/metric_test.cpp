@@ -1,5 +1,5 @@
 // The challenge metric on hand-made cases; every expected value is worked out by hand in the comments
-// (airalign-method.md §6, pairuav.md §6).
+// (docs/method.md §6, docs/pairuav.md §6).
 #include "airalign/eval/metric.h"
 
 #include <gtest/gtest.h>
@@ -58,7 +58,7 @@ TEST(Metric, NegativeHeadingsDivideByTheirModulo) {
 }
 
 TEST(Metric, FloatNoiseBelowZeroIsThreeSixty) {
-  const double noise = -2.842170943040401e-14;  // a real label (pairuav.md §3.1)
+  const double noise = -2.842170943040401e-14;  // a real label (docs/pairuav.md §3.1)
   EXPECT_EQ(floor_mod360(noise), 360.0);
   // It counts, with denominator 360; a prediction of 0 has error 0, of 1 has error 1 (min(359, 1)).
   auto m = eval1(0, 90, noise, 90);

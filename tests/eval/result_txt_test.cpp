@@ -1,4 +1,4 @@
-// result.txt grammar (issue 4; eval/result_txt.h): one test per accepted form and per rejection, each rejection
+// result.txt grammar (eval/result_txt.h): one test per accepted form and per rejection, each rejection
 // with its own message naming the file and the 1-based line.
 #include "airalign/eval/result_txt.h"
 
@@ -53,7 +53,7 @@ TEST(ResultTxtAccept, Comma) {
 }
 TEST(ResultTxtAccept, CommaThenBlank) {
   expect_result_rows("120.0, 35.5\n", {120}, {35.5});
-}  // pairuav.md §7
+}  // docs/pairuav.md §7
 TEST(ResultTxtAccept, BlankThenComma) {
   expect_result_rows("1 ,2\n", {1}, {2});
 }

@@ -1,4 +1,4 @@
-// The upload zip (pairuav.md §7): read back with libzip, an independent reader of what we wrote.
+// The upload zip (docs/pairuav.md §7): read back with libzip, an independent reader of what we wrote.
 #include "airalign/eval/submission.h"
 
 #include <gtest/gtest.h>

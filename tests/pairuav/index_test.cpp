@@ -1,4 +1,4 @@
-// The PairUAV index: row order (pairuav.md §5), path fallbacks (§2), errors, the cache, subsampling.
+// The PairUAV index: row order (docs/pairuav.md §5), path fallbacks (§2), errors, the cache, subsampling.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -46,7 +46,7 @@ std::string error_of(const std::string& root, Split split, IndexOptions opts = q
 
 // ---- order ------------------------------------------------------------------------------------------------------
 
-// Group folders and file stems whose numeric order differs from their string order (pairuav.md §5: the number of
+// Group folders and file stems whose numeric order differs from their string order (docs/pairuav.md §5: the number of
 // the first run of digits, then the string; names without digits after all numbers).
 TEST(PairIndexOrder, NumericThenStringForGroupsAndFiles) {
   Tree t;

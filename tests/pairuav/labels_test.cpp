@@ -1,4 +1,4 @@
-// The closed form of the labels (pairuav.md §3.2) and strict label-file parsing (pairuav.md §3.1).
+// The closed form of the labels (docs/pairuav.md §3.2) and strict label-file parsing (docs/pairuav.md §3.1).
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -19,11 +19,11 @@ TEST(ClosedForm, StepsFromTheSpec) {
   EXPECT_EQ(trajectory_step(1), 0);
   EXPECT_EQ(trajectory_step(2), 4);
   EXPECT_EQ(trajectory_step(3), 9);
-  EXPECT_EQ(trajectory_step(54), 264);  // pairuav.md §3.2: {0, 4, 9, 14, ..., 264}
+  EXPECT_EQ(trajectory_step(54), 264);  // docs/pairuav.md §3.2: {0, 4, 9, 14, ..., 264}
   EXPECT_THROW(trajectory_step(0), Error);
 }
 
-// The four pairs pairuav.md §3.2 checked by hand against real labels.
+// The four pairs docs/pairuav.md §3.2 checked by hand against real labels.
 TEST(ClosedForm, SpecExamples) {
   struct Case {
     int a, b;
@@ -52,7 +52,7 @@ TEST(ClosedForm, HalfTurnIsMinus180AndComparesCircularly) {
 
 TEST(ClosedForm, LegalOffsets) {
   auto d = legal_offsets(54);
-  EXPECT_EQ(d.size(), 211u);  // pairuav.md §3.2
+  EXPECT_EQ(d.size(), 211u);  // docs/pairuav.md §3.2
   EXPECT_TRUE(std::is_sorted(d.begin(), d.end()));
   EXPECT_EQ(d.front(), -264);
   EXPECT_EQ(d.back(), 264);

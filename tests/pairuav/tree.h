@@ -1,5 +1,5 @@
-// Small PairUAV-layout trees for the data-layer tests (pairuav.md §2). Labels are computed here from the closed form
-// as the spec states it (pairuav.md §3.2), independently of src/airalign/data/labels.cpp.
+// Small PairUAV-layout trees for the data-layer tests (docs/pairuav.md §2). Labels are computed here from the closed form
+// as the spec states it (docs/pairuav.md §3.2), independently of src/airalign/data/labels.cpp.
 #pragma once
 
 #include <chrono>

@@ -23,7 +23,7 @@ namespace {
 using test::data_path;
 using test::scaled_diff;
 
-// Tolerances (scaled diff, the fixture README's measure) against the float64 reference. The reference ran
+// Tolerances (scaled diff, tests/data/pi3_tiny/README.md's measure) against the float64 reference. The reference ran
 // libtorch 1.13's float32 pos-embed resize (docs/pi3.md §3); libtorch 2.x's kernel gives results about one float32
 // ulp away (measured: 2.5e-8 on the 4x3 grid), and a float64 run carries that into every later tensor at the same
 // size. So a float64 run matches at 1e-10 on 1.13, and at 1e-7 on 2.x; with the reference's resized table put in

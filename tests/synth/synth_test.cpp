@@ -1,5 +1,5 @@
-// airalign synth: labels against the cameras written in synth.json, the closed form of pairuav.md §3.2, the PairUAV
-// layout (§2), the official row order of test_truth.txt (§5), determinism, decoding, and bad arguments.
+// airalign synth: labels against the cameras written in synth.json, the closed form of docs/pairuav.md §3.2, the PairUAV
+// layout (docs/pairuav.md §2), the official row order of test_truth.txt (docs/pairuav.md §5), determinism, decoding, and bad arguments.
 #include <gtest/gtest.h>
 
 #include <ATen/ATen.h>
@@ -32,7 +32,7 @@ namespace {
 namespace fs = std::filesystem;
 using io::json;
 
-// The closed form, written here from pairuav.md §3.2 independently of the code under test.
+// The closed form, written here from docs/pairuav.md §3.2 independently of the code under test.
 int ref_step(int f) {
   return f == 1 ? 0 : 4 + 5 * (f - 2);
 }
@@ -152,7 +152,7 @@ TEST(SynthClosedForm, StepsAndRealLabels) {
   EXPECT_EQ(data::synth_trajectory_step(2), 4);
   EXPECT_EQ(data::synth_trajectory_step(54), 264);
   for (int f = 1; f <= 54; ++f) EXPECT_EQ(data::synth_trajectory_step(f), ref_step(f)) << f;
-  // Real PairUAV labels quoted in pairuav.md §3.1/§3.2 (heading, range).
+  // Real PairUAV labels quoted in docs/pairuav.md §3.1/§3.2 (heading, range).
   struct Case {
     int a, b;
     double h, r;
@@ -322,7 +322,7 @@ TEST_F(SynthRun, TrainLabelsMatchCamerasAndClosedForm) {
       const double r_cam = cam_distance(cb, s.target) - cam_distance(ca, s.target);
       EXPECT_NEAR(angle_diff(h, h_cam), 0.0, 1e-9) << path;
       EXPECT_NEAR(r, r_cam, 1e-9) << path;
-      // The closed form of pairuav.md §3.2.
+      // The closed form of docs/pairuav.md §3.2.
       const int D = ref_step(fb) - ref_step(fa);
       EXPECT_NEAR(angle_diff(h, 4.0 * D), 0.0, 1e-9) << path;
       EXPECT_NEAR(r, -0.5 * D, 1e-12) << path;
@@ -334,7 +334,7 @@ TEST_F(SynthRun, TrainLabelsMatchCamerasAndClosedForm) {
   EXPECT_EQ(checked, 2 * kF * kF);
 }
 
-// pairuav.md §5: group by the numeric value of its first run of digits, then the string; file by numeric stem, then
+// docs/pairuav.md §5: group by the numeric value of its first run of digits, then the string; file by numeric stem, then
 // the string.
 std::pair<long long, std::string> order_key(const std::string& s) {
   std::smatch m;
@@ -547,7 +547,7 @@ TEST(SynthArgs, CliExitCodes) {
 namespace airalign {
 namespace {
 
-// The generated tree read by the PairUAV loader every later command uses (issue 5: layout vs the loader).
+// The generated tree read by the PairUAV loader every later command uses (layout vs the loader).
 TEST_F(SynthRun, LoaderReadsTheLayoutWithLabelsAndTruthInOrder) {
   auto train = data::load_pair_index(out_.string(), data::Split::Train, {});
   auto test = data::load_pair_index(out_.string(), data::Split::Test, {});

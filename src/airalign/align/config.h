@@ -1,5 +1,5 @@
 // The training configuration: every hyperparameter of AirAlign's heads, losses, folds and optimiser in one place
-// (airalign-method.md §3–§5), with the paper's values as defaults and its ablations as switches (§7).
+// (docs/method.md §3–§5), with the paper's values as defaults and its ablations as switches (§7).
 // Read from a flat JSON object whose keys are the field names below; a key this struct does not know is an
 // error naming the key, and so is a value of the wrong type or out of range. Pure C++: no torch.
 #pragma once
@@ -13,7 +13,7 @@
 namespace airalign::align {
 
 struct TrainConfig {
-  // ---- folds and schedule (method §5) ----
+  // ---- folds and schedule (docs/method.md §5) ----
   int64_t folds = 5;     // K scene-disjoint folds (paper: 5; ablations 3 and 7)
   int64_t epochs = 550;  // per round
   int64_t batch = 2048;
@@ -24,7 +24,7 @@ struct TrainConfig {
   double lr_min = 0.0;                // cosine floor
   uint64_t seed = 0;                  // folds, initialisation and batch order derive from it
 
-  // ---- heads (method §3) ----
+  // ---- heads (docs/method.md §3) ----
   int64_t hidden = 1024;                      // h: not given by the paper
   std::string activation = "gelu";            // gelu (exact erf) | gelu_tanh | relu | silu
   std::string heading_input = "cam";          // cam | cam+pts (ablation "heading head with point features")
@@ -33,7 +33,7 @@ struct TrainConfig {
   // the model. The paper describes none, so it is off by default; π³ features are O(1) already.
   bool standardize = false;
 
-  // ---- losses (method §4) ----
+  // ---- losses (docs/method.md §4) ----
   double t_min = -132.0, t_max = 132.0;  // translation normalisation range
   double eps = 1e-6;                     // ε of the relative terms
   double lambda_ang = 0.4, lambda_dist = 0.6;
@@ -42,7 +42,7 @@ struct TrainConfig {
   bool rel_dist_loss = true;    // ablation "w/o rel-dist"
 
   // ---- model selection and run time ----
-  std::string selection_rule = "default";  // metric rule for the best epoch: default | lamp | clamp1 (method §6)
+  std::string selection_rule = "default";  // metric rule for the best epoch: default | lamp | clamp1 (docs/method.md §6)
   std::string device = "cpu";              // cpu | cuda[:N]
   int64_t eval_batch = 16384;              // rows per forward pass when scoring the held-out fold
 

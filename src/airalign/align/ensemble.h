@@ -1,4 +1,4 @@
-// The ensemble of a training run's fold models (airalign-method.md §5): with M selected models,
+// The ensemble of a training run's fold models (docs/method.md §5): with M selected models,
 //   heading = atan2 of the mean of the M unit vectors ĥ_m (vector averaging: 350° and 10° give 0°, not 180°),
 //   range   = mean of the M de-normalised translations t̃_m,
 // and, per prediction, the spread across the members:

@@ -1,4 +1,4 @@
-// Scene-disjoint K-fold assignment (airalign-method.md §5): every scene (PairUAV: building) lands in exactly one
+// Scene-disjoint K-fold assignment (docs/method.md §5): every scene (PairUAV: building) lands in exactly one
 // fold, fold sizes differ by at most one scene, and the assignment is a pure function of the scene set, K and the
 // seed (independent of row order, platform and standard library). Pure C++: no torch.
 #pragma once

@@ -1,4 +1,4 @@
-// AirAlign's two heads (airalign-method.md §3): 3-layer MLPs Linear(in, h) → act → Linear(h, h) → act →
+// AirAlign's two heads (docs/method.md §3): 3-layer MLPs Linear(in, h) → act → Linear(h, h) → act →
 // Linear(h, out) on the frozen π³ pair features.
 //   heading_head:     input f_cam (or [f_cam; f_pts]), 2 outputs L2-normalised to ĥ = (cos θ̂, sin θ̂).
 //   translation_head: input [f_cam; f_pts] (or f_cam, or f_pts), 1 output through a sigmoid: t̂ ∈ (0, 1).
@@ -65,9 +65,9 @@ struct HeadsOutput {
 
 // ĥ = raw / max(‖raw‖₂, 1e-12), as torch.nn.functional.normalize.
 at::Tensor unit_heading(const at::Tensor& raw);
-// θ̂ in degrees, in (-180, 180], from a (cos, sin) vector (method §3: atan2(ĥ₂, ĥ₁)).
+// θ̂ in degrees, in (-180, 180], from a (cos, sin) vector (docs/method.md §3: atan2(ĥ₂, ĥ₁)).
 at::Tensor heading_degrees(const at::Tensor& unit);
-// t̃ = t̂ (t_max − t_min) + t_min (method §3).
+// t̃ = t̂ (t_max − t_min) + t_min (docs/method.md §3).
 at::Tensor denormalize_translation(const at::Tensor& t_norm, double t_min, double t_max);
 
 class AirAlignHeadsImpl : public torch::nn::Module {

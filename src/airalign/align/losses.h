@@ -1,11 +1,11 @@
-// AirAlign's training loss (airalign-method.md §4), per batch of N rows:
+// AirAlign's training loss (docs/method.md §4), per batch of N rows:
 //   L_head     = smoothL1(ĥ − h), h = (cos θ, sin θ), mean over the 2N elements, β = smooth_l1_beta
 //   L_rel-ang  = mean over valid rows of d_i / (θ_mod,i + ε), d_i = circular_distance(θ̂_mod,i, θ_mod,i) (degrees),
 //                θ̂ = atan2(ĥ₂, ĥ₁), so the term back-propagates through atan2
 //   L_trans    = smoothL1(t̂ − t̄), t̄ = (t − t_min) / (t_max − t_min)
 //   L_rel-dist = mean over valid rows of |t̃ − t| / (|t| + ε), t̃ = t̂ (t_max − t_min) + t_min
 //   L = L_head + λ_ang L_rel-ang + L_trans + λ_dist L_rel-dist (each relative term can be switched off).
-// Validity (the metric's default rule, method §6): a row counts in L_rel-ang when θ_mod = floor_mod360(θ) > 1e-9
+// Validity (the metric's default rule, docs/method.md §6): a row counts in L_rel-ang when θ_mod = floor_mod360(θ) > 1e-9
 // (computed in double from the label) and in L_rel-dist when |t| > 1e-9; a batch without valid rows gives 0 for
 // that term. The circular difference is eval::circular_distance, the metric's own helper.
 #pragma once
@@ -20,7 +20,7 @@
 
 namespace airalign::align {
 
-// The metric's default validity threshold (method §6), used by the relative loss terms.
+// The metric's default validity threshold (docs/method.md §6), used by the relative loss terms.
 inline constexpr double kValidityThreshold = eval::kDefaultZero;
 
 struct LossConfig {

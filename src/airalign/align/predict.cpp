@@ -71,7 +71,7 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
          store, ens.run_dir(), diff);
 }
 
-// A result.txt row is a pair of the split in the official order (pairuav.md §5): the store must hold every row.
+// A result.txt row is a pair of the split in the official order (docs/pairuav.md §5): the store must hold every row.
 void check_covers_split(const features::FeatureTable& t, const std::string& store) {
   const std::string why = "no result.txt can be made: it needs one line for every pair of the split, in order";
   if (!t.skipped.empty())
@@ -175,7 +175,7 @@ PredictResult run_predict(const PredictOptions& o) {
   res.rows = b.size();
   size_t snapped = 0;
   for (size_t i = 0; i < b.size(); ++i) {
-    if (t.rows[i].is_self()) {  // same image: no motion (pairuav.md §3.2), exactly 0 0 (§7)
+    if (t.rows[i].is_self()) {  // same image: no motion (docs/pairuav.md §3.2), exactly 0 0 (§7)
       b.heading_deg[i] = b.range_m[i] = b.heading_spread_deg[i] = b.range_std[i] = 0.0;
       ++res.self_pairs;
       continue;
@@ -248,7 +248,7 @@ PredictResult run_predict(const PredictOptions& o) {
                o.snap.empty() ? "" : fmt::format(", {} snapped to a legal frame offset", snapped), o.out,
                test_store ? " (predictions.csv, result.txt, submission.zip)" : " (predictions.csv)");
   if (test_store && res.rows != 2773116 && t.spec.split == "test")
-    spdlog::warn("predict: result.txt has {} rows; the PairUAV test set has 2,773,116 (pairuav.md §4)", res.rows);
+    spdlog::warn("predict: result.txt has {} rows; the PairUAV test set has 2,773,116 (docs/pairuav.md §4)", res.rows);
   return res;
 }
 

@@ -11,7 +11,7 @@
 namespace airalign::align {
 
 const std::vector<int64_t>& pairuav_offsets() {
-  static const std::vector<int64_t> d = data::legal_offsets(data::kDefaultFrames);  // pairuav.md §3.2
+  static const std::vector<int64_t> d = data::legal_offsets(data::kDefaultFrames);  // docs/pairuav.md §3.2
   return d;
 }
 

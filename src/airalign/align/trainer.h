@@ -1,4 +1,4 @@
-// `airalign train`: K rounds of scene-disjoint cross-validation (airalign-method.md §5). Round k trains fresh heads
+// `airalign train`: K rounds of scene-disjoint cross-validation (docs/method.md §5). Round k trains fresh heads
 // on the other K−1 folds with AdamW, scores fold k after every epoch with eval::evaluate (the function `airalign
 // eval` uses) under the configured rule, and keeps the epoch with the lowest held-out score.
 //

@@ -1,4 +1,4 @@
-// airalign data check | index: the PairUAV tree (pairuav.md §2-§5) and its index cache.
+// airalign data check | index: the PairUAV tree (docs/pairuav.md §2-§5) and its index cache.
 #include <spdlog/spdlog.h>
 
 #include <iostream>

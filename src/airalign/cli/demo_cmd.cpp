@@ -1,4 +1,4 @@
-// airalign demo: AirAlign end to end on data it makes itself (issue 5). Synthesises PairUAV-style orbit scenes,
+// airalign demo: AirAlign end to end on data it makes itself. Synthesises PairUAV-style orbit scenes,
 // uses the official checkpoint if given (else a small π³ of the real architecture with seeded random weights: the
 // same code path), extracts features, trains the K folds on a short schedule, predicts the test split, scores the
 // written result.txt against the written truth with the function `airalign eval` uses, compares with a trivial

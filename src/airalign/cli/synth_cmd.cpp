@@ -1,4 +1,4 @@
-// airalign synth: synthetic PairUAV-style orbit scenes in the PairUAV layout (issue 5; see data/synth.h).
+// airalign synth: synthetic PairUAV-style orbit scenes in the PairUAV layout (see data/synth.h).
 #include <spdlog/spdlog.h>
 
 #include <iostream>

@@ -103,7 +103,7 @@ std::vector<Problem> check_images(const PairIndex& index, const CheckOptions& op
   return out;
 }
 
-// The label against the closed form of pairuav.md §3.2, with D from the frame numbers in the two image names.
+// The label against the closed form of docs/pairuav.md §3.2, with D from the frame numbers in the two image names.
 void check_closed_form(const PairIndex& index, const CheckOptions& opts, std::vector<Problem>& out) {
   int64_t unknown = 0;
   std::string first_unknown;
@@ -174,7 +174,7 @@ std::string list_some(const std::vector<std::string>& v, size_t max = 5) {
 }
 
 // Per scene: duplicate ordered pairs (error), and missing ordered pairs / self-pairs among the images the scene
-// uses (warnings: PairUAV lists every ordered pair, self-pairs included, pairuav.md §4).
+// uses (warnings: PairUAV lists every ordered pair, self-pairs included, docs/pairuav.md §4).
 void check_scene_pairs(const PairIndex& index, const CheckOptions& opts, std::vector<Problem>& out) {
   std::unordered_map<std::string, std::vector<const Pair*>> by_scene;
   for (const auto& p : index.pairs) by_scene[p.scene].push_back(&p);

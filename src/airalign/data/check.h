@@ -1,5 +1,5 @@
 // `airalign data check`: everything that can be wrong with a PairUAV tree, collected rather than thrown: bad label
-// files, missing or unreadable images, labels that break the closed form (pairuav.md §3.2), duplicate pairs, scenes
+// files, missing or unreadable images, labels that break the closed form (docs/pairuav.md §3.2), duplicate pairs, scenes
 // with missing ordered pairs or self-pairs, and the counts per split.
 #pragma once
 
@@ -16,7 +16,7 @@ namespace airalign::data {
 
 struct CheckOptions {
   int frames = kDefaultFrames;      // frames per scene for the closed form
-  double heading_tolerance = 1e-6;  // degrees, circular (pairuav.md §3.2: labels carry float noise)
+  double heading_tolerance = 1e-6;  // degrees, circular (docs/pairuav.md §3.2: labels carry float noise)
   double range_tolerance = 1e-9;    // metres
   // Optional deeper look at each image (the CLI passes io::probe_image, which reads the header); throws
   // airalign::Error for a bad image. Empty: existence and readability only.

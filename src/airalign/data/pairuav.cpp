@@ -73,7 +73,7 @@ int64_t PairIndex::error_count() const {
   return std::count_if(problems.begin(), problems.end(), [](const Problem& p) { return p.is_error(); });
 }
 
-// ---- row order (pairuav.md §5) ------------------------------------------------------------------------------------
+// ---- row order (docs/pairuav.md §5) ------------------------------------------------------------------------------------
 
 namespace {
 
@@ -299,7 +299,7 @@ Problem make_problem(Problem::Severity sev, std::string code, std::string file, 
   return {sev, std::move(code), std::move(file), std::move(message)};
 }
 
-// Resolves the image paths of one scene (pairuav.md §2): image_root/<value>, then image_root/<basename>, then
+// Resolves the image paths of one scene (docs/pairuav.md §2): image_root/<value>, then image_root/<basename>, then
 // image_root/<parent>/<basename>; for the test split each of them again with the extension replaced by .webp (the
 // written extension may differ from the file on disk). Remembers every folder it consulted, for the cache.
 class Resolver {
@@ -605,7 +605,7 @@ PairIndex load_pair_index(const std::string& root, Split split, const IndexOptio
   ctx.split_dir = (fs::path(root) / sname).string();
   if (!fs::is_directory(ctx.split_dir))
     fail("{}: no such folder (expected {}/<scene>/*.json under the PairUAV root)", ctx.split_dir, sname);
-  // pairuav.md §2: tours/ is an alias of train_tour/.
+  // docs/pairuav.md §2: tours/ is an alias of train_tour/.
   if (split == Split::Train) {
     ctx.image_root = fs::is_directory(fs::path(root) / "train_tour") ? "train_tour"
                      : fs::is_directory(fs::path(root) / "tours")    ? "tours"
@@ -755,7 +755,7 @@ PairIndex load_pair_index(const std::string& root, Split split, const IndexOptio
         sname, warnings.size());
   for (auto& w : warnings) index.problems.push_back(std::move(w));
 
-  // The official order (pairuav.md §5) over all pairs of the split.
+  // The official order (docs/pairuav.md §5) over all pairs of the split.
   struct Rec {
     uint32_t scene, pair;
     OrderKey group, file;  // views into results[] and folder_keys, which stay put from here on
@@ -810,7 +810,7 @@ PairIndex load_pair_index(const std::string& root, Split split, const IndexOptio
       std::string fb = scene_dir(ctx, scene_names[b.scene]) + "/" + results[b.scene].data.pairs[b.pair].file;
       std::string msg = fmt::format(
           "{}: same row-order key (group \"{}\", file \"{}\") as {}: the order of the two rows is undefined "
-          "(pairuav.md §5; check group_id / json_id)",
+          "(docs/pairuav.md §5; check group_id / json_id)",
           fb, std::string(b.group.s), std::string(b.file.s), fa);
       if (!collect) throw Error(msg);
       index.problems.push_back(make_problem(Problem::Severity::Error, "duplicate_order_key", fb, msg));

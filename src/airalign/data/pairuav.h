@@ -1,7 +1,7 @@
 // The PairUAV index every later command shares (extraction, training, prediction, `data check`): the pairs of one
-// split in the official row order (pairuav.md §5), their resolved image paths (pairuav.md §2) and their labels.
+// split in the official row order (docs/pairuav.md §5), their resolved image paths (docs/pairuav.md §2) and their labels.
 //
-// Layout under ROOT (pairuav.md §2):
+// Layout under ROOT (docs/pairuav.md §2):
 //   train/<scene>/<fa>_<fb>.json + train_tour/<scene>/image-XX.jpeg   (tours/ is an alias of train_tour/)
 //   test/<group>/<NNNN>.json    + test_tour/<id>.webp
 // Scanning 2M small JSON files is slow, so the index is cached next to the data (ROOT/.airalign-index-<split>.bin,
@@ -20,7 +20,7 @@ std::string split_name(Split s);             // "train" | "test"
 Split parse_split(const std::string& name);  // throws UsageError for anything else
 
 struct Pair {
-  int64_t index = 0;      // row in the split's official order (pairuav.md §5) = row of result.txt
+  int64_t index = 0;      // row in the split's official order (docs/pairuav.md §5) = row of result.txt
   std::string scene;      // folder under train/ or test/ (train: building id, test: group); "." = the split folder
   std::string json_path;  // relative to ROOT, e.g. "train/0839/01_33.json"
   std::string image_a, image_b;  // resolved, relative to ROOT, e.g. "train_tour/0839/image-01.jpeg"
@@ -28,7 +28,7 @@ struct Pair {
   double heading = 0.0, range = 0.0;  // heading_num (degrees), range_num (metres) when has_label
   int frame_a = 0, frame_b = 0;       // frame numbers from "image-XX" names; 0 when the name has none (test ids)
 
-  // D = step(frame_b) - step(frame_a) (pairuav.md §3.2) when both frames are known.
+  // D = step(frame_b) - step(frame_a) (docs/pairuav.md §3.2) when both frames are known.
   std::optional<int64_t> offset() const;
 };
 
@@ -111,7 +111,7 @@ void select_scenes(PairIndex& index, const std::vector<std::string>& scenes);
 // known (test ids without labels).
 void subsample_pairs(PairIndex& index, int64_t k, SubsampleMode mode, uint64_t seed);
 
-// The row-order key of pairuav.md §5 (as the starter kit computes it): the numeric value of the first run of ASCII
+// The row-order key of docs/pairuav.md §5 (as the starter kit computes it): the numeric value of the first run of ASCII
 // digits (no digits: after every number), then the string.
 bool official_key_less(const std::string& a, const std::string& b);
 

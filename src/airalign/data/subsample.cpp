@@ -61,7 +61,7 @@ uint64_t scene_seed(uint64_t seed, const std::string& scene) {
 int64_t offset_of(const Pair& p) {
   if (auto d = p.offset()) return *d;
   if (p.has_label) {
-    double d = -2.0 * p.range;  // range = -0.5 D (pairuav.md §3.2)
+    double d = -2.0 * p.range;  // range = -0.5 D (docs/pairuav.md §3.2)
     double r = std::round(d);
     if (std::fabs(d - r) < 1e-6) return static_cast<int64_t>(r);
     fail("{}: range_num {} is not a half-metre multiple: no frame offset D for balanced subsampling", p.json_path,

@@ -1,10 +1,10 @@
-// `airalign synth`: the layout written under out_dir (pairuav.md §2):
+// `airalign synth`: the layout written under out_dir (docs/pairuav.md §2):
 //   train_tour/<bid>/image-XX.jpeg         F images per train scene, bid = 0839, 0840, ...
 //   train/<bid>/<fa>_<fb>.json             all F^2 ordered pairs, self-pairs included, with heading_num, range_num
 //   test_tour/<id12>.webp                  F images per test scene, masked names (12 random [a-z0-9], unique)
 //   test/<group>/<NNNN>.json               F^2 pairs per test scene (group 0000, 0001, ...), image_a/image_b only,
 //                                          in a seeded shuffle of the pair order
-//   test_truth.txt                         "heading range" (%.6f %.6f) per test JSON, in the official order (§5)
+//   test_truth.txt                         "heading range" (%.6f %.6f) per test JSON, in the official order (docs/pairuav.md §5)
 //   synth.json                             settings, camera model, per-scene parameters, every frame's camera and
 //                                          file (test frames: which masked name is which scene/frame)
 #include "airalign/data/synth.h"
@@ -81,7 +81,7 @@ SynthFrame synth_frame_camera(int frame, int image_size, const std::array<double
 void validate_synth_options(const SynthOptions& o) {
   if (o.out_dir.empty()) usage_fail("synth: --out is required");
   if (o.frames < 2) usage_fail("synth: --frames {}: need at least 2 frames per scene", o.frames);
-  // The spiral's last frame bounds |range_num| (pairuav.md §3.2: ranges lie in [-132, 132]); nothing is clamped.
+  // The spiral's last frame bounds |range_num| (docs/pairuav.md §3.2: ranges lie in [-132, 132]); nothing is clamped.
   const double max_range = kSynthRhoStep * synth_trajectory_step(o.frames);
   if (max_range > kSynthMaxAbsRange)
     usage_fail(
@@ -225,7 +225,7 @@ ojson camera_json(const SynthCamera& c) {
   return {{"cam_to_world", m}, {"K", k}, {"width", c.width}, {"height", c.height}};
 }
 
-// 12 lowercase alphanumerics, like the masked test ids (pairuav.md §2).
+// 12 lowercase alphanumerics, like the masked test ids (docs/pairuav.md §2).
 std::string masked_name(uint64_t& state) {
   static const char kAlphabet[] = "abcdefghijklmnopqrstuvwxyz0123456789";
   std::string s(12, 'a');
@@ -457,7 +457,7 @@ SynthResult generate_synth(const SynthOptions& o) {
   if (progress) progress->finish();
   res.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tr).count();
 
-  // -- truth of the test split in the official row order (pairuav.md §5): groups ascending, files ascending --
+  // -- truth of the test split in the official row order (docs/pairuav.md §5): groups ascending, files ascending --
   {
     AtomicFile tf(res.test_truth);
     for (size_t s = 0; s < res.scenes.size(); ++s) {

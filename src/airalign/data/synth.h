@@ -1,8 +1,8 @@
-// Synthetic PairUAV-style orbit scenes (issue 5 item 1): procedural buildings rendered on the CPU by our own ray
-// caster, written in the PairUAV layout (pairuav.md §2) with labels from the frame-number closed form (§3.2) that
+// Synthetic PairUAV-style orbit scenes: procedural buildings rendered on the CPU by our own ray
+// caster, written in the PairUAV layout (docs/pairuav.md §2) with labels from the frame-number closed form (§3.2) that
 // the rendered cameras reproduce exactly, and the test split's truth in the official row order (§5).
 //
-// Camera model, shared by every scene (so that labels depend only on the frame pair, pairuav.md §3.2):
+// Camera model, shared by every scene (so that labels depend only on the frame pair, docs/pairuav.md §3.2):
 //   world x = east, y = north, z = up (metres); the building centre (target) is at (0, 0, z_target);
 //   trajectory step s(f): s(1) = 0, s(f) = 4 + 5 (f - 2);
 //   azimuth  phi(f) = kSynthAzimuth0Deg + 4 s(f)  (degrees, counter-clockwise from east, seen from above);
@@ -20,7 +20,7 @@
 
 namespace airalign::data {
 
-inline constexpr double kSynthRho0 = 256.0;          // slant distance of frame 1 (m), pairuav.md §3.2
+inline constexpr double kSynthRho0 = 256.0;          // slant distance of frame 1 (m), docs/pairuav.md §3.2
 inline constexpr double kSynthRhoStep = 0.5;         // m per trajectory step
 inline constexpr double kSynthAzimuthStepDeg = 4.0;  // degrees per trajectory step
 inline constexpr double kSynthElevationDeg = 45.0;
@@ -29,7 +29,7 @@ inline constexpr double kSynthAzimuth0Deg = -90.0;
 // Square field of view: a 50 m wide building spans ~75 % of the frame width at rho = 124 m (frame 54) and ~37 %
 // at rho = 256 m (frame 1), so it stays whole and prominent over the descent; the grounds fill the rest.
 inline constexpr double kSynthFovDeg = 30.0;
-inline constexpr double kSynthMaxAbsRange = 132.0;  // PairUAV's range bound (pairuav.md §3.2, t_min/t_max)
+inline constexpr double kSynthMaxAbsRange = 132.0;  // PairUAV's range bound (docs/pairuav.md §3.2, t_min/t_max)
 inline constexpr double kSynthMinRho = 64.0;        // closest slant distance we accept (keeps the building in view)
 inline constexpr int kSynthFirstTrainId = 839;      // train building ids start at 0839 like University-1652
 inline constexpr int kSynthVersion = 1;             // bump when the renderer or the layout changes
@@ -88,7 +88,7 @@ struct SynthResult {
 // settings give byte-identical files, whatever the thread count.
 SynthResult generate_synth(const SynthOptions& o);
 
-// The closed form (pairuav.md §3.2).
+// The closed form (docs/pairuav.md §3.2).
 int synth_trajectory_step(int frame);
 struct SynthLabel {
   double heading_num = 0, range_num = 0;

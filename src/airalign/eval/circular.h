@@ -1,5 +1,5 @@
 // Angles on the circle, shared by the challenge metric (doubles) and the training loss (tensors): one
-// implementation of the circular difference (conventions.md: the loss and the metric share it).
+// implementation of the circular difference, so that the loss optimises the error the metric measures.
 #pragma once
 
 #include <algorithm>
@@ -7,7 +7,7 @@
 
 namespace airalign::eval {
 
-// θ mod 360 as Python's % and numpy's mod compute it on doubles (airalign-method.md §6): fmod, then + 360 when
+// θ mod 360 as Python's % and numpy's mod compute it on doubles (docs/method.md §6): fmod, then + 360 when
 // negative, no folding afterwards. So -2.842170943040401e-14 gives exactly 360.0 and +2.842e-14 stays 2.842e-14.
 inline double floor_mod360(double theta) {
   double r = std::fmod(theta, 360.0);

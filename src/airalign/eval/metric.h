@@ -1,19 +1,19 @@
-// The challenge metric (airalign-method.md §6, pairuav.md §6): mean relative distance error, mean relative angle
+// The challenge metric (docs/method.md §6, docs/pairuav.md §6): mean relative distance error, mean relative angle
 // error, and their mean. The same function scores held-out folds in training and `airalign eval`
-// (conventions.md: one implementation per idea).
+// (one implementation per idea: model selection scores what `eval` scores).
 //
 // Per row, with t the true range, θ the true heading, and g = floor_mod360(θ) (eval/circular.h):
-//   Rule::Default (method §6): dist counts when |t| > 1e-9, e_dist = |t̂ - t| / |t|;
+//   Rule::Default (docs/method.md §6): dist counts when |t| > 1e-9, e_dist = |t̂ - t| / |t|;
 //                  ang counts when g > 1e-9, e_ang = circular_distance(floor_mod360(θ̂), g) / g.
-//   Rule::Lamp    (LaMP's compute_metrics_np, pairuav.md §6, term for term): e_ang = |wrap180(θ̂ - θ)| / g and
+//   Rule::Lamp    (LaMP's compute_metrics_np, docs/pairuav.md §6, term for term): e_ang = |wrap180(θ̂ - θ)| / g and
 //                  e_dist = |t̂ - t| / |t| when g > 1e-12 (resp. |t| > 1e-12); a row with g <= 1e-12 (resp.
 //                  |t| <= 1e-12) scores 0 when its absolute error is <= 1e-12 and is left out otherwise.
 //   Rule::Clamp1  every row counts: e_dist = |t̂ - t| / max(|t|, 1), e_ang = circular_distance(...) / max(g, 1).
 // dist and ang are the means over the rows that count; score = (dist + ang) / 2 of those aggregate means (the
-// leaderboard's final_score, pairuav.md §6, §11), not a per-row mean.
+// leaderboard's final_score, docs/pairuav.md §6, §11), not a per-row mean.
 // A mean over zero rows is defined as 0; the counted/skipped counts tell why (e.g. every truth was 0).
 // mae_deg (circular distance in degrees) and mae_m (|Δrange|) are plain means over all rows, whatever the rule;
-// ang_180 = mae_deg / 180 is the "/180" angle variant some peers used (pairuav.md §6 candidate (b)).
+// ang_180 = mae_deg / 180 is the "/180" angle variant some peers used (docs/pairuav.md §6 candidate (b)).
 #pragma once
 
 #include <cstddef>
@@ -25,7 +25,7 @@ namespace airalign::eval {
 
 enum class Rule { Default, Lamp, Clamp1 };
 
-// The default rule's validity threshold (airalign-method.md §6): a row counts in the distance mean when
+// The default rule's validity threshold (docs/method.md §6): a row counts in the distance mean when
 // |true range| > this, in the angle mean when the true heading mod 360 > this. The training loss's relative terms
 // use the same rule (§4).
 inline constexpr double kDefaultZero = 1e-9;
@@ -36,7 +36,7 @@ const char* rule_name(Rule rule);
 std::string rule_guard_description(Rule rule);
 
 // |true range| buckets of the breakdown table, [lo, hi). The last bucket is open-ended (hi = +inf), so a truth
-// beyond the nominal ±132 m (pairuav.md §3.1) still lands in a bucket.
+// beyond the nominal ±132 m (docs/pairuav.md §3.1) still lands in a bucket.
 const std::vector<double>& range_bucket_edges();  // {0, 5, 15, 35, 55, 80, 115, +inf}
 
 struct BucketMetrics {

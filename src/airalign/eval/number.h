@@ -1,6 +1,6 @@
 // The one decimal-number grammar of airalign's text outputs (result.txt, predictions.csv), parsed without locale.
 //
-// A "decimal number" (pairuav.md §7 says only "two numbers"; this is the grammar airalign accepts and writes):
+// A "decimal number" (docs/pairuav.md §7 says only "two numbers"; this is the grammar airalign accepts and writes):
 //   number   := sign? mantissa exponent?
 //   sign     := '+' | '-'
 //   mantissa := digits ('.' digits?)? | '.' digits          -- so "5", "5.", "5.25" and ".5" are accepted
@@ -20,7 +20,7 @@ namespace airalign::eval {
 std::string parse_decimal(std::string_view text, double& value);
 
 // "%.6f" of a finite value, locale-independent, with "-0.000000" written as "0.000000" (a value that rounds to
-// zero is zero; self-pairs must read exactly "0.000000", pairuav.md §7).
+// zero is zero; self-pairs must read exactly "0.000000", docs/pairuav.md §7).
 std::string format_fixed6(double value);
 
 // Quotes a piece of an input line for an error message: printable ASCII as is, other bytes as \xNN.

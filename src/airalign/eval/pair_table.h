@@ -1,5 +1,5 @@
 // What `airalign eval` compares: a table of (pair_index, heading, range) from a result.txt-style file or a
-// predictions.csv, and the matching of a prediction table to a truth table (issue 4 item 4).
+// predictions.csv, and the matching of a prediction table to a truth table.
 #pragma once
 
 #include <cstdint>
@@ -15,7 +15,7 @@ const char* table_kind_name(TableKind kind);  // "result.txt" | "predictions.csv
 struct PairTable {
   std::string path;
   TableKind kind = TableKind::ResultTxt;
-  std::vector<int64_t> pair_index;  // result.txt: 0..n-1 (row i is pair i, pairuav.md §5)
+  std::vector<int64_t> pair_index;  // result.txt: 0..n-1 (row i is pair i, docs/pairuav.md §5)
   std::vector<double> heading, range;
   std::vector<size_t> line;  // 1-based line of each row in its file (store: line in pairs.tsv), for messages
   size_t size() const { return heading.size(); }

@@ -1,4 +1,4 @@
-// predictions.csv: what `airalign predict` writes next to result.txt (issue 4 item 3), one row per pair:
+// predictions.csv: what `airalign predict` writes next to result.txt, one row per pair:
 //   pair_index,heading,range,heading_spread_deg,range_std
 // heading in degrees, range in metres (signed), and the spread of the ensemble's members for that pair
 // (circular spread in degrees, standard deviation in metres).

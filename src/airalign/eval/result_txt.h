@@ -1,7 +1,7 @@
-// result.txt: the challenge's submission table (pairuav.md §7), one `heading range` row per pair in the official
-// order (pairuav.md §5). Also the format of the truth files `airalign eval` reads.
+// result.txt: the challenge's submission table (docs/pairuav.md §7), one `heading range` row per pair in the official
+// order (docs/pairuav.md §5). Also the format of the truth files `airalign eval` reads.
 //
-// Grammar, enforced strictly (issue 4; numbers as in eval/number.h):
+// Grammar, enforced strictly (numbers as in eval/number.h):
 //   file := (line '\n')* line?      -- the final newline is optional; a line may end in "\r\n" instead of "\n"
 //   line := number sep number
 //   sep  := blank+ | blank* ',' blank*            -- blank = space or tab; at most one comma

@@ -1,4 +1,4 @@
-// Geometry features from the frozen π³ (airalign-method.md §2) and the extraction engine that fills a feature
+// Geometry features from the frozen π³ (docs/method.md §2) and the extraction engine that fills a feature
 // store from a PairUAV split.
 //
 // The engine exploits what π³ is: the encoder output of an image does not depend on its partner, so each image of

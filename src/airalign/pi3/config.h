@@ -98,7 +98,7 @@ struct Pi3Config {
   PointHeadConfig conf_head{1024, 1, 14};
   CameraHeadConfig camera_head;
 
-  // The published π³ (yyfz233/Pi3), pi3-architecture.md §8.
+  // The published π³ (yyfz233/Pi3), docs/pi3.md §8.
   static Pi3Config full() { return Pi3Config{}; }
   // A small π³ of the real architecture (every module and key of the published model, the tiny fixture's
   // dimensions: encoder 64-d x 2 blocks, decoder 64-d x 4, transformer decoders 48-d x 2): the demo's random

@@ -1,4 +1,4 @@
-// The building blocks of π³ (pi3-architecture.md §2–§5): linear/norm/layer-scale modules whose parameters carry
+// The building blocks of π³ (docs/pi3.md §2–§5): linear/norm/layer-scale modules whose parameters carry
 // the checkpoint's names, RoPE2D, softmax attention, the pre-norm block used by the encoder, the decoder and the
 // transformer decoders, and the DINOv2-reg positional-embedding interpolation.
 //
@@ -56,7 +56,7 @@ struct RopeTables {
 };
 
 // RoPE2D (croco/π³), frequency base `base`: θ_k = base^(-2k/D) computed in float32, angles p·θ in float32 and cast
-// to the working dtype before cos/sin (§4). `head_dim` is the full head dim (D = head_dim / 2 per axis).
+// to the working dtype before cos/sin (docs/pi3.md §4). `head_dim` is the full head dim (D = head_dim / 2 per axis).
 RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, int64_t head_dim, double base,
                             c10::ScalarType dtype);
 // tokens [S, heads, T, head_dim]: first half rotated by y, second by x, rotate-half pairing.
@@ -102,7 +102,7 @@ class BlockImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Block);
 
-// DINOv2-reg pos-embed resize (§3): grid part cast to float32, bicubic antialiased by output size (offset 0) or
+// DINOv2-reg pos-embed resize (docs/pi3.md §3): grid part cast to float32, bicubic antialiased by output size (offset 0) or
 // by scale factor (grid + offset)/grid when `offset` != 0; result cast to `out_dtype`. [1, 1 + ph*pw, D].
 at::Tensor interpolate_pos_embed(const at::Tensor& pos_embed /*[1, 1+G*G, D]*/, int64_t ph, int64_t pw,
                                  bool antialias, double offset, const std::string& mode, c10::ScalarType out_dtype);

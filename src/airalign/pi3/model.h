@@ -1,5 +1,5 @@
 // π³ (github.com/yyfz/Pi3): DINOv2-reg encoder, alternating frame/global decoder with 5 registers, point / conf /
-// camera transformer decoders, pixel heads and the camera head (pi3-architecture.md §2). Module and parameter
+// camera transformer decoders, pixel heads and the camera head (docs/pi3.md §2). Module and parameter
 // names equal the official checkpoint's keys, so named_parameters() + named_buffers() *is* its key list.
 #pragma once
 
@@ -22,7 +22,7 @@ class SafetensorsFile;
 
 namespace airalign::pi3 {
 
-// Intermediate tensors by name (the fixture README's names), filled when a forward is given a Taps*.
+// Intermediate tensors by name (tests/data/pi3_tiny/README.md's names), filled when a forward is given a Taps*.
 using Taps = std::map<std::string, at::Tensor>;
 
 // Where and in which precision the model runs. compute: matmul weights and their inputs; act: residual stream,
@@ -124,7 +124,7 @@ class CameraHeadImpl : public torch::nn::Module {
 };
 TORCH_MODULE(CameraHead);
 
-// Rotation closest to the row-normalised 3×3 (§2.6 step 5): R = U diag(1, 1, det(U Vᵀ)) Vᵀ.
+// Rotation closest to the row-normalised 3×3 (docs/pi3.md §2.6, step 5): R = U diag(1, 1, det(U Vᵀ)) Vᵀ.
 at::Tensor svd_orthogonalize(const at::Tensor& r9 /*[V, 9]*/);
 
 struct Pi3Output {
@@ -136,7 +136,7 @@ struct DecoderOutput {
   at::Tensor pos;     // [B*N, L, 2] int64
 };
 
-// AirAlign's per-view feature vectors (airalign-method.md §2.3).
+// AirAlign's per-view feature vectors (docs/method.md §2.3).
 struct ViewFeatures {
   at::Tensor cam;  // [V, camera_head.dim]   c_v: camera head after res blocks, avg-pool and more_mlps
   at::Tensor pts;  // [V, point_decoder.out_dim]  p_v: patch-token mean of the point decoder's output
