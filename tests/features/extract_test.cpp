@@ -72,7 +72,7 @@ class ExtractTest : public ::testing::Test {
   static std::string config() { return data_path("pi3_tiny/config.json"); }
   static std::string extract_args(const std::string& out, const std::string& extra = "") {
     return "extract --data " + shell_quote(root()) + " --weights " + shell_quote(weights()) + " --config " +
-           shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 --device " +
+           shell_quote(config()) + " --out " + shell_quote(out) + " --image-size 56 --batch 3 --dtype f32 --device " +
            test::device_flag() + " " + extra;
   }
   static test::TempDir* tmp_;
@@ -143,7 +143,8 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
   const auto& row = t.rows[5];
   auto dump = out.str("d.safetensors");
   auto r = test::run_cli("pi3 --weights " + shell_quote(weights()) + " --config " + shell_quote(config()) +
-                         " --image-size 56 --images " + shell_quote(root() + "/" + row.image_a) + " " +
+                         " --image-size 56 --dtype f32 --device " + test::device_flag() + " --images " +
+                         shell_quote(root() + "/" + row.image_a) + " " +
                          shell_quote(root() + "/" + row.image_b) + " --dump " + shell_quote(dump));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto d = io::SafetensorsFile::open(dump);

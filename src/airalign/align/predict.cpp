@@ -19,6 +19,7 @@
 #include "airalign/eval/result_txt.h"
 #include "airalign/eval/submission.h"
 #include "airalign/features/store.h"
+#include "airalign/io/json.h"
 
 namespace airalign::align {
 
@@ -143,11 +144,19 @@ class Staging {
 
 }  // namespace
 
+void PredictOptions::validate() const {
+  if (features.empty()) usage_fail("predict: --features is required (the feature store)");
+  if (model.empty()) usage_fail("predict: --model is required (the training run folder)");
+  if (out.empty()) usage_fail("predict: --out is required (the output folder)");
+  if (!snap.empty() && snap != "pairuav") usage_fail("predict: --snap \"{}\": the only snapping rule is pairuav", snap);
+  if (!(snap_options.sigma_heading_deg >= 0) || !(snap_options.sigma_range_m >= 0))
+    usage_fail("predict: --snap-sigma-heading / --snap-sigma-range must be >= 0 (0: the run's held-out RMS errors)");
+  if (device.empty()) usage_fail("predict: --device must not be empty (cpu, cuda or cuda:N)");
+  if (batch < 1) usage_fail("predict: --batch {}: must be at least 1", batch);
+}
+
 PredictResult run_predict(const PredictOptions& o) {
-  if (o.features.empty() || o.model.empty() || o.out.empty())
-    usage_fail("predict: --features, --model and --out are required");
-  if (!o.snap.empty() && o.snap != "pairuav") usage_fail("--snap \"{}\": the only snapping rule is pairuav", o.snap);
-  if (o.batch < 1) usage_fail("--batch must be positive");
+  o.validate();
   auto device = parse_device(o.device);
   auto ens = Ensemble::load(o.model, device);
   spdlog::info("predict: ensemble of {} fold model(s) from {} on {}", ens.size(), o.model, device.str());

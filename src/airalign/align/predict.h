@@ -26,6 +26,9 @@ struct PredictOptions {
   SnapOptions snap_options;
   std::string device = "cpu";
   int64_t batch = 16384;  // rows per forward pass
+
+  // Fails (UsageError) naming the option and the value; run_predict calls it before anything is read.
+  void validate() const;
 };
 
 struct PredictResult {

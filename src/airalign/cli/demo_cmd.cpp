@@ -5,11 +5,13 @@
 // baseline (the training mean), prints a table, and writes a report and OUT/summary.json.
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
 
+#include "airalign/align/aligner.h"
 #include "airalign/align/predict.h"
 #include "airalign/align/trainer.h"
 #include "airalign/cli/command.h"
@@ -36,12 +38,25 @@ using io::json;
 
 struct DemoOptions {
   std::string out = "airalign-demo";
-  std::string weights, config, device = "cpu", dtype = "f32";
+  std::string weights, config, device = "cpu", dtype = "auto";
   bool quick = false;
   uint64_t seed = 1;
   // sizes (0: from the preset)
   int train_scenes = 0, test_scenes = 0, frames = 0, synth_size = 0;
   int64_t image_size = 0, epochs = 0;
+
+  // Fails (UsageError) naming the option and the value, before the demo makes anything.
+  void validate() const {
+    if (out.empty()) usage_fail("demo: --out must not be empty");
+    if (device.empty()) usage_fail("demo: --device must not be empty (cpu, cuda or cuda:N)");
+    if (dtype != "auto") parse_dtype(dtype);
+    for (auto [v, name] : {std::pair{train_scenes, "--train-scenes"}, std::pair{test_scenes, "--test-scenes"},
+                           std::pair{frames, "--frames"}, std::pair{synth_size, "--synth-size"}})
+      if (v < 0) usage_fail("demo: {} {}: must be >= 0 (0: the preset's)", name, v);
+    if (image_size < 0 || image_size % 14 != 0)
+      usage_fail("demo: --image-size {}: must be a multiple of 14 (0: the preset's)", image_size);
+    if (epochs < 0) usage_fail("demo: --epochs {}: must be >= 0 (0: the preset's)", epochs);
+  }
 };
 
 struct Preset {
@@ -96,8 +111,8 @@ void run_demo(const DemoOptions& o) {
   if (o.epochs) p.epochs = o.epochs;
   const fs::path out = fs::absolute(o.out);
   // Flags that can fail are checked before anything is made.
+  o.validate();
   parse_device(o.device);
-  if (!o.dtype.empty()) parse_dtype(o.dtype);
   if (!o.weights.empty()) {
     // A checkpoint whose config cannot be known is refused before anything is made (docs/pi3.md §9).
     auto f = io::SafetensorsFile::open(o.weights);
@@ -202,6 +217,34 @@ void run_demo(const DemoOptions& o) {
   const fs::path result_txt = out / "predict" / "result.txt", truth_txt = synth.test_truth;
   timings["predict_s"] = since(t0);
 
+  // the on-board path: one test pair through the library entry point that `airalign align` uses
+  json align_example;
+  {
+    auto rows = features::read_pairs_tsv((out / "features" / "test" / "pairs.tsv").string());
+    auto it = std::find_if(rows.begin(), rows.end(), [](const auto& r) { return !r.is_self(); });
+    if (it != rows.end()) {
+      align::AlignerOptions ao;
+      ao.weights = weights;
+      ao.config = o.config;
+      ao.model = run_dir;
+      ao.device = o.device;
+      auto aligner = align::Aligner::load(ao);
+      auto r = aligner.align((so.out_dir / it->image_a).string(), (so.out_dir / it->image_b).string());
+      align_example = {{"source", it->image_a},
+                       {"target", it->image_b},
+                       {"heading_deg", r.prediction.heading_deg},
+                       {"range_m", r.prediction.range_m},
+                       {"heading_spread_deg", r.prediction.heading_spread_deg},
+                       {"range_std", r.prediction.range_std},
+                       {"timings", r.timings}};
+      spdlog::info("demo: align {} -> {}: heading {:+.2f} deg (spread {:.2f}), range {:+.2f} m (std {:.2f}) in {:.0f} ms",
+                   it->image_a, it->image_b, r.prediction.heading_deg, r.prediction.heading_spread_deg,
+                   r.prediction.range_m, r.prediction.range_std,
+                   r.timings["decode_resize_ms"].get<double>() + r.timings["encoder_ms"].get<double>() +
+                       r.timings["decoder_features_ms"].get<double>() + r.timings["heads_ms"].get<double>());
+    }
+  }
+
   // baseline: the training mean (circular mean of the headings, arithmetic mean of the ranges), every test row
   auto train_table = eval::load_pair_table(out / "features" / "train");
   double sx = 0, sy = 0, sr = 0;
@@ -284,6 +327,7 @@ void run_demo(const DemoOptions& o) {
         {"device", o.device},
         {"dtype", o.dtype}}},
       {"beats_baseline", ens.score < base.score},
+      {"align_example", align_example},
       {"report", "report/index.html"},
   };
   for (const auto& f : ts.folds)
@@ -342,7 +386,8 @@ void setup_demo(CLI::App& app) {
   c->add_flag("--quick", o->quick, "a smaller run (under 2 minutes on 2 cores; what the test suite runs)");
   c->add_option("--seed", o->seed, "seed of scenes, random weights and training")->capture_default_str();
   c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
-  c->add_option("--dtype", o->dtype, "pi3 compute dtype")->capture_default_str();
+  c->add_option("--dtype", o->dtype, "pi3 compute dtype: auto (bf16 where native, else f32) | f32 | bf16 | f16")
+      ->capture_default_str();
   c->add_option("--train-scenes", o->train_scenes, "override the preset");
   c->add_option("--test-scenes", o->test_scenes, "override the preset");
   c->add_option("--frames", o->frames, "override the preset");

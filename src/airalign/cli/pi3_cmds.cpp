@@ -7,6 +7,7 @@
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/device_info.h"
 #include "airalign/common/runtime.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
@@ -20,21 +21,21 @@ namespace {
 namespace fs = std::filesystem;
 
 struct ModelArgs {
-  std::string weights, config, dtype = "f32", device = "cpu";
+  std::string weights, config, dtype = "auto", device = "cpu";
 };
 
 void add_model_options(CLI::App* c, ModelArgs& a, bool weights_required = true) {
   auto* w = c->add_option("--weights", a.weights, "pi3 checkpoint (.safetensors, e.g. the official model.safetensors)");
   if (weights_required) w->required();
   c->add_option("--config", a.config, pi3::kConfigOptionHelp);
-  c->add_option("--dtype", a.dtype, "f32 | f64 | bf16 | f16 (default f32)")->capture_default_str();
+  c->add_option("--dtype", a.dtype, "auto (bf16 where the device runs it natively, else f32) | f32 | f64 | bf16 | f16")
+      ->capture_default_str();
   c->add_option("--device", a.device, "cpu | cuda[:N] (default cpu)")->capture_default_str();
 }
 
 pi3::LoadedPi3 load_model(const ModelArgs& a) {
   auto device = parse_device(a.device);
-  auto dtype = parse_dtype(a.dtype);
-  check_dtype_supported(dtype, device);
+  auto dtype = choose_compute_dtype(a.dtype, device, "pi3");
   auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
   spdlog::info("pi3: {} ({} parameters, config from {}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
                a.weights, loaded.stats.parameters, loaded.config.source, dtype_name(dtype), device.str(),

@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <ATen/Version.h>
+#include <spdlog/spdlog.h>
 #include <dlfcn.h>
 #include <link.h>
 #include <torch/version.h>
@@ -138,6 +139,19 @@ c10::ScalarType resolve_dtype(const std::string& name, c10::Device device) {
   for (const auto& d : cuda_devices())
     if (d.index == (device.has_index() ? device.index() : 0)) return d.major >= 8 ? c10::kBFloat16 : c10::kHalf;
   return c10::kFloat;
+}
+
+c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device, const char* who) {
+  const auto t = resolve_dtype(name, device);
+  check_dtype_supported(t, device);
+  if (name == "auto")
+    spdlog::info("{}: --dtype auto: {} on {} ({})", who, dtype_name(t), device.str(),
+                 t == c10::kBFloat16 ? "native bf16 matrix products" : "no native bf16 here");
+  else if (t == c10::kBFloat16 && device.is_cpu() && !cpu_info().native_bf16)
+    spdlog::warn("{}: --dtype bf16 on a CPU without avx512_bf16 or AMX: bf16 is emulated, about 3x slower than f32 "
+                 "(--dtype auto picks f32 here)",
+                 who);
+  return t;
 }
 
 nlohmann::json runtime_info() {

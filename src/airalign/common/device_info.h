@@ -62,6 +62,11 @@ BlasInUse blas_in_use();
 // CUDA compute capability >= 8.0), f16 on an older CUDA GPU, else f32.
 c10::ScalarType resolve_dtype(const std::string& name, c10::Device device);
 
+// The π³ compute dtype of a command: resolve_dtype(name), checked to run on `device`, with the choice said in the
+// log (for "auto") and a warning when bf16 is asked for on a CPU without native bf16 (it is emulated there, about
+// 3x slower than f32). `who` names the command in the messages.
+c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device, const char* who);
+
 // The whole `airalign info --json` object: keys version, libtorch, cuda_compiled, cudnn_compiled, cuda_devices,
 // threads, attention, and more (cpu, blas, onednn, dtypes per device, build switches).
 nlohmann::json runtime_info();

@@ -12,6 +12,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/progress.h"
+#include "airalign/common/device_info.h"
 #include "airalign/common/runtime.h"
 #include "airalign/data/pairuav.h"
 #include "airalign/features/store.h"
@@ -194,17 +195,34 @@ std::vector<ScenePlan> make_plan(const data::PairIndex& index, int64_t shard_pai
 
 }  // namespace
 
+void ExtractOptions::validate() const {
+  if (data_root.empty()) usage_fail("extract: --data is required (the PairUAV root)");
+  if (weights.empty()) usage_fail("extract: --weights is required (the pi3 checkpoint)");
+  if (out.empty()) usage_fail("extract: --out is required (the feature store folder)");
+  if (split != "train" && split != "test") usage_fail("extract: --split \"{}\": must be train or test", split);
+  if (image_size < 14 || image_size % 14 != 0 || image_size > 14 * 1000)
+    usage_fail("extract: --image-size {}: must be a multiple of 14 (the patch size), 14..14000", image_size);
+  io::parse_resize_method(resize);
+  if (dtype != "auto") parse_dtype(dtype);
+  if (store_dtype != "f16" && store_dtype != "f32")
+    usage_fail("extract: --store-dtype \"{}\": must be f16 or f32", store_dtype);
+  if (device.empty()) usage_fail("extract: --device must not be empty (cpu, cuda or cuda:N)");
+  if (batch < 1) usage_fail("extract: --batch {}: must be at least 1", batch);
+  if (shard_pairs < 2) usage_fail("extract: --shard-pairs {}: must be at least 2", shard_pairs);
+  if (pairs_per_scene < 0) usage_fail("extract: --pairs-per-scene {}: must be >= 0 (0: all)", pairs_per_scene);
+  if (subsample != "uniform" && subsample != "balanced")
+    usage_fail("extract: --subsample \"{}\": must be uniform or balanced", subsample);
+  if (on_bad_image != "error" && on_bad_image != "skip")
+    usage_fail("extract: --on-bad-image \"{}\": must be error or skip", on_bad_image);
+}
+
 ExtractSummary run_extract(const ExtractOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
   ExtractSummary sum;
   std::tie(sum.rank, sum.world) = resolve_rank(o.shard);
-  if (o.batch < 1) usage_fail("--batch must be at least 1");
-  if (o.shard_pairs < 2) usage_fail("--shard-pairs must be at least 2");
-  if (o.on_bad_image != "error" && o.on_bad_image != "skip") usage_fail("--on-bad-image must be error or skip");
-  if (o.store_dtype != "f16" && o.store_dtype != "f32") usage_fail("--store-dtype must be f16 or f32");
+  o.validate();
   auto device = parse_device(o.device);
-  auto dtype = parse_dtype(o.dtype);
-  check_dtype_supported(dtype, device);
+  auto dtype = choose_compute_dtype(o.dtype, device, "extract");
   auto resize = io::parse_resize_method(o.resize);
   if (!io::image_support_built()) fail("extract: this airalign was built without image support (OpenCV)");
 

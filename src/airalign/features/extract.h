@@ -56,7 +56,7 @@ struct ExtractOptions {
   std::string data_root, split = "train", weights, config, out;
   int64_t image_size = 448;
   std::string resize = "area";
-  std::string dtype = "f32", store_dtype = "f16", device = "cpu";
+  std::string dtype = "auto", store_dtype = "f16", device = "cpu";  // dtype: auto = bf16 where native, else f32
   int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch)
   std::string shard;  // "i/N"; empty: from SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_*, PMI_*, else 0/1
   std::vector<std::string> scenes;
@@ -65,6 +65,10 @@ struct ExtractOptions {
   uint64_t seed = 0;
   std::string on_bad_image = "error";  // error | skip
   int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
+
+  // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
+  // before anything is read or written.
+  void validate() const;
 };
 
 struct ExtractSummary {

@@ -1,0 +1,146 @@
+#include "airalign/align/aligner.h"
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "airalign/common/device_info.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/features/extract.h"
+#include "airalign/io/image.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors_file.h"
+#include "airalign/pi3/model.h"
+
+namespace airalign::align {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+double ms_since(std::chrono::steady_clock::time_point& t0) {
+  auto now = std::chrono::steady_clock::now();
+  double ms = std::chrono::duration<double, std::milli>(now - t0).count();
+  t0 = now;
+  return ms;
+}
+
+}  // namespace
+
+void AlignerOptions::validate() const {
+  if (weights.empty()) usage_fail("align: --weights is required (the pi3 checkpoint the heads were trained on)");
+  if (model.empty()) usage_fail("align: --model is required (the training run folder)");
+  if (device.empty()) usage_fail("align: --device must not be empty (cpu, cuda or cuda:N)");
+  if (!dtype.empty() && dtype != "auto") parse_dtype(dtype);  // names the bad value
+}
+
+struct Aligner::Impl {
+  explicit Impl(Ensemble e) : ens(std::move(e)) {}
+  Ensemble ens;
+  std::unique_ptr<features::FeatureExtractor> fx;
+  c10::Device device = c10::kCPU;
+  c10::ScalarType store_dtype = c10::kHalf;
+  json provenance, load_timings;
+};
+
+Aligner Aligner::load(const AlignerOptions& o) {
+  o.validate();
+  auto t0 = std::chrono::steady_clock::now();
+  const auto device = parse_device(o.device);
+  {
+    // The backbone's config first (cheap, no model): a checkpoint that would need a guessed one is refused before
+    // anything else is loaded (docs/pi3.md §9).
+    auto f = io::SafetensorsFile::open(o.weights);
+    pi3::resolve_config(o.config, *f);
+  }
+  auto impl = std::make_shared<Impl>(Ensemble::load(o.model, device));
+  impl->device = device;
+  const json& info = impl->ens.store_info();
+  impl->load_timings["load_heads_ms"] = ms_since(t0);
+
+  // The features must be made the way the training store made them.
+  const std::string what = o.model + " (training store record)";
+  const auto isz = io::require_field(info, "image_size", what);
+  const io::ImageSize size{isz.at(0).get<int64_t>(), isz.at(1).get<int64_t>()};
+  const auto resize = io::parse_resize_method(io::require_string(info, "resize_method", what));
+  const std::string train_dtype = io::require_string(info, "compute_dtype", what);
+  const std::string store_dtype = io::require_string(info, "store_dtype", what);
+  if (io::require_string(info, "feature_recipe", what) != features::kFeatureRecipe)
+    fail("{}: the heads were trained on features \"{}\"; this airalign makes \"{}\"", o.model,
+         info.at("feature_recipe").get<std::string>(), features::kFeatureRecipe);
+  auto dtype = choose_compute_dtype(o.dtype.empty() ? train_dtype : o.dtype, impl->device, "align");
+  if (dtype_name(dtype) != train_dtype)
+    spdlog::warn("align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "
+                 "differences from predict",
+                 dtype_name(dtype), train_dtype);
+  impl->store_dtype = parse_dtype(store_dtype);
+  const auto& bb = io::require_field(info, "backbone", what);
+  const uint64_t size_bytes = fs::file_size(o.weights);
+  if (size_bytes != bb.at("size").get<uint64_t>())
+    fail("{}: this checkpoint ({} bytes) is not the one the heads in {} were trained on ({}, {} bytes)", o.weights,
+         size_bytes, o.model, bb.at("file").get<std::string>(), bb.at("size").get<uint64_t>());
+  // The backbone is identified by its content, always: a fine-tune of the same size would give other features.
+  // (SHA-256 runs at ~1.3 GB/s here: about 3 s for the published checkpoint, once per load.)
+  const std::string sha = sha256_file(o.weights);
+  if (sha != bb.at("sha256").get<std::string>())
+    fail("{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
+         "on",
+         o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
+  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device));
+  if (bb.contains("config") && loaded.config.config.to_json() != bb.at("config"))
+    fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
+         o.weights, loaded.config.source);
+  impl->load_timings["load_pi3_ms"] = ms_since(t0);
+
+  impl->fx = std::make_unique<features::FeatureExtractor>(loaded.model, size, resize);
+  if (2 * impl->fx->cam_dim() != impl->ens.cam_dim() || 2 * impl->fx->pts_dim() != impl->ens.pts_dim())
+    fail("{}: feature widths {} / {} do not match the heads' {} / {}", o.model, 2 * impl->fx->cam_dim(),
+         2 * impl->fx->pts_dim(), impl->ens.cam_dim(), impl->ens.pts_dim());
+  impl->provenance = {{"models", impl->ens.size()},
+                      {"device", impl->device.str()},
+                      {"dtype", dtype_name(dtype)},
+                      {"training_dtype", train_dtype},
+                      {"feature_rounding", store_dtype},
+                      {"image_size", {size.height, size.width}},
+                      {"resize_method", io::resize_method_name(resize)},
+                      {"backbone_sha256", sha},
+                      {"config_source", loaded.config.source},
+                      {"run_identity", impl->ens.summary().value("identity", json(nullptr))}};
+  Aligner a;
+  a.impl_ = impl;
+  return a;
+}
+
+AlignResult Aligner::align(const std::string& source, const std::string& target) const {
+  const Impl& I = *impl_;
+  auto t0 = std::chrono::steady_clock::now();
+  AlignResult r;
+  auto imgs = at::stack({I.fx->load(source), I.fx->load(target)});
+  r.timings["decode_resize_ms"] = ms_since(t0);
+  at::NoGradGuard ng;
+  auto tokens = I.fx->encode(imgs, 2);
+  device_synchronize(I.device);  // honest stage times on a GPU
+  r.timings["encoder_ms"] = ms_since(t0);
+  auto views = I.fx->decode_pairs(tokens, {{0, 1}}, 1);
+  r.timings["decoder_features_ms"] = ms_since(t0);
+  auto [f_cam, f_pts] = features::ordered_features(views, 0, false);
+  // The heads were trained on features stored in the store's dtype: round these the same way.
+  f_cam = f_cam.to(I.store_dtype).to(at::kFloat);
+  f_pts = f_pts.to(I.store_dtype).to(at::kFloat);
+  // A self-pair (the same file twice) gets exactly 0 0, as in `predict`.
+  r.self_pair = fs::weakly_canonical(source) == fs::weakly_canonical(target);
+  if (!r.self_pair) r.prediction = I.ens.predict(f_cam, f_pts);
+  r.timings["heads_ms"] = ms_since(t0);
+  return r;
+}
+
+const json& Aligner::provenance() const { return impl_->provenance; }
+const json& Aligner::load_timings() const { return impl_->load_timings; }
+size_t Aligner::models() const { return impl_->ens.size(); }
+
+}  // namespace airalign::align
