@@ -83,10 +83,11 @@ void setup_pi3(CLI::App& app) {
     if (input->empty() && images->empty()) usage_fail("pi3: give --input IN.safetensors or --images A B ...");
     at::Tensor imgs = input->empty() ? load_images_arg(*images, *size, *resize) : load_input_tensor(*input);
     auto loaded = load_model(*a);
+    const auto& prec = loaded.model->precision();
     at::NoGradGuard ng;
     pi3::Taps taps;
     auto t0 = std::chrono::steady_clock::now();
-    loaded.model->forward(imgs, &taps);
+    loaded.model->forward(imgs.to(prec.device), &taps);
     double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     io::NamedTensors out;
     for (auto& [k, v] : taps) out.emplace_back(k, v.cpu());
@@ -95,8 +96,14 @@ void setup_pi3(CLI::App& app) {
                            {"N", std::to_string(imgs.size(1))},
                            {"H", std::to_string(imgs.size(3))},
                            {"W", std::to_string(imgs.size(4))},
-                           {"dtype", a->dtype},
+                           {"dtype", dtype_name(prec.compute)},
+                           {"device", prec.device.str()},
                            {"weights", fs::path(a->weights).filename().string()},
+                           {"weights_size", std::to_string(fs::file_size(a->weights))},
+                           {"config_source", loaded.config.source},
+                           {"input", input->empty() ? fmt::format("{} image(s) resized to {} ({})", images->size(),
+                                                                  *size, *resize)
+                                                    : "--input " + fs::path(*input).filename().string()},
                            {"airalign_config", loaded.config.config.to_json().dump()}});
     spdlog::info("pi3: forward of {} view(s) took {:.3f}s; wrote {} tensors to {}", imgs.size(0) * imgs.size(1), sec,
                  out.size(), *dump);
@@ -160,11 +167,19 @@ void setup_reconstruct(CLI::App& app) {
   c->callback([=] {
     auto imgs = load_images_arg(*images, *size, *resize);
     auto loaded = load_model(*a);
+    const auto& prec = loaded.model->precision();
     at::NoGradGuard ng;
     auto t0 = std::chrono::steady_clock::now();
-    auto o = loaded.model->forward(imgs);
+    auto o = loaded.model->forward(imgs.to(prec.device));
     double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    auto r = pi3::write_reconstruction(*out, *images, imgs[0], o, *thr);
+    const io::json made_with = {{"weights", fs::absolute(a->weights).lexically_normal().string()},
+                                {"weights_size", fs::file_size(a->weights)},
+                                {"config_source", loaded.config.source},
+                                {"image_size", *size},
+                                {"resize_method", *resize},
+                                {"dtype", dtype_name(prec.compute)},
+                                {"device", prec.device.str()}};
+    auto r = pi3::write_reconstruction(*out, *images, imgs[0], o, *thr, made_with);
     spdlog::info("reconstruct: {} views in {:.2f}s; kept {} of {} points (sigmoid(conf) > {}); wrote {} and {}",
                  images->size(), sec, r.kept, r.total, *thr, r.ply, r.cameras);
   });

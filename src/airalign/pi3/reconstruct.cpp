@@ -11,7 +11,8 @@
 namespace airalign::pi3 {
 
 ReconstructionFiles write_reconstruction(const std::string& out_dir, const std::vector<std::string>& image_names,
-                                         const at::Tensor& images, const Pi3Output& out, double conf_threshold) {
+                                         const at::Tensor& images, const Pi3Output& out, double conf_threshold,
+                                         const nlohmann::json& provenance) {
   std::filesystem::create_directories(out_dir);
   ReconstructionFiles r;
   r.ply = (std::filesystem::path(out_dir) / "points.ply").string();
@@ -51,7 +52,9 @@ ReconstructionFiles write_reconstruction(const std::string& out_dir, const std::
                     {"camera_to_world", m}});
   }
   io::json doc = {{"convention", "camera-to-world 4x4 (world = R * camera + t), pi3 output, arbitrary scale"},
-                  {"cameras", cams}};
+                  {"cameras", cams},
+                  {"conf_threshold", conf_threshold},
+                  {"made_with", provenance}};
   write_file_atomic(r.cameras, doc.dump(2) + "\n");
   return r;
 }
