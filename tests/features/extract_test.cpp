@@ -324,8 +324,9 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
     // pairs.tsv and manifest.json are written once, by the first run that gets that far
     const bool manifest_write =
         at.kind == K::kWriting && (at.pattern == ".manifest.json.tmp" || at.pattern == ".pairs.tsv.tmp");
-    if (manifest_write && fs::exists(fs::path(cut) / "manifest.json"))
-      at = K::after(dice.uniform(0.02, 0.3) * ref_seconds);
+    // (a resumed run skips the start-up's hashing and the finished shards, so a kill moment in seconds could come
+    // after it ends: the next shard it writes marks a moment that is always in the work)
+    if (manifest_write && fs::exists(fs::path(cut) / "manifest.json")) at = K::writing(".safetensors.tmp", 1);
     auto res = test::run_and_kill(cmd, cut, at, 120);
     std::cout << "run " << i + 1 << ", kill " << at.describe() << ": " << (res.killed ? "killed at " : "finished at ")
               << res.seconds << " s; " << res.moment << "\n";

@@ -26,6 +26,9 @@ void setup_extract(CLI::App& app) {
                  "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | f16 | f64")
       ->capture_default_str();
   c->add_option("--store-dtype", o->store_dtype, "f16 | f32")->capture_default_str();
+  c->add_option("--loader-threads", o->loader_threads,
+                "threads decoding the next scene's images while the current one runs (0: 4 on CUDA, 1 on the CPU)")
+      ->capture_default_str();
   c->add_option("--batch", o->batch, "pairs per decoder batch")->capture_default_str();
   c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--shard", o->shard,

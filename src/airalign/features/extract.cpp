@@ -4,6 +4,8 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <future>
+#include <thread>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
@@ -44,9 +46,14 @@ at::Tensor FeatureExtractor::load(const std::string& path) const {
 
 at::Tensor FeatureExtractor::encode(const at::Tensor& images, int64_t batch) const {
   at::NoGradGuard ng;
+  const auto dev = model_->precision().device;
   std::vector<at::Tensor> out;
-  for (int64_t i = 0; i < images.size(0); i += batch)
-    out.push_back(model_->encode(images.narrow(0, i, std::min(batch, images.size(0) - i))));
+  for (int64_t i = 0; i < images.size(0); i += batch) {
+    auto chunk = images.narrow(0, i, std::min(batch, images.size(0) - i));
+    // To a GPU from page-locked memory, asynchronously: the copy overlaps the kernels queued before it.
+    if (dev.is_cuda() && chunk.device().is_cpu()) chunk = chunk.contiguous().pin_memory().to(dev, true);
+    out.push_back(model_->encode(chunk));
+  }
   return at::cat(out, 0);
 }
 
@@ -208,6 +215,8 @@ void ExtractOptions::validate() const {
     usage_fail("extract: --store-dtype \"{}\": must be f16 or f32", store_dtype);
   if (device.empty()) usage_fail("extract: --device must not be empty (cpu, cuda or cuda:N)");
   if (batch < 1) usage_fail("extract: --batch {}: must be at least 1", batch);
+  if (loader_threads < 0 || loader_threads > 256)
+    usage_fail("extract: --loader-threads {}: must be 0 (auto) .. 256", loader_threads);
   if (shard_pairs < 2) usage_fail("extract: --shard-pairs {}: must be at least 2", shard_pairs);
   if (pairs_per_scene < 0) usage_fail("extract: --pairs-per-scene {}: must be >= 0 (0: all)", pairs_per_scene);
   if (subsample != "uniform" && subsample != "balanced")
@@ -215,6 +224,15 @@ void ExtractOptions::validate() const {
   if (on_bad_image != "error" && on_bad_image != "skip")
     usage_fail("extract: --on-bad-image \"{}\": must be error or skip", on_bad_image);
 }
+
+namespace {
+// Every image of a scene, decoded and resized (fixed order: reruns compute bit-identical features).
+struct DecodedScene {
+  std::vector<at::Tensor> imgs;
+  std::map<std::string, int64_t> slot;     // image -> row of imgs
+  std::map<std::string, std::string> bad;  // image -> reason (on_bad_image = skip)
+};
+}  // namespace
 
 ExtractSummary run_extract(const ExtractOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
@@ -317,22 +335,52 @@ ExtractSummary run_extract(const ExtractOptions& o) {
                sum.rank, sum.world, sum.shards_mine, sum.shards_total, sum.shards_already, pairs_todo, o.out);
 
   Progress progress("extract", pairs_todo, "pairs");
-  for (const auto& t : todo) {
-    const ScenePlan& sp = *t.sp;
-    // Decode every image of the scene (fixed order and batches: reruns compute bit-identical features).
-    std::vector<at::Tensor> imgs;
-    std::map<std::string, int64_t> slot;
-    std::map<std::string, std::string> bad;  // image -> reason
-    for (const auto& img : sp.images) {
-      try {
-        imgs.push_back(fx.load(index.path(img)));
-        slot[img] = static_cast<int64_t>(imgs.size()) - 1;
-      } catch (const Error& e) {
-        if (o.on_bad_image == "error") throw;
-        spdlog::warn("extract: skipping pairs with {}: {}", img, e.what());
-        bad[img] = e.what();
+  // The images of scene i+1 decode and resize on loader threads while scene i runs on the device, so that on a GPU
+  // decoding does not add to the backbone's time. Decoding is deterministic: the features are the same with any
+  // number of loader threads.
+  const int loaders = o.loader_threads > 0 ? o.loader_threads : (device.is_cuda() ? 4 : 1);
+  auto decode_scene = [&fx, &index, &o, loaders](const ScenePlan* sp) {
+    DecodedScene d;
+    std::vector<at::Tensor> all(sp->images.size());
+    std::vector<std::string> why(sp->images.size());
+    std::vector<std::exception_ptr> errors(sp->images.size());
+    auto work = [&](size_t first) {
+      for (size_t i = first; i < sp->images.size(); i += static_cast<size_t>(loaders)) {
+        try {
+          all[i] = fx.load(index.path(sp->images[i]));
+        } catch (const Error& e) {
+          why[i] = e.what();
+          errors[i] = std::current_exception();
+        }
       }
+    };
+    std::vector<std::thread> pool;
+    for (int k = 1; k < loaders; ++k) pool.emplace_back(work, static_cast<size_t>(k));
+    work(0);
+    for (auto& t : pool) t.join();
+    for (size_t i = 0; i < sp->images.size(); ++i) {
+      const auto& img = sp->images[i];
+      if (errors[i]) {
+        if (o.on_bad_image == "error") std::rethrow_exception(errors[i]);
+        spdlog::warn("extract: skipping pairs with {}: {}", img, why[i]);
+        d.bad[img] = why[i];
+        continue;
+      }
+      d.imgs.push_back(all[i]);
+      d.slot[img] = static_cast<int64_t>(d.imgs.size()) - 1;
     }
+    return d;
+  };
+  std::future<DecodedScene> next;
+  if (!todo.empty()) next = std::async(std::launch::async, decode_scene, todo.front().sp);
+  for (size_t ti = 0; ti < todo.size(); ++ti) {
+    const auto& t = todo[ti];
+    const ScenePlan& sp = *t.sp;
+    DecodedScene scene = next.get();
+    if (ti + 1 < todo.size()) next = std::async(std::launch::async, decode_scene, todo[ti + 1].sp);
+    auto& imgs = scene.imgs;
+    auto& slot = scene.slot;
+    auto& bad = scene.bad;
     at::Tensor tokens;
     if (!imgs.empty()) tokens = fx.encode(at::stack(imgs), o.batch);
     sum.encoder_images += static_cast<int64_t>(imgs.size());

@@ -65,6 +65,7 @@ struct ExtractOptions {
   uint64_t seed = 0;
   std::string on_bad_image = "error";  // error | skip
   int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
+  int loader_threads = 0;              // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
 
   // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
   // before anything is read or written.
