@@ -7,6 +7,8 @@
 //   build/bench/bench_device [--device cuda] [--config full|tiny] [--size 448] [--dtypes bf16,f32]
 //                            [--batches 1,4,16,64] [--reps 3] [--json out.json]
 //
+// It also times one decoder block of a pair (frame: 2 sequences of 1029 tokens at 448; global: 1 of 2058).
+//
 // Random weights in the real layout (the numbers do not depend on the weights). Medians of --reps timed calls after
 // one warm-up call; every timed call ends with a device synchronisation.
 #include <ATen/ATen.h>
@@ -58,6 +60,13 @@ double gemm_tflops(c10::ScalarType dt, c10::Device dev, int64_t m) {
   return 2.0 * m * 1024 * 4096 / s * 1e-12;
 }
 
+std::vector<std::string> split_list(const std::string& s) {
+  std::vector<std::string> v;
+  std::stringstream ss(s);
+  for (std::string x; std::getline(ss, x, ',');) v.push_back(x);
+  return v;
+}
+
 std::vector<int64_t> parse_list(const std::string& s) {
   std::vector<int64_t> out;
   std::stringstream ss(s);
@@ -106,17 +115,56 @@ int main(int argc, char** argv) {
                      {"config", config},
                      {"image_size", size},
                      {"gemm_tflops", {{"bf16", gemm_bf16}, {"f32", gemm_f32}}},
+                     {"blocks", nlohmann::json::array()},
                      {"runs", nlohmann::json::array()}};
+    // One decoder block of a pair at this size, frame (2 sequences of L tokens) and global (1 of 2L), as the
+    // attention-heavy unit of the backbone: 24 C^2 per token for the projections and the MLP, 4 T^2 C per sequence
+    // for the scores and their product with v.
+    {
+      pi3::Pi3 blk_model(cfg);  // only its first decoder block is used
+      auto& blk = blk_model->decoder->at<pi3::BlockImpl>(0);
+      for (auto& t : blk.parameters()) t.normal_(0.0, 0.02);
+      const int64_t C = cfg.decoder.dim, R = cfg.decoder.num_register_tokens, L = R + ph * ph;
+      auto pos = at::zeros({2, L, 2}, at::kLong);
+      for (int64_t y = 0; y < ph; ++y)
+        for (int64_t x = 0; x < ph; ++x) {
+          pos.select(1, R + y * ph + x).select(1, 0).fill_(y + 1);
+          pos.select(1, R + y * ph + x).select(1, 1).fill_(x + 1);
+        }
+      pos = pos.to(dev);
+      for (const auto& dts : split_list(dtypes_s)) {
+        const auto dt = parse_dtype(dts);
+        blk_model->set_precision(pi3::Precision::make(dt, dev));
+        const auto prec = blk_model->precision();
+        auto rope = pi3::make_rope_tables(pos, C / cfg.decoder.num_heads, cfg.rope.freq, prec.compute);
+        auto x = at::randn({2, L, C}, at::TensorOptions().device(dev).dtype(prec.act));
+        at::NoGradGuard ng;
+        for (bool global : {false, true}) {
+          const int64_t S = global ? 1 : 2, T = global ? 2 * L : L;
+          auto xs = x.reshape({S, T, C});
+          auto rs = rope.reshaped(S, T);
+          const double s = median_seconds(reps, dev, [&] { (void)blk.forward(xs, &rs); });
+          const double flops = 24.0 * S * T * C * C + 4.0 * S * static_cast<double>(T) * T * C;
+          const double tf = flops / s * 1e-12;
+          const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
+          std::cout << fmt::format("block    {:>4} {}: {:.4f} s, {:.2f} TFLOP/s = {:.1f}% of {} GEMM\n", dts,
+                                   global ? "global (1 x 2L)" : "frame (2 x L)  ", s, tf, 100 * tf / own, dts);
+          j["blocks"].push_back({{"dtype", dts},
+                                 {"kind", global ? "global" : "frame"},
+                                 {"tokens", T},
+                                 {"sequences", S},
+                                 {"seconds", s},
+                                 {"tflops", tf},
+                                 {"fraction_of_own_gemm", tf / own},
+                                 {"fraction_of_bf16_gemm", tf / gemm_bf16}});
+        }
+      }
+    }
     const double fwd_flops = pi3::forward_flops(cfg, 1, 2, size, size).total();
     const double feat_flops = pi3::feature_flops_per_pair(cfg, size, size).total();
     pi3::Pi3 m(cfg);
     pi3::init_random_weights(*m, 0);
-    for (const auto& dts : [&] {
-           std::vector<std::string> v;
-           std::stringstream ss(dtypes_s);
-           for (std::string x; std::getline(ss, x, ',');) v.push_back(x);
-           return v;
-         }()) {
+    for (const auto& dts : split_list(dtypes_s)) {
       const auto dt = parse_dtype(dts);
       m->set_precision(pi3::Precision::make(dt, dev));
       for (int64_t B : parse_list(batches_s)) {
