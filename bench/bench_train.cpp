@@ -51,9 +51,11 @@ double median_time(int reps, F&& f) {
 
 int main(int argc, char** argv) {
   CLI::App app{"bench_train: AirAlign head training throughput"};
-  int64_t rows = 100000, batch = 2048, cam = 1024, pts = 2048, hidden = 1024, eval_batch = 16384;
-  int64_t full_pairs = 2044116, folds = 5, epochs = 550;
-  std::string device_name = "cpu";
+  const TrainConfig defaults;  // the schedule and sizes of `airalign train`'s defaults (the paper's)
+  int64_t rows = 100000, batch = defaults.batch, cam = 1024, pts = 2048, hidden = defaults.heads.hidden,
+          eval_batch = defaults.eval_batch;
+  int64_t full_pairs = 2044116, folds = defaults.folds, epochs = defaults.epochs;
+  std::string device_name = defaults.device;
   app.add_option("--rows", rows, "synthetic training pairs in the timed epoch")->capture_default_str();
   app.add_option("--batch", batch)->capture_default_str();
   app.add_option("--cam", cam, "f_cam width")->capture_default_str();
@@ -106,8 +108,8 @@ int main(int argc, char** argv) {
   auto f_pts = at::randn({rows, pts}, gen, at::kFloat).to(at::kHalf).to(device);
   auto heading = (at::rand({rows}, gen, at::kDouble) * 360.0 - 180.0);
   auto range = (at::rand({rows}, gen, at::kDouble) * 264.0 - 132.0);
-  TrainConfig cfg;
-  auto targets = LossTargets{make_loss_targets(heading, range, cfg.t_min, cfg.t_max).table.to(device)};
+  const TrainConfig& cfg = defaults;
+  auto targets = LossTargets{make_loss_targets(heading, range, cfg.loss.t_min, cfg.loss.t_max).table.to(device)};
   HeadsSpec spec;
   spec.cam_dim = cam;
   spec.pts_dim = pts;

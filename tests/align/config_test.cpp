@@ -4,6 +4,8 @@
 #include <fstream>
 
 #include "airalign/align/config.h"
+#include "airalign/align/heads.h"
+#include "airalign/align/losses.h"
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
 #include "test_util.h"
@@ -21,18 +23,18 @@ TEST(TrainConfig, DefaultsAreThePapers) {
   EXPECT_DOUBLE_EQ(c.lr, 2e-3);
   EXPECT_DOUBLE_EQ(c.weight_decay, 0.01);
   EXPECT_EQ(c.schedule, "constant");
-  EXPECT_EQ(c.hidden, 1024);
-  EXPECT_EQ(c.activation, "gelu");
-  EXPECT_DOUBLE_EQ(c.eps, 1e-6);
-  EXPECT_DOUBLE_EQ(c.lambda_ang, 0.4);
-  EXPECT_DOUBLE_EQ(c.lambda_dist, 0.6);
-  EXPECT_DOUBLE_EQ(c.t_min, -132);
-  EXPECT_DOUBLE_EQ(c.t_max, 132);
-  EXPECT_DOUBLE_EQ(c.smooth_l1_beta, 1.0);
-  EXPECT_TRUE(c.rel_ang_loss);
-  EXPECT_TRUE(c.rel_dist_loss);
-  EXPECT_EQ(c.heading_input, "cam");
-  EXPECT_EQ(c.translation_input, "cam+pts");
+  EXPECT_EQ(c.heads.hidden, 1024);
+  EXPECT_EQ(c.heads.activation, "gelu");
+  EXPECT_DOUBLE_EQ(c.loss.eps, 1e-6);
+  EXPECT_DOUBLE_EQ(c.loss.lambda_ang, 0.4);
+  EXPECT_DOUBLE_EQ(c.loss.lambda_dist, 0.6);
+  EXPECT_DOUBLE_EQ(c.loss.t_min, -132);
+  EXPECT_DOUBLE_EQ(c.loss.t_max, 132);
+  EXPECT_DOUBLE_EQ(c.loss.smooth_l1_beta, 1.0);
+  EXPECT_TRUE(c.loss.rel_ang_loss);
+  EXPECT_TRUE(c.loss.rel_dist_loss);
+  EXPECT_EQ(c.heads.heading_input, "cam");
+  EXPECT_EQ(c.heads.translation_input, "cam+pts");
   EXPECT_EQ(c.selection_rule, "default");
   EXPECT_NO_THROW(c.validate("defaults"));
 }
@@ -41,8 +43,8 @@ TEST(TrainConfig, RoundTripsThroughJsonWithEveryKey) {
   TrainConfig c;
   c.folds = 7;
   c.lr = 1e-4;
-  c.heading_input = "cam+pts";
-  c.rel_dist_loss = false;
+  c.heads.heading_input = "cam+pts";
+  c.loss.rel_dist_loss = false;
   c.seed = 99;
   auto j = c.to_json();
   EXPECT_EQ(j.size(), train_config_keys().size());
@@ -75,7 +77,7 @@ TEST(TrainConfig, WrongTypesAndRangesAreErrors) {
            {{{"seed", -3}}, "seed"},
        }) {
     auto msg = error_of([&j = j] { TrainConfig::from_json(j, "cfg"); });  // C++17: no capture of a binding
-    EXPECT_NE(msg.find(key), std::string::npos) << j.dump() << " -> " << msg;
+    EXPECT_NE(msg.find("cfg: field \"" + key + "\" must be "), std::string::npos) << j.dump() << " -> " << msg;
   }
   EXPECT_THROW(TrainConfig::from_json(nlohmann::json::array(), "cfg"), Error);
 }
@@ -89,8 +91,8 @@ TEST(TrainConfig, SetParsesValuesByTheKeysType) {
   c.set("device=cuda:1");
   EXPECT_DOUBLE_EQ(c.lr, 5e-4);
   EXPECT_EQ(c.folds, 3);
-  EXPECT_FALSE(c.rel_ang_loss);
-  EXPECT_EQ(c.translation_input, "pts");
+  EXPECT_FALSE(c.loss.rel_ang_loss);
+  EXPECT_EQ(c.heads.translation_input, "pts");
   EXPECT_EQ(c.device, "cuda:1");
   EXPECT_THROW(c.set("lr=fast"), Error);
   EXPECT_THROW(c.set("folds=2.5"), Error);
@@ -104,10 +106,41 @@ TEST(TrainConfig, PartialFileKeepsDefaults) {
   std::ofstream(p) << R"({"epochs": 12, "standardize": true})";
   auto c = read_train_config(p);
   EXPECT_EQ(c.epochs, 12);
-  EXPECT_TRUE(c.standardize);
+  EXPECT_TRUE(c.heads.standardize);
   EXPECT_EQ(c.batch, 2048);
   std::ofstream(p) << R"({"epochs": 12, "epochs": 13})";
   EXPECT_THROW(read_train_config(p), Error);  // strict JSON: duplicate key
+}
+
+TEST(TrainConfig, HeadsSpecAndLossConfigTakeTheirSettingsFromTheConfig) {
+  // The defaults are TrainConfig's: a default HeadsSpec or LossConfig is the default config's group.
+  const TrainConfig d;
+  HeadsSpec hs;
+  hs.cam_dim = 6;
+  hs.pts_dim = 10;
+  EXPECT_EQ(hs.to_json(), HeadsSpec::from(d, 6, 10).to_json());
+  EXPECT_EQ(hs.hidden, d.heads.hidden);
+  const LossConfig lc;
+  EXPECT_DOUBLE_EQ(lc.lambda_ang, d.loss.lambda_ang);
+  EXPECT_DOUBLE_EQ(lc.smooth_l1_beta, d.loss.smooth_l1_beta);
+  // The flat keys land in the groups, and the specs follow them.
+  TrainConfig c;
+  for (const char* kv : {"hidden=7", "activation=silu", "standardize=true", "translation_input=pts",
+                         "smooth_l1_beta=0.25", "rel_dist_loss=false", "t_max=100", "eps=0.5"})
+    c.set(kv);
+  auto h = HeadsSpec::from(c, 6, 10);
+  EXPECT_EQ(h.hidden, 7);
+  EXPECT_EQ(h.activation, "silu");
+  EXPECT_TRUE(h.standardize);
+  EXPECT_EQ(h.translation_in(), 10);
+  auto l = LossConfig::from(c);
+  EXPECT_DOUBLE_EQ(l.smooth_l1_beta, 0.25);
+  EXPECT_FALSE(l.rel_dist_loss);
+  EXPECT_TRUE(l.rel_ang_loss);
+  EXPECT_DOUBLE_EQ(l.t_max, 100);
+  EXPECT_DOUBLE_EQ(l.eps, 0.5);
+  EXPECT_EQ(c.to_json()["hidden"], 7);  // and the JSON stays flat
+  EXPECT_FALSE(c.to_json().contains("heads"));
 }
 
 TEST(TrainConfig, IdentityHoldsTheDeviceKindAndEvalBatch) {

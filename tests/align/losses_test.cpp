@@ -53,8 +53,8 @@ TEST(AirAlignLoss, OneRowByHand) {
 
 TEST(AirAlignLoss, SmoothL1BeyondBeta) {
   LossConfig c;
-  c.beta = 0.1;
-  c.rel_ang = c.rel_dist = false;
+  c.smooth_l1_beta = 0.1;
+  c.rel_ang_loss = c.rel_dist_loss = false;
   auto tg = targets({0.0}, {-132.0}, c);  // t̄ = 0
   auto L = airalign_loss(unit_at({90.0}), at::tensor({0.5}, at::kDouble), tg, c);
   // ĥ − h = (cos 90 − 1, sin 90 − 0) = (−1, 1): both beyond β → |x| − β/2
@@ -81,7 +81,8 @@ TEST(AirAlignLoss, RelativeAngleWrapsAcrossZero) {
 TEST(AirAlignLoss, FloatNoiseAndZeroTruthsFollowTheMetricsValidityRule) {
   LossConfig c;
   c.eps = 0;
-  // −2.842e−14 mod 360 = 360 exactly (docs/method.md §6): the row counts with denominator 360; a prediction of 1° errs by 1°
+  // −2.842e−14 mod 360 = 360 exactly (docs/method.md §6): the row counts with denominator 360; a prediction of 1°
+  // errs by 1°
   auto L =
       airalign_loss(unit_at({1.0}), at::tensor({0.5}, at::kDouble), targets({-2.842170943040401e-14}, {5.0}, c), c);
   EXPECT_NEAR(L.rel_ang.item<double>(), 1.0 / 360.0, 1e-9);
@@ -116,11 +117,11 @@ TEST(AirAlignLoss, AblationSwitchesDropTheTerms) {
   LossConfig c;
   auto tg = targets({30.0}, {10.0}, c);
   auto full = airalign_loss(unit_at({40.0}), at::tensor({0.6}, at::kDouble), tg, c);
-  c.rel_ang = false;
+  c.rel_ang_loss = false;
   auto no_ang = airalign_loss(unit_at({40.0}), at::tensor({0.6}, at::kDouble), tg, c);
   EXPECT_EQ(no_ang.rel_ang.item<double>(), 0.0);
   EXPECT_NEAR(no_ang.total.item<double>(), full.total.item<double>() - 0.4 * full.rel_ang.item<double>(), 1e-12);
-  c.rel_dist = false;
+  c.rel_dist_loss = false;
   auto none = airalign_loss(unit_at({40.0}), at::tensor({0.6}, at::kDouble), tg, c);
   EXPECT_NEAR(none.total.item<double>(), full.head.item<double>() + full.trans.item<double>(), 1e-12);
 }

@@ -20,6 +20,7 @@
 #include <set>
 #include <sstream>
 
+#include "airalign/align/config.h"
 #include "airalign/align/ensemble.h"
 #include "airalign/align/snap.h"
 #include "airalign/common/fs.h"
@@ -187,8 +188,8 @@ void PredictOnATestStoreWritesResultTxtInOfficialOrder() {
   auto store = g->tmp.str("test_store");
   auto rows = test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_test");
-  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
-                         shell_quote(out));
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " +
+                         shell_quote(g->run) + " --out " + shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto res = lines_of(out + "/result.txt");
   ASSERT_EQ(res.size(), rows.size());
@@ -253,8 +254,8 @@ void PredictOnALabelledStoreScoresAndWritesNoResultTxt() {
   auto out = g->tmp.str("pred_train");
   fs::create_directories(out);
   write_file_atomic(out + "/result.txt", "stale\n");
-  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(g->run) + " --out " +
-                         shell_quote(out));
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) +
+                         " --model " + shell_quote(g->run) + " --out " + shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(fs::exists(out + "/predictions.csv"));
   EXPECT_FALSE(fs::exists(out + "/result.txt"));  // a stale one of an earlier run is removed
@@ -265,8 +266,8 @@ void PredictOnALabelledStoreScoresAndWritesNoResultTxt() {
 
 void SnapPairUavPutsEveryPredictionOnTheLegalGrid() {
   auto out = g->tmp.str("pred_snap");
-  auto r = test::run_cli("predict --device " + test::device_flag() + " --snap pairuav --features " + shell_quote(g->store) + " --model " +
-                         shell_quote(g->run) + " --out " + shell_quote(out));
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --snap pairuav --features " +
+                         shell_quote(g->store) + " --model " + shell_quote(g->run) + " --out " + shell_quote(out));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto cont = io::read_json_file(g->tmp.str("pred_train") + "/predict.json");
   auto info = io::read_json_file(out + "/predict.json");
@@ -290,8 +291,8 @@ void PredictRefusesAStoreWithGaps() {
   auto store = g->tmp.str("gap_store");
   test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_gap");
-  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
-                         shell_quote(out));
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " +
+                         shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("pair 5 is missing"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("no result.txt"), std::string::npos) << r.err;
@@ -300,8 +301,8 @@ void PredictRefusesAStoreWithGaps() {
   o.drop = {0};
   auto store0 = g->tmp.str("gap0_store");
   test::write_synth_store(store0, o);
-  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store0) + " --model " + shell_quote(g->run) + " --out " +
-                    shell_quote(out));
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store0) + " --model " +
+                    shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("pair 0 is missing"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -315,8 +316,8 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   auto store = g->tmp.str("dims_store");
   test::write_synth_store(store, o);
   auto out = g->tmp.str("pred_bad");
-  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " + shell_quote(g->run) + " --out " +
-                         shell_quote(out));
+  auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store) + " --model " +
+                         shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("widths f_cam 8"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -328,16 +329,16 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   auto holed = g->tmp.str("holed_store");
   test::write_synth_store(holed, o3);
   fs::remove(holed + "/shards/s101_0.safetensors");
-  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(holed) + " --model " + shell_quote(g->run) + " --out " +
-                    shell_quote(out));
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(holed) + " --model " +
+                    shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("shard s101_0 is missing"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
   o3.nan_feature = true;
   auto nan = g->tmp.str("nan_store");
   test::write_synth_store(nan, o3);
-  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(nan) + " --model " + shell_quote(g->run) + " --out " +
-                    shell_quote(out));
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(nan) + " --model " +
+                    shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("NaN"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -348,8 +349,8 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   o2.recipe = "another-recipe";
   auto store2 = g->tmp.str("recipe_store");
   test::write_synth_store(store2, o2);
-  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store2) + " --model " + shell_quote(g->run) + " --out " +
-                    shell_quote(out));
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store2) + " --model " +
+                    shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("feature_recipe"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -359,8 +360,8 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
     fs::remove_all(broken);
     fs::copy(g->run, broken, fs::copy_options::recursive);
     fs::remove(broken + "/" + missing);
-    r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
-                      shell_quote(out));
+    r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " +
+                      shell_quote(broken) + " --out " + shell_quote(out));
     EXPECT_NE(r.exit_code, 0) << missing;
     EXPECT_NE(r.err.find(missing == std::string("summary.json") ? "incomplete" : missing), std::string::npos) << r.err;
     EXPECT_FALSE(fs::exists(out)) << missing;
@@ -370,8 +371,8 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   fs::copy(g->run, broken, fs::copy_options::recursive);
   fs::copy_file(broken + "/fold_0/best.safetensors", broken + "/fold_1/best.safetensors",
                 fs::copy_options::overwrite_existing);
-  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " + shell_quote(broken) + " --out " +
-                    shell_quote(out));
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " +
+                    shell_quote(broken) + " --out " + shell_quote(out));
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("SHA-256"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
@@ -709,6 +710,20 @@ TEST_F(Resume, AblationSwitchesAndTheCosineScheduleReachTheRun) {
   auto t = features::load_store(store_);
   auto p = Ensemble::load(run).predict(t.f_cam[3], t.f_pts[3]);
   EXPECT_TRUE(std::isfinite(p.heading_deg) && std::isfinite(p.range_m));
+}
+
+TEST(TrainCli, HelpShowsTheConfigsDefaults) {
+  auto r = test::run_cli("train --help");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const TrainConfig d;
+  const std::vector<std::string> wanted = {fmt::format("--folds INT={}", d.folds),
+                                           fmt::format("--epochs INT={}", d.epochs),
+                                           fmt::format("--batch INT={}", d.batch),
+                                           fmt::format("--hidden INT={}", d.heads.hidden),
+                                           fmt::format("--seed INT={}", d.seed),
+                                           "--device TEXT=" + d.device,
+                                           "--lr FLOAT=0.002"};
+  for (const auto& want : wanted) EXPECT_NE(r.out.find(want), std::string::npos) << want << " in\n" << r.out;
 }
 
 // ---- bad input ----------------------------------------------------------------------------------------------------

@@ -14,43 +14,66 @@ using nlohmann::json;
 namespace {
 
 // One table of fields drives reading, writing and the unknown-key check, so a new field cannot be forgotten in
-// one of them.
-using Member = std::variant<int64_t TrainConfig::*, uint64_t TrainConfig::*, double TrainConfig::*, bool TrainConfig::*,
-                            std::string TrainConfig::*>;
+// one of them. A field is reached through a path of member pointers (&TrainConfig::heads, &Heads::hidden), so the
+// groups keep the flat key of their member.
+using Ref = std::variant<int64_t*, uint64_t*, double*, bool*, std::string*>;
 struct Field {
   const char* name;
-  Member member;
+  Ref (*ref)(TrainConfig&);
+  Ref at(TrainConfig& c) const { return ref(c); }
+  // Read-only use (to_json, the type of a key): nothing is written through the pointer.
+  Ref at(const TrainConfig& c) const { return ref(const_cast<TrainConfig&>(c)); }
 };
 
+// &(obj.*m0.*m1...): the member at the end of a path of member pointers.
+template <typename T, typename M, typename... Rest>
+auto* follow_member_path(T& obj, M m, Rest... rest) {
+  if constexpr (sizeof...(Rest) == 0)
+    return &(obj.*m);
+  else
+    return follow_member_path(obj.*m, rest...);
+}
+template <auto... Path>
+Ref member_ref(TrainConfig& c) {
+  return follow_member_path(c, Path...);
+}
+template <auto... Path>
+constexpr Field field(const char* name) {
+  return {name, &member_ref<Path...>};
+}
+
 const std::vector<Field>& fields() {
+  using C = TrainConfig;
+  using H = TrainConfig::Heads;
+  using L = TrainConfig::Loss;
   static const std::vector<Field> f = {
-      {"folds", &TrainConfig::folds},
-      {"epochs", &TrainConfig::epochs},
-      {"batch", &TrainConfig::batch},
-      {"lr", &TrainConfig::lr},
-      {"weight_decay", &TrainConfig::weight_decay},
-      {"adam_beta1", &TrainConfig::adam_beta1},
-      {"adam_beta2", &TrainConfig::adam_beta2},
-      {"adam_eps", &TrainConfig::adam_eps},
-      {"schedule", &TrainConfig::schedule},
-      {"lr_min", &TrainConfig::lr_min},
-      {"seed", &TrainConfig::seed},
-      {"hidden", &TrainConfig::hidden},
-      {"activation", &TrainConfig::activation},
-      {"heading_input", &TrainConfig::heading_input},
-      {"translation_input", &TrainConfig::translation_input},
-      {"standardize", &TrainConfig::standardize},
-      {"t_min", &TrainConfig::t_min},
-      {"t_max", &TrainConfig::t_max},
-      {"eps", &TrainConfig::eps},
-      {"lambda_ang", &TrainConfig::lambda_ang},
-      {"lambda_dist", &TrainConfig::lambda_dist},
-      {"smooth_l1_beta", &TrainConfig::smooth_l1_beta},
-      {"rel_ang_loss", &TrainConfig::rel_ang_loss},
-      {"rel_dist_loss", &TrainConfig::rel_dist_loss},
-      {"selection_rule", &TrainConfig::selection_rule},
-      {"device", &TrainConfig::device},
-      {"eval_batch", &TrainConfig::eval_batch},
+      field<&C::folds>("folds"),
+      field<&C::epochs>("epochs"),
+      field<&C::batch>("batch"),
+      field<&C::lr>("lr"),
+      field<&C::weight_decay>("weight_decay"),
+      field<&C::adam_beta1>("adam_beta1"),
+      field<&C::adam_beta2>("adam_beta2"),
+      field<&C::adam_eps>("adam_eps"),
+      field<&C::schedule>("schedule"),
+      field<&C::lr_min>("lr_min"),
+      field<&C::seed>("seed"),
+      field<&C::heads, &H::hidden>("hidden"),
+      field<&C::heads, &H::activation>("activation"),
+      field<&C::heads, &H::heading_input>("heading_input"),
+      field<&C::heads, &H::translation_input>("translation_input"),
+      field<&C::heads, &H::standardize>("standardize"),
+      field<&C::loss, &L::t_min>("t_min"),
+      field<&C::loss, &L::t_max>("t_max"),
+      field<&C::loss, &L::eps>("eps"),
+      field<&C::loss, &L::lambda_ang>("lambda_ang"),
+      field<&C::loss, &L::lambda_dist>("lambda_dist"),
+      field<&C::loss, &L::smooth_l1_beta>("smooth_l1_beta"),
+      field<&C::loss, &L::rel_ang_loss>("rel_ang_loss"),
+      field<&C::loss, &L::rel_dist_loss>("rel_dist_loss"),
+      field<&C::selection_rule>("selection_rule"),
+      field<&C::device>("device"),
+      field<&C::eval_batch>("eval_batch"),
   };
   return f;
 }
@@ -70,23 +93,23 @@ std::string known_keys() {
 void read_field(TrainConfig& c, const Field& f, const json& j, const std::string& what) {
   const std::string w = what;
   std::visit(
-      [&](auto m) {
-        using T = std::decay_t<decltype(c.*m)>;
+      [&](auto* p) {
+        using T = std::decay_t<decltype(*p)>;
         if constexpr (std::is_same_v<T, int64_t>) {
-          c.*m = io::require_int(j, f.name, w);
+          *p = io::require_int(j, f.name, w);
         } else if constexpr (std::is_same_v<T, uint64_t>) {
           int64_t v = io::require_int(j, f.name, w);
           if (v < 0) fail("{}: field \"{}\" must be a non-negative integer, got {}", w, f.name, v);
-          c.*m = static_cast<uint64_t>(v);
+          *p = static_cast<uint64_t>(v);
         } else if constexpr (std::is_same_v<T, double>) {
-          c.*m = io::require_number(j, f.name, w);
+          *p = io::require_number(j, f.name, w);
         } else if constexpr (std::is_same_v<T, bool>) {
-          c.*m = io::require_bool(j, f.name, w);
+          *p = io::require_bool(j, f.name, w);
         } else {
-          c.*m = io::require_string(j, f.name, w);
+          *p = io::require_string(j, f.name, w);
         }
       },
-      f.member);
+      f.at(c));
 }
 
 void one_of(const std::string& v, std::initializer_list<const char*> allowed, const char* key,
@@ -96,7 +119,15 @@ void one_of(const std::string& v, std::initializer_list<const char*> allowed, co
     if (v == a) return;
     list += (list.empty() ? "" : " | ") + std::string(a);
   }
-  fail("{}: field \"{}\" is \"{}\"; expected {}", what, key, v, list);
+  fail("{}: field \"{}\" must be one of {}, got \"{}\"", what, key, list, v);
+}
+
+void finite(double v, const char* key, const std::string& what) {
+  if (!std::isfinite(v)) fail("{}: field \"{}\" must be finite", what, key);
+}
+
+void at_least_1(int64_t v, const char* key, const std::string& what) {
+  if (v < 1) fail("{}: field \"{}\" must be at least 1, got {}", what, key, v);
 }
 
 }  // namespace
@@ -110,24 +141,34 @@ const std::vector<std::string>& train_config_keys() {
   return k;
 }
 
-void TrainConfig::validate(const std::string& what) const {
-  auto positive_int = [&](int64_t v, const char* key) {
-    if (v < 1) fail("{}: field \"{}\" must be at least 1, got {}", what, key, v);
-  };
-  auto finite = [&](double v, const char* key) {
-    if (!std::isfinite(v)) fail("{}: field \"{}\" must be finite", what, key);
-  };
-  if (folds < 2) fail("{}: field \"folds\" must be at least 2 (K-fold cross-validation), got {}", what, folds);
-  positive_int(epochs, "epochs");
-  positive_int(batch, "batch");
-  positive_int(hidden, "hidden");
-  positive_int(eval_batch, "eval_batch");
-  for (auto [v, k] : {std::pair{lr, "lr"}, std::pair{weight_decay, "weight_decay"}, std::pair{adam_beta1, "adam_beta1"},
-                      std::pair{adam_beta2, "adam_beta2"}, std::pair{adam_eps, "adam_eps"}, std::pair{lr_min, "lr_min"},
-                      std::pair{t_min, "t_min"}, std::pair{t_max, "t_max"}, std::pair{eps, "eps"},
+void TrainConfig::Heads::validate(const std::string& what) const {
+  at_least_1(hidden, "hidden", what);
+  one_of(activation, {"gelu", "gelu_tanh", "relu", "silu"}, "activation", what);
+  one_of(heading_input, {"cam", "cam+pts"}, "heading_input", what);
+  one_of(translation_input, {"cam+pts", "cam", "pts"}, "translation_input", what);
+}
+
+void TrainConfig::Loss::validate(const std::string& what) const {
+  for (auto [v, k] : {std::pair{t_min, "t_min"}, std::pair{t_max, "t_max"}, std::pair{eps, "eps"},
                       std::pair{lambda_ang, "lambda_ang"}, std::pair{lambda_dist, "lambda_dist"},
                       std::pair{smooth_l1_beta, "smooth_l1_beta"}})
-    finite(v, k);
+    finite(v, k, what);
+  if (!(t_max > t_min)) fail("{}: field \"t_max\" must be greater than t_min ({}), got {}", what, t_min, t_max);
+  if (eps < 0) fail("{}: field \"eps\" must be >= 0, got {}", what, eps);
+  if (lambda_ang < 0) fail("{}: field \"lambda_ang\" must be >= 0, got {}", what, lambda_ang);
+  if (lambda_dist < 0) fail("{}: field \"lambda_dist\" must be >= 0, got {}", what, lambda_dist);
+  if (!(smooth_l1_beta > 0)) fail("{}: field \"smooth_l1_beta\" must be positive, got {}", what, smooth_l1_beta);
+}
+
+void TrainConfig::validate(const std::string& what) const {
+  if (folds < 2) fail("{}: field \"folds\" must be at least 2 (K-fold cross-validation), got {}", what, folds);
+  at_least_1(epochs, "epochs", what);
+  at_least_1(batch, "batch", what);
+  at_least_1(eval_batch, "eval_batch", what);
+  for (auto [v, k] :
+       {std::pair{lr, "lr"}, std::pair{weight_decay, "weight_decay"}, std::pair{adam_beta1, "adam_beta1"},
+        std::pair{adam_beta2, "adam_beta2"}, std::pair{adam_eps, "adam_eps"}, std::pair{lr_min, "lr_min"}})
+    finite(v, k, what);
   if (!(lr > 0)) fail("{}: field \"lr\" must be positive, got {}", what, lr);
   if (weight_decay < 0) fail("{}: field \"weight_decay\" must be >= 0, got {}", what, weight_decay);
   if (!(adam_beta1 >= 0 && adam_beta1 < 1))
@@ -136,17 +177,11 @@ void TrainConfig::validate(const std::string& what) const {
     fail("{}: field \"adam_beta2\" must be in [0, 1), got {}", what, adam_beta2);
   if (adam_eps < 0) fail("{}: field \"adam_eps\" must be >= 0, got {}", what, adam_eps);
   if (lr_min < 0 || lr_min > lr) fail("{}: field \"lr_min\" must be in [0, lr], got {}", what, lr_min);
-  if (!(t_max > t_min)) fail("{}: t_max ({}) must be greater than t_min ({})", what, t_max, t_min);
-  if (eps < 0) fail("{}: field \"eps\" must be >= 0, got {}", what, eps);
-  if (lambda_ang < 0) fail("{}: field \"lambda_ang\" must be >= 0, got {}", what, lambda_ang);
-  if (lambda_dist < 0) fail("{}: field \"lambda_dist\" must be >= 0, got {}", what, lambda_dist);
-  if (!(smooth_l1_beta > 0)) fail("{}: field \"smooth_l1_beta\" must be positive, got {}", what, smooth_l1_beta);
+  heads.validate(what);
+  loss.validate(what);
   one_of(schedule, {"constant", "cosine"}, "schedule", what);
-  one_of(activation, {"gelu", "gelu_tanh", "relu", "silu"}, "activation", what);
-  one_of(heading_input, {"cam", "cam+pts"}, "heading_input", what);
-  one_of(translation_input, {"cam+pts", "cam", "pts"}, "translation_input", what);
   one_of(selection_rule, {"default", "lamp", "clamp1"}, "selection_rule", what);
-  if (device.empty()) fail("{}: field \"device\" is empty", what);
+  if (device.empty()) fail("{}: field \"device\" must not be empty", what);
   // A --set value is taken verbatim; the config is written back as JSON (run folders, checkpoints), which needs
   // valid text: device names are printable ASCII (cpu, cuda, cuda:N).
   for (unsigned char ch : device)
@@ -156,7 +191,7 @@ void TrainConfig::validate(const std::string& what) const {
 
 json TrainConfig::to_json() const {
   json j = json::object();
-  for (const auto& f : fields()) std::visit([&](auto m) { j[f.name] = this->*m; }, f.member);
+  for (const auto& f : fields()) std::visit([&](auto* p) { j[f.name] = *p; }, f.at(*this));
   return j;
 }
 
@@ -187,7 +222,7 @@ void TrainConfig::set(const std::string& kv) {
   const Field* f = find_field(key);
   if (!f) usage_fail("--set {}: unknown key \"{}\" (known keys: {})", kv, key, known_keys());
   json value;
-  bool is_string_field = std::holds_alternative<std::string TrainConfig::*>(f->member);
+  bool is_string_field = std::holds_alternative<std::string*>(f->at(*this));
   if (is_string_field) {
     value = text;  // strings are taken verbatim, so "cam+pts" or "1" need no quoting
   } else {

@@ -1,7 +1,10 @@
 // The training configuration: every hyperparameter of AirAlign's heads, losses, folds and optimiser in one place
-// (docs/method.md §3–§5), with the paper's values as defaults and its ablations as switches (§7).
-// Read from a flat JSON object whose keys are the field names below; a key this struct does not know is an
-// error naming the key, and so is a value of the wrong type or out of range. Pure C++: no torch.
+// (docs/method.md §3–§5), with the paper's values as defaults and its ablations as switches (§7). Each default is
+// written here and nowhere else: HeadsSpec and LossConfig are built from the `heads` and `loss` groups, and the
+// CLI's help prints these values.
+// Read from a flat JSON object whose keys are the field names below (the groups do not nest the keys); a key this
+// struct does not know is an error naming the key, and so is a value of the wrong type or out of range. Pure C++:
+// no torch.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -25,26 +28,37 @@ struct TrainConfig {
   uint64_t seed = 0;                  // folds, initialisation and batch order derive from it
 
   // ---- heads (docs/method.md §3) ----
-  int64_t hidden = 1024;                      // h: not given by the paper
-  std::string activation = "gelu";            // gelu (exact erf) | gelu_tanh | relu | silu
-  std::string heading_input = "cam";          // cam | cam+pts (ablation "heading head with point features")
-  std::string translation_input = "cam+pts";  // cam+pts | cam | pts (ablations "w/o camera/point features")
-  // Per-feature standardisation (x - mean) / std with mean/std from the training rows of each round, stored with
-  // the model. The paper describes none, so it is off by default; π³ features are O(1) already.
-  bool standardize = false;
+  struct Heads {
+    int64_t hidden = 1024;                      // h: not given by the paper
+    std::string activation = "gelu";            // gelu (exact erf) | gelu_tanh | relu | silu
+    std::string heading_input = "cam";          // cam | cam+pts (ablation "heading head with point features")
+    std::string translation_input = "cam+pts";  // cam+pts | cam | pts (ablations "w/o camera/point features")
+    // Per-feature standardisation (x - mean) / std with mean/std from the training rows of each round, stored with
+    // the model. The paper describes none, so it is off by default; π³ features are O(1) already.
+    bool standardize = false;
+
+    // Fails (naming the key) on a width below 1 or a value not in its vocabulary. Shared with the reader of a
+    // fold's config.json (HeadsSpec::from_json), so both accept the same heads.
+    void validate(const std::string& what) const;
+  } heads;
 
   // ---- losses (docs/method.md §4) ----
-  double t_min = -132.0, t_max = 132.0;  // translation normalisation range
-  double eps = 1e-6;                     // ε of the relative terms
-  double lambda_ang = 0.4, lambda_dist = 0.6;
-  double smooth_l1_beta = 1.0;  // β of both smooth-L1 terms (PyTorch default)
-  bool rel_ang_loss = true;     // ablation "w/o rel-ang"
-  bool rel_dist_loss = true;    // ablation "w/o rel-dist"
+  struct Loss {
+    double t_min = -132.0, t_max = 132.0;  // translation normalisation range
+    double eps = 1e-6;                     // ε of the relative terms
+    double lambda_ang = 0.4, lambda_dist = 0.6;
+    double smooth_l1_beta = 1.0;  // β of both smooth-L1 terms (PyTorch default)
+    bool rel_ang_loss = true;     // ablation "w/o rel-ang"
+    bool rel_dist_loss = true;    // ablation "w/o rel-dist"
+
+    void validate(const std::string& what) const;
+  } loss;
 
   // ---- model selection and run time ----
-  std::string selection_rule = "default";  // metric rule for the best epoch: default | lamp | clamp1 (docs/method.md §6)
-  std::string device = "cpu";              // cpu | cuda[:N]
-  int64_t eval_batch = 16384;              // rows per forward pass when scoring the held-out fold
+  std::string selection_rule =
+      "default";               // metric rule for the best epoch: default | lamp | clamp1 (docs/method.md §6)
+  std::string device = "cpu";  // cpu | cuda[:N]
+  int64_t eval_batch = 16384;  // rows per forward pass when scoring the held-out fold
 
   // Fails (naming the key) on any value out of range or not in its vocabulary.
   void validate(const std::string& what) const;

@@ -4,7 +4,6 @@
 
 #include <cmath>
 #include <map>
-#include <set>
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
@@ -31,6 +30,14 @@ nlohmann::json HeadsSpec::to_json() const {
           {"standardize", standardize}};
 }
 
+HeadsSpec HeadsSpec::from(const TrainConfig& c, int64_t cam_dim, int64_t pts_dim) {
+  HeadsSpec s;
+  static_cast<TrainConfig::Heads&>(s) = c.heads;
+  s.cam_dim = cam_dim;
+  s.pts_dim = pts_dim;
+  return s;
+}
+
 HeadsSpec HeadsSpec::from_json(const nlohmann::json& j, const std::string& what) {
   HeadsSpec s;
   s.cam_dim = io::require_int(j, "cam_dim", what);
@@ -40,14 +47,8 @@ HeadsSpec HeadsSpec::from_json(const nlohmann::json& j, const std::string& what)
   s.heading_input = io::require_string(j, "heading_input", what);
   s.translation_input = io::require_string(j, "translation_input", what);
   s.standardize = io::require_bool(j, "standardize", what);
-  if (s.cam_dim <= 0 || s.pts_dim <= 0 || s.hidden <= 0) fail("{}: heads dims must be positive", what);
-  if (s.heading_input != "cam" && s.heading_input != "cam+pts")
-    fail("{}: heading_input \"{}\" is not cam | cam+pts", what, s.heading_input);
-  if (s.translation_input != "cam" && s.translation_input != "pts" && s.translation_input != "cam+pts")
-    fail("{}: translation_input \"{}\" is not cam+pts | cam | pts", what, s.translation_input);
-  std::set<std::string> acts = {"gelu", "gelu_tanh", "relu", "silu"};
-  if (!acts.count(s.activation))
-    fail("{}: activation \"{}\" is not gelu | gelu_tanh | relu | silu", what, s.activation);
+  if (s.cam_dim <= 0 || s.pts_dim <= 0) fail("{}: heads dims must be positive", what);
+  s.validate(what);  // the vocabulary a training config accepts
   return s;
 }
 

@@ -16,16 +16,16 @@
 #include <cstdint>
 #include <string>
 
+#include "airalign/align/config.h"
+
 namespace airalign::align {
 
-struct HeadsSpec {
+// What rebuilds the heads: the training config's heads settings (TrainConfig::Heads, which holds their defaults)
+// and the widths of the features they read.
+struct HeadsSpec : TrainConfig::Heads {
   int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts
-  int64_t hidden = 1024;
-  std::string activation = "gelu";
-  std::string heading_input = "cam";
-  std::string translation_input = "cam+pts";
-  bool standardize = false;
 
+  static HeadsSpec from(const TrainConfig& c, int64_t cam_dim, int64_t pts_dim);
   int64_t heading_in() const;      // input width of the heading head
   int64_t translation_in() const;  // input width of the translation head
   nlohmann::json to_json() const;

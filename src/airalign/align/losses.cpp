@@ -8,19 +8,6 @@
 
 namespace airalign::align {
 
-LossConfig LossConfig::from(const TrainConfig& c) {
-  LossConfig l;
-  l.t_min = c.t_min;
-  l.t_max = c.t_max;
-  l.eps = c.eps;
-  l.lambda_ang = c.lambda_ang;
-  l.lambda_dist = c.lambda_dist;
-  l.beta = c.smooth_l1_beta;
-  l.rel_ang = c.rel_ang_loss;
-  l.rel_dist = c.rel_dist_loss;
-  return l;
-}
-
 LossTargets make_loss_targets(const at::Tensor& heading, const at::Tensor& range, double t_min, double t_max,
                               at::ScalarType dtype) {
   if (!heading.defined() || !range.defined()) fail("loss targets: labels are missing");
@@ -71,11 +58,11 @@ LossTerms airalign_loss(const at::Tensor& heading_unit, const at::Tensor& trans_
                         const LossConfig& c) {
   const auto dtype = heading_unit.scalar_type();
   LossTerms L;
-  L.head = at::smooth_l1_loss(heading_unit, tg.h().to(dtype), at::Reduction::Mean, c.beta);
-  L.trans = at::smooth_l1_loss(trans_norm, tg.t_bar().to(dtype), at::Reduction::Mean, c.beta);
+  L.head = at::smooth_l1_loss(heading_unit, tg.h().to(dtype), at::Reduction::Mean, c.smooth_l1_beta);
+  L.trans = at::smooth_l1_loss(trans_norm, tg.t_bar().to(dtype), at::Reduction::Mean, c.smooth_l1_beta);
   auto zero = at::zeros({}, heading_unit.options());
   L.total = L.head + L.trans;
-  if (c.rel_ang) {
+  if (c.rel_ang_loss) {
     auto theta_hat = heading_degrees(heading_unit);                               // (-180, 180]
     auto theta_hat_mod = at::where(theta_hat < 0, theta_hat + 360.0, theta_hat);  // floored mod 360
     auto theta_mod = tg.theta_mod().to(dtype);
@@ -85,7 +72,7 @@ LossTerms airalign_loss(const at::Tensor& heading_unit, const at::Tensor& trans_
   } else {
     L.rel_ang = zero;
   }
-  if (c.rel_dist) {
+  if (c.rel_dist_loss) {
     auto t = tg.t().to(dtype);
     auto t_tilde = denormalize_translation(trans_norm, c.t_min, c.t_max);
     L.rel_dist = masked_relative_mean(at::abs(t_tilde - t), at::abs(t) + c.eps, tg.dist_valid().to(dtype));

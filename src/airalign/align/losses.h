@@ -5,8 +5,8 @@
 //   L_trans    = smoothL1(t̂ − t̄), t̄ = (t − t_min) / (t_max − t_min)
 //   L_rel-dist = mean over valid rows of |t̃ − t| / (|t| + ε), t̃ = t̂ (t_max − t_min) + t_min
 //   L = L_head + λ_ang L_rel-ang + L_trans + λ_dist L_rel-dist (each relative term can be switched off).
-// Validity (the metric's default rule, docs/method.md §6): a row counts in L_rel-ang when θ_mod = floor_mod360(θ) > 1e-9
-// (computed in double from the label) and in L_rel-dist when |t| > 1e-9; a batch without valid rows gives 0 for
+// Validity (the metric's default rule, docs/method.md §6): a row counts in L_rel-ang when θ_mod = floor_mod360(θ) >
+// 1e-9 (computed in double from the label) and in L_rel-dist when |t| > 1e-9; a batch without valid rows gives 0 for
 // that term. The circular difference is eval::circular_distance, the metric's own helper.
 #pragma once
 
@@ -23,13 +23,11 @@ namespace airalign::align {
 // The metric's default validity threshold (docs/method.md §6), used by the relative loss terms.
 inline constexpr double kValidityThreshold = eval::kDefaultZero;
 
-struct LossConfig {
-  double t_min = -132.0, t_max = 132.0;
-  double eps = 1e-6;
-  double lambda_ang = 0.4, lambda_dist = 0.6;
-  double beta = 1.0;
-  bool rel_ang = true, rel_dist = true;
-  static LossConfig from(const TrainConfig& c);
+// The loss's settings are the training config's `loss` group (TrainConfig::Loss, which holds their defaults).
+struct LossConfig : TrainConfig::Loss {
+  LossConfig() = default;
+  explicit LossConfig(const TrainConfig::Loss& l) : TrainConfig::Loss(l) {}
+  static LossConfig from(const TrainConfig& c) { return LossConfig(c.loss); }
 };
 
 // Per-row targets, precomputed once from the labels (float64) and kept on the training device. One [N, 7]

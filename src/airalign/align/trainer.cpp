@@ -149,15 +149,7 @@ struct FoldState {
 };
 
 HeadsSpec heads_spec(const TrainConfig& c, const features::StoreSpec& s) {
-  HeadsSpec h;
-  h.cam_dim = s.cam_dim;
-  h.pts_dim = s.pts_dim;
-  h.hidden = c.hidden;
-  h.activation = c.activation;
-  h.heading_input = c.heading_input;
-  h.translation_input = c.translation_input;
-  h.standardize = c.standardize;
-  return h;
+  return HeadsSpec::from(c, s.cam_dim, s.pts_dim);
 }
 
 json store_json(const features::StoreSpec& s, const std::string& dir) {
@@ -366,8 +358,8 @@ void Trainer::load_data() {
   // Loaded once to the device in the store's dtype (f16: 2M × 3072 is 12.5 GB); batches are cast there.
   d_.f_cam = table_.f_cam.to(d_.device);
   d_.f_pts = table_.f_pts.to(d_.device);
-  d_.targets = LossTargets{
-      make_loss_targets(table_.heading, table_.range, cfg_.t_min, cfg_.t_max, at::kFloat).table.to(d_.device)};
+  d_.targets = LossTargets{make_loss_targets(table_.heading, table_.range, cfg_.loss.t_min, cfg_.loss.t_max, at::kFloat)
+                               .table.to(d_.device)};
   auto h = table_.heading.contiguous(), r = table_.range.contiguous();
   d_.heading.assign(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());
   d_.range.assign(r.data_ptr<double>(), r.data_ptr<double>() + r.numel());
@@ -513,8 +505,8 @@ void Trainer::write_log_and_plots() {
       double v[] = {r.loss, r.head, r.rel_ang, r.trans, r.rel_dist, r.val_dist, r.val_ang, r.val_score};
       for (size_t i = 0; i < s.size(); ++i) s[i].y.push_back(v[i]);
     }
-    if (!cfg_.rel_ang_loss) s.erase(s.begin() + 2);
-    if (!cfg_.rel_dist_loss) s.erase(s.begin() + (cfg_.rel_ang_loss ? 4 : 3));
+    if (!cfg_.loss.rel_ang_loss) s.erase(s.begin() + 2);
+    if (!cfg_.loss.rel_dist_loss) s.erase(s.begin() + (cfg_.loss.rel_ang_loss ? 4 : 3));
     p.series = std::move(s);
     eval::write_svg(fold_path(static_cast<int>(k), "curves.svg"), eval::line_plot_svg(p));
   }
@@ -528,7 +520,7 @@ void Trainer::train_fold(int fold, Progress& progress) {
 
   AirAlignHeads model = make_model(fold);
   auto train_idx = at::tensor(train_rows, at::kLong).to(d_.device);
-  if (cfg_.standardize) {
+  if (cfg_.heads.standardize) {
     // Mean / std over this round's training rows, in double, in chunks (no float copy of the whole table).
     at::NoGradGuard ng;
     auto sum_c = at::zeros({table_.spec.cam_dim}, at::kDouble).to(d_.device), sq_c = sum_c.clone();
@@ -599,7 +591,7 @@ void Trainer::train_fold(int fold, Progress& progress) {
       fail("training diverged in fold {} epoch {}: the loss is not finite (try a lower --lr)", fold, ep1);
 
     model->eval();
-    auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.t_min, cfg_.t_max);
+    auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.loss.t_min, cfg_.loss.t_max);
     auto m = score_rows(d_, val_rows, ph, pr, rule_);
     crash_point("eval", fold, ep1);
 
@@ -658,7 +650,7 @@ std::vector<double> Trainer::finalize_fold(int fold, std::vector<double>* oof_ra
   model->to(d_.device);
   model->eval();
   const auto val_rows = d_.folds.rows_in(fold);
-  auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.t_min, cfg_.t_max);
+  auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.loss.t_min, cfg_.loss.t_max);
   auto m = score_rows(d_, val_rows, ph, pr, rule_);
   if (m.score != st.best_score)
     spdlog::warn(
@@ -690,8 +682,8 @@ std::vector<double> Trainer::finalize_fold(int fold, std::vector<double>* oof_ra
               {"rule", cfg_.selection_rule},
               {"metrics", st.best_metrics},
               {"heads", heads_spec(cfg_, table_.spec).to_json()},
-              {"t_min", cfg_.t_min},
-              {"t_max", cfg_.t_max},
+              {"t_min", cfg_.loss.t_min},
+              {"t_max", cfg_.loss.t_max},
               {"weights", "best.safetensors"},
               {"weights_sha256", sha256_file(best_path)},
               {"train_rows", d_.folds.rows_not_in(fold).size()},

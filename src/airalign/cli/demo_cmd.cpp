@@ -132,9 +132,10 @@ void run_demo(const DemoOptions& o) {
       auto f = io::SafetensorsFile::open(weights);
       auto it = f->metadata().find("airalign_random_seed");
       if (it == f->metadata().end() || it->second != std::to_string(o.seed))
-        fail("{}: made with random seed {}, not --seed {}: remove it (or the whole {}) or pass the seed it was made "
-             "with",
-             weights, it == f->metadata().end() ? "(none recorded)" : it->second, o.seed, out.string());
+        fail(
+            "{}: made with random seed {}, not --seed {}: remove it (or the whole {}) or pass the seed it was made "
+            "with",
+            weights, it == f->metadata().end() ? "(none recorded)" : it->second, o.seed, out.string());
     } else {
       pi3::Pi3 m(cfg);
       pi3::init_random_weights(*m, o.seed);
@@ -181,7 +182,7 @@ void run_demo(const DemoOptions& o) {
   t0 = std::chrono::steady_clock::now();
   align::TrainConfig tc;
   tc.epochs = p.epochs;
-  tc.hidden = p.hidden;
+  tc.heads.hidden = p.hidden;
   tc.batch = p.batch;
   tc.seed = o.seed;
   tc.device = o.device;

@@ -14,9 +14,11 @@ namespace {
 struct TrainArgs {
   std::string features, out, config;
   std::vector<std::string> sets;
-  int64_t folds = 0, epochs = 0, batch = 0, hidden = 0, seed = 0;
-  double lr = 0;
-  std::string device;
+  // The named flags write into a default-constructed config, so --help shows TrainConfig's own defaults; a flag
+  // given is applied as a --set (same type and range checks) after --config and --set.
+  align::TrainConfig flags;
+  // Parsed signed, so that a negative seed gets the config's own error (as --set seed=-3 does), not CLI11's.
+  int64_t seed = static_cast<int64_t>(flags.seed);
 };
 
 }  // namespace
@@ -33,25 +35,28 @@ void setup_train(CLI::App& app) {
   c->add_option("--set", a->sets, "override one config key: --set key=value (repeatable; applied after --config)")
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-  auto* o_folds = c->add_option("--folds", a->folds, "K, number of scene-disjoint folds (default 5)");
-  auto* o_epochs = c->add_option("--epochs", a->epochs, "epochs per fold (default 550)");
-  auto* o_lr = c->add_option("--lr", a->lr, "AdamW learning rate (default 2e-3)");
-  auto* o_batch = c->add_option("--batch", a->batch, "batch size (default 2048)");
-  auto* o_seed = c->add_option("--seed", a->seed, "seed of folds, initialisation and batch order (default 0)");
-  auto* o_device = c->add_option("--device", a->device, "cpu | cuda[:N] (default cpu)");
-  auto* o_hidden = c->add_option("--hidden", a->hidden, "hidden width h of both heads (default 1024)");
+  auto& f = a->flags;
+  auto* o_folds = c->add_option("--folds", f.folds, "K, number of scene-disjoint folds")->capture_default_str();
+  auto* o_epochs = c->add_option("--epochs", f.epochs, "epochs per fold")->capture_default_str();
+  auto* o_lr = c->add_option("--lr", f.lr, "AdamW learning rate")->capture_default_str();
+  auto* o_batch = c->add_option("--batch", f.batch, "batch size")->capture_default_str();
+  auto* o_seed =
+      c->add_option("--seed", a->seed, "seed of folds, initialisation and batch order")->capture_default_str();
+  auto* o_device = c->add_option("--device", f.device, "cpu | cuda[:N]")->capture_default_str();
+  auto* o_hidden = c->add_option("--hidden", f.heads.hidden, "hidden width h of both heads")->capture_default_str();
   c->callback([=] {
+    const auto& flags = a->flags;
     align::TrainConfig cfg;
     if (!a->config.empty()) cfg = align::read_train_config(a->config);
     for (const auto& s : a->sets) cfg.set(s);
     // Named flags last: they are what a user types to vary one run.
-    if (o_folds->count()) cfg.set("folds=" + std::to_string(a->folds));
-    if (o_epochs->count()) cfg.set("epochs=" + std::to_string(a->epochs));
-    if (o_lr->count()) cfg.set(fmt::format("lr={:.17g}", a->lr));
-    if (o_batch->count()) cfg.set("batch=" + std::to_string(a->batch));
+    if (o_folds->count()) cfg.set("folds=" + std::to_string(flags.folds));
+    if (o_epochs->count()) cfg.set("epochs=" + std::to_string(flags.epochs));
+    if (o_lr->count()) cfg.set(fmt::format("lr={:.17g}", flags.lr));
+    if (o_batch->count()) cfg.set("batch=" + std::to_string(flags.batch));
     if (o_seed->count()) cfg.set("seed=" + std::to_string(a->seed));
-    if (o_device->count()) cfg.set("device=" + a->device);
-    if (o_hidden->count()) cfg.set("hidden=" + std::to_string(a->hidden));
+    if (o_device->count()) cfg.set("device=" + flags.device);
+    if (o_hidden->count()) cfg.set("hidden=" + std::to_string(flags.heads.hidden));
     cfg.validate("training config");
     auto summary = align::train_from_store(a->features, a->out, cfg);
     (void)summary;
