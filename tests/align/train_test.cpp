@@ -515,7 +515,7 @@ TEST_F(Resume, SameSeedSameResult) {
 }
 
 TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
-  // fold:epoch:point, see crash_point() in trainer.cpp
+  // fold:epoch:point, see align/crash_hook.h
   for (const char* at : {"0:1:batch", "0:2:eval", "0:3:checkpoint", "0:4:finalize", "1:1:batch", "1:4:checkpoint",
                          "2:2:eval", "2:4:finalize"}) {
     auto run = tmp_->str(std::string("crash_") + at);
@@ -523,6 +523,7 @@ TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
     auto r = test::run_cli(train_cmd(store_, run, kSmallArgs));
     unsetenv("AIRALIGN_TRAIN_CRASH");
     ASSERT_NE(r.exit_code, 0) << at << " did not crash";
+    EXPECT_NE(r.err.find("test crash hook is armed"), std::string::npos) << at << ": " << r.err;
     EXPECT_FALSE(fs::exists(run + "/summary.json")) << at;
     r = test::run_cli(train_cmd(store_, run, kSmallArgs));
     ASSERT_EQ(r.exit_code, 0) << at << ": " << r.err;

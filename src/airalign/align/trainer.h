@@ -20,6 +20,14 @@
 //   fold_k/heldout_predictions.csv
 // A killed run (kill -9 at any moment) rerun with the same arguments resumes after the last finished epoch;
 // finished folds are not retrained; the result equals that of an uninterrupted run on the same machine.
+//
+// Code map: align/trainer.cpp is the controller that drives the parts, each of which does one job:
+//   align/run_folder.h     RUN itself: identity, run.json resume check, lock, stale temp files, folds/config.json
+//   align/checkpoint.h     fold_k/last.safetensors: model, AdamW state, best model, history
+//   align/fold_training.h  one round: the data on the device, the epoch loop, held-out scoring, best epoch
+//   align/run_summary.h    log.csv, the curves, each fold's exported model, heldout_predictions.csv, summary.json
+//   align/epoch_record.h   one row of log.csv and of a checkpoint's history, from one field table
+//   align/crash_hook.h     the test-only AIRALIGN_TRAIN_CRASH hook of the resume tests
 #pragma once
 
 #include <nlohmann/json.hpp>

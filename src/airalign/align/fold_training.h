@@ -1,0 +1,73 @@
+// One round of the K-fold training (docs/method.md §5): fresh heads trained on the other K−1 folds with AdamW, the
+// held-out fold scored after every epoch with eval::evaluate (the function `airalign eval` uses) under the
+// configured rule, and the epoch with the lowest held-out score kept (ties keep the earlier epoch). Every epoch
+// ends with the round's checkpoint (align/checkpoint.h); a resumed round continues after its last saved epoch.
+// The controller (align/trainer.cpp) drives the rounds; this file knows one round.
+#pragma once
+
+#include <ATen/ATen.h>
+#include <c10/core/Device.h>
+
+#include <cstdint>
+#include <functional>
+#include <utility>
+#include <vector>
+
+#include "airalign/align/checkpoint.h"
+#include "airalign/align/config.h"
+#include "airalign/align/folds.h"
+#include "airalign/align/heads.h"
+#include "airalign/align/losses.h"
+#include "airalign/common/progress.h"
+#include "airalign/eval/metric.h"
+#include "airalign/features/store.h"
+
+namespace airalign::align {
+
+// Everything the rounds share: device copies of the features, loss targets, truths, folds.
+struct RunData {
+  c10::Device device{c10::kCPU};
+  at::Tensor f_cam, f_pts;  // the store dtype, on the device
+  LossTargets targets;      // float32, on the device
+  std::vector<double> heading, range;
+  std::vector<char> is_self;
+  std::vector<int64_t> pair_index;
+  SceneFolds folds;
+};
+
+// Moves the table's features and loss targets to `device` once (in the store's dtype: batches are cast there).
+RunData load_run_data(const features::FeatureTable& table, const TrainConfig& cfg, SceneFolds folds,
+                      c10::Device device);
+
+// Heading (degrees) and range (metres) of one model for `rows` (row numbers), self-pairs forced to 0 0 as `airalign
+// predict` does, so the held-out score is the score of what predict would write. Fails on a non-finite prediction.
+std::pair<std::vector<double>, std::vector<double>> predict_rows(const AirAlignHeads& model, const RunData& d,
+                                                                 const std::vector<int64_t>& rows, int64_t chunk,
+                                                                 double t_min, double t_max);
+// eval::evaluate of predictions for `rows` against their truths.
+eval::Metrics score_rows(const RunData& d, const std::vector<int64_t>& rows, const std::vector<double>& ph,
+                         const std::vector<double>& pr, eval::Rule rule);
+
+class FoldTrainer {
+ public:
+  FoldTrainer(const TrainConfig& cfg, HeadsSpec heads, const RunData& data);
+
+  // Trains round `fold` from where `st` stands (resuming from `ckpt` when it exists) to the last epoch, saving
+  // `ckpt` after every epoch and then calling after_epoch(epoch).
+  void train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Progress& progress,
+             const std::function<void(int64_t epoch)>& after_epoch) const;
+
+ private:
+  AirAlignHeads make_model(int fold) const;
+  // The standardisation buffers from the round's training rows (when the config asks for them).
+  void standardize(AirAlignHeads& model, const at::Tensor& train_idx) const;
+  double learning_rate(int64_t epoch) const;  // epoch: 0-based
+
+  const TrainConfig& cfg_;
+  HeadsSpec heads_;
+  LossConfig loss_;
+  eval::Rule rule_;
+  const RunData& d_;
+};
+
+}  // namespace airalign::align

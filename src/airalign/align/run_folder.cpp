@@ -1,0 +1,140 @@
+#include "airalign/align/run_folder.h"
+
+#include <spdlog/spdlog.h>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+#include "airalign/align/trainer.h"
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/config.h"
+#include "airalign/io/json.h"
+
+namespace airalign::align {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kRunFormat = "airalign-run";
+
+// Temp files of common/fs.h's atomic writers (".<name>.tmp.<pid>.<n>.<t>"): what a killed run leaves behind.
+bool is_temp_name(const std::string& n) {
+  return n.size() > 1 && n[0] == '.' && n.find(".tmp.") != std::string::npos;
+}
+
+// Under the lock no other trainer writes here, so every temp file is a dead writer's.
+void remove_stale_temps(const fs::path& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (is_temp_name(e.path().filename().string())) {
+      spdlog::debug("train: removing {} left by an interrupted run", e.path().string());
+      fs::remove_all(e.path(), ec);
+    }
+}
+
+// "hidden (was 1024, now 16), the feature store (other fingerprint)": what makes `old` (a run.json) another run.
+std::string run_differences(const json& old, const TrainConfig& cfg, const features::StoreSpec& store) {
+  std::string diff;
+  const auto& oc = old.value("config", json::object());
+  auto nc = cfg.identity_json();
+  for (auto it = nc.begin(); it != nc.end(); ++it)
+    if (!oc.contains(it.key()) || oc[it.key()] != it.value())
+      diff += (diff.empty() ? "" : ", ") + it.key() + " (was " +
+              (oc.contains(it.key()) ? oc[it.key()].dump() : "unset") + ", now " + it.value().dump() + ")";
+  const auto& os = old.value("store", json::object());
+  if (os.value("fingerprint", "") != store.fp())
+    diff += std::string(diff.empty() ? "" : ", ") + "the feature store (other fingerprint)";
+  return diff.empty() ? "settings" : diff;
+}
+
+}  // namespace
+
+std::string fold_dir_name(int fold) {
+  return fmt::format("fold_{}", fold);
+}
+
+std::string run_identity(const TrainConfig& cfg, const features::StoreSpec& store) {
+  return sha256_bytes(cfg.identity_json().dump() + "\n" + store.fp());
+}
+
+json store_json(const features::StoreSpec& s, const std::string& dir) {
+  return {{"dir", fs::absolute(dir).lexically_normal().string()},
+          {"fingerprint", s.fp()},
+          {"split", s.split},
+          {"feature_recipe", s.feature_recipe},
+          {"recipe", s.recipe_detail},
+          {"image_size", {s.image_height, s.image_width}},
+          {"resize_method", s.resize_method},
+          {"backbone_sha256", s.backbone_sha256},
+          // what `airalign align` needs to make the same features from images on board
+          {"backbone",
+           {{"file", s.backbone_file},
+            {"size", s.backbone_size},
+            {"sha256", s.backbone_sha256},
+            {"config", s.backbone_config},
+            {"config_source", s.backbone_config_source}}},
+          {"compute_dtype", s.compute_dtype},
+          {"store_dtype", s.store_dtype},
+          {"dims", {{"f_cam", s.cam_dim}, {"f_pts", s.pts_dim}}},
+          {"rows", s.pairs.size()}};
+}
+
+RunFolder::Lock::~Lock() {
+  if (fd >= 0) ::close(fd);
+}
+
+fs::path RunFolder::fold_file(int fold, const std::string& name) const {
+  return fs::path(dir_) / fold_dir_name(fold) / name;
+}
+
+RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store,
+                     const std::string& store_dir, const SceneFolds& folds)
+    : dir_(std::move(dir)), identity_(run_identity(cfg, store)) {
+  const fs::path run(dir_);
+  json run_j = {{"format", kRunFormat},  {"format_version", 1},           {"tool_version", AIRALIGN_VERSION},
+                {"identity", identity_}, {"config", cfg.identity_json()}, {"store", store_json(store, store_dir)}};
+  const auto run_file = run / kRunFile;
+  if (fs::exists(run) && !fs::is_directory(run)) fail("{}: exists and is not a folder", dir_);
+  // Decide before writing anything.
+  if (fs::exists(run_file)) {
+    auto old = io::read_json_file(run_file.string());
+    if (io::get_string(old, "format", "", run_file.string()) != kRunFormat)
+      fail("{}: not an airalign training run", run_file.string());
+    if (old.value("identity", "") != identity_)
+      fail(
+          "{}: this run was started with other settings: {} differ. Resume with the same config and store, or use "
+          "another --out",
+          dir_, run_differences(old, cfg, store));
+    spdlog::info("train: resuming {} (same config and store)", dir_);
+  } else if (fs::exists(run)) {
+    for (const auto& e : fs::directory_iterator(run)) {
+      auto n = e.path().filename().string();
+      if (n != ".lock" && !is_temp_name(n))
+        fail("{}: the folder is not empty and holds no {}: not an airalign run; use another --out", dir_, kRunFile);
+    }
+  }
+  fs::create_directories(run);
+  // One trainer per RUN: a second one would interleave checkpoints.
+  const auto lock = (run / ".lock").string();
+  lock_.fd = ::open(lock.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (lock_.fd < 0) fail("{}: cannot create: {}", lock, std::strerror(errno));
+  if (::flock(lock_.fd, LOCK_EX | LOCK_NB) != 0) fail("{}: another `airalign train` is using this run folder", dir_);
+  remove_stale_temps(run);
+  if (!fs::exists(run_file)) write_file_atomic(run_file, run_j.dump(2) + "\n");  // first: marks the folder as this run
+  // folds.json is derived from the store and the seed; config.json may differ in the GPU index only.
+  write_file_atomic(run / "folds.json", folds.to_json().dump(1) + "\n");
+  write_file_atomic(run / "config.json", cfg.to_json().dump(2) + "\n");
+  for (int k = 0; k < cfg.folds; ++k) {
+    fs::create_directories(run / fold_dir_name(k));
+    remove_stale_temps(run / fold_dir_name(k));
+  }
+}
+
+}  // namespace airalign::align

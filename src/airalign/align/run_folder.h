@@ -1,0 +1,49 @@
+// RUN, the run folder of `airalign train` (its layout: align/trainer.h): the run's identity (a hash of the config's
+// identity keys and the store's fingerprint), the resume check against run.json, the lock that keeps a second
+// trainer out, and the removal of the temp files a killed run left.
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <string>
+
+#include "airalign/align/config.h"
+#include "airalign/align/folds.h"
+#include "airalign/features/store.h"
+
+namespace airalign::align {
+
+// What a resumed run, its checkpoints and its summary must agree on.
+std::string run_identity(const TrainConfig& cfg, const features::StoreSpec& store);
+
+// The store a run was trained on, as run.json and every fold's config.json record it (`airalign align` finds the
+// backbone and feature recipe here).
+nlohmann::json store_json(const features::StoreSpec& s, const std::string& dir);
+
+class RunFolder {
+ public:
+  // Opens `dir` for this run. Decides before writing anything: a RUN of another config or store is refused
+  // (naming what differs), and so is a non-empty folder that is no run. Then takes the lock (one trainer per RUN),
+  // removes stale temp files, writes run.json (the first time: it marks the folder as this run), folds.json and
+  // config.json, and makes fold_k/.
+  RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store, const std::string& store_dir,
+            const SceneFolds& folds);
+  RunFolder(const RunFolder&) = delete;
+  RunFolder& operator=(const RunFolder&) = delete;
+
+  const std::string& dir() const { return dir_; }
+  const std::string& identity() const { return identity_; }
+  std::filesystem::path file(const std::string& name) const { return std::filesystem::path(dir_) / name; }
+  std::filesystem::path fold_file(int fold, const std::string& name) const;
+
+ private:
+  struct Lock {  // the flock on RUN/.lock, released when the folder object goes (also when its constructor fails)
+    int fd = -1;
+    ~Lock();
+  };
+  std::string dir_, identity_;
+  Lock lock_;
+};
+
+}  // namespace airalign::align
