@@ -147,6 +147,8 @@ set(AIRALIGN_CORE_SOURCES
   src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/progress.cpp
   src/airalign/io/json.cpp src/airalign/io/safetensors_file.cpp
   src/airalign/data/labels.cpp src/airalign/data/index_cache.cpp src/airalign/data/pairuav.cpp
+  src/airalign/data/folder_listing.cpp src/airalign/data/image_paths.cpp src/airalign/data/scene_scan.cpp
+  src/airalign/data/pair_order.cpp src/airalign/data/index_cache_files.cpp
   src/airalign/data/subsample.cpp src/airalign/data/check.cpp
   src/airalign/features/store_read.cpp
   src/airalign/pi3/config.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp)
