@@ -1,15 +1,18 @@
 #include "test_util.h"
 
 #include "airalign/common/error.h"
+#include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
 
 #include <torch/torch.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <random>
 #include <sstream>
+#include <stdexcept>
 
 namespace airalign::test {
 
@@ -25,7 +28,9 @@ c10::Device device() {
   return d;
 }
 
-std::string device_flag() { return device().str(); }
+std::string device_flag() {
+  return device().str();
+}
 
 double scaled_diff(const at::Tensor& a, const at::Tensor& ref) {
   auto r = ref.to(torch::kCPU, torch::kDouble);
@@ -46,6 +51,42 @@ TempDir::TempDir() {
 TempDir::~TempDir() {
   std::error_code ec;
   if (!std::getenv("AIRALIGN_KEEP_TEST_FILES")) std::filesystem::remove_all(path_, ec);
+}
+
+std::string slurp(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+void write_file(const std::filesystem::path& path, const std::string& bytes) {
+  if (path.has_parent_path()) std::filesystem::create_directories(path.parent_path());
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (!out) throw std::runtime_error("cannot write " + path.string());
+}
+
+std::map<std::string, std::string> snapshot_files(const std::filesystem::path& dir) {
+  std::map<std::string, std::string> m;
+  std::error_code ec;
+  if (!std::filesystem::exists(dir, ec)) return m;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) m[std::filesystem::relative(e.path(), dir).string()] = read_file(e.path());
+  return m;
+}
+
+std::vector<std::string> list_names(const std::filesystem::path& dir) {
+  std::vector<std::string> v;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) v.push_back(e.path().filename().string());
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+size_t count_files(const std::filesystem::path& dir) {
+  size_t n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) n += e.is_regular_file();
+  return n;
 }
 
 std::string shell_quote(const std::string& s) {
@@ -90,12 +131,6 @@ RunResult run_cli(const std::string& args, const std::string& env) {
   int rc = std::system(cmd.c_str());
   RunResult r;
   r.exit_code = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
-  auto slurp = [](const std::string& p) {
-    std::ifstream in(p);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-  };
   r.out = slurp(out_path);
   r.err = slurp(err_path);
   return r;

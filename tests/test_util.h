@@ -1,5 +1,5 @@
-// Shared test helpers: fixture paths, tensor comparison with tests/data/pi3_tiny/README.md's scaled tolerance, running the
-// CLI, temp folders.
+// Shared test helpers: fixture paths, tensor comparison with tests/data/pi3_tiny/README.md's scaled tolerance, running
+// the CLI, temp folders, reading, writing and listing files.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -7,8 +7,10 @@
 #include <gtest/gtest.h>
 #include <torch/version.h>
 
+#include <cstddef>
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -46,6 +48,22 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+// The whole content of `path`; "" when it cannot be read (an output that was never written reads as empty).
+std::string slurp(const std::filesystem::path& path);
+
+// Writes `bytes` to `path` (not atomically: tests write their inputs), creating its folders; throws
+// std::runtime_error when it cannot.
+void write_file(const std::filesystem::path& path, const std::string& bytes);
+
+// Every regular file under `dir`, recursively: relative path -> content; empty when `dir` does not exist.
+std::map<std::string, std::string> snapshot_files(const std::filesystem::path& dir);
+
+// The names of the entries of `dir` (files and folders), sorted.
+std::vector<std::string> list_names(const std::filesystem::path& dir);
+
+// How many regular files `dir` holds directly (a test that no temp file is left beside an output).
+size_t count_files(const std::filesystem::path& dir);
 
 struct RunResult {
   int exit_code;

@@ -14,6 +14,7 @@
 
 #include "airalign/eval/circular.h"
 #include "airalign/features/store.h"
+#include "closed_form.h"
 
 namespace airalign::test {
 
@@ -30,10 +31,6 @@ struct SynthOptions {
   int shards_per_scene = 2;
   std::string recipe = "synthetic-test";
 };
-
-inline int64_t synth_step(int f) {
-  return f == 1 ? 0 : 4 + 5 * (f - 2);
-}
 
 struct SynthRow {
   int64_t pair_index;
@@ -56,7 +53,7 @@ inline std::vector<SynthRow> synth_rows(const SynthOptions& o) {
       r.fb = p < o.self_per_scene ? r.fa : frame(rng);
       if (p >= o.self_per_scene)
         while (r.fb == r.fa) r.fb = frame(rng);
-      const int64_t d = synth_step(r.fb) - synth_step(r.fa);
+      const int64_t d = spec_step(r.fb) - spec_step(r.fa);
       r.heading = eval::wrap180(4.0 * static_cast<double>(d));
       // the real labels carry float noise around the grid values (docs/pairuav.md §3.2)
       if (r.heading == 0.0 && d != 0) r.heading = (p % 2) ? -2.842170943040401e-14 : 2.842170943040401e-14;

@@ -6,7 +6,6 @@
 
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <string>
 
 #include "airalign/common/fs.h"
@@ -24,10 +23,7 @@ std::string loaded_libraries(const std::string& binary) {
   const std::string out = tmp.str("ldd.txt");
   const int rc = std::system(("ldd " + shell_quote(binary) + " >" + shell_quote(out) + " 2>&1").c_str());
   EXPECT_EQ(rc, 0) << "ldd " << binary;
-  std::ifstream in(out);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  return test::slurp(out);
 }
 
 std::string torch_binary() {
@@ -87,9 +83,10 @@ TEST(FrontBinary, OtherCommandsAreHandedOverUnchanged) {
   // every argument arrives as given (a script sees its own path as $0, so argv[0] is not checked here)
   EXPECT_EQ(r.out, "-q|train|--config|a b.json|--set|x=1|") << r.err;
   // no command, --help and --version go to the torch binary too (it knows every command)
-  for (const char* args : {"", "--help", "--version"}) {
+  for (const std::string args : {"", "--help", "--version"}) {
     r = test::run_cli(args, "AIRALIGN_TORCH_BINARY=" + shell_quote(fake));
     EXPECT_EQ(r.exit_code, 7) << args;
+    EXPECT_EQ(r.out, args + "|") << args;  // printf uses its format once even without arguments
   }
 }
 

@@ -5,7 +5,6 @@
 
 #include <cctype>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <regex>
 #include <set>
@@ -19,15 +18,11 @@ namespace airalign {
 namespace {
 
 namespace fs = std::filesystem;
+using test::slurp;
 
 // The repository root: tests/data is tests/data of the checkout.
-fs::path repo_root() { return fs::path(test::data_path("")).parent_path().parent_path().parent_path(); }
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+fs::path repo_root() {
+  return fs::path(test::data_path("")).parent_path().parent_path().parent_path();
 }
 
 // Text files of the repository that can cite documents: sources, tests, benchmarks, scripts, docs, the README.
@@ -103,9 +98,10 @@ TEST(Docs, EveryCitedDocumentAndSectionExists) {
 TEST(Docs, NothingCitesADocumentOutsideTheRepositoryOrAnIssueNumber) {
   const auto root = repo_root();
   // Spelt in pieces so that this file does not match itself.
-  const std::vector<std::string> outside = {std::string("airalign-") + "method.md", std::string("pi3-") + "architecture.md",
-                                            std::string("conventions") + ".md", std::string("cpu-") + "stack.md",
-                                            std::string("shared/") + "docs", std::string("../") + "shared"};
+  const std::vector<std::string> outside = {
+      std::string("airalign-") + "method.md", std::string("pi3-") + "architecture.md",
+      std::string("conventions") + ".md",     std::string("cpu-") + "stack.md",
+      std::string("shared/") + "docs",        std::string("../") + "shared"};
   const std::regex issue(std::string(R"(\b[Ii]ssue)") + R"( #?[0-9]+)");
   for (const auto& f : text_files()) {
     const std::string text = slurp(f);

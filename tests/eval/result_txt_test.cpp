@@ -338,9 +338,7 @@ TEST(ResultTxtWrite, WritesAtomicallyAndReadsBack) {
     EXPECT_NEAR(back.range[i], r[i], 5e-7);
   }
   // Only the file itself: no temp file left behind.
-  size_t files = 0;
-  for (const auto& e : std::filesystem::directory_iterator(dir.path())) files += e.is_regular_file();
-  EXPECT_EQ(files, 1u);
+  EXPECT_EQ(test::count_files(dir.path()), 1u);
 }
 
 TEST(ResultTxtWrite, RefusesNonFiniteAndLeavesNoFile) {

@@ -44,12 +44,6 @@ std::vector<ZipEntry> read_zip(const std::string& path) {
   return out;
 }
 
-size_t count_files(const std::filesystem::path& dir) {
-  size_t n = 0;
-  for (const auto& e : std::filesystem::directory_iterator(dir)) n += e.is_regular_file();
-  return n;
-}
-
 TEST(Submission, OneEntryNamedResultTxtWithTheSameBytes) {
   test::TempDir dir;
   std::string txt = dir.str("result.txt"), zip = dir.str("submission.zip");
@@ -62,7 +56,7 @@ TEST(Submission, OneEntryNamedResultTxtWithTheSameBytes) {
   EXPECT_EQ(entries[0].name, "result.txt");
   EXPECT_EQ(entries[0].content, content);
   EXPECT_LT(std::filesystem::file_size(zip), content.size());  // deflated
-  EXPECT_EQ(count_files(dir.path()), 2u);                      // no temp file left
+  EXPECT_EQ(test::count_files(dir.path()), 2u);                // no temp file left
 }
 
 TEST(Submission, EntryIsAtTheRootWhateverTheSourcePath) {
@@ -104,7 +98,7 @@ TEST(Submission, MalformedResultGivesNoZip) {
   write_file_atomic(txt, "");
   EXPECT_THROW(write_submission_zip(zip, txt), Error);  // empty
   EXPECT_THROW(write_submission_zip(zip, dir.str("missing.txt")), Error);
-  EXPECT_EQ(count_files(dir.path()), 1u);
+  EXPECT_EQ(test::count_files(dir.path()), 1u);
   EXPECT_THROW(write_submission_zip(dir.str("no/such/dir/s.zip"), txt), Error);
 }
 #else

@@ -26,6 +26,7 @@
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/model.h"
 #include "crash_watch.h"
+#include "pairuav_tree.h"
 #include "test_util.h"
 
 namespace airalign::features {
@@ -40,15 +41,7 @@ class ExtractTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     tmp_ = new test::TempDir();
-    data::SynthOptions o;
-    o.out_dir = tmp_->path() / "data";
-    o.train_scenes = 3;
-    o.test_scenes = 1;
-    o.frames = 4;
-    o.image_size = 64;
-    o.seed = 3;
-    o.progress = false;
-    data::generate_synth(o);
+    data::generate_synth(test::small_synth_options(tmp_->path() / "data", 3, 1, 4, 64, 3));
   }
   static void TearDownTestSuite() {
     delete tmp_;
@@ -83,13 +76,6 @@ test::TempDir* ExtractTest::tmp_ = nullptr;
 std::string ExtractTest::ref_;
 double ExtractTest::ref_seconds_ = 0;
 
-std::map<std::string, std::string> store_files(const std::string& dir) {
-  std::map<std::string, std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = read_file(e.path());
-  return out;
-}
-
 TEST_F(ExtractTest, StoreFollowsTheOfficialOrderAndHoldsEveryPair) {
   test::TempDir out;
   auto r = test::run_cli(extract_args(out.str("s"), "--store-dtype f32"));
@@ -112,6 +98,7 @@ TEST_F(ExtractTest, StoreFollowsTheOfficialOrderAndHoldsEveryPair) {
   EXPECT_EQ(t.spec.backbone_sha256, sha256_file(weights()));
   auto c = test::run_cli("features check " + shell_quote(out.str("s")));
   EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
+  EXPECT_NE(c.out.find("store is complete and consistent"), std::string::npos) << c.out;
 }
 
 TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
@@ -205,14 +192,14 @@ TEST_F(ExtractTest, KilledRunResumesToTheSameStore) {
   write_file_atomic(fs::path(cut) / "shards" / ("." + last + ".safetensors.tmp.1.2.3"), "half a shard");
   auto r = test::run_cli(extract_args(cut, "--shard-pairs 2"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_EQ(store_files(cut), store_files(ref));
+  EXPECT_EQ(test::snapshot_files(cut), test::snapshot_files(ref));
 }
 
 // Final-named and temp-named files of a folder, apart.
 std::pair<std::map<std::string, std::string>, std::vector<std::string>> finals_and_temps(const std::string& dir) {
   std::map<std::string, std::string> finals;
   std::vector<std::string> temps;
-  for (auto& [rel, bytes] : store_files(dir)) {
+  for (auto& [rel, bytes] : test::snapshot_files(dir)) {
     if (test::is_temp_name(fs::path(rel).filename().string()))
       temps.push_back(rel);
     else
@@ -240,7 +227,7 @@ std::vector<std::string> differing_files(const std::map<std::string, std::string
 // The crash tests' reader is not vacuous: it flags truncated files of every kind, and a file written in place
 // (not temp + rename) while it watches.
 TEST_F(ExtractTest, TheCrashReaderFlagsPartialFiles) {
-  const auto ref = store_files(ref_store());
+  const auto ref = test::snapshot_files(ref_store());
   int shards = 0;
   for (const auto& [rel, bytes] : ref) {
     EXPECT_EQ(test::file_problem(rel, bytes), "") << rel;
@@ -283,7 +270,7 @@ TEST_F(ExtractTest, TheCrashReaderFlagsPartialFiles) {
 TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPartialFile) {
   test::KillPlanRandom dice;
 
-  const auto want = store_files(ref_store());
+  const auto want = test::snapshot_files(ref_store());
   const double ref_seconds = ref_seconds_;
   test::TempDir out;
   const auto cut = out.str("cut");
@@ -353,6 +340,7 @@ TEST_F(ExtractTest, KilledAtRandomMomentsResumesToTheSameStoreAndNoReaderSeesAPa
   EXPECT_TRUE(temps.empty()) << "temp files left by the killed runs:" << test::joined(temps);
   auto c = test::run_cli("features check " + shell_quote(cut));
   EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
+  EXPECT_NE(c.out.find("store is complete and consistent"), std::string::npos) << c.out;
 }
 
 TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
@@ -370,7 +358,7 @@ TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
   unsetenv("SLURM_PROCID");
   unsetenv("SLURM_NTASKS");
   ASSERT_EQ(r1.exit_code, 0) << r1.err;
-  EXPECT_EQ(store_files(many), store_files(one));
+  EXPECT_EQ(test::snapshot_files(many), test::snapshot_files(one));
 }
 
 TEST_F(ExtractTest, OtherSettingsAreRefused) {

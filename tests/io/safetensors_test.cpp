@@ -4,7 +4,6 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
-#include <fstream>
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -23,7 +22,7 @@ std::string craft(const std::string& header, const std::string& data) {
 
 std::string write_tmp(const test::TempDir& d, const std::string& name, const std::string& bytes) {
   auto p = d.str(name);
-  std::ofstream(p, std::ios::binary) << bytes;
+  test::write_file(p, bytes);
   return p;
 }
 
@@ -79,9 +78,7 @@ TEST(Safetensors, RoundTripAllDtypesAndMetadata) {
   }
   EXPECT_EQ(f->tensor("scalar").dim(), 0);
   // no temp file left beside the output
-  int files = 0;
-  for (auto& e : std::filesystem::directory_iterator(d.path())) files += e.is_regular_file();
-  EXPECT_EQ(files, 1);
+  EXPECT_EQ(test::count_files(d.path()), 1u);
 }
 
 TEST(Safetensors, ZeroCopyAliasesTheMapping) {
@@ -272,9 +269,7 @@ TEST(SafetensorsWriter, FailedWriteLeavesExistingFileUntouched) {
   auto before = read_file(path);
   EXPECT_THROW(write_safetensors(path, {{"a", at::ones({2})}, {"a", at::zeros({2})}}), Error);  // duplicate name
   EXPECT_EQ(read_file(path), before);
-  int files = 0;
-  for (auto& e : std::filesystem::directory_iterator(d.path())) files += e.is_regular_file();
-  EXPECT_EQ(files, 1);
+  EXPECT_EQ(test::count_files(d.path()), 1u);
 }
 
 TEST(SafetensorsCli, InspectReportsValidAndInvalidFiles) {

@@ -17,10 +17,8 @@
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <random>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -30,7 +28,7 @@
 #include "airalign/features/store.h"
 #include "airalign/io/safetensors.h"
 #include "align/synthetic_store.h"
-#include "pairuav/tree.h"
+#include "pairuav_tree.h"
 #include "test_util.h"
 
 namespace airalign::test {
@@ -93,12 +91,6 @@ Cli run(const std::string& args, const std::string& prefix = "") {
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   r.cpu_seconds = children_cpu_seconds() - c0;
   r.code = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128 + (WIFSIGNALED(rc) ? WTERMSIG(rc) : 0);
-  auto slurp = [](const std::string& p) {
-    std::ifstream in(p, std::ios::binary);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-  };
   r.out = slurp(o);
   r.err = slurp(e);
   return r;
@@ -130,23 +122,6 @@ void expect_refused(const Cli& r, int code, const std::vector<std::string>& frag
   for (const auto& f : fragments) EXPECT_NE(hay.find(f), std::string::npos) << "missing \"" << f << "\" in:\n" << hay;
   EXPECT_EQ(r.err.find("std::bad_alloc"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("Traceback"), std::string::npos) << r.err;
-}
-
-void put(const fs::path& p, const std::string& bytes) {
-  fs::create_directories(p.parent_path());
-  std::ofstream out(p, std::ios::binary | std::ios::trunc);
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  ASSERT_TRUE(out.good()) << p;
-}
-
-// Every file under `dir` (relative path -> content), to show that a failed run left nothing behind.
-std::map<std::string, std::string> snapshot(const fs::path& dir) {
-  std::map<std::string, std::string> m;
-  std::error_code ec;
-  if (!fs::exists(dir, ec)) return m;
-  for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file()) m[fs::relative(e.path(), dir).string()] = read_file(e.path());
-  return m;
 }
 
 std::string le64(uint64_t v) {
@@ -203,15 +178,7 @@ class Matrix : public ::testing::Test {
     o.self_per_scene = 2;
     write_synth_store(suite_->str("store"), o);
     // A small PairUAV tree made by `synth` (2 train scenes x 3 frames, 1 test scene), for extract.
-    data::SynthOptions so;
-    so.out_dir = suite_->path() / "data";
-    so.train_scenes = 2;
-    so.test_scenes = 1;
-    so.frames = 3;
-    so.image_size = 48;
-    so.seed = 5;
-    so.progress = false;
-    data::generate_synth(so);
+    data::generate_synth(small_synth_options(suite_->path() / "data", 2, 1, 3, 48, 5));
   }
   static void TearDownTestSuite() {
     delete suite_;
@@ -224,10 +191,7 @@ class Matrix : public ::testing::Test {
     return dst.string();
   }
   static std::string first_shard(const std::string& store) {
-    std::vector<std::string> names;
-    for (const auto& e : fs::directory_iterator(fs::path(store) / "shards")) names.push_back(e.path().string());
-    std::sort(names.begin(), names.end());
-    return names.front();
+    return (fs::path(store) / "shards" / list_names(fs::path(store) / "shards").front()).string();
   }
   // Rewrites a shard with one tensor replaced, keeping its metadata (fingerprint): written behind the writer's
   // back, as a tool or a hand edit would.
@@ -241,7 +205,7 @@ class Matrix : public ::testing::Test {
   }
   std::string file(const std::string& name, const std::string& bytes) {
     auto p = tmp_.path() / name;
-    put(p, bytes);
+    write_file(p, bytes);
     return p.string();
   }
   std::string inspect(const std::string& name, const std::string& bytes) { return file(name, bytes); }
@@ -372,7 +336,7 @@ TEST_F(Matrix, CheckpointLyingTrillionElementTensor) {
                    craft(R"({"w":{"dtype":"F32","shape":[1000000,1000000],"data_offsets":[0,4000000000000]}})",
                          std::string(8, '\0')));
   expect_refused(timed("inspect " + q(p)), 1, {p, "tensor \"w\"", "run past the end of the data section"});
-  EXPECT_EQ(timed("inspect --json " + q(p)).code, 1);
+  expect_refused(timed("inspect --json " + q(p)), 1, {p, "run past the end of the data section"});
 }
 
 TEST_F(Matrix, InspectAnyFile) {
@@ -428,7 +392,7 @@ class MatrixLayout : public Matrix {
     auto r = run("pi3 --weights " + q(weights) + " --config " + q(tiny_config()) + " --input " + q(input()) +
                  " --dump " + q(dump));
     expect_refused(r, 1, fragments);
-    EXPECT_TRUE(snapshot(tmp_.path() / "out").empty()) << "pi3 left an output";
+    EXPECT_TRUE(snapshot_files(tmp_.path() / "out").empty()) << "pi3 left an output";
   }
 };
 
@@ -452,7 +416,7 @@ TEST_F(MatrixLayout, ExtractRefusesWrongLayoutAndWritesNoStore) {
   auto out = tmp_.str("feats");
   auto r = run(extract_args(w, out));
   expect_refused(r, 1, {w, "missing keys (1)", "encoder.norm.weight"});
-  EXPECT_TRUE(snapshot(out).empty()) << "extract left files in " << out;
+  EXPECT_TRUE(snapshot_files(out).empty()) << "extract left files in " << out;
 }
 
 // A checkpoint that is neither the published pi3 nor carries its config (the tiny fixture's weights: their shapes
@@ -475,8 +439,8 @@ TEST_F(MatrixLayout, EveryCommandThatLoadsPi3RefusesAConfigItWouldHaveToGuess) {
       {"pi3", "pi3 --weights " + q(w) + " --input " + q(in) + " --dump " + q(o + "/dump.safetensors")},
       {"reconstruct", "reconstruct --weights " + q(w) + " --image-size 28 --out " + q(o + "/rec") + " --images " +
                           q(images[0]) + " " + q(images[1])},
-      {"extract", "extract --data " + q(data_root()) + " --split test --weights " + q(w) + " --out " +
-                      q(o + "/feats") + " --image-size 28"},
+      {"extract", "extract --data " + q(data_root()) + " --split test --weights " + q(w) + " --out " + q(o + "/feats") +
+                      " --image-size 28"},
       {"align", "align --weights " + q(w) + " --model " + q(o + "/no-run") + " " + q(images[0]) + " " + q(images[1])},
       {"demo", "demo --quick --weights " + q(w) + " --out " + q(o + "/demo")},
   };
@@ -484,7 +448,7 @@ TEST_F(MatrixLayout, EveryCommandThatLoadsPi3RefusesAConfigItWouldHaveToGuess) {
     SCOPED_TRACE(row.command);
     auto r = run(row.args);
     expect_refused(r, 1, {w, "cannot run this pi3 checkpoint without a config", "encoder.num_heads", "--config"});
-    EXPECT_TRUE(snapshot(out).empty()) << row.command << " left files in " << out;
+    EXPECT_TRUE(snapshot_files(out).empty()) << row.command << " left files in " << out;
     EXPECT_FALSE(fs::exists(out)) << row.command << " made " << out;
   }
   // With the config the same pi3 and extract runs go through.
@@ -517,7 +481,7 @@ class MatrixImages : public MatrixLayout {
     auto r = run("pi3 --weights " + q(tiny_weights()) + " --config " + q(tiny_config()) + " --image-size 28 --images " +
                  q(some) + " " + q(bad) + " --dump " + q(tmp_.str("out/dump.safetensors")));
     expect_refused(r, 1, fragments);
-    EXPECT_TRUE(snapshot(tmp_.path() / "out").empty());
+    EXPECT_TRUE(snapshot_files(tmp_.path() / "out").empty());
   }
 };
 
@@ -618,7 +582,7 @@ TEST_F(Matrix, StoreNanFeaturesAreRefused) {
   auto out = tmp_.str("run");
   auto t = run("train --features " + q(s) + " --out " + q(out));
   expect_refused(t, 1, {shard, "f_pts holds NaN or infinite values"});
-  EXPECT_TRUE(snapshot(out).empty()) << "train left files behind";
+  EXPECT_TRUE(snapshot_files(out).empty()) << "train left files behind";
 }
 
 TEST_F(Matrix, StoreInfiniteLabelsAreRefusedByEval) {
@@ -696,7 +660,12 @@ TEST_F(Matrix, EvalOnAnyPairOfFiles) {
   expect_refused(timed("eval --pred " + q(huge) + " --truth " + q(good)), 1, {huge + ":1: field 1"});
   auto wide = file("wide_line.txt", "1 " + std::string(20'000'000, ' ') + "2\n3 4\n");
   auto w = timed("eval --pred " + q(wide) + " --truth " + q(good));
-  EXPECT_LT(w.code, 128);
+  // Either outcome is fine (scored, or refused naming the file), but not a crash.
+  if (w.code == 0) {
+    EXPECT_NE(w.out.find("score"), std::string::npos) << w.out;
+  } else {
+    expect_refused(w, 1, {wide});
+  }
 }
 
 // ---- a tampered feature store ------------------------------------------------------------------------------------
@@ -712,7 +681,7 @@ class MatrixStore : public Matrix {
     expect_refused(timed("eval --pred " + q(pred) + " --truth " + q(s)), 1, fragments);
     auto out = tmp_.str("run");
     expect_refused(run("train --features " + q(s) + " --out " + q(out)), 1, fragments);
-    EXPECT_TRUE(snapshot(out).empty()) << "train left files behind";
+    EXPECT_TRUE(snapshot_files(out).empty()) << "train left files behind";
   }
 };
 
@@ -720,13 +689,14 @@ TEST_F(MatrixStore, ControlStoreIsComplete) {
   auto s = store_copy();
   auto c = run("features check " + q(s));
   EXPECT_EQ(c.code, 0) << c.all();
+  EXPECT_NE(c.out.find("store is complete and consistent"), std::string::npos) << c.all();
 }
 
 TEST_F(MatrixStore, ShardTruncated) {
   auto s = store_copy();
   auto shard = first_shard(s);
   auto bytes = read_file(shard);
-  put(shard, bytes.substr(0, bytes.size() - 100));
+  write_file(shard, bytes.substr(0, bytes.size() - 100));
   expect_store_refused(s, {shard, "run past the end of the data section"});
 }
 
@@ -735,7 +705,7 @@ TEST_F(MatrixStore, ShardByteFlippedInData) {
   auto shard = first_shard(s);
   auto bytes = read_file(shard);
   bytes[bytes.size() - 20] ^= 0x10;  // inside the last tensor's data: structurally still a valid file
-  put(shard, bytes);
+  write_file(shard, bytes);
   expect_store_refused(s, {shard, "content checksum mismatch"});
 }
 
@@ -746,7 +716,7 @@ TEST_F(MatrixStore, ShardByteFlippedInHeader) {
   auto at = bytes.find("\"F64\"");
   ASSERT_NE(at, std::string::npos);
   bytes[at + 3] = '5';  // "F64" -> "F65"
-  put(shard, bytes);
+  write_file(shard, bytes);
   expect_store_refused(s, {shard, "unknown dtype \"F65\""});
 }
 
@@ -764,9 +734,9 @@ TEST_F(MatrixStore, ManifestEdited) {
   auto at = m.find("\"split\": \"train\"");
   ASSERT_NE(at, std::string::npos) << m.substr(0, 400);
   m.replace(at, 16, "\"split\": \"test\"");
-  put(mp, m);
+  write_file(mp, m);
   expect_store_refused(s, {mp, "fingerprint mismatch"});
-  put(mp, m.substr(0, m.size() / 2));
+  write_file(mp, m.substr(0, m.size() / 2));
   expect_store_refused(s, {mp, "invalid JSON"});
 }
 
@@ -777,9 +747,9 @@ TEST_F(MatrixStore, PairsTsvEdited) {
   auto at = t.find("image-");
   ASSERT_NE(at, std::string::npos);
   t[at + 6] = t[at + 6] == '9' ? '8' : '9';
-  put(tp, t);
+  write_file(tp, t);
   expect_store_refused(s, {"manifest.json", "fingerprint mismatch"});
-  put(tp, t + "garbage line without tabs\n");
+  write_file(tp, t + "garbage line without tabs\n");
   expect_store_refused(s, {tp, "expected 6 tab-separated fields"});
 }
 
@@ -794,16 +764,19 @@ TEST_F(Matrix, DiskFullLeavesNoPartialOutput) {
   auto w = (dir / "w.safetensors").string();
   auto r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), kDiskFull);
   expect_refused(r, 1, {w, "write failed"});
-  EXPECT_TRUE(snapshot(dir).empty()) << "a partial or temp file was left";
+  EXPECT_TRUE(snapshot_files(dir).empty()) << "a partial or temp file was left";
   // an existing output stays as it was
-  put(w, "previous output");
+  write_file(w, "previous output");
   r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), kDiskFull);
   expect_refused(r, 1, {w, "write failed"});
-  auto after = snapshot(dir);
+  auto after = snapshot_files(dir);
   ASSERT_EQ(after.size(), 1u);
   EXPECT_EQ(after.begin()->second, "previous output");
   // and without the limit the same command succeeds (the failure was the limit)
-  EXPECT_EQ(run("make-weights --config " + q(tiny_config()) + " --out " + q(w)).code, 0);
+  auto ok = run("make-weights --config " + q(tiny_config()) + " --out " + q(w));
+  EXPECT_EQ(ok.code, 0) << ok.err;
+  EXPECT_NE(read_file(w), "previous output");
+  EXPECT_NO_THROW(io::SafetensorsFile::open(w)) << "make-weights wrote no valid file";
 }
 
 TEST_F(Matrix, DiskFullDuringExtractionLeavesNoPartialShard) {
@@ -812,14 +785,17 @@ TEST_F(Matrix, DiskFullDuringExtractionLeavesNoPartialShard) {
   // the rest of the store as it was; once there is room, a rerun completes the store.
   auto out = tmp_.str("feats");
   ASSERT_EQ(run(extract_args(tiny_weights(), out)).code, 0);
+  ASSERT_TRUE(fs::exists(fs::path(out) / "manifest.json")) << "extract wrote no store";
   auto shard = first_shard(out);
   fs::remove(shard);
-  auto before = snapshot(out);
+  auto before = snapshot_files(out);
   auto r = run(extract_args(tiny_weights(), out), "trap '' XFSZ; ulimit -f 2;");
   expect_refused(r, 1, {shard, "write failed"});
-  EXPECT_EQ(snapshot(out), before) << "extract left a partial shard or a temp file";
+  EXPECT_EQ(snapshot_files(out), before) << "extract left a partial shard or a temp file";
   ASSERT_EQ(run(extract_args(tiny_weights(), out)).code, 0);
-  EXPECT_EQ(run("features check " + q(out)).code, 0);
+  auto c = run("features check " + q(out));
+  EXPECT_EQ(c.code, 0) << c.all();
+  EXPECT_NE(c.out.find("store is complete and consistent"), std::string::npos) << c.all();
 }
 
 // Tests run as root (here and in CI), where permission bits do not apply: drop to nobody for the command.
@@ -838,7 +814,7 @@ TEST_F(Matrix, PermissionDeniedOnTheOutputFolder) {
   auto w = (dir / "w.safetensors").string();
   auto r = run("make-weights --config " + q(tiny_config()) + " --out " + q(w), prefix);
   expect_refused(r, 1, {w, "Permission denied"});
-  EXPECT_TRUE(snapshot(dir).empty());
+  EXPECT_TRUE(snapshot_files(dir).empty());
 }
 
 TEST_F(Matrix, PermissionDeniedOnAnInput) {
@@ -860,12 +836,14 @@ TEST_F(Matrix, InterruptedWriteLeftoverIsNeitherReadNorKept) {
   auto partial = craft(kGoodHeader, kData40).substr(0, 50);
   // pid 4194303 is the largest Linux allows (pid_max); the name follows common/fs.h's temp_path_for
   auto leftover = (dir / (".w.safetensors.tmp.4194303.0.123." + temp_host_tag())).string();
-  put(leftover, partial);
+  write_file(leftover, partial);
   expect_refused(timed("inspect " + q(w)), 1, {w, "No such file"});
   ASSERT_EQ(run("make-weights --config " + q(tiny_config()) + " --out " + q(w)).code, 0);
-  EXPECT_EQ(timed("inspect " + q(w)).code, 0);
+  auto r = timed("inspect " + q(w));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find(w + ": valid safetensors"), std::string::npos) << r.out;
   EXPECT_FALSE(fs::exists(leftover)) << "the stale temp file was kept";
-  EXPECT_EQ(snapshot(dir).size(), 1u);
+  EXPECT_EQ(snapshot_files(dir).size(), 1u);
 }
 
 TEST_F(Matrix, InterruptedShardWriteInAStore) {
@@ -873,7 +851,7 @@ TEST_F(Matrix, InterruptedShardWriteInAStore) {
   auto shard = first_shard(s);
   auto name = fs::path(shard).filename().string();
   auto leftover = (fs::path(s) / "shards" / ("." + name + ".tmp.4194303.0.77." + temp_host_tag())).string();
-  put(leftover, read_file(shard).substr(0, 100));
+  write_file(leftover, read_file(shard).substr(0, 100));
   auto c = run("features check " + q(s));
   expect_refused(c, 1, {"problem(s) found"});
   EXPECT_NE(c.all().find(leftover + ": not part of the plan (temp file of an interrupted run)"), std::string::npos)

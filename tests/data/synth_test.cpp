@@ -1,5 +1,6 @@
-// airalign synth: labels against the cameras written in synth.json, the closed form of docs/pairuav.md §3.2, the PairUAV
-// layout (docs/pairuav.md §2), the official row order of test_truth.txt (docs/pairuav.md §5), determinism, decoding, and bad arguments.
+// airalign synth: labels against the cameras written in synth.json, the closed form of docs/pairuav.md §3.2, the
+// PairUAV layout (docs/pairuav.md §2), the official row order of test_truth.txt (docs/pairuav.md §5), determinism,
+// decoding, and bad arguments.
 #include <gtest/gtest.h>
 
 #include <ATen/ATen.h>
@@ -24,6 +25,7 @@
 #include "airalign/eval/result_txt.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
+#include "pairuav_tree.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -31,11 +33,10 @@ namespace {
 
 namespace fs = std::filesystem;
 using io::json;
-
-// The closed form, written here from docs/pairuav.md §3.2 independently of the code under test.
-int ref_step(int f) {
-  return f == 1 ? 0 : 4 + 5 * (f - 2);
-}
+using test::list_names;
+using test::snapshot_files;
+// The closed form, written out from docs/pairuav.md §3.2 independently of the code under test.
+using test::spec_step;
 
 // Difference of two angles in degrees, wrapped to [-180, 180).
 double angle_diff(double a, double b) {
@@ -90,20 +91,6 @@ double cam_distance(const Cam& c, const double* t) {
   return std::sqrt(std::pow(c.pos[0] - t[0], 2) + std::pow(c.pos[1] - t[1], 2) + std::pow(c.pos[2] - t[2], 2));
 }
 
-std::vector<std::string> list_names(const fs::path& dir) {
-  std::vector<std::string> v;
-  for (const auto& e : fs::directory_iterator(dir)) v.push_back(e.path().filename().string());
-  std::sort(v.begin(), v.end());
-  return v;
-}
-
-std::map<std::string, std::string> all_files(const fs::path& root) {
-  std::map<std::string, std::string> m;
-  for (const auto& e : fs::recursive_directory_iterator(root))
-    if (e.is_regular_file()) m[fs::relative(e.path(), root).string()] = read_file(e.path());
-  return m;
-}
-
 std::string synth_args(const fs::path& out, int seed, const std::string& extra = "") {
   return "synth --out " + test::shell_quote(out.string()) +
          " --train-scenes 2 --test-scenes 1 --frames 6 --image-size 64 --seed " + std::to_string(seed) + " " + extra;
@@ -111,15 +98,8 @@ std::string synth_args(const fs::path& out, int seed, const std::string& extra =
 
 // The same settings as synth_args, for in-process runs (no CLI start-up cost).
 data::SynthOptions tiny(const fs::path& out, uint64_t seed, int threads = 0) {
-  data::SynthOptions o;
-  o.out_dir = out;
-  o.train_scenes = 2;
-  o.test_scenes = 1;
-  o.frames = 6;
-  o.image_size = 64;
-  o.seed = seed;
+  auto o = test::small_synth_options(out, 2, 1, 6, 64, seed);
   o.threads = threads;
-  o.progress = false;
   return o;
 }
 
@@ -151,7 +131,7 @@ TEST(SynthClosedForm, StepsAndRealLabels) {
   EXPECT_EQ(data::synth_trajectory_step(1), 0);
   EXPECT_EQ(data::synth_trajectory_step(2), 4);
   EXPECT_EQ(data::synth_trajectory_step(54), 264);
-  for (int f = 1; f <= 54; ++f) EXPECT_EQ(data::synth_trajectory_step(f), ref_step(f)) << f;
+  for (int f = 1; f <= 54; ++f) EXPECT_EQ(data::synth_trajectory_step(f), spec_step(f)) << f;
   // Real PairUAV labels quoted in docs/pairuav.md §3.1/§3.2 (heading, range).
   struct Case {
     int a, b;
@@ -186,9 +166,9 @@ TEST(SynthCamera, SpiralOfPairuavSection32) {
     const auto& M = fr.camera.cam_to_world;
     const double d[3] = {M[3] - target[0], M[7] - target[1], M[11] - target[2]};
     const double rho = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    EXPECT_NEAR(rho, 256.0 - 0.5 * ref_step(f), 1e-9);
+    EXPECT_NEAR(rho, 256.0 - 0.5 * spec_step(f), 1e-9);
     EXPECT_NEAR(std::asin(d[2] / rho) * 180 / M_PI, 45.0, 1e-9);  // 45 degree elevation
-    EXPECT_NEAR(angle_diff(std::atan2(d[1], d[0]) * 180 / M_PI, data::kSynthAzimuth0Deg + 4.0 * ref_step(f)), 0.0,
+    EXPECT_NEAR(angle_diff(std::atan2(d[1], d[0]) * 180 / M_PI, data::kSynthAzimuth0Deg + 4.0 * spec_step(f)), 0.0,
                 1e-9);
     // Rotation is orthonormal, z (forward) points at the target, x (right) is horizontal, y (down) points down.
     for (int i = 0; i < 3; ++i)
@@ -323,7 +303,7 @@ TEST_F(SynthRun, TrainLabelsMatchCamerasAndClosedForm) {
       EXPECT_NEAR(angle_diff(h, h_cam), 0.0, 1e-9) << path;
       EXPECT_NEAR(r, r_cam, 1e-9) << path;
       // The closed form of docs/pairuav.md §3.2.
-      const int D = ref_step(fb) - ref_step(fa);
+      const int64_t D = spec_step(fb) - spec_step(fa);
       EXPECT_NEAR(angle_diff(h, 4.0 * D), 0.0, 1e-9) << path;
       EXPECT_NEAR(r, -0.5 * D, 1e-12) << path;
       EXPECT_GT(h, -180.0);
@@ -334,8 +314,8 @@ TEST_F(SynthRun, TrainLabelsMatchCamerasAndClosedForm) {
   EXPECT_EQ(checked, 2 * kF * kF);
 }
 
-// docs/pairuav.md §5: group by the numeric value of its first run of digits, then the string; file by numeric stem, then
-// the string.
+// docs/pairuav.md §5: group by the numeric value of its first run of digits, then the string; file by numeric stem,
+// then the string.
 std::pair<long long, std::string> order_key(const std::string& s) {
   std::smatch m;
   long long v = std::regex_search(s, m, std::regex("\\d+")) ? std::stoll(m[0]) : -1;
@@ -374,7 +354,7 @@ TEST_F(SynthRun, TestTruthFollowsOfficialOrder) {
     auto [sb, fb] = by_name.at(j.at("image_b").get<std::string>());
     EXPECT_EQ(sa, sb) << "pairs stay within one scene";
     EXPECT_EQ(sa->id, rows[i].path.parent_path().filename().string()) << "one group folder per test scene";
-    const int D = ref_step(fb) - ref_step(fa);
+    const int64_t D = spec_step(fb) - spec_step(fa);
     EXPECT_NEAR(angle_diff(h, 4.0 * D), 0.0, 1e-6) << "line " << i + 1;
     EXPECT_NEAR(r, -0.5 * D, 1e-6) << "line " << i + 1;
     // ... and the test cameras agree with that truth too.
@@ -416,7 +396,7 @@ TEST_F(SynthRun, CliMatchesLibraryAndThreadCount) {
   EXPECT_EQ(summary.at("train_pairs").get<int>(), 2 * kF * kF);
   EXPECT_EQ(summary.at("test_pairs").get<int>(), kF * kF);
   EXPECT_EQ(fs::path(summary.at("test_truth").get<std::string>()), tmp.path() / "cli" / "test_truth.txt");
-  auto ref = all_files(out_), cli = all_files(tmp.path() / "cli");
+  auto ref = snapshot_files(out_), cli = snapshot_files(tmp.path() / "cli");
   ASSERT_EQ(ref.size(), cli.size());
   for (const auto& [k, v] : ref) {
     ASSERT_TRUE(cli.count(k)) << k;
@@ -427,9 +407,10 @@ TEST_F(SynthRun, CliMatchesLibraryAndThreadCount) {
 TEST_F(SynthRun, DeterministicPerSeed) {
   test::TempDir tmp;
   data::generate_synth(tiny(tmp.path() / "same", 7, 1));
-  EXPECT_TRUE(all_files(out_) == all_files(tmp.path() / "same")) << "same seed, other thread count: other bytes";
+  EXPECT_TRUE(snapshot_files(out_) == snapshot_files(tmp.path() / "same"))
+      << "same seed, other thread count: other bytes";
   auto res = data::generate_synth(tiny(tmp.path() / "other", 8));
-  auto ref = all_files(out_), other = all_files(tmp.path() / "other");
+  auto ref = snapshot_files(out_), other = snapshot_files(tmp.path() / "other");
   EXPECT_NE(other.at("train_tour/0839/image-01.jpeg"), ref.at("train_tour/0839/image-01.jpeg"));
   EXPECT_NE(other.at(res.scenes[2].frames[0].file), ref.at(result_.scenes[2].frames[0].file))
       << "test images depend on the seed";
@@ -445,8 +426,8 @@ TEST_F(SynthRun, RerunSameSettingsAcceptedOthersRefused) {
   // A leftover temp file of an interrupted run is cleaned; the result equals a fresh run.
   write_file_atomic(dir / "train" / "0839" / ".01_01.json.tmp.1.2.3", "partial");
   EXPECT_NO_THROW(data::generate_synth(tiny(dir, 7)));
-  auto ref = all_files(out_);
-  EXPECT_TRUE(all_files(dir) == ref);
+  auto ref = snapshot_files(out_);
+  EXPECT_TRUE(snapshot_files(dir) == ref);
 
   std::string e = error_of([&] { data::generate_synth(tiny(dir, 9)); });
   EXPECT_NE(e.find("other settings"), std::string::npos) << e;
@@ -455,7 +436,7 @@ TEST_F(SynthRun, RerunSameSettingsAcceptedOthersRefused) {
   o.frames = 5;
   e = error_of([&] { data::generate_synth(o); });
   EXPECT_NE(e.find("frames 5 (have 6)"), std::string::npos) << e;
-  EXPECT_TRUE(all_files(dir) == ref) << "a refused run must not touch the folder";
+  EXPECT_TRUE(snapshot_files(dir) == ref) << "a refused run must not touch the folder";
 
   // A synth.json that is not ours, or broken, is refused too.
   const fs::path foreign = tmp.path() / "foreign";

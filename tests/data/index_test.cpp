@@ -10,20 +10,14 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/data/pairuav.h"
-#include "tree.h"
+#include "pairuav_tree.h"
 
 namespace airalign::data {
 namespace {
 
+using test::quiet_index;
 using test::Tree;
 using ::testing::HasSubstr;
-
-IndexOptions quiet(CacheMode cache = CacheMode::Off) {
-  IndexOptions o;
-  o.cache = cache;
-  o.progress = false;
-  return o;
-}
 
 std::vector<std::string> json_paths(const PairIndex& idx) {
   std::vector<std::string> v;
@@ -35,13 +29,8 @@ std::string test_json(const std::string& a, const std::string& b, const std::str
   return "{\"image_a\": \"" + a + "\", \"image_b\": \"" + b + "\"" + extra + "}";
 }
 
-std::string error_of(const std::string& root, Split split, IndexOptions opts = quiet()) {
-  try {
-    load_pair_index(root, split, opts);
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
+std::string error_of(const std::string& root, Split split, IndexOptions opts = quiet_index()) {
+  return test::error_of([&] { load_pair_index(root, split, opts); });
 }
 
 // ---- order ------------------------------------------------------------------------------------------------------
@@ -54,7 +43,7 @@ TEST(PairIndexOrder, NumericThenStringForGroupsAndFiles) {
   for (std::string g : {"10", "2", "a5", "zeta"})
     for (std::string f : {"10", "2", "1", "0003", "01"})
       t.write("test/" + g + "/" + f + ".json", test_json("x.webp", "x.webp"));
-  auto idx = load_pair_index(t.root(), Split::Test, quiet());
+  auto idx = load_pair_index(t.root(), Split::Test, quiet_index());
   std::vector<std::string> expect;
   for (std::string g : {"2", "a5", "10", "zeta"})
     for (std::string f : {"01", "1", "2", "0003", "10"}) expect.push_back("test/" + g + "/" + f + ".json");
@@ -92,7 +81,7 @@ TEST(PairIndexOrder, TrainFilesOrderByFirstNumberThenString) {
   write("1_10.json", 1, 10);
   write("2_1.json", 2, 1);
   write("10_1.json", 10, 1);
-  auto idx = load_pair_index(t.root(), Split::Train, quiet());
+  auto idx = load_pair_index(t.root(), Split::Train, quiet_index());
   // First numbers 1, 1, 2, 10; the two 1s by string: "1_10" < "1_2" (the starter kit's key).
   EXPECT_EQ(json_paths(idx), (std::vector<std::string>{"train/7/1_10.json", "train/7/1_2.json", "train/7/2_1.json",
                                                        "train/7/10_1.json"}));
@@ -109,7 +98,7 @@ TEST(PairIndexOrder, GroupIdAndJsonIdOverrideTheNames) {
   t.write("test/g2/0001.json", test_json("x.webp", "x.webp", ", \"group_id\": \"9\", \"json_id\": 0"));
   t.write("test/g3/0000.json", test_json("x.webp", "x.webp"));
   t.write("test/g3/0001.json", test_json("x.webp", "x.webp", ", \"json_id\": \"0\""));
-  auto idx = load_pair_index(t.root(), Split::Test, quiet());
+  auto idx = load_pair_index(t.root(), Split::Test, quiet_index());
   // g3: 0001 (json_id "0") before 0000 ("0000": same number 0, string "0" < "0000"); g2 as group 9: 0001 (json_id
   // 0) before 0000.
   EXPECT_EQ(json_paths(idx), (std::vector<std::string>{"test/g3/0001.json", "test/g3/0000.json", "test/g2/0001.json",
@@ -131,7 +120,7 @@ TEST(PairIndexOrder, LabelFilesDirectlyInTheSplitFolder) {
   t.image("test_tour/x.webp");
   t.write("test/0001.json", test_json("x.webp", "x.webp"));
   t.write("test/5/0000.json", test_json("x.webp", "x.webp"));
-  auto idx = load_pair_index(t.root(), Split::Test, quiet());
+  auto idx = load_pair_index(t.root(), Split::Test, quiet_index());
   // The starter kit groups such files under the split folder's name ("test": no digits, so last).
   EXPECT_EQ(json_paths(idx), (std::vector<std::string>{"test/5/0000.json", "test/0001.json"}));
   EXPECT_EQ(idx.pairs[1].scene, ".");
@@ -140,9 +129,9 @@ TEST(PairIndexOrder, LabelFilesDirectlyInTheSplitFolder) {
 TEST(PairIndexOrder, ThreadCountDoesNotChangeTheResult) {
   Tree t;
   for (std::string s : {"0839", "1", "0893", "12", "0002"}) t.train_scene(s, 3);
-  auto o1 = quiet();
+  auto o1 = quiet_index();
   o1.threads = 1;
-  auto o4 = quiet();
+  auto o4 = quiet_index();
   o4.threads = 4;
   auto a = load_pair_index(t.root(), Split::Train, o1), b = load_pair_index(t.root(), Split::Train, o4);
   EXPECT_EQ(json_paths(a), json_paths(b));
@@ -155,7 +144,7 @@ TEST(PairIndexOrder, ThreadCountDoesNotChangeTheResult) {
 TEST(PairIndexPaths, LabelsAndSelfPairs) {
   Tree t;
   t.train_scene("0839", 3);
-  auto idx = load_pair_index(t.root(), Split::Train, quiet());
+  auto idx = load_pair_index(t.root(), Split::Train, quiet_index());
   ASSERT_EQ(idx.pairs.size(), 9u);
   const Pair& p = idx.pairs[0];  // 01_01
   EXPECT_EQ(p.json_path, "train/0839/01_01.json");
@@ -181,7 +170,7 @@ TEST(PairIndexPaths, TheThreeFallbacks) {
   t.write("train/0839/01_03.json",
           "{\"image_a\": \"./0839/image-01.jpeg\", \"image_b\": \"pairUAV/train_tour/0839/image-03.jpeg\", "
           "\"heading_num\": 0, \"range_num\": 0}");
-  auto idx = load_pair_index(t.root(), Split::Train, quiet());
+  auto idx = load_pair_index(t.root(), Split::Train, quiet_index());
   ASSERT_EQ(idx.pairs.size(), 2u);
   EXPECT_EQ(idx.pairs[0].image_a, "train_tour/0839/image-01.jpeg");
   EXPECT_EQ(idx.pairs[0].image_b, "train_tour/image-02.jpeg");
@@ -193,7 +182,7 @@ TEST(PairIndexPaths, ValueWinsOverBasename) {
   t.image("train_tour/0839/image-01.jpeg");
   t.image("train_tour/image-01.jpeg");
   t.write("train/0839/01_01.json", Tree::train_json("0839", 1, 1, 0, 0));
-  auto idx = load_pair_index(t.root(), Split::Train, quiet());
+  auto idx = load_pair_index(t.root(), Split::Train, quiet_index());
   EXPECT_EQ(idx.pairs[0].image_a, "train_tour/0839/image-01.jpeg");
 }
 
@@ -203,7 +192,7 @@ TEST(PairIndexPaths, TestImagesFallBackToWebp) {
   t.image("test_tour/p0q8r7s6t5u4.png");
   t.write("test/0/0000.json", test_json("k3f9a0c1b2d4.jpg", "p0q8r7s6t5u4.png"));
   t.write("test/0/0001.json", test_json("k3f9a0c1b2d4", "masked/k3f9a0c1b2d4.jpeg"));
-  auto idx = load_pair_index(t.root(), Split::Test, quiet());
+  auto idx = load_pair_index(t.root(), Split::Test, quiet_index());
   ASSERT_EQ(idx.pairs.size(), 2u);
   EXPECT_EQ(idx.pairs[0].image_a, "test_tour/k3f9a0c1b2d4.webp");
   EXPECT_EQ(idx.pairs[0].image_b, "test_tour/p0q8r7s6t5u4.png");  // as written, when it exists
@@ -223,7 +212,7 @@ TEST(PairIndexPaths, ToursIsAnAliasOfTrainTour) {
   Tree t;
   t.image("tours/0839/image-01.jpeg");
   t.write("train/0839/01_01.json", Tree::train_json("0839", 1, 1, 0, 0));
-  auto idx = load_pair_index(t.root(), Split::Train, quiet());
+  auto idx = load_pair_index(t.root(), Split::Train, quiet_index());
   EXPECT_EQ(idx.image_root, "tours");
   EXPECT_EQ(idx.pairs[0].image_a, "tours/0839/image-01.jpeg");
 }
@@ -253,7 +242,7 @@ TEST(PairIndexErrors, BadLabelFileIsAnErrorByDefaultAndCollectedOnRequest) {
   auto msg = error_of(t.root(), Split::Train);
   EXPECT_THAT(msg, HasSubstr("train/0839/01_02.json"));  // the first in folder order
   EXPECT_THAT(msg, HasSubstr("heading_num"));
-  auto o = quiet();
+  auto o = quiet_index();
   o.errors = ErrorPolicy::Collect;
   auto idx = load_pair_index(t.root(), Split::Train, o);
   ASSERT_EQ(idx.error_count(), 2);
@@ -279,7 +268,7 @@ TEST(PairIndexErrors, HiddenAndForeignFilesAreIgnored) {
   t.train_scene("0839", 1);
   t.write("train/0839/._01_01.json", "\x00\x05\x16\x07 resource fork");
   t.write("train/0839/notes.txt", "x");
-  auto o = quiet();
+  auto o = quiet_index();
   o.errors = ErrorPolicy::Collect;
   auto idx = load_pair_index(t.root(), Split::Train, o);
   EXPECT_EQ(idx.pairs.size(), 1u);
@@ -303,11 +292,11 @@ TEST(PairIndexCache, SecondLoadReadsNoLabelFile) {
   t.train_scene("0839", 3);
   t.train_scene("0840", 3);
   Tree::settle();
-  auto a = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(a.stats.json_files_read, 18);
   EXPECT_TRUE(a.stats.cache_written);
   EXPECT_EQ(a.stats.cache_path, t.path(".airalign-index-train.bin").string());
-  auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(b.stats.json_files_read, 0);
   EXPECT_EQ(b.stats.scenes_from_cache, 2);
   EXPECT_FALSE(b.stats.cache_written);
@@ -320,7 +309,7 @@ TEST(PairIndexCache, SecondLoadReadsNoLabelFile) {
     EXPECT_EQ(a.pairs[i].frame_a, b.pairs[i].frame_a);
   }
   // Refresh reads everything again.
-  auto c = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Refresh));
+  auto c = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Refresh));
   EXPECT_EQ(c.stats.json_files_read, 18);
 }
 
@@ -329,7 +318,7 @@ TEST(PairIndexCache, SameSizeEditIsSeen) {
   t.train_scene("0839", 3);
   t.train_scene("0840", 3);
   Tree::settle();
-  load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   // Same length: 0839/02_03's heading 20 becomes 40 (one digit changed); size and folder unchanged.
   auto p = t.path("train/0839/02_03.json");
   std::string s = read_file(p);
@@ -337,7 +326,7 @@ TEST(PairIndexCache, SameSizeEditIsSeen) {
   ASSERT_NE(at, std::string::npos) << s;
   s[at + 15] = '4';
   t.write("train/0839/02_03.json", s);
-  auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(b.stats.json_files_read, 9);  // that scene only
   EXPECT_EQ(b.stats.scenes_from_cache, 1);
   auto it = std::find_if(b.pairs.begin(), b.pairs.end(),
@@ -350,19 +339,19 @@ TEST(PairIndexCache, AddedAndRemovedFilesAreSeen) {
   Tree t;
   t.train_scene("0839", 2);
   Tree::settle();
-  auto a = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(a.pairs.size(), 4u);
   // A new label file (with a new image) and a new scene.
   t.image("train_tour/0839/image-03.jpeg");
   t.write("train/0839/03_01.json", Tree::train_json("0839", 3, 1, test::spec_heading(3, 1), test::spec_range(3, 1)));
   t.train_scene("0900", 1);
-  auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(b.pairs.size(), 6u);
   EXPECT_EQ(b.stats.scenes_from_cache, 0);
   EXPECT_EQ(b.scenes, (std::vector<std::string>{"0839", "0900"}));
   // A removed label file.
   std::filesystem::remove(t.path("train/0839/01_02.json"));
-  auto c = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto c = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(c.pairs.size(), 5u);
 }
 
@@ -372,49 +361,50 @@ TEST(PairIndexCache, ImageChangesAreSeen) {
   t.write("train/0839/01_01.json", Tree::train_json("0839", 1, 1, 0, 0));
   t.train_scene("0840", 1);
   Tree::settle();
-  auto a = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(a.pairs[0].image_a, "train_tour/image-01.jpeg");
   // The first-choice path appears (in a folder that did not exist): the cached resolution is stale.
   t.image("train_tour/0839/image-01.jpeg");
-  auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(b.pairs[0].image_a, "train_tour/0839/image-01.jpeg");
   // 0840's image disappears: it now resolves through the basename fallback, not to the cached path.
   std::filesystem::remove(t.path("train_tour/0840/image-01.jpeg"));
-  auto c = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto c = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   EXPECT_EQ(c.pairs[1].image_a, "train_tour/image-01.jpeg");
   // And when that one goes too: an error, not a stale cache hit.
   std::filesystem::remove(t.path("train_tour/image-01.jpeg"));
-  EXPECT_THAT(error_of(t.root(), Split::Train, quiet(CacheMode::Auto)), HasSubstr("train/0840/01_01.json: field"));
+  EXPECT_THAT(error_of(t.root(), Split::Train, quiet_index(CacheMode::Auto)),
+              HasSubstr("train/0840/01_01.json: field"));
 }
 
 TEST(PairIndexCache, DamagedCacheIsRebuilt) {
   Tree t;
   t.train_scene("0839", 2);
   Tree::settle();
-  auto a = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   auto cache = t.path(".airalign-index-train.bin");
   std::string bytes = read_file(cache);
   for (size_t cut : {bytes.size() / 2, size_t{10}}) {
     std::string damaged = bytes;
     damaged[cut] = static_cast<char>(damaged[cut] ^ 0x40);
     write_file_atomic(cache, damaged);
-    auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+    auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
     EXPECT_EQ(b.stats.json_files_read, 4);
     EXPECT_EQ(json_paths(a), json_paths(b));
   }
   write_file_atomic(cache, bytes.substr(0, bytes.size() - 3));
-  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto)).stats.json_files_read, 4);
-  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto)).stats.json_files_read, 0);
+  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 4);
+  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 0);
 }
 
 TEST(PairIndexCache, OffWritesNothingAndCacheDirIsHonoured) {
   Tree t;
   t.train_scene("0839", 1);
   Tree::settle();
-  load_pair_index(t.root(), Split::Train, quiet(CacheMode::Off));
+  load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Off));
   EXPECT_FALSE(std::filesystem::exists(t.path(".airalign-index-train.bin")));
   test::TempDir cd;
-  auto o = quiet(CacheMode::Auto);
+  auto o = quiet_index(CacheMode::Auto);
   o.cache_dir = cd.str("c");
   auto a = load_pair_index(t.root(), Split::Train, o);
   EXPECT_THAT(a.stats.cache_path, HasSubstr(cd.str("c")));
@@ -432,8 +422,8 @@ TEST(PairIndexCache, UnwritableRootFallsBackToXdgCacheHome) {
   const char* old = std::getenv("XDG_CACHE_HOME");
   std::string saved = old ? old : "";
   ::setenv("XDG_CACHE_HOME", xdg.str().c_str(), 1);
-  auto a = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
-  auto b = load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
+  auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
   if (old)
     ::setenv("XDG_CACHE_HOME", saved.c_str(), 1);
   else
@@ -449,11 +439,11 @@ TEST(PairIndexCache, CacheIsPerSplit) {
   t.train_scene("0839", 2);
   t.test_group("0", {"aaaaaaaaaaaa", "bbbbbbbbbbbb"});
   Tree::settle();
-  load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto));
-  auto te = load_pair_index(t.root(), Split::Test, quiet(CacheMode::Auto));
+  load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
+  auto te = load_pair_index(t.root(), Split::Test, quiet_index(CacheMode::Auto));
   EXPECT_EQ(te.stats.json_files_read, 4);
-  EXPECT_EQ(load_pair_index(t.root(), Split::Test, quiet(CacheMode::Auto)).stats.json_files_read, 0);
-  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet(CacheMode::Auto)).stats.json_files_read, 0);
+  EXPECT_EQ(load_pair_index(t.root(), Split::Test, quiet_index(CacheMode::Auto)).stats.json_files_read, 0);
+  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 0);
 }
 
 // ---- selection and subsampling ------------------------------------------------------------------------------------
@@ -461,8 +451,8 @@ TEST(PairIndexCache, CacheIsPerSplit) {
 TEST(PairIndexSelect, ScenesKeepTheirRowNumbers) {
   Tree t;
   for (std::string s : {"0001", "0002", "0003"}) t.train_scene(s, 2);
-  auto full = load_pair_index(t.root(), Split::Train, quiet());
-  auto o = quiet();
+  auto full = load_pair_index(t.root(), Split::Train, quiet_index());
+  auto o = quiet_index();
   o.scenes = {"0003", "0001"};
   auto sel = load_pair_index(t.root(), Split::Train, o);
   EXPECT_EQ(sel.scenes, (std::vector<std::string>{"0001", "0003"}));
@@ -549,7 +539,7 @@ TEST(Subsample, BalancedGivesEveryOffsetItsShare) {
   // K = 1000: bins with fewer pairs than their share are taken whole, the others differ by at most one.
   std::map<int64_t, int> size;
   for (int x = 1; x <= 54; ++x)
-    for (int y = 1; y <= 54; ++y) ++size[(y == 1 ? 0 : 4 + 5 * (y - 2)) - (x == 1 ? 0 : 4 + 5 * (x - 2))];
+    for (int y = 1; y <= 54; ++y) ++size[test::spec_step(y) - test::spec_step(x)];
   auto b = synthetic(1);
   subsample_pairs(b, 1000, SubsampleMode::Balanced, 3);
   ASSERT_EQ(b.pairs.size(), 1000u);
@@ -610,13 +600,13 @@ TEST(Subsample, ThroughTheLoaderOptions) {
   Tree t;
   t.train_scene("0839", 4);
   t.train_scene("0840", 4);
-  auto o = quiet();
+  auto o = quiet_index();
   o.pairs_per_scene = 5;
   o.subsample = SubsampleMode::Balanced;
   auto idx = load_pair_index(t.root(), Split::Train, o);
   EXPECT_EQ(idx.pairs.size(), 10u);
   EXPECT_EQ(idx.total_pairs, 32);
-  auto full = load_pair_index(t.root(), Split::Train, quiet());
+  auto full = load_pair_index(t.root(), Split::Train, quiet_index());
   for (const auto& p : idx.pairs) EXPECT_EQ(full.pairs[static_cast<size_t>(p.index)].json_path, p.json_path);
 }
 

@@ -1,30 +1,46 @@
-// Small PairUAV-layout trees for the data-layer tests (docs/pairuav.md §2). Labels are computed here from the closed form
-// as the spec states it (docs/pairuav.md §3.2), independently of src/airalign/data/labels.cpp.
+// Small PairUAV-layout trees for the tests (docs/pairuav.md §2): Tree writes label files and images by hand, with
+// labels from the closed form as the spec states it (closed_form.h, independently of src/airalign/data/labels.cpp);
+// small_synth_options describes a small tree rendered by `airalign synth`. Also the index options the tests load
+// with.
 #pragma once
 
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <string>
 #include <thread>
+#include <vector>
 
+#include "airalign/data/pairuav.h"
+#include "airalign/data/synth.h"
+#include "closed_form.h"
 #include "test_util.h"
 
 namespace airalign::test {
 
-inline double spec_step(int f) {
-  return f == 1 ? 0.0 : 4.0 + 5.0 * (f - 2);
+// Index options without progress output and, by default, without the cache.
+inline data::IndexOptions quiet_index(data::CacheMode cache = data::CacheMode::Off) {
+  data::IndexOptions o;
+  o.cache = cache;
+  o.progress = false;
+  return o;
 }
-// wrap180 into [-180, 180), written out from the spec's definition.
-inline double spec_heading(int fa, int fb) {
-  double h = 4.0 * (spec_step(fb) - spec_step(fa));
-  while (h >= 180.0) h -= 360.0;
-  while (h < -180.0) h += 360.0;
-  return h;
-}
-inline double spec_range(int fa, int fb) {
-  return -0.5 * (spec_step(fb) - spec_step(fa));
+
+// data::generate_synth's options for a tree in `out` of `train_scenes` buildings and `test_scenes` groups of
+// `frames` frames each, `image_size` pixels square (no progress output).
+inline data::SynthOptions small_synth_options(const std::filesystem::path& out, int train_scenes, int test_scenes,
+                                              int frames, int image_size, uint64_t seed) {
+  data::SynthOptions o;
+  o.out_dir = out;
+  o.train_scenes = train_scenes;
+  o.test_scenes = test_scenes;
+  o.frames = frames;
+  o.image_size = image_size;
+  o.seed = seed;
+  o.progress = false;
+  return o;
 }
 
 class Tree {
@@ -32,13 +48,7 @@ class Tree {
   std::string root() const { return dir_.str("pairUAV"); }
   std::filesystem::path path(const std::string& rel) const { return std::filesystem::path(root()) / rel; }
 
-  void write(const std::string& rel, const std::string& content) const {
-    auto p = path(rel);
-    std::filesystem::create_directories(p.parent_path());
-    std::ofstream out(p, std::ios::binary | std::ios::trunc);
-    out << content;
-    if (!out) throw std::runtime_error("cannot write " + p.string());
-  }
+  void write(const std::string& rel, const std::string& content) const { write_file(path(rel), content); }
   // Any bytes will do: the index checks existence, `data check` readability.
   void image(const std::string& rel) const { write(rel, "\xff\xd8\xff\xe0 not really a jpeg"); }
 

@@ -6,6 +6,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/data/labels.h"
+#include "test_util.h"
 
 namespace airalign::data {
 namespace {
@@ -77,12 +78,7 @@ TEST(ClosedForm, FrameNumbers) {
 const std::string kFile = "ROOT/train/0839/01_30.json";
 
 std::string error_of(const std::string& text, bool train = true) {
-  try {
-    parse_label_file(text, kFile, train);
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
+  return test::error_of([&] { parse_label_file(text, kFile, train); });
 }
 
 TEST(LabelFile, RealisticTrainExample) {

@@ -2,17 +2,19 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <map>
 
 #include "airalign/data/check.h"
 #include "airalign/io/json.h"
-#include "tree.h"
+#include "pairuav_tree.h"
 
 namespace airalign {
 namespace {
 
 using test::Tree;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 // 2 train scenes of 4 frames (16 pairs each) and 1 test group of 3 images (9 pairs).
 void clean_tree(const Tree& t) {
@@ -118,11 +120,17 @@ TEST(DataCheck, BrokenTreeListsEveryProblemAndExitsOne) {
 TEST(DataCheck, MissingSplitFolder) {
   Tree t;
   t.train_scene("0839", 2);
-  EXPECT_EQ(test::run_cli("data check " + test::shell_quote(t.root()) + " --frames 2").exit_code, 0);  // both: present
+  // --split both (the default) checks the splits that are present.
+  auto both = test::run_cli("data check " + test::shell_quote(t.root()) + " --frames 2");
+  EXPECT_EQ(both.exit_code, 0) << both.out << both.err;
+  EXPECT_THAT(both.out, HasSubstr("train: 1 scenes, 2 images, 4 pairs (4 labelled): 0 errors, 0 warnings"));
+  EXPECT_THAT(both.out, Not(HasSubstr("test:")));
   auto r = test::run_cli("data check " + test::shell_quote(t.root()) + " --split test --json");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.out, HasSubstr("test: no such folder"));
-  EXPECT_EQ(test::run_cli("data check " + test::shell_quote(t.root()) + " --split sideways").exit_code, 2);
+  auto bad = test::run_cli("data check " + test::shell_quote(t.root()) + " --split sideways");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_THAT(bad.err, HasSubstr("--split must be train, test or both, got \"sideways\""));
 }
 
 TEST(DataCheck, JsonOutputSurvivesNonUtf8FileNames) {
@@ -140,8 +148,7 @@ TEST(DataCheck, FrameZeroBreaksTheClosedForm) {
   t.write("train/0839/00_01.json",
           R"({"image_a": "0839/image-00.jpeg", "image_b": "0839/image-01.jpeg", "heading_num": 0, "range_num": 0})");
   data::CheckOptions o;
-  o.index.cache = data::CacheMode::Off;
-  o.index.progress = false;
+  o.index = test::quiet_index();
   auto rep = data::check_split(t.root(), data::Split::Train, o);
   ASSERT_EQ(rep.counts()["closed_form"], 1);
   EXPECT_THAT(rep.problems[0].message, HasSubstr("frame numbers 0 -> 1 outside 1..54"));
