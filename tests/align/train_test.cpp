@@ -454,7 +454,7 @@ RunFiles read_run(const std::string& run) {
   for (int k = 0; k < 3; ++k) {
     auto st = io::SafetensorsFile::open(run + "/fold_" + std::to_string(k) + "/best.safetensors");
     std::vector<std::pair<std::string, at::Tensor>> ts;
-    for (const auto& e : st->tensors()) ts.emplace_back(e.name, st->tensor(e.name).clone());
+    for (const auto& e : st->tensors()) ts.emplace_back(e.name, io::tensor(*st, e.name).clone());
     f.best.push_back(ts);
   }
   return f;

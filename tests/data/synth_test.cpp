@@ -486,10 +486,10 @@ TEST(SynthArgs, BadOptionsFailClearly) {
     EXPECT_NE(msg.find(c.needle), std::string::npos) << msg;
     EXPECT_FALSE(fs::exists(tmp.path() / "x")) << c.needle << ": no output on bad options";
   }
-  data::validate_synth_options(tiny(tmp.path() / "x", 1));  // and the tiny settings themselves are fine
+  tiny(tmp.path() / "x", 1).validate();  // and the tiny settings themselves are fine
   auto o = tiny(tmp.path() / "x", 1);
   o.frames = 54;
-  data::validate_synth_options(o);
+  o.validate();
 
   // Not writable: --out below a regular file.
   write_file_atomic(tmp.path() / "file", "x");

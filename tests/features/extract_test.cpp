@@ -135,7 +135,7 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
                          shell_quote(root() + "/" + row.image_b) + " --dump " + shell_quote(dump));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto d = io::SafetensorsFile::open(dump);
-  auto cam = d->tensor("cam_more_mlps");
+  auto cam = io::tensor(*d, "cam_more_mlps");
   EXPECT_LE(test::scaled_diff(t.f_cam[5], at::cat({cam[0], cam[1]})), 2e-5);
 }
 

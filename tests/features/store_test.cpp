@@ -161,7 +161,7 @@ TEST(FeatureStore, MismatchedDimsAndNanFeaturesAreRefused) {
   // a shard file with the right fingerprint but wrong dims, written behind the writer's back
   auto f = io::SafetensorsFile::open(shard_path(dir, "b"));
   io::NamedTensors ts;
-  for (const auto& e : f->tensors()) ts.emplace_back(e.name, f->tensor(e.name).clone());
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, io::tensor(*f, e.name).clone());
   for (auto& [k, v] : ts)
     if (k == "f_pts") v = at::zeros({3, 7}, at::kHalf);
   auto meta = f->metadata();

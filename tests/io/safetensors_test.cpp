@@ -71,12 +71,12 @@ TEST(Safetensors, RoundTripAllDtypesAndMetadata) {
   EXPECT_EQ(f->metadata().at("k"), "v");
   EXPECT_EQ(f->metadata().at("note"), "ü");
   for (const auto& [name, t] : ts) {
-    auto r = f->tensor(name);
+    auto r = io::tensor(*f, name);
     EXPECT_EQ(r.scalar_type(), t.scalar_type()) << name;
     EXPECT_EQ(r.sizes(), t.sizes()) << name;
     EXPECT_TRUE(at::equal(r, t)) << name;
   }
-  EXPECT_EQ(f->tensor("scalar").dim(), 0);
+  EXPECT_EQ(io::tensor(*f, "scalar").dim(), 0);
   // no temp file left beside the output
   EXPECT_EQ(test::count_files(d.path()), 1u);
 }
@@ -86,7 +86,7 @@ TEST(Safetensors, ZeroCopyAliasesTheMapping) {
   auto path = d.str("z.safetensors");
   write_safetensors(path, {{"a", at::randn({256})}, {"b", at::randn({3}).to(at::kHalf)}});
   auto f = SafetensorsFile::open(path);
-  auto a = f->tensor("a");
+  auto a = io::tensor(*f, "a");
   EXPECT_TRUE(f->aliases_mapping(a.data_ptr()));
   EXPECT_EQ(a.data_ptr(), static_cast<const void*>(f->data(f->entry("a"))));
   std::weak_ptr<SafetensorsFile> w = f;
@@ -109,8 +109,8 @@ TEST(Safetensors, AcceptsAnyTensorOrderInTheDataSection) {
       data);
   test::TempDir d;
   auto f = SafetensorsFile::open(write_tmp(d, "o.safetensors", bytes));
-  EXPECT_FLOAT_EQ(f->tensor("b").item<float>(), 2.0f);
-  EXPECT_FLOAT_EQ(f->tensor("a")[1].item<float>(), 1.0f);
+  EXPECT_FLOAT_EQ(io::tensor(*f, "b").item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(io::tensor(*f, "a")[1].item<float>(), 1.0f);
 }
 
 TEST(Safetensors, AcceptsSpacePaddingAndEmptyTensorsAnywhere) {
@@ -119,8 +119,8 @@ TEST(Safetensors, AcceptsSpacePaddingAndEmptyTensorsAnywhere) {
       k8);
   test::TempDir d;
   auto f = SafetensorsFile::open(write_tmp(d, "p.safetensors", bytes));
-  EXPECT_EQ(f->tensor("e").numel(), 0);
-  EXPECT_EQ(f->tensor("e").sizes(), (std::vector<int64_t>{0, 5}));
+  EXPECT_EQ(io::tensor(*f, "e").numel(), 0);
+  EXPECT_EQ(io::tensor(*f, "e").sizes(), (std::vector<int64_t>{0, 5}));
 }
 
 TEST(Safetensors, InMemoryReaderMatchesOpen) {
@@ -197,7 +197,7 @@ TEST(SafetensorsMalformed, KnownButUnsupportedDtypeIsAClearError) {
   auto p = write_tmp(d, "u.safetensors", craft(R"({"x":{"dtype":"U16","shape":[4],"data_offsets":[0,8]}})", k8));
   auto f = SafetensorsFile::open(p);  // the file itself is valid
   try {
-    f->tensor("x");
+    io::tensor(*f, "x");
     ADD_FAILURE() << "U16 has no libtorch type";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("U16 is valid safetensors but not supported"), std::string::npos) << e.what();

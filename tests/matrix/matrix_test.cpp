@@ -198,7 +198,7 @@ class Matrix : public ::testing::Test {
   static void rewrite_shard(const std::string& path, const std::string& key, const at::Tensor& value) {
     auto f = io::SafetensorsFile::open(path);
     io::NamedTensors ts;
-    for (const auto& e : f->tensors()) ts.emplace_back(e.name, e.name == key ? value : f->tensor(e.name).clone());
+    for (const auto& e : f->tensors()) ts.emplace_back(e.name, e.name == key ? value : io::tensor(*f, e.name).clone());
     auto meta = f->metadata();
     f.reset();
     io::write_safetensors(path, ts, meta);
@@ -370,7 +370,7 @@ class MatrixLayout : public Matrix {
     auto f = io::SafetensorsFile::open(tiny_weights());
     io::NamedTensors ts;
     for (const auto& e : f->tensors()) {
-      auto t = f->tensor(e.name).clone();
+      auto t = io::tensor(*f, e.name).clone();
       if (what == "missing" && e.name == "encoder.norm.weight") continue;
       if (what == "mismatched" && e.name == "encoder.norm.bias") t = at::zeros({t.numel() + 1}, t.options());
       ts.emplace_back(e.name, t);
@@ -572,7 +572,7 @@ TEST_F(Matrix, StoreNanFeaturesAreRefused) {
   auto s = store_copy();
   auto shard = first_shard(s);
   auto f = io::SafetensorsFile::open(shard);
-  auto x = f->tensor("f_pts").clone();
+  auto x = io::tensor(*f, "f_pts").clone();
   f.reset();
   x[0][1] = NAN;
   rewrite_shard(shard, "f_pts", x);
@@ -589,7 +589,7 @@ TEST_F(Matrix, StoreInfiniteLabelsAreRefusedByEval) {
   auto s = store_copy();
   auto shard = first_shard(s);
   auto f = io::SafetensorsFile::open(shard);
-  auto h = f->tensor("heading").clone();
+  auto h = io::tensor(*f, "heading").clone();
   f.reset();
   h[0] = INFINITY;
   rewrite_shard(shard, "heading", h);
@@ -611,7 +611,7 @@ TEST_F(Matrix, StoreFeaturesOfTheWrongWidth) {
   auto s = store_copy();
   auto shard = first_shard(s);
   auto f = io::SafetensorsFile::open(shard);
-  auto x = f->tensor("f_cam");
+  auto x = io::tensor(*f, "f_cam");
   auto wide = at::zeros({x.size(0), x.size(1) + 3}, x.options());
   f.reset();
   rewrite_shard(shard, "f_cam", wide);

@@ -79,7 +79,7 @@ using test::error_of;
 
 // The images of the b2n3 fixture case (56x42): [2, 3, 3, 56, 42].
 at::Tensor fixture_images() {
-  return io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors"))->tensor("images").clone();
+  return io::tensor(*io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors")), "images").clone();
 }
 
 TEST(Pi3ConfigResolution, NonPublishedSizesAreRefusedWithoutAConfigAndMatchTheirModelWithOne) {

@@ -44,7 +44,7 @@ struct Tiny {
   // The reference's own resized pos-embed table for the fixture's 4x3 grid.
   void use_reference_pos_embed() const {
     auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs.safetensors"));
-    model->encoder->set_pos_embed_for(4, 3, ref->tensor("enc_pos_embed_interp"));
+    model->encoder->set_pos_embed_for(4, 3, io::tensor(*ref, "enc_pos_embed_interp"));
   }
 };
 
@@ -56,7 +56,7 @@ void compare_all(const Taps& taps, const std::string& fixture, double tol, const
   for (const auto& e : ref->tensors()) {
     auto it = taps.find(e.name);
     ASSERT_NE(it, taps.end()) << label << ": no tap named " << e.name;
-    auto r = ref->tensor(e.name);
+    auto r = io::tensor(*ref, e.name);
     ASSERT_EQ(it->second.sizes(), r.sizes()) << label << ": shape of " << e.name;
     if (r.scalar_type() == at::kLong) {
       EXPECT_TRUE(at::equal(it->second.to(at::kLong), r)) << label << ": " << e.name << " differs (must be exact)";
@@ -75,7 +75,7 @@ Taps run(const Tiny& t, const std::string& fixture, c10::ScalarType dtype) {
   auto ref = io::SafetensorsFile::open(data_path(fixture));
   at::NoGradGuard ng;
   Taps taps;
-  t.model->forward(ref->tensor("images").to(test::device(), dtype), &taps);
+  t.model->forward(io::tensor(*ref, "images").to(test::device(), dtype), &taps);
   return taps;
 }
 
@@ -121,7 +121,7 @@ TEST(Pi3Fixture, FeaturePathEqualsFullForward) {
 TEST(Pi3Fixture, ViewOrderReversalReversesOutputs) {
   Tiny t(at::kDouble);
   auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors"));
-  auto imgs = ref->tensor("images").clone();
+  auto imgs = io::tensor(*ref, "images").clone();
   at::NoGradGuard ng;
   auto a = t.model->forward(imgs);
   auto b = t.model->forward(imgs.flip({1}));
@@ -135,32 +135,32 @@ TEST(Pi3Fixture, ViewOrderReversalReversesOutputs) {
 
 TEST(Pi3Unit, RopeMatchesReference) {
   auto f = io::SafetensorsFile::open(data_path("pi3_tiny/unit_rope.safetensors"));
-  auto pos = f->tensor("rope_pos");
+  auto pos = io::tensor(*f, "rope_pos");
   for (auto [in, out, dt, tol] : {std::tuple{"rope_in", "rope_out", at::kDouble, 1e-12},
                                   std::tuple{"rope_in_f32", "rope_out_f32", at::kFloat, 1e-6}}) {
-    auto x = f->tensor(in);
+    auto x = io::tensor(*f, in);
     auto tables = make_rope_tables(pos, x.size(-1), 100.0, dt);
     auto y = apply_rope(x, tables);
     EXPECT_EQ(y.scalar_type(), dt);
-    EXPECT_LE(scaled_diff(y, f->tensor(out)), tol) << in;
+    EXPECT_LE(scaled_diff(y, io::tensor(*f, out)), tol) << in;
   }
 }
 
 TEST(Pi3Unit, PosEmbedInterpolationMatchesReference) {
   auto w = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
   auto f = io::SafetensorsFile::open(data_path("pi3_tiny/unit_interp.safetensors"));
-  auto pe = w->tensor("encoder.pos_embed");
+  auto pe = io::tensor(*w, "encoder.pos_embed");
   auto a = interpolate_pos_embed(pe, 4, 3, true, 0.0, "bicubic", at::kFloat);
   auto b = interpolate_pos_embed(pe, 27, 48, true, 0.0, "bicubic", at::kFloat);
   // Equal on 1.13 (the reference's kernel); about one float32 ulp off on 2.x.
-  EXPECT_LE(scaled_diff(a, f->tensor("pos_embed_interp_4x3")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
-  EXPECT_LE(scaled_diff(b, f->tensor("pos_embed_interp_27x48")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
+  EXPECT_LE(scaled_diff(a, io::tensor(*f, "pos_embed_interp_4x3")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
+  EXPECT_LE(scaled_diff(b, io::tensor(*f, "pos_embed_interp_27x48")), TORCH_VERSION_MAJOR >= 2 ? 1e-6 : 0.0);
   // float64 model dtype keeps the float32 island: exactly the f32 result, upcast
   auto c = interpolate_pos_embed(pe.to(at::kDouble), 4, 3, true, 0.0, "bicubic", at::kDouble);
   EXPECT_EQ(scaled_diff(c, a), 0.0);
   // the non-antialiased kernel is far off (what the check exists to catch)
   auto wrong = interpolate_pos_embed(pe, 4, 3, false, 0.0, "bicubic", at::kFloat);
-  EXPECT_GT(scaled_diff(wrong, f->tensor("pos_embed_interp_4x3")), 1e-2);
+  EXPECT_GT(scaled_diff(wrong, io::tensor(*f, "pos_embed_interp_4x3")), 1e-2);
 }
 
 TEST(Pi3Layout, FullModelKeysEqualReferenceList) {

@@ -21,7 +21,7 @@ using test::shell_quote;
 io::NamedTensors tiny_weights() {
   auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
   io::NamedTensors ts;
-  for (const auto& e : f->tensors()) ts.emplace_back(e.name, f->tensor(e.name).clone());
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, io::tensor(*f, e.name).clone());
   return ts;
 }
 
@@ -91,9 +91,9 @@ TEST(Pi3Load, ReducedPrecisionKeepsHeadsAndNormsInFloat32) {
   auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs.safetensors"));
   at::NoGradGuard ng;
   Taps taps;
-  m.forward(ref->tensor("images").to(at::kFloat), &taps);
+  m.forward(io::tensor(*ref, "images").to(at::kFloat), &taps);
   EXPECT_EQ(taps.at("cam_more_mlps").scalar_type(), at::kFloat);
-  EXPECT_LE(scaled_diff(taps.at("cam_more_mlps"), ref->tensor("cam_more_mlps")), 0.1);
+  EXPECT_LE(scaled_diff(taps.at("cam_more_mlps"), io::tensor(*ref, "cam_more_mlps")), 0.1);
 }
 
 TEST(Pi3Config, RejectsInconsistentConfigs) {
@@ -131,7 +131,7 @@ TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
          {"enc_patch_tokens", "dec_pos", "dec_out", "point_dec_out", "conf_dec_out", "camera_dec_out",
           "point_dec_patch_mean", "cam_avgpool", "cam_more_mlps", "camera_poses", "local_points", "conf", "points"}) {
       ASSERT_TRUE(got->contains(name)) << name;
-      EXPECT_LE(scaled_diff(got->tensor(name), ref->tensor(name)), tol) << fixture << " " << dtype << " " << name;
+      EXPECT_LE(scaled_diff(io::tensor(*got, name), io::tensor(*ref, name)), tol) << fixture << " " << dtype << " " << name;
     }
   }
 }
@@ -169,11 +169,11 @@ TEST(Pi3Cli, RunsAnyConfigTheCheckpointImplies) {
   EXPECT_EQ(l.config.source, "checkpoint metadata (airalign_config)");
   auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs_b2n3.safetensors"));
   at::NoGradGuard ng;
-  auto o = l.model->forward(ref->tensor("images"));
+  auto o = l.model->forward(io::tensor(*ref, "images"));
   auto got = io::SafetensorsFile::open(dump);
-  EXPECT_EQ(got->tensor("dec_out").size(2), 96);
-  EXPECT_EQ(got->tensor("cam_more_mlps").size(1), 16);
-  EXPECT_LE(scaled_diff(got->tensor("points"), o.points), 1e-12);
+  EXPECT_EQ(io::tensor(*got, "dec_out").size(2), 96);
+  EXPECT_EQ(io::tensor(*got, "cam_more_mlps").size(1), 16);
+  EXPECT_LE(scaled_diff(io::tensor(*got, "points"), o.points), 1e-12);
 }
 
 TEST(Pi3Cli, BadInputsFailClearly) {

@@ -103,8 +103,8 @@ bool FoldCheckpoint::load(FoldState& st, AirAlignHeads* model, torch::optim::Ada
     fail("{}: checkpoint history has {} epochs, expected {}", path, st.history.size(), st.epochs_done);
   std::vector<std::pair<std::string, at::Tensor>> cur, best;
   for (const auto& e : f->tensors()) {
-    if (e.name.rfind("model.", 0) == 0) cur.emplace_back(e.name.substr(6), f->tensor(e.name));
-    if (e.name.rfind("best.", 0) == 0) best.emplace_back(e.name.substr(5), f->tensor(e.name).clone());
+    if (e.name.rfind("model.", 0) == 0) cur.emplace_back(e.name.substr(6), io::tensor(*f, e.name));
+    if (e.name.rfind("best.", 0) == 0) best.emplace_back(e.name.substr(5), io::tensor(*f, e.name).clone());
   }
   {
     AirAlignHeads probe(heads_);
@@ -118,7 +118,7 @@ bool FoldCheckpoint::load(FoldState& st, AirAlignHeads* model, torch::optim::Ada
     if (!steps.contains(p.key())) fail("{}: no AdamW state for {}", path, p.key());
     auto s = std::make_unique<torch::optim::AdamWParamState>();
     s->step(steps[p.key()].get<int64_t>());
-    auto ea = f->tensor("adam." + p.key() + ".exp_avg"), eq = f->tensor("adam." + p.key() + ".exp_avg_sq");
+    auto ea = io::tensor(*f, "adam." + p.key() + ".exp_avg"), eq = io::tensor(*f, "adam." + p.key() + ".exp_avg_sq");
     if (ea.sizes() != p.value().sizes() || eq.sizes() != p.value().sizes())
       fail("{}: AdamW state of {} has the wrong shape", path, p.key());
     s->exp_avg(ea.to(device, at::kFloat, false, true));

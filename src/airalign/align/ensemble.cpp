@@ -75,7 +75,7 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
       fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);
     auto file = io::SafetensorsFile::open(weights);
     std::vector<std::pair<std::string, at::Tensor>> ts;
-    for (const auto& e : file->tensors()) ts.emplace_back(e.name, file->tensor(e.name));
+    for (const auto& e : file->tensors()) ts.emplace_back(e.name, io::tensor(*file, e.name));
     AirAlignHeads m(spec);
     load_named_state(m, ts, weights);
     m->to(device);

@@ -54,7 +54,7 @@ at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, 
 at::Tensor load_input_tensor(const std::string& path) {
   auto f = io::SafetensorsFile::open(path);
   if (!f->contains("images")) fail("{}: no tensor named \"images\" (expected [B, N, 3, H, W] in [0, 1])", path);
-  auto t = f->tensor("images");
+  auto t = io::tensor(*f, "images");
   if (t.dim() != 5 || t.size(2) != 3) fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
   if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
   return t.clone();  // detach from the mapping

@@ -78,7 +78,8 @@ SynthFrame synth_frame_camera(int frame, int image_size, const std::array<double
   return f;
 }
 
-void validate_synth_options(const SynthOptions& o) {
+void SynthOptions::validate() const {
+  const SynthOptions& o = *this;
   if (o.out_dir.empty()) usage_fail("synth: --out is required");
   if (o.frames < 2) usage_fail("synth: --frames {}: need at least 2 frames per scene", o.frames);
   // The spiral's last frame bounds |range_num| (docs/pairuav.md §3.2: ranges lie in [-132, 132]); nothing is clamped.
@@ -254,7 +255,7 @@ std::array<double, 3> arr(const synth_detail::Vec3& v) {
 
 SynthResult generate_synth(const SynthOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
-  validate_synth_options(o);
+  o.validate();
   if (!synth_detail::synth_images_supported())
     fail(
         "{}: airalign synth needs image encoding, but this airalign was built without OpenCV; rebuild with "

@@ -46,11 +46,11 @@ struct SynthOptions {
   int jpeg_quality = 92;
   int webp_quality = 90;
   bool progress = true;  // progress bar / log lines on stderr
-};
 
-// Throws airalign::UsageError naming the option when a value is out of range (frames < 2, a spiral whose range
-// would exceed +-132 m, image size < 16, ...).
-void validate_synth_options(const SynthOptions& o);
+  // Throws airalign::UsageError naming the option when a value is out of range (frames < 2, a spiral whose range
+  // would exceed +-132 m, image size < 16, ...).
+  void validate() const;
+};
 
 struct SynthCamera {
   std::array<double, 16> cam_to_world{};  // row-major 4x4

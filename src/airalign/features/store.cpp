@@ -201,7 +201,7 @@ FeatureTable load_store(const std::string& dir) {
     }
   if (k != n) fail("{}: shards hold {} pairs but pairs.tsv lists {} unskipped pairs", dir, n, k);
   for (const auto& f : files) {
-    auto pi = f->tensor("pair_index");
+    auto pi = io::tensor(*f, "pair_index");
     const int64_t* p = pi.data_ptr<int64_t>();
     std::vector<int64_t> dst(static_cast<size_t>(pi.size(0)));
     for (int64_t i = 0; i < pi.size(0); ++i) dst[i] = pos.at(p[i]);
@@ -210,13 +210,13 @@ FeatureTable load_store(const std::string& dir) {
       if (x.numel() && !at::isfinite(x).all().item<bool>())
         fail("{}: {} holds NaN or infinite values", f->path(), name);
     };
-    auto fc = f->tensor("f_cam"), fp = f->tensor("f_pts");
+    auto fc = io::tensor(*f, "f_cam"), fp = io::tensor(*f, "f_pts");
     check_finite(fc, "f_cam");
     check_finite(fp, "f_pts");
     t.f_cam.index_copy_(0, idx, fc);
     t.f_pts.index_copy_(0, idx, fp);
     if (s.labels) {
-      auto h = f->tensor("heading"), r = f->tensor("range");
+      auto h = io::tensor(*f, "heading"), r = io::tensor(*f, "range");
       check_finite(h, "heading");
       check_finite(r, "range");
       t.heading.index_copy_(0, idx, h);
@@ -255,7 +255,7 @@ StoreCheck check_store(const std::string& dir) {
     c.pairs_skipped += f->entry("skipped_pair_index").shape[0];
     try {
       for (const char* k : {"f_cam", "f_pts"})
-        if (!at::isfinite(f->tensor(k)).all().item<bool>())
+        if (!at::isfinite(io::tensor(*f, k)).all().item<bool>())
           c.problems.push_back(fmt::format("{}: {} holds NaN or infinite values", f->path(), k));
       auto content = shard_content_problem(*f);
       if (!content.empty()) c.problems.push_back(content);

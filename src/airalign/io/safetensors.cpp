@@ -37,14 +37,14 @@ std::string torch_to_safetensors(c10::ScalarType t) {
   fail("safetensors: cannot store tensors of type {}", c10::toString(t));
 }
 
-at::Tensor SafetensorsFile::tensor(const std::string& name) const {
-  const TensorEntry& e = entry(name);
-  auto st = safetensors_to_torch(e.dtype, fmt::format("{}: tensor \"{}\"", path_, name));
+at::Tensor tensor(const SafetensorsFile& file, const std::string& name) {
+  const TensorEntry& e = file.entry(name);
+  auto st = safetensors_to_torch(e.dtype, fmt::format("{}: tensor \"{}\"", file.path(), name));
   auto opts = at::TensorOptions().dtype(st);
   if (e.numel == 0) return at::empty(e.shape, opts);
-  auto* p = const_cast<uint8_t*>(data_ + e.begin);
+  auto* p = const_cast<uint8_t*>(file.data(e));
   if (reinterpret_cast<uintptr_t>(p) % e.itemsize == 0) {
-    auto self = shared_from_this();  // the mapping lives as long as any tensor that aliases it
+    auto self = file.shared_from_this();  // the mapping lives as long as any tensor that aliases it
     return at::from_blob(
         p, e.shape, [self](void*) {}, opts);
   }

@@ -20,6 +20,10 @@ std::string torch_to_safetensors(c10::ScalarType t);
 
 using NamedTensors = std::vector<std::pair<std::string, at::Tensor>>;
 
+// A CPU tensor with the entry's dtype and shape. Zero-copy (aliases the mapping, which stays alive as long as the
+// tensor does) when the data is aligned for its dtype, else a copy.
+at::Tensor tensor(const SafetensorsFile& file, const std::string& name);
+
 // Writes tensors (any device; moved to CPU, made contiguous) atomically. Names must be unique.
 void write_safetensors(const std::string& path, const NamedTensors& tensors,
                        const std::map<std::string, std::string>& metadata = {});

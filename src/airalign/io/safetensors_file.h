@@ -20,10 +20,6 @@
 #include <utility>
 #include <vector>
 
-namespace at {
-class Tensor;
-}
-
 namespace airalign::io {
 
 inline constexpr uint64_t kMaxSafetensorsHeader = 100'000'000;  // bytes
@@ -76,9 +72,7 @@ class SafetensorsFile : public std::enable_shared_from_this<SafetensorsFile> {
   const TensorEntry& entry(const std::string& name) const;  // throws if absent
   bool contains(const std::string& name) const { return find(name) != nullptr; }
 
-  // A CPU tensor with the entry's dtype and shape. Zero-copy (aliases the mapping, which stays alive as long as
-  // the tensor does) when the data is aligned for its dtype, else a copy. Defined with libtorch (io/safetensors.h).
-  at::Tensor tensor(const std::string& name) const;
+  // (Tensors of a file: io::tensor in io/safetensors.h, with libtorch; this reader declares nothing libtorch defines.)
   // Whether `p` points into this file's mapping (a zero-copy tensor).
   bool aliases_mapping(const void* p) const {
     auto* b = static_cast<const uint8_t*>(map_);

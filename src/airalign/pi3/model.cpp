@@ -419,7 +419,7 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
   auto targets = model.target_dtypes(p);
   torch::NoGradGuard ng;
   for (auto& [name, slot] : slots) {
-    auto src = file->tensor(name);  // CPU, aliasing the mapping when aligned
+    auto src = io::tensor(*file, name);  // CPU, aliasing the mapping when aligned
     auto dst = src.scalar_type() == targets.at(name) && p.device.is_cpu() ? src : src.to(p.device, targets.at(name));
     if (src.numel() > 0 && file->aliases_mapping(dst.data_ptr()))
       ++st.zero_copy;
