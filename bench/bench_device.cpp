@@ -88,6 +88,8 @@ int main(int argc, char** argv) {
   app.add_option("--batches", batches_s, "pairs per call")->capture_default_str();
   app.add_option("--reps", reps)->capture_default_str();
   app.add_option("--json", json_out, "also write the results as JSON here");
+  bool blocks_only = false;
+  app.add_flag("--blocks-only", blocks_only, "time the decoder blocks and the GEMMs only");
   CLI11_PARSE(app, argc, argv);
   try {
     const int threads = configure_threads();
@@ -159,6 +161,10 @@ int main(int argc, char** argv) {
                                  {"fraction_of_bf16_gemm", tf / gemm_bf16}});
         }
       }
+    }
+    if (blocks_only) {
+      if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
+      return 0;
     }
     const double fwd_flops = pi3::forward_flops(cfg, 1, 2, size, size).total();
     const double feat_flops = pi3::feature_flops_per_pair(cfg, size, size).total();
