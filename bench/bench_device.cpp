@@ -98,9 +98,10 @@ int main(int argc, char** argv) {
                          : config == "tiny" ? pi3::Pi3Config::small()
                                             : pi3::Pi3Config::from_file(config);
     const auto info = runtime_info();
-    const std::string dev_name = dev.is_cuda() && !info["cuda_devices"].empty()
-                                     ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
-                                     : info["cpu"]["model"].get<std::string>();
+    const std::string dev_name =
+        dev.is_cuda() && !info["cuda_devices"].empty()
+            ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
+            : info["cpu"]["model"].get<std::string>();
     std::cout << fmt::format("bench_device: {} ({}), libtorch {}, {} threads, config {}, {}x{}\n", dev.str(), dev_name,
                              TORCH_VERSION, threads, config, size, size);
     const int64_t ph = size / 14;
@@ -205,7 +206,8 @@ int main(int argc, char** argv) {
           } catch (const std::exception& e) {
             // Out of memory (or any failure) at this size: say so and go on with the next one.
             r["error"] = describe_exception(e).substr(0, 300);
-            std::cout << fmt::format("{:<8} {:>4} {:>3} pairs: FAILED: {}\n", what, dts, B, r["error"].get<std::string>());
+            std::cout << fmt::format("{:<8} {:>4} {:>3} pairs: FAILED: {}\n", what, dts, B,
+                                     r["error"].get<std::string>());
           }
           j["runs"].push_back(r);
         }

@@ -158,9 +158,10 @@ int main(int argc, char** argv) {
                              n_pairs / t_naive, f_naive / t_naive * 1e-9, 100 * f_naive / t_naive * 1e-9 / gemm);
     std::cout << fmt::format("speed-up: {:.2f}x (FLOP ratio {:.2f}x)\n", t_naive / t_engine, f_naive / f_engine);
   }
-  std::cout << fmt::format("GEMM [{} x 1024]·[1024 x 4096] {} on {}: {:.1f} GFLOP/s (best of before {:.1f} / after "
-                           "{:.1f})\n",
-                           L, dtype_s, device.str(), gemm, gemm_before, gemm_after);
+  std::cout << fmt::format(
+      "GEMM [{} x 1024]·[1024 x 4096] {} on {}: {:.1f} GFLOP/s (best of before {:.1f} / after "
+      "{:.1f})\n",
+      L, dtype_s, device.str(), gemm, gemm_before, gemm_after);
   // PairUAV at this rate: 701 training and 951 test scenes of 54 images, every ordered pair (docs/pairuav.md §4)
   const double pairs_per_s = n_pairs / t_engine;
   const double pairuav_pairs = 2044116.0 + 2773116.0;
@@ -169,10 +170,14 @@ int main(int argc, char** argv) {
     std::cout << fmt::format("projected: all {:.0f} PairUAV train + test pairs in {:.1f} h on this device\n",
                              pairuav_pairs, hours);
   if (!json_out.empty()) {
-    nlohmann::json j{{"device", device.str()},       {"config", config},
-                     {"dtype", dtype_s},             {"images", images},
-                     {"image_size", size},           {"batch", batch},
-                     {"ordered_pairs", n_pairs},     {"engine_seconds", t_engine},
+    nlohmann::json j{{"device", device.str()},
+                     {"config", config},
+                     {"dtype", dtype_s},
+                     {"images", images},
+                     {"image_size", size},
+                     {"batch", batch},
+                     {"ordered_pairs", n_pairs},
+                     {"engine_seconds", t_engine},
                      {"engine_pairs_per_s", pairs_per_s},
                      {"engine_gflops", f_engine / t_engine * 1e-9},
                      {"engine_fraction_of_gemm", f_engine / t_engine * 1e-9 / gemm},

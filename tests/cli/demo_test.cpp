@@ -24,7 +24,8 @@ class DemoQuick : public ::testing::Test {
   static void SetUpTestSuite() {
     tmp_ = new test::TempDir();
     out_ = tmp_->str("demo");
-    result_ = new test::RunResult(test::run_cli("demo --quick --device " + test::device_flag() + " --out " + shell_quote(out_)));
+    result_ = new test::RunResult(
+        test::run_cli("demo --quick --device " + test::device_flag() + " --out " + shell_quote(out_)));
   }
   static void TearDownTestSuite() {
     delete result_;
@@ -87,8 +88,8 @@ TEST_F(DemoQuick, DeviceCudaWithoutAGpuIsAClearErrorInEveryCommand) {
   const auto two = shell_quote(images[0]) + " " + shell_quote(images[1]);
   const auto o = tmp_->str("cuda-out");
   const std::vector<std::string> commands = {
-      "pi3 --weights " + w + " --input " + shell_quote(test::data_path("pi3_tiny/outputs.safetensors")) +
-          " --dump " + shell_quote(o + "/dump.safetensors"),
+      "pi3 --weights " + w + " --input " + shell_quote(test::data_path("pi3_tiny/outputs.safetensors")) + " --dump " +
+          shell_quote(o + "/dump.safetensors"),
       "reconstruct --weights " + w + " --image-size 56 --out " + shell_quote(o + "/rec") + " --images " + two,
       "extract --data " + shell_quote(out_ + "/data") + " --weights " + w + " --image-size 56 --out " +
           shell_quote(o + "/feats"),

@@ -57,7 +57,7 @@ TEST(PredictionsCsv, NamedExtraColumnsAreTolerated) {
   EXPECT_EQ(p.extra_columns, (std::vector<std::string>{"scene", "model.count"}));
   // The extra fields must be there.
   expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,scene\n0,1,2,3,4\n", 2,
-               "5 fields, the header has 6 columns");
+                   "5 fields, the header has 6 columns");
 }
 
 TEST(PredictionsCsv, Detection) {
@@ -88,7 +88,7 @@ TEST(PredictionsCsvReject, BlanksInHeader) {
 }
 TEST(PredictionsCsvReject, UnnamedExtraColumn) {
   expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,\n0,1,2,3,4,\n", 1,
-               "extra column 6 needs a name");
+                   "extra column 6 needs a name");
 }
 TEST(PredictionsCsvReject, DuplicateColumn) {
   expect_csv_error("pair_index,heading,range,heading_spread_deg,range_std,heading\n", 1, "\"heading\" appears twice");

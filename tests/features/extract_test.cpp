@@ -131,8 +131,8 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
   auto dump = out.str("d.safetensors");
   auto r = test::run_cli("pi3 --weights " + shell_quote(weights()) + " --config " + shell_quote(config()) +
                          " --image-size 56 --dtype f32 --device " + test::device_flag() + " --images " +
-                         shell_quote(root() + "/" + row.image_a) + " " +
-                         shell_quote(root() + "/" + row.image_b) + " --dump " + shell_quote(dump));
+                         shell_quote(root() + "/" + row.image_a) + " " + shell_quote(root() + "/" + row.image_b) +
+                         " --dump " + shell_quote(dump));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto d = io::SafetensorsFile::open(dump);
   auto cam = io::tensor(*d, "cam_more_mlps");

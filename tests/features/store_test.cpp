@@ -197,7 +197,8 @@ TEST(FeatureStore, EditedPairsTsvIsDetected) {
 
 // The manifest.json of the fuzz seed corpus (tests/fuzz/manifest/manifest.json, compact), with one field replaced.
 std::string seed_manifest(const std::string& field, const std::string& value) {
-  nlohmann::json j = nlohmann::json::parse(R"({"backbone":{"config":{"dim":64},"config_source":"published pi3 layout","file":"pi3.safetensors",
+  nlohmann::json j = nlohmann::json::parse(
+      R"({"backbone":{"config":{"dim":64},"config_source":"published pi3 layout","file":"pi3.safetensors",
     "sha256":"abababababababababababababababababababababababababababababababab","size":1234},"compute_dtype":"f32",
     "counts":{"pairs":2,"scenes":1,"shards":1},"dims":{"f_cam":8,"f_pts":4},"feature_recipe":"pi3-cam-pts-v1",
     "fingerprint":"00","format":"airalign-feature-store","format_version":2,"image_size":[448,448],"labels":true,

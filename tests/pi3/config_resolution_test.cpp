@@ -160,8 +160,9 @@ TEST(Pi3ConfigResolution, AGivenConfigIsCheckedAgainstTheShapesAndBuffers) {
     io::json value;
     const char* names;
   };
-  for (const auto& c : std::vector<Case>{{"decoder", "depth", 6, "decoder.depth: the config says 6, the "
-                                                                 "checkpoint's shapes give 4"},
+  for (const auto& c : std::vector<Case>{{"decoder", "depth", 6,
+                                          "decoder.depth: the config says 6, the "
+                                          "checkpoint's shapes give 4"},
                                          {"decoder", "num_heads", 8, "decoder.num_heads"},
                                          {"encoder", "num_register_tokens", 0, "encoder.num_register_tokens"},
                                          {"encoder", "pos_embed_grid", 16, "encoder.pos_embed_grid"},

@@ -81,8 +81,7 @@ Taps run(const Tiny& t, const std::string& fixture, c10::ScalarType dtype) {
 
 TEST(Pi3Fixture, Float64MatchesReferenceB1N2) {
   Tiny t(at::kDouble);
-  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kDouble), "pi3_tiny/outputs.safetensors", kF64Tol,
-              "f64 b1n2");
+  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kDouble), "pi3_tiny/outputs.safetensors", kF64Tol, "f64 b1n2");
 }
 
 TEST(Pi3Fixture, Float64MatchesReferenceB2N3) {
@@ -102,8 +101,7 @@ TEST(Pi3Fixture, Float64GivenTheReferencePosEmbedMatchesAt1e10OnEveryStack) {
 
 TEST(Pi3Fixture, Float32MatchesReferenceBothCases) {
   Tiny t(at::kFloat);
-  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kFloat), "pi3_tiny/outputs.safetensors", kF32Tol,
-              "f32 b1n2");
+  compare_all(run(t, "pi3_tiny/outputs.safetensors", at::kFloat), "pi3_tiny/outputs.safetensors", kF32Tol, "f32 b1n2");
   compare_all(run(t, "pi3_tiny/outputs_b2n3.safetensors", at::kFloat), "pi3_tiny/outputs_b2n3.safetensors", kF32Tol,
               "f32 b2n3");
 }

@@ -115,10 +115,9 @@ TEST(Pi3Config, RejectsInconsistentConfigs) {
 
 TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
   test::TempDir d;
-  for (auto [fixture, dtype, tol] :
-       {std::tuple{"outputs.safetensors", "f64", test::kFixtureF64Tol},
-        std::tuple{"outputs_b2n3.safetensors", "f64", test::kFixtureF64Tol},
-        std::tuple{"outputs_b2n3.safetensors", "f32", test::kFixtureF32Tol}}) {
+  for (auto [fixture, dtype, tol] : {std::tuple{"outputs.safetensors", "f64", test::kFixtureF64Tol},
+                                     std::tuple{"outputs_b2n3.safetensors", "f64", test::kFixtureF64Tol},
+                                     std::tuple{"outputs_b2n3.safetensors", "f32", test::kFixtureF32Tol}}) {
     auto in = data_path(std::string("pi3_tiny/") + fixture);
     auto out = d.str(std::string(dtype) + fixture);
     auto r = test::run_cli("pi3 --weights " + shell_quote(data_path("pi3_tiny/weights.safetensors")) + " --config " +
@@ -131,7 +130,8 @@ TEST(Pi3Cli, DumpReproducesFixturesFloat64AndFloat32) {
          {"enc_patch_tokens", "dec_pos", "dec_out", "point_dec_out", "conf_dec_out", "camera_dec_out",
           "point_dec_patch_mean", "cam_avgpool", "cam_more_mlps", "camera_poses", "local_points", "conf", "points"}) {
       ASSERT_TRUE(got->contains(name)) << name;
-      EXPECT_LE(scaled_diff(io::tensor(*got, name), io::tensor(*ref, name)), tol) << fixture << " " << dtype << " " << name;
+      EXPECT_LE(scaled_diff(io::tensor(*got, name), io::tensor(*ref, name)), tol)
+          << fixture << " " << dtype << " " << name;
     }
   }
 }

@@ -27,9 +27,9 @@ at::Tensor two_views() {
   auto c = at::arange(3, at::kDouble).view({1, 3, 1, 1});
   std::vector<at::Tensor> views;
   for (int n = 0; n < 2; ++n)
-    views.push_back(
-        (0.5 + 0.45 * at::sin(0.31 * h * (1 + 0.1 * c) + 0.17 * w + 1.7 * c + 0.9 * n) * at::cos(0.05 * (h - w) + 0.4 * n))
-            .clamp(0, 1));
+    views.push_back((0.5 + 0.45 * at::sin(0.31 * h * (1 + 0.1 * c) + 0.17 * w + 1.7 * c + 0.9 * n) *
+                               at::cos(0.05 * (h - w) + 0.4 * n))
+                        .clamp(0, 1));
   return at::cat(views, 0).unsqueeze(0).to(at::kFloat);  // [1, 2, 3, 112, 112]
 }
 

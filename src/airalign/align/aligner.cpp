@@ -75,9 +75,10 @@ Aligner Aligner::load(const AlignerOptions& o) {
          info.at("feature_recipe").get<std::string>(), features::kFeatureRecipe);
   auto dtype = choose_compute_dtype(o.dtype.empty() ? train_dtype : o.dtype, impl->device, "align");
   if (dtype_name(dtype) != train_dtype)
-    spdlog::warn("align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "
-                 "differences from predict",
-                 dtype_name(dtype), train_dtype);
+    spdlog::warn(
+        "align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "
+        "differences from predict",
+        dtype_name(dtype), train_dtype);
   impl->store_dtype = parse_dtype(store_dtype);
   const auto& bb = io::require_field(info, "backbone", what);
   const uint64_t size_bytes = fs::file_size(o.weights);
@@ -88,9 +89,10 @@ Aligner Aligner::load(const AlignerOptions& o) {
   // (SHA-256 runs at ~1.3 GB/s here: about 3 s for the published checkpoint, once per load.)
   const std::string sha = sha256_file(o.weights);
   if (sha != bb.at("sha256").get<std::string>())
-    fail("{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
-         "on",
-         o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
+    fail(
+        "{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
+        "on",
+        o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
   auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device));
   if (bb.contains("config") && loaded.config.config.to_json() != bb.at("config"))
     fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
@@ -139,8 +141,14 @@ AlignResult Aligner::align(const std::string& source, const std::string& target)
   return r;
 }
 
-const json& Aligner::provenance() const { return impl_->provenance; }
-const json& Aligner::load_timings() const { return impl_->load_timings; }
-size_t Aligner::models() const { return impl_->ens.size(); }
+const json& Aligner::provenance() const {
+  return impl_->provenance;
+}
+const json& Aligner::load_timings() const {
+  return impl_->load_timings;
+}
+size_t Aligner::models() const {
+  return impl_->ens.size();
+}
 
 }  // namespace airalign::align

@@ -40,15 +40,14 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
         "f_pts {}: extract features with the training store's settings",
         store, s.cam_dim, s.pts_dim, ens.run_dir(), ens.cam_dim(), ens.pts_dim());
   const auto& i = ens.store_info();
-  const std::vector<std::pair<const char*, json>> mine = {
-      {"feature_recipe", s.feature_recipe},
-      {"recipe", s.recipe_detail},
-      {"image_size", json::array({s.image_height, s.image_width})},
-      {"resize_method", s.resize_method},
-      {"backbone_sha256", s.backbone_sha256},
-      {"backbone_config", s.backbone_config},
-      {"compute_dtype", s.compute_dtype},
-      {"store_dtype", s.store_dtype}};
+  const std::vector<std::pair<const char*, json>> mine = {{"feature_recipe", s.feature_recipe},
+                                                          {"recipe", s.recipe_detail},
+                                                          {"image_size", json::array({s.image_height, s.image_width})},
+                                                          {"resize_method", s.resize_method},
+                                                          {"backbone_sha256", s.backbone_sha256},
+                                                          {"backbone_config", s.backbone_config},
+                                                          {"compute_dtype", s.compute_dtype},
+                                                          {"store_dtype", s.store_dtype}};
   std::string missing, diff;
   for (const auto& [key, value] : mine) {
     const json* rec = nullptr;
@@ -64,12 +63,13 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
       diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec->dump(), value.dump());
   }
   if (!missing.empty())
-    fail("{}: the training store record of {} lacks {}: it was made by an older airalign; train the heads again",
-         store, ens.run_dir(), missing);
+    fail("{}: the training store record of {} lacks {}: it was made by an older airalign; train the heads again", store,
+         ens.run_dir(), missing);
   if (!diff.empty())
-    fail("{}: the store's features were made with other settings than the training store of {}: {}; extract them "
-         "with the training store's settings",
-         store, ens.run_dir(), diff);
+    fail(
+        "{}: the store's features were made with other settings than the training store of {}: {}; extract them "
+        "with the training store's settings",
+        store, ens.run_dir(), diff);
 }
 
 // A result.txt row is a pair of the split in the official order (docs/pairuav.md §5): the store must hold every row.

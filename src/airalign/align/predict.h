@@ -2,8 +2,8 @@
 //   DIR/predictions.csv   pair_index, heading, range, heading_spread_deg, range_std (eval/predictions_csv.h), rows
 //                         sorted by pair_index; self-pairs exactly heading 0, range 0, spreads 0
 //   DIR/result.txt        only for a store without labels (a test store): one "%.6f %.6f" line per pair in the
-//                         official row order (docs/pairuav.md §5, §7). The store must hold rows 0..n−1 of its split with
-//                         no gap (no skipped pair, no scene or pair subset), else no result.txt can be made and
+//                         official row order (docs/pairuav.md §5, §7). The store must hold rows 0..n−1 of its split
+//                         with no gap (no skipped pair, no scene or pair subset), else no result.txt can be made and
 //                         predict refuses, saying why
 //   DIR/submission.zip    holding only result.txt (docs/pairuav.md §7)
 //   DIR/predict.json      provenance: model run and its identity, store, snap, device, batch, row counts (and, for

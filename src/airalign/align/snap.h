@@ -1,7 +1,7 @@
 // `predict --snap pairuav`: PairUAV-specific post-processing, off by default. PairUAV's labels depend only on
-// the frame offset D = step(f_b) − step(f_a) (docs/pairuav.md §3.2): heading = wrap180(4 D) degrees (data/labels.h writes it in (−180, 180]), range = −0.5 D
-// metres, with D one of the 211 values two frames of 1..54 can give. Snapping replaces a continuous prediction
-// (ĥ, r̂) by the labels of the legal D that minimises
+// the frame offset D = step(f_b) − step(f_a) (docs/pairuav.md §3.2): heading = wrap180(4 D) degrees (data/labels.h
+// writes it in (−180, 180]), range = −0.5 D metres, with D one of the 211 values two frames of 1..54 can give. Snapping
+// replaces a continuous prediction (ĥ, r̂) by the labels of the legal D that minimises
 //     cost(D) = (circular_distance(ĥ, 4 D) / σ_h)² + ((r̂ − (−0.5 D)) / σ_r)²,
 // the negative log-likelihood of independent Gaussian errors. `predict` takes σ_h and σ_r from the training run's
 // held-out RMS errors (RUN/summary.json "heldout_rms"), so the more precise of the two predictions decides; LaMP

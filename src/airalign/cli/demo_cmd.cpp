@@ -238,11 +238,12 @@ void run_demo(const DemoOptions& o) {
                        {"heading_spread_deg", r.prediction.heading_spread_deg},
                        {"range_std", r.prediction.range_std},
                        {"timings", r.timings}};
-      spdlog::info("demo: align {} -> {}: heading {:+.2f} deg (spread {:.2f}), range {:+.2f} m (std {:.2f}) in {:.0f} ms",
-                   it->image_a, it->image_b, r.prediction.heading_deg, r.prediction.heading_spread_deg,
-                   r.prediction.range_m, r.prediction.range_std,
-                   r.timings["decode_resize_ms"].get<double>() + r.timings["encoder_ms"].get<double>() +
-                       r.timings["decoder_features_ms"].get<double>() + r.timings["heads_ms"].get<double>());
+      spdlog::info(
+          "demo: align {} -> {}: heading {:+.2f} deg (spread {:.2f}), range {:+.2f} m (std {:.2f}) in {:.0f} ms",
+          it->image_a, it->image_b, r.prediction.heading_deg, r.prediction.heading_spread_deg, r.prediction.range_m,
+          r.prediction.range_std,
+          r.timings["decode_resize_ms"].get<double>() + r.timings["encoder_ms"].get<double>() +
+              r.timings["decoder_features_ms"].get<double>() + r.timings["heads_ms"].get<double>());
     }
   }
 

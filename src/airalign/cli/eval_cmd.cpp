@@ -31,7 +31,8 @@ std::string run_rule_of(const std::string& pred) {
   auto summary = dir / "summary.json";
   if (!fs::is_regular_file(summary, ec) && fs::is_regular_file(dir / "predict.json", ec)) {
     auto p = io::read_json_file((dir / "predict.json").string());
-    if (p.contains("model") && p["model"].is_string()) summary = fs::path(p["model"].get<std::string>()) / "summary.json";
+    if (p.contains("model") && p["model"].is_string())
+      summary = fs::path(p["model"].get<std::string>()) / "summary.json";
   }
   if (!fs::is_regular_file(summary, ec)) return "";
   auto s = io::read_json_file(summary.string());
@@ -50,9 +51,10 @@ void run_eval(const EvalArgs& a) {
                    run_rule, a.rule);
     } else {
       rule_s = run_rule;
-      spdlog::info("eval: {} comes from a run that selected its epochs with rule {}: scoring with it (--rule to "
-                   "choose another)",
-                   a.pred, run_rule);
+      spdlog::info(
+          "eval: {} comes from a run that selected its epochs with rule {}: scoring with it (--rule to "
+          "choose another)",
+          a.pred, run_rule);
     }
   }
   eval::Rule rule = eval::parse_rule(rule_s);
@@ -86,8 +88,8 @@ void setup_eval(CLI::App& app) {
   c->add_option("--truth", a->truth, "truths: result.txt-style file or a CSV with the predictions.csv header")
       ->required();
   c->add_option("--rule", a->rule,
-                 "validity rule for zero truths: default | lamp | clamp1 (default: the training run's rule when the "
-                 "predictions come from a run, else default)")
+                "validity rule for zero truths: default | lamp | clamp1 (default: the training run's rule when the "
+                "predictions come from a run, else default)")
       ->check(CLI::IsMember({"default", "lamp", "clamp1"}))
       ->capture_default_str();
   c->add_flag("--json", a->json, "print one JSON object on stdout (logs stay on stderr)");

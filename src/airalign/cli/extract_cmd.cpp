@@ -23,7 +23,7 @@ void setup_extract(CLI::App& app) {
   c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
   c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
   c->add_option("--dtype", o->dtype,
-                 "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | f16 | f64")
+                "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | f16 | f64")
       ->capture_default_str();
   c->add_option("--store-dtype", o->store_dtype, "f16 | f32")->capture_default_str();
   c->add_option("--loader-threads", o->loader_threads,

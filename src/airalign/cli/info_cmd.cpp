@@ -12,7 +12,9 @@ namespace airalign::cli {
 
 namespace {
 
-std::string or_none(const nlohmann::json& v) { return v.is_null() ? "none" : v.get<std::string>(); }
+std::string or_none(const nlohmann::json& v) {
+  return v.is_null() ? "none" : v.get<std::string>();
+}
 
 void print_text(const nlohmann::json& j) {
   std::cout << fmt::format("airalign {}\n", j["version"].get<std::string>());

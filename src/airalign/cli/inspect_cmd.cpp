@@ -127,8 +127,8 @@ void setup_inspect(CLI::App& app) {
         std::cout << "pi3 checkpoint: CANNOT RUN WITHOUT A CONFIG. " << report.problem << "\n";
         std::cout << "  values its shapes fix:\n";
         for (const auto& [k, o] : report.origins.items())
-          if (o["source"] != "unknown") std::cout << fmt::format("    {} = {} ({})\n", k, o["value"].dump(),
-                                                                 o["source"].get<std::string>());
+          if (o["source"] != "unknown")
+            std::cout << fmt::format("    {} = {} ({})\n", k, o["value"].dump(), o["source"].get<std::string>());
       } else {
         std::cout << fmt::format("pi3 checkpoint: {} parameters; config from {}\n", p["parameters"].get<int64_t>(),
                                  report.result.source);

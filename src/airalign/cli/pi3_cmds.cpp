@@ -5,9 +5,9 @@
 #include <filesystem>
 
 #include "airalign/cli/command.h"
+#include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
-#include "airalign/common/device_info.h"
 #include "airalign/common/runtime.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
@@ -37,9 +37,10 @@ pi3::LoadedPi3 load_model(const ModelArgs& a) {
   auto device = parse_device(a.device);
   auto dtype = choose_compute_dtype(a.dtype, device, "pi3");
   auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
-  spdlog::info("pi3: {} ({} parameters, config from {}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
-               a.weights, loaded.stats.parameters, loaded.config.source, dtype_name(dtype), device.str(),
-               loaded.stats.seconds, loaded.stats.zero_copy, loaded.stats.converted);
+  spdlog::info(
+      "pi3: {} ({} parameters, config from {}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
+      a.weights, loaded.stats.parameters, loaded.config.source, dtype_name(dtype), device.str(), loaded.stats.seconds,
+      loaded.stats.zero_copy, loaded.stats.converted);
   return loaded;
 }
 
@@ -91,20 +92,20 @@ void setup_pi3(CLI::App& app) {
     double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     io::NamedTensors out;
     for (auto& [k, v] : taps) out.emplace_back(k, v.cpu());
-    io::write_safetensors(*dump, out,
-                          {{"B", std::to_string(imgs.size(0))},
-                           {"N", std::to_string(imgs.size(1))},
-                           {"H", std::to_string(imgs.size(3))},
-                           {"W", std::to_string(imgs.size(4))},
-                           {"dtype", dtype_name(prec.compute)},
-                           {"device", prec.device.str()},
-                           {"weights", fs::path(a->weights).filename().string()},
-                           {"weights_size", std::to_string(fs::file_size(a->weights))},
-                           {"config_source", loaded.config.source},
-                           {"input", input->empty() ? fmt::format("{} image(s) resized to {} ({})", images->size(),
-                                                                  *size, *resize)
-                                                    : "--input " + fs::path(*input).filename().string()},
-                           {"airalign_config", loaded.config.config.to_json().dump()}});
+    io::write_safetensors(
+        *dump, out,
+        {{"B", std::to_string(imgs.size(0))},
+         {"N", std::to_string(imgs.size(1))},
+         {"H", std::to_string(imgs.size(3))},
+         {"W", std::to_string(imgs.size(4))},
+         {"dtype", dtype_name(prec.compute)},
+         {"device", prec.device.str()},
+         {"weights", fs::path(a->weights).filename().string()},
+         {"weights_size", std::to_string(fs::file_size(a->weights))},
+         {"config_source", loaded.config.source},
+         {"input", input->empty() ? fmt::format("{} image(s) resized to {} ({})", images->size(), *size, *resize)
+                                  : "--input " + fs::path(*input).filename().string()},
+         {"airalign_config", loaded.config.config.to_json().dump()}});
     spdlog::info("pi3: forward of {} view(s) took {:.3f}s; wrote {} tensors to {}", imgs.size(0) * imgs.size(1), sec,
                  out.size(), *dump);
   });

@@ -39,8 +39,7 @@ int64_t device_peak_memory_bytes(c10::Device device) {
 
 void reset_device_peak_memory(c10::Device device) {
   if (!device.is_cuda()) return;
-  c10::cuda::CUDACachingAllocator::resetPeakStats(device.has_index() ? device.index()
-                                                                      : c10::cuda::current_device());
+  c10::cuda::CUDACachingAllocator::resetPeakStats(device.has_index() ? device.index() : c10::cuda::current_device());
 }
 
 }  // namespace airalign

@@ -4,11 +4,15 @@
 
 namespace airalign {
 
-std::vector<CudaDeviceInfo> cuda_devices() { return {}; }
+std::vector<CudaDeviceInfo> cuda_devices() {
+  return {};
+}
 
 void device_synchronize(c10::Device) {}
 
-int64_t device_peak_memory_bytes(c10::Device) { return peak_rss_bytes(); }
+int64_t device_peak_memory_bytes(c10::Device) {
+  return peak_rss_bytes();
+}
 
 void reset_device_peak_memory(c10::Device) {}
 

@@ -3,9 +3,9 @@
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <ATen/Version.h>
-#include <spdlog/spdlog.h>
 #include <dlfcn.h>
 #include <link.h>
+#include <spdlog/spdlog.h>
 #include <torch/version.h>
 
 #include <algorithm>
@@ -39,8 +39,8 @@ CpuInfo cpu_info() {
       for (std::string f; ss >> f;) flags.insert(f);
     }
   }
-  for (const char* f : {"avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16",
-                        "amx_int8"})
+  for (const char* f :
+       {"avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16", "amx_int8"})
     if (flags.count(f)) c.flags.emplace_back(f);
   c.native_bf16 = flags.count("avx512_bf16") || flags.count("amx_bf16");
   return c;
@@ -148,9 +148,10 @@ c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device
     spdlog::info("{}: --dtype auto: {} on {} ({})", who, dtype_name(t), device.str(),
                  t == c10::kBFloat16 ? "native bf16 matrix products" : "no native bf16 here");
   else if (t == c10::kBFloat16 && device.is_cpu() && !cpu_info().native_bf16)
-    spdlog::warn("{}: --dtype bf16 on a CPU without avx512_bf16 or AMX: bf16 is emulated, about 3x slower than f32 "
-                 "(--dtype auto picks f32 here)",
-                 who);
+    spdlog::warn(
+        "{}: --dtype bf16 on a CPU without avx512_bf16 or AMX: bf16 is emulated, about 3x slower than f32 "
+        "(--dtype auto picks f32 here)",
+        who);
   return t;
 }
 
@@ -175,7 +176,9 @@ nlohmann::json runtime_info() {
                     {"multiprocessors", d.multiprocessors}});
   j["cuda_devices"] = devs;
   j["threads"] = {{"intra_op", at::get_num_threads()}, {"inter_op", at::get_num_interop_threads()}};
-  j["cpu"] = {{"model", cpu.model}, {"flags", cpu.flags}, {"native_bf16", cpu.native_bf16},
+  j["cpu"] = {{"model", cpu.model},
+              {"flags", cpu.flags},
+              {"native_bf16", cpu.native_bf16},
               {"torch_capability", tb.cpu_capability}};
   nlohmann::json bj{{"torch_blas_info", tb.blas_info}, {"libraries", blas.libraries}};
   if (blas.openblas_config) bj["openblas_config"] = *blas.openblas_config;
@@ -189,7 +192,8 @@ nlohmann::json runtime_info() {
   j["attention"] = pi3::attention_backend(c10::kCPU, c10::kFloat);
   nlohmann::json dt;
   dt["cpu"] = dtype_table(c10::kCPU, cpu.native_bf16);
-  for (const auto& d : gpus) dt["cuda:" + std::to_string(d.index)] = dtype_table(c10::Device(c10::kCUDA, d.index), true);
+  for (const auto& d : gpus)
+    dt["cuda:" + std::to_string(d.index)] = dtype_table(c10::Device(c10::kCUDA, d.index), true);
   j["dtypes"] = dt;
   nlohmann::json autod;
   autod["cpu"] = dtype_name(resolve_dtype("auto", c10::kCPU));

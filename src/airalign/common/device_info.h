@@ -33,28 +33,28 @@ int64_t device_peak_memory_bytes(c10::Device device);
 void reset_device_peak_memory(c10::Device device);
 
 struct CpuInfo {
-  std::string model;                 // /proc/cpuinfo "model name"
-  std::vector<std::string> flags;    // the ones that decide speed: avx2, avx512f, avx512_bf16, amx_bf16, ...
-  bool native_bf16 = false;          // avx512_bf16 or amx_bf16: bf16 matrix products run in hardware
+  std::string model;               // /proc/cpuinfo "model name"
+  std::vector<std::string> flags;  // the ones that decide speed: avx2, avx512f, avx512_bf16, amx_bf16, ...
+  bool native_bf16 = false;        // avx512_bf16 or amx_bf16: bf16 matrix products run in hardware
 };
 CpuInfo cpu_info();
 
 // Versions compiled into the libtorch this binary runs (from libtorch's own build description); nullopt when none.
 struct TorchBuildInfo {
-  std::string libtorch;                 // "2.11.0", "1.13.0"
-  std::optional<std::string> cuda;      // "13.0"
-  std::optional<std::string> cudnn;     // "9.19.0"
-  std::string blas_info;                // libtorch's BLAS_INFO (mkl, generic = the system libblas)
-  std::optional<std::string> onednn;    // "v3.10.2"
-  std::string cpu_capability;           // "AVX512", "AVX2"
+  std::string libtorch;               // "2.11.0", "1.13.0"
+  std::optional<std::string> cuda;    // "13.0"
+  std::optional<std::string> cudnn;   // "9.19.0"
+  std::string blas_info;              // libtorch's BLAS_INFO (mkl, generic = the system libblas)
+  std::optional<std::string> onednn;  // "v3.10.2"
+  std::string cpu_capability;         // "AVX512", "AVX2"
 };
 TorchBuildInfo torch_build_info();
 
 // The BLAS libraries mapped into this process (real paths) and OpenBLAS's own description when it is one of them.
 struct BlasInUse {
   std::vector<std::string> libraries;
-  std::optional<std::string> openblas_config;   // openblas_get_config()
-  std::optional<std::string> openblas_core;     // openblas_get_corename()
+  std::optional<std::string> openblas_config;  // openblas_get_config()
+  std::optional<std::string> openblas_core;    // openblas_get_corename()
 };
 BlasInUse blas_in_use();
 

@@ -1,9 +1,9 @@
 #include "airalign/common/runtime.h"
 
+#include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <sched.h>
 #include <torch/cuda.h>
-#include <ATen/ATen.h>
 #include <torch/version.h>
 #include <unistd.h>
 
@@ -50,12 +50,14 @@ c10::Device parse_device(const std::string& name) {
     // A valid flag the machine cannot serve: exit 1 (like a missing file), checked before any output is made.
     if (!torch::cuda::is_available()) {
       if (!torch_build_info().cuda)
-        fail("--device {}: this airalign is built against libtorch {} without CUDA; build it with "
-             "scripts/build-cuda.sh (PyTorch's CUDA libtorch) or use --device cpu",
-             name, TORCH_VERSION);
-      fail("--device {}: no CUDA GPU is visible to libtorch {} (built with CUDA; the driver reports 0 devices); "
-           "use --device cpu, or run where a GPU and its driver are present",
-           name, TORCH_VERSION);
+        fail(
+            "--device {}: this airalign is built against libtorch {} without CUDA; build it with "
+            "scripts/build-cuda.sh (PyTorch's CUDA libtorch) or use --device cpu",
+            name, TORCH_VERSION);
+      fail(
+          "--device {}: no CUDA GPU is visible to libtorch {} (built with CUDA; the driver reports 0 devices); "
+          "use --device cpu, or run where a GPU and its driver are present",
+          name, TORCH_VERSION);
     }
     const auto n = static_cast<int>(torch::cuda::device_count());
     if (d.has_index() && d.index() >= n)
@@ -80,17 +82,28 @@ c10::ScalarType parse_dtype(const std::string& name) {
 
 std::string dtype_name(c10::ScalarType t) {
   switch (t) {
-    case c10::kFloat: return "f32";
-    case c10::kDouble: return "f64";
-    case c10::kBFloat16: return "bf16";
-    case c10::kHalf: return "f16";
-    case c10::kLong: return "i64";
-    case c10::kInt: return "i32";
-    case c10::kShort: return "i16";
-    case c10::kChar: return "i8";
-    case c10::kByte: return "u8";
-    case c10::kBool: return "bool";
-    default: return c10::toString(t);
+    case c10::kFloat:
+      return "f32";
+    case c10::kDouble:
+      return "f64";
+    case c10::kBFloat16:
+      return "bf16";
+    case c10::kHalf:
+      return "f16";
+    case c10::kLong:
+      return "i64";
+    case c10::kInt:
+      return "i32";
+    case c10::kShort:
+      return "i16";
+    case c10::kChar:
+      return "i8";
+    case c10::kByte:
+      return "u8";
+    case c10::kBool:
+      return "bool";
+    default:
+      return c10::toString(t);
   }
 }
 
@@ -101,9 +114,10 @@ void check_dtype_supported(c10::ScalarType dtype, c10::Device device) {
     auto a = at::ones({2, 2}, at::TensorOptions().dtype(dtype).device(device));
     (void)at::mm(a, a);
   } catch (const std::exception&) {
-    usage_fail("dtype {} cannot run matrix products on the CPU with this libtorch ({}); use bf16 for reduced "
-               "precision on CPU, or --device cuda",
-               dtype_name(dtype), TORCH_VERSION);
+    usage_fail(
+        "dtype {} cannot run matrix products on the CPU with this libtorch ({}); use bf16 for reduced "
+        "precision on CPU, or --device cuda",
+        dtype_name(dtype), TORCH_VERSION);
   }
 }
 

@@ -1,6 +1,6 @@
 // `airalign data check`: everything that can be wrong with a PairUAV tree, collected rather than thrown: bad label
-// files, missing or unreadable images, labels that break the closed form (docs/pairuav.md §3.2), duplicate pairs, scenes
-// with missing ordered pairs or self-pairs, and the counts per split.
+// files, missing or unreadable images, labels that break the closed form (docs/pairuav.md §3.2), duplicate pairs,
+// scenes with missing ordered pairs or self-pairs, and the counts per split.
 #pragma once
 
 #include <cstdint>

@@ -16,7 +16,8 @@ constexpr int kDefaultFrames = 54;       // image-01 .. image-54 per building (d
 constexpr double kRangeLimit = 132.0;    // |range_num| <= 132 (docs/pairuav.md §3.1; t_min/t_max of the method)
 constexpr double kHeadingLimit = 360.0;  // our bound on |heading_num|: labels lie in [-180, 180] up to float noise
 
-// ---- closed form (docs/pairuav.md §3.2) ------------------------------------------------------------------------------
+// ---- closed form (docs/pairuav.md §3.2)
+// ------------------------------------------------------------------------------
 
 // Trajectory step of frame f (1-based): step(1) = 0, step(f) = 4 + 5 (f - 2) for f >= 2. Fails for f < 1.
 int64_t trajectory_step(int frame);
@@ -39,13 +40,15 @@ double heading_distance(double a, double b);
 // optional extension, "image" in any case); nullopt for other names (the masked test ids).
 std::optional<int> frame_number(std::string_view image_name);
 
-// ---- one label file (docs/pairuav.md §3.1) ----------------------------------------------------------------------------
+// ---- one label file (docs/pairuav.md §3.1)
+// ----------------------------------------------------------------------------
 
 struct LabelFile {
   std::string image_a, image_b;  // as written in the file (validated by check_image_value)
   bool has_label = false;        // heading_num and range_num both present
   double heading = 0.0, range = 0.0;
-  std::optional<std::string> group_id, json_id;  // row-order overrides (docs/pairuav.md §5); integers become decimal text
+  std::optional<std::string> group_id,
+      json_id;  // row-order overrides (docs/pairuav.md §5); integers become decimal text
 };
 
 // Parses one label file's text strictly (io::parse_json_strict: one object, no duplicate keys, no NaN/Infinity,

@@ -1,5 +1,6 @@
 // The PairUAV index every later command shares (extraction, training, prediction, `data check`): the pairs of one
-// split in the official row order (docs/pairuav.md §5), their resolved image paths (docs/pairuav.md §2) and their labels.
+// split in the official row order (docs/pairuav.md §5), their resolved image paths (docs/pairuav.md §2) and their
+// labels.
 //
 // Layout under ROOT (docs/pairuav.md §2):
 //   train/<scene>/<fa>_<fb>.json + train_tour/<scene>/image-XX.jpeg   (tours/ is an alias of train_tour/)

@@ -4,8 +4,9 @@
 //   test_tour/<id12>.webp                  F images per test scene, masked names (12 random [a-z0-9], unique)
 //   test/<group>/<NNNN>.json               F^2 pairs per test scene (group 0000, 0001, ...), image_a/image_b only,
 //                                          in a seeded shuffle of the pair order
-//   test_truth.txt                         "heading range" (%.6f %.6f) per test JSON, in the official order (docs/pairuav.md §5)
-//   synth.json                             settings, camera model, per-scene parameters, every frame's camera and
+//   test_truth.txt                         "heading range" (%.6f %.6f) per test JSON, in the official order
+//   (docs/pairuav.md §5) synth.json                             settings, camera model, per-scene parameters, every
+//   frame's camera and
 //                                          file (test frames: which masked name is which scene/frame)
 #include "airalign/data/synth.h"
 

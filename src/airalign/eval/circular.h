@@ -15,7 +15,9 @@ inline double floor_mod360(double theta) {
   return r;
 }
 
-inline double minimum(double a, double b) { return std::min(a, b); }
+inline double minimum(double a, double b) {
+  return std::min(a, b);
+}
 
 // min(|a - b|, 360 - |a - b|) for angles already taken mod 360 (degrees, in [0, 360]). Works for double and for
 // at::Tensor (abs/minimum found by argument-dependent lookup in namespace at).
@@ -27,10 +29,14 @@ T circular_distance(const T& a_mod, const T& b_mod) {
 }
 
 // Wraps degrees to [-180, 180).
-inline double wrap180(double theta) { return floor_mod360(theta + 180.0) - 180.0; }
+inline double wrap180(double theta) {
+  return floor_mod360(theta + 180.0) - 180.0;
+}
 
 // Wraps degrees to (-180, 180]: the convention of PairUAV-style labels written by airalign (the real data holds
 // both +180 and -180; they are the same heading).
-inline double wrap_heading(double theta) { return 180.0 - floor_mod360(180.0 - theta); }
+inline double wrap_heading(double theta) {
+  return 180.0 - floor_mod360(180.0 - theta);
+}
 
 }  // namespace airalign::eval

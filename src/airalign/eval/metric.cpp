@@ -10,7 +10,7 @@ namespace airalign::eval {
 
 namespace {
 
-constexpr double kLampEps = 1e-12;     // LaMP's compute_metrics_np eps (docs/pairuav.md §6)
+constexpr double kLampEps = 1e-12;  // LaMP's compute_metrics_np eps (docs/pairuav.md §6)
 
 // Neumaier-compensated sum: millions of terms of very different sizes (docs/pairuav.md §4: 2.77M test rows).
 struct Mean {

@@ -22,8 +22,8 @@ struct PairTable {
 };
 
 // The single place where an input's kind is decided: a directory (a feature store with labels: its pair_index,
-// heading and range, every shard validated), a file whose first line's first field is "pair_index" (predictions.csv), else a result.txt. The whole
-// file is read and checked before it returns.
+// heading and range, every shard validated), a file whose first line's first field is "pair_index" (predictions.csv),
+// else a result.txt. The whole file is read and checked before it returns.
 PairTable load_pair_table(const std::filesystem::path& path);
 
 struct MatchedPairs {

@@ -4,17 +4,17 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
-#include <future>
-#include <thread>
 #include <cstdlib>
 #include <filesystem>
+#include <future>
 #include <map>
 #include <set>
+#include <thread>
 
+#include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/progress.h"
-#include "airalign/common/device_info.h"
 #include "airalign/common/runtime.h"
 #include "airalign/data/pairuav.h"
 #include "airalign/features/store.h"

@@ -159,23 +159,22 @@ std::string shard_content_problem(const io::SafetensorsFile& f) {
 using namespace detail;
 
 json StoreSpec::settings() const {
-  return {
-      {"split", split},
-      {"feature_recipe", feature_recipe},
-      {"recipe", recipe_detail},
-      {"image_size", {image_height, image_width}},
-      {"resize_method", resize_method},
-      {"backbone",
-       {{"file", backbone_file},
-        {"size", backbone_size},
-        {"sha256", backbone_sha256},
-        {"config", backbone_config},
-        {"config_source", backbone_config_source}}},
-      {"compute_dtype", compute_dtype},
-      {"store_dtype", store_dtype},
-      {"dims", {{"f_cam", cam_dim}, {"f_pts", pts_dim}}},
-      {"labels", labels},
-      {"selection", selection}};
+  return {{"split", split},
+          {"feature_recipe", feature_recipe},
+          {"recipe", recipe_detail},
+          {"image_size", {image_height, image_width}},
+          {"resize_method", resize_method},
+          {"backbone",
+           {{"file", backbone_file},
+            {"size", backbone_size},
+            {"sha256", backbone_sha256},
+            {"config", backbone_config},
+            {"config_source", backbone_config_source}}},
+          {"compute_dtype", compute_dtype},
+          {"store_dtype", store_dtype},
+          {"dims", {{"f_cam", cam_dim}, {"f_pts", pts_dim}}},
+          {"labels", labels},
+          {"selection", selection}};
 }
 
 std::string StoreSpec::fingerprint() const {

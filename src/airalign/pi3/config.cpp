@@ -4,8 +4,8 @@
 
 #include <cmath>
 #include <cstring>
-#include <optional>
 #include <map>
+#include <optional>
 #include <set>
 
 #include "airalign/common/error.h"
@@ -336,8 +336,8 @@ bool same_value(const json& a, const json& b, double rel = 1e-6) {
 // What the checkpoint itself fixes: values read off tensor shapes (and the presence of keys), and the
 // image_mean / image_std buffers. Keys whose tensors are missing are left out; the strict load names those.
 struct CheckpointFacts {
-  std::map<std::string, json> shapes;     // dotted config key -> value
-  std::map<std::string, json> buffers;    // image_mean, image_std
+  std::map<std::string, json> shapes;      // dotted config key -> value
+  std::map<std::string, json> buffers;     // image_mean, image_std
   std::map<std::string, double> rounding;  // per buffer: the relative rounding of its stored dtype
 };
 

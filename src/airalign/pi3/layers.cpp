@@ -32,14 +32,18 @@ at::Tensor LayerNormImpl::forward(const at::Tensor& x) const {
   return at::layer_norm(xx, {weight.size(0)}, weight, bias, eps);
 }
 
-LayerScaleImpl::LayerScaleImpl(int64_t dim) { gamma = register_parameter("gamma", torch::empty({dim}), false); }
+LayerScaleImpl::LayerScaleImpl(int64_t dim) {
+  gamma = register_parameter("gamma", torch::empty({dim}), false);
+}
 
 MlpImpl::MlpImpl(int64_t dim, int64_t hidden, bool bias) {
   fc1 = register_module("fc1", Linear(dim, hidden, bias));
   fc2 = register_module("fc2", Linear(hidden, dim, bias));
 }
 
-at::Tensor MlpImpl::forward(const at::Tensor& x) const { return fc2->forward(at::gelu(fc1->forward(x))); }
+at::Tensor MlpImpl::forward(const at::Tensor& x) const {
+  return fc2->forward(at::gelu(fc1->forward(x)));
+}
 
 // ---- RoPE2D ---------------------------------------------------------------------------------------------------
 
@@ -57,7 +61,7 @@ RopeTables make_rope_tables(const at::Tensor& pos, int64_t head_dim, double base
   const int64_t max_pos = pos.max().item<int64_t>() + 1;
   auto t = torch::arange(max_pos, f32);
   auto freqs = torch::outer(t, inv_freq).to(dtype);  // angles in float32, then cast to the working dtype
-  freqs = torch::cat({freqs, freqs}, -1);           // [P, D]
+  freqs = torch::cat({freqs, freqs}, -1);            // [P, D]
   auto cos = freqs.cos(), sin = freqs.sin();
   auto py = pos.select(2, 0), px = pos.select(2, 1);  // [S, T]
   auto gather = [](const at::Tensor& table, const at::Tensor& p) {
@@ -132,12 +136,18 @@ std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
 #if TORCH_VERSION_MAJOR >= 2
   auto q = at::zeros({1, 2, 8, 64}, at::TensorOptions().dtype(dtype).device(device));
   switch (at::_fused_sdp_choice(q, q, q)) {
-    case 0: return "sdpa:math";
-    case 1: return "sdpa:flash_attention";
-    case 2: return "sdpa:efficient_attention";
-    case 3: return "sdpa:cudnn_attention";
-    case 4: return "sdpa:overrideable";
-    default: return "sdpa:none";
+    case 0:
+      return "sdpa:math";
+    case 1:
+      return "sdpa:flash_attention";
+    case 2:
+      return "sdpa:efficient_attention";
+    case 3:
+      return "sdpa:cudnn_attention";
+    case 4:
+      return "sdpa:overrideable";
+    default:
+      return "sdpa:none";
   }
 #else
   (void)device;
@@ -199,7 +209,7 @@ at::Tensor interpolate_pos_embed(const at::Tensor& pos_embed, int64_t ph, int64_
   const auto M = static_cast<int64_t>(std::llround(std::sqrt(static_cast<double>(n))));
   if (M * M != n) fail("encoder.pos_embed: {} grid slots do not form a square grid", n);
   if (ph == M && pw == M) return pos_embed.to(out_dtype);  // stored table used as is (square input at img_size)
-  auto pe = pos_embed.to(torch::kFloat);  // float32 island, whatever the model dtype
+  auto pe = pos_embed.to(torch::kFloat);                   // float32 island, whatever the model dtype
   auto cls = pe.narrow(1, 0, 1);
   auto grid = pe.narrow(1, 1, n).reshape({1, M, M, D}).permute({0, 3, 1, 2});
   auto opts = F::InterpolateFuncOptions().align_corners(false).antialias(antialias);

@@ -102,9 +102,9 @@ class BlockImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Block);
 
-// DINOv2-reg pos-embed resize (docs/pi3.md §3): grid part cast to float32, bicubic antialiased by output size (offset 0) or
-// by scale factor (grid + offset)/grid when `offset` != 0; result cast to `out_dtype`. [1, 1 + ph*pw, D].
-at::Tensor interpolate_pos_embed(const at::Tensor& pos_embed /*[1, 1+G*G, D]*/, int64_t ph, int64_t pw,
-                                 bool antialias, double offset, const std::string& mode, c10::ScalarType out_dtype);
+// DINOv2-reg pos-embed resize (docs/pi3.md §3): grid part cast to float32, bicubic antialiased by output size (offset
+// 0) or by scale factor (grid + offset)/grid when `offset` != 0; result cast to `out_dtype`. [1, 1 + ph*pw, D].
+at::Tensor interpolate_pos_embed(const at::Tensor& pos_embed /*[1, 1+G*G, D]*/, int64_t ph, int64_t pw, bool antialias,
+                                 double offset, const std::string& mode, c10::ScalarType out_dtype);
 
 }  // namespace airalign::pi3

@@ -16,7 +16,9 @@ namespace {
 void tap(Taps* taps, const std::string& name, const at::Tensor& t) {
   if (taps) (*taps)[name] = t.detach().contiguous();
 }
-bool is_reduced(c10::ScalarType t) { return t == c10::kBFloat16 || t == c10::kHalf; }
+bool is_reduced(c10::ScalarType t) {
+  return t == c10::kBFloat16 || t == c10::kHalf;
+}
 }  // namespace
 
 Precision Precision::make(c10::ScalarType dtype, c10::Device device) {
@@ -35,12 +37,14 @@ ConvProjImpl::ConvProjImpl(int64_t patch, int64_t dim) {
   bias = register_parameter("bias", torch::empty({dim}), false);
 }
 
-PatchEmbedImpl::PatchEmbedImpl(int64_t p, int64_t dim) : patch(p) { proj = register_module("proj", ConvProj(p, dim)); }
+PatchEmbedImpl::PatchEmbedImpl(int64_t p, int64_t dim) : patch(p) {
+  proj = register_module("proj", ConvProj(p, dim));
+}
 
 at::Tensor PatchEmbedImpl::forward(const at::Tensor& x) const {
   const auto& w = proj->weight;
   auto y = at::conv2d(x.to(w.scalar_type()), w, proj->bias, {patch, patch});  // [V, dim, ph, pw]
-  return y.flatten(2).transpose(1, 2);                                         // token t = y*pw + x
+  return y.flatten(2).transpose(1, 2);                                        // token t = y*pw + x
 }
 
 EncoderImpl::EncoderImpl(const Pi3Config& c) : cfg(c.encoder), patch_size(c.patch_size) {
@@ -53,8 +57,8 @@ EncoderImpl::EncoderImpl(const Pi3Config& c) : cfg(c.encoder), patch_size(c.patc
         register_parameter("register_tokens", torch::empty({1, e.num_register_tokens, e.embed_dim}), false);
   patch_embed = register_module("patch_embed", PatchEmbed(c.patch_size, e.embed_dim));
   blocks = register_module("blocks", torch::nn::ModuleList());
-  BlockOptions o{e.embed_dim, e.num_heads, e.mlp_ratio, e.qkv_bias, e.proj_bias, e.ffn_bias, e.layerscale,
-                 false,       1e-5,        e.ln_eps};
+  BlockOptions o{e.embed_dim, e.num_heads,  e.mlp_ratio, e.qkv_bias, e.proj_bias,
+                 e.ffn_bias,  e.layerscale, false,       1e-5,       e.ln_eps};
   for (int64_t i = 0; i < e.depth; ++i) blocks->push_back(Block(o));
   norm = register_module("norm", LayerNorm(e.embed_dim, e.ln_eps));
 }
@@ -74,7 +78,8 @@ at::Tensor EncoderImpl::pos_embed_for(int64_t ph, int64_t pw, c10::ScalarType dt
 void EncoderImpl::set_pos_embed_for(int64_t ph, int64_t pw, const at::Tensor& table) const {
   const int64_t D = pos_embed.size(2);
   if (table.dim() != 3 || table.size(0) != 1 || table.size(1) != 1 + ph * pw || table.size(2) != D)
-    fail("pos-embed table for a {}x{} grid must be [1, {}, {}], got {}", ph, pw, 1 + ph * pw, D, c10::str(table.sizes()));
+    fail("pos-embed table for a {}x{} grid must be [1, {}, {}], got {}", ph, pw, 1 + ph * pw, D,
+         c10::str(table.sizes()));
   const auto act = cls_token.scalar_type();
   std::lock_guard<std::mutex> lock(cache_mu_);
   pos_cache_[std::make_tuple(ph, pw, static_cast<int>(act), pos_embed.device().str())] =
@@ -110,8 +115,8 @@ at::Tensor EncoderImpl::forward(const at::Tensor& x, Taps* taps) const {
 TransformerDecoderImpl::TransformerDecoderImpl(const TransformerDecoderConfig& c) : cfg(c) {
   projects = register_module("projects", Linear(c.in_dim, c.embed_dim, true));
   blocks = register_module("blocks", torch::nn::ModuleList());
-  BlockOptions o{c.embed_dim, c.num_heads, c.mlp_ratio, true, true, true, c.layerscale, c.qk_norm, c.qk_norm_eps,
-                 c.ln_eps};
+  BlockOptions o{c.embed_dim, c.num_heads,  c.mlp_ratio, true,          true,
+                 true,        c.layerscale, c.qk_norm,   c.qk_norm_eps, c.ln_eps};
   for (int64_t i = 0; i < c.depth; ++i) blocks->push_back(Block(o));
   linear_out = register_module("linear_out", Linear(c.embed_dim, c.out_dim, true));
 }
@@ -152,9 +157,9 @@ CameraHeadImpl::CameraHeadImpl(const CameraHeadConfig& c) {
   for (int64_t i = 0; i < c.num_res_blocks; ++i) res_conv->push_back(ResConvBlock(c.dim));
   more_mlps = register_module("more_mlps", torch::nn::ModuleList());
   more_mlps->push_back(Linear(c.dim, c.dim, true));  // more_mlps.0
-  more_mlps->push_back(torch::nn::ReLU());          // more_mlps.1
+  more_mlps->push_back(torch::nn::ReLU());           // more_mlps.1
   more_mlps->push_back(Linear(c.dim, c.dim, true));  // more_mlps.2
-  more_mlps->push_back(torch::nn::ReLU());          // more_mlps.3
+  more_mlps->push_back(torch::nn::ReLU());           // more_mlps.3
   fc_t = register_module("fc_t", Linear(c.dim, 3, true));
   fc_rot = register_module("fc_rot", Linear(c.dim, 9, true));
 }
@@ -196,14 +201,24 @@ Pi3Impl::Pi3Impl(const Pi3Config& c) : cfg_(c) {
   c.validate("pi3 config");
   const int64_t R = c.decoder.num_register_tokens, C = c.decoder.dim;
   register_token = register_parameter("register_token", torch::empty({1, 1, R, C}), false);
-  image_mean = register_buffer("image_mean", torch::tensor(std::vector<double>(c.image_mean.begin(), c.image_mean.end()),
-                                                           torch::kFloat).reshape({1, 3, 1, 1}));
-  image_std = register_buffer("image_std", torch::tensor(std::vector<double>(c.image_std.begin(), c.image_std.end()),
-                                                         torch::kFloat).reshape({1, 3, 1, 1}));
+  image_mean = register_buffer(
+      "image_mean", torch::tensor(std::vector<double>(c.image_mean.begin(), c.image_mean.end()), torch::kFloat)
+                        .reshape({1, 3, 1, 1}));
+  image_std = register_buffer(
+      "image_std",
+      torch::tensor(std::vector<double>(c.image_std.begin(), c.image_std.end()), torch::kFloat).reshape({1, 3, 1, 1}));
   encoder = register_module("encoder", Encoder(c));
   decoder = register_module("decoder", torch::nn::ModuleList());
-  BlockOptions o{C, c.decoder.num_heads, c.decoder.mlp_ratio, true, true, true, c.decoder.layerscale,
-                 c.decoder.qk_norm, c.decoder.qk_norm_eps, c.decoder.ln_eps};
+  BlockOptions o{C,
+                 c.decoder.num_heads,
+                 c.decoder.mlp_ratio,
+                 true,
+                 true,
+                 true,
+                 c.decoder.layerscale,
+                 c.decoder.qk_norm,
+                 c.decoder.qk_norm_eps,
+                 c.decoder.ln_eps};
   for (int64_t i = 0; i < c.decoder.depth; ++i) decoder->push_back(Block(o));
   point_decoder = register_module("point_decoder", TransformerDecoder(c.point_decoder));
   point_head = register_module("point_head", LinearPts3d(c.point_head));
@@ -261,9 +276,8 @@ DecoderOutput Pi3Impl::decode(const at::Tensor& tokens, int64_t B, int64_t N, in
   std::vector<at::Tensor> outs;
   for (int64_t i = 0; i < depth; ++i) {
     const bool g = is_global_block(i);
-    hidden = decoder->at<BlockImpl>(i).forward(hidden.reshape(g ? std::vector<int64_t>{B, N * L, C}
-                                                                : std::vector<int64_t>{BN, L, C}),
-                                               g ? &global : &frame);
+    hidden = decoder->at<BlockImpl>(i).forward(
+        hidden.reshape(g ? std::vector<int64_t>{B, N * L, C} : std::vector<int64_t>{BN, L, C}), g ? &global : &frame);
     auto per_view = hidden.reshape({BN, L, C});
     if (taps) tap(taps, "dec_block_" + std::to_string(i), per_view);
     if (i >= depth - keep) outs.push_back(per_view);
@@ -282,9 +296,11 @@ RopeTables td_tables(const TransformerDecoderImpl& td, const at::Tensor& pos, do
 ViewFeatures Pi3Impl::features(const at::Tensor& tokens, int64_t B, int64_t N, int64_t ph, int64_t pw) const {
   auto dec = decode(tokens, B, N, ph, pw);
   const int64_t R = cfg_.decoder.num_register_tokens, hw = ph * pw;
-  auto cam_hidden = camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
+  auto cam_hidden =
+      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
   auto cam = camera_head->forward(cam_hidden.narrow(1, R, hw).to(prec_.head), false);
-  auto pts_hidden = point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
+  auto pts_hidden =
+      point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
   return {cam.more_mlps, patch_mean(pts_hidden)};
 }
 
@@ -319,8 +335,8 @@ Pi3Output Pi3Impl::forward(const at::Tensor& images, Taps* taps) const {
   tap(taps, "cam_fc_rot", cam.fc_rot);
   out.camera_poses = cam.poses.reshape({B, N, 4, 4});
   // camera-to-world: R·p + t per pixel
-  auto Rm = cam.poses.narrow(1, 0, 3).narrow(2, 0, 3);      // [BN, 3, 3]
-  auto t = cam.poses.narrow(1, 0, 3).select(2, 3);          // [BN, 3]
+  auto Rm = cam.poses.narrow(1, 0, 3).narrow(2, 0, 3);  // [BN, 3, 3]
+  auto t = cam.poses.narrow(1, 0, 3).select(2, 3);      // [BN, 3]
   auto lp = out.local_points.reshape({B * N, H * W, 3});
   out.points = (at::matmul(lp, Rm.transpose(1, 2)) + t.unsqueeze(1)).reshape({B, N, H, W, 3});
   tap(taps, "camera_poses", out.camera_poses);
@@ -336,14 +352,16 @@ std::map<std::string, c10::ScalarType> Pi3Impl::target_dtypes(const Precision& p
   for (const auto& kv : named_buffers(true)) out[kv.key()] = p.act;
   for (const auto& m : named_modules("", /*include_self=*/false)) {
     const std::string& name = m.key();
-    const bool in_head = name.rfind("point_head", 0) == 0 || name.rfind("conf_head", 0) == 0 ||
-                         name.rfind("camera_head", 0) == 0;
+    const bool in_head =
+        name.rfind("point_head", 0) == 0 || name.rfind("conf_head", 0) == 0 || name.rfind("camera_head", 0) == 0;
     const bool matmul = dynamic_cast<const LinearImpl*>(m.value().get()) != nullptr ||
                         dynamic_cast<const ConvProjImpl*>(m.value().get()) != nullptr;
     for (const auto& kv : m.value()->named_parameters(/*recurse=*/false)) {
       auto full = name + "." + kv.key();
-      if (in_head) out[full] = p.head;
-      else if (matmul) out[full] = p.compute;
+      if (in_head)
+        out[full] = p.head;
+      else if (matmul)
+        out[full] = p.compute;
     }
   }
   return out;
@@ -391,8 +409,8 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
     if (!e) {
       missing.push_back(name);
     } else if (e->shape != t.sizes().vec()) {
-      mismatched.push_back(fmt::format("{} (file {}, model {})", name, c10::str(c10::IntArrayRef(e->shape)),
-                                       c10::str(t.sizes())));
+      mismatched.push_back(
+          fmt::format("{} (file {}, model {})", name, c10::str(c10::IntArrayRef(e->shape)), c10::str(t.sizes())));
     } else if (e->dtype != "F32" && e->dtype != "F16" && e->dtype != "BF16" && e->dtype != "F64") {
       mismatched.push_back(fmt::format("{} (dtype {}, expected a floating-point dtype)", name, e->dtype));
     }

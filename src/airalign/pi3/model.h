@@ -109,9 +109,9 @@ class ResConvBlockImpl : public torch::nn::Module {
 TORCH_MODULE(ResConvBlock);
 
 struct CameraHeadOutput {
-  at::Tensor resconv;    // [V, hw, C] after the residual blocks
-  at::Tensor avgpool;    // [V, C] mean over the patch grid
-  at::Tensor more_mlps;  // [V, C] AirAlign's c_v
+  at::Tensor resconv;              // [V, hw, C] after the residual blocks
+  at::Tensor avgpool;              // [V, C] mean over the patch grid
+  at::Tensor more_mlps;            // [V, C] AirAlign's c_v
   at::Tensor fc_t, fc_rot, poses;  // [V,3], [V,9], [V,4,4] (undefined when only features were asked for)
 };
 

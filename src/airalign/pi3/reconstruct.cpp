@@ -20,9 +20,8 @@ ReconstructionFiles write_reconstruction(const std::string& out_dir, const std::
   const int64_t N = out.points.size(1);
   auto pts = out.points[0].to(at::kFloat).cpu().reshape({-1, 3});
   auto keep = at::sigmoid(out.conf[0].to(at::kFloat).cpu().reshape({-1})) > conf_threshold;
-  auto rgb = (images.to(at::kFloat).cpu().permute({0, 2, 3, 1}).reshape({-1, 3}).clamp(0, 1) * 255.0)
-                 .round()
-                 .to(at::kByte);
+  auto rgb =
+      (images.to(at::kFloat).cpu().permute({0, 2, 3, 1}).reshape({-1, 3}).clamp(0, 1) * 255.0).round().to(at::kByte);
   auto idx = keep.nonzero().squeeze(1);
   auto kp = pts.index_select(0, idx).contiguous();
   auto kc = rgb.index_select(0, idx).contiguous();
@@ -48,8 +47,8 @@ ReconstructionFiles write_reconstruction(const std::string& out_dir, const std::
     std::vector<std::vector<double>> m(4, std::vector<double>(4));
     for (int i = 0; i < 4; ++i)
       for (int j = 0; j < 4; ++j) m[i][j] = poses[v][i][j].item<double>();
-    cams.push_back({{"image", v < static_cast<int64_t>(image_names.size()) ? image_names[v] : ""},
-                    {"camera_to_world", m}});
+    cams.push_back(
+        {{"image", v < static_cast<int64_t>(image_names.size()) ? image_names[v] : ""}, {"camera_to_world", m}});
   }
   io::json doc = {{"convention", "camera-to-world 4x4 (world = R * camera + t), pi3 output, arbitrary scale"},
                   {"cameras", cams},
