@@ -5,7 +5,7 @@
 // decoder's shape measured in the same run. The naive plan gets its images decoded once, so only compute differs.
 //
 //   build/bench/bench_extract [--config tiny|full|FILE] [--images 54] [--image-size 448] [--dtype f32|bf16]
-//                             [--device cpu|cuda] [--batch 4] [--no-naive] [--json out.json]
+//                             [--device cpu|cuda] [--batch 4|0=auto] [--no-naive] [--json out.json]
 //
 // tiny = the fixture's small π³ (tests/data/pi3_tiny/config.json dims); full = the published size (use fewer
 // images there: 2916 full-size pairs take hours on 2 cores).
@@ -72,7 +72,8 @@ int main(int argc, char** argv) {
   int64_t batch = 4;
   bool no_naive = false;
   app.add_option("--device", device_s)->capture_default_str();
-  app.add_option("--batch", batch, "unordered pairs per decoder run of the engine")->capture_default_str();
+  app.add_option("--batch", batch, "unordered pairs per decoder run of the engine (0: auto, as extract --batch auto)")
+      ->capture_default_str();
   app.add_flag("--no-naive", no_naive, "time the engine only (the naive plan is N^2 full forwards)");
   app.add_option("--json", json_out, "also write the results as JSON here");
   CLI11_PARSE(app, argc, argv);
@@ -176,6 +177,7 @@ int main(int argc, char** argv) {
                      {"images", images},
                      {"image_size", size},
                      {"batch", batch},
+                     {"batch_used", s.batch},
                      {"ordered_pairs", n_pairs},
                      {"engine_seconds", t_engine},
                      {"engine_pairs_per_s", pairs_per_s},

@@ -182,8 +182,9 @@ int main(int argc, char** argv) {
     auto t0 = std::chrono::steady_clock::now();
     auto l = pi3::load_pi3(path, "", pi3::Precision::make(at::kFloat, at::kCPU));
     double load = seconds_since(t0);
-    std::cout << fmt::format("checkpoint load (f32, mmap): {:.3f}s for {} tensors ({} zero-copy), {} parameters\n",
-                             load, l.stats.tensors, l.stats.zero_copy, l.stats.parameters);
+    std::cout << fmt::format(
+        "checkpoint load (f32, mmap): {:.3f}s for {} tensors ({} zero-copy, paged in {:.3f}s), {} parameters\n", load,
+        l.stats.tensors, l.stats.zero_copy, l.stats.prefault_seconds, l.stats.parameters);
     if (which != "bf16") g_f32 = l.model;
     l.model = pi3::Pi3(nullptr);
     if (which != "f32") {
@@ -254,11 +255,21 @@ int main(int argc, char** argv) {
       ->MinTime(2.0)
       ->UseRealTime();
   {
-    // warm-up outside the timed runs: first touch of the (mapped) weights and of the work buffers
+    // Warm-up outside the timed runs, reported: the first pair after the load (work buffers allocated for the
+    // first time; the mapped weights were paged in by the load) against the second, warm one.
     at::NoGradGuard ng;
     auto imgs = pair_images();
-    for (auto* m : {&g_f32, &g_bf16})
-      if (!m->is_empty()) (*m)->forward(imgs);
+    for (auto [m, name] : {std::pair{&g_f32, "f32"}, std::pair{&g_bf16, "bf16"}}) {
+      if (m->is_empty()) continue;
+      auto t0 = std::chrono::steady_clock::now();
+      (*m)->forward(imgs);
+      const double first = seconds_since(t0);
+      t0 = std::chrono::steady_clock::now();
+      (*m)->forward(imgs);
+      const double second = seconds_since(t0);
+      std::cout << fmt::format("first pair after start ({}): {:.2f}s, the next (warm): {:.2f}s ({:+.1f}%)\n", name,
+                               first, second, 100 * (first / second - 1));
+    }
   }
   RatioReporter rep;
   benchmark::RunSpecifiedBenchmarks(&rep);

@@ -113,7 +113,7 @@ else
     --batches 1,4,16,64 --dtypes bf16,f32 --reps 3 --json "$out/bench_device.json"
   if [ "$opencv" = ON ]; then
     run_step bench_extract "$out/bench_extract.log" "$bin/bench/bench_extract" --config full --images 54 \
-      --image-size 448 --dtype bf16 --device cuda --batch 16 --no-naive --json "$out/bench_extract.json"
+      --image-size 448 --dtype bf16 --device cuda --batch 0 --no-naive --json "$out/bench_extract.json"
   fi
   run_step bench_train "$out/bench_train.log" "$bin/bench/bench_train" --device cuda --rows 409600 --batch 2048 \
     --json "$out/bench_train.json"

@@ -363,6 +363,41 @@ TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
   EXPECT_EQ(test::snapshot_files(many), test::snapshot_files(one));
 }
 
+TEST_F(ExtractTest, BatchAutoPicksABatchSizeAndSaysWhich) {
+  test::TempDir out;
+  std::string args = extract_args(out.str("auto"));
+  const auto at = args.find("--batch 3");
+  ASSERT_NE(at, std::string::npos);
+  auto r = test::run_cli(std::string(args).replace(at, 9, "--batch auto"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("--batch auto on "), std::string::npos) << r.err;
+  if (!test::device().is_cuda()) {
+    // On the CPU auto means 4 pairs: the same store as an explicit --batch 4, byte for byte.
+    EXPECT_NE(r.err.find("in batches of 4"), std::string::npos) << r.err;
+    std::string four = extract_args(out.str("four"));
+    ASSERT_EQ(test::run_cli(four.replace(four.find("--batch 3"), 9, "--batch 4")).exit_code, 0);
+    EXPECT_EQ(test::snapshot_files(out.str("auto")), test::snapshot_files(out.str("four")));
+  } else {
+    auto a = load_store(out.str("auto")), ref = load_store(ref_store());
+    EXPECT_LE(test::scaled_diff(a.f_cam, ref.f_cam), 1e-5);
+    EXPECT_LE(test::scaled_diff(a.f_pts, ref.f_pts), 1e-5);
+  }
+  for (const char* bad : {"0", "x", "-2", "4x"}) {
+    auto b = test::run_cli(std::string(args).replace(at, 9, std::string("--batch ") + bad));
+    EXPECT_EQ(b.exit_code, 2) << bad;
+    EXPECT_NE(b.err.find("--batch"), std::string::npos) << b.err;
+    EXPECT_NE(b.err.find("auto"), std::string::npos) << b.err;
+  }
+}
+
+TEST(ExtractBatch, TheLargestBatchThatFitsWithAReserve) {
+  const int64_t GB = 1000000000;
+  EXPECT_EQ(batch_that_fits(10 * GB, GB, GB / 2, 64), 15);  // (8.5 - 1) / 0.5
+  EXPECT_EQ(batch_that_fits(80 * GB, 2 * GB, GB / 4, 64), 64);  // capped
+  EXPECT_EQ(batch_that_fits(GB, 2 * GB, GB, 64), 1);            // never below one pair
+  EXPECT_EQ(batch_that_fits(10 * GB, 0, 0, 16), 16);
+}
+
 TEST_F(ExtractTest, OtherSettingsAreRefused) {
   test::TempDir out;
   ASSERT_EQ(test::run_cli(extract_args(out.str("s"))).exit_code, 0);
@@ -414,6 +449,42 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
   unsetenv("SLURM_ARRAY_TASK_MIN");
   unsetenv("SLURM_ARRAY_TASK_COUNT");
   EXPECT_EQ(resolve_rank(""), std::make_pair(0, 1));
+  setenv("RANK", "3", 1);  // torchrun
+  setenv("WORLD_SIZE", "6", 1);
+  EXPECT_EQ(resolve_rank(""), std::make_pair(3, 6));
+  unsetenv("RANK");
+  unsetenv("WORLD_SIZE");
+  setenv("JOB_COMPLETION_INDEX", "7", 1);  // a Kubernetes Indexed Job: the count must be given
+  try {
+    resolve_rank("");
+    ADD_FAILURE() << "JOB_COMPLETION_INDEX without JOB_COMPLETIONS was accepted";
+  } catch (const UsageError& e) {
+    EXPECT_NE(std::string(e.what()).find("JOB_COMPLETIONS"), std::string::npos) << e.what();
+  }
+  setenv("JOB_COMPLETIONS", "10", 1);
+  EXPECT_EQ(resolve_rank(""), std::make_pair(7, 10));
+  setenv("JOB_COMPLETIONS", "7", 1);
+  EXPECT_THROW(resolve_rank(""), UsageError);  // index 7 of 7 workers
+  unsetenv("JOB_COMPLETION_INDEX");
+  unsetenv("JOB_COMPLETIONS");
+  EXPECT_EQ(resolve_rank(""), std::make_pair(0, 1));
+}
+
+TEST(ExtractRank, OneGpuPerWorkerFromTheLocalRank) {
+  EXPECT_EQ(worker_device("cuda", 4), "cuda");  // no local rank: as given
+  setenv("SLURM_LOCALID", "2", 1);
+  EXPECT_EQ(worker_device("cuda", 4), "cuda:2");
+  EXPECT_EQ(worker_device("cuda:1", 4), "cuda:1");  // an explicit index wins
+  EXPECT_EQ(worker_device("cpu", 4), "cpu");
+  EXPECT_EQ(worker_device("cuda", 1), "cuda:0");  // each worker sees its own GPU
+  EXPECT_EQ(worker_device("cuda", 0), "cuda");    // no GPU: the device check says so later
+  EXPECT_THROW(worker_device("cuda", 2), UsageError);
+  setenv("LOCAL_RANK", "1", 1);  // torchrun's comes first
+  EXPECT_EQ(worker_device("cuda", 4), "cuda:1");
+  setenv("LOCAL_RANK", "x", 1);
+  EXPECT_THROW(worker_device("cuda", 4), UsageError);
+  unsetenv("LOCAL_RANK");
+  unsetenv("SLURM_LOCALID");
 }
 
 }  // namespace

@@ -76,6 +76,7 @@ TEST(Pi3Load, ConvertsStoredDtypes) {
   auto z = load_pi3(data_path("pi3_tiny/weights.safetensors"), data_path("pi3_tiny/config.json"),
                     Precision::make(at::kFloat, at::kCPU));
   EXPECT_EQ(z.stats.zero_copy, z.stats.tensors);
+  EXPECT_GT(z.stats.prefault_seconds, 0.0);  // the mapping was paged in at load
   EXPECT_EQ(z.stats.parameters, 661756);
 }
 

@@ -4,9 +4,11 @@
 // The tolerances are what bf16 reaches here, measured, with a margin; docs/pi3.md §5 states them.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <torch/version.h>
 
 #include <iostream>
 
+#include "airalign/common/device_info.h"
 #include "airalign/config.h"
 #include "airalign/pi3/model.h"
 #include "test_util.h"
@@ -46,18 +48,31 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
   m->set_precision(Precision::make(at::kBFloat16, dev));
   Taps bf;
   m->forward(imgs, &bf);
-  // Measured on the CPU here (Intel Xeon with AMX and avx512_bf16, 2 threads), seeds 3, 5 and 11, libtorch 1.13
-  // and 2.11 alike (relative L2 against the f32 run): encoder output 5.2e-3..5.4e-3, decoder output 6.2e-3..6.8e-3,
-  // c_v (cam_more_mlps) 5.9e-3..6.5e-3, p_v (point_dec_patch_mean) 5.6e-3..7.1e-3, poses 3.3e-3..6.1e-3, local
-  // points 1.10e-2..1.17e-2, conf 7.6e-3..8.4e-3. The bounds are about 1.7x the worst seen. Random weights, not the
-  // trained checkpoint: its activations may spread otherwise (docs/pi3.md §5).
+  // Two paths, two sets of bounds (relative L2 against the f32 run), docs/pi3.md §5:
+  // - bf16 products that accumulate in f32: hardware bf16 (a CPU with AMX/avx512_bf16, a GPU) and libtorch 2.x's
+  //   emulation on any CPU. Measured on an Intel Xeon with AMX (seeds 3, 5 and 11, libtorch 1.13 and 2.11 alike):
+  //   encoder output 5.2e-3..5.4e-3, decoder output 6.2e-3..6.8e-3, c_v (cam_more_mlps) 5.9e-3..6.5e-3, p_v
+  //   (point_dec_patch_mean) 5.6e-3..7.1e-3, poses 3.3e-3..6.1e-3, local points 1.10e-2..1.17e-2, conf
+  //   7.6e-3..8.4e-3; on an AMD EPYC without AVX-512 with libtorch 2.11 (seed 11): 5.3e-3, 6.5e-3, 6.2e-3, 6.3e-3,
+  //   5.3e-3, 1.09e-2, 7.6e-3. Bounds about 1.7x the worst seen.
+  // - libtorch 1.13's emulated bf16 products on a CPU without native bf16, which lose more (AMD EPYC without
+  //   AVX-512, seed 11): 2.64e-2, 2.13e-2, 1.31e-2, 1.20e-2, 1.00e-2, 3.05e-2, 1.92e-2. Bounds 2x those.
+  // Random weights, not the trained checkpoint: its activations may spread otherwise.
   struct Bound {
     const char* tap;
     double rel;
   };
-  for (const auto& b : {Bound{"enc_patch_tokens", 9e-3}, Bound{"dec_out", 1.2e-2}, Bound{"cam_more_mlps", 1.1e-2},
-                        Bound{"point_dec_patch_mean", 1.2e-2}, Bound{"camera_poses", 1.1e-2},
-                        Bound{"local_points", 2e-2}, Bound{"conf", 1.5e-2}}) {
+  const bool f32_accumulation = dev.is_cuda() || TORCH_VERSION_MAJOR >= 2 || cpu_info().native_bf16;
+  const std::vector<Bound> bounds =
+      f32_accumulation
+          ? std::vector<Bound>{{"enc_patch_tokens", 9e-3}, {"dec_out", 1.2e-2}, {"cam_more_mlps", 1.1e-2},
+                               {"point_dec_patch_mean", 1.2e-2}, {"camera_poses", 1.1e-2}, {"local_points", 2e-2},
+                               {"conf", 1.5e-2}}
+          : std::vector<Bound>{{"enc_patch_tokens", 5.3e-2}, {"dec_out", 4.3e-2}, {"cam_more_mlps", 2.6e-2},
+                               {"point_dec_patch_mean", 2.4e-2}, {"camera_poses", 2e-2}, {"local_points", 6.1e-2},
+                               {"conf", 3.8e-2}};
+  std::cout << "bf16 path: " << (f32_accumulation ? "f32 accumulation" : "libtorch 1.13 emulation") << "\n";
+  for (const auto& b : bounds) {
     ASSERT_TRUE(f32.count(b.tap) && bf.count(b.tap)) << b.tap;
     const double e = rel_l2(bf.at(b.tap), f32.at(b.tap));
     std::cout << "bf16 vs f32 over the full depth on " << dev.str() << ": " << b.tap << " relative L2 " << e

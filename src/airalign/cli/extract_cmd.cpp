@@ -1,7 +1,9 @@
 // airalign extract | features check: filling and verifying a feature store.
 #include <spdlog/spdlog.h>
 
+#include <cstdlib>
 #include <iostream>
+#include <string>
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
@@ -29,11 +31,29 @@ void setup_extract(CLI::App& app) {
   c->add_option("--loader-threads", o->loader_threads,
                 "threads decoding the next scene's images while the current one runs (0: 4 on CUDA, 1 on the CPU)")
       ->capture_default_str();
-  c->add_option("--batch", o->batch, "pairs per decoder batch")->capture_default_str();
-  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
+  c->add_option_function<std::string>(
+       "--batch",
+       [o](const std::string& v) {
+         if (v == "auto") {
+           o->batch = 0;
+           return;
+         }
+         char* end = nullptr;
+         const long long n = std::strtoll(v.c_str(), &end, 10);
+         if (v.empty() || *end != '\0' || n < 1 || n > 4096)
+           throw CLI::ValidationError("--batch", "\"" + v + "\" is neither a number of pairs (1..4096) nor auto");
+         o->batch = n;
+       },
+       "unordered pairs per decoder batch, or auto (the largest that fits the GPU's free memory; 4 on the CPU)")
+      ->default_str(std::to_string(o->batch));
+  c->add_option("--device", o->device,
+                "cpu | cuda[:N]; plain cuda under a launcher takes the GPU of the worker's local rank (LOCAL_RANK, "
+                "SLURM_LOCALID, OMPI_COMM_WORLD_LOCAL_RANK)")
+      ->capture_default_str();
   c->add_option("--shard", o->shard,
                 "this worker's part i/N (default: SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE, "
-                "SLURM_ARRAY_TASK_ID/COUNT)");
+                "RANK/WORLD_SIZE (torchrun), SLURM_ARRAY_TASK_ID/COUNT, JOB_COMPLETION_INDEX/JOB_COMPLETIONS "
+                "(Kubernetes Indexed Job))");
   c->add_option("--scenes", o->scenes, "only these scene folders");
   c->add_option("--pairs-per-scene", o->pairs_per_scene, "subsample K pairs per scene (0: all)")->capture_default_str();
   c->add_option("--subsample", o->subsample, "uniform | balanced (over the frame offset)")->capture_default_str();
@@ -45,9 +65,9 @@ void setup_extract(CLI::App& app) {
     auto s = features::run_extract(*o);
     spdlog::info(
         "extract: worker {}/{} done in {:.1f}s: {} shards written ({} were complete), {} pairs ({:.2f} pairs/s), {} "
-        "skipped; {} encoder images, {} decoder runs",
+        "skipped; {} encoder images, {} decoder runs in batches of {}",
         s.rank, s.world, s.seconds, s.shards_written, s.shards_already, s.pairs_written, s.pairs_per_second,
-        s.pairs_skipped, s.encoder_images, s.decoder_runs);
+        s.pairs_skipped, s.encoder_images, s.decoder_runs, s.batch);
   });
 }
 

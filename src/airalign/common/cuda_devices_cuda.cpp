@@ -2,6 +2,7 @@
 #include <ATen/cuda/CUDAContext.h>
 #include <c10/cuda/CUDACachingAllocator.h>
 #include <c10/cuda/CUDAFunctions.h>
+#include <c10/cuda/CUDAGuard.h>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/runtime.h"
@@ -35,6 +36,24 @@ int64_t device_peak_memory_bytes(c10::Device device) {
   const auto idx = device.has_index() ? device.index() : c10::cuda::current_device();
   const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(idx);
   return stats.allocated_bytes[static_cast<size_t>(c10::CachingAllocator::StatType::AGGREGATE)].peak;
+}
+
+int64_t device_allocated_bytes(c10::Device device) {
+  if (!device.is_cuda()) return 0;
+  const auto idx = device.has_index() ? device.index() : c10::cuda::current_device();
+  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(idx);
+  return stats.allocated_bytes[static_cast<size_t>(c10::CachingAllocator::StatType::AGGREGATE)].current;
+}
+
+int64_t device_free_memory_bytes(c10::Device device) {
+  if (!device.is_cuda()) return available_memory_bytes();
+  const auto idx = device.has_index() ? device.index() : c10::cuda::current_device();
+  c10::cuda::CUDAGuard guard(static_cast<c10::DeviceIndex>(idx));
+  size_t free = 0, total = 0;
+  C10_CUDA_CHECK(cudaMemGetInfo(&free, &total));
+  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(idx);
+  const auto agg = static_cast<size_t>(c10::CachingAllocator::StatType::AGGREGATE);
+  return static_cast<int64_t>(free) + stats.reserved_bytes[agg].current - stats.allocated_bytes[agg].current;
 }
 
 void reset_device_peak_memory(c10::Device device) {

@@ -16,4 +16,12 @@ int64_t device_peak_memory_bytes(c10::Device) {
 
 void reset_device_peak_memory(c10::Device) {}
 
+int64_t device_free_memory_bytes(c10::Device) {
+  return available_memory_bytes();
+}
+
+int64_t device_allocated_bytes(c10::Device) {
+  return 0;
+}
+
 }  // namespace airalign

@@ -149,9 +149,10 @@ c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device
                  t == c10::kBFloat16 ? "native bf16 matrix products" : "no native bf16 here");
   else if (t == c10::kBFloat16 && device.is_cpu() && !cpu_info().native_bf16)
     spdlog::warn(
-        "{}: --dtype bf16 on a CPU without avx512_bf16 or AMX: bf16 is emulated, about 3x slower than f32 "
-        "(--dtype auto picks f32 here)",
-        who);
+        "{}: --dtype bf16 on a CPU without avx512_bf16 or AMX: bf16 is emulated, about 3x slower than f32{} "
+        "(--dtype auto picks f32 here; docs/pi3.md §5)",
+        who,
+        TORCH_VERSION_MAJOR < 2 ? ", and libtorch 1.13's emulated bf16 products lose about 5x more precision" : "");
   return t;
 }
 

@@ -31,6 +31,11 @@ void device_synchronize(c10::Device device);
 // on the CPU the process's peak resident set (which cannot be reset).
 int64_t device_peak_memory_bytes(c10::Device device);
 void reset_device_peak_memory(c10::Device device);
+// Bytes a new allocation on `device` can still get: on CUDA the driver's free memory plus what the caching
+// allocator holds unused; on the CPU MemAvailable of /proc/meminfo.
+int64_t device_free_memory_bytes(c10::Device device);
+// Bytes currently allocated on `device` (CUDA caching allocator); 0 on the CPU.
+int64_t device_allocated_bytes(c10::Device device);
 
 struct CpuInfo {
   std::string model;               // /proc/cpuinfo "model name"

@@ -121,19 +121,30 @@ void check_dtype_supported(c10::ScalarType dtype, c10::Device device) {
   }
 }
 
-long long peak_rss_bytes() {
-  std::ifstream in("/proc/self/status");
-  std::string key;
-  while (in >> key) {
-    if (key == "VmHWM:") {
+namespace {
+// The number after `key` in a /proc file of "Key: value kB" lines, times 1024; 0 when absent.
+int64_t proc_kib_field(const char* file, const char* key) {
+  std::ifstream in(file);
+  std::string k;
+  while (in >> k) {
+    if (k == key) {
       long long kb = 0;
       in >> kb;
-      return kb * 1024;
+      return static_cast<int64_t>(kb) * 1024;
     }
     std::string rest;
     std::getline(in, rest);
   }
   return 0;
+}
+}  // namespace
+
+int64_t available_memory_bytes() {
+  return proc_kib_field("/proc/meminfo", "MemAvailable:");
+}
+
+long long peak_rss_bytes() {
+  return proc_kib_field("/proc/self/status", "VmHWM:");
 }
 
 }  // namespace airalign

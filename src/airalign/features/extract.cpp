@@ -2,8 +2,11 @@
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
+#include <torch/cuda.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <future>
@@ -79,6 +82,40 @@ PairViewFeatures FeatureExtractor::decode_pairs(const at::Tensor& tokens,
   return {at::cat(cams, 0), at::cat(pts, 0)};
 }
 
+int64_t batch_that_fits(int64_t free, int64_t fixed, int64_t per_pair, int64_t cap) {
+  const double budget = 0.85 * static_cast<double>(free) - static_cast<double>(fixed);
+  const double n = per_pair > 0 ? std::floor(budget / static_cast<double>(per_pair)) : static_cast<double>(cap);
+  return std::clamp<int64_t>(static_cast<int64_t>(std::max(1.0, std::min(n, static_cast<double>(cap)))), 1, cap);
+}
+
+int64_t auto_batch(const FeatureExtractor& fx, int64_t cap) {
+  const auto dev = fx.model()->precision().device;
+  if (!dev.is_cuda()) {
+    spdlog::info("extract: --batch auto on the CPU: 4 pairs per decoder batch");
+    return 4;
+  }
+  at::NoGradGuard ng;
+  const auto sz = fx.image_size();
+  auto tokens = fx.encode(at::rand({2, 3, sz.height, sz.width}), 2);
+  device_synchronize(dev);
+  auto peak_of = [&](const std::vector<std::pair<int64_t, int64_t>>& pairs) {
+    const int64_t before = device_allocated_bytes(dev);
+    reset_device_peak_memory(dev);
+    (void)fx.decode_pairs(tokens, pairs, static_cast<int64_t>(pairs.size()));
+    device_synchronize(dev);
+    return device_peak_memory_bytes(dev) - before;
+  };
+  const int64_t one = peak_of({{0, 1}}), two = peak_of({{0, 1}, {1, 0}});
+  const int64_t per_pair = std::max<int64_t>(two - one, 1), fixed = std::max<int64_t>(one - per_pair, 0);
+  tokens = at::Tensor();
+  const int64_t free = device_free_memory_bytes(dev);
+  const int64_t b = batch_that_fits(free, fixed, per_pair, cap);
+  spdlog::info("extract: --batch auto on {}: {:.2f} GB free, a decoder run takes {:.2f} GB + {:.2f} GB per pair: {} "
+               "pairs per batch (at most {})",
+               dev.str(), free / 1e9, fixed / 1e9, per_pair / 1e9, b, cap);
+  return b;
+}
+
 std::pair<at::Tensor, at::Tensor> ordered_features(const PairViewFeatures& f, int64_t k, bool swapped) {
   auto c = f.cam[k], p = f.pts[k];
   int64_t s = swapped ? 1 : 0, t = swapped ? 0 : 1;
@@ -106,8 +143,10 @@ std::pair<int, int> resolve_rank(const std::string& shard_arg) {
       const char* v = std::getenv(k);
       return v ? v : "";
     };
-    const std::pair<const char*, const char*> vars[] = {
-        {"SLURM_PROCID", "SLURM_NTASKS"}, {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"}, {"PMI_RANK", "PMI_SIZE"}};
+    const std::pair<const char*, const char*> vars[] = {{"SLURM_PROCID", "SLURM_NTASKS"},
+                                                        {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"},
+                                                        {"PMI_RANK", "PMI_SIZE"},
+                                                        {"RANK", "WORLD_SIZE"}};  // torchrun
     for (auto [r, s] : vars) {
       if (!env(r).empty() && !env(s).empty() && parse(env(s), s) > 1) {
         rank = parse(env(r), r);
@@ -121,9 +160,37 @@ std::pair<int, int> resolve_rank(const std::string& shard_arg) {
       rank = parse(env("SLURM_ARRAY_TASK_ID"), "SLURM_ARRAY_TASK_ID") - first;
       world = parse(env("SLURM_ARRAY_TASK_COUNT"), "SLURM_ARRAY_TASK_COUNT");
     }
+    // A Kubernetes Indexed Job: its pods get JOB_COMPLETION_INDEX, but not the Job's completion count, which the
+    // pod template passes as JOB_COMPLETIONS (docs/cluster.md). Without it the worker count would be a guess.
+    if (world == 1 && !env("JOB_COMPLETION_INDEX").empty()) {
+      if (env("JOB_COMPLETIONS").empty())
+        usage_fail(
+            "JOB_COMPLETION_INDEX is set (a Kubernetes Indexed Job) but JOB_COMPLETIONS is not: set it in the pod "
+            "template to the Job's spec.completions, or pass --shard $JOB_COMPLETION_INDEX/N (docs/cluster.md)");
+      rank = parse(env("JOB_COMPLETION_INDEX"), "JOB_COMPLETION_INDEX");
+      world = parse(env("JOB_COMPLETIONS"), "JOB_COMPLETIONS");
+    }
   }
   if (world < 1 || rank < 0 || rank >= world) usage_fail("worker rank {} is not in 0..{}", rank, world - 1);
   return {rank, world};
+}
+
+std::string worker_device(const std::string& device, int64_t cuda_devices) {
+  if (device != "cuda" || cuda_devices < 1) return device;  // an explicit index, the CPU, or no GPU to pick from
+  for (const char* var : {"LOCAL_RANK", "SLURM_LOCALID", "OMPI_COMM_WORLD_LOCAL_RANK", "MPI_LOCALRANKID"}) {
+    const char* v = std::getenv(var);
+    if (!v || !*v) continue;
+    char* end = nullptr;
+    const long local = std::strtol(v, &end, 10);
+    if (!end || *end != '\0' || local < 0) usage_fail("{}: \"{}\" is not a valid local rank", var, v);
+    // One visible GPU: the launcher has given each worker its own (CUDA_VISIBLE_DEVICES), whatever its local rank.
+    if (cuda_devices == 1) return "cuda:0";
+    if (local >= cuda_devices)
+      usage_fail("{}={} but this node shows {} CUDA devices: run at most one worker per GPU, or pass --device cuda:N",
+                 var, local, cuda_devices);
+    return fmt::format("cuda:{}", local);
+  }
+  return device;
 }
 
 // ---- the plan -------------------------------------------------------------------------------------------------
@@ -214,7 +281,7 @@ void ExtractOptions::validate() const {
   if (store_dtype != "f16" && store_dtype != "f32")
     usage_fail("extract: --store-dtype \"{}\": must be f16 or f32", store_dtype);
   if (device.empty()) usage_fail("extract: --device must not be empty (cpu, cuda or cuda:N)");
-  if (batch < 1) usage_fail("extract: --batch {}: must be at least 1", batch);
+  if (batch < 0) usage_fail("extract: --batch {}: must be at least 1 (or auto)", batch);
   if (loader_threads < 0 || loader_threads > 256)
     usage_fail("extract: --loader-threads {}: must be 0 (auto) .. 256", loader_threads);
   if (shard_pairs < 2) usage_fail("extract: --shard-pairs {}: must be at least 2", shard_pairs);
@@ -239,7 +306,9 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   ExtractSummary sum;
   std::tie(sum.rank, sum.world) = resolve_rank(o.shard);
   o.validate();
-  auto device = parse_device(o.device);
+  const std::string device_s = worker_device(o.device, static_cast<int64_t>(torch::cuda::device_count()));
+  if (device_s != o.device) spdlog::info("extract: worker {}/{} runs on {} (its local rank)", sum.rank, sum.world, device_s);
+  auto device = parse_device(device_s);
   auto dtype = choose_compute_dtype(o.dtype, device, "extract");
   auto resize = io::parse_resize_method(o.resize);
   if (!io::image_support_built()) fail("extract: this airalign was built without image support (OpenCV)");
@@ -262,6 +331,8 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spdlog::info("extract: pi3 {} ({} parameters, config {}), {} on {}", o.weights, loaded.stats.parameters,
                loaded.config.source, dtype_name(dtype), device.str());
   FeatureExtractor fx(loaded.model, {o.image_size, o.image_size}, resize);
+  const int64_t batch = o.batch > 0 ? o.batch : auto_batch(fx);
+  sum.batch = batch;
 
   // ---- store spec (identical for every worker) ----
   auto plan = make_plan(index, o.shard_pairs);
@@ -382,7 +453,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
     auto& slot = scene.slot;
     auto& bad = scene.bad;
     at::Tensor tokens;
-    if (!imgs.empty()) tokens = fx.encode(at::stack(imgs), o.batch);
+    if (!imgs.empty()) tokens = fx.encode(at::stack(imgs), batch);
     sum.encoder_images += static_cast<int64_t>(imgs.size());
     for (size_t k : t.shards) {
       const auto& units = sp.shards[k];
@@ -405,11 +476,11 @@ ExtractSummary run_extract(const ExtractOptions& o) {
       // Decoder in batches, advancing the progress per batch.
       PairViewFeatures feats{at::empty({0, 2, fx.cam_dim()}), at::empty({0, 2, fx.pts_dim()})};
       std::vector<at::Tensor> cams, ptss;
-      for (size_t b = 0; b < runs.size(); b += static_cast<size_t>(o.batch)) {
+      for (size_t b = 0; b < runs.size(); b += static_cast<size_t>(batch)) {
         std::vector<std::pair<int64_t, int64_t>> chunk(
             runs.begin() + static_cast<long>(b),
-            runs.begin() + static_cast<long>(std::min(runs.size(), b + static_cast<size_t>(o.batch))));
-        auto f = fx.decode_pairs(tokens, chunk, o.batch);
+            runs.begin() + static_cast<long>(std::min(runs.size(), b + static_cast<size_t>(batch))));
+        auto f = fx.decode_pairs(tokens, chunk, batch);
         cams.push_back(f.cam);
         ptss.push_back(f.pts);
         int64_t served = 0;

@@ -57,8 +57,8 @@ struct ExtractOptions {
   int64_t image_size = 448;
   std::string resize = "area";
   std::string dtype = "auto", store_dtype = "f16", device = "cpu";  // dtype: auto = bf16 where native, else f32
-  int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch)
-  std::string shard;  // "i/N"; empty: from SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_*, PMI_*, else 0/1
+  int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch); 0: auto (auto_batch)
+  std::string shard;  // "i/N"; empty: from the launcher's environment (resolve_rank), else 0/1
   std::vector<std::string> scenes;
   int64_t pairs_per_scene = 0;
   std::string subsample = "uniform";
@@ -77,10 +77,25 @@ struct ExtractSummary {
   int64_t shards_total = 0, shards_mine = 0, shards_already = 0, shards_written = 0;
   int64_t pairs_written = 0, pairs_skipped = 0, encoder_images = 0, decoder_runs = 0;
   double seconds = 0, pairs_per_second = 0;
+  int64_t batch = 0;  // pairs per decoder batch that ran (--batch, or what auto picked)
 };
 
-// Worker rank/size: --shard i/N, else Slurm / Open MPI / PMI environment variables, else 0/1.
+// Worker rank/size: --shard i/N, else the launcher's environment (srun, mpirun, MPICH/Intel MPI, torchrun, Slurm job
+// arrays, Kubernetes Indexed Jobs with JOB_COMPLETIONS; docs/cluster.md), else 0/1.
 std::pair<int, int> resolve_rank(const std::string& shard_arg);
+// The device of this worker: plain "cuda" becomes cuda:<local rank> (LOCAL_RANK, SLURM_LOCALID,
+// OMPI_COMM_WORLD_LOCAL_RANK or MPI_LOCALRANKID) when the node shows several GPUs, cuda:0 when it shows one (the
+// launcher has isolated them); any other value is returned as given. A local rank beyond the GPUs is refused.
+std::string worker_device(const std::string& device, int64_t cuda_devices);
+
+// --batch auto. On CUDA: the largest batch (at most `cap` pairs) whose decoder run fits the device's free memory, from
+// a probe that runs the feature path on one and on two pairs of random tokens and measures the allocator's peak
+// (the fixed part and the cost of each further pair), keeping 15 % of the free memory in reserve for the encoder and
+// fragmentation. On the CPU: 4 pairs (a pair's GEMMs already fill the cores; batching there only costs memory).
+// Logs the figures and the choice.
+int64_t auto_batch(const FeatureExtractor& fx, int64_t cap = 64);
+// The arithmetic of auto_batch: pairs of `per_pair` bytes over `fixed` bytes that fit 85 % of `free`, in 1..cap.
+int64_t batch_that_fits(int64_t free, int64_t fixed, int64_t per_pair, int64_t cap);
 
 ExtractSummary run_extract(const ExtractOptions& o);
 

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <numeric>
 
@@ -225,6 +226,25 @@ std::shared_ptr<SafetensorsFile> SafetensorsFile::open(const std::string& path) 
   f->map_ = m;
   f->data_ = static_cast<const uint8_t*>(m) + 8 + n;
   return f;
+}
+
+double SafetensorsFile::prefault() const {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (map_ && map_len_ > 0) {
+    bool done = false;
+#ifdef MADV_POPULATE_READ
+    done = ::madvise(map_, map_len_, MADV_POPULATE_READ) == 0;  // Linux 5.14+
+#endif
+    if (!done) {
+      // Older kernels: read one byte of every page (the mapping is private, so reading never copies a page).
+      const long page = ::sysconf(_SC_PAGESIZE);
+      const auto* b = static_cast<const volatile uint8_t*>(map_);
+      uint8_t sink = 0;
+      for (size_t off = 0; off < map_len_; off += static_cast<size_t>(page)) sink ^= b[off];
+      (void)sink;
+    }
+  }
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 SafetensorsFile::~SafetensorsFile() {

@@ -80,6 +80,10 @@ class SafetensorsFile : public std::enable_shared_from_this<SafetensorsFile> {
   }
   // Raw bytes of a tensor's data.
   const uint8_t* data(const TensorEntry& e) const { return data_ + e.begin; }
+  // Maps every page of the data into this process now (MADV_POPULATE_READ, else one read per page), so that
+  // tensors aliasing the mapping do not fault pages in, one by one, during the first forward pass. Reads the file
+  // from disk if the page cache does not hold it. Returns the seconds it took.
+  double prefault() const;
   // A tensor's elements, copied out (any alignment); throws naming the file and tensor unless its dtype is I64 / F64.
   std::vector<int64_t> values_i64(const std::string& name) const;
   std::vector<double> values_f64(const std::string& name) const;

@@ -447,6 +447,7 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
     ++st.tensors;
   }
   model.set_precision(p);  // no-op for tensors already in place; records the precision
+  if (st.zero_copy > 0) st.prefault_seconds = file->prefault();
   model.weights_file = std::move(file);
   st.parameters = count_parameters(model);
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -190,12 +190,14 @@ std::vector<std::pair<std::string, std::vector<int64_t>>> state_layout(const Pi3
 struct LoadStats {
   int64_t tensors = 0, zero_copy = 0, converted = 0;
   int64_t parameters = 0;  // element count of parameters (buffers excluded)
-  double seconds = 0;
+  double seconds = 0;           // the whole load, prefault included
+  double prefault_seconds = 0;  // paging in the mapping that zero-copy tensors alias (0 when none do)
 };
 
 // Strict load: every key of the model present in the file with the same shape and every key of the file used.
 // On failure the error lists missing, unexpected and mismatched keys. Tensors already in the target dtype on the
-// CPU alias the mapping (no copy).
+// CPU alias the mapping (no copy); the mapping is then paged in at once (SafetensorsFile::prefault), so the first
+// forward pass runs as fast as the next.
 LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile> file, const Precision& p);
 
 // Builds a model from a checkpoint: config from `config_path` or inferred, then a strict load.
