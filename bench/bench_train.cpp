@@ -3,7 +3,9 @@
 // index_select per batch, cast to float32, both heads, the full loss, AdamW), plus forward-only scoring of the
 // held-out fold. Reports samples/s, achieved GFLOP/s against a float32 GEMM of the heads' shapes measured in the
 // same run, and the projected time of the paper's schedule (5 folds × 550 epochs on PairUAV's 2,044,116 pairs:
-// each round trains on 4/5 and scores 1/5 after every epoch). Not a test: no assertions on timings.
+// each round trains on 4/5 and scores 1/5 after every epoch). In the same run, the fold-batched step (the K folds'
+// heads stacked, `fold_batched = true`, align/fold_batch_training.h) on the same pairs: its samples/s, the ratio to
+// the sequential folds' and its projected schedule. Not a test: no assertions on timings.
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/optim/adamw.h>
@@ -18,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "airalign/align/fold_batch_training.h"
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
 #include "airalign/common/fs.h"
@@ -184,15 +187,66 @@ int main(int argc, char** argv) {
   std::printf("held-out scoring: %.0f samples/s (forward only, batch %lld), %.1f GFLOP/s\n", eval_rate,
               (long long)eval_batch, fwd * eval_rate / 1e9);
 
-  // projection: each of K rounds trains on (K-1)/K of the pairs and scores 1/K after every epoch
+  // ---- fold-batched: the K folds' heads stacked, one step = one batch of every fold (fold_batched = true) ----
+  // The same pairs as the sequential epoch above, dealt K batches per step; K fresh models (as K rounds start).
+  double batched_rate = 0;
+  int64_t batched_steps = 0;
+  {
+    std::vector<AirAlignHeads> models;
+    for (int64_t k = 0; k < folds; ++k) {
+      AirAlignHeads m(spec);
+      m->reset_parameters(static_cast<uint64_t>(k) + 1);
+      m->to(device);
+      models.push_back(m);
+    }
+    StackedHeads stacked(spec, cfg, models, std::vector<AdamStates>(static_cast<size_t>(folds)));
+    const std::vector<char> active(static_cast<size_t>(folds), 1);
+    const std::vector<double> lr(static_cast<size_t>(folds), cfg.lr);
+    auto real = at::ones({folds, batch}, opts);
+    const int64_t per_step = folds * batch;
+    auto batched_step = [&](int64_t s) {
+      // rows s·K·B ... of the permutation, wrapping around: K batches of B rows
+      auto idx = perm.index_select(0, (at::arange(per_step, perm.options()) + s * per_step) % rows);
+      LossTargets tg{targets.table.index_select(0, idx).view({folds, batch, -1})};
+      stacked.step(f_cam.index_select(0, idx).to(at::kFloat).view({folds, batch, cam}),
+                   f_pts.index_select(0, idx).to(at::kFloat).view({folds, batch, pts}), tg, real, active, lr, loss_cfg);
+    };
+    for (int w = 0; w < 2; ++w) batched_step(w);  // warm-up (allocations)
+    sync();
+    batched_steps = (rows + per_step - 1) / per_step;
+    t0 = now();
+    {
+      Progress p("bench fold-batched", batched_steps * per_step, "pairs");
+      for (int64_t s = 0; s < batched_steps; ++s) {
+        batched_step(s);
+        p.advance(per_step);
+      }
+      sync();
+      p.finish();
+    }
+    batched_rate = static_cast<double>(batched_steps * per_step) / (now() - t0);
+  }
+  std::printf(
+      "fold-batched train (%lld folds stacked, %lld steps of %lld x %lld rows): %.0f samples/s, %.2fx the sequential "
+      "folds' %.0f samples/s (%.1f GFLOP/s)\n",
+      (long long)folds, (long long)batched_steps, (long long)folds, (long long)batch, batched_rate,
+      batched_rate / train_rate, train_rate, train_flops * batched_rate / 1e9);
+
+  // projection: each of K rounds trains on (K-1)/K of the pairs and scores 1/K after every epoch; fold-batched, the
+  // K rounds' training runs at the batched rate and the scoring stays per fold
   const double n = static_cast<double>(full_pairs);
   const double per_epoch = n * (folds - 1) / folds / train_rate + n / folds / eval_rate;
   const double total = per_epoch * static_cast<double>(epochs) * static_cast<double>(folds);
+  const double per_epoch_batched = n * (folds - 1) / batched_rate + n / eval_rate;  // all K rounds' epochs
+  const double total_batched = per_epoch_batched * static_cast<double>(epochs);
   std::printf(
       "projected: one epoch of one round on %lld pairs: %s; the paper's schedule (%lld folds x %lld epochs): "
       "%s (%.1f days) on this machine\n",
       (long long)full_pairs, format_duration(per_epoch).c_str(), (long long)folds, (long long)epochs,
       format_duration(total).c_str(), total / 86400.0);
+  std::printf("projected fold-batched: one epoch of all %lld rounds: %s; the paper's schedule: %s (%.1f days)\n",
+              (long long)folds, format_duration(per_epoch_batched).c_str(), format_duration(total_batched).c_str(),
+              total_batched / 86400.0);
   std::printf("features on the device: %.1f GB for the full store in f16\n", n * (cam + pts) * 2 / 1e9);
   std::printf("peak RSS %.2f GB\n", peak_rss_bytes() / 1e9);
   if (!json_out.empty()) {
@@ -208,6 +262,10 @@ int main(int argc, char** argv) {
                      {"fraction_of_f32_gemm", achieved / gemm},
                      {"f32_gemm_gflops", gemm},
                      {"projected_schedule_days", total / 86400.0},
+                     {"fold_batched_train_samples_per_s", batched_rate},
+                     {"fold_batched_speedup", batched_rate / train_rate},
+                     {"fold_batched_steps", batched_steps},
+                     {"projected_schedule_days_fold_batched", total_batched / 86400.0},
                      {"schedule", {{"pairs", full_pairs}, {"folds", folds}, {"epochs", epochs}}}};
     write_file_atomic(json_out, j.dump(1) + "\n");
   }

@@ -156,5 +156,17 @@ TEST(TrainConfig, IdentityHoldsTheDeviceKindAndEvalBatch) {
   EXPECT_NE(a.identity_json(), b.identity_json());
 }
 
+TEST(TrainConfig, FoldBatchedIsPartOfTheIdentityAndLeftOutAtItsDefault) {
+  TrainConfig a, b;
+  EXPECT_FALSE(a.fold_batched);
+  EXPECT_TRUE(a.to_json().contains("fold_batched"));         // config.json names it
+  EXPECT_FALSE(a.identity_json().contains("fold_batched"));  // runs made before the key keep their identity
+  b.set("fold_batched=true");
+  EXPECT_TRUE(b.fold_batched);
+  EXPECT_NE(a.identity_json(), b.identity_json());  // other kernels and summation orders: another run
+  EXPECT_EQ(b.identity_json()["fold_batched"], true);
+  EXPECT_THROW(b.set("fold_batched=2"), Error);
+}
+
 }  // namespace
 }  // namespace airalign::align

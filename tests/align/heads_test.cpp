@@ -111,6 +111,55 @@ TEST(Heads, StandardisationIsAppliedAndStored) {
   EXPECT_THROW(nos->set_standardization(mc, sc, mp, sp), Error);
 }
 
+TEST(Heads, ForwardIsTheLinearChainBitForBit) {
+  // The module's forward (heads_forward on its own tensors) is Linear → act → Linear → act → Linear per head.
+  auto s = spec("cam", "cam+pts");
+  s.activation = "silu";
+  AirAlignHeads m(s);
+  m->reset_parameters(4);
+  auto fc = at::randn({7, 6}), fp = at::randn({7, 10});
+  auto o = m->forward(fc, fp);
+  auto chain = [](const Mlp& h, const at::Tensor& x) {
+    auto y = at::silu(at::linear(x, h->l0->weight, h->l0->bias));
+    y = at::silu(at::linear(y, h->l2->weight, h->l2->bias));
+    return at::linear(y, h->l4->weight, h->l4->bias);
+  };
+  auto raw = chain(m->heading_head, fc);
+  EXPECT_TRUE(at::equal(o.heading_raw, raw));
+  EXPECT_TRUE(at::equal(o.heading_unit, raw / raw.norm(2, {1}, true).clamp_min(1e-12)));
+  EXPECT_TRUE(at::equal(o.trans_logit, chain(m->translation_head, at::cat({fc, fp}, 1)).squeeze(1)));
+}
+
+TEST(Heads, StackedModelsGiveEachModelsForward) {
+  // K models stacked along a leading dimension (the fold-batched trainer): every output of fold k is model k's.
+  auto s = spec("cam+pts", "pts");
+  s.standardize = true;
+  std::vector<AirAlignHeads> models;
+  std::vector<std::vector<at::Tensor>> per_model;
+  for (int k = 0; k < 3; ++k) {
+    AirAlignHeads m(s);
+    m->reset_parameters(10 + k);
+    m->set_standardization(at::randn({6}), at::rand({6}) + 0.5, at::randn({10}), at::rand({10}) + 0.5);
+    std::vector<at::Tensor> state;
+    for (const auto& [n, t] : named_state(m)) state.push_back(t.detach());
+    per_model.push_back(state);
+    models.push_back(m);
+  }
+  std::vector<at::Tensor> stacked;
+  for (size_t j = 0; j < per_model[0].size(); ++j)
+    stacked.push_back(at::stack({per_model[0][j], per_model[1][j], per_model[2][j]}));
+  auto fc = at::randn({3, 5, 6}), fp = at::randn({3, 5, 10});
+  auto o = heads_forward(s, HeadsTensors::from_state(s, stacked), fc, fp);
+  EXPECT_EQ(o.heading_unit.sizes(), (at::IntArrayRef{3, 5, 2}));
+  EXPECT_EQ(o.trans_norm.sizes(), (at::IntArrayRef{3, 5}));
+  for (int k = 0; k < 3; ++k) {
+    auto ok = models[static_cast<size_t>(k)]->forward(fc[k], fp[k]);
+    EXPECT_LT((o.heading_unit[k] - ok.heading_unit).abs().max().item<float>(), 1e-6) << k;
+    EXPECT_LT((o.trans_norm[k] - ok.trans_norm).abs().max().item<float>(), 1e-6) << k;
+  }
+  EXPECT_THROW(heads_forward(s, HeadsTensors::from_state(s, stacked), fc[0], fp[0]), Error);  // 2-D inputs
+}
+
 TEST(Heads, LoadNamedStateChecksNamesShapesAndValues) {
   AirAlignHeads a(spec()), b(spec());
   a->reset_parameters(4);

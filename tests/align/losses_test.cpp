@@ -9,6 +9,7 @@
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
 #include "airalign/eval/metric.h"
+#include "test_util.h"
 
 namespace airalign::align {
 namespace {
@@ -197,6 +198,40 @@ TEST(AirAlignLoss, GradientsThroughTheHeadsMatchFiniteDifferences) {
         w.detach());
     EXPECT_LT((analytic - numeric).abs().max().item<double>(), 1e-6) << p.key();
   }
+}
+
+TEST(AirAlignLoss, FoldBatchedTermsAreEachFoldsLossOnItsRealRows) {
+  // K = 3 folds' batches of width 6 with 6, 4 and 0 real rows (the rest padding with other values): fold k's terms
+  // are airalign_loss on its real rows, and the padding gets no gradient.
+  LossConfig c;
+  const std::vector<double> h = {30, 0, -170, 90, 2.842170943040401e-14, 45}, r = {10, -3, 0, 50, 7, -20};
+  auto tg1 = targets(h, r, c);
+  auto tg = LossTargets{at::stack({tg1.table, tg1.table, tg1.table})};  // [3, 6, 7]
+  auto unit =
+      at::stack({unit_at({40, 10, 170, 80, 5, 60}), unit_at({-30, 20, 100, 80, 1, 2}), unit_at({1, 2, 3, 4, 5, 6})})
+          .requires_grad_(true);
+  auto trans = at::rand({3, 6}, at::kDouble).requires_grad_(true);
+  auto rows = at::zeros({3, 6}, at::kDouble);
+  rows[0].fill_(1);
+  rows[1].narrow(0, 0, 4).fill_(1);
+  auto L = airalign_loss_folds(unit, trans, tg, rows, c);
+  ASSERT_EQ(L.total.sizes(), (at::IntArrayRef{3}));
+  const int64_t n[] = {6, 4};
+  for (int k = 0; k < 2; ++k) {
+    auto one = airalign_loss(unit[k].narrow(0, 0, n[k]), trans[k].narrow(0, 0, n[k]),
+                             LossTargets{tg1.table.narrow(0, 0, n[k])}, c);
+    EXPECT_NEAR(L.head[k].item<double>(), one.head.item<double>(), 1e-12) << k;
+    EXPECT_NEAR(L.rel_ang[k].item<double>(), one.rel_ang.item<double>(), 1e-9) << k;
+    EXPECT_NEAR(L.trans[k].item<double>(), one.trans.item<double>(), 1e-12) << k;
+    EXPECT_NEAR(L.rel_dist[k].item<double>(), one.rel_dist.item<double>(), 1e-9) << k;
+    EXPECT_NEAR(L.total[k].item<double>(), one.total.item<double>(), 1e-9) << k;
+  }
+  EXPECT_EQ(L.total[2].item<double>(), 0.0);  // no real row
+  L.total.sum().backward();
+  EXPECT_EQ(unit.grad()[1].narrow(0, 4, 2).abs().max().item<double>(), 0.0);
+  EXPECT_EQ(trans.grad()[1].narrow(0, 4, 2).abs().max().item<double>(), 0.0);
+  EXPECT_EQ(unit.grad()[2].abs().max().item<double>(), 0.0);
+  EXPECT_GT(unit.grad()[0].abs().max().item<double>(), 0.0);
 }
 
 TEST(LossTargets, LeaveOutTheRowsTheMetricLeavesOut) {

@@ -34,6 +34,7 @@
 #include "crash_watch.h"
 #include "synthetic_store.h"
 #include "test_util.h"
+#include "train_runs.h"
 
 #if AIRALIGN_HAVE_LIBZIP
 #include <zip.h>
@@ -48,31 +49,6 @@ using test::shell_quote;
 // The heads here are tiny: on a shared 2-core machine OpenMP's spinning between two threads costs more than it
 // gives (3x slower). The runs these tests compare all use the same thread count. A user's setting is kept.
 const bool kOneThread = [] { return setenv("AIRALIGN_THREADS", "1", 0) == 0; }();
-
-std::vector<std::string> lines_of(const std::string& path) {
-  std::ifstream in(path);
-  std::vector<std::string> out;
-  std::string l;
-  while (std::getline(in, l)) out.push_back(l);
-  return out;
-}
-
-std::vector<std::vector<std::string>> csv(const std::string& path) {
-  std::vector<std::vector<std::string>> rows;
-  for (const auto& l : lines_of(path)) {
-    std::vector<std::string> f;
-    std::stringstream ss(l);
-    std::string x;
-    while (std::getline(ss, x, ',')) f.push_back(x);
-    rows.push_back(f);
-  }
-  return rows;
-}
-
-std::string train_cmd(const std::string& store, const std::string& run, const std::string& extra) {
-  return "train --features " + shell_quote(store) + " --out " + shell_quote(run) + " --device " + test::device_flag() +
-         " " + extra;
-}
 
 // The learnable run, trained once (ctest runs each TEST in its own process, so the checks that use this run are
 // parts of one TEST).
@@ -429,53 +405,6 @@ TEST(TrainPredict, EndToEndOnALearnableStore) {
 
 const char* kSmallArgs = "--folds 3 --epochs 4 --batch 32 --hidden 16 --lr 3e-3 --seed 3";
 
-test::SynthOptions small_opts() {
-  test::SynthOptions o;
-  o.scenes = 4;
-  o.pairs_per_scene = 50;
-  o.self_per_scene = 2;
-  o.cam_dim = 6;
-  o.pts_dim = 5;
-  return o;
-}
-
-// A run's results, minus what legitimately differs between runs (the seconds column of log.csv).
-struct RunFiles {
-  std::string summary, folds, log, heldout;
-  std::vector<std::vector<std::pair<std::string, at::Tensor>>> best;
-};
-
-RunFiles read_run(const std::string& run) {
-  RunFiles f;
-  f.summary = read_file(run + "/summary.json");
-  f.folds = read_file(run + "/folds.json");
-  f.heldout = read_file(run + "/heldout_predictions.csv");
-  for (const auto& l : lines_of(run + "/log.csv")) f.log += l.substr(0, l.rfind(',')) + "\n";
-  for (int k = 0; k < 3; ++k) {
-    auto st = io::SafetensorsFile::open(run + "/fold_" + std::to_string(k) + "/best.safetensors");
-    std::vector<std::pair<std::string, at::Tensor>> ts;
-    for (const auto& e : st->tensors()) ts.emplace_back(e.name, io::tensor(*st, e.name).clone());
-    f.best.push_back(ts);
-  }
-  return f;
-}
-
-void expect_same_run(const RunFiles& a, const RunFiles& b, const std::string& what) {
-  EXPECT_EQ(a.summary, b.summary) << what;
-  EXPECT_EQ(a.folds, b.folds) << what;
-  EXPECT_EQ(a.log, b.log) << what;
-  EXPECT_EQ(a.heldout, b.heldout) << what;
-  ASSERT_EQ(a.best.size(), b.best.size());
-  for (size_t k = 0; k < a.best.size(); ++k) {
-    ASSERT_EQ(a.best[k].size(), b.best[k].size());
-    for (size_t i = 0; i < a.best[k].size(); ++i) {
-      EXPECT_EQ(a.best[k][i].first, b.best[k][i].first);
-      EXPECT_TRUE(at::equal(a.best[k][i].second, b.best[k][i].second))
-          << what << " fold " << k << " " << a.best[k][i].first;
-    }
-  }
-}
-
 class Resume : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -726,7 +655,8 @@ TEST(TrainCli, HelpShowsTheConfigsDefaults) {
                                            fmt::format("--hidden INT={}", d.heads.hidden),
                                            fmt::format("--seed INT={}", d.seed),
                                            "--device TEXT=" + d.device,
-                                           "--lr FLOAT=0.002"};
+                                           "--lr FLOAT=0.002",
+                                           "--fold-batched"};
   for (const auto& want : wanted) EXPECT_NE(r.out.find(want), std::string::npos) << want << " in\n" << r.out;
 }
 

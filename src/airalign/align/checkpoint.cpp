@@ -38,17 +38,25 @@ FoldCheckpoint::FoldCheckpoint(fs::path path, std::string identity, HeadsSpec he
 
 void FoldCheckpoint::save(int fold, const AirAlignHeads& model, const torch::optim::AdamW& opt,
                           const FoldState& st) const {
-  io::NamedTensors ts;
-  for (const auto& [n, t] : named_state(model)) ts.emplace_back("model." + n, t.detach());
-  for (const auto& [n, t] : st.best) ts.emplace_back("best." + n, t);
-  json steps = json::object();
+  AdamStates adam;
   for (const auto& p : model->named_parameters(true)) {
     auto it = opt.state().find(adam_key(p.value()));
     if (it == opt.state().end()) continue;
     const auto& s = static_cast<const torch::optim::AdamWParamState&>(*it->second);
-    ts.emplace_back("adam." + p.key() + ".exp_avg", s.exp_avg());
-    ts.emplace_back("adam." + p.key() + ".exp_avg_sq", s.exp_avg_sq());
-    steps[p.key()] = s.step();
+    adam.emplace_back(p.key(), AdamState{s.exp_avg(), s.exp_avg_sq(), s.step()});
+  }
+  save(fold, model, adam, st);
+}
+
+void FoldCheckpoint::save(int fold, const AirAlignHeads& model, const AdamStates& adam, const FoldState& st) const {
+  io::NamedTensors ts;
+  for (const auto& [n, t] : named_state(model)) ts.emplace_back("model." + n, t.detach());
+  for (const auto& [n, t] : st.best) ts.emplace_back("best." + n, t);
+  json steps = json::object();
+  for (const auto& [name, s] : adam) {
+    ts.emplace_back("adam." + name + ".exp_avg", s.exp_avg);
+    ts.emplace_back("adam." + name + ".exp_avg_sq", s.exp_avg_sq);
+    steps[name] = s.step;
   }
   json hist = json::array();
   for (const auto& r : st.history) hist.push_back(r.to_json());
@@ -69,10 +77,24 @@ bool FoldCheckpoint::read(FoldState& st) const {
 }
 
 bool FoldCheckpoint::resume(FoldState& st, AirAlignHeads& model, torch::optim::AdamW& opt, c10::Device device) const {
-  return load(st, &model, &opt, device);
+  AdamStates adam;
+  if (!load(st, &model, &adam, device)) return false;
+  auto params = model->named_parameters(true);
+  for (const auto& [name, a] : adam) {
+    auto s = std::make_unique<torch::optim::AdamWParamState>();
+    s->step(a.step);
+    s->exp_avg(a.exp_avg);
+    s->exp_avg_sq(a.exp_avg_sq);
+    opt.state()[adam_key(*params.find(name))] = std::move(s);
+  }
+  return true;
 }
 
-bool FoldCheckpoint::load(FoldState& st, AirAlignHeads* model, torch::optim::AdamW* opt, c10::Device device) const {
+bool FoldCheckpoint::resume(FoldState& st, AirAlignHeads& model, AdamStates& adam, c10::Device device) const {
+  return load(st, &model, &adam, device);
+}
+
+bool FoldCheckpoint::load(FoldState& st, AirAlignHeads* model, AdamStates* adam, c10::Device device) const {
   const auto path = path_.string();
   if (!fs::exists(path)) return false;
   auto f = io::SafetensorsFile::open(path);
@@ -114,16 +136,14 @@ bool FoldCheckpoint::load(FoldState& st, AirAlignHeads* model, torch::optim::Ada
   if (!model) return true;
   load_named_state(*model, cur, path);
   auto steps = io::parse_json_strict(get("adam_steps"), path + " adam_steps");
+  adam->clear();
   for (const auto& p : (*model)->named_parameters(true)) {
     if (!steps.contains(p.key())) fail("{}: no AdamW state for {}", path, p.key());
-    auto s = std::make_unique<torch::optim::AdamWParamState>();
-    s->step(steps[p.key()].get<int64_t>());
     auto ea = io::tensor(*f, "adam." + p.key() + ".exp_avg"), eq = io::tensor(*f, "adam." + p.key() + ".exp_avg_sq");
     if (ea.sizes() != p.value().sizes() || eq.sizes() != p.value().sizes())
       fail("{}: AdamW state of {} has the wrong shape", path, p.key());
-    s->exp_avg(ea.to(device, at::kFloat, false, true));
-    s->exp_avg_sq(eq.to(device, at::kFloat, false, true));
-    opt->state()[adam_key(p.value())] = std::move(s);
+    adam->emplace_back(p.key(), AdamState{ea.to(device, at::kFloat, false, true),
+                                          eq.to(device, at::kFloat, false, true), steps[p.key()].get<int64_t>()});
   }
   return true;
 }

@@ -31,6 +31,13 @@ struct FoldState {
   std::vector<std::pair<std::string, at::Tensor>> best;  // clones of the selected model's state (CPU)
 };
 
+// One parameter's AdamW state, as a checkpoint stores it ("adam.<name>.exp_avg", ..., and its step count).
+struct AdamState {
+  at::Tensor exp_avg, exp_avg_sq;
+  int64_t step = 0;
+};
+using AdamStates = std::vector<std::pair<std::string, AdamState>>;  // by parameter name, named_parameters() order
+
 class FoldCheckpoint {
  public:
   // `identity`: the run's (RunFolder::identity); `heads`: the spec the saved models must fit; `epochs`: the run's
@@ -39,14 +46,18 @@ class FoldCheckpoint {
 
   const std::filesystem::path& path() const { return path_; }
   void save(int fold, const AirAlignHeads& model, const torch::optim::AdamW& opt, const FoldState& st) const;
+  // The same file from the AdamW state held elsewhere (the fold-batched trainer's stacked moments).
+  void save(int fold, const AirAlignHeads& model, const AdamStates& adam, const FoldState& st) const;
   // The header and the best model into `st` (names and shapes checked): what a resumed run needs to know before
   // training. False when there is no checkpoint yet.
   bool read(FoldState& st) const;
   // read(st), then the current model's parameters and the AdamW state (moments onto `device`).
   bool resume(FoldState& st, AirAlignHeads& model, torch::optim::AdamW& opt, c10::Device device) const;
+  // The same, the AdamW state returned for every parameter (float32, on `device`).
+  bool resume(FoldState& st, AirAlignHeads& model, AdamStates& adam, c10::Device device) const;
 
  private:
-  bool load(FoldState& st, AirAlignHeads* model, torch::optim::AdamW* opt, c10::Device device) const;
+  bool load(FoldState& st, AirAlignHeads* model, AdamStates* adam, c10::Device device) const;
 
   std::filesystem::path path_;
   std::string identity_;

@@ -74,6 +74,7 @@ const std::vector<Field>& fields() {
       field<&C::selection_rule>("selection_rule"),
       field<&C::device>("device"),
       field<&C::eval_batch>("eval_batch"),
+      field<&C::fold_batched>("fold_batched"),
   };
   return f;
 }
@@ -199,6 +200,7 @@ json TrainConfig::identity_json() const {
   json j = to_json();
   // The kind of device changes the numbers (other kernels, other summation orders); which GPU does not.
   j["device"] = device.rfind("cuda", 0) == 0 ? "cuda" : device;
+  if (!fold_batched) j.erase("fold_batched");  // the identity of the runs made before the key existed
   return j;
 }
 

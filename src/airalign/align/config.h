@@ -59,6 +59,11 @@ struct TrainConfig {
       "default";               // metric rule for the best epoch: default | lamp | clamp1 (docs/method.md §6)
   std::string device = "cpu";  // cpu | cuda[:N]
   int64_t eval_batch = 16384;  // rows per forward pass when scoring the held-out fold
+  // Train the K rounds as one batched model (align/fold_batch_training.h, docs/method.md §5): the same per-fold
+  // initialisation, batch order, loss, AdamW and selection as the rounds one after another, equal within float
+  // rounding (not bit for bit: other kernels and summation orders), so it is part of a run's identity. Off by
+  // default: its speed-up is measured by bench/bench_train, not assumed.
+  bool fold_batched = false;
 
   // Fails (naming the key) on any value out of range or not in its vocabulary.
   void validate(const std::string& what) const;
@@ -70,7 +75,8 @@ struct TrainConfig {
   void set(const std::string& key_equals_value);
   // Every key, with the device reduced to its kind (cpu, cuda): what a resumed run must agree on. The device and
   // eval_batch change the numbers too (kernels and summation orders), so a run started on the CPU resumes on the
-  // CPU; any CUDA GPU may take over from another.
+  // CPU; any CUDA GPU may take over from another. fold_batched is left out at its default (false), so runs started
+  // before the key existed keep their identity; a run with the other setting is another run.
   nlohmann::json identity_json() const;
 };
 

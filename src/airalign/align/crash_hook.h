@@ -1,7 +1,7 @@
 // The test-only crash hook of `airalign train` (docs/train-predict.md, "Test crash hook"): with
 // AIRALIGN_TRAIN_CRASH="<fold>:<epoch>:<point>" set, the process kills itself (SIGKILL, as kill -9 would) when it
 // reaches that point, so that the resume tests stop a run at a known stage. The points:
-//   batch       after the epoch's first optimiser step (align/fold_training.cpp)
+//   batch       after the epoch's first optimiser step (align/fold_training.cpp, align/fold_batch_training.cpp)
 //   eval        held-out fold scored, nothing saved yet (align/fold_training.cpp)
 //   checkpoint  last.safetensors written, log.csv not yet (align/fold_training.cpp)
 //   finalize    best.safetensors written, the fold's config.json not yet (align/run_summary.cpp; epoch = epochs)

@@ -83,10 +83,11 @@ FoldTrainer::FoldTrainer(const TrainConfig& cfg, HeadsSpec heads, const RunData&
       rule_(eval::parse_rule(cfg.selection_rule)),
       d_(data) {}
 
-AirAlignHeads FoldTrainer::make_model(int fold) const {
+AirAlignHeads FoldTrainer::make_model(int fold, const at::Tensor& train_idx) const {
   AirAlignHeads m(heads_);
   m->reset_parameters(mix_seed(cfg_.seed, 0x696e6974ULL, static_cast<uint64_t>(fold)));  // "init"
   m->to(d_.device);
+  if (heads_.standardize) standardize(m, train_idx);
   return m;
 }
 
@@ -116,15 +117,29 @@ double FoldTrainer::learning_rate(int64_t epoch) const {
                            (1.0 + std::cos(M_PI * static_cast<double>(epoch) / static_cast<double>(cfg_.epochs)));
 }
 
+at::Tensor FoldTrainer::epoch_order(int fold, int64_t epoch, int64_t n_train) const {
+  at::Generator gen = at::make_generator<at::CPUGeneratorImpl>(
+      mix_seed(cfg_.seed, static_cast<uint64_t>(fold) + 1, static_cast<uint64_t>(epoch)));
+  return at::randperm(n_train, gen, at::kLong).to(d_.device);
+}
+
+void FoldTrainer::log_round(int fold, const at::Tensor& train_idx, size_t val_rows) const {
+  auto counts = count_left_out(d_.targets.index(train_idx));
+  spdlog::info(
+      "train: fold {}/{}: {} training pairs, {} held-out pairs ({} scenes); the rel-ang term leaves out {} "
+      "training rows (true θ mod 360 <= {}), the rel-dist term {} (|t| <= {})",
+      fold + 1, cfg_.folds, train_idx.size(0), val_rows, d_.folds.scenes[static_cast<size_t>(fold)].size(),
+      counts.left_out_ang, kValidityThreshold, counts.left_out_dist, kValidityThreshold);
+}
+
 void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Progress& progress,
                         const std::function<void(int64_t epoch)>& after_epoch) const {
   const auto train_rows = d_.folds.rows_not_in(fold);
   const auto val_rows = d_.folds.rows_in(fold);
   const int64_t n_train = static_cast<int64_t>(train_rows.size());
 
-  AirAlignHeads model = make_model(fold);
   auto train_idx = at::tensor(train_rows, at::kLong).to(d_.device);
-  if (heads_.standardize) standardize(model, train_idx);
+  AirAlignHeads model = make_model(fold, train_idx);
   torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(cfg_.lr)
                                                    .betas(std::make_tuple(cfg_.adam_beta1, cfg_.adam_beta2))
                                                    .eps(cfg_.adam_eps)
@@ -132,13 +147,7 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
   if (ckpt.resume(st, model, opt, d_.device))
     spdlog::info("train: fold {}: resuming after epoch {} (best so far: epoch {}, score {:.6f})", fold, st.epochs_done,
                  st.best_epoch, st.best_score);
-  auto train_targets = d_.targets.index(train_idx);
-  auto counts = count_left_out(train_targets);
-  spdlog::info(
-      "train: fold {}/{}: {} training pairs, {} held-out pairs ({} scenes); the rel-ang term leaves out {} "
-      "training rows (true θ mod 360 <= {}), the rel-dist term {} (|t| <= {})",
-      fold + 1, cfg_.folds, n_train, val_rows.size(), d_.folds.scenes[static_cast<size_t>(fold)].size(),
-      counts.left_out_ang, kValidityThreshold, counts.left_out_dist, kValidityThreshold);
+  log_round(fold, train_idx, val_rows.size());
 
   for (int64_t epoch = st.epochs_done; epoch < cfg_.epochs; ++epoch) {
     const auto t0 = std::chrono::steady_clock::now();
@@ -146,10 +155,7 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
     const double lr = learning_rate(epoch);
     for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
 
-    // The batch order is a pure function of (seed, fold, epoch): nothing to checkpoint, identical on resume.
-    at::Generator gen = at::make_generator<at::CPUGeneratorImpl>(
-        mix_seed(cfg_.seed, static_cast<uint64_t>(fold) + 1, static_cast<uint64_t>(epoch)));
-    auto perm = at::randperm(n_train, gen, at::kLong).to(d_.device);
+    auto perm = epoch_order(fold, epoch, n_train);
     auto sums = at::zeros({5}, at::TensorOptions().dtype(at::kDouble).device(d_.device));
     model->train();
     for (int64_t b = 0; b < n_train; b += cfg_.batch) {
@@ -169,54 +175,64 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
       progress.advance(e - b);
       if (b == 0) crash_point("batch", fold, ep1);
     }
-    auto s = (sums / static_cast<double>(n_train)).to(at::kCPU).contiguous();
-    const double* sv = s.data_ptr<double>();
-    if (!std::isfinite(sv[0]))
-      fail("training diverged in fold {} epoch {}: the loss is not finite (try a lower --lr)", fold, ep1);
-
-    model->eval();
-    auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.loss.t_min, cfg_.loss.t_max);
-    auto m = score_rows(d_, val_rows, ph, pr, rule_);
-    crash_point("eval", fold, ep1);
-
-    if (m.score < st.best_score) {  // strictly lower: ties keep the earlier epoch
-      st.best_score = m.score;
-      st.best_epoch = ep1;
-      st.best_metrics = eval::metrics_json(m);
-      st.best.clear();
-      for (const auto& [n, t] : named_state(model)) st.best.emplace_back(n, t.detach().to(at::kCPU).clone());
-    }
-    EpochRecord rec;
-    rec.fold = fold;
-    rec.epoch = ep1;
-    rec.lr = lr;
-    rec.loss = sv[0];
-    rec.head = sv[1];
-    rec.rel_ang = sv[2];
-    rec.trans = sv[3];
-    rec.rel_dist = sv[4];
-    rec.val_dist = m.dist;
-    rec.val_ang = m.ang;
-    rec.val_score = m.score;
-    rec.val_skipped_dist = static_cast<int64_t>(m.skipped_dist);
-    rec.val_skipped_ang = static_cast<int64_t>(m.skipped_ang);
-    rec.val_mae_deg = m.mae_deg;
-    rec.val_mae_m = m.mae_m;
-    rec.best_epoch = st.best_epoch;
-    rec.best_score = st.best_score;
-    rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    st.history.push_back(rec);
-    st.epochs_done = ep1;
-    ckpt.save(fold, model, opt, st);
-    crash_point("checkpoint", fold, ep1);
+    auto s = sums.to(at::kCPU).contiguous();
+    end_epoch(
+        fold, ep1, lr, s.data_ptr<double>(), n_train, val_rows, t0, model, st, [&] { ckpt.save(fold, model, opt, st); },
+        progress);
     after_epoch(ep1);
-    progress.set_note(fmt::format("fold {}/{} epoch {}/{} loss {:.4g} held-out {:.5f} (best {:.5f} @ {})", fold + 1,
-                                  cfg_.folds, ep1, cfg_.epochs, rec.loss, m.score, st.best_score, st.best_epoch));
-    spdlog::debug(
-        "train: fold {} epoch {}: loss {:.6g} (head {:.4g}, rel-ang {:.4g}, trans {:.4g}, rel-dist {:.4g}); "
-        "held-out dist {:.6f} ang {:.6f} score {:.6f}; {:.2f}s",
-        fold, ep1, rec.loss, rec.head, rec.rel_ang, rec.trans, rec.rel_dist, m.dist, m.ang, m.score, rec.seconds);
   }
+}
+
+void FoldTrainer::end_epoch(int fold, int64_t ep1, double lr, const double* sums, int64_t n_train,
+                            const std::vector<int64_t>& val_rows, std::chrono::steady_clock::time_point t0,
+                            AirAlignHeads& model, FoldState& st, const std::function<void()>& save,
+                            Progress& progress) const {
+  double sv[5];
+  for (int i = 0; i < 5; ++i) sv[i] = sums[i] / static_cast<double>(n_train);
+  if (!std::isfinite(sv[0]))
+    fail("training diverged in fold {} epoch {}: the loss is not finite (try a lower --lr)", fold, ep1);
+
+  model->eval();
+  auto [ph, pr] = predict_rows(model, d_, val_rows, cfg_.eval_batch, cfg_.loss.t_min, cfg_.loss.t_max);
+  auto m = score_rows(d_, val_rows, ph, pr, rule_);
+  crash_point("eval", fold, ep1);
+
+  if (m.score < st.best_score) {  // strictly lower: ties keep the earlier epoch
+    st.best_score = m.score;
+    st.best_epoch = ep1;
+    st.best_metrics = eval::metrics_json(m);
+    st.best.clear();
+    for (const auto& [n, t] : named_state(model)) st.best.emplace_back(n, t.detach().to(at::kCPU).clone());
+  }
+  EpochRecord rec;
+  rec.fold = fold;
+  rec.epoch = ep1;
+  rec.lr = lr;
+  rec.loss = sv[0];
+  rec.head = sv[1];
+  rec.rel_ang = sv[2];
+  rec.trans = sv[3];
+  rec.rel_dist = sv[4];
+  rec.val_dist = m.dist;
+  rec.val_ang = m.ang;
+  rec.val_score = m.score;
+  rec.val_skipped_dist = static_cast<int64_t>(m.skipped_dist);
+  rec.val_skipped_ang = static_cast<int64_t>(m.skipped_ang);
+  rec.val_mae_deg = m.mae_deg;
+  rec.val_mae_m = m.mae_m;
+  rec.best_epoch = st.best_epoch;
+  rec.best_score = st.best_score;
+  rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  st.history.push_back(rec);
+  st.epochs_done = ep1;
+  save();
+  crash_point("checkpoint", fold, ep1);
+  progress.set_note(fmt::format("fold {}/{} epoch {}/{} loss {:.4g} held-out {:.5f} (best {:.5f} @ {})", fold + 1,
+                                cfg_.folds, ep1, cfg_.epochs, rec.loss, m.score, st.best_score, st.best_epoch));
+  spdlog::debug(
+      "train: fold {} epoch {}: loss {:.6g} (head {:.4g}, rel-ang {:.4g}, trans {:.4g}, rel-dist {:.4g}); "
+      "held-out dist {:.6f} ang {:.6f} score {:.6f}; {:.2f}s",
+      fold, ep1, rec.loss, rec.head, rec.rel_ang, rec.trans, rec.rel_dist, m.dist, m.ang, m.score, rec.seconds);
 }
 
 }  // namespace airalign::align

@@ -8,6 +8,7 @@
 #include <ATen/ATen.h>
 #include <c10/core/Device.h>
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <utility>
@@ -57,11 +58,32 @@ class FoldTrainer {
   void train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Progress& progress,
              const std::function<void(int64_t epoch)>& after_epoch) const;
 
- private:
-  AirAlignHeads make_model(int fold) const;
-  // The standardisation buffers from the round's training rows (when the config asks for them).
-  void standardize(AirAlignHeads& model, const at::Tensor& train_idx) const;
+  // The parts of a round, shared with the fold-batched trainer (align/fold_batch_training.h), so that both run
+  // every round the same way.
+  // Fresh heads of round `fold` (seeded from the run seed and the fold), with the standardisation buffers of its
+  // training rows when the config asks for them, on the device.
+  AirAlignHeads make_model(int fold, const at::Tensor& train_idx) const;
   double learning_rate(int64_t epoch) const;  // epoch: 0-based
+  // The order in which round `fold` visits its n_train training rows in (0-based) `epoch`, on the device: a pure
+  // function of (seed, fold, epoch), so nothing to checkpoint and identical on resume.
+  at::Tensor epoch_order(int fold, int64_t epoch, int64_t n_train) const;
+  // Logs the round's sizes and what the relative loss terms leave out of its training rows.
+  void log_round(int fold, const at::Tensor& train_idx, size_t val_rows) const;
+  // The end of epoch `ep1` (1-based) of round `fold`: `sums` (5 doubles: the training loss and its 4 terms, each
+  // summed over the rows of every batch weighted by the batch's rows) divided by n_train, the held-out rows
+  // scored, the best epoch kept (ties keep the earlier), the epoch appended to st.history, save() writing the
+  // checkpoint, and the crash points of align/crash_hook.h. Fails when training diverged.
+  void end_epoch(int fold, int64_t ep1, double lr, const double* sums, int64_t n_train,
+                 const std::vector<int64_t>& val_rows, std::chrono::steady_clock::time_point t0, AirAlignHeads& model,
+                 FoldState& st, const std::function<void()>& save, Progress& progress) const;
+  const TrainConfig& config() const { return cfg_; }
+  const HeadsSpec& heads() const { return heads_; }
+  const LossConfig& loss() const { return loss_; }
+  const RunData& data() const { return d_; }
+
+ private:
+  // The standardisation buffers from the round's training rows.
+  void standardize(AirAlignHeads& model, const at::Tensor& train_idx) const;
 
   const TrainConfig& cfg_;
   HeadsSpec heads_;

@@ -66,7 +66,7 @@ void DenseImpl::reset(at::Generator& gen) {
   bias.copy_(b);
 }
 
-MlpImpl::MlpImpl(int64_t in, int64_t hidden, int64_t out, std::string activation) : activation_(std::move(activation)) {
+MlpImpl::MlpImpl(int64_t in, int64_t hidden, int64_t out) {
   l0 = register_module("0", Dense(in, hidden));
   l2 = register_module("2", Dense(hidden, hidden));
   l4 = register_module("4", Dense(hidden, out));
@@ -82,12 +82,6 @@ at::Tensor activate(const at::Tensor& x, const std::string& a) {
 }
 }  // namespace
 
-at::Tensor MlpImpl::forward(const at::Tensor& x) const {
-  auto h = activate(l0->forward(x), activation_);
-  h = activate(l2->forward(h), activation_);
-  return l4->forward(h);
-}
-
 void MlpImpl::reset(at::Generator& gen) {
   l0->reset(gen);
   l2->reset(gen);
@@ -95,11 +89,11 @@ void MlpImpl::reset(at::Generator& gen) {
 }
 
 at::Tensor unit_heading(const at::Tensor& raw) {
-  return raw / raw.norm(2, /*dim=*/{1}, /*keepdim=*/true).clamp_min(1e-12);
+  return raw / raw.norm(2, /*dim=*/{-1}, /*keepdim=*/true).clamp_min(1e-12);
 }
 
 at::Tensor heading_degrees(const at::Tensor& unit) {
-  return at::atan2(unit.select(1, 1), unit.select(1, 0)) * (180.0 / M_PI);
+  return at::atan2(unit.select(-1, 1), unit.select(-1, 0)) * (180.0 / M_PI);
 }
 
 at::Tensor denormalize_translation(const at::Tensor& t_norm, double t_min, double t_max) {
@@ -123,37 +117,84 @@ TORCH_MODULE(Norm);
 
 AirAlignHeadsImpl::AirAlignHeadsImpl(HeadsSpec spec) : spec_(std::move(spec)) {
   if (spec_.cam_dim <= 0 || spec_.pts_dim <= 0) fail("heads: feature widths must be positive");
-  heading_head = register_module("heading_head", Mlp(spec_.heading_in(), spec_.hidden, 2, spec_.activation));
-  translation_head =
-      register_module("translation_head", Mlp(spec_.translation_in(), spec_.hidden, 1, spec_.activation));
+  heading_head = register_module("heading_head", Mlp(spec_.heading_in(), spec_.hidden, 2));
+  translation_head = register_module("translation_head", Mlp(spec_.translation_in(), spec_.hidden, 1));
   if (spec_.standardize) {
     register_module("norm", Norm(spec_.cam_dim, spec_.pts_dim));
   }
 }
 
-HeadsOutput AirAlignHeadsImpl::forward(const at::Tensor& f_cam_in, const at::Tensor& f_pts_in) const {
-  if (f_cam_in.dim() != 2 || f_cam_in.size(1) != spec_.cam_dim || f_pts_in.dim() != 2 ||
-      f_pts_in.size(1) != spec_.pts_dim || f_cam_in.size(0) != f_pts_in.size(0))
+HeadsTensors HeadsTensors::from_state(const HeadsSpec& spec, const std::vector<at::Tensor>& state) {
+  const size_t want = 12 + (spec.standardize ? 4 : 0);
+  if (state.size() != want) fail("heads: {} state tensors given, the model has {}", state.size(), want);
+  HeadsTensors t;
+  for (int h = 0; h < 2; ++h)
+    for (int l = 0; l < 3; ++l) {
+      t.weight[h][l] = state[static_cast<size_t>(6 * h + 2 * l)];
+      t.bias[h][l] = state[static_cast<size_t>(6 * h + 2 * l + 1)];
+    }
+  if (spec.standardize) {  // registered in this order by NormImpl
+    t.cam_mean = state[12];
+    t.cam_std = state[13];
+    t.pts_mean = state[14];
+    t.pts_std = state[15];
+  }
+  return t;
+}
+
+namespace {
+// x W^T + b for one model (x [N, in], W [out, in]) or for K stacked ones (x [K, N, in], W [K, out, in]).
+at::Tensor dense(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b) {
+  if (w.dim() == 2) return at::linear(x, w, b);
+  return at::baddbmm(b.unsqueeze(1), x, w.transpose(1, 2));
+}
+// (x − mean) / std, the buffers broadcast over the rows (of every fold when stacked).
+at::Tensor standardized(const at::Tensor& x, const at::Tensor& mean, const at::Tensor& std) {
+  if (x.dim() == 3) return (x - mean.unsqueeze(1)) / std.unsqueeze(1);
+  return (x - mean) / std;
+}
+}  // namespace
+
+HeadsOutput heads_forward(const HeadsSpec& spec, const HeadsTensors& t, const at::Tensor& f_cam_in,
+                          const at::Tensor& f_pts_in) {
+  const int64_t d = f_cam_in.dim();
+  if ((d != 2 && d != 3) || f_pts_in.dim() != d || f_cam_in.size(-1) != spec.cam_dim ||
+      f_pts_in.size(-1) != spec.pts_dim || f_cam_in.sizes().slice(0, d - 1) != f_pts_in.sizes().slice(0, d - 1) ||
+      t.weight[0][0].dim() != d)
     fail("heads: features {} / {} do not match the model's widths [N, {}] / [N, {}]", c10::str(f_cam_in.sizes()),
-         c10::str(f_pts_in.sizes()), spec_.cam_dim, spec_.pts_dim);
+         c10::str(f_pts_in.sizes()), spec.cam_dim, spec.pts_dim);
   at::Tensor f_cam = f_cam_in, f_pts = f_pts_in;
-  if (spec_.standardize) {
-    // Buffers are looked up by name: module.to(device) replaces the tensors the constructor kept.
-    auto buffers = named_buffers(true);
-    f_cam = (f_cam - *buffers.find("norm.cam_mean")) / *buffers.find("norm.cam_std");
-    f_pts = (f_pts - *buffers.find("norm.pts_mean")) / *buffers.find("norm.pts_std");
+  if (spec.standardize) {
+    f_cam = standardized(f_cam, t.cam_mean, t.cam_std);
+    f_pts = standardized(f_pts, t.pts_mean, t.pts_std);
   }
   auto cat = [&](const std::string& which) {
     if (which == "cam") return f_cam;
     if (which == "pts") return f_pts;
-    return at::cat({f_cam, f_pts}, 1);
+    return at::cat({f_cam, f_pts}, -1);
+  };
+  auto mlp = [&](int h, at::Tensor x) {
+    x = activate(dense(x, t.weight[h][0], t.bias[h][0]), spec.activation);
+    x = activate(dense(x, t.weight[h][1], t.bias[h][1]), spec.activation);
+    return dense(x, t.weight[h][2], t.bias[h][2]);
   };
   HeadsOutput o;
-  o.heading_raw = heading_head->forward(cat(spec_.heading_input));
+  o.heading_raw = mlp(0, cat(spec.heading_input));
   o.heading_unit = unit_heading(o.heading_raw);
-  o.trans_logit = translation_head->forward(cat(spec_.translation_input)).squeeze(1);
+  o.trans_logit = mlp(1, cat(spec.translation_input)).squeeze(-1);
   o.trans_norm = at::sigmoid(o.trans_logit);
   return o;
+}
+
+HeadsOutput AirAlignHeadsImpl::forward(const at::Tensor& f_cam, const at::Tensor& f_pts) const {
+  if (f_cam.dim() != 2 || f_pts.dim() != 2)
+    fail("heads: features {} / {} do not match the model's widths [N, {}] / [N, {}]", c10::str(f_cam.sizes()),
+         c10::str(f_pts.sizes()), spec_.cam_dim, spec_.pts_dim);
+  // Buffers are looked up by name (in named_state): module.to(device) replaces the tensors the constructor kept.
+  std::vector<at::Tensor> state;
+  for (const auto& p : named_parameters(true)) state.push_back(p.value());
+  for (const auto& b : named_buffers(true)) state.push_back(b.value());
+  return heads_forward(spec_, HeadsTensors::from_state(spec_, state), f_cam, f_pts);
 }
 
 void AirAlignHeadsImpl::reset_parameters(uint64_t seed) {

@@ -36,7 +36,6 @@ struct HeadsSpec : TrainConfig::Heads {
 class DenseImpl : public torch::nn::Module {
  public:
   DenseImpl(int64_t in, int64_t out);
-  at::Tensor forward(const at::Tensor& x) const { return at::linear(x, weight, bias); }
   // PyTorch's nn.Linear initialisation (kaiming_uniform with a = √5 → U(±1/√in) for weight and bias), seeded.
   void reset(at::Generator& gen);
   at::Tensor weight, bias;
@@ -44,15 +43,12 @@ class DenseImpl : public torch::nn::Module {
 };
 TORCH_MODULE(Dense);
 
+// The three layers of one head; heads_forward runs them (with the activation between them).
 class MlpImpl : public torch::nn::Module {
  public:
-  MlpImpl(int64_t in, int64_t hidden, int64_t out, std::string activation);
-  at::Tensor forward(const at::Tensor& x) const;
+  MlpImpl(int64_t in, int64_t hidden, int64_t out);
   void reset(at::Generator& gen);
   Dense l0{nullptr}, l2{nullptr}, l4{nullptr};  // registered as "0", "2", "4"
-
- private:
-  std::string activation_;
 };
 TORCH_MODULE(Mlp);
 
@@ -63,9 +59,26 @@ struct HeadsOutput {
   at::Tensor trans_norm;    // [N] t̂ = sigmoid(logit)
 };
 
-// ĥ = raw / max(‖raw‖₂, 1e-12), as torch.nn.functional.normalize.
+// The tensors the forward pass reads: one model's parameters and standardisation buffers, or those of K models
+// stacked along a leading fold dimension (weights [K, out, in], biases [K, out], buffers [K, dim]; the
+// fold-batched trainer, align/fold_batch_training.h).
+struct HeadsTensors {
+  at::Tensor weight[2][3], bias[2][3];              // [heading, translation head][layer "0", "2", "4"]
+  at::Tensor cam_mean, cam_std, pts_mean, pts_std;  // defined only with spec.standardize
+
+  // From tensors in the order of named_state(): the parameters (named_parameters() order), then the buffers.
+  static HeadsTensors from_state(const HeadsSpec& spec, const std::vector<at::Tensor>& state);
+};
+
+// The heads' forward pass (docs/method.md §3) on f_cam [N, cam_dim], f_pts [N, pts_dim] with one model's tensors,
+// or on [K, N, ·] inputs with K stacked models' (then every output has the leading K). The module's forward() is
+// this function on its own tensors, so both paths compute the same function.
+HeadsOutput heads_forward(const HeadsSpec& spec, const HeadsTensors& t, const at::Tensor& f_cam,
+                          const at::Tensor& f_pts);
+
+// ĥ = raw / max(‖raw‖₂, 1e-12) over the last dimension, as torch.nn.functional.normalize.
 at::Tensor unit_heading(const at::Tensor& raw);
-// θ̂ in degrees, in (-180, 180], from a (cos, sin) vector (docs/method.md §3: atan2(ĥ₂, ĥ₁)).
+// θ̂ in degrees, in (-180, 180], from (cos, sin) vectors in the last dimension (docs/method.md §3: atan2(ĥ₂, ĥ₁)).
 at::Tensor heading_degrees(const at::Tensor& unit);
 // t̃ = t̂ (t_max − t_min) + t_min (docs/method.md §3).
 at::Tensor denormalize_translation(const at::Tensor& t_norm, double t_min, double t_max);

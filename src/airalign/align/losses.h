@@ -32,14 +32,15 @@ struct LossConfig : TrainConfig::Loss {
 
 // Per-row targets, precomputed once from the labels (float64) and kept on the training device. One [N, 7]
 // tensor, so a batch needs a single index_select: columns cos θ, sin θ, θ_mod, ang_valid, t̄, t, dist_valid.
+// The fold-batched trainer holds K folds' batches in one [K, B, 7] table (the columns are the last dimension).
 struct LossTargets {
-  at::Tensor table;  // [N, 7]
-  at::Tensor h() const { return table.narrow(1, 0, 2); }
-  at::Tensor theta_mod() const { return table.select(1, 2); }
-  at::Tensor ang_valid() const { return table.select(1, 3); }  // 1 / 0
-  at::Tensor t_bar() const { return table.select(1, 4); }
-  at::Tensor t() const { return table.select(1, 5); }
-  at::Tensor dist_valid() const { return table.select(1, 6); }  // 1 / 0
+  at::Tensor table;  // [N, 7] (or [K, B, 7])
+  at::Tensor h() const { return table.narrow(-1, 0, 2); }
+  at::Tensor theta_mod() const { return table.select(-1, 2); }
+  at::Tensor ang_valid() const { return table.select(-1, 3); }  // 1 / 0
+  at::Tensor t_bar() const { return table.select(-1, 4); }
+  at::Tensor t() const { return table.select(-1, 5); }
+  at::Tensor dist_valid() const { return table.select(-1, 6); }  // 1 / 0
   LossTargets index(const at::Tensor& rows) const { return {table.index_select(0, rows)}; }
   int64_t rows() const { return table.size(0); }
 };
@@ -61,5 +62,13 @@ struct LossTerms {
 // heading_unit [N, 2] (ĥ, already normalised), trans_norm [N] (t̂ ∈ (0, 1)), targets for the same rows.
 LossTerms airalign_loss(const at::Tensor& heading_unit, const at::Tensor& trans_norm, const LossTargets& targets,
                         const LossConfig& config);
+
+// The loss of K folds' batches at once (the fold-batched trainer, align/fold_batch_training.h): heading_unit
+// [K, B, 2], trans_norm [K, B], targets [K, B, 7], `rows` [K, B] (1 for a fold's real rows, 0 for the padding of a
+// shorter batch). Every term is [K]: fold k's term over its real rows alone, airalign_loss of those rows (the same
+// formulas; equal within float rounding, the sums being ordered differently). A fold without real rows gets 0 and
+// no gradient; padding rows get neither value nor gradient.
+LossTerms airalign_loss_folds(const at::Tensor& heading_unit, const at::Tensor& trans_norm, const LossTargets& targets,
+                              const at::Tensor& rows, const LossConfig& config);
 
 }  // namespace airalign::align

@@ -48,6 +48,9 @@ std::string run_differences(const json& old, const TrainConfig& cfg, const featu
     if (!oc.contains(it.key()) || oc[it.key()] != it.value())
       diff += (diff.empty() ? "" : ", ") + it.key() + " (was " +
               (oc.contains(it.key()) ? oc[it.key()].dump() : "unset") + ", now " + it.value().dump() + ")";
+  for (auto it = oc.begin(); it != oc.end(); ++it)  // a key at its default is left out of the identity
+    if (!nc.contains(it.key()))
+      diff += (diff.empty() ? "" : ", ") + it.key() + " (was " + it.value().dump() + ", now the default)";
   const auto& os = old.value("store", json::object());
   if (os.value("fingerprint", "") != store.fp())
     diff += std::string(diff.empty() ? "" : ", ") + "the feature store (other fingerprint)";

@@ -1,6 +1,7 @@
 // The controller of `airalign train`: checks the inputs, opens the run folder (align/run_folder.h), loads the data
 // once, reads what the checkpoints say is done (align/checkpoint.h), drives the rounds (align/fold_training.h) and
-// has the results written (align/run_summary.h). It holds no algorithm of its own.
+// has the results written (align/run_summary.h). It holds no algorithm of its own. With fold_batched the rounds run
+// together (align/fold_batch_training.h), else one after another (align/fold_training.h).
 #include "airalign/align/trainer.h"
 
 #include <spdlog/spdlog.h>
@@ -9,6 +10,7 @@
 
 #include "airalign/align/checkpoint.h"
 #include "airalign/align/crash_hook.h"
+#include "airalign/align/fold_batch_training.h"
 #include "airalign/align/fold_training.h"
 #include "airalign/align/folds.h"
 #include "airalign/align/heads.h"
@@ -86,16 +88,31 @@ TrainSummary Trainer::run() {
       }
     };
     Progress progress("train", total, "pairs", done);
-    for (int k = 0; k < cfg_.folds; ++k) {
-      auto& st = states[static_cast<size_t>(k)];
-      if (st.epochs_done >= cfg_.epochs) {
-        spdlog::info("train: fold {}/{} already finished (best epoch {}, score {:.6f})", k + 1, cfg_.folds,
-                     st.best_epoch, st.best_score);
-        continue;
-      }
-      trainer.train(k, checkpoint(run, k), st, progress, after_epoch);
+    auto report_done = [&](int k) {
+      const auto& st = states[static_cast<size_t>(k)];
       spdlog::info("train: fold {}/{} done: best epoch {} of {}, held-out score {:.6f}", k + 1, cfg_.folds,
                    st.best_epoch, cfg_.epochs, st.best_score);
+    };
+    std::vector<FoldCheckpoint> ckpts;
+    for (int k = 0; k < cfg_.folds; ++k) {
+      ckpts.push_back(checkpoint(run, k));
+      const auto& st = states[static_cast<size_t>(k)];
+      if (st.epochs_done >= cfg_.epochs)
+        spdlog::info("train: fold {}/{} already finished (best epoch {}, score {:.6f})", k + 1, cfg_.folds,
+                     st.best_epoch, st.best_score);
+    }
+    if (cfg_.fold_batched) {
+      // All unfinished rounds at once (align/fold_batch_training.h).
+      FoldBatchTrainer(trainer).train(ckpts, states, progress, [&](int k, int64_t epoch) {
+        after_epoch(epoch);
+        if (epoch == cfg_.epochs) report_done(k);
+      });
+    } else {
+      for (int k = 0; k < cfg_.folds; ++k) {
+        if (states[static_cast<size_t>(k)].epochs_done >= cfg_.epochs) continue;
+        trainer.train(k, ckpts[static_cast<size_t>(k)], states[static_cast<size_t>(k)], progress, after_epoch);
+        report_done(k);
+      }
     }
     progress.finish();
   }

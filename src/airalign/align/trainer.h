@@ -25,6 +25,7 @@
 //   align/run_folder.h     RUN itself: identity, run.json resume check, lock, stale temp files, folds/config.json
 //   align/checkpoint.h     fold_k/last.safetensors: model, AdamW state, best model, history
 //   align/fold_training.h  one round: the data on the device, the epoch loop, held-out scoring, best epoch
+//   align/fold_batch_training.h  all rounds as one batched model (fold_batched): same per-fold results
 //   align/run_summary.h    log.csv, the curves, each fold's exported model, heldout_predictions.csv, summary.json
 //   align/epoch_record.h   one row of log.csv and of a checkpoint's history, from one field table
 //   align/crash_hook.h     the test-only AIRALIGN_TRAIN_CRASH hook of the resume tests

@@ -44,6 +44,10 @@ void setup_train(CLI::App& app) {
       c->add_option("--seed", a->seed, "seed of folds, initialisation and batch order")->capture_default_str();
   auto* o_device = c->add_option("--device", f.device, "cpu | cuda[:N]")->capture_default_str();
   auto* o_hidden = c->add_option("--hidden", f.heads.hidden, "hidden width h of both heads")->capture_default_str();
+  auto* o_fold_batched = c->add_flag("--fold-batched", f.fold_batched,
+                                     "train the K folds as one batched model (same results within float rounding; "
+                                     "config key fold_batched)")
+                             ->capture_default_str();
   c->callback([=] {
     const auto& flags = a->flags;
     align::TrainConfig cfg;
@@ -57,6 +61,7 @@ void setup_train(CLI::App& app) {
     if (o_seed->count()) cfg.set("seed=" + std::to_string(a->seed));
     if (o_device->count()) cfg.set("device=" + flags.device);
     if (o_hidden->count()) cfg.set("hidden=" + std::to_string(flags.heads.hidden));
+    if (o_fold_batched->count()) cfg.set(std::string("fold_batched=") + (flags.fold_batched ? "true" : "false"));
     cfg.validate("training config");
     auto summary = align::train_from_store(a->features, a->out, cfg);
     (void)summary;
