@@ -39,6 +39,9 @@ StackedHeads::StackedHeads(const HeadsSpec& spec, const TrainConfig& cfg, const 
     fail("fold batch: {} models, {} AdamW states", models.size(), adam.size());
   at::NoGradGuard ng;
   for (const auto& p : models[0]->named_parameters(true)) names_.push_back(p.key());
+  for (size_t k = 0; k < adam.size(); ++k)
+    if (!adam[k].empty() && adam[k].size() != names_.size())
+      fail("fold batch: fold {}: AdamW state for {} parameters, the model has {}", k, adam[k].size(), names_.size());
   for (size_t j = 0; j < names_.size(); ++j) {
     std::vector<at::Tensor> p, m, v;
     for (size_t k = 0; k < models.size(); ++k) {
@@ -88,8 +91,8 @@ at::Tensor StackedHeads::step(const at::Tensor& f_cam, const at::Tensor& f_pts, 
 
   at::NoGradGuard ng;
   // AdamW as torch::optim::AdamW steps one parameter, with one learning rate, bias correction and decay per fold:
-  // p ← p (1 − lr·wd); m ← β₁ m + (1 − β₁) g; v ← β₂ v + (1 − β₂) g²; p ← p − lr / (1 − β₁ᵗ) · m / (√v / √(1 − β₂ᵗ) +
-  // ε).
+  //   p ← p (1 − lr·wd);  m ← β₁ m + (1 − β₁) g;  v ← β₂ v + (1 − β₂) g²;
+  //   p ← p − lr / (1 − β₁ᵗ) · m / (√v / √(1 − β₂ᵗ) + ε),  t: the fold's step count after this step.
   std::vector<double> decay(static_cast<size_t>(K), 1.0), step_size(static_cast<size_t>(K), 0.0),
       sqrt_bc2(static_cast<size_t>(K), 1.0);
   bool all_active = true;
