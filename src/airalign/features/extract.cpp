@@ -110,9 +110,10 @@ int64_t auto_batch(const FeatureExtractor& fx, int64_t cap) {
   tokens = at::Tensor();
   const int64_t free = device_free_memory_bytes(dev);
   const int64_t b = batch_that_fits(free, fixed, per_pair, cap);
-  spdlog::info("extract: --batch auto on {}: {:.2f} GB free, a decoder run takes {:.2f} GB + {:.2f} GB per pair: {} "
-               "pairs per batch (at most {})",
-               dev.str(), free / 1e9, fixed / 1e9, per_pair / 1e9, b, cap);
+  spdlog::info(
+      "extract: --batch auto on {}: {:.2f} GB free, a decoder run takes {:.2f} GB + {:.2f} GB per pair: {} "
+      "pairs per batch (at most {})",
+      dev.str(), free / 1e9, fixed / 1e9, per_pair / 1e9, b, cap);
   return b;
 }
 
@@ -124,14 +125,19 @@ std::pair<at::Tensor, at::Tensor> ordered_features(const PairViewFeatures& f, in
 
 // ---- rank / size --------------------------------------------------------------------------------------------
 
+namespace {
+// A rank, a size or a local rank from --shard or a launcher's variable: a whole number 0..1000000.
+int parse_worker_number(const std::string& v, const char* what) {
+  char* end = nullptr;
+  long n = std::strtol(v.c_str(), &end, 10);
+  if (v.empty() || !end || *end != '\0' || n < 0 || n > 1000000)
+    usage_fail("{}: \"{}\" is not a valid number", what, v);
+  return static_cast<int>(n);
+}
+}  // namespace
+
 std::pair<int, int> resolve_rank(const std::string& shard_arg) {
-  auto parse = [](const std::string& v, const char* what) {
-    char* end = nullptr;
-    long n = std::strtol(v.c_str(), &end, 10);
-    if (v.empty() || !end || *end != '\0' || n < 0 || n > 1000000)
-      usage_fail("{}: \"{}\" is not a valid number", what, v);
-    return static_cast<int>(n);
-  };
+  const auto parse = parse_worker_number;
   int rank = 0, world = 1;
   if (!shard_arg.empty()) {
     auto slash = shard_arg.find('/');
@@ -180,9 +186,7 @@ std::string worker_device(const std::string& device, int64_t cuda_devices) {
   for (const char* var : {"LOCAL_RANK", "SLURM_LOCALID", "OMPI_COMM_WORLD_LOCAL_RANK", "MPI_LOCALRANKID"}) {
     const char* v = std::getenv(var);
     if (!v || !*v) continue;
-    char* end = nullptr;
-    const long local = std::strtol(v, &end, 10);
-    if (!end || *end != '\0' || local < 0) usage_fail("{}: \"{}\" is not a valid local rank", var, v);
+    const int64_t local = parse_worker_number(v, var);
     // One visible GPU: the launcher has given each worker its own (CUDA_VISIBLE_DEVICES), whatever its local rank.
     if (cuda_devices == 1) return "cuda:0";
     if (local >= cuda_devices)
@@ -307,7 +311,8 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   std::tie(sum.rank, sum.world) = resolve_rank(o.shard);
   o.validate();
   const std::string device_s = worker_device(o.device, static_cast<int64_t>(torch::cuda::device_count()));
-  if (device_s != o.device) spdlog::info("extract: worker {}/{} runs on {} (its local rank)", sum.rank, sum.world, device_s);
+  if (device_s != o.device)
+    spdlog::info("extract: worker {}/{} runs on {} (its local rank)", sum.rank, sum.world, device_s);
   auto device = parse_device(device_s);
   auto dtype = choose_compute_dtype(o.dtype, device, "extract");
   auto resize = io::parse_resize_method(o.resize);
