@@ -7,17 +7,33 @@
 //   build/bench/bench_extract [--config tiny|full|FILE] [--images 54] [--image-size 448] [--dtype f32|bf16]
 //                             [--device cpu|cuda] [--batch 4|0=auto] [--no-naive] [--json out.json]
 //
+// --pipeline: the overlap of decoding and writing with the backbone instead, on --scenes scenes whose images are
+// re-encoded as large JPEGs (--source-size, e.g. 4000x3000, a 12 MP drone photo, with sensor-like noise so that they
+// do not compress unrealistically well). Three runs per repeat, in the same process: the backbone alone on images
+// decoded beforehand (the encoder and decoder runs the engine makes, nothing else), the engine as it runs, and the
+// engine with --no-overlap (decoding and writing in line). Reports each wall time against the backbone alone (and
+// the engine's own account of its time), the decoding time the overlap hides, and whether the stores of the two
+// engine runs are byte-identical.
+//
+//   build/bench/bench_extract --pipeline --config full --scenes 3 --images 2 --source-size 4000x3000
+//
 // tiny = the fixture's small π³ (tests/data/pi3_tiny/config.json dims); full = the published size (use fewer
 // images there: 2916 full-size pairs take hours on 2 cores).
 #include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 #include <torch/version.h>
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <map>
+#include <sstream>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/fs.h"
@@ -56,6 +72,48 @@ double gemm_gflops(c10::ScalarType dt, int64_t M, c10::Device dev) {
   return best;
 }
 
+// Every image of the synthetic tree re-encoded as a JPEG of width x height: bilinear upscaling plus Gaussian
+// noise (sigma 5 of 255, seeded), as a camera's photo carries, at the same quality the synthesiser writes.
+void enlarge_jpegs(const fs::path& root, int64_t width, int64_t height, int quality) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(7);
+  int64_t bytes = 0, n = 0;
+  for (const auto& e : fs::recursive_directory_iterator(root / "train_tour")) {
+    if (e.path().extension() != ".jpeg") continue;
+    auto img = io::load_image(e.path().string(), {0, 0}).unsqueeze(0);
+    auto big = at::upsample_bilinear2d(img, {height, width}, false)[0];
+    big = (big + at::randn(big.sizes(), gen) * (5.0 / 255.0)).clamp(0, 1);
+    io::save_image(e.path().string(), big, quality);
+    bytes += static_cast<int64_t>(fs::file_size(e.path()));
+    ++n;
+  }
+  std::cout << fmt::format("source images: {} JPEGs of {}x{} (quality {}), {:.1f} MB each on average\n", n, width,
+                           height, quality, n ? bytes / 1e6 / n : 0.0);
+}
+
+// The files of a folder tree, relative path -> bytes.
+std::map<std::string, std::string> snapshot(const fs::path& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    std::ifstream f(e.path(), std::ios::binary);
+    std::ostringstream ss;
+    ss << f.rdbuf();
+    out[fs::relative(e.path(), dir).string()] = ss.str();
+  }
+  return out;
+}
+
+// Tokens of one decoder sequence of a pair (2 views of patches + registers): the GEMM shape of the reference.
+int64_t L_of(const pi3::Pi3Config& c, int64_t size) {
+  const int64_t p = c.patch_size;
+  return 2 * ((size / p) * (size / p) + c.decoder.num_register_tokens);
+}
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0 : v[v.size() / 2];
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -76,7 +134,28 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--no-naive", no_naive, "time the engine only (the naive plan is N^2 full forwards)");
   app.add_option("--json", json_out, "also write the results as JSON here");
+  bool pipeline = false;
+  int scenes = 1, repeats = 1, loader_threads = 0, quality = 92;
+  std::string source_size;
+  app.add_flag("--pipeline", pipeline,
+               "measure the overlap of image decoding and store writing with the backbone (see the file's header)");
+  app.add_option("--scenes", scenes, "training scenes of --images images each")->capture_default_str();
+  app.add_option("--source-size", source_size, "re-encode the scenes' images as WIDTHxHEIGHT JPEGs (e.g. 4000x3000)");
+  app.add_option("--jpeg-quality", quality, "quality of the re-encoded JPEGs")->capture_default_str();
+  app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")->capture_default_str();
+  app.add_option("--loader-threads", loader_threads, "as extract --loader-threads (0: 4 on CUDA, 1 on the CPU)")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  int64_t src_w = 0, src_h = 0;
+  if (!source_size.empty() && (std::sscanf(source_size.c_str(), "%ldx%ld", &src_w, &src_h) != 2 || src_w < 16 ||
+                               src_h < 16 || src_w > 20000 || src_h > 20000)) {
+    std::cerr << "bench_extract: --source-size \"" << source_size << "\": expected WIDTHxHEIGHT, 16..20000 each\n";
+    return 2;
+  }
+  if (scenes < 1 || repeats < 1) {
+    std::cerr << "bench_extract: --scenes and --repeats must be at least 1\n";
+    return 2;
+  }
   const auto device = parse_device(device_s);
   spdlog::set_level(spdlog::level::warn);
   int threads = configure_threads();
@@ -92,12 +171,13 @@ int main(int argc, char** argv) {
   fs::create_directories(tmp);
   data::SynthOptions so;
   so.out_dir = tmp / "data";
-  so.train_scenes = 1;
+  so.train_scenes = scenes;
   so.test_scenes = 0;
   so.frames = images;
   so.image_size = static_cast<int>(size);
   so.progress = false;
   data::generate_synth(so);
+  if (src_w > 0) enlarge_jpegs(so.out_dir, src_w, src_h, quality);
   auto weights = (tmp / "w.safetensors").string();
   {
     pi3::Pi3 m(cfg);
@@ -107,9 +187,129 @@ int main(int argc, char** argv) {
     for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
     io::write_safetensors(weights, ts, {{"airalign_config", cfg.to_json().dump()}});
   }
+  if (pipeline) {
+    std::cout << fmt::format("CPU: {}; device {}; {} scenes of {} images at {}x{}, {} config, {}, batch {}\n",
+                             cpu_info().model, device.str(), scenes, images, size, size, config, dtype_s, batch);
+    auto index = data::load_pair_index(so.out_dir.string(), data::Split::Train);
+    features::ExtractOptions e;
+    e.data_root = so.out_dir.string();
+    e.weights = weights;
+    e.image_size = size;
+    e.dtype = dtype_s;
+    e.device = device_s;
+    e.batch = batch;
+    e.shard = "0/1";
+    e.loader_threads = loader_threads;
+    std::vector<double> t_alone, t_decode, t_over, t_over_compute, t_over_wait, t_serial, t_serial_decode,
+        t_serial_write;
+    bool identical = true;
+    int64_t decoder_runs = 0, encoder_images = 0;
+    const auto prec = pi3::Precision::make(dtype, device);
+    for (int rep = 0; rep < repeats; ++rep) {
+      {  // the backbone alone: images decoded beforehand, the same encoder and decoder runs, features to the host
+        features::FeatureExtractor fx(pi3::load_pi3(weights, "", prec).model, {size, size}, io::ResizeMethod::Area);
+        if (e.batch == 0) e.batch = features::auto_batch(fx);  // once: every run then uses the same batch
+        std::map<std::string, std::vector<std::string>> by_scene;
+        for (const auto& p : index.pairs) {
+          auto& v = by_scene[p.scene];
+          for (const auto* img : {&p.image_a, &p.image_b})
+            if (std::find(v.begin(), v.end(), *img) == v.end()) v.push_back(*img);
+        }
+        auto t0 = std::chrono::steady_clock::now();
+        std::vector<at::Tensor> decoded;
+        for (const auto& [scene, imgs] : by_scene) {
+          std::vector<at::Tensor> v;
+          for (const auto& img : imgs) v.push_back(fx.load(index.path(img)));
+          decoded.push_back(at::stack(v));
+        }
+        t_decode.push_back(since(t0));
+        t0 = std::chrono::steady_clock::now();
+        decoder_runs = encoder_images = 0;
+        for (const auto& imgs : decoded) {
+          auto tokens = fx.encode(imgs, e.batch);
+          std::vector<std::pair<int64_t, int64_t>> runs;
+          for (int64_t a = 0; a < imgs.size(0); ++a)
+            for (int64_t b = a; b < imgs.size(0); ++b) runs.emplace_back(a, b);
+          auto f = fx.decode_pairs(tokens, runs, e.batch);
+          decoder_runs += static_cast<int64_t>(runs.size());
+          encoder_images += imgs.size(0);
+        }
+        device_synchronize(device);
+        t_alone.push_back(since(t0));
+      }
+      for (bool overlap : {true, false}) {
+        e.overlap = overlap;
+        e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
+        auto t0 = std::chrono::steady_clock::now();
+        auto s = features::run_extract(e);
+        const double wall = since(t0);
+        if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
+          std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
+                    << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images << "\n";
+        if (overlap) {
+          t_over.push_back(wall);
+          t_over_compute.push_back(s.compute_seconds);
+          t_over_wait.push_back(s.image_wait_seconds + s.store_wait_seconds);
+        } else {
+          t_serial.push_back(wall);
+          t_serial_decode.push_back(s.decode_seconds);
+          t_serial_write.push_back(s.write_seconds);
+        }
+      }
+      const auto a = snapshot(tmp / fmt::format("store-{}-overlap", rep)),
+                 b = snapshot(tmp / fmt::format("store-{}-serial", rep));
+      identical = identical && a == b && !a.empty();
+      for (const char* k : {"overlap", "serial"}) fs::remove_all(tmp / fmt::format("store-{}-{}", rep, k));
+      std::cout << fmt::format(
+          "round {}: backbone alone {:.2f}s (decoding beforehand {:.2f}s); engine {:.2f}s (its backbone {:.2f}s, "
+          "idle {:.2f}s); --no-overlap {:.2f}s (decoding {:.2f}s, writing {:.2f}s in line)\n",
+          rep + 1, t_alone.back(), t_decode.back(), t_over.back(), t_over_compute.back(), t_over_wait.back(),
+          t_serial.back(), t_serial_decode.back(), t_serial_write.back());
+    }
+    const double alone = median(t_alone), over = median(t_over), serial = median(t_serial);
+    const double flops = encoder_images * pi3::encoder_flops_per_image(cfg, size, size) +
+                         decoder_runs * pi3::feature_flops_per_pair(cfg, size, size).total();
+    const double gemm = gemm_gflops(dtype, L_of(cfg, size), device);
+    std::cout << fmt::format(
+        "median of {}: backbone alone {:.2f}s ({:.1f} GFLOP/s, {:.1f}% of the GEMM's {:.1f}); engine {:.2f}s = "
+        "{:+.1f}% over the backbone alone ({:+.1f}% over its own backbone time); --no-overlap {:.2f}s = {:+.1f}%; "
+        "decoding the images costs {:.2f}s\n",
+        repeats, alone, flops / alone * 1e-9, 100 * flops / alone * 1e-9 / gemm, gemm, over, 100 * (over / alone - 1),
+        100 * (over / median(t_over_compute) - 1), serial, 100 * (serial / alone - 1), median(t_decode));
+    std::cout << fmt::format("batch {}; stores of the engine and of --no-overlap: {}\n", e.batch,
+                             identical ? "byte-identical" : "DIFFERENT");
+    if (!json_out.empty()) {
+      nlohmann::json j{{"mode", "pipeline"},
+                       {"cpu", cpu_info().model},
+                       {"device", device.str()},
+                       {"config", config},
+                       {"dtype", dtype_s},
+                       {"scenes", scenes},
+                       {"images", images},
+                       {"image_size", size},
+                       {"source_size", source_size},
+                       {"batch", batch},
+                       {"batch_used", e.batch},
+                       {"repeats", repeats},
+                       {"backbone_alone_seconds", alone},
+                       {"decode_seconds", median(t_decode)},
+                       {"engine_seconds", over},
+                       {"engine_backbone_seconds", median(t_over_compute)},
+                       {"no_overlap_seconds", serial},
+                       {"engine_over_backbone", over / alone - 1},
+                       {"no_overlap_over_backbone", serial / alone - 1},
+                       {"backbone_fraction_of_gemm", flops / alone * 1e-9 / gemm},
+                       {"gemm_gflops", gemm},
+                       {"stores_identical", identical}};
+      write_file_atomic(json_out, j.dump(1) + "\n");
+    }
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    return identical ? 0 : 1;
+  }
   const int64_t n_pairs = static_cast<int64_t>(images) * images;
   const int64_t unordered = static_cast<int64_t>(images) * (images - 1) / 2 + images;
-  const int64_t L = 2 * (size / 14) * (size / 14) + 10;
+  const int64_t L = L_of(cfg, size);
   std::cout << fmt::format(
       "scene: {} images at {}x{}, {} ordered pairs ({} decoder runs for the engine), {} config, {}\n", images, size,
       size, n_pairs, unordered, config, dtype_s);

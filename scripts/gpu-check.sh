@@ -9,6 +9,8 @@
 #          pairs per call: TFLOP/s, fraction of the bf16 GEMM rate, peak GPU memory (bench/bench_device.cpp)
 #        - a 54-image synthetic scene extracted at 448 with full-size random weights: pairs/s and the projected
 #          hours for all PairUAV train + test pairs (bench/bench_extract.cpp)
+#        - the pipeline: 3 scenes of 8 12-MP JPEGs, the engine against the backbone alone and against --no-overlap
+#          (image decoding on loader threads, shard writes on a writer thread; bench_extract --pipeline)
 #        - head training at the paper's sizes: samples/s (bench/bench_train.cpp)
 #   4. prints one JSON summary last (also written to OUT/summary.json).
 # Made to finish in under 8 minutes on an H100. Options:
@@ -105,6 +107,8 @@ if ((smoke)); then
   if [ "$opencv" = ON ]; then
     run_step bench_extract "$out/bench_extract.log" "$bin/bench/bench_extract" --config tiny --images 6 \
       --image-size 112 --dtype bf16 --device cpu --no-naive --json "$out/bench_extract.json"
+    run_step bench_pipeline "$out/bench_pipeline.log" "$bin/bench/bench_extract" --pipeline --config tiny --scenes 2 \
+      --images 3 --image-size 112 --source-size 640x480 --dtype f32 --device cpu --json "$out/bench_pipeline.json"
   fi
   run_step bench_train "$out/bench_train.log" "$bin/bench/bench_train" --device cpu --rows 8192 --batch 2048 \
     --json "$out/bench_train.json"
@@ -114,6 +118,9 @@ else
   if [ "$opencv" = ON ]; then
     run_step bench_extract "$out/bench_extract.log" "$bin/bench/bench_extract" --config full --images 54 \
       --image-size 448 --dtype bf16 --device cuda --batch 0 --no-naive --json "$out/bench_extract.json"
+    run_step bench_pipeline "$out/bench_pipeline.log" "$bin/bench/bench_extract" --pipeline --config full --scenes 3 \
+      --images 8 --image-size 448 --source-size 4000x3000 --dtype bf16 --device cuda --batch 0 \
+      --json "$out/bench_pipeline.json"
   fi
   run_step bench_train "$out/bench_train.log" "$bin/bench/bench_train" --device cuda --rows 409600 --batch 2048 \
     --json "$out/bench_train.json"
@@ -133,7 +140,8 @@ s = {"gpu_check": "cpu-smoke" if smoke else "cuda", "seconds": seconds, "steps":
      "libtorch": info.get("libtorch"), "cuda_compiled": info.get("cuda_compiled"),
      "cudnn_compiled": info.get("cudnn_compiled"), "cuda_devices": info.get("cuda_devices"),
      "attention": info.get("attention"), "bench_device": load("bench_device.json"),
-     "bench_extract": load("bench_extract.json"), "bench_train": load("bench_train.json")}
+     "bench_extract": load("bench_extract.json"), "bench_pipeline": load("bench_pipeline.json"),
+     "bench_train": load("bench_train.json")}
 print(json.dumps(s, indent=1))
 EOF
 mv "$out/summary.json.tmp" "$out/summary.json"

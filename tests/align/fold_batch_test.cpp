@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "airalign/align/fold_training.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
 #include "synthetic_store.h"
@@ -211,6 +212,35 @@ TEST_F(FoldBatched, ARunIsNotResumedWithTheOtherSetting) {
     EXPECT_NE(r.err.find("fold_batched"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("other settings"), std::string::npos) << r.err;
     EXPECT_FALSE(fs::exists(run + "/summary.json"));
+  }
+}
+
+// Features too large for the GPU stay in host memory and each batch is gathered there: the same numbers as the
+// resident table's batches, in the dtype asked for, on the training device.
+TEST(FeaturePlacement, BatchesFromHostMemoryEqualTheResidentOnes) {
+  EXPECT_TRUE(features_fit(7, 10));
+  EXPECT_FALSE(features_fit(8, 10));
+  EXPECT_TRUE(features_fit(12500000000LL, 80000000000LL));  // the f16 PairUAV train features on an 80 GB GPU
+  EXPECT_FALSE(features_fit(12500000000LL, 16000000000LL));
+  const auto dev = test::device();
+  auto cam = at::randn({50, 6}).to(at::kHalf), pts = at::randn({50, 10}).to(at::kHalf);
+  RunData resident, host;
+  resident.device = host.device = dev;
+  resident.f_cam = cam.to(dev);
+  resident.f_pts = pts.to(dev);
+  host.f_cam = cam;
+  host.f_pts = pts;
+  host.resident = false;
+  auto rows = at::tensor(std::vector<int64_t>{3, 1, 4, 1, 5, 9, 2, 6, 49, 0}, at::kLong).to(dev);
+  for (auto dt : {at::kFloat, at::kDouble}) {
+    auto [rc, rp] = gather_features(resident, rows, dt);
+    auto [hc, hp] = gather_features(host, rows, dt);
+    EXPECT_EQ(hc.device(), dev);
+    EXPECT_EQ(hc.scalar_type(), dt);
+    EXPECT_EQ(hc.sizes(), (at::IntArrayRef{10, 6}));
+    EXPECT_TRUE(at::equal(hc, rc));
+    EXPECT_TRUE(at::equal(hp, rp));
+    EXPECT_TRUE(at::equal(hc[4].cpu(), cam[5].to(dt)));
   }
 }
 

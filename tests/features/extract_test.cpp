@@ -363,6 +363,44 @@ TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
   EXPECT_EQ(test::snapshot_files(many), test::snapshot_files(one));
 }
 
+// The loader and writer threads change when work happens, not what is written: the store is the same bytes with
+// the overlap off and with several loader threads; the summary accounts for the time either way.
+TEST_F(ExtractTest, OverlapAndLoaderThreadsLeaveTheStoreByteIdentical) {
+  test::TempDir out;
+  const auto want = test::snapshot_files(ref_store());  // overlapped, one loader thread (the CPU default)
+  auto serial = test::run_cli(extract_args(out.str("serial"), "--shard-pairs 2 --no-overlap"));
+  ASSERT_EQ(serial.exit_code, 0) << serial.err;
+  EXPECT_NE(serial.err.find("in line with it (--no-overlap)"), std::string::npos) << serial.err;
+  EXPECT_EQ(differing_files(test::snapshot_files(out.str("serial")), want), std::vector<std::string>{});
+  auto three = test::run_cli(extract_args(out.str("three"), "--shard-pairs 2 --loader-threads 3"));
+  ASSERT_EQ(three.exit_code, 0) << three.err;
+  EXPECT_NE(three.err.find("beside it (loader and writer threads)"), std::string::npos) << three.err;
+  EXPECT_EQ(differing_files(test::snapshot_files(out.str("three")), want), std::vector<std::string>{});
+
+  features::ExtractOptions o;
+  o.data_root = root();
+  o.weights = weights();
+  o.config = config();
+  o.image_size = 56;
+  o.dtype = "f32";
+  o.device = test::device_flag();
+  for (bool overlap : {false, true}) {
+    o.overlap = overlap;
+    o.out = out.str(overlap ? "api_overlap" : "api_serial");
+    auto s = run_extract(o);
+    SCOPED_TRACE(overlap ? "overlap" : "serial");
+    EXPECT_GT(s.compute_seconds, 0);
+    EXPECT_GT(s.decode_seconds, 0);
+    EXPECT_GT(s.write_seconds, 0);
+    EXPECT_LE(s.compute_seconds + s.image_wait_seconds + s.store_wait_seconds, s.seconds);
+    if (!overlap) {  // in line: the backbone waits for every decode and every write
+      EXPECT_GE(s.image_wait_seconds, s.decode_seconds);
+      EXPECT_GE(s.store_wait_seconds, s.write_seconds);
+    }
+  }
+  EXPECT_EQ(test::snapshot_files(out.str("api_overlap")), test::snapshot_files(out.str("api_serial")));
+}
+
 TEST_F(ExtractTest, BatchAutoPicksABatchSizeAndSaysWhich) {
   test::TempDir out;
   std::string args = extract_args(out.str("auto"));

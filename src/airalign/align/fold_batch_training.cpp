@@ -232,8 +232,8 @@ void FoldBatchTrainer::train(const std::vector<FoldCheckpoint>& ckpts, std::vect
     auto sums = at::zeros({K, 5}, at::TensorOptions().dtype(at::kDouble).device(d.device));
     for (int64_t s = 0; s < steps; ++s) {
       auto idx = order.narrow(1, s * width, width).reshape({-1});
-      auto f_cam = d.f_cam.index_select(0, idx).to(at::kFloat).view({K, width, cam});
-      auto f_pts = d.f_pts.index_select(0, idx).to(at::kFloat).view({K, width, pts});
+      auto [flat_cam, flat_pts] = gather_features(d, idx, at::kFloat);
+      auto f_cam = flat_cam.view({K, width, cam}), f_pts = flat_pts.view({K, width, pts});
       LossTargets targets{d.targets.table.index_select(0, idx).view({K, width, -1})};
       std::vector<char> active(static_cast<size_t>(K), 0);
       int64_t n = 0;

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "airalign/align/crash_hook.h"
+#include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/runtime.h"
 #include "airalign/eval/report.h"
@@ -19,9 +20,22 @@ RunData load_run_data(const features::FeatureTable& table, const TrainConfig& cf
   RunData d;
   d.device = device;
   d.folds = std::move(folds);
-  // Loaded once to the device in the store's dtype (f16: 2M × 3072 is 12.5 GB); batches are cast there.
-  d.f_cam = table.f_cam.to(d.device);
-  d.f_pts = table.f_pts.to(d.device);
+  // Loaded once to the device in the store's dtype (f16: 2M × 3072 is 12.5 GB) where it fits; batches are cast there.
+  const int64_t bytes = static_cast<int64_t>(table.f_cam.nbytes() + table.f_pts.nbytes());
+  if (device.is_cuda()) {
+    const int64_t free = device_free_memory_bytes(device);
+    d.resident = features_fit(bytes, free);
+    if (d.resident)
+      spdlog::info("train: the features ({:.2f} GB) stay on {} ({:.2f} GB free)", bytes / 1e9, device.str(),
+                   free / 1e9);
+    else
+      spdlog::warn(
+          "train: the features ({:.2f} GB) do not fit {} ({:.2f} GB free, 70 % usable): they stay in host memory and "
+          "each batch is gathered there and copied (same results, slower); a store in f16 halves them",
+          bytes / 1e9, device.str(), free / 1e9);
+  }
+  d.f_cam = d.resident ? table.f_cam.to(d.device) : table.f_cam;
+  d.f_pts = d.resident ? table.f_pts.to(d.device) : table.f_pts;
   d.targets = LossTargets{
       make_loss_targets(table.heading, table.range, cfg.loss.t_min, cfg.loss.t_max, at::kFloat).table.to(d.device)};
   auto h = table.heading.contiguous(), r = table.range.contiguous();
@@ -39,6 +53,21 @@ RunData load_run_data(const features::FeatureTable& table, const TrainConfig& cf
   return d;
 }
 
+bool features_fit(int64_t bytes, int64_t free) {
+  return static_cast<double>(bytes) <= 0.7 * static_cast<double>(free);
+}
+
+std::pair<at::Tensor, at::Tensor> gather_features(const RunData& d, const at::Tensor& rows, c10::ScalarType dtype) {
+  if (d.resident) return {d.f_cam.index_select(0, rows).to(dtype), d.f_pts.index_select(0, rows).to(dtype)};
+  const auto host_rows = rows.to(at::kCPU);
+  auto c = d.f_cam.index_select(0, host_rows), p = d.f_pts.index_select(0, host_rows);
+  if (d.device.is_cuda()) {  // from page-locked memory, without waiting for the kernels queued before the copy
+    c = c.pin_memory().to(d.device, true);
+    p = p.pin_memory().to(d.device, true);
+  }
+  return {c.to(d.device).to(dtype), p.to(d.device).to(dtype)};
+}
+
 std::pair<std::vector<double>, std::vector<double>> predict_rows(const AirAlignHeads& model, const RunData& d,
                                                                  const std::vector<int64_t>& rows, int64_t chunk,
                                                                  double t_min, double t_max) {
@@ -49,7 +78,8 @@ std::pair<std::vector<double>, std::vector<double>> predict_rows(const AirAlignH
   for (int64_t b = 0; b < n; b += chunk) {
     const int64_t e = std::min(n, b + chunk);
     auto idx = idx_all.slice(0, b, e);
-    auto out = model->forward(d.f_cam.index_select(0, idx).to(at::kFloat), d.f_pts.index_select(0, idx).to(at::kFloat));
+    auto [f_cam, f_pts] = gather_features(d, idx, at::kFloat);
+    auto out = model->forward(f_cam, f_pts);
     auto hd = heading_degrees(out.heading_unit).to(at::kCPU, at::kDouble).contiguous();
     auto rd = denormalize_translation(out.trans_norm, t_min, t_max).to(at::kCPU, at::kDouble).contiguous();
     std::copy(hd.data_ptr<double>(), hd.data_ptr<double>() + (e - b), h.begin() + b);
@@ -99,7 +129,7 @@ void FoldTrainer::standardize(AirAlignHeads& model, const at::Tensor& train_idx)
   auto sum_p = at::zeros({heads_.pts_dim}, at::kDouble).to(d_.device), sq_p = sum_p.clone();
   for (int64_t b = 0; b < n_train; b += 65536) {
     auto idx = train_idx.slice(0, b, std::min(n_train, b + 65536));
-    auto c = d_.f_cam.index_select(0, idx).to(at::kDouble), p = d_.f_pts.index_select(0, idx).to(at::kDouble);
+    auto [c, p] = gather_features(d_, idx, at::kDouble);
     sum_c += c.sum(0);
     sq_c += (c * c).sum(0);
     sum_p += p.sum(0);
@@ -161,8 +191,8 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
     for (int64_t b = 0; b < n_train; b += cfg_.batch) {
       const int64_t e = std::min(n_train, b + cfg_.batch);
       auto rows = train_idx.index_select(0, perm.slice(0, b, e));  // one gather per tensor, no per-sample copies
-      auto out =
-          model->forward(d_.f_cam.index_select(0, rows).to(at::kFloat), d_.f_pts.index_select(0, rows).to(at::kFloat));
+      auto [f_cam, f_pts] = gather_features(d_, rows, at::kFloat);
+      auto out = model->forward(f_cam, f_pts);
       auto L = airalign_loss(out.heading_unit, out.trans_norm, d_.targets.index(rows), loss_);
       opt.zero_grad();
       L.total.backward();

@@ -28,7 +28,8 @@ namespace airalign::align {
 // Everything the rounds share: device copies of the features, loss targets, truths, folds.
 struct RunData {
   c10::Device device{c10::kCPU};
-  at::Tensor f_cam, f_pts;  // the store dtype, on the device
+  at::Tensor f_cam, f_pts;  // the store dtype, on the device (resident) or in host memory
+  bool resident = true;     // false: the features did not fit the GPU; batches are gathered on the host and copied
   LossTargets targets;      // float32, on the device
   std::vector<double> heading, range;
   std::vector<char> is_self;
@@ -36,9 +37,17 @@ struct RunData {
   SceneFolds folds;
 };
 
-// Moves the table's features and loss targets to `device` once (in the store's dtype: batches are cast there).
+// Moves the table's features and loss targets to `device` once (in the store's dtype: batches are cast there), or,
+// where the features do not fit the GPU (features_fit), keeps the features in host memory and copies each batch.
+// Either way the batches hold the same numbers.
 RunData load_run_data(const features::FeatureTable& table, const TrainConfig& cfg, SceneFolds folds,
                       c10::Device device);
+
+// Whether features of `bytes` stay resident on a GPU with `free` bytes free: at most 70 % of it, the rest left to the
+// heads, their batches, the targets and the allocator's slack.
+bool features_fit(int64_t bytes, int64_t free);
+// The features of `rows` (row numbers, int64 on d.device) as `dtype` on d.device: [n, cam], [n, pts].
+std::pair<at::Tensor, at::Tensor> gather_features(const RunData& d, const at::Tensor& rows, c10::ScalarType dtype);
 
 // Heading (degrees) and range (metres) of one model for `rows` (row numbers), self-pairs forced to 0 0 as `airalign
 // predict` does, so the held-out score is the score of what predict would write. Fails on a non-finite prediction.

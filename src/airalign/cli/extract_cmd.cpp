@@ -31,6 +31,10 @@ void setup_extract(CLI::App& app) {
   c->add_option("--loader-threads", o->loader_threads,
                 "threads decoding the next scene's images while the current one runs (0: 4 on CUDA, 1 on the CPU)")
       ->capture_default_str();
+  c->add_flag_function(
+      "--no-overlap", [o](int64_t) { o->overlap = false; },
+      "decode each scene's images and write each shard in line with the backbone instead of on loader and writer "
+      "threads beside it (same store; shows what the overlap saves)");
   c->add_option_function<std::string>(
        "--batch",
        [o](const std::string& v) {
@@ -68,6 +72,12 @@ void setup_extract(CLI::App& app) {
         "skipped; {} encoder images, {} decoder runs in batches of {}",
         s.rank, s.world, s.seconds, s.shards_written, s.shards_already, s.pairs_written, s.pairs_per_second,
         s.pairs_skipped, s.encoder_images, s.decoder_runs, s.batch);
+    spdlog::info(
+        "extract: backbone {:.1f}s ({:.1f}% of the run), idle {:.2f}s waiting for images and {:.2f}s for the store; "
+        "decoding images took {:.2f}s and writing shards {:.2f}s{}",
+        s.compute_seconds, s.seconds > 0 ? 100 * s.compute_seconds / s.seconds : 0.0, s.image_wait_seconds,
+        s.store_wait_seconds, s.decode_seconds, s.write_seconds,
+        o->overlap ? " beside it (loader and writer threads)" : " in line with it (--no-overlap)");
   });
 }
 

@@ -5,6 +5,7 @@
 #include <torch/cuda.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -60,26 +61,35 @@ at::Tensor FeatureExtractor::encode(const at::Tensor& images, int64_t batch) con
   return at::cat(out, 0);
 }
 
+PairViewFeatures FeatureExtractor::decode_batch(const at::Tensor& tokens,
+                                                const std::vector<std::pair<int64_t, int64_t>>& pairs) const {
+  at::NoGradGuard ng;
+  const int64_t p = model_->config().patch_size, ph = size_.height / p, pw = size_.width / p;
+  const auto n = static_cast<int64_t>(pairs.size());
+  std::vector<int64_t> idx;
+  for (const auto& [a, b] : pairs) {
+    idx.push_back(a);
+    idx.push_back(b);
+  }
+  auto sel = at::tensor(idx, at::kLong);
+  // A copy from pageable memory would wait for the kernels queued before it; from page-locked memory it does not.
+  sel = tokens.is_cuda() ? sel.pin_memory().to(tokens.device(), true) : sel.to(tokens.device());
+  auto f = model_->features(tokens.index_select(0, sel), n, 2, ph, pw);
+  return {f.cam.to(at::kFloat).reshape({n, 2, -1}), f.pts.to(at::kFloat).reshape({n, 2, -1})};
+}
+
 PairViewFeatures FeatureExtractor::decode_pairs(const at::Tensor& tokens,
                                                 const std::vector<std::pair<int64_t, int64_t>>& pairs,
                                                 int64_t batch) const {
-  at::NoGradGuard ng;
-  const int64_t p = model_->config().patch_size, ph = size_.height / p, pw = size_.width / p;
   std::vector<at::Tensor> cams, pts;
   for (size_t i = 0; i < pairs.size(); i += static_cast<size_t>(batch)) {
-    size_t n = std::min(pairs.size() - i, static_cast<size_t>(batch));
-    std::vector<int64_t> idx;
-    for (size_t k = i; k < i + n; ++k) {
-      idx.push_back(pairs[k].first);
-      idx.push_back(pairs[k].second);
-    }
-    auto sel = at::tensor(idx, at::kLong).to(tokens.device());
-    auto f = model_->features(tokens.index_select(0, sel), static_cast<int64_t>(n), 2, ph, pw);
-    cams.push_back(f.cam.to(at::kCPU, at::kFloat).reshape({static_cast<int64_t>(n), 2, -1}));
-    pts.push_back(f.pts.to(at::kCPU, at::kFloat).reshape({static_cast<int64_t>(n), 2, -1}));
+    const size_t n = std::min(pairs.size() - i, static_cast<size_t>(batch));
+    auto f = decode_batch(tokens, {pairs.begin() + static_cast<long>(i), pairs.begin() + static_cast<long>(i + n)});
+    cams.push_back(f.cam);
+    pts.push_back(f.pts);
   }
   if (cams.empty()) return {at::empty({0, 2, cam_dim()}), at::empty({0, 2, pts_dim()})};
-  return {at::cat(cams, 0), at::cat(pts, 0)};
+  return {at::cat(cams, 0).cpu(), at::cat(pts, 0).cpu()};
 }
 
 int64_t batch_that_fits(int64_t free, int64_t fixed, int64_t per_pair, int64_t cap) {
@@ -411,11 +421,16 @@ ExtractSummary run_extract(const ExtractOptions& o) {
                sum.rank, sum.world, sum.shards_mine, sum.shards_total, sum.shards_already, pairs_todo, o.out);
 
   Progress progress("extract", pairs_todo, "pairs");
-  // The images of scene i+1 decode and resize on loader threads while scene i runs on the device, so that on a GPU
-  // decoding does not add to the backbone's time. Decoding is deterministic: the features are the same with any
-  // number of loader threads.
+  using clock = std::chrono::steady_clock;
+  auto secs = [](clock::time_point t) { return std::chrono::duration<double>(clock::now() - t).count(); };
+  // The images of scene i+1 decode and resize on loader threads while scene i runs on the device, and each shard is
+  // assembled and written on a writer thread while the next one runs, so that neither adds to the backbone's time
+  // (on a GPU, the CPU work hides behind the kernels). Both are deterministic: the store is byte-identical with any
+  // number of loader threads and with --no-overlap, which does both in line (to measure what the overlap saves).
   const int loaders = o.loader_threads > 0 ? o.loader_threads : (device.is_cuda() ? 4 : 1);
-  auto decode_scene = [&fx, &index, &o, loaders](const ScenePlan* sp) {
+  std::atomic<int64_t> decode_ns{0}, write_ns{0};
+  auto decode_scene = [&fx, &index, &o, &decode_ns, loaders](const ScenePlan* sp) {
+    const auto t_start = clock::now();
     DecodedScene d;
     std::vector<at::Tensor> all(sp->images.size());
     std::vector<std::string> why(sp->images.size());
@@ -434,6 +449,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
     for (int k = 1; k < loaders; ++k) pool.emplace_back(work, static_cast<size_t>(k));
     work(0);
     for (auto& t : pool) t.join();
+    decode_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(clock::now() - t_start).count();
     for (size_t i = 0; i < sp->images.size(); ++i) {
       const auto& img = sp->images[i];
       if (errors[i]) {
@@ -447,18 +463,64 @@ ExtractSummary run_extract(const ExtractOptions& o) {
     }
     return d;
   };
+  // A shard's ordered pairs from its decoder runs (features on the host), written atomically.
+  auto write_shard = [&index, &spec, &store, &write_ns](ShardData d, PairViewFeatures feats,
+                                                        std::vector<const Unit*> run_units) {
+    const auto t_start = clock::now();
+    std::vector<int64_t> ids;
+    std::vector<at::Tensor> fc, fp;
+    std::vector<double> hs, rs;
+    for (size_t u = 0; u < run_units.size(); ++u) {
+      for (bool swapped : {false, true}) {
+        for (size_t i : swapped ? run_units[u]->backward : run_units[u]->forward) {
+          auto [c, p] = ordered_features(feats, static_cast<int64_t>(u), swapped);
+          const auto& pr = index.pairs[i];
+          ids.push_back(pr.index);
+          fc.push_back(c);
+          fp.push_back(p);
+          hs.push_back(pr.heading);
+          rs.push_back(pr.range);
+        }
+      }
+    }
+    const auto n = static_cast<int64_t>(ids.size());
+    d.pair_index = at::tensor(ids, at::kLong).reshape({n});
+    d.f_cam = n ? at::stack(fc) : at::empty({0, spec.cam_dim});
+    d.f_pts = n ? at::stack(fp) : at::empty({0, spec.pts_dim});
+    if (spec.labels) {
+      d.heading = at::tensor(hs, at::kDouble).reshape({n});
+      d.range = at::tensor(rs, at::kDouble).reshape({n});
+    }
+    store.write_shard(d);
+    write_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(clock::now() - t_start).count();
+  };
+  // Declared after everything the two tasks use, so that an exception here waits for them before those go away.
   std::future<DecodedScene> next;
-  if (!todo.empty()) next = std::async(std::launch::async, decode_scene, todo.front().sp);
+  std::future<void> writing;
+  auto start_decode = [&](const ScenePlan* sp) {
+    next = std::async(o.overlap ? std::launch::async : std::launch::deferred, decode_scene, sp);
+  };
+  auto wait_for_writer = [&] {
+    if (!writing.valid()) return;
+    const auto t_wait = clock::now();
+    writing.get();
+    sum.store_wait_seconds += secs(t_wait);
+  };
+  if (!todo.empty()) start_decode(todo.front().sp);
   for (size_t ti = 0; ti < todo.size(); ++ti) {
     const auto& t = todo[ti];
     const ScenePlan& sp = *t.sp;
+    auto t_wait = clock::now();
     DecodedScene scene = next.get();
-    if (ti + 1 < todo.size()) next = std::async(std::launch::async, decode_scene, todo[ti + 1].sp);
+    sum.image_wait_seconds += secs(t_wait);
+    if (ti + 1 < todo.size()) start_decode(todo[ti + 1].sp);
     auto& imgs = scene.imgs;
     auto& slot = scene.slot;
     auto& bad = scene.bad;
+    auto t_compute = clock::now();
     at::Tensor tokens;
     if (!imgs.empty()) tokens = fx.encode(at::stack(imgs), batch);
+    sum.compute_seconds += secs(t_compute);
     sum.encoder_images += static_cast<int64_t>(imgs.size());
     for (size_t k : t.shards) {
       const auto& units = sp.shards[k];
@@ -478,14 +540,16 @@ ExtractSummary run_extract(const ExtractOptions& o) {
         runs.emplace_back(slot.at(u.a), slot.at(u.b));
         run_units.push_back(&u);
       }
-      // Decoder in batches, advancing the progress per batch.
+      // Decoder in batches, queued without waiting (the progress advances per queued batch; on a GPU the queue is
+      // a few batches deep at most); the shard's features come to the host in one copy.
+      t_compute = clock::now();
       PairViewFeatures feats{at::empty({0, 2, fx.cam_dim()}), at::empty({0, 2, fx.pts_dim()})};
       std::vector<at::Tensor> cams, ptss;
       for (size_t b = 0; b < runs.size(); b += static_cast<size_t>(batch)) {
         std::vector<std::pair<int64_t, int64_t>> chunk(
             runs.begin() + static_cast<long>(b),
             runs.begin() + static_cast<long>(std::min(runs.size(), b + static_cast<size_t>(batch))));
-        auto f = fx.decode_pairs(tokens, chunk, batch);
+        auto f = fx.decode_batch(tokens, chunk);
         cams.push_back(f.cam);
         ptss.push_back(f.pts);
         int64_t served = 0;
@@ -494,41 +558,27 @@ ExtractSummary run_extract(const ExtractOptions& o) {
         sum.decoder_runs += static_cast<int64_t>(chunk.size());
         progress.advance(served);
       }
-      if (!cams.empty()) feats = {at::cat(cams, 0), at::cat(ptss, 0)};
-      std::vector<int64_t> ids;
-      std::vector<at::Tensor> fc, fp;
-      std::vector<double> hs, rs;
-      for (size_t u = 0; u < run_units.size(); ++u) {
-        for (bool swapped : {false, true}) {
-          for (size_t i : swapped ? run_units[u]->backward : run_units[u]->forward) {
-            auto [c, p] = ordered_features(feats, static_cast<int64_t>(u), swapped);
-            const auto& pr = index.pairs[i];
-            ids.push_back(pr.index);
-            fc.push_back(c);
-            fp.push_back(p);
-            hs.push_back(pr.heading);
-            rs.push_back(pr.range);
-          }
-        }
-      }
-      const auto n = static_cast<int64_t>(ids.size());
-      d.pair_index = at::tensor(ids, at::kLong).reshape({n});
-      d.f_cam = n ? at::stack(fc) : at::empty({0, spec.cam_dim});
-      d.f_pts = n ? at::stack(fp) : at::empty({0, spec.pts_dim});
-      if (spec.labels) {
-        d.heading = at::tensor(hs, at::kDouble).reshape({n});
-        d.range = at::tensor(rs, at::kDouble).reshape({n});
-      }
-      store.write_shard(d);
-      progress.advance(static_cast<int64_t>(d.skipped.size()));
+      if (!cams.empty()) feats = {at::cat(cams, 0).cpu(), at::cat(ptss, 0).cpu()};
+      sum.compute_seconds += secs(t_compute);
+      int64_t n = 0;
+      for (const auto* u : run_units) n += static_cast<int64_t>(u->forward.size() + u->backward.size());
+      const auto skipped = static_cast<int64_t>(d.skipped.size());
+      wait_for_writer();  // one shard in flight at most
+      writing = std::async(o.overlap ? std::launch::async : std::launch::deferred, write_shard, std::move(d),
+                           std::move(feats), std::move(run_units));
+      if (!o.overlap) wait_for_writer();
+      progress.advance(skipped);
       ++sum.shards_written;
       sum.pairs_written += n;
-      sum.pairs_skipped += static_cast<int64_t>(d.skipped.size());
+      sum.pairs_skipped += skipped;
     }
   }
+  wait_for_writer();
   progress.finish();
   sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   sum.pairs_per_second = progress.rate();
+  sum.decode_seconds = static_cast<double>(decode_ns.load()) * 1e-9;
+  sum.write_seconds = static_cast<double>(write_ns.load()) * 1e-9;
   return sum;
 }
 

@@ -39,9 +39,13 @@ class FeatureExtractor {
   at::Tensor load(const std::string& path) const;  // decoded + resized [3, H, W] float [0, 1]
   // Encoder over images [V, 3, H, W] in chunks of `batch` -> patch tokens [V, hw, C] (activation dtype, device).
   at::Tensor encode(const at::Tensor& images, int64_t batch) const;
-  // Decoder + camera/point feature heads for unordered pairs (index into `tokens`), in chunks of `batch` pairs.
+  // Decoder + camera/point feature heads for unordered pairs (index into `tokens`), in chunks of `batch` pairs;
+  // float32 on the CPU.
   PairViewFeatures decode_pairs(const at::Tensor& tokens, const std::vector<std::pair<int64_t, int64_t>>& pairs,
                                 int64_t batch) const;
+  // One decoder run of all `pairs`, float32 left on the model's device and not waited for (nothing here waits for
+  // the GPU: the caller copies a whole shard's features to the host at once).
+  PairViewFeatures decode_batch(const at::Tensor& tokens, const std::vector<std::pair<int64_t, int64_t>>& pairs) const;
 
  private:
   pi3::Pi3 model_;
@@ -66,6 +70,7 @@ struct ExtractOptions {
   std::string on_bad_image = "error";  // error | skip
   int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
   int loader_threads = 0;              // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
+  bool overlap = true;  // false (--no-overlap): decode each scene and write each shard in line with the backbone
 
   // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
   // before anything is read or written.
@@ -77,6 +82,11 @@ struct ExtractSummary {
   int64_t shards_total = 0, shards_mine = 0, shards_already = 0, shards_written = 0;
   int64_t pairs_written = 0, pairs_skipped = 0, encoder_images = 0, decoder_runs = 0;
   double seconds = 0, pairs_per_second = 0;
+  // Where the time went. compute: the encoder and decoder runs, with the host copy of each shard's features (on a
+  // GPU the kernels are waited for there); image_wait / store_wait: the backbone idle, waiting for a scene's images
+  // or for the previous shard's write; decode / write: the loader and writer threads' own time (hidden behind the
+  // compute when they overlap it, in line with --no-overlap).
+  double compute_seconds = 0, image_wait_seconds = 0, store_wait_seconds = 0, decode_seconds = 0, write_seconds = 0;
   int64_t batch = 0;  // pairs per decoder batch that ran (--batch, or what auto picked)
 };
 

@@ -52,13 +52,14 @@ RopeTables RopeTables::reshaped(int64_t S, int64_t T) const {
   return {r(cos_y), r(sin_y), r(cos_x), r(sin_x)};
 }
 
-RopeTables make_rope_tables(const at::Tensor& pos, int64_t head_dim, double base, c10::ScalarType dtype) {
+RopeTables make_rope_tables(const at::Tensor& pos, int64_t head_dim, double base, c10::ScalarType dtype,
+                            int64_t positions) {
   TORCH_CHECK(pos.dim() == 3 && pos.size(2) == 2, "rope positions must be [S, T, 2]");
   const int64_t D = head_dim / 2;  // per axis
   auto f32 = torch::TensorOptions().dtype(torch::kFloat).device(pos.device());
   // inv_freq = 1 / base^(arange(0, D, 2) / D), in float32 as the reference computes it.
   auto inv_freq = 1.0 / torch::pow(base, torch::arange(0, D, 2, f32) / static_cast<double>(D));
-  const int64_t max_pos = pos.max().item<int64_t>() + 1;
+  const int64_t max_pos = positions >= 0 ? positions : pos.max().item<int64_t>() + 1;
   auto t = torch::arange(max_pos, f32);
   auto freqs = torch::outer(t, inv_freq).to(dtype);  // angles in float32, then cast to the working dtype
   freqs = torch::cat({freqs, freqs}, -1);            // [P, D]

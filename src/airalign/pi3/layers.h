@@ -57,8 +57,10 @@ struct RopeTables {
 
 // RoPE2D (croco/π³), frequency base `base`: θ_k = base^(-2k/D) computed in float32, angles p·θ in float32 and cast
 // to the working dtype before cos/sin (docs/pi3.md §4). `head_dim` is the full head dim (D = head_dim / 2 per axis).
+// `positions` bounds the values in `pos` (all < positions); -1 reads the bound from `pos`, which waits for the device
+// (a GPU sync): callers that know it pass it. The tables do not depend on it beyond its being large enough.
 RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, int64_t head_dim, double base,
-                            c10::ScalarType dtype);
+                            c10::ScalarType dtype, int64_t positions = -1);
 // tokens [S, heads, T, head_dim]: first half rotated by y, second by x, rotate-half pairing.
 at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
 

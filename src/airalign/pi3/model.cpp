@@ -243,6 +243,12 @@ at::Tensor Pi3Impl::positions(int64_t V, int64_t ph, int64_t pw) const {
   return torch::cat({special, grid}, 0).unsqueeze(0).expand({V, R + ph * pw, 2}).contiguous();
 }
 
+int64_t Pi3Impl::position_bound(int64_t ph, int64_t pw) const {
+  int64_t b = std::max(ph, pw) - 1 + cfg_.rope.pos_shift;
+  if (cfg_.decoder.num_register_tokens > 0) b = std::max(b, cfg_.rope.special_token_pos);
+  return std::max<int64_t>(b, 0) + 1;
+}
+
 at::Tensor Pi3Impl::patch_mean(const at::Tensor& x) const {
   const int64_t R = cfg_.decoder.num_register_tokens;
   return x.narrow(1, R, x.size(1) - R).mean(1);
@@ -270,7 +276,7 @@ DecoderOutput Pi3Impl::decode(const at::Tensor& tokens, int64_t B, int64_t N, in
   auto pos = positions(BN, ph, pw);
   tap(taps, "dec_pos", pos);
   const int64_t hd = C / cfg_.decoder.num_heads;
-  RopeTables frame = make_rope_tables(pos, hd, cfg_.rope.freq, prec_.compute);
+  RopeTables frame = make_rope_tables(pos, hd, cfg_.rope.freq, prec_.compute, position_bound(ph, pw));
   RopeTables global = frame.reshaped(B, N * L);
   const int64_t depth = static_cast<int64_t>(decoder->size()), keep = cfg_.decoder.concat_last_n;
   std::vector<at::Tensor> outs;
@@ -288,8 +294,9 @@ DecoderOutput Pi3Impl::decode(const at::Tensor& tokens, int64_t B, int64_t N, in
 }
 
 namespace {
-RopeTables td_tables(const TransformerDecoderImpl& td, const at::Tensor& pos, double base, c10::ScalarType dt) {
-  return make_rope_tables(pos, td.cfg.embed_dim / td.cfg.num_heads, base, dt);
+RopeTables td_tables(const TransformerDecoderImpl& td, const at::Tensor& pos, double base, c10::ScalarType dt,
+                     int64_t bound) {
+  return make_rope_tables(pos, td.cfg.embed_dim / td.cfg.num_heads, base, dt, bound);
 }
 }  // namespace
 
@@ -297,10 +304,10 @@ ViewFeatures Pi3Impl::features(const at::Tensor& tokens, int64_t B, int64_t N, i
   auto dec = decode(tokens, B, N, ph, pw);
   const int64_t R = cfg_.decoder.num_register_tokens, hw = ph * pw;
   auto cam_hidden =
-      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
+      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
   auto cam = camera_head->forward(cam_hidden.narrow(1, R, hw).to(prec_.head), false);
   auto pts_hidden =
-      point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute));
+      point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
   return {cam.more_mlps, patch_mean(pts_hidden)};
 }
 
@@ -313,12 +320,13 @@ Pi3Output Pi3Impl::forward(const at::Tensor& images, Taps* taps) const {
   auto tokens = encode(images.reshape({B * N, 3, H, W}), taps);
   auto dec = decode(tokens, B, N, ph, pw, taps);
   const double base = cfg_.rope.freq;
-  auto point_hidden = point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, base, prec_.compute));
+  const int64_t bound = position_bound(ph, pw);
+  auto point_hidden = point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "point_dec_out", point_hidden);
   tap(taps, "point_dec_patch_mean", patch_mean(point_hidden));
-  auto conf_hidden = conf_decoder->forward(dec.hidden, td_tables(*conf_decoder, dec.pos, base, prec_.compute));
+  auto conf_hidden = conf_decoder->forward(dec.hidden, td_tables(*conf_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "conf_dec_out", conf_hidden);
-  auto cam_hidden = camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, base, prec_.compute));
+  auto cam_hidden = camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "camera_dec_out", cam_hidden);
 
   Pi3Output out;

@@ -177,6 +177,7 @@ class Pi3Impl : public torch::nn::Module {
 
  private:
   at::Tensor positions(int64_t V, int64_t ph, int64_t pw) const;
+  int64_t position_bound(int64_t ph, int64_t pw) const;  // every value of positions() is below it (host-side)
   at::Tensor patch_mean(const at::Tensor& x) const;  // [V, L, C] -> mean over patch tokens [V, C]
   bool is_global_block(int64_t i) const;
   Pi3Config cfg_;
