@@ -11,8 +11,9 @@
 // re-encoded as large JPEGs (--source-size, e.g. 4000x3000, a 12 MP drone photo, with sensor-like noise so that they
 // do not compress unrealistically well). Three runs per repeat, in the same process: the backbone alone on images
 // decoded beforehand (the encoder and decoder runs the engine makes, nothing else), the engine as it runs, and the
-// engine with --no-overlap (decoding and writing in line). Reports each wall time against the backbone alone (and
-// the engine's own account of its time), the decoding time the overlap hides, and whether the stores of the two
+// engine with --no-overlap (decoding and writing in line), in an order that rotates per round. Reports the engine's
+// time after its setup (index, checkpoint load and hash) against the backbone alone and against its own account of
+// its backbone time, the decoding time the overlap hides, and whether the stores of the two
 // engine runs are byte-identical.
 //
 //   build/bench/bench_extract --pipeline --config full --scenes 3 --images 2 --source-size 4000x3000
@@ -142,7 +143,8 @@ int main(int argc, char** argv) {
   app.add_option("--scenes", scenes, "training scenes of --images images each")->capture_default_str();
   app.add_option("--source-size", source_size, "re-encode the scenes' images as WIDTHxHEIGHT JPEGs (e.g. 4000x3000)");
   app.add_option("--jpeg-quality", quality, "quality of the re-encoded JPEGs")->capture_default_str();
-  app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")->capture_default_str();
+  app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")
+      ->capture_default_str();
   app.add_option("--loader-threads", loader_threads, "as extract --loader-threads (0: 4 on CUDA, 1 on the CPU)")
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
@@ -206,54 +208,58 @@ int main(int argc, char** argv) {
     int64_t decoder_runs = 0, encoder_images = 0;
     const auto prec = pi3::Precision::make(dtype, device);
     for (int rep = 0; rep < repeats; ++rep) {
-      {  // the backbone alone: images decoded beforehand, the same encoder and decoder runs, features to the host
-        features::FeatureExtractor fx(pi3::load_pi3(weights, "", prec).model, {size, size}, io::ResizeMethod::Area);
-        if (e.batch == 0) e.batch = features::auto_batch(fx);  // once: every run then uses the same batch
-        std::map<std::string, std::vector<std::string>> by_scene;
-        for (const auto& p : index.pairs) {
-          auto& v = by_scene[p.scene];
-          for (const auto* img : {&p.image_a, &p.image_b})
-            if (std::find(v.begin(), v.end(), *img) == v.end()) v.push_back(*img);
-        }
-        auto t0 = std::chrono::steady_clock::now();
-        std::vector<at::Tensor> decoded;
-        for (const auto& [scene, imgs] : by_scene) {
-          std::vector<at::Tensor> v;
-          for (const auto& img : imgs) v.push_back(fx.load(index.path(img)));
-          decoded.push_back(at::stack(v));
-        }
-        t_decode.push_back(since(t0));
-        t0 = std::chrono::steady_clock::now();
-        decoder_runs = encoder_images = 0;
-        for (const auto& imgs : decoded) {
-          auto tokens = fx.encode(imgs, e.batch);
-          std::vector<std::pair<int64_t, int64_t>> runs;
-          for (int64_t a = 0; a < imgs.size(0); ++a)
-            for (int64_t b = a; b < imgs.size(0); ++b) runs.emplace_back(a, b);
-          auto f = fx.decode_pairs(tokens, runs, e.batch);
-          decoder_runs += static_cast<int64_t>(runs.size());
-          encoder_images += imgs.size(0);
-        }
-        device_synchronize(device);
-        t_alone.push_back(since(t0));
-      }
-      for (bool overlap : {true, false}) {
-        e.overlap = overlap;
-        e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
-        auto t0 = std::chrono::steady_clock::now();
-        auto s = features::run_extract(e);
-        const double wall = since(t0);
-        if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
-          std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
-                    << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images << "\n";
-        if (overlap) {
-          t_over.push_back(wall);
-          t_over_compute.push_back(s.compute_seconds);
-          t_over_wait.push_back(s.image_wait_seconds + s.store_wait_seconds);
+      // The three runs in a rotating order (this machine's speed drifts over minutes; no run always goes first).
+      for (int slot = 0; slot < 3; ++slot) {
+        const int which = (slot + rep) % 3;
+        if (which == 0) {  // the backbone alone: images decoded beforehand, the same encoder and decoder runs
+          features::FeatureExtractor fx(pi3::load_pi3(weights, "", prec).model, {size, size}, io::ResizeMethod::Area);
+          if (e.batch == 0) e.batch = features::auto_batch(fx);  // once: every run then uses the same batch
+          std::map<std::string, std::vector<std::string>> by_scene;
+          for (const auto& p : index.pairs) {
+            auto& v = by_scene[p.scene];
+            for (const auto* img : {&p.image_a, &p.image_b})
+              if (std::find(v.begin(), v.end(), *img) == v.end()) v.push_back(*img);
+          }
+          auto t0 = std::chrono::steady_clock::now();
+          std::vector<at::Tensor> decoded;
+          for (const auto& [scene, imgs] : by_scene) {
+            std::vector<at::Tensor> v;
+            for (const auto& img : imgs) v.push_back(fx.load(index.path(img)));
+            decoded.push_back(at::stack(v));
+          }
+          t_decode.push_back(since(t0));
+          t0 = std::chrono::steady_clock::now();
+          decoder_runs = encoder_images = 0;
+          for (const auto& imgs : decoded) {
+            auto tokens = fx.encode(imgs, e.batch);
+            std::vector<std::pair<int64_t, int64_t>> runs;
+            for (int64_t a = 0; a < imgs.size(0); ++a)
+              for (int64_t b = a; b < imgs.size(0); ++b) runs.emplace_back(a, b);
+            auto f = fx.decode_pairs(tokens, runs, e.batch);
+            decoder_runs += static_cast<int64_t>(runs.size());
+            encoder_images += imgs.size(0);
+          }
+          device_synchronize(device);
+          t_alone.push_back(since(t0));
         } else {
-          t_serial.push_back(wall);
-          t_serial_decode.push_back(s.decode_seconds);
-          t_serial_write.push_back(s.write_seconds);
+          const bool overlap = which == 1;
+          e.overlap = overlap;
+          e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
+          auto s = features::run_extract(e);
+          if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
+            std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
+                      << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images
+                      << "\n";
+          const double loop = s.seconds - s.setup_seconds;  // the scenes, without loading and hashing the checkpoint
+          if (overlap) {
+            t_over.push_back(loop);
+            t_over_compute.push_back(s.compute_seconds);
+            t_over_wait.push_back(s.image_wait_seconds + s.store_wait_seconds);
+          } else {
+            t_serial.push_back(loop);
+            t_serial_decode.push_back(s.decode_seconds);
+            t_serial_write.push_back(s.write_seconds);
+          }
         }
       }
       const auto a = snapshot(tmp / fmt::format("store-{}-overlap", rep)),
@@ -262,7 +268,8 @@ int main(int argc, char** argv) {
       for (const char* k : {"overlap", "serial"}) fs::remove_all(tmp / fmt::format("store-{}-{}", rep, k));
       std::cout << fmt::format(
           "round {}: backbone alone {:.2f}s (decoding beforehand {:.2f}s); engine {:.2f}s (its backbone {:.2f}s, "
-          "idle {:.2f}s); --no-overlap {:.2f}s (decoding {:.2f}s, writing {:.2f}s in line)\n",
+          "idle {:.2f}s); --no-overlap {:.2f}s (decoding {:.2f}s, writing {:.2f}s in line); engine times after its "
+          "setup\n",
           rep + 1, t_alone.back(), t_decode.back(), t_over.back(), t_over_compute.back(), t_over_wait.back(),
           t_serial.back(), t_serial_decode.back(), t_serial_write.back());
     }

@@ -430,7 +430,7 @@ TEST_F(ExtractTest, BatchAutoPicksABatchSizeAndSaysWhich) {
 
 TEST(ExtractBatch, TheLargestBatchThatFitsWithAReserve) {
   const int64_t GB = 1000000000;
-  EXPECT_EQ(batch_that_fits(10 * GB, GB, GB / 2, 64), 15);  // (8.5 - 1) / 0.5
+  EXPECT_EQ(batch_that_fits(10 * GB, GB, GB / 2, 64), 15);      // (8.5 - 1) / 0.5
   EXPECT_EQ(batch_that_fits(80 * GB, 2 * GB, GB / 4, 64), 64);  // capped
   EXPECT_EQ(batch_that_fits(GB, 2 * GB, GB, 64), 1);            // never below one pair
   EXPECT_EQ(batch_that_fits(10 * GB, 0, 0, 16), 16);

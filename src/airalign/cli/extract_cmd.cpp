@@ -73,10 +73,11 @@ void setup_extract(CLI::App& app) {
         s.rank, s.world, s.seconds, s.shards_written, s.shards_already, s.pairs_written, s.pairs_per_second,
         s.pairs_skipped, s.encoder_images, s.decoder_runs, s.batch);
     spdlog::info(
-        "extract: backbone {:.1f}s ({:.1f}% of the run), idle {:.2f}s waiting for images and {:.2f}s for the store; "
-        "decoding images took {:.2f}s and writing shards {:.2f}s{}",
-        s.compute_seconds, s.seconds > 0 ? 100 * s.compute_seconds / s.seconds : 0.0, s.image_wait_seconds,
-        s.store_wait_seconds, s.decode_seconds, s.write_seconds,
+        "extract: setup {:.1f}s, then the backbone {:.1f}s ({:.1f}% of the rest), idle {:.2f}s waiting for images and "
+        "{:.2f}s for the store; decoding images took {:.2f}s and writing shards {:.2f}s{}",
+        s.setup_seconds, s.compute_seconds,
+        s.seconds > s.setup_seconds ? 100 * s.compute_seconds / (s.seconds - s.setup_seconds) : 0.0,
+        s.image_wait_seconds, s.store_wait_seconds, s.decode_seconds, s.write_seconds,
         o->overlap ? " beside it (loader and writer threads)" : " in line with it (--no-overlap)");
   });
 }

@@ -420,6 +420,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spdlog::info("extract: worker {}/{}: {} of {} shards are mine, {} already complete, {} pairs to extract into {}",
                sum.rank, sum.world, sum.shards_mine, sum.shards_total, sum.shards_already, pairs_todo, o.out);
 
+  sum.setup_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   Progress progress("extract", pairs_todo, "pairs");
   using clock = std::chrono::steady_clock;
   auto secs = [](clock::time_point t) { return std::chrono::duration<double>(clock::now() - t).count(); };

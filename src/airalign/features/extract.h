@@ -86,7 +86,9 @@ struct ExtractSummary {
   // GPU the kernels are waited for there); image_wait / store_wait: the backbone idle, waiting for a scene's images
   // or for the previous shard's write; decode / write: the loader and writer threads' own time (hidden behind the
   // compute when they overlap it, in line with --no-overlap).
+  // setup: reading the index, loading and hashing the checkpoint, planning, before the first scene.
   double compute_seconds = 0, image_wait_seconds = 0, store_wait_seconds = 0, decode_seconds = 0, write_seconds = 0;
+  double setup_seconds = 0;
   int64_t batch = 0;  // pairs per decoder batch that ran (--batch, or what auto picked)
 };
 

@@ -303,11 +303,11 @@ RopeTables td_tables(const TransformerDecoderImpl& td, const at::Tensor& pos, do
 ViewFeatures Pi3Impl::features(const at::Tensor& tokens, int64_t B, int64_t N, int64_t ph, int64_t pw) const {
   auto dec = decode(tokens, B, N, ph, pw);
   const int64_t R = cfg_.decoder.num_register_tokens, hw = ph * pw;
-  auto cam_hidden =
-      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
+  auto cam_hidden = camera_decoder->forward(
+      dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
   auto cam = camera_head->forward(cam_hidden.narrow(1, R, hw).to(prec_.head), false);
-  auto pts_hidden =
-      point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
+  auto pts_hidden = point_decoder->forward(
+      dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
   return {cam.more_mlps, patch_mean(pts_hidden)};
 }
 
@@ -321,12 +321,14 @@ Pi3Output Pi3Impl::forward(const at::Tensor& images, Taps* taps) const {
   auto dec = decode(tokens, B, N, ph, pw, taps);
   const double base = cfg_.rope.freq;
   const int64_t bound = position_bound(ph, pw);
-  auto point_hidden = point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, base, prec_.compute, bound));
+  auto point_hidden =
+      point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "point_dec_out", point_hidden);
   tap(taps, "point_dec_patch_mean", patch_mean(point_hidden));
   auto conf_hidden = conf_decoder->forward(dec.hidden, td_tables(*conf_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "conf_dec_out", conf_hidden);
-  auto cam_hidden = camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, base, prec_.compute, bound));
+  auto cam_hidden =
+      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, base, prec_.compute, bound));
   tap(taps, "camera_dec_out", cam_hidden);
 
   Pi3Output out;
