@@ -302,6 +302,7 @@ int main(int argc, char** argv) {
                        {"decode_seconds", median(t_decode)},
                        {"engine_seconds", over},
                        {"engine_backbone_seconds", median(t_over_compute)},
+                       {"engine_idle_seconds", median(t_over_wait)},
                        {"no_overlap_seconds", serial},
                        {"engine_over_backbone", over / alone - 1},
                        {"no_overlap_over_backbone", serial / alone - 1},
