@@ -420,10 +420,10 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spdlog::info("extract: worker {}/{}: {} of {} shards are mine, {} already complete, {} pairs to extract into {}",
                sum.rank, sum.world, sum.shards_mine, sum.shards_total, sum.shards_already, pairs_todo, o.out);
 
-  sum.setup_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  Progress progress("extract", pairs_todo, "pairs");
   using clock = std::chrono::steady_clock;
   auto secs = [](clock::time_point t) { return std::chrono::duration<double>(clock::now() - t).count(); };
+  sum.setup_seconds = secs(t0);
+  Progress progress("extract", pairs_todo, "pairs");
   // The images of scene i+1 decode and resize on loader threads while scene i runs on the device, and each shard is
   // assembled and written on a writer thread while the next one runs, so that neither adds to the backbone's time
   // (on a GPU, the CPU work hides behind the kernels). Both are deterministic: the store is byte-identical with any
@@ -576,7 +576,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   }
   wait_for_writer();
   progress.finish();
-  sum.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  sum.seconds = secs(t0);
   sum.pairs_per_second = progress.rate();
   sum.decode_seconds = static_cast<double>(decode_ns.load()) * 1e-9;
   sum.write_seconds = static_cast<double>(write_ns.load()) * 1e-9;

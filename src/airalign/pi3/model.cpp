@@ -302,12 +302,12 @@ RopeTables td_tables(const TransformerDecoderImpl& td, const at::Tensor& pos, do
 
 ViewFeatures Pi3Impl::features(const at::Tensor& tokens, int64_t B, int64_t N, int64_t ph, int64_t pw) const {
   auto dec = decode(tokens, B, N, ph, pw);
-  const int64_t R = cfg_.decoder.num_register_tokens, hw = ph * pw;
-  auto cam_hidden = camera_decoder->forward(
-      dec.hidden, td_tables(*camera_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
+  const int64_t R = cfg_.decoder.num_register_tokens, hw = ph * pw, bound = position_bound(ph, pw);
+  const double base = cfg_.rope.freq;
+  auto cam_hidden =
+      camera_decoder->forward(dec.hidden, td_tables(*camera_decoder, dec.pos, base, prec_.compute, bound));
   auto cam = camera_head->forward(cam_hidden.narrow(1, R, hw).to(prec_.head), false);
-  auto pts_hidden = point_decoder->forward(
-      dec.hidden, td_tables(*point_decoder, dec.pos, cfg_.rope.freq, prec_.compute, position_bound(ph, pw)));
+  auto pts_hidden = point_decoder->forward(dec.hidden, td_tables(*point_decoder, dec.pos, base, prec_.compute, bound));
   return {cam.more_mlps, patch_mean(pts_hidden)};
 }
 
