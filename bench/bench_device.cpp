@@ -28,40 +28,17 @@
 #include "airalign/common/runtime.h"
 #include "airalign/pi3/flops.h"
 #include "airalign/pi3/model.h"
+#include "bench_timing.h"
 
 using namespace airalign;
 
 namespace {
 
-double now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+using bench::median_seconds;
 
-template <typename F>
-double median_seconds(int reps, c10::Device dev, F&& f) {
-  f();
-  device_synchronize(dev);
-  std::vector<double> t;
-  for (int i = 0; i < reps; ++i) {
-    const double t0 = now();
-    f();
-    device_synchronize(dev);
-    t.push_back(now() - t0);
-  }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
-}
-
-// GEMM of the decoder MLP's shape ([tokens x 1024] · [1024 x 4096]) at a size that fills the device, with the weight
-// stored both ways ([1024 x 4096], and [4096 x 1024] transposed as a Linear layer holds it; BLAS libraries can differ
-// by 1.5x between the two on one CPU): the faster is the reference rate.
+// The reference GEMM (bench_timing.h) in TFLOP/s.
 double gemm_tflops(c10::ScalarType dt, c10::Device dev, int64_t m) {
-  auto o = at::TensorOptions().dtype(dt).device(dev);
-  auto a = at::randn({m, 1024}, o), b = at::randn({1024, 4096}, o), w = at::randn({4096, 1024}, o);
-  auto c = at::empty({m, 4096}, o);
-  const double nn = median_seconds(5, dev, [&] { at::mm_out(c, a, b); });
-  const double nt = median_seconds(5, dev, [&] { at::mm_out(c, a, w.t()); });
-  return 2.0 * m * 1024 * 4096 / std::min(nn, nt) * 1e-12;
+  return bench::reference_gemm_flops(dt, dev, m) * 1e-12;
 }
 
 std::vector<std::string> split_list(const std::string& s) {

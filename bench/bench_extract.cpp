@@ -73,13 +73,16 @@ double gemm_gflops(c10::ScalarType dt, int64_t M, c10::Device dev) {
   return best;
 }
 
-// Every image of the synthetic tree re-encoded as a JPEG of width x height: bilinear upscaling plus Gaussian
-// noise (sigma 5 of 255, seeded), as a camera's photo carries, at the same quality the synthesiser writes.
-void enlarge_jpegs(const fs::path& root, int64_t width, int64_t height, int quality) {
+// Every image of the synthetic tree re-encoded at width x height in its own format (JPEG, or PPM without OpenCV):
+// bilinear upscaling plus Gaussian noise (sigma 5 of 255, seeded), as a camera's photo carries, at the same quality
+// the synthesiser writes.
+void enlarge_images(const fs::path& root, int64_t width, int64_t height, int quality) {
   auto gen = at::make_generator<at::CPUGeneratorImpl>(7);
   int64_t bytes = 0, n = 0;
+  std::string ext;
   for (const auto& e : fs::recursive_directory_iterator(root / "train_tour")) {
-    if (e.path().extension() != ".jpeg") continue;
+    if (e.path().extension() != ".jpeg" && e.path().extension() != ".ppm") continue;
+    ext = e.path().extension().string();
     auto img = io::load_image(e.path().string(), {0, 0}).unsqueeze(0);
     auto big = at::upsample_bilinear2d(img, {height, width}, false)[0];
     big = (big + at::randn(big.sizes(), gen) * (5.0 / 255.0)).clamp(0, 1);
@@ -87,8 +90,8 @@ void enlarge_jpegs(const fs::path& root, int64_t width, int64_t height, int qual
     bytes += static_cast<int64_t>(fs::file_size(e.path()));
     ++n;
   }
-  std::cout << fmt::format("source images: {} JPEGs of {}x{} (quality {}), {:.1f} MB each on average\n", n, width,
-                           height, quality, n ? bytes / 1e6 / n : 0.0);
+  std::cout << fmt::format("source images: {} {} files of {}x{} (JPEG quality {}), {:.1f} MB each on average\n", n,
+                           ext, width, height, quality, n ? bytes / 1e6 / n : 0.0);
 }
 
 // The files of a folder tree, relative path -> bytes.
@@ -138,11 +141,17 @@ int main(int argc, char** argv) {
   bool pipeline = false;
   int scenes = 1, repeats = 1, loader_threads = 0, quality = 92;
   std::string source_size;
+  // Without OpenCV the scenes are lossless PPM files, which every build reads (the decoder path then measured is
+  // airalign's own PNM reader, not JPEG decoding).
+  std::string image_format = io::image_support_built() ? "pairuav" : "ppm";
   app.add_flag("--pipeline", pipeline,
                "measure the overlap of image decoding and store writing with the backbone (see the file's header)");
   app.add_option("--scenes", scenes, "training scenes of --images images each")->capture_default_str();
-  app.add_option("--source-size", source_size, "re-encode the scenes' images as WIDTHxHEIGHT JPEGs (e.g. 4000x3000)");
+  app.add_option("--source-size", source_size, "re-encode the scenes' images at WIDTHxHEIGHT (e.g. 4000x3000), JPEG or PPM as --image-format");
   app.add_option("--jpeg-quality", quality, "quality of the re-encoded JPEGs")->capture_default_str();
+  app.add_option("--image-format", image_format,
+                 "images of the synthetic scenes: pairuav (JPEG, needs OpenCV) or ppm (default without OpenCV)")
+      ->capture_default_str();
   app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")
       ->capture_default_str();
   app.add_option("--loader-threads", loader_threads, "as extract --loader-threads (0: 4 on CUDA, 1 on the CPU)")
@@ -178,8 +187,11 @@ int main(int argc, char** argv) {
   so.frames = images;
   so.image_size = static_cast<int>(size);
   so.progress = false;
+  so.image_format = image_format;
+  std::cout << fmt::format("bench_extract: images as {} ({})\n", image_format,
+                           image_format == "ppm" ? "binary PPM, airalign's own reader" : "JPEG, through OpenCV");
   data::generate_synth(so);
-  if (src_w > 0) enlarge_jpegs(so.out_dir, src_w, src_h, quality);
+  if (src_w > 0) enlarge_images(so.out_dir, src_w, src_h, quality);
   auto weights = (tmp / "w.safetensors").string();
   {
     pi3::Pi3 m(cfg);
@@ -295,6 +307,7 @@ int main(int argc, char** argv) {
                        {"images", images},
                        {"image_size", size},
                        {"source_size", source_size},
+                       {"image_format", image_format},
                        {"batch", batch},
                        {"batch_used", e.batch},
                        {"repeats", repeats},
@@ -380,6 +393,7 @@ int main(int argc, char** argv) {
                              pairuav_pairs, hours);
   if (!json_out.empty()) {
     nlohmann::json j{{"device", device.str()},
+                     {"image_format", image_format},
                      {"config", config},
                      {"dtype", dtype_s},
                      {"images", images},

@@ -6,10 +6,14 @@
 #   AIRALIGN_TORCH_PREFIX=DIR   an installed PyTorch: DIR is the torch package folder (the one holding
 #                               share/cmake/Torch), the site-packages folder above it, or an unpacked libtorch
 #   python3 -c 'import torch'   the PyTorch of the python3 on PATH, when it has CUDA (GPU machines)
-#   .deps/torch-<pin>/          otherwise PyTorch <pin> is downloaded from PyPI into this git-ignored folder, once:
-#                               the torch wheel (headers, libraries, CMake config) and the NVIDIA runtime wheels it
-#                               pins (cuDNN, NCCL, cuBLAS, ...), laid out as pip lays out site-packages, so that
-#                               libtorch's own RPATH finds them and nobody sets LD_LIBRARY_PATH.
+#   CACHE/torch-<pin>/          otherwise PyTorch <pin> from PyPI, unpacked once per machine into a cache outside
+#                               the clone (CACHE: $AIRALIGN_CACHE, else $XDG_CACHE_HOME/airalign, else
+#                               ~/.cache/airalign), so that every clone and CI run of this machine shares it: the
+#                               torch wheel (headers, libraries, CMake config) and the NVIDIA runtime wheels it pins
+#                               (cuDNN, NCCL, cuBLAS, ...), laid out as pip lays out site-packages, so that libtorch's
+#                               own RPATH finds them and nobody sets LD_LIBRARY_PATH. The wheels stay in
+#                               CACHE/wheels/ and are checked against their SHA-256 before each unpack
+#                               (scripts/fetch-torch.sh). A clone's own .deps/torch-<pin>/ (older layout) still wins.
 #
 # The pin is PyTorch 2.11.0: its PyPI wheel is built for CUDA 13.0, the toolkit of these machines and of the GPU
 # machines (which carry 2.11.0+cu130 themselves), and with the C++11 ABI that Debian's libraries use.
@@ -52,7 +56,9 @@ elif command -v python3 >/dev/null &&
 fi
 
 if [ -z "$torch_dir" ]; then
-  prefix="$root/.deps/torch-$pin"
+  cache=${AIRALIGN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/airalign}
+  prefix="$cache/torch-$pin"
+  [ -f "$root/.deps/torch-$pin/.complete" ] && prefix="$root/.deps/torch-$pin"
   if [ ! -f "$prefix/.complete" ]; then
     "$root/scripts/fetch-torch.sh" "$pin" "$prefix"
   fi

@@ -36,7 +36,7 @@ else
 fi
 
 # libtorch needs a fast BLAS: make sure the OpenMP OpenBLAS is the selected alternative (the reference BLAS is
-# ~60x slower for fp32 GEMM; see docs/cpu-stack notes in the README).
+# ~60x slower for fp32 GEMM; docs/cpu.md §1).
 for alt in libblas.so.3-x86_64-linux-gnu liblapack.so.3-x86_64-linux-gnu; do
   target=$(update-alternatives --list "$alt" 2>/dev/null | grep openblas-openmp | head -n1 || true)
   if [ -n "$target" ]; then

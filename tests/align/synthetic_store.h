@@ -126,6 +126,7 @@ inline std::vector<SynthRow> write_synth_store(const std::string& dir, const Syn
     }
     features::ShardData d;
     d.name = spec.shards[s].name;
+    d.device = "cpu";
     d.pair_index = at::tensor(pi, at::kLong);
     d.f_cam = at::tanh(at::matmul(z, A.t()) + a).to(at::kFloat);
     d.f_pts = at::tanh(at::matmul(z, B.t()) + b).to(at::kFloat);

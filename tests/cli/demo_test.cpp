@@ -152,5 +152,40 @@ TEST_F(DemoQuick, AlignAgreesWithExtractAndPredict) {
   EXPECT_EQ(compared, 3);
 }
 
+TEST_F(DemoQuick, AlignRefusesWhatPredictRefusesARunRecordWithoutThePi3Config) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  // The demo's run as an older airalign would have written it: the training store record has no backbone.config.
+  auto old = tmp_->str("run-without-config");
+  fs::copy(out_ + "/run", old, fs::copy_options::recursive);
+  int edited = 0;
+  for (const auto& e : fs::directory_iterator(old)) {
+    auto cfg = e.path() / "config.json";
+    if (!fs::exists(cfg)) continue;
+    auto j = io::read_json_file(cfg.string());
+    ASSERT_TRUE(j["store"]["backbone"].contains("config")) << cfg;
+    j["store"]["backbone"].erase("config");
+    std::ofstream(cfg) << j.dump(1);
+    ++edited;
+  }
+  ASSERT_EQ(edited, 5);
+  auto weights = out_ + "/pi3-small-random.safetensors";
+  auto store = tmp_->str("store-old-run");
+  auto r = test::run_cli("extract --data " + shell_quote(out_ + "/data") + " --weights " + shell_quote(weights) +
+                         " --image-size 112 --scenes 0839 --pairs-per-scene 2 --seed 2 --out " + shell_quote(store));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto rows = features::read_pairs_tsv(store + "/pairs.tsv");
+  ASSERT_FALSE(rows.empty());
+  const std::string expected = "lacks backbone_config: it was made by an older airalign";
+  r = test::run_cli("predict --features " + shell_quote(store) + " --model " + shell_quote(old) + " --out " +
+                    shell_quote(tmp_->str("pred-old-run")));
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+  r = test::run_cli("align --weights " + shell_quote(weights) + " --model " + shell_quote(old) + " " +
+                    shell_quote(out_ + "/data/" + rows[0].image_a) + " " + shell_quote(out_ + "/data/" + rows[0].image_b));
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(old), std::string::npos) << r.err;
+}
+
 }  // namespace
 }  // namespace airalign

@@ -6,6 +6,10 @@
 #include <torch/cuda.h>
 #include <torch/version.h>
 
+#include <time.h>
+#include <unistd.h>
+
+#include <chrono>
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -97,6 +101,47 @@ TEST(Dtypes, AutoPicksNativeBf16OrFloat32) {
   EXPECT_THROW(resolve_dtype("f8", c10::kCPU), UsageError);
   for (const auto& d : cuda_devices())
     EXPECT_EQ(resolve_dtype("auto", c10::Device(c10::kCUDA, d.index)), d.major >= 8 ? c10::kBFloat16 : c10::kHalf);
+}
+
+// The adaptive thread count (docs/cpu.md §2) from two readings: the usable cores minus what the others kept busy.
+TEST(Threads, BesideOthersTakesTheCoresTheyLeaveFree) {
+  auto at = [](double wall, int64_t busy, int64_t self) { return CpuSample{wall, busy, self}; };
+  const double hz = 100;
+  // 2 cores, 1 s: the others kept one core busy (100 ticks) while this process used the other one
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 200, 100), hz), 1);
+  // nobody else: all cores; this process alone at full load counts as nothing
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 200, 200), hz), 2);
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 0, 0), hz), 2);
+  // others keep both cores busy: still one thread, never zero
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 200, 0), hz), 1);
+  // 16 cores, 2 s, others used 5.4 cores -> 11
+  EXPECT_EQ(threads_beside_others(16, at(10, 1000, 50), at(12, 1000 + 1080 + 600, 50 + 600), hz), 11);
+  // a core counts as taken from 0.75 of it on: 0.7 of one keeps the thread, 0.8 gives it up
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 70, 0), hz), 2);
+  EXPECT_EQ(threads_beside_others(2, at(0, 0, 0), at(1, 80, 0), hz), 1);
+  // no time passed, or one core: the core count as it is
+  EXPECT_EQ(threads_beside_others(4, at(5, 0, 0), at(5, 400, 0), hz), 4);
+  EXPECT_EQ(threads_beside_others(1, at(0, 0, 0), at(1, 100, 0), hz), 1);
+}
+
+// A reading counts this process's own CPU time, and the cores' busy time includes it.
+TEST(Threads, SampleCountsThisProcesssOwnTime) {
+  auto cpu_seconds = [] {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+  };
+  const auto a = sample_cpu();
+  const double c0 = cpu_seconds();
+  volatile double x = 0;
+  // 0.3 s of this process's CPU time, however busy the machine is (ctest runs other tests beside this one)
+  const auto t0 = std::chrono::steady_clock::now();
+  while (cpu_seconds() - c0 < 0.3 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) x = x + 1.0;
+  const auto b = sample_cpu();
+  const double hz = static_cast<double>(sysconf(_SC_CLK_TCK));
+  EXPECT_GE(b.wall_seconds - a.wall_seconds, 0.3);
+  EXPECT_GE(static_cast<double>(b.self_ticks - a.self_ticks), 0.25 * hz) << "0.3 s of CPU time spent spinning";
+  EXPECT_GE(b.busy_ticks - a.busy_ticks, b.self_ticks - a.self_ticks - 2) << "the cores were busy at least as long";
 }
 
 }  // namespace

@@ -467,6 +467,7 @@ TEST(SynthArgs, BadOptionsFailClearly) {
       {[](auto& o) { o.test_scenes = 10001; }, "--test-scenes 10001"},
       {[](auto& o) { o.train_scenes = 9162; }, "--train-scenes 9162"},
       {[](auto& o) { o.threads = -2; }, "--threads -2"},
+      {[](auto& o) { o.image_format = "tiff"; }, "--image-format \"tiff\""},
       {[](auto& o) { o.out_dir.clear(); }, "--out is required"},
   };
   for (const auto& c : cases) {
@@ -554,6 +555,36 @@ TEST_F(SynthRun, LoaderReadsTheLayoutWithLabelsAndTruthInOrder) {
   EXPECT_EQ(check.errors(), 0);
   auto check_test = data::check_split(out_.string(), data::Split::Test, {});
   EXPECT_EQ(check_test.errors(), 0);
+}
+
+// --image-format ppm: the same scenes as lossless PPM files (what a build without OpenCV writes and reads), named
+// .ppm in the layout and the label files; the pixels are the renderer's bytes exactly, and the index and the checks
+// read the tree as they read PairUAV's.
+TEST_F(SynthRun, PpmFormatWritesTheRenderersPixelsLosslessly) {
+  test::TempDir tmp;
+  auto o = tiny(tmp.path() / "ppm", 7, 2);
+  o.image_format = "ppm";
+  auto r = data::generate_synth(o);
+  EXPECT_EQ(r.train_pairs, result_.train_pairs);
+  EXPECT_EQ(r.test_pairs, result_.test_pairs);
+  auto settings = io::read_json_file((tmp.path() / "ppm" / "synth.json").string());
+  EXPECT_EQ(settings.dump().find("\"image_format\":\"ppm\"") != std::string::npos, true) << settings.dump();
+  EXPECT_EQ(io::read_json_file((out_ / "synth.json").string()).dump().find("image_format"), std::string::npos)
+      << "the default format is not recorded: synth.json of PairUAV-format runs is as before";
+  auto train = data::load_pair_index((tmp.path() / "ppm").string(), data::Split::Train, {});
+  ASSERT_EQ(train.pairs.size(), r.train_pairs);
+  for (const auto& p : train.pairs) ASSERT_EQ(fs::path(p.image_a).extension(), ".ppm") << p.image_a;
+  auto test = data::load_pair_index((tmp.path() / "ppm").string(), data::Split::Test, {});
+  for (const auto& p : test.pairs) ASSERT_EQ(fs::path(p.image_b).extension(), ".ppm") << p.image_b;
+  EXPECT_EQ(data::check_split((tmp.path() / "ppm").string(), data::Split::Train, {}).errors(), 0);
+  EXPECT_EQ(data::check_split((tmp.path() / "ppm").string(), data::Split::Test, {}).errors(), 0);
+  // the PPM holds the rendered bytes; the JPEG of the default run is their lossy version
+  auto ppm = io::load_image((tmp.path() / "ppm/train_tour/0839/image-01.ppm").string(), {0, 0});
+  auto jpg = io::load_image((out_ / "train_tour/0839/image-01.jpeg").string(), {0, 0});
+  ASSERT_EQ(ppm.sizes(), jpg.sizes());
+  const double d = (ppm - jpg).abs().mean().item<double>();
+  EXPECT_GT(d, 0.0);
+  EXPECT_LT(d, 0.02) << "the same render";
 }
 
 }  // namespace

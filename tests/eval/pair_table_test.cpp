@@ -60,6 +60,7 @@ TEST_F(PairTableTest, LabelledFeatureStoreGivesItsLabels) {
   features::StoreWriter w(dir, s);
   features::ShardData d;
   d.name = "A";
+  d.device = "cpu";
   d.pair_index = at::tensor(std::vector<int64_t>{2, 0, 1}, at::kLong);
   d.f_cam = at::zeros({3, 2});
   d.f_pts = at::zeros({3, 2});

@@ -1,6 +1,7 @@
 // Feature store: write/read round trip in official order, resume semantics, and refusal of inconsistent stores.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <torch/version.h>
 
 #include <filesystem>
 #include <fstream>
@@ -10,6 +11,7 @@
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/io/safetensors_file.h"
 #include "test_util.h"
 
 namespace airalign::features {
@@ -36,6 +38,7 @@ StoreSpec make_spec(bool labels = true) {
 ShardData make_shard(const StoreSpec& s, const std::string& name) {
   ShardData d;
   d.name = name;
+  d.device = "cpu";
   for (const auto& p : s.shards)
     if (p.name == name) {
       auto n = static_cast<int64_t>(p.pair_index.size());
@@ -75,6 +78,26 @@ TEST(FeatureStore, RoundTripSortsRowsByPairIndex) {
   auto c = check_store(dir);
   EXPECT_TRUE(c.problems.empty()) << c.problems[0];
   EXPECT_EQ(c.pairs_present, 7);
+}
+
+TEST(FeatureStore, ShardsRecordTheDeviceDtypeAndLibtorchThatMadeThem) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  auto spec = make_spec();
+  spec.compute_dtype = "bf16";
+  StoreWriter w(dir, spec);
+  auto d = make_shard(w.spec(), "a0");
+  d.device = "cuda:1";
+  w.write_shard(d);
+  auto f = io::SafetensorsFile::open(shard_path(dir, "a0"));
+  EXPECT_EQ(f->metadata().at("device"), "cuda:1");
+  EXPECT_EQ(f->metadata().at("compute_dtype"), "bf16");
+  EXPECT_EQ(f->metadata().at("libtorch"), TORCH_VERSION);
+  // a shard whose device is not given is refused, not recorded as a guess
+  auto no_device = make_shard(w.spec(), "a1");
+  no_device.device.clear();
+  EXPECT_THROW(w.write_shard(no_device), Error);
+  EXPECT_FALSE(w.shard_complete("a1"));
 }
 
 TEST(FeatureStore, ReopeningWithSameSettingsKeepsCompleteShardsUntouched) {

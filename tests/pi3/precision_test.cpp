@@ -10,6 +10,8 @@
 
 #include "airalign/common/device_info.h"
 #include "airalign/config.h"
+#include "airalign/common/error.h"
+#include "airalign/pi3/layers.h"
 #include "airalign/pi3/model.h"
 #include "test_util.h"
 
@@ -82,6 +84,55 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
   }
   // and the heads really run in f32 under bf16 (the reference forces them to f32)
   EXPECT_EQ(bf.at("cam_more_mlps").scalar_type(), at::kFloat);
+}
+
+// The query-blocked attention (libtorch 1.13's path in every dtype) against the plain form that makes the whole
+// T x T score matrix: T = 300 leaves a partial last block for every block size tried, and the scores are spread
+// (q scaled by 3) so that the softmax is far from uniform. Both forms are held to the float64 plain result: the
+// blocked one may differ from the plain one only by the order of its sums, so its error is at most twice the plain
+// form's own (plus a floor at that dtype's rounding: f64 1e-13, f32 1e-6, bf16 1e-3), and the two agree to f64
+// 1e-12, f32 2e-5, bf16 2e-2 absolute on outputs of magnitude about 1 (bf16 scores and products round to 8 bits).
+TEST(Pi3Attention, BlockedAgreesWithThePlainScoreMatrix) {
+  const auto dev = test::device();
+  at::manual_seed(5);
+  auto make = [&](double s) { return (s * at::randn({2, 4, 300, 64}, at::kDouble)).to(dev); };
+  const auto q = make(3.0), k = make(1.0), v = make(1.0);
+  const auto ref = attention_plain(q, k, v);
+  {  // the plain form itself is softmax attention: checked in float64 against the formula
+    auto p = at::softmax(at::matmul(q, k.transpose(-2, -1)) / 8.0, -1);
+    EXPECT_LE((ref - at::matmul(p, v)).abs().max().item<double>(), 1e-12);
+  }
+  struct Case {
+    c10::ScalarType dtype;
+    double tol, floor;
+  };
+  const std::vector<Case> cases = {{at::kDouble, 1e-12, 1e-13}, {at::kFloat, 2e-5, 1e-6}, {at::kBFloat16, 2e-2, 1e-3}};
+  auto err = [&](const at::Tensor& t) { return (t.to(at::kDouble) - ref).abs().max().item<double>(); };
+  for (const auto& c : cases) {
+    const auto qc = q.to(c.dtype), kc = k.to(c.dtype), vc = v.to(c.dtype);
+    const auto plain = attention_plain(qc, kc, vc);
+    const double e_plain = err(plain);
+    for (int64_t rows : {1, 7, 64, 100, 299, 300, 1000}) {
+      const auto blocked = attention_blocked(qc, kc, vc, rows);
+      const std::string what = std::string("dtype ") + c10::toString(c.dtype) + ", rows " + std::to_string(rows);
+      EXPECT_LE((blocked.to(at::kDouble) - plain.to(at::kDouble)).abs().max().item<double>(), c.tol) << what;
+      EXPECT_LE(err(blocked), 2 * e_plain + c.floor) << what << " (plain form's error " << e_plain << ")";
+    }
+    // and what the model calls (fused scaled_dot_product_attention on 2.x, blocked on 1.13); in bf16 the fused
+    // kernel keeps its scores in float32 where the plain form rounds them to bf16, hence the wider bound there
+    const double tol = c.dtype == at::kBFloat16 ? 6e-2 : c.tol;
+    const double d = (attention(qc, kc, vc).to(at::kDouble) - plain.to(at::kDouble)).abs().max().item<double>();
+    EXPECT_LE(d, tol) << "attention(), dtype " << c10::toString(c.dtype);
+    std::cout << c10::toString(c.dtype) << ": plain form's error " << e_plain << ", attention() vs plain " << d
+              << "\n";
+  }
+  EXPECT_THROW(attention_blocked(q, k, v, 0), Error);
+  // the 1.13 path's block heights (72 MiB of f32 scores): a pair's global attention at 448, 8 views, a pair's
+  // frame attention, and a batch so large that the least height applies
+  EXPECT_EQ(attention_block_rows(1, 16, 2058), 512);
+  EXPECT_EQ(attention_block_rows(1, 16, 8232), 128);
+  EXPECT_EQ(attention_block_rows(2, 16, 1029), 512);
+  EXPECT_EQ(attention_block_rows(128, 16, 1029), 64);
 }
 
 }  // namespace

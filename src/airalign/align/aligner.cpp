@@ -65,6 +65,11 @@ Aligner Aligner::load(const AlignerOptions& o) {
 
   // The features must be made the way the training store made them.
   const std::string what = o.model + " (training store record)";
+  // The same record `predict` requires: a run without any of it is refused here too, not assumed to match.
+  const json rec = impl->ens.feature_settings(o.model);
+  if (rec.at("recipe") != features::feature_recipe_detail())
+    fail("{}: the heads were trained on features of another recipe ({}); this airalign makes {}", o.model,
+         rec.at("recipe").dump(), features::feature_recipe_detail().dump());
   const auto isz = io::require_field(info, "image_size", what);
   const io::ImageSize size{isz.at(0).get<int64_t>(), isz.at(1).get<int64_t>()};
   const auto resize = io::parse_resize_method(io::require_string(info, "resize_method", what));
@@ -94,7 +99,7 @@ Aligner Aligner::load(const AlignerOptions& o) {
         "on",
         o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
   auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device));
-  if (bb.contains("config") && loaded.config.config.to_json() != bb.at("config"))
+  if (loaded.config.config.to_json() != rec.at("backbone_config"))
     fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
          o.weights, loaded.config.source);
   impl->load_timings["load_pi3_ms"] = ms_since(t0);

@@ -165,6 +165,29 @@ const std::vector<EnsembleMember>& Ensemble::members() const {
 const nlohmann::json& Ensemble::store_info() const {
   return impl_->store;
 }
+nlohmann::json Ensemble::feature_settings(const std::string& context) const {
+  const auto& i = impl_->store;
+  nlohmann::json out = nlohmann::json::object();
+  std::string missing;
+  for (const char* key : {"feature_recipe", "recipe", "image_size", "resize_method", "backbone_sha256",
+                          "backbone_config", "compute_dtype", "store_dtype"}) {
+    const nlohmann::json* rec = nullptr;
+    if (std::string(key) == "backbone_config") {
+      if (i.contains("backbone") && i["backbone"].is_object() && i["backbone"].contains("config"))
+        rec = &i["backbone"]["config"];
+    } else if (i.contains(key)) {
+      rec = &i[key];
+    }
+    if (rec)
+      out[key] = *rec;
+    else
+      missing += (missing.empty() ? "" : ", ") + std::string(key);
+  }
+  if (!missing.empty())
+    fail("{}: the training store record of {} lacks {}: it was made by an older airalign; train the heads again",
+         context, impl_->run_dir, missing);
+  return out;
+}
 const nlohmann::json& Ensemble::summary() const {
   return impl_->summary;
 }

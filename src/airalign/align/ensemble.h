@@ -62,6 +62,12 @@ class Ensemble {
   const std::vector<EnsembleMember>& members() const;
   // The feature settings the models were trained on (the training store's recipe, image size, backbone, ...).
   const nlohmann::json& store_info() const;
+  // The values of store_info() that define the features, by the names `predict` compares with a store:
+  // feature_recipe, recipe, image_size, resize_method, backbone_sha256, backbone_config (the record's
+  // backbone.config), compute_dtype, store_dtype. A record that lacks any of them (a run of an older airalign) is
+  // refused rather than assumed to match: the error starts with `context` and names RUN and the missing keys.
+  // `predict` and `align` both go through here, so they refuse the same runs.
+  nlohmann::json feature_settings(const std::string& context) const;
   // RUN/summary.json as training wrote it (per-fold scores, cross-validated score, held-out RMS errors).
   const nlohmann::json& summary() const;
   const std::string& run_dir() const;

@@ -9,6 +9,7 @@
 
 #include "airalign/align/crash_hook.h"
 #include "airalign/common/error.h"
+#include "airalign/common/runtime.h"
 
 namespace airalign::align {
 
@@ -194,6 +195,7 @@ void FoldBatchTrainer::train(const std::vector<FoldCheckpoint>& ckpts, std::vect
   const int64_t cam = r_.heads().cam_dim, pts = r_.heads().pts_dim;
 
   for (;;) {
+    if (d.device.is_cpu()) adapt_threads();  // fit the threads to the cores other processes leave free
     // One pass: every unfinished round runs its next epoch (after a resume they may stand at different epochs).
     std::vector<char> todo(static_cast<size_t>(K), 0);
     std::vector<int64_t> epoch(static_cast<size_t>(K), 0), batches(static_cast<size_t>(K), 0);

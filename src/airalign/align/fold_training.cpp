@@ -180,6 +180,7 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
   log_round(fold, train_idx, val_rows.size());
 
   for (int64_t epoch = st.epochs_done; epoch < cfg_.epochs; ++epoch) {
+    if (d_.device.is_cpu()) adapt_threads();  // fit the threads to the cores other processes leave free
     const auto t0 = std::chrono::steady_clock::now();
     const int64_t ep1 = epoch + 1;
     const double lr = learning_rate(epoch);

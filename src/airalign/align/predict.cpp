@@ -39,7 +39,7 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
         "{}: the store's features have widths f_cam {} / f_pts {}, but the models in {} were trained on f_cam {} / "
         "f_pts {}: extract features with the training store's settings",
         store, s.cam_dim, s.pts_dim, ens.run_dir(), ens.cam_dim(), ens.pts_dim());
-  const auto& i = ens.store_info();
+  const json rec = ens.feature_settings(store);
   const std::vector<std::pair<const char*, json>> mine = {{"feature_recipe", s.feature_recipe},
                                                           {"recipe", s.recipe_detail},
                                                           {"image_size", json::array({s.image_height, s.image_width})},
@@ -48,23 +48,10 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
                                                           {"backbone_config", s.backbone_config},
                                                           {"compute_dtype", s.compute_dtype},
                                                           {"store_dtype", s.store_dtype}};
-  std::string missing, diff;
-  for (const auto& [key, value] : mine) {
-    const json* rec = nullptr;
-    if (std::string(key) == "backbone_config") {
-      if (i.contains("backbone") && i["backbone"].is_object() && i["backbone"].contains("config"))
-        rec = &i["backbone"]["config"];
-    } else if (i.contains(key)) {
-      rec = &i[key];
-    }
-    if (!rec)
-      missing += (missing.empty() ? "" : ", ") + std::string(key);
-    else if (*rec != value)
-      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec->dump(), value.dump());
-  }
-  if (!missing.empty())
-    fail("{}: the training store record of {} lacks {}: it was made by an older airalign; train the heads again", store,
-         ens.run_dir(), missing);
+  std::string diff;
+  for (const auto& [key, value] : mine)
+    if (rec.at(key) != value)
+      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec.at(key).dump(), value.dump());
   if (!diff.empty())
     fail(
         "{}: the store's features were made with other settings than the training store of {}: {}; extract them "

@@ -67,7 +67,8 @@ void setup_check(CLI::App* group) {
     opts.index.cache = a->no_cache ? data::CacheMode::Off : data::CacheMode::Auto;
     opts.index.threads = a->threads;
     if (a->decode) {
-      if (!io::image_support_built()) usage_fail("--decode needs a build with OpenCV (AIRALIGN_WITH_OPENCV=ON)");
+      if (!io::image_support_built())
+        spdlog::warn("data check --decode: built without OpenCV, this airalign decodes binary PNM images only");
       opts.decode = [](const std::string& path) { io::probe_image(path); };
     }
     int64_t errors = 0, warnings = 0;

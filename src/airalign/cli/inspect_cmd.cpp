@@ -1,5 +1,5 @@
 // airalign inspect: validate a safetensors file, list its tensors and describe a pi3 checkpoint. Needs no model and
-// no libtorch (the front binary serves it, cli/front_main.cpp), so it answers at once on any file.
+// no libtorch (the front binary serves it, cli/main_front.cpp), so it answers at once on any file.
 #include <fmt/format.h>
 
 #include <cstdint>

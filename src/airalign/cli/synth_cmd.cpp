@@ -28,6 +28,9 @@ void setup_synth(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--supersample", o->supersample, "anti-aliasing samples per pixel along each axis")
       ->capture_default_str();
+  c->add_option("--image-format", o->image_format,
+                "pairuav (.jpeg train and .webp test images, as PairUAV) or ppm (lossless, read by every build)")
+      ->capture_default_str();
   c->callback([o, out] {
     o->out_dir = *out;
     auto r = data::generate_synth(*o);

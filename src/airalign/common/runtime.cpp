@@ -7,8 +7,17 @@
 #include <torch/version.h>
 #include <unistd.h>
 
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
+#include <sstream>
+#include <thread>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
@@ -25,17 +34,111 @@ int env_int(const char* name) {
 }
 }  // namespace
 
+namespace {
+int usable_cores() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  int n = 0;
+  if (sched_getaffinity(0, sizeof(set), &set) == 0) n = CPU_COUNT(&set);
+  if (n <= 0) n = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
+  return n > 0 ? n : 1;
+}
+
+struct ThreadPolicy {
+  bool automatic = false;
+  bool evaluated = false;
+  int cores = 1;
+  CpuSample last;
+};
+ThreadPolicy& thread_policy() {
+  static ThreadPolicy p;
+  return p;
+}
+}  // namespace
+
+CpuSample sample_cpu() {
+  CpuSample s;
+  s.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  const bool have_set = sched_getaffinity(0, sizeof(set), &set) == 0;
+  std::ifstream stat("/proc/stat");
+  for (std::string line; std::getline(stat, line);) {
+    if (line.compare(0, 3, "cpu") != 0) break;
+    if (line.size() < 4 || !std::isdigit(static_cast<unsigned char>(line[3]))) continue;  // the all-CPU line
+    std::istringstream in(line.substr(3));
+    int cpu = -1;
+    int64_t user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
+    in >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
+    if (cpu < 0 || (have_set && (cpu >= CPU_SETSIZE || !CPU_ISSET(cpu, &set)))) continue;
+    // Time the scheduler gave to processes. Not steal (the hypervisor's, which takes from every thread of ours
+    // alike and which fewer threads would not return), not interrupts (ours as well as the others').
+    (void)irq, (void)softirq, (void)steal;
+    s.busy_ticks += user + nice + system;
+  }
+  std::ifstream self("/proc/self/stat");
+  std::string text((std::istreambuf_iterator<char>(self)), std::istreambuf_iterator<char>());
+  const auto close = text.rfind(')');  // the command name may hold spaces; fields 3.. follow its ')'
+  if (close != std::string::npos) {
+    std::istringstream in(text.substr(close + 2));
+    std::string field;
+    int64_t utime = 0, stime = 0;
+    for (int i = 3; i <= 15 && in >> field; ++i) {
+      if (i == 14) utime = std::strtoll(field.c_str(), nullptr, 10);
+      if (i == 15) stime = std::strtoll(field.c_str(), nullptr, 10);
+    }
+    s.self_ticks = utime + stime;
+  }
+  return s;
+}
+
+int threads_beside_others(int cores, const CpuSample& before, const CpuSample& after, double ticks_per_second) {
+  const double wall = after.wall_seconds - before.wall_seconds;
+  if (cores <= 1 || wall <= 0 || ticks_per_second <= 0) return std::max(cores, 1);
+  const double others =
+      static_cast<double>((after.busy_ticks - before.busy_ticks) - (after.self_ticks - before.self_ticks)) /
+      (wall * ticks_per_second);
+  // A core counts as taken from 0.75 of it on: a neighbour that comes and goes, or accounting noise of a tick or
+  // two, costs no thread (a thread too few costs up to 1/cores of the speed; one too many beside a busy core, several
+  // times that).
+  const auto n = static_cast<long>(std::ceil(static_cast<double>(cores) - std::max(0.0, others) - 0.25));
+  return static_cast<int>(std::clamp<long>(n, 1, cores));
+}
+
 int configure_threads() {
+  auto& p = thread_policy();
+  p.cores = usable_cores();
   int n = env_int("AIRALIGN_THREADS");
   if (n == 0) n = env_int("OMP_NUM_THREADS");
-  if (n == 0) {
-    cpu_set_t set;
-    CPU_ZERO(&set);
-    if (sched_getaffinity(0, sizeof(set), &set) == 0) n = CPU_COUNT(&set);
-    if (n <= 0) n = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
-    if (n <= 0) n = 1;
-  }
+  const char* adapt = std::getenv("AIRALIGN_ADAPT_THREADS");
+  p.automatic = n == 0 && !(adapt && std::string(adapt) == "0");
+  if (n == 0) n = p.cores;
+  p.last = sample_cpu();
   at::set_num_threads(n);
+  return at::get_num_threads();
+}
+
+int adapt_threads() {
+  auto& p = thread_policy();
+  if (!p.automatic) return at::get_num_threads();
+  auto now = sample_cpu();
+  const double since = now.wall_seconds - p.last.wall_seconds;
+  if (since < 2.0) {
+    if (p.evaluated) return at::get_num_threads();
+    // The first evaluation comes as soon as a long loop starts, after at least 0.1 s of measurement (since the
+    // process configured its threads; with 100 clock ticks a second, 10 ticks per core: a busy core shows as one).
+    if (since < 0.1) {
+      std::this_thread::sleep_for(std::chrono::duration<double>(0.1 - since));
+      now = sample_cpu();
+    }
+  }
+  const int n = threads_beside_others(p.cores, p.last, now, static_cast<double>(sysconf(_SC_CLK_TCK)));
+  p.last = now;
+  p.evaluated = true;
+  if (n != at::get_num_threads()) {
+    spdlog::info("threads: {} of {} cores (other processes kept about {} busy)", n, p.cores, p.cores - n);
+    at::set_num_threads(n);
+  }
   return at::get_num_threads();
 }
 

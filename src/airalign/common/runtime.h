@@ -4,13 +4,32 @@
 #include <c10/core/Device.h>
 #include <c10/core/ScalarType.h>
 
+#include <cstdint>
 #include <string>
 
 namespace airalign {
 
-// libtorch starts with one thread on these machines (its cpuinfo misreads the CPU): use every core the process
-// may run on, unless the user set OMP_NUM_THREADS / AIRALIGN_THREADS. Returns the thread count in use.
+// libtorch starts with one thread on these machines (its cpuinfo misreads the CPU). Without AIRALIGN_THREADS or
+// OMP_NUM_THREADS the thread count is automatic: every core the process may run on to start with, then
+// adapt_threads() fits it to the cores other processes leave free (docs/cpu.md §2). Returns the thread count in use.
 int configure_threads();
+
+// With an automatic thread count (and AIRALIGN_ADAPT_THREADS not 0): the usable cores minus the cores that other
+// processes kept busy since the last evaluation (user + system time of /proc/stat, this process's own CPU time taken
+// out; a core counts as taken from 0.75 of it on), at least 1. Evaluated at most every 2 s and after at least 0.1 s of measurement; the long loops call it (per
+// scene in extraction, per epoch in training, per image batch in align). A change is logged. Main thread only.
+// Returns the thread count in use.
+int adapt_threads();
+
+// One reading of the CPU time spent on the cores this process may use, for adapt_threads().
+struct CpuSample {
+  double wall_seconds = 0;  // steady clock
+  int64_t busy_ticks = 0;   // user+nice+system of those cores (/proc/stat), in clock ticks
+  int64_t self_ticks = 0;   // this process's utime+stime (/proc/self/stat)
+};
+CpuSample sample_cpu();
+// The thread count adapt_threads() picks from two readings: `cores` minus the cores others kept busy in between.
+int threads_beside_others(int cores, const CpuSample& before, const CpuSample& after, double ticks_per_second);
 
 // Parses "cpu", "cuda", "cuda:1"; fails clearly (exit 1) when this libtorch has no CUDA or no such GPU. For CUDA it
 // also turns TF32 off, so that f32 computes in f32.

@@ -30,6 +30,7 @@
 #include "airalign/common/progress.h"
 #include "airalign/data/labels.h"
 #include "airalign/data/synth_render.h"
+#include "airalign/io/image.h"
 #include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 
@@ -106,21 +107,32 @@ void SynthOptions::validate() const {
   if (o.supersample < 1 || o.supersample > 8) usage_fail("synth: supersample {}: must be 1..8", o.supersample);
   if (o.jpeg_quality < 1 || o.jpeg_quality > 100 || o.webp_quality < 1 || o.webp_quality > 100)
     usage_fail("synth: image quality must be 1..100 (jpeg {}, webp {})", o.jpeg_quality, o.webp_quality);
+  if (o.image_format != "pairuav" && o.image_format != "ppm")
+    usage_fail("synth: --image-format \"{}\": use pairuav (.jpeg train, .webp test images) or ppm", o.image_format);
   if (o.threads < 0 || o.threads > 4096) usage_fail("synth: --threads {}: must be 0 (all cores) .. 4096", o.threads);
 }
 
 namespace {
 
 ojson settings_json(const SynthOptions& o) {
-  return {{"version", kSynthVersion},
-          {"seed", o.seed},
-          {"train_scenes", o.train_scenes},
-          {"test_scenes", o.test_scenes},
-          {"frames", o.frames},
-          {"image_size", o.image_size},
-          {"supersample", o.supersample},
-          {"jpeg_quality", o.jpeg_quality},
-          {"webp_quality", o.webp_quality}};
+  ojson j = {{"version", kSynthVersion},
+             {"seed", o.seed},
+             {"train_scenes", o.train_scenes},
+             {"test_scenes", o.test_scenes},
+             {"frames", o.frames},
+             {"image_size", o.image_size},
+             {"supersample", o.supersample},
+             {"jpeg_quality", o.jpeg_quality},
+             {"webp_quality", o.webp_quality}};
+  if (o.image_format != "pairuav") j["image_format"] = o.image_format;  // (absent: PairUAV's, as before)
+  return j;
+}
+
+std::string train_extension(const SynthOptions& o) {
+  return o.image_format == "ppm" ? ".ppm" : ".jpeg";
+}
+std::string test_extension(const SynthOptions& o) {
+  return o.image_format == "ppm" ? ".ppm" : ".webp";
 }
 
 bool is_temp_name(const std::string& name) {
@@ -257,10 +269,10 @@ std::array<double, 3> arr(const synth_detail::Vec3& v) {
 SynthResult generate_synth(const SynthOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   o.validate();
-  if (!synth_detail::synth_images_supported())
+  if (o.image_format == "pairuav" && !io::image_support_built())
     fail(
-        "{}: airalign synth needs image encoding, but this airalign was built without OpenCV; rebuild with "
-        "-DAIRALIGN_WITH_OPENCV=ON",
+        "{}: airalign synth writes PairUAV's JPEG and WebP images through OpenCV, and this airalign was built "
+        "without it; rebuild with -DAIRALIGN_WITH_OPENCV=ON, or write PPM images (--image-format ppm)",
         o.out_dir.string());
   prepare_out_dir(o);
   const fs::path& out = o.out_dir;
@@ -288,12 +300,12 @@ SynthResult generate_synth(const SynthOptions& o) {
       for (int f = 1; f <= F; ++f) {
         SynthFrame fr = synth_frame_camera(f, o.image_size, info.target);
         if (train) {
-          fr.file = fmt::format("train_tour/{}/{}.jpeg", id, synth_frame_stem(f, F));
+          fr.file = fmt::format("train_tour/{}/{}{}", id, synth_frame_stem(f, F), train_extension(o));
         } else {
           std::string name;
           do name = masked_name(name_state);
           while (!used_names.insert(name).second);
-          fr.file = fmt::format("test_tour/{}.webp", name);
+          fr.file = fmt::format("test_tour/{}{}", name, test_extension(o));
         }
         info.frames.push_back(fr);
       }
@@ -403,8 +415,8 @@ SynthResult generate_synth(const SynthOptions& o) {
       const int fa = row;
       for (int fb = 1; fb <= F; ++fb) {
         const SynthLabel l = synth_closed_form(fa, fb);
-        ojson j = {{"image_a", sc.id + "/" + synth_frame_stem(fa, F) + ".jpeg"},
-                   {"image_b", sc.id + "/" + synth_frame_stem(fb, F) + ".jpeg"},
+        ojson j = {{"image_a", sc.id + "/" + synth_frame_stem(fa, F) + train_extension(o)},
+                   {"image_b", sc.id + "/" + synth_frame_stem(fb, F) + train_extension(o)},
                    {"heading_num", l.heading_num},
                    {"range_num", l.range_num}};
         const std::string name = fmt::format("{:0{}d}_{:0{}d}.json", fa, width, fb, width);

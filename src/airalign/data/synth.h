@@ -45,6 +45,9 @@ struct SynthOptions {
   int supersample = 2;  // samples per pixel along each axis (2 = 2x2 anti-aliasing)
   int jpeg_quality = 92;
   int webp_quality = 90;
+  // "pairuav": train images .jpeg and test images .webp, as PairUAV has them (needs OpenCV). "ppm": lossless binary
+  // PPM for both, named .ppm (every build reads and writes it: the image source of builds without OpenCV).
+  std::string image_format = "pairuav";
   bool progress = true;  // progress bar / log lines on stderr
 
   // Throws airalign::UsageError naming the option when a value is out of range (frames < 2, a spiral whose range

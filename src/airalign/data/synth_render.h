@@ -15,9 +15,7 @@ namespace airalign::data::synth_detail {
 // Renders the image seen by `cam`: interleaved RGB bytes, row-major, height x width x 3.
 std::vector<uint8_t> render(const Scene& s, const SynthCamera& cam, int supersample);
 
-// Encodes interleaved RGB bytes through io::save_image (format by extension, atomic). synth_image_cv.cpp; the
-// _nocv twin fails clearly, and synth_images_supported() says which one was built.
+// Encodes interleaved RGB bytes through io::save_image (format by extension, atomic; without OpenCV .ppm only).
 void save_synth_image(const std::string& path, const std::vector<uint8_t>& rgb, int width, int height, int quality);
-bool synth_images_supported();
 
 }  // namespace airalign::data::synth_detail

@@ -27,6 +27,15 @@
 
 namespace airalign::features {
 
+nlohmann::json feature_recipe_detail() {
+  return {
+      {"f_cam",
+       "[c_s; c_t]; c_v = pi3 camera head after its residual blocks, the mean over the patch grid and "
+       "more_mlps (the input of fc_t / fc_rot)"},
+      {"f_pts", "[p_s; p_t]; p_v = mean over patch tokens (registers excluded) of the point decoder output"},
+      {"views", "pi3 run on (source, target) as N = 2 views; (b, a) taken from the run of (a, b) by equivariance"}};
+}
+
 namespace fs = std::filesystem;
 using io::json;
 
@@ -51,6 +60,7 @@ at::Tensor FeatureExtractor::load(const std::string& path) const {
 at::Tensor FeatureExtractor::encode(const at::Tensor& images, int64_t batch) const {
   at::NoGradGuard ng;
   const auto dev = model_->precision().device;
+  if (dev.is_cpu()) adapt_threads();  // once per scene: fit the threads to the cores other processes leave free
   std::vector<at::Tensor> out;
   for (int64_t i = 0; i < images.size(0); i += batch) {
     auto chunk = images.narrow(0, i, std::min(batch, images.size(0) - i));
@@ -326,7 +336,8 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   auto device = parse_device(device_s);
   auto dtype = choose_compute_dtype(o.dtype, device, "extract");
   auto resize = io::parse_resize_method(o.resize);
-  if (!io::image_support_built()) fail("extract: this airalign was built without image support (OpenCV)");
+  if (!io::image_support_built())
+    spdlog::warn("extract: this airalign was built without OpenCV: it reads binary PNM images only (.ppm, .pgm)");
 
   data::IndexOptions io_opts;
   io_opts.scenes = o.scenes;
@@ -354,12 +365,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   StoreSpec spec;
   spec.split = data::split_name(split);
   spec.feature_recipe = kFeatureRecipe;
-  spec.recipe_detail = {
-      {"f_cam",
-       "[c_s; c_t]; c_v = pi3 camera head after its residual blocks, the mean over the patch grid and "
-       "more_mlps (the input of fc_t / fc_rot)"},
-      {"f_pts", "[p_s; p_t]; p_v = mean over patch tokens (registers excluded) of the point decoder output"},
-      {"views", "pi3 run on (source, target) as N = 2 views; (b, a) taken from the run of (a, b) by equivariance"}};
+  spec.recipe_detail = feature_recipe_detail();
   spec.image_height = spec.image_width = o.image_size;
   spec.resize_method = io::resize_method_name(resize);
   spec.backbone_file = fs::path(o.weights).filename().string();
@@ -530,6 +536,7 @@ ExtractSummary run_extract(const ExtractOptions& o) {
       std::vector<const Unit*> run_units;
       ShardData d;
       d.name = sp.shard_names[k];
+      d.device = device.str();
       for (const auto& u : units) {
         auto ba = bad.find(u.a), bb = bad.find(u.b);
         if (ba != bad.end() || bb != bad.end()) {

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <ATen/core/Tensor.h>
+#include <nlohmann/json.hpp>
 
 #include <string>
 #include <utility>
@@ -19,6 +20,8 @@
 namespace airalign::features {
 
 inline constexpr const char* kFeatureRecipe = "pi3.cam_more_mlps+point_dec_patch_mean.v1";
+// What kFeatureRecipe computes, in words: the store's `recipe` record, compared by `predict` and `align`.
+nlohmann::json feature_recipe_detail();
 
 // Per-view vectors of unordered pairs: for pair k, view 0 is `a` and view 1 is `b`.
 struct PairViewFeatures {

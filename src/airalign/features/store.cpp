@@ -1,6 +1,7 @@
 #include "airalign/features/store.h"
 
 #include <ATen/ATen.h>
+#include <torch/version.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -112,6 +113,7 @@ void StoreWriter::write_shard(const ShardData& d) const {
   for (const auto& p : spec_.shards)
     if (p.name == d.name) plan = &p;
   if (!plan) fail("{}: no shard named {} in the plan", dir_, d.name);
+  if (d.device.empty()) fail("{}: shard {}: the device that computed it is not given", dir_, d.name);
   const int64_t n = d.pair_index.size(0);
   auto st = store_scalar(spec_.store_dtype, dir_);
   if (d.f_cam.sizes() != at::IntArrayRef{n, spec_.cam_dim} || d.f_pts.sizes() != at::IntArrayRef{n, spec_.pts_dim})
@@ -134,7 +136,9 @@ void StoreWriter::write_shard(const ShardData& d) const {
   }
   auto path = shard_path(dir_, d.name);
   std::map<std::string, std::string> meta = {
-      {"fingerprint", spec_.fp()}, {"shard", d.name}, {"scene", plan->scene}, {"skipped", sk_j.dump()}};
+      {"fingerprint", spec_.fp()}, {"shard", d.name},     {"scene", plan->scene},
+      {"skipped", sk_j.dump()},    {"device", d.device}, {"compute_dtype", spec_.compute_dtype},
+      {"libtorch", TORCH_VERSION}};
 #if AIRALIGN_HAVE_OPENSSL
   {
     // The checksum is computed from the encoded bytes, exactly as a reader will see them.

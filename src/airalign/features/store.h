@@ -7,7 +7,9 @@
 //   STORE/shards/<name>.safetensors
 //                                pair_index (I64, the pair's row in the split's official order), f_cam [n, 2·Dc],
 //                                f_pts [n, 2·Dp] (F16 by default, or F32), heading and range (F64) when labelled,
-//                                skipped_pair_index (I64) for pairs left out by --on-bad-image skip.
+//                                skipped_pair_index (I64) for pairs left out by --on-bad-image skip. Its
+//                                __metadata__ records what made it: device, compute_dtype, libtorch (workers of
+//                                one store may run on other devices or builds; the manifest holds what they share).
 //
 // Shards are written atomically (temp + rename) and carry the manifest's fingerprint, so a shard file is either
 // complete and consistent with the manifest or absent; a rerun skips complete shards and leaves them untouched.
@@ -29,6 +31,7 @@ struct ShardData {
   at::Tensor f_cam, f_pts;    // [n, cam_dim], [n, pts_dim] any float dtype; stored in spec.store_dtype
   at::Tensor heading, range;  // [n] float64 or undefined
   std::vector<SkippedPair> skipped;
+  std::string device;  // the device that computed the features ("cpu", "cuda:0"): recorded in the shard, required
 };
 
 class StoreWriter {

@@ -1,6 +1,7 @@
 #include "airalign/common/error.h"
 #include "airalign/io/image.h"
 #include "airalign/io/image_header.h"
+#include "airalign/io/pnm.h"
 
 #include <cstdint>
 
@@ -66,6 +67,7 @@ ImageSize image_header_size(std::string_view bytes) {
   if (n >= 24 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n" && bytes.substr(12, 4) == "IHDR")
     return {static_cast<int64_t>(be32(p + 20)), static_cast<int64_t>(be32(p + 16))};
   if (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) return jpeg_size(p, n);
+  if (is_pnm(bytes)) return pnm_header_size(bytes);
   // WebP: "RIFF" size "WEBP", then a VP8 (lossy), VP8L (lossless) or VP8X (extended) chunk.
   if (n >= 30 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") {
     auto chunk = bytes.substr(12, 4);

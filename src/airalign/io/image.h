@@ -1,5 +1,6 @@
-// Image decoding (OpenCV: JPEG, PNG, WebP, ...) to RGB float [0, 1], with an antialiased resize. Built only with
-// AIRALIGN_WITH_OPENCV; without it every function fails with a clear message (the core needs no OpenCV).
+// Image decoding to RGB float [0, 1], with an antialiased resize: through OpenCV (JPEG, PNG, WebP, PNM) in builds
+// with AIRALIGN_WITH_OPENCV; without it, binary PNM only (io/image_pnm.h), and every other format fails with a clear
+// message (the core needs no OpenCV).
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -29,9 +30,10 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
 ImageSize probe_image(const std::string& path);
 
 // Encodes [3, H, W] float [0, 1] (or uint8) RGB to a file whose extension picks the format (.png, .jpg/.jpeg,
-// .webp); `quality` for JPEG/WebP. Written atomically.
+// .webp, .ppm; without OpenCV .ppm only); `quality` for JPEG/WebP. Written atomically.
 void save_image(const std::string& path, const at::Tensor& rgb, int quality = 92);
 
+// Whether this build decodes JPEG, PNG and WebP (OpenCV); binary PNM is read by every build.
 bool image_support_built();
 
 }  // namespace airalign::io

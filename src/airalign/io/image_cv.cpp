@@ -11,6 +11,7 @@
 #include "airalign/common/fs.h"
 #include "airalign/io/image.h"
 #include "airalign/io/image_header.h"
+#include "airalign/io/image_pnm.h"
 
 namespace airalign::io {
 
@@ -20,14 +21,7 @@ bool image_support_built() { return true; }
 namespace {
 
 cv::Mat decode(const std::string& path, int flags) {
-  std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) fail("{}: image not found", path);
-  if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
-  std::string bytes = read_file(path);
-  if (bytes.empty()) fail("{}: image file is empty", path);
-  if (bytes.size() > static_cast<size_t>(INT32_MAX))
-    fail("{}: image file of {} bytes is too large", path, bytes.size());
-  check_image_header(bytes, path);  // a pixel bound before the decoder allocates what the header claims
+  std::string bytes = read_image_file(path);
   cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
   cv::Mat img;
   try {
@@ -35,7 +29,7 @@ cv::Mat decode(const std::string& path, int flags) {
   } catch (const cv::Exception& e) {
     fail("{}: cannot decode image: {}", path, e.what());
   }
-  if (img.empty()) fail("{}: cannot decode image (corrupt, truncated or not JPEG/PNG/WebP)", path);
+  if (img.empty()) fail("{}: cannot decode image (corrupt, truncated or not JPEG/PNG/WebP/PNM)", path);
   return img;
 }
 
@@ -84,7 +78,8 @@ void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   std::vector<int> params;
   if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
   else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};
-  else if (ext != ".png") fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg or .webp)", path, ext);
+  else if (ext != ".png" && ext != ".ppm")
+    fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg, .webp or .ppm)", path, ext);
   std::vector<uchar> buf;
   if (!cv::imencode(ext, bgr, buf, params)) fail("{}: cannot encode image", path);
   write_file_atomic(path, std::string_view(reinterpret_cast<const char*>(buf.data()), buf.size()));

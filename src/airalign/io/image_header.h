@@ -14,7 +14,7 @@ namespace airalign::io {
 // any camera frame PairUAV or a drone produces.
 inline constexpr int64_t kMaxImagePixels = int64_t{1} << 28;
 
-// The width and height a PNG, JPEG or WebP file declares in its header (no decoding), or {0, 0} when the bytes are
+// The width and height a PNG, JPEG, WebP or binary PNM file declares in its header (no decoding), or {0, 0} when the bytes are
 // none of these or too short to tell. Never reads past the bytes given.
 ImageSize image_header_size(std::string_view bytes);
 

@@ -89,46 +89,66 @@ at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t) {
 // ---- attention -------------------------------------------------------------------------------------------------
 
 namespace {
-at::Tensor attention_math(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
-#if TORCH_VERSION_MAJOR >= 2
-  // Fused kernels (flash / memory-efficient on CUDA, a blocked kernel on CPU); default scale 1/sqrt(d).
-  return at::scaled_dot_product_attention(q, k, v);
-#else
-  const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
-  const bool reduced = q.scalar_type() == at::kBFloat16 || q.scalar_type() == at::kHalf;
-  auto softmax = [&](const at::Tensor& s) {
-    // as autocast does: the softmax of reduced-precision scores in float32
-    return reduced ? at::softmax(s, -1, at::kFloat).to(q.scalar_type()) : at::_softmax(s, -1, false);
-  };
-  if (!reduced) return at::matmul(softmax(at::matmul(q * scale, k.transpose(-2, -1))), v);
-  // bf16/f16: 64 query rows at a time against every key, so that a block's scores stay in cache from the product
-  // through the softmax to the product with v (no T x T matrix): 15-20% faster than the whole matrix at π³'s sizes on
-  // a 2-core AMX Xeon (frame 2 x 1029 and global 1 x 2058 tokens, 16 heads of 64); float32 gains nothing from it.
-  // The same numbers: each row's softmax sees all keys.
-  constexpr int64_t kRows = 64;
-  const int64_t T = q.size(2);
-  auto out = at::empty_like(q);
-  auto kt = k.transpose(-2, -1);
-  for (int64_t r = 0; r < T; r += kRows) {
-    const int64_t n = std::min(kRows, T - r);
-    out.narrow(2, r, n).copy_(at::matmul(softmax(at::matmul(q.narrow(2, r, n) * scale, kt)), v));
-  }
-  return out;
-#endif
+double attention_scale(const at::Tensor& q) {
+  return 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
+}
+bool reduced_precision(const at::Tensor& t) {
+  return t.scalar_type() == at::kBFloat16 || t.scalar_type() == at::kHalf;
+}
+// Row-wise softmax of a score block; reduced-precision scores in float32, as autocast does.
+at::Tensor score_softmax(const at::Tensor& s, c10::ScalarType out) {
+  return reduced_precision(s) ? at::softmax(s, -1, at::kFloat).to(out) : at::_softmax(s, -1, false);
 }
 }  // namespace
 
+at::Tensor attention_plain(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+  return at::matmul(score_softmax(at::matmul(q * attention_scale(q), k.transpose(-2, -1)), q.scalar_type()), v);
+}
+
+at::Tensor attention_blocked(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, int64_t rows) {
+  if (rows <= 0) fail("attention_blocked: rows must be positive, got {}", rows);
+  const int64_t T = q.size(2);
+  if (rows >= T) return attention_plain(q, k, v);
+  const double scale = attention_scale(q);
+  auto out = at::empty_like(q);
+  auto kt = k.transpose(-2, -1);
+  for (int64_t r = 0; r < T; r += rows) {
+    const int64_t n = std::min(rows, T - r);
+    out.narrow(2, r, n).copy_(at::matmul(score_softmax(at::matmul(q.narrow(2, r, n) * scale, kt), q.scalar_type()), v));
+  }
+  return out;
+}
+
+int64_t attention_block_rows(int64_t S, int64_t H, int64_t T) {
+  const int64_t per_row = std::max<int64_t>(1, S * H * T * 4);
+  return std::max<int64_t>(64, kAttentionBlockBytes / per_row / 64 * 64);
+}
+
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
   const int64_t S = q.size(0), H = q.size(1), T = q.size(2);
-  // Bound the score matrix (S*H*T*T elements) to ~512 MiB per chunk of sequences.
+  constexpr int64_t kChunkBytes = int64_t{512} << 20;
+#if TORCH_VERSION_MAJOR >= 2
+  // Fused kernels (flash / memory-efficient on CUDA, a blocked kernel on CPU); default scale 1/sqrt(d). Chunked so
+  // that a fallback to its math form would hold at most ~512 MiB of scores.
   const int64_t per_seq = H * T * T * static_cast<int64_t>(q.element_size());
-  const int64_t budget = int64_t{512} << 20;
-  const int64_t chunk = std::max<int64_t>(1, budget / std::max<int64_t>(per_seq, 1));
-  if (chunk >= S) return attention_math(q, k, v);
+  auto run = [](const at::Tensor& a, const at::Tensor& b, const at::Tensor& c) {
+    return at::scaled_dot_product_attention(a, b, c);
+  };
+#else
+  // Query blocks in every dtype (attention_block_rows): a block's scores stay in cache from the product through the
+  // softmax to the product with v, and no T x T matrix is ever made (8 views: 4.3 GB of f32 scores for 16 heads).
+  // Chunked over sequences so that even a block of the smallest height holds at most ~512 MiB.
+  const int64_t per_seq = H * std::min<int64_t>(64, T) * T * 4;
+  auto run = [](const at::Tensor& a, const at::Tensor& b, const at::Tensor& c) {
+    return attention_blocked(a, b, c, attention_block_rows(a.size(0), a.size(1), a.size(2)));
+  };
+#endif
+  const int64_t chunk = std::max<int64_t>(1, kChunkBytes / std::max<int64_t>(per_seq, 1));
+  if (chunk >= S) return run(q, k, v);
   std::vector<at::Tensor> outs;
   for (int64_t s0 = 0; s0 < S; s0 += chunk) {
     int64_t n = std::min(chunk, S - s0);
-    outs.push_back(attention_math(q.narrow(0, s0, n), k.narrow(0, s0, n), v.narrow(0, s0, n)));
+    outs.push_back(run(q.narrow(0, s0, n), k.narrow(0, s0, n), v.narrow(0, s0, n)));
   }
   return torch::cat(outs, 0);
 }
@@ -152,7 +172,8 @@ std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
   }
 #else
   (void)device;
-  return dtype == c10::kBFloat16 || dtype == c10::kHalf ? "math, 64-row query blocks" : "math";
+  (void)dtype;
+  return "math, query blocks of up to 72 MiB of scores";
 #endif
 }
 

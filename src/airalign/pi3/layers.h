@@ -64,12 +64,27 @@ RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, in
 // tokens [S, heads, T, head_dim]: first half rotated by y, second by x, rotate-half pairing.
 at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
 
-// softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]; chunked over sequences to bound the score matrix memory.
+// softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]. libtorch 2.x: the fused scaled_dot_product_attention (chunked
+// over sequences to bound a fallback's score matrix to about 512 MiB); 1.13: attention_blocked with
+// attention_block_rows() query rows (no T×T score matrix, in any dtype), over chunks of sequences.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
+
+// The two exact forms of softmax attention (scale 1/sqrt(d), no mask) behind `attention` on libtorch 1.13, public
+// for tests and bench_attention. attention_plain makes the whole [S, heads, T, T] score matrix; attention_blocked
+// takes `rows` query rows at a time against every key ([S, heads, rows, T] scores at a time). The same numbers up
+// to rounding: each row's softmax sees every key. bf16/f16 scores are soft-maxed in float32, as autocast does.
+at::Tensor attention_plain(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
+at::Tensor attention_blocked(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, int64_t rows);
+// The block the 1.13 path uses for S sequences of T tokens and H heads: the largest multiple of 64 rows whose
+// float32 scores (S·H·rows·T·4 bytes) fit kAttentionBlockBytes, at least 64. 72 MiB gives 512 rows for a pair's
+// global attention at 448 (T = 2058) and 128 for 8 views (T = 8232), the fastest block sizes measured on a
+// 2-core Xeon (docs/cpu.md §3): as fast as the whole matrix for a pair, 27 % faster for 8 views.
+inline constexpr int64_t kAttentionBlockBytes = int64_t{72} << 20;
+int64_t attention_block_rows(int64_t S, int64_t H, int64_t T);
 
 // The kernel `attention` runs on this device and dtype, for π³'s head dim 64: with libtorch 2.x its fused
 // scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...); with 1.13
-// "math" (matmul, softmax, matmul; chunked over sequences).
+// "math, query blocks" (attention_blocked).
 std::string attention_backend(c10::Device device, c10::ScalarType dtype);
 
 class AttentionImpl : public torch::nn::Module {

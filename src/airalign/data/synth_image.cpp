@@ -1,4 +1,4 @@
-// Image output of `airalign synth` (OpenCV builds): the renderer's bytes through io::save_image.
+// Image output of `airalign synth`: the renderer's bytes through io::save_image (without OpenCV, .ppm only).
 #include <ATen/ATen.h>
 
 #include "airalign/common/error.h"
@@ -6,10 +6,6 @@
 #include "airalign/io/image.h"
 
 namespace airalign::data::synth_detail {
-
-bool synth_images_supported() {
-  return true;
-}
 
 void save_synth_image(const std::string& path, const std::vector<uint8_t>& rgb, int width, int height, int quality) {
   if (rgb.size() != static_cast<size_t>(width) * static_cast<size_t>(height) * 3)

@@ -1,0 +1,76 @@
+#include "airalign/io/image_pnm.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <vector>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+#include "airalign/io/image_header.h"
+#include "airalign/io/pnm.h"
+
+namespace airalign::io {
+
+std::string read_image_file(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) fail("{}: image not found", path);
+  if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
+  std::string bytes = read_file(path);
+  if (bytes.empty()) fail("{}: image file is empty", path);
+  if (bytes.size() > static_cast<size_t>(INT32_MAX))
+    fail("{}: image file of {} bytes is too large", path, bytes.size());
+  check_image_header(bytes, path);  // a pixel bound before the decoder allocates what the header claims
+  return bytes;
+}
+
+namespace {
+
+// [m, n]: row i averages source cells [i*n/m, (i+1)*n/m), each cell weighted by the part of it covered.
+at::Tensor area_weights(int64_t n, int64_t m) {
+  std::vector<double> w(static_cast<size_t>(m * n), 0.0);
+  const double scale = static_cast<double>(n) / static_cast<double>(m);
+  for (int64_t i = 0; i < m; ++i) {
+    const double a = static_cast<double>(i) * scale, b = static_cast<double>(i + 1) * scale;
+    for (auto j = static_cast<int64_t>(a); j < n && static_cast<double>(j) < b; ++j) {
+      const double cover = std::min(b, static_cast<double>(j + 1)) - std::max(a, static_cast<double>(j));
+      if (cover > 0) w[static_cast<size_t>(i * n + j)] = cover / scale;
+    }
+  }
+  return at::tensor(w, at::kDouble).view({m, n});
+}
+
+}  // namespace
+
+at::Tensor resize_area(const at::Tensor& chw, int64_t H, int64_t W, const std::string& what) {
+  const int64_t h = chw.size(1), w = chw.size(2);
+  if (H == h && W == w) return chw;
+  if (H > h || W > w)
+    fail("{}: resizing {}x{} up to {}x{} with the area method needs OpenCV's interpolation (this build has no "
+         "OpenCV); use --resize bicubic-aa or a source at least as large",
+         what, w, h, W, H);
+  // In float64, then rounded once: OpenCV accumulates in float32; the difference is at float32 rounding.
+  auto x = chw.to(at::kDouble);
+  auto out = at::matmul(at::matmul(area_weights(h, H), x), area_weights(w, W).t());
+  return out.to(at::kFloat).contiguous();
+}
+
+at::Tensor load_pnm_image(const std::string& path, const std::string& bytes, ImageSize size, ResizeMethod method) {
+  PnmImage img = decode_pnm(bytes, path);
+  auto s = at::empty({img.height, img.width, img.channels}, at::kFloat);
+  const float inv = 1.0f / static_cast<float>(img.maxval);
+  float* d = s.data_ptr<float>();
+  for (size_t k = 0; k < img.samples.size(); ++k) d[k] = static_cast<float>(img.samples[k]) * inv;
+  auto chw = s.permute({2, 0, 1});
+  if (img.channels == 1) chw = chw.expand({3, img.height, img.width});
+  chw = chw.contiguous();
+  const int64_t H = size.height > 0 ? size.height : img.height;
+  const int64_t W = size.width > 0 ? size.width : img.width;
+  if (H == img.height && W == img.width) return chw;
+  if (method == ResizeMethod::Area) return resize_area(chw, H, W, path).clamp_(0.0, 1.0);
+  auto r = at::_upsample_bicubic2d_aa(chw.unsqueeze(0), {H, W}, /*align_corners=*/false, c10::nullopt, c10::nullopt);
+  return r.squeeze(0).clamp_(0.0, 1.0).contiguous();
+}
+
+}  // namespace airalign::io

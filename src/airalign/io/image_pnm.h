@@ -1,0 +1,27 @@
+// The image path that needs no OpenCV: binary PNM files (io/pnm.h) decoded to RGB float, resized by the same methods
+// the OpenCV path offers. Builds without OpenCV read images through it; builds with OpenCV use it only in tests,
+// which hold it to OpenCV's results (tests/io/image_test.cpp).
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <string>
+
+#include "airalign/io/image.h"
+
+namespace airalign::io {
+
+// The bytes of an image file, after the checks every decoder needs first: the file exists, is a regular file, is
+// not empty, and its header (PNG, JPEG, WebP, PNM) declares no more than kMaxImagePixels pixels.
+std::string read_image_file(const std::string& path);
+
+// OpenCV's INTER_AREA for shrinking, exactly: each output pixel is the mean of the source area it covers, partial
+// source pixels weighted by the fraction covered (a separable pair of weight matrices). chw: [C, h, w] float32;
+// H <= h and W <= w (enlarging with "area" needs OpenCV's interpolation: an Error naming `what`).
+at::Tensor resize_area(const at::Tensor& chw, int64_t H, int64_t W, const std::string& what);
+
+// A PNM file's bytes decoded and resized like io::load_image: [3, H, W] float32 RGB in [0, 1] (grey repeated to
+// three channels; samples divided by maxval).
+at::Tensor load_pnm_image(const std::string& path, const std::string& bytes, ImageSize size, ResizeMethod method);
+
+}  // namespace airalign::io

@@ -1,0 +1,114 @@
+// The image path that needs no OpenCV (binary PNM, airalign's own area resize) against OpenCV's, and the PNM codec
+// on well-formed and broken files.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "airalign/common/error.h"
+#include "airalign/config.h"
+#include "airalign/io/image.h"
+#include "airalign/io/image_header.h"
+#include "airalign/io/image_pnm.h"
+#include "airalign/io/pnm.h"
+#include "test_util.h"
+
+namespace airalign::io {
+namespace {
+
+// A smooth RGB test card with some texture, as 8-bit interleaved bytes.
+std::vector<uint8_t> card(int64_t w, int64_t h) {
+  std::vector<uint8_t> b(static_cast<size_t>(w * h * 3));
+  for (int64_t y = 0; y < h; ++y)
+    for (int64_t x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c)
+        b[static_cast<size_t>((y * w + x) * 3 + c)] =
+            static_cast<uint8_t>((x * 7 + y * 3 + c * 40 + (x * y) % 17 * 5) % 256);
+  return b;
+}
+
+TEST(Pnm, RoundTripAndHeaderForms) {
+  auto rgb = card(5, 3);
+  const std::string ppm = encode_ppm(rgb.data(), 5, 3);
+  EXPECT_TRUE(is_pnm(ppm));
+  EXPECT_EQ(pnm_header_size(ppm).width, 5);
+  EXPECT_EQ(pnm_header_size(ppm).height, 3);
+  EXPECT_EQ(image_header_size(ppm).width, 5);  // the pixel bound sees PNM headers too
+  auto img = decode_pnm(ppm, "card.ppm");
+  ASSERT_EQ(img.channels, 3);
+  ASSERT_EQ(img.maxval, 255);
+  for (size_t k = 0; k < rgb.size(); ++k) ASSERT_EQ(img.samples[k], rgb[k]) << k;
+  // comments, other whitespace, 16-bit grey (big-endian)
+  std::string pgm = "P5 # a comment\n2\t1 # another\r\n1000\n";
+  pgm += std::string("\x03\xE8\x01\xF4", 4);
+  auto g = decode_pnm(pgm, "g.pgm");
+  EXPECT_EQ(g.channels, 1);
+  EXPECT_EQ(g.samples, (std::vector<uint16_t>{1000, 500}));
+  // grey is repeated to three channels and divided by maxval
+  test::TempDir tmp;
+  test::write_file(tmp.path() / "g.pgm", pgm);
+  auto t = load_pnm_image(tmp.str("g.pgm"), pgm, {0, 0}, ResizeMethod::Area);
+  ASSERT_EQ(t.sizes(), (at::IntArrayRef{3, 1, 2}));
+  EXPECT_FLOAT_EQ(t[2][0][1].item<float>(), 0.5f);
+}
+
+TEST(Pnm, BrokenFilesAreRefusedNamingTheFile) {
+  const std::string good = encode_ppm(card(4, 4).data(), 4, 4);
+  auto err = [](const std::string& bytes) { return test::error_of([&] { decode_pnm(bytes, "x.ppm"); }); };
+  EXPECT_NE(err("P6\n4 4\n255\n" + std::string(10, 'a')).find("x.ppm: PNM data truncated"), std::string::npos);
+  EXPECT_NE(err("P6\n4 4\n0\n").find("maxval 0"), std::string::npos);
+  EXPECT_NE(err("P6\n4 four\n255\n").find("malformed PNM header"), std::string::npos);
+  EXPECT_NE(err("P3\n1 1\n255\n0 0 0\n").find("not a binary PNM"), std::string::npos);
+  EXPECT_NE(err("P6\n0 4\n255\n").find("0x4 pixels"), std::string::npos);
+  EXPECT_NE(err("P6\n70000 70000\n255\n").find("pixel bound"), std::string::npos);
+  EXPECT_NE(err("P5\n1 1\n100\n\xC8").find("exceeds maxval"), std::string::npos);
+  EXPECT_NE(err("P6\n4 4\n2147483649\n").find("out of range"), std::string::npos);
+  EXPECT_EQ(err(good + "trailing bytes"), "(no error)");
+  // a header cut short reads as no size, never past the bytes
+  for (size_t n = 0; n < 10; ++n) EXPECT_EQ(pnm_header_size(good.substr(0, n)).width, 0) << n;
+}
+
+TEST(ResizeArea, IsTheMeanOfTheCoveredSourceArea) {
+  // 3 -> 2 columns: out0 = (a + b/2) / 1.5, out1 = (b/2 + c) / 1.5
+  auto x = at::tensor({1.0f, 4.0f, 10.0f}).view({1, 1, 3});
+  auto r = resize_area(x, 1, 2, "row");
+  EXPECT_NEAR(r[0][0][0].item<float>(), (1.0 + 2.0) / 1.5, 1e-6);
+  EXPECT_NEAR(r[0][0][1].item<float>(), (2.0 + 10.0) / 1.5, 1e-6);
+  EXPECT_THROW(resize_area(x, 2, 3, "row"), Error);  // enlarging is OpenCV's
+}
+
+#if AIRALIGN_HAVE_OPENCV
+// airalign's PNM reader and area resize give what OpenCV gives for the same file: the synthetic scenes of a build
+// without OpenCV are the same images. Tolerance 2e-6: OpenCV sums in float32, ours in float64 rounded once.
+TEST(PnmPath, MatchesOpenCvOnTheSameFile) {
+  test::TempDir tmp;
+  struct Case {
+    int64_t w, h, W, H;
+  };
+  for (auto c : std::vector<Case>{{37, 29, 13, 11}, {64, 48, 32, 24}, {640, 480, 448, 448}, {50, 50, 50, 50},
+                                  {90, 60, 28, 28}}) {
+    const auto path = tmp.str("card.ppm");
+    auto rgb = card(c.w, c.h);
+    test::write_file(path, encode_ppm(rgb.data(), c.w, c.h));
+    const std::string bytes = read_image_file(path);
+    for (auto m : {ResizeMethod::Area, ResizeMethod::BicubicAA}) {
+      auto ours = load_pnm_image(path, bytes, {c.H, c.W}, m);
+      auto cv = load_image(path, {c.H, c.W}, m);  // OpenCV decodes PPM itself
+      ASSERT_EQ(ours.sizes(), cv.sizes());
+      EXPECT_LE((ours - cv).abs().max().item<float>(), 2e-6)
+          << c.w << "x" << c.h << " -> " << c.W << "x" << c.H << " " << resize_method_name(m);
+    }
+    auto s = probe_image(path);
+    EXPECT_EQ(s.width, c.w);
+    EXPECT_EQ(s.height, c.h);
+  }
+  // and save_image writes .ppm through OpenCV with the bytes our encoder writes
+  auto t = at::rand({3, 7, 9});
+  save_image(tmp.str("o.ppm"), t);
+  auto u8 = (t * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
+  EXPECT_EQ(test::slurp(tmp.path() / "o.ppm"), encode_ppm(u8.data_ptr<uint8_t>(), 9, 7));
+}
+#endif
+
+}  // namespace
+}  // namespace airalign::io
