@@ -7,8 +7,10 @@
 #                               share/cmake/Torch), the site-packages folder above it, or an unpacked libtorch
 #   python3 -c 'import torch'   the PyTorch of the python3 on PATH, when it has CUDA (GPU machines)
 #   CACHE/torch-<pin>/          otherwise PyTorch <pin> from PyPI, unpacked once per machine into a cache outside
-#                               the clone (CACHE: $AIRALIGN_CACHE, else $XDG_CACHE_HOME/airalign, else
-#                               ~/.cache/airalign), so that every clone and CI run of this machine shares it: the
+#                               the clone (CACHE: $AIRALIGN_CACHE, else /var/cache/airalign for root, else
+#                               $XDG_CACHE_HOME/airalign or ~/.cache/airalign), so that every clone and CI run of
+#                               this machine shares it (root's home is closed to the other users that must load
+#                               the libraries, such as the test suite's commands run as nobody): the
 #                               torch wheel (headers, libraries, CMake config) and the NVIDIA runtime wheels it pins
 #                               (cuDNN, NCCL, cuBLAS, ...), laid out as pip lays out site-packages, so that libtorch's
 #                               own RPATH finds them and nobody sets LD_LIBRARY_PATH. The wheels stay in
@@ -56,7 +58,10 @@ elif command -v python3 >/dev/null &&
 fi
 
 if [ -z "$torch_dir" ]; then
-  cache=${AIRALIGN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/airalign}
+  # root's home is closed to other users, who must still be able to load a build's libraries (the test suite runs
+  # commands as nobody): root caches in /var/cache, everybody else in their own cache folder.
+  if [ "$(id -u)" -eq 0 ]; then default_cache=/var/cache/airalign; else default_cache=${XDG_CACHE_HOME:-$HOME/.cache}/airalign; fi
+  cache=${AIRALIGN_CACHE:-$default_cache}
   prefix="$cache/torch-$pin"
   [ -f "$root/.deps/torch-$pin/.complete" ] && prefix="$root/.deps/torch-$pin"
   if [ ! -f "$prefix/.complete" ]; then

@@ -76,11 +76,11 @@ elif ((offline == 0)); then
   python3 -m pip download --only-binary=:all: -d "$wheels" "${reqs[@]}" >"$prefix.pip.log" 2>&1 ||
     die "pip could not download the CUDA runtime wheels ${reqs[*]}: $(tail -n3 "$prefix.pip.log")"
   mapfile -t -O 1 use < <(resolved "$prefix.pip.log")
-  printf '%s\n' "${use[@]:1}" >"$wheels/.runtime-of-torch-$version"
+  for w in "${use[@]:1}"; do basename "$w"; done >"$wheels/.runtime-of-torch-$version"
 else
   [ -f "$wheels/.runtime-of-torch-$version" ] ||
     die "PyPI is not reachable and $wheels has no record of torch==$version's CUDA runtime wheels"
-  mapfile -t -O 1 use <"$wheels/.runtime-of-torch-$version"
+  mapfile -t -O 1 use < <(sed "s|^|$wheels/|" "$wheels/.runtime-of-torch-$version")
 fi
 rm -f "$prefix.pip.log"
 : >"$prefix.sums"
