@@ -27,7 +27,7 @@ python3 -m pip --version >/dev/null 2>&1 || {
 }
 
 wheels=${AIRALIGN_WHEEL_CACHE:-$(dirname "$prefix")/wheels}
-mkdir -p "$wheels"
+mkdir -p "$wheels" "$(dirname "$prefix")"
 # One fetch at a time per cache (clones and CI runs of one machine share it).
 exec 9>"$wheels/.lock"
 flock 9
