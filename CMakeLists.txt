@@ -10,6 +10,7 @@ option(AIRALIGN_FUZZ "Build the libFuzzer targets in tests/fuzz/ (clang; implies
 set(AIRALIGN_FUZZ_SECONDS 20 CACHE STRING "Seconds per fuzz target in the CTest run (scripts/fuzz.sh runs longer)")
 option(AIRALIGN_USE_TCMALLOC "Link tcmalloc (big speed-up for attention on these VMs)" ON)
 option(AIRALIGN_UNITY "Unity build: a handful of source files per translation unit (halves the build on 2 cores)" ON)
+option(AIRALIGN_PCH "Precompiled headers: libtorch's, nlohmann-json's and spdlog's headers parsed once per build" ON)
 option(AIRALIGN_REQUIRE_CUDA "Fail at configure time unless the libtorch found has CUDA (scripts/build-cuda.sh)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -24,6 +25,16 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 # file-local helpers in one target). -DAIRALIGN_UNITY=OFF builds file by file.
 set(CMAKE_UNITY_BUILD ${AIRALIGN_UNITY})
 set(CMAKE_UNITY_BUILD_BATCH_SIZE 6)
+# ccache (the build scripts use it when installed): paths relative to the source tree, so that a second clone of the
+# same commit hits the cache of the first; and the two settings ccache needs to cache TUs built on a precompiled header.
+if(CMAKE_CXX_COMPILER_LAUNCHER MATCHES "(^|/)ccache$")
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CMAKE_COMMAND} -E env CCACHE_BASEDIR=${CMAKE_SOURCE_DIR}
+    CCACHE_SLOPPINESS=pch_defines,time_macros ${CMAKE_CXX_COMPILER_LAUNCHER})
+endif()
+if(AIRALIGN_PCH)
+  # A precompiled header that does not fit a TU's flags is ignored silently by GCC: say so instead.
+  add_compile_options(-Winvalid-pch)
+endif()
 
 # ---- dependencies ----------------------------------------------------------------------------------------------
 # The core (safetensors, pi3, the `pi3`/`inspect` commands on tensor input, training, eval) needs only libtorch and
@@ -144,7 +155,8 @@ endif()
 # feature-store reader, eval and the metric, pi3 configs and layouts). It links no libtorch, so the front binary
 # built from it starts at once. airalign_lib: the rest (π³, extraction, training, images), on libtorch.
 set(AIRALIGN_CORE_SOURCES
-  src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/progress.cpp
+  src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/hash_cache.cpp
+  src/airalign/common/progress.cpp
   src/airalign/io/json.cpp src/airalign/io/safetensors_file.cpp
   src/airalign/data/labels.cpp src/airalign/data/index_cache.cpp src/airalign/data/pairuav.cpp
   src/airalign/data/folder_listing.cpp src/airalign/data/image_paths.cpp src/airalign/data/scene_scan.cpp
@@ -199,7 +211,8 @@ configure_file(src/airalign/config.h.in ${CMAKE_BINARY_DIR}/generated/airalign/c
 add_library(airalign_core STATIC ${AIRALIGN_CORE_SOURCES})
 target_include_directories(airalign_core PUBLIC src ${CMAKE_BINARY_DIR}/generated)
 target_compile_options(airalign_core PRIVATE -Wall -Wextra)
-target_link_libraries(airalign_core PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog_header_only Threads::Threads)
+# spdlog as Debian builds it (libspdlog.so): its header-only form compiles the whole logger into every TU (~14 s each).
+target_link_libraries(airalign_core PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 if(OpenSSL_FOUND)
   target_link_libraries(airalign_core PUBLIC OpenSSL::Crypto)
 endif()
@@ -216,6 +229,25 @@ if(AIRALIGN_WITH_OPENCV)
   target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_OPENCV_LIBS})
 endif()
 
+# Precompiled headers (AIRALIGN_PCH): parsing libtorch's headers costs 12-25 s per TU (1.13: ATen 12 s, torch/nn
+# 25 s; 2.11 more), far more than most of our code. airalign_core gets the torch-free set, airalign_lib the set with
+# libtorch; the executables reuse one with GoogleTest added (the tests) or one with CLI11 added (the CLI, benchmarks).
+# All targets share compile flags and definitions (build switches live in the generated config.h), as reuse needs.
+if(AIRALIGN_PCH)
+  set(AIRALIGN_PCH_CORE <algorithm> <array> <atomic> <chrono> <cstdint> <filesystem> <fstream> <functional> <map>
+    <memory> <mutex> <optional> <set> <sstream> <string> <thread> <unordered_map> <utility> <vector>
+    <nlohmann/json.hpp> <spdlog/spdlog.h> <fmt/format.h>)
+  set(AIRALIGN_PCH_TORCH ${AIRALIGN_PCH_CORE} <ATen/ATen.h> <torch/nn/module.h> <torch/nn/pimpl.h>
+    <torch/nn/modules/activation.h> <torch/nn/modules/container/modulelist.h> <torch/optim/adamw.h>)
+  target_precompile_headers(airalign_core PRIVATE ${AIRALIGN_PCH_CORE})
+  target_precompile_headers(airalign_lib PRIVATE ${AIRALIGN_PCH_TORCH})
+endif()
+function(airalign_use_pch target from)
+  if(AIRALIGN_PCH)
+    target_precompile_headers(${target} REUSE_FROM ${from})
+  endif()
+endfunction()
+
 # ---- the CLI: build/airalign (front, no libtorch) and build/airalign-torch (every command) -------------------
 # cli/<name>_cmd.cpp files listed here only read files and are linked into both binaries; see cli/app.h.
 set(AIRALIGN_FRONT_COMMANDS src/airalign/cli/inspect_cmd.cpp src/airalign/cli/eval_cmd.cpp)
@@ -224,9 +256,13 @@ list(REMOVE_ITEM AIRALIGN_CLI_SOURCES ${CMAKE_SOURCE_DIR}/src/airalign/cli/main_
 add_executable(airalign-torch ${AIRALIGN_CLI_SOURCES})
 target_compile_options(airalign-torch PRIVATE -Wall -Wextra)
 target_link_libraries(airalign-torch PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
+if(AIRALIGN_PCH)
+  target_precompile_headers(airalign-torch PRIVATE ${AIRALIGN_PCH_TORCH} <CLI/CLI.hpp>)
+endif()
 add_executable(airalign src/airalign/cli/main_front.cpp src/airalign/cli/app.cpp ${AIRALIGN_FRONT_COMMANDS})
 target_compile_options(airalign PRIVATE -Wall -Wextra)
 target_link_libraries(airalign PRIVATE airalign_core CLI11::CLI11)
+airalign_use_pch(airalign airalign_core)
 add_dependencies(airalign airalign-torch)  # `build/airalign` alone is no CLI without its torch half
 set_target_properties(airalign airalign-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
@@ -253,6 +289,9 @@ if(AIRALIGN_BUILD_TESTS)
   target_include_directories(airalign_testlib PUBLIC tests)
   target_compile_options(airalign_testlib PRIVATE -Wall -Wextra)
   target_link_libraries(airalign_testlib PUBLIC airalign_lib GTest::gtest)
+  if(AIRALIGN_PCH)
+    target_precompile_headers(airalign_testlib PRIVATE ${AIRALIGN_PCH_TORCH} <gtest/gtest.h>)
+  endif()
   # One test binary per module (tests/<module>/*.cpp), so a change in one module relinks one binary.
   file(GLOB AIRALIGN_TEST_DIRS LIST_DIRECTORIES true RELATIVE ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/tests/*)
   foreach(dir ${AIRALIGN_TEST_DIRS})
@@ -262,13 +301,16 @@ if(AIRALIGN_BUILD_TESTS)
       target_include_directories(test_${dir} PRIVATE tests)
       target_compile_options(test_${dir} PRIVATE -Wall -Wextra)
       target_link_libraries(test_${dir} PRIVATE airalign_testlib GTest::gtest_main ${AIRALIGN_TCMALLOC})
+      airalign_use_pch(test_${dir} airalign_testlib)
       add_dependencies(test_${dir} airalign)
       # One CTest test per binary (not per case): suites share expensive set-ups (the demo run, a trained
       # reference run) that a process per case would repeat.
       add_test(NAME ${dir} COMMAND test_${dir} --gtest_color=no)
       # ctest -j runs binaries side by side on few cores: one thread each avoids OpenMP spin-waiting against a
       # descheduled sibling (several times slower for the small test models).
-      set(test_env AIRALIGN_THREADS=1 ${AIRALIGN_SANITIZER_ENV})
+      # The checkpoint-hash cache of the tests' commands is the build tree's, not the user's (common/hash_cache.h).
+      set(test_env AIRALIGN_THREADS=1 AIRALIGN_HASH_CACHE=${CMAKE_BINARY_DIR}/test-checkpoint-sha256.json
+        ${AIRALIGN_SANITIZER_ENV})
       set_tests_properties(${dir} PROPERTIES LABELS ${dir} TIMEOUT 1800 ENVIRONMENT "${test_env}")
     endif()
   endforeach()
@@ -312,5 +354,6 @@ if(AIRALIGN_BUILD_BENCH)
       target_link_libraries(${name} PRIVATE benchmark::benchmark)
     endif()
     set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
+    airalign_use_pch(${name} airalign-torch)
   endforeach()
 endif()

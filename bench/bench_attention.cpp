@@ -46,19 +46,6 @@ double gemm_gflops(c10::ScalarType dt, c10::Device dev, int64_t m) {
   return bench::reference_gemm_flops(dt, dev, m) * 1e-9;
 }
 
-int64_t rss_bytes() {
-  std::ifstream in("/proc/self/status");
-  for (std::string k; in >> k;) {
-    if (k == "VmRSS:") {
-      long long kb = 0;
-      in >> kb;
-      return kb * 1024;
-    }
-    std::string rest;
-    std::getline(in, rest);
-  }
-  return 0;
-}
 
 struct Case {
   std::string form;

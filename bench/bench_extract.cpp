@@ -24,6 +24,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 #include <torch/version.h>
+#include <unistd.h>
 #include <CLI/CLI.hpp>
 
 #include <algorithm>

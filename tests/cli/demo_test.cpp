@@ -3,14 +3,24 @@
 #include <gtest/gtest.h>
 #include <torch/cuda.h>
 
+#include <ATen/ATen.h>
+
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
+#include <vector>
 
+#include "airalign/align/aligner.h"
+#include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
+#include "airalign/io/image.h"
 #include "airalign/config.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
+#include "test_paths.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -150,6 +160,184 @@ TEST_F(DemoQuick, AlignAgreesWithExtractAndPredict) {
     if (++compared == 3) break;
   }
   EXPECT_EQ(compared, 3);
+}
+
+// The stream form of the Aligner (a goal image set once, frames from memory) gives the two-image form's numbers,
+// bit for bit, whatever the frame comes as: a file, an RGB or BGR buffer with padded rows, a tensor.
+TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  std::vector<std::string> images;
+  for (const auto& e : fs::directory_iterator(out_ + "/data/train_tour/0839"))
+    if (e.is_regular_file() && e.path().extension() != ".json") images.push_back(e.path().string());
+  std::sort(images.begin(), images.end());
+  ASSERT_GE(images.size(), 2u);
+  align::AlignerOptions o;
+  o.weights = out_ + "/pi3-small-random.safetensors";
+  o.model = out_ + "/run";
+  o.device = test::device_flag();
+  auto aligner = align::Aligner::load(o);
+  const align::Aligner untargeted = aligner;  // copies share the model; each has its own target
+  const std::string& goal = images[0];
+  auto pair = aligner.align(images[1], goal);
+  EXPECT_FALSE(pair.self_pair);
+  EXPECT_FALSE(aligner.has_target()) << "the two-image form changed this Aligner's target";
+
+  auto t = aligner.set_target(goal);
+  EXPECT_TRUE(t.contains("encoder_ms")) << t.dump();
+  auto same = [&](const align::AlignResult& r, const std::string& how) {
+    EXPECT_EQ(r.prediction.heading_deg, pair.prediction.heading_deg) << how;
+    EXPECT_EQ(r.prediction.range_m, pair.prediction.range_m) << how;
+    EXPECT_EQ(r.prediction.heading_spread_deg, pair.prediction.heading_spread_deg) << how;
+    EXPECT_EQ(r.prediction.range_std, pair.prediction.range_std) << how;
+    for (const char* k : {"decode_resize_ms", "encoder_ms", "decoder_features_ms", "heads_ms"})
+      EXPECT_TRUE(r.timings.contains(k)) << how << ": " << k;
+    EXPECT_GT(r.total_ms, 0) << how;
+  };
+  same(aligner.align(images[1]), "frame file");
+
+  // The frame's pixels as a camera would hand them over: 8-bit, packed RGB, then BGR with padded rows.
+  const at::Tensor native = io::load_image(images[1], {0, 0});
+  const at::Tensor rgb8 = (native * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
+  const int64_t h = rgb8.size(0), w = rgb8.size(1);
+  io::PixelView px{rgb8.data_ptr<uint8_t>(), w, h, 0, io::ChannelOrder::RGB};
+  same(aligner.align(px), "RGB buffer");
+  const int64_t stride = w * 3 + 7;
+  std::vector<uint8_t> bgr(static_cast<size_t>(stride * h), 0xAB);
+  const uint8_t* src = rgb8.data_ptr<uint8_t>();
+  for (int64_t y = 0; y < h; ++y)
+    for (int64_t x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) bgr[static_cast<size_t>(y * stride + 3 * x + c)] = src[(y * w + x) * 3 + (2 - c)];
+  same(aligner.align(io::PixelView{bgr.data(), w, h, stride, io::ChannelOrder::BGR}), "BGR buffer, padded rows");
+  // A tensor at the store's size is taken as it is.
+  auto info = io::read_json_file(out_ + "/run/fold_0/config.json");
+  const io::ImageSize size{info["store"]["image_size"][0].get<int64_t>(), info["store"]["image_size"][1].get<int64_t>()};
+  same(aligner.align(io::load_image(images[1], size)), "tensor at the store's size");
+
+  // The goal given as pixels is the same goal.
+  auto other = aligner;
+  const at::Tensor goal8 =
+      (io::load_image(goal, {0, 0}) * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
+  other.set_target(io::PixelView{goal8.data_ptr<uint8_t>(), goal8.size(1), goal8.size(0), 0, io::ChannelOrder::RGB});
+  same(other.align(images[1]), "goal as a buffer");
+
+  // The goal file as a frame is a self-pair; a frame that is not the goal is not.
+  auto self = aligner.align(goal);
+  EXPECT_TRUE(self.self_pair);
+  EXPECT_EQ(self.prediction.heading_deg, 0.0);
+  EXPECT_EQ(self.prediction.range_m, 0.0);
+
+  // Bad input: a clear error, and the target stays.
+  test::expect_error([&] { (void)untargeted.align(images[1]); }, "align: no target set");
+  test::expect_error([&] { aligner.set_target(io::PixelView{nullptr, w, h, 0, io::ChannelOrder::RGB}); }, "",
+                     {"goal image", "null"});
+  test::expect_error([&] { (void)aligner.align(io::PixelView{src, w, h, w * 3 - 1, io::ChannelOrder::RGB}); }, "",
+                     {"frame", "stride"});
+  test::expect_error([&] { (void)aligner.align(at::zeros({4, 8, 8})); }, "", {"frame", "[3, H, W]"});
+  same(aligner.align(px), "after the refused calls");
+
+  // Memory stays flat over a run of frames (allocator caches settle within the first few).
+  if (AIRALIGN_SANITIZED) return;  // ASan's quarantine holds freed memory by design
+  for (int i = 0; i < 10; ++i) (void)aligner.align(px);
+  const long long before = rss_bytes();
+  for (int i = 0; i < 60; ++i) (void)aligner.align(px);
+  const long long grown = rss_bytes() - before;
+  EXPECT_LT(grown, 8ll << 20) << "resident memory grew by " << grown << " bytes over 60 frames";
+}
+
+// `follow` on a folder, on standard input and as a live source: one JSON line per aligned frame with the numbers of
+// `align` for that frame, bad frames skipped and counted, drops counted, a clean stop on SIGTERM.
+TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  std::vector<std::string> images;
+  for (const auto& e : fs::directory_iterator(out_ + "/data/train_tour/0839"))
+    if (e.is_regular_file() && e.path().extension() != ".json") images.push_back(e.path().string());
+  std::sort(images.begin(), images.end());
+  ASSERT_GE(images.size(), 4u);
+  const std::string goal = images[0];
+  const auto frames = tmp_->path() / "frames";
+  fs::create_directories(frames);
+  const int n = 4;
+  for (int i = 0; i < n; ++i)
+    fs::copy_file(images[static_cast<size_t>(i)], frames / fmt::format("f{:02d}{}", i, fs::path(images[0]).extension().string()));
+  test::write_file(frames / "f02b.jpg", "not a jpeg");  // sorts between f02 and f03: frame index 3
+  const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
+                           shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
+  auto lines_of = [](const std::string& text) {
+    std::vector<io::json> v;
+    std::istringstream in(text);
+    for (std::string l; std::getline(in, l);) v.push_back(io::parse_json_strict(l, "follow stdout line"));
+    return v;
+  };
+
+  auto r = test::run_cli(base + shell_quote(frames.string()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto v = lines_of(r.out);
+  ASSERT_EQ(v.size(), static_cast<size_t>(n + 1)) << r.out;
+  const auto& sum = v.back();
+  EXPECT_TRUE(sum["summary"].get<bool>());
+  EXPECT_EQ(sum["frames"].get<int>(), n);
+  EXPECT_EQ(sum["skipped"].get<int>(), 1);
+  EXPECT_EQ(sum["dropped"].get<int>(), 0) << "a folder at the aligner's pace drops nothing";
+  EXPECT_FALSE(sum["interrupted"].get<bool>());
+  EXPECT_NE(r.err.find("f02b.jpg"), std::string::npos) << r.err;
+  // Frame 1's numbers are those of `align` on that frame and the goal.
+  auto a = test::run_cli("align --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
+                         shell_quote(out_ + "/run") + " " + shell_quote((frames / fmt::format("f01{}",
+                         fs::path(images[0]).extension().string())).string()) + " " + shell_quote(goal) + " --json");
+  ASSERT_EQ(a.exit_code, 0) << a.err;
+  auto j = io::parse_json_strict(a.out, "align stdout");
+  EXPECT_EQ(v[1]["frame"].get<int>(), 1);
+  EXPECT_EQ(v[1]["heading_deg"].get<double>(), j["heading_deg"].get<double>());
+  EXPECT_EQ(v[1]["range_m"].get<double>(), j["range_m"].get<double>());
+  for (const char* k : {"decode_resize_ms", "encoder_ms", "decoder_features_ms", "heads_ms", "total_ms"})
+    EXPECT_TRUE(v[1]["latency_ms"].contains(k)) << k;
+  EXPECT_EQ(v[3]["frame"].get<int>(), 4) << "the bad frame keeps its index";
+
+  // --on-bad-frame stop: exit 1 naming the frame.
+  r = test::run_cli(base + shell_quote(frames.string()) + " --on-bad-frame stop");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("f02b.jpg"), std::string::npos) << r.err;
+
+  // Standard input, --every and --max-frames.
+  std::string list;
+  for (int i = 0; i < n; ++i) list += images[static_cast<size_t>(i)] + "\n";
+  test::write_file(tmp_->path() / "list.txt", list + "\n");
+  r = test::run_cli(base + "- --every 2 --no-drop < " + shell_quote(tmp_->str("list.txt")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 3u) << r.out;
+  EXPECT_EQ(v[0]["frame"].get<int>(), 0);
+  EXPECT_EQ(v[1]["frame"].get<int>(), 2);
+  EXPECT_EQ(v[2]["passed_over"].get<int>(), 2);
+  r = test::run_cli(base + "- --max-frames 1 < " + shell_quote(tmp_->str("list.txt")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(lines_of(r.out).size(), 2u) << r.out;
+  r = test::run_cli(base + "- --no-drop < " + shell_quote(tmp_->str("list.txt")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), static_cast<size_t>(n + 1)) << "--no-drop dropped frames: " << r.out;
+  EXPECT_EQ(v.back()["dropped"].get<int>(), 0);
+
+  // Played as a live source far faster than it is aligned: every frame is aligned, dropped or skipped.
+  r = test::run_cli(base + shell_quote(frames.string()) + " --rate 1000");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  const auto& live = v.back();
+  EXPECT_EQ(live["frames"].get<int>() + live["dropped"].get<int>() + live["skipped"].get<int>(), n + 1) << r.out;
+  EXPECT_GE(live["dropped"].get<int>(), 1) << "5 frames within 5 ms, none dropped: " << r.out;
+
+  // SIGTERM ends the loop with the summary line, exit 0: sent once the first frame is out (frames come every 2 s).
+  const std::string out = tmp_->str("term.out"), err = tmp_->str("term.err");
+  const std::string cmd = std::string(AIRALIGN_CLI) + " " + base + shell_quote(frames.string()) + " --rate 0.5 >" +
+                          shell_quote(out) + " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " +
+                          shell_quote(out) + " ] && break; sleep 0.1; done; kill -TERM $p; wait $p";
+  const int rc = std::system(("bash -c " + shell_quote(cmd)).c_str());
+  EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << rc << test::slurp(err);
+  v = lines_of(test::slurp(out));
+  ASSERT_FALSE(v.empty()) << test::slurp(err);
+  EXPECT_TRUE(v.back()["summary"].get<bool>());
+  EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
+  EXPECT_LT(v.back()["frames"].get<int>(), n);
 }
 
 TEST_F(DemoQuick, AlignRefusesWhatPredictRefusesARunRecordWithoutThePi3Config) {

@@ -9,6 +9,7 @@
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/hash_cache.h"
 #include "airalign/common/runtime.h"
 #include "airalign/features/extract.h"
 #include "airalign/io/image.h"
@@ -91,8 +92,11 @@ Aligner Aligner::load(const AlignerOptions& o) {
     fail("{}: this checkpoint ({} bytes) is not the one the heads in {} were trained on ({}, {} bytes)", o.weights,
          size_bytes, o.model, bb.at("file").get<std::string>(), bb.at("size").get<uint64_t>());
   // The backbone is identified by its content, always: a fine-tune of the same size would give other features.
-  // (SHA-256 runs at ~1.3 GB/s here: about 3 s for the published checkpoint, once per load.)
-  const std::string sha = sha256_file(o.weights);
+  // SHA-256 runs at ~1.3 GB/s here (about 3 s for the published checkpoint): a file unchanged since it was last
+  // hashed (size, times, inode, device) takes the remembered hash, unless verify_weights.
+  const FileHash hash = checkpoint_sha256(o.weights, o.verify_weights);
+  const std::string& sha = hash.sha256;
+  impl->load_timings["hash_weights_ms"] = ms_since(t0);  // apart from load_pi3_ms: the CLI adds the stages up
   if (sha != bb.at("sha256").get<std::string>())
     fail(
         "{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
@@ -116,6 +120,7 @@ Aligner Aligner::load(const AlignerOptions& o) {
                       {"image_size", {size.height, size.width}},
                       {"resize_method", io::resize_method_name(resize)},
                       {"backbone_sha256", sha},
+                      {"backbone_sha256_from", hash.from_cache ? "cache" : "file"},
                       {"config_source", loaded.config.source},
                       {"run_identity", impl->ens.summary().value("identity", json(nullptr))}};
   Aligner a;
@@ -123,16 +128,79 @@ Aligner Aligner::load(const AlignerOptions& o) {
   return a;
 }
 
-AlignResult Aligner::align(const std::string& source, const std::string& target) const {
+struct Aligner::Target {
+  at::Tensor tokens;  // [1, hw, C]: the goal image's encoder tokens, on the model's device
+  std::string path;   // the file it came from ("" for a buffer or tensor): a frame from the same file is a self-pair
+};
+
+namespace {
+
+// An image the caller holds as a tensor, brought to the feature path's input: float [3, H, W] at the store's size.
+at::Tensor input_tensor(const at::Tensor& image, const features::FeatureExtractor& fx, const std::string& what) {
+  const auto size = fx.image_size();
+  if (image.dim() == 3 && image.size(1) == size.height && image.size(2) == size.width)
+    return io::resize_image(image, size, fx.resize(), what).to(at::kFloat);
+  return io::resize_image(image.cpu(), size, fx.resize(), what);
+}
+
+// The path a self-pair is recognised by: canonical where it resolves, else as given.
+std::string canonical_or_given(const std::string& path) {
+  std::error_code ec;
+  const auto canon = fs::weakly_canonical(path, ec);
+  return ec ? path : canon.string();
+}
+
+at::Tensor encode_one(const features::FeatureExtractor& fx, const at::Tensor& image, c10::Device device) {
+  at::NoGradGuard ng;
+  auto tokens = fx.encode(image.unsqueeze(0).to(device), 1);
+  device_synchronize(device);  // honest stage times on a GPU
+  return tokens;
+}
+
+}  // namespace
+
+json Aligner::set_target_image(const at::Tensor& image, std::string path, double decode_ms) {
+  const Impl& I = *impl_;
+  auto t0 = std::chrono::steady_clock::now();
+  auto t = std::make_shared<Target>();
+  t->tokens = encode_one(*I.fx, image, I.device);
+  t->path = std::move(path);
+  const double encoder_ms = ms_since(t0);
+  target_ = std::move(t);
+  return {{"decode_resize_ms", decode_ms}, {"encoder_ms", encoder_ms}};
+}
+
+json Aligner::set_target(const std::string& path) {
+  auto t0 = std::chrono::steady_clock::now();
+  auto image = impl_->fx->load(path);
+  const double decode_ms = ms_since(t0);
+  return set_target_image(image, canonical_or_given(path), decode_ms);
+}
+
+json Aligner::set_target(const io::PixelView& pixels) {
+  auto t0 = std::chrono::steady_clock::now();
+  const auto& fx = *impl_->fx;
+  auto image = io::image_from_pixels(pixels, fx.image_size(), fx.resize(), "set_target: the goal image");
+  return set_target_image(image, "", ms_since(t0));
+}
+
+json Aligner::set_target(const at::Tensor& image) {
+  auto t0 = std::chrono::steady_clock::now();
+  auto input = input_tensor(image, *impl_->fx, "set_target: the goal image");
+  return set_target_image(input, "", ms_since(t0));
+}
+
+AlignResult Aligner::align_image(const at::Tensor& frame, const std::string& path, double decode_ms) const {
+  if (!target_) fail("align: no target set: call set_target(goal image) before align(frame)");
   const Impl& I = *impl_;
   auto t0 = std::chrono::steady_clock::now();
   AlignResult r;
-  auto imgs = at::stack({I.fx->load(source), I.fx->load(target)});
-  r.timings["decode_resize_ms"] = ms_since(t0);
+  r.timings["decode_resize_ms"] = decode_ms;
   at::NoGradGuard ng;
-  auto tokens = I.fx->encode(imgs, 2);
-  device_synchronize(I.device);  // honest stage times on a GPU
+  auto frame_tokens = encode_one(*I.fx, frame, I.device);
   r.timings["encoder_ms"] = ms_since(t0);
+  // The frame is the source (view 0), the goal the target (view 1), as in the two-image form.
+  auto tokens = at::cat({frame_tokens, target_->tokens}, 0);
   auto views = I.fx->decode_pairs(tokens, {{0, 1}}, 1);
   r.timings["decoder_features_ms"] = ms_since(t0);
   auto [f_cam, f_pts] = features::ordered_features(views, 0, false);
@@ -140,9 +208,42 @@ AlignResult Aligner::align(const std::string& source, const std::string& target)
   f_cam = f_cam.to(I.store_dtype).to(at::kFloat);
   f_pts = f_pts.to(I.store_dtype).to(at::kFloat);
   // A self-pair (the same file twice) gets exactly 0 0, as in `predict`.
-  r.self_pair = fs::weakly_canonical(source) == fs::weakly_canonical(target);
+  r.self_pair = !path.empty() && path == target_->path;
   if (!r.self_pair) r.prediction = I.ens.predict(f_cam, f_pts);
   r.timings["heads_ms"] = ms_since(t0);
+  for (auto it = r.timings.begin(); it != r.timings.end(); ++it) r.total_ms += it.value().get<double>();
+  return r;
+}
+
+AlignResult Aligner::align(const std::string& frame) const {
+  auto t0 = std::chrono::steady_clock::now();
+  auto image = impl_->fx->load(frame);
+  const double decode_ms = ms_since(t0);
+  return align_image(image, canonical_or_given(frame), decode_ms);
+}
+
+AlignResult Aligner::align(const io::PixelView& frame) const {
+  auto t0 = std::chrono::steady_clock::now();
+  const auto& fx = *impl_->fx;
+  auto image = io::image_from_pixels(frame, fx.image_size(), fx.resize(), "align: the frame");
+  return align_image(image, "", ms_since(t0));
+}
+
+AlignResult Aligner::align(const at::Tensor& frame) const {
+  auto t0 = std::chrono::steady_clock::now();
+  auto input = input_tensor(frame, *impl_->fx, "align: the frame");
+  return align_image(input, "", ms_since(t0));
+}
+
+AlignResult Aligner::align(const std::string& source, const std::string& target) const {
+  // Through the stream form on a copy (this Aligner's own target stays as it is): one code path, the same numbers.
+  Aligner pair = *this;
+  const json t = pair.set_target(target);
+  AlignResult r = pair.align(source);
+  for (const char* k : {"decode_resize_ms", "encoder_ms"}) {
+    r.timings[k] = r.timings[k].get<double>() + t.at(k).get<double>();
+    r.total_ms += t.at(k).get<double>();
+  }
   return r;
 }
 
@@ -151,6 +252,12 @@ const json& Aligner::provenance() const {
 }
 const json& Aligner::load_timings() const {
   return impl_->load_timings;
+}
+io::ImageSize Aligner::image_size() const {
+  return impl_->fx->image_size();
+}
+io::ResizeMethod Aligner::resize_method() const {
+  return impl_->fx->resize();
 }
 size_t Aligner::models() const {
   return impl_->ens.size();

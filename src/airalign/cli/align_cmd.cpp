@@ -19,7 +19,7 @@ using io::json;
 struct AlignArgs {
   align::AlignerOptions options;
   std::string source, target;
-  bool json_out = false, verify = false;
+  bool json_out = false;
 };
 
 void run_align(const AlignArgs& a) {
@@ -67,8 +67,8 @@ void setup_align(CLI::App& app) {
   c->add_option("target", a->target, "target image")->required();
   c->add_option("--device", o.device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--dtype", o.dtype, "pi3 compute dtype (default: the training store's)");
-  c->add_flag("--verify-weights", a->verify,
-              "compare the checkpoint's SHA-256 with the training backbone's (always done now; kept for scripts)");
+  c->add_flag("--verify-weights", o.verify_weights,
+              "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
   c->add_flag("--json", a->json_out, "print one JSON object");
   c->callback([a] { run_align(*a); });
 }

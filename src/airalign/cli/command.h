@@ -29,6 +29,7 @@ void setup_features(CLI::App& app);
 void setup_train(CLI::App& app);
 void setup_predict(CLI::App& app);
 void setup_align(CLI::App& app);
+void setup_follow(CLI::App& app);
 void setup_pi3(CLI::App& app);
 void setup_reconstruct(CLI::App& app);
 void setup_make_weights(CLI::App& app);

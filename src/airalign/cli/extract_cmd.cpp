@@ -20,6 +20,8 @@ void setup_extract(CLI::App& app) {
   c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
   c->add_option("--split", o->split, "train | test")->capture_default_str();
   c->add_option("--weights", o->weights, "pi3 checkpoint (.safetensors)")->required();
+  c->add_flag("--verify-weights", o->verify_weights,
+              "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
   c->add_option("--config", o->config, pi3::kConfigOptionHelp);
   c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
   c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();

@@ -16,6 +16,7 @@ const airalign::cli::CommandTable kCommands = {
     {"predict", airalign::cli::setup_predict},
     {"eval", airalign::cli::setup_eval},
     {"align", airalign::cli::setup_align},
+    {"follow", airalign::cli::setup_follow},
     {"pi3", airalign::cli::setup_pi3},
     {"reconstruct", airalign::cli::setup_reconstruct},
     {"inspect", airalign::cli::setup_inspect},

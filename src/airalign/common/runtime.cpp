@@ -121,17 +121,14 @@ int configure_threads() {
 int adapt_threads() {
   auto& p = thread_policy();
   if (!p.automatic) return at::get_num_threads();
-  auto now = sample_cpu();
-  const double since = now.wall_seconds - p.last.wall_seconds;
-  if (since < 2.0) {
-    if (p.evaluated) return at::get_num_threads();
-    // The first evaluation comes as soon as a long loop starts, after at least 0.1 s of measurement (since the
-    // process configured its threads; with 100 clock ticks a second, 10 ticks per core: a busy core shows as one).
-    if (since < 0.1) {
-      std::this_thread::sleep_for(std::chrono::duration<double>(0.1 - since));
-      now = sample_cpu();
-    }
-  }
+  // The clock first: the loops call this per batch, and /proc is read only when a decision is due.
+  const double since =
+      std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count() - p.last.wall_seconds;
+  if (since < 2.0 && p.evaluated) return at::get_num_threads();
+  // The first evaluation comes as soon as a long loop starts, after at least 0.1 s of measurement (since the
+  // process configured its threads; with 100 clock ticks a second, 10 ticks per core: a busy core shows as one).
+  if (since < 0.1) std::this_thread::sleep_for(std::chrono::duration<double>(0.1 - since));
+  const CpuSample now = sample_cpu();
   const int n = threads_beside_others(p.cores, p.last, now, static_cast<double>(sysconf(_SC_CLK_TCK)));
   p.last = now;
   p.evaluated = true;
@@ -248,6 +245,10 @@ int64_t available_memory_bytes() {
 
 long long peak_rss_bytes() {
   return proc_kib_field("/proc/self/status", "VmHWM:");
+}
+
+long long rss_bytes() {
+  return proc_kib_field("/proc/self/status", "VmRSS:");
 }
 
 }  // namespace airalign

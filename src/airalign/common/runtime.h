@@ -44,6 +44,8 @@ void check_dtype_supported(c10::ScalarType dtype, c10::Device device);
 
 // Peak resident set size of this process in bytes (from /proc/self/status VmHWM).
 long long peak_rss_bytes();
+// Resident set size of this process now, in bytes (VmRSS).
+long long rss_bytes();
 // MemAvailable of /proc/meminfo in bytes (0 when it cannot be read).
 int64_t available_memory_bytes();
 

@@ -18,6 +18,7 @@
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/hash_cache.h"
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 #include "airalign/data/pairuav.h"
@@ -370,8 +371,10 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spec.resize_method = io::resize_method_name(resize);
   spec.backbone_file = fs::path(o.weights).filename().string();
   spec.backbone_size = fs::file_size(o.weights);
-  spdlog::info("extract: hashing {} ...", o.weights);
-  spec.backbone_sha256 = sha256_file(o.weights);
+  const FileHash hash = checkpoint_sha256(o.weights, o.verify_weights);
+  spdlog::info("extract: {} SHA-256 {} ({}, {:.2f} s)", o.weights, hash.sha256,
+               hash.from_cache ? "remembered: file unchanged since hashed" : "read in full", hash.seconds);
+  spec.backbone_sha256 = hash.sha256;
   spec.backbone_config = loaded.config.config.to_json();
   spec.backbone_config_source = loaded.config.source;
   spec.compute_dtype = dtype_name(dtype);

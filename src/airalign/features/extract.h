@@ -74,6 +74,7 @@ struct ExtractOptions {
   int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
   int loader_threads = 0;              // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
   bool overlap = true;  // false (--no-overlap): decode each scene and write each shard in line with the backbone
+  bool verify_weights = false;  // hash the whole checkpoint even when the hash cache knows it (common/hash_cache.h)
 
   // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
   // before anything is read or written.

@@ -26,6 +26,24 @@ struct ImageSize {
 // corrupt file is an airalign::Error that names the file. height/width 0 keep the decoded size.
 at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method = ResizeMethod::Area);
 
+// An 8-bit, 3-channel image in memory (a camera frame, a decoded video frame): `height` rows of `width` pixels, row
+// r starting at data + r * stride (stride 0: width * 3, rows packed). Not owned; read only during the call.
+enum class ChannelOrder { RGB, BGR };
+struct PixelView {
+  const uint8_t* data = nullptr;
+  int64_t width = 0, height = 0, stride = 0;
+  ChannelOrder order = ChannelOrder::RGB;
+};
+
+// `pixels` converted and resized exactly as load_image converts and resizes a decoded file of the same pixels:
+// [3, H, W] float32 RGB in [0, 1]. A null buffer, a size of 0 or a stride shorter than a row fails naming `what`.
+at::Tensor image_from_pixels(const PixelView& pixels, ImageSize size, ResizeMethod method = ResizeMethod::Area,
+                             const std::string& what = "image");
+
+// A float [3, h, w] RGB image in [0, 1] resized to `size` by `method` (area: shrinking only, exactly OpenCV's
+// INTER_AREA; bicubic-aa: libtorch's kernel), clamped to [0, 1]; returned as is when it already has that size.
+at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod method, const std::string& what);
+
 // Reads only the header to report the stored size (throws like load_image on a bad file).
 ImageSize probe_image(const std::string& path);
 

@@ -5,7 +5,6 @@
 
 #include <cerrno>
 #include <cstring>
-#include <filesystem>
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -40,10 +39,10 @@ ImageSize probe_image(const std::string& path) {
   return {img.rows, img.cols};
 }
 
-at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method) {
-  cv::Mat img = decode(path, cv::IMREAD_COLOR | cv::IMREAD_ANYDEPTH);
-  cv::Mat rgb;
-  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+namespace {
+
+// Decoded or caller's RGB pixels (8 or 16 bit) to [3, H, W] float32 in [0, 1]: the one conversion of both paths.
+at::Tensor from_rgb(const cv::Mat& rgb, ImageSize size, ResizeMethod method) {
   const double scale = rgb.depth() == CV_16U ? 1.0 / 65535.0 : rgb.depth() == CV_8U ? 1.0 / 255.0 : 1.0;
   const int H = size.height > 0 ? static_cast<int>(size.height) : rgb.rows;
   const int W = size.width > 0 ? static_cast<int>(size.width) : rgb.cols;
@@ -64,17 +63,33 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
   return r.squeeze(0).clamp_(0.0, 1.0).contiguous();
 }
 
+}  // namespace
+
+at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method) {
+  cv::Mat img = decode(path, cv::IMREAD_COLOR | cv::IMREAD_ANYDEPTH);
+  cv::Mat rgb;
+  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+  return from_rgb(rgb, size, method);
+}
+
+at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod method, const std::string& what) {
+  check_pixels(px, what);
+  const size_t step = px.stride > 0 ? static_cast<size_t>(px.stride) : static_cast<size_t>(cv::Mat::AUTO_STEP);
+  // OpenCV only reads the caller's buffer here (cvtColor and convertTo write new matrices).
+  const cv::Mat view(static_cast<int>(px.height), static_cast<int>(px.width), CV_8UC3,
+                     const_cast<uint8_t*>(px.data), step);
+  if (px.order == ChannelOrder::RGB) return from_rgb(view, size, method);
+  cv::Mat rgb;
+  cv::cvtColor(view, rgb, cv::COLOR_BGR2RGB);
+  return from_rgb(rgb, size, method);
+}
+
 void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
-  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W]");
-  at::Tensor u8 = rgb.scalar_type() == at::kByte
-                      ? rgb
-                      : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
-  u8 = u8.permute({1, 2, 0}).contiguous().cpu();
+  const at::Tensor u8 = rgb_to_hwc_u8(rgb);
   cv::Mat m(static_cast<int>(u8.size(0)), static_cast<int>(u8.size(1)), CV_8UC3, u8.data_ptr());
   cv::Mat bgr;
   cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
-  std::string ext = std::filesystem::path(path).extension().string();
-  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  const std::string ext = image_file_extension(path);
   std::vector<int> params;
   if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
   else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};

@@ -2,9 +2,6 @@
 // by airalign itself; JPEG, PNG and WebP are a clear error that says how to get them.
 #include <ATen/ATen.h>
 
-#include <cctype>
-#include <filesystem>
-
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/image.h"
@@ -37,16 +34,30 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
   return load_pnm_image(path, bytes, size, method);
 }
 
+at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod method, const std::string& what) {
+  check_pixels(px, what);
+  const int64_t stride = px.stride > 0 ? px.stride : px.width * 3;
+  auto s = at::empty({px.height, px.width, 3}, at::kFloat);
+  float* d = s.data_ptr<float>();
+  const float inv = 1.0f / 255.0f;  // as a PNM of maxval 255 is read
+  const int r = px.order == ChannelOrder::RGB ? 0 : 2, b = 2 - r;
+  for (int64_t y = 0; y < px.height; ++y) {
+    const uint8_t* row = px.data + y * stride;
+    for (int64_t x = 0; x < px.width; ++x, d += 3) {
+      d[0] = static_cast<float>(row[3 * x + r]) * inv;
+      d[1] = static_cast<float>(row[3 * x + 1]) * inv;
+      d[2] = static_cast<float>(row[3 * x + b]) * inv;
+    }
+  }
+  return resize_image(s.permute({2, 0, 1}).contiguous(), size, method, what);
+}
+
 void save_image(const std::string& path, const at::Tensor& rgb, int) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  if (ext != ".ppm")
+  if (image_file_extension(path) != ".ppm")
     fail("{}: this airalign was built without OpenCV and writes only .ppm images; rebuild with "
          "-DAIRALIGN_WITH_OPENCV=ON for .png, .jpg and .webp",
          path);
-  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W]");
-  at::Tensor u8 = rgb.scalar_type() == at::kByte ? rgb : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
-  u8 = u8.permute({1, 2, 0}).contiguous().cpu();
+  const at::Tensor u8 = rgb_to_hwc_u8(rgb);
   write_file_atomic(path, encode_ppm(u8.data_ptr<uint8_t>(), u8.size(1), u8.size(0)));
 }
 

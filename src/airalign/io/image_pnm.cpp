@@ -1,8 +1,10 @@
 #include "airalign/io/image_pnm.h"
 
 #include <ATen/ATen.h>
+#include <fmt/ranges.h>
 
 #include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <vector>
 
@@ -12,6 +14,18 @@
 #include "airalign/io/pnm.h"
 
 namespace airalign::io {
+
+std::string image_file_extension(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return ext;
+}
+
+at::Tensor rgb_to_hwc_u8(const at::Tensor& rgb) {
+  TORCH_CHECK(rgb.dim() == 3 && rgb.size(0) == 3, "save_image expects [3, H, W], got ", rgb.sizes());
+  at::Tensor u8 = rgb.scalar_type() == at::kByte ? rgb : (rgb.to(at::kFloat).clamp(0, 1) * 255.0).round().to(at::kByte);
+  return u8.permute({1, 2, 0}).contiguous().cpu();
+}
 
 std::string read_image_file(const std::string& path) {
   std::error_code ec;
@@ -64,13 +78,31 @@ at::Tensor load_pnm_image(const std::string& path, const std::string& bytes, Ima
   for (size_t k = 0; k < img.samples.size(); ++k) d[k] = static_cast<float>(img.samples[k]) * inv;
   auto chw = s.permute({2, 0, 1});
   if (img.channels == 1) chw = chw.expand({3, img.height, img.width});
-  chw = chw.contiguous();
-  const int64_t H = size.height > 0 ? size.height : img.height;
-  const int64_t W = size.width > 0 ? size.width : img.width;
-  if (H == img.height && W == img.width) return chw;
-  if (method == ResizeMethod::Area) return resize_area(chw, H, W, path).clamp_(0.0, 1.0);
-  auto r = at::_upsample_bicubic2d_aa(chw.unsqueeze(0), {H, W}, /*align_corners=*/false, c10::nullopt, c10::nullopt);
+  return resize_image(chw.contiguous(), size, method, path);
+}
+
+at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod method, const std::string& what) {
+  if (chw.dim() != 3 || chw.size(0) != 3 || !at::isFloatingType(chw.scalar_type()))
+    fail("{}: an image must be a float [3, H, W] RGB tensor in [0, 1], got {} {}", what,
+         fmt::format("[{}]", fmt::join(chw.sizes().vec(), ", ")), c10::toString(chw.scalar_type()));
+  const int64_t h = chw.size(1), w = chw.size(2);
+  const int64_t H = size.height > 0 ? size.height : h;
+  const int64_t W = size.width > 0 ? size.width : w;
+  if (H == h && W == w) return chw;
+  if (method == ResizeMethod::Area) return resize_area(chw.to(at::kFloat), H, W, what).clamp_(0.0, 1.0);
+  auto r = at::_upsample_bicubic2d_aa(chw.to(at::kFloat).unsqueeze(0), {H, W}, /*align_corners=*/false, c10::nullopt,
+                                      c10::nullopt);
   return r.squeeze(0).clamp_(0.0, 1.0).contiguous();
+}
+
+void check_pixels(const PixelView& px, const std::string& what) {
+  if (px.data == nullptr) fail("{}: no pixel buffer (null data)", what);
+  if (px.width <= 0 || px.height <= 0) fail("{}: image size {}x{} is empty", what, px.width, px.height);
+  if (px.width * px.height > kMaxImagePixels)
+    fail("{}: {}x{} is more than the {} pixels an image may have", what, px.width, px.height, kMaxImagePixels);
+  if (px.stride != 0 && px.stride < px.width * 3)
+    fail("{}: row stride {} is shorter than a row of {} RGB pixels ({} bytes)", what, px.stride, px.width,
+         px.width * 3);
 }
 
 }  // namespace airalign::io

@@ -1,0 +1,197 @@
+// The on-board loop's figures (docs/follow.md): the Aligner's open time (checkpoint in the page cache or not; hash
+// remembered or read in full), set_target, per-frame latency (median, p95) and frames/s of align(frame) on
+// in-memory camera frames, the resident memory over the frames, the per-frame FLOP count (one encoder + the
+// two-frame decoder + camera/point decoders) and its rate as a fraction of the same run's GEMM rate, and what the
+// stream form saves against the two-image align(source, target) per frame, measured.
+//
+//   build/bench/bench_follow --weights W --model RUN [--frames 30] [--frame-size 640x480] [--device cpu]
+//                            [--dtype ""] [--json out.json]
+//
+// W and RUN are a checkpoint and a training run made on it (`airalign demo --quick` leaves both in its --out). The
+// cold open evicts the checkpoint from the page cache first (posix_fadvise DONTNEED, no root needed).
+#include <ATen/ATen.h>
+#include <fcntl.h>
+#include <fmt/format.h>
+#include <torch/version.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <vector>
+
+#include "airalign/align/aligner.h"
+#include "airalign/common/device_info.h"
+#include "airalign/common/error.h"
+#include "airalign/common/stats.h"
+#include "airalign/common/fs.h"
+#include "airalign/common/hash_cache.h"
+#include "airalign/common/runtime.h"
+#include "airalign/io/image.h"
+#include "airalign/io/safetensors_file.h"
+#include "airalign/pi3/config.h"
+#include "airalign/pi3/flops.h"
+#include "bench_timing.h"
+
+using namespace airalign;
+using nlohmann::json;
+
+namespace {
+
+// Drops the file's pages from the page cache (best effort: says whether the kernel accepted it).
+bool evict_from_page_cache(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return false;
+  ::fdatasync(fd);
+  const bool ok = ::posix_fadvise(fd, 0, 0, POSIX_FADV_DONTNEED) == 0;
+  ::close(fd);
+  return ok;
+}
+
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"bench_follow: the on-board loop (Aligner stream form) timed"};
+  align::AlignerOptions o;
+  int frames = 30;
+  std::string frame_size = "640x480", json_out;
+  app.add_option("--weights", o.weights, "pi3 checkpoint")->required();
+  app.add_option("--config", o.config, "pi3 config JSON (default: the checkpoint's)");
+  app.add_option("--model", o.model, "training run folder made on these weights")->required();
+  app.add_option("--device", o.device, "cpu | cuda[:N]")->capture_default_str();
+  app.add_option("--dtype", o.dtype, "pi3 compute dtype (default: the training store's)");
+  app.add_option("--frames", frames, "timed frames (after 3 warm-up frames)")->capture_default_str();
+  app.add_option("--frame-size", frame_size, "camera frame WxH (8-bit BGR, resized to the store's size)")
+      ->capture_default_str();
+  app.add_option("--json", json_out, "also write the results as JSON here");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const int threads = configure_threads();
+    if (frames < 2) usage_fail("--frames {} must be >= 2", frames);
+    int fw = 0, fh = 0;
+    if (std::sscanf(frame_size.c_str(), "%dx%d", &fw, &fh) != 2 || fw <= 0 || fh <= 0)
+      usage_fail("--frame-size '{}' must be WxH", frame_size);
+    const auto dev = parse_device(o.device);
+    const auto info = runtime_info();
+    const std::string dev_name =
+        dev.is_cuda() && !info["cuda_devices"].empty()
+            ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
+            : info["cpu"]["model"].get<std::string>();
+    std::cout << fmt::format("bench_follow: {} ({}), libtorch {}, {} threads\n", dev.str(), dev_name, TORCH_VERSION,
+                             threads);
+    // Open: warm (page cache, hash remembered), warm with the full hash, cold (evicted first) both ways.
+    json open;
+    const long long rss_start = rss_bytes();
+    auto timed_open = [&](bool cold, bool verify) {
+      if (cold && !evict_from_page_cache(o.weights)) std::cout << "  (could not evict the checkpoint's pages)\n";
+      auto oo = o;
+      oo.verify_weights = verify;
+      const double t0 = bench::now_seconds();
+      auto a = align::Aligner::load(oo);
+      return std::make_pair(bench::now_seconds() - t0, a);
+    };
+    (void)checkpoint_sha256(o.weights);  // the hash remembered (when the file has settled)
+    auto [warm_s, aligner] = timed_open(false, false);
+    open["warm_s"] = warm_s;
+    open["warm_hash_from"] = aligner.provenance().value("backbone_sha256_from", "");
+    open["warm_verify_s"] = timed_open(false, true).first;
+    open["cold_s"] = timed_open(true, false).first;
+    open["cold_verify_s"] = timed_open(true, true).first;
+    const long long rss_open = rss_bytes();
+    std::cout << fmt::format("open: warm {:.2f} s (hash from {}), warm with full hash {:.2f} s, cold {:.2f} s, cold "
+                             "with full hash {:.2f} s; resident {:.0f} MiB after opening\n",
+                             warm_s, open["warm_hash_from"].get<std::string>(), open["warm_verify_s"].get<double>(),
+                             open["cold_s"].get<double>(), open["cold_verify_s"].get<double>(), rss_open / 1048576.0);
+
+    // Camera frames: 8-bit BGR noise (content does not change the cost), two alternating buffers.
+    std::vector<at::Tensor> bufs = {at::randint(0, 256, {fh, fw, 3}, at::kByte),
+                                    at::randint(0, 256, {fh, fw, 3}, at::kByte)};
+    auto view = [&](int i) {
+      const auto& b = bufs[static_cast<size_t>(i % 2)];
+      return io::PixelView{b.data_ptr<uint8_t>(), fw, fh, 0, io::ChannelOrder::BGR};
+    };
+    const auto st = aligner.set_target(view(1));
+    const double set_target_ms = st.at("decode_resize_ms").get<double>() + st.at("encoder_ms").get<double>();
+    for (int i = 0; i < 3; ++i) (void)aligner.align(view(i));
+    const long long rss_warm = rss_bytes();
+    std::vector<double> ms;
+    json stages = json::object();
+    const double t0 = bench::now_seconds();
+    for (int i = 0; i < frames; ++i) {
+      auto r = aligner.align(view(i));
+      ms.push_back(r.total_ms);
+      for (auto it = r.timings.begin(); it != r.timings.end(); ++it)
+        stages[it.key()] = stages.value(it.key(), 0.0) + it.value().get<double>() / frames;
+    }
+    const double wall = bench::now_seconds() - t0;
+    const long long rss_end = rss_bytes();
+    const double median = percentile(ms, 0.5), p95 = percentile(ms, 0.95);
+
+    // The two-image form on the same frames (decoding two buffers' worth: each frame and the goal as tensors).
+    const auto size = aligner.image_size();
+    const auto frame_t = io::image_from_pixels(view(0), size, aligner.resize_method());
+    std::vector<double> pair_ms;
+    for (int i = 0; i < std::max(3, frames / 3); ++i) {
+      auto copy = aligner;
+      const double p0 = bench::now_seconds();
+      copy.set_target(frame_t);
+      (void)copy.align(frame_t);
+      pair_ms.push_back(1000.0 * (bench::now_seconds() - p0));
+    }
+    const double pair_median = percentile(pair_ms, 0.5);
+
+    // FLOPs per frame and the same run's GEMM rate.
+    auto f = io::SafetensorsFile::open(o.weights);
+    const auto cfg = pi3::resolve_config(o.config, *f).config;
+    const double flops = pi3::encoder_flops_per_image(cfg, size.height, size.width) +
+                         pi3::feature_flops_per_pair(cfg, size.height, size.width).total();
+    const auto dt = parse_dtype(aligner.provenance().at("dtype").get<std::string>());
+    const int64_t tokens = (size.height / cfg.patch_size) * (size.width / cfg.patch_size);
+    const double gemm = bench::reference_gemm_flops(dt, dev, std::max<int64_t>(2 * tokens, 256));
+    const double rate = flops / (median / 1000.0);
+    std::cout << fmt::format(
+        "set_target {:.1f} ms; per frame ({}x{} BGR -> {}x{}, {}): median {:.1f} ms, p95 {:.1f} ms, {:.2f} frames/s "
+        "({:.2f} with the loop's wall time)\n",
+        set_target_ms, fw, fh, size.width, size.height, dtype_name(dt), median, p95, 1000.0 / median, frames / wall);
+    std::cout << fmt::format("  stages (mean ms):");
+    for (auto it = stages.begin(); it != stages.end(); ++it)
+      std::cout << fmt::format(" {} {:.1f}", it.key(), it.value().get<double>());
+    std::cout << "\n";
+    std::cout << fmt::format(
+        "FLOPs per frame {:.3g} -> {:.1f} GFLOP/s = {:.0f}% of the reference GEMM ({:.1f} GFLOP/s, {})\n", flops,
+        rate * 1e-9, 100.0 * rate / gemm, gemm * 1e-9, dtype_name(dt));
+    std::cout << fmt::format("two-image align per frame: median {:.1f} ms; the stream form saves {:.1f} ms ({:.0f}%)\n",
+                             pair_median, pair_median - median, 100.0 * (pair_median - median) / pair_median);
+    std::cout << fmt::format("resident memory: {:.0f} MiB at start, {:.0f} after opening, {:.0f} after warm-up, "
+                             "{:.0f} after {} frames ({:+.1f} MiB); peak {:.0f} MiB\n",
+                             rss_start / 1048576.0, rss_open / 1048576.0, rss_warm / 1048576.0, rss_end / 1048576.0,
+                             frames, (rss_end - rss_warm) / 1048576.0, peak_rss_bytes() / 1048576.0);
+    json j{{"device", dev.str()},
+           {"device_name", dev_name},
+           {"libtorch", TORCH_VERSION},
+           {"threads", threads},
+           {"dtype", dtype_name(dt)},
+           {"frame_size", {fw, fh}},
+           {"image_size", {size.height, size.width}},
+           {"open", open},
+           {"set_target_ms", set_target_ms},
+           {"frames", frames},
+           {"frame_ms", {{"median", median}, {"p95", p95}}},
+           {"stages_mean_ms", stages},
+           {"frames_per_second", 1000.0 / median},
+           {"flops_per_frame", flops},
+           {"gflops", rate * 1e-9},
+           {"gemm_gflops", gemm * 1e-9},
+           {"fraction_of_gemm", rate / gemm},
+           {"two_image_ms_median", pair_median},
+           {"rss_bytes", {{"start", rss_start}, {"opened", rss_open}, {"warm", rss_warm}, {"end", rss_end}}},
+           {"peak_rss_bytes", peak_rss_bytes()}};
+    if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
+  } catch (const std::exception& e) {
+    std::cerr << "bench_follow: error: " << describe_exception(e) << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,274 @@
+#include "airalign/align/follow.h"
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <filesystem>
+#include <iostream>
+#include <istream>
+#include <mutex>
+#include <optional>
+#include <ostream>
+#include <thread>
+#include <vector>
+
+#include "airalign/common/error.h"
+#include "airalign/common/stats.h"
+#include "airalign/io/image.h"
+#include "airalign/io/json.h"
+
+namespace airalign::align {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+bool is_image_name(const fs::path& p) {
+  std::string ext = p.extension().string();
+  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  for (const char* e : {".jpg", ".jpeg", ".png", ".webp", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff"})
+    if (ext == e) return true;
+  return false;
+}
+
+// A frame as the source hands it to the aligner: decoded and resized already (the decoder runs in the source's
+// thread, beside the aligner), or the error that decoding it gave.
+struct Frame {
+  int64_t index = 0;       // position in the source, from 0
+  double timestamp = 0;    // seconds: index / rate for a folder played at a rate, else since the loop started
+  std::string path;
+  at::Tensor image;        // [3, H, W] float, the store's size; undefined when `error` is set
+  std::string error;
+  double decode_ms = 0;
+  Clock::time_point arrived;
+};
+
+// The one-frame mailbox between the source thread and the aligner: put() replaces an unclaimed frame (counted as
+// dropped) on a live source, and waits for the aligner to take it otherwise.
+class Mailbox {
+ public:
+  explicit Mailbox(bool live) : live_(live) {}
+  // false when the loop has stopped (the source should end)
+  bool put(Frame f) {
+    std::unique_lock<std::mutex> lk(m_);
+    if (!live_) cv_.wait(lk, [&] { return !slot_ || closed_; });
+    if (closed_) return false;
+    if (slot_) ++dropped_;
+    slot_ = std::move(f);
+    cv_.notify_all();
+    return true;
+  }
+  void end() {
+    std::lock_guard<std::mutex> lk(m_);
+    ended_ = true;
+    cv_.notify_all();
+  }
+  void close() {
+    std::lock_guard<std::mutex> lk(m_);
+    closed_ = true;
+    cv_.notify_all();
+  }
+  // The next frame, or nullopt at the source's end or when `stop` is set (checked every 50 ms).
+  std::optional<Frame> take(const std::atomic<bool>& stop) {
+    std::unique_lock<std::mutex> lk(m_);
+    while (!slot_ && !ended_ && !stop.load()) cv_.wait_for(lk, std::chrono::milliseconds(50));
+    if (!slot_ || stop.load()) return std::nullopt;
+    std::optional<Frame> f = std::move(slot_);
+    slot_.reset();
+    cv_.notify_all();
+    return f;
+  }
+  int64_t dropped() {
+    std::lock_guard<std::mutex> lk(m_);
+    return dropped_;
+  }
+  bool ended() {
+    std::lock_guard<std::mutex> lk(m_);
+    return ended_;
+  }
+
+ private:
+  const bool live_;
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::optional<Frame> slot_;
+  bool ended_ = false, closed_ = false;
+  int64_t dropped_ = 0;
+};
+
+
+}  // namespace
+
+void FollowOptions::validate() const {
+  aligner.validate();
+  if (target.empty()) usage_fail("follow: --target is required (the goal image)");
+  if (input.empty()) usage_fail("follow: INPUT is required (an image folder, or - for image paths on stdin)");
+  if (rate < 0) usage_fail("follow: --rate {} must be >= 0 (frames per second; 0 = the aligner's pace)", rate);
+  if (rate > 0 && input == "-") usage_fail("follow: --rate applies to a folder; standard input is live already");
+  if (no_drop && rate > 0)
+    usage_fail("follow: --no-drop and --rate contradict each other (a folder at a rate is a live source)");
+  if (every < 1) usage_fail("follow: --every {} must be >= 1", every);
+  if (max_frames < 0) usage_fail("follow: --max-frames {} must be >= 0 (0 = to the source's end)", max_frames);
+  if (on_bad_frame != "skip" && on_bad_frame != "stop")
+    usage_fail("follow: --on-bad-frame '{}' must be skip or stop", on_bad_frame);
+}
+
+FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream& out, const std::atomic<bool>& stop) {
+  o.validate();
+  std::vector<std::string> listed;
+  const bool from_stdin = o.input == "-";
+  if (!from_stdin) {
+    std::error_code ec;
+    if (!fs::is_directory(o.input, ec))
+      fail("{}: not a folder (follow reads an image folder, or - for image paths on standard input)", o.input);
+    for (const auto& e : fs::directory_iterator(o.input))
+      if (e.is_regular_file() && is_image_name(e.path())) listed.push_back(e.path().string());
+    std::sort(listed.begin(), listed.end());
+    if (listed.empty()) fail("{}: no image files (.jpg, .jpeg, .png, .webp, .ppm, ...) in this folder", o.input);
+  }
+
+  Aligner aligner = Aligner::load(o.aligner);
+  const json target_ms = aligner.set_target(o.target);
+  const io::ImageSize size = aligner.image_size();
+  const io::ResizeMethod resize = aligner.resize_method();
+  const bool live = (from_stdin && !o.no_drop) || o.rate > 0;
+  spdlog::info("follow: goal {} encoded in {:.0f} ms; frames from {}{}", o.target,
+               target_ms.at("decode_resize_ms").get<double>() + target_ms.at("encoder_ms").get<double>(),
+               from_stdin ? (live ? "standard input (live: the newest frame wins)" : "standard input (--no-drop)")
+                          : o.input,
+               o.rate > 0 ? fmt::format(" played at {} frames/s (live: the newest frame wins)", o.rate) : "");
+
+  // Shared with the source thread, which may outlive this call: a reader blocked on standard input cannot be
+  // woken, so on an early stop (a signal, --max-frames, a bad frame) it is left to end with the process.
+  struct Shared {
+    explicit Shared(bool live) : box(live) {}
+    Mailbox box;
+    std::atomic<int64_t> passed{0};
+  };
+  auto shared = std::make_shared<Shared>(live);
+  const auto t_start = Clock::now();
+  FollowSummary sum;
+  // The source: reads, decodes and resizes each frame it does not pass over, then hands it to the mailbox.
+  std::thread source([shared, listed, from_stdin, size, resize, t_start, &in, &stop, every = o.every,
+                      rate = o.rate] {
+    auto decode = [&](int64_t index, const std::string& path, double timestamp) {
+      Frame f;
+      f.index = index;
+      f.path = path;
+      f.timestamp = timestamp;
+      const auto t0 = Clock::now();
+      try {
+        f.image = io::load_image(path, size, resize);
+      } catch (const std::exception& e) {
+        f.error = e.what();
+      }
+      f.arrived = Clock::now();
+      f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
+      return f;
+    };
+    int64_t index = 0;
+    if (from_stdin) {
+      for (std::string line; !stop.load() && std::getline(in, line);) {
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        if (line.empty()) continue;
+        const int64_t i = index++;
+        if (i % every != 0) {
+          ++shared->passed;
+          continue;
+        }
+        if (!shared->box.put(decode(i, line, seconds_between(t_start, Clock::now())))) break;
+      }
+    } else {
+      for (; index < static_cast<int64_t>(listed.size()) && !stop.load(); ++index) {
+        if (index % every != 0) {
+          ++shared->passed;
+          continue;
+        }
+        const double ts = rate > 0 ? static_cast<double>(index) / rate : seconds_between(t_start, Clock::now());
+        if (rate > 0)
+          std::this_thread::sleep_until(
+              t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ts)));
+        if (!shared->box.put(decode(index, listed[static_cast<size_t>(index)], ts))) break;
+      }
+    }
+    shared->box.end();
+  });
+  // The source is joined once the mailbox is closed (a folder's stops at its next frame), except a reader of the
+  // process's standard input still blocked in a read, which nothing can wake: it ends with the process.
+  struct Finish {
+    std::thread& t;
+    Mailbox& box;
+    bool process_stdin;
+    void join_or_leave() {
+      box.close();
+      if (!t.joinable()) return;
+      if (process_stdin && !box.ended()) t.detach();
+      else t.join();
+    }
+    ~Finish() { join_or_leave(); }
+  } finish{source, shared->box, from_stdin && &in == &std::cin};
+  Mailbox& box = shared->box;
+
+  std::vector<double> latencies;
+  while (o.max_frames == 0 || sum.frames < o.max_frames) {
+    auto f = box.take(stop);
+    if (!f) break;
+    if (!f->error.empty()) {
+      if (o.on_bad_frame == "stop") fail("follow: frame {}: {}", f->index, f->error);
+      ++sum.skipped;
+      spdlog::warn("follow: frame {} skipped: {}", f->index, f->error);
+      continue;
+    }
+    AlignResult r = aligner.align(f->image);
+    const auto done = Clock::now();
+    json timings = r.timings;
+    timings["decode_resize_ms"] = f->decode_ms;
+    const double latency_ms = f->decode_ms + 1000.0 * seconds_between(f->arrived, done);
+    timings["total_ms"] = latency_ms;
+    latencies.push_back(latency_ms);
+    ++sum.frames;
+    const auto& p = r.prediction;
+    json line = {{"frame", f->index},
+                 {"timestamp", f->timestamp},
+                 {"source", f->path},
+                 {"heading_deg", p.heading_deg},
+                 {"range_m", p.range_m},
+                 {"heading_spread_deg", p.heading_spread_deg},
+                 {"range_std", p.range_std},
+                 {"latency_ms", timings},
+                 {"dropped", box.dropped()},
+                 {"skipped", sum.skipped}};
+    out << line.dump() << "\n" << std::flush;
+  }
+  sum.interrupted = stop.load();
+  box.close();
+  finish.join_or_leave();
+  sum.dropped = box.dropped();
+  sum.passed = shared->passed.load();
+  sum.median_ms = percentile(latencies, 0.5);
+  sum.p95_ms = percentile(latencies, 0.95);
+  json s = {{"summary", true},
+            {"frames", sum.frames},
+            {"dropped", sum.dropped},
+            {"skipped", sum.skipped},
+            {"passed_over", sum.passed},
+            {"latency_ms", {{"median", sum.median_ms}, {"p95", sum.p95_ms}}},
+            {"seconds", seconds_between(t_start, Clock::now())},
+            {"set_target_ms", target_ms},
+            {"interrupted", sum.interrupted}};
+  s.update(aligner.provenance());
+  out << s.dump() << "\n" << std::flush;
+  return sum;
+}
+
+}  // namespace airalign::align

@@ -1,0 +1,48 @@
+// airalign follow: a fixed goal image and a stream of frames, aligned one after another as on board (the last
+// meter of an approach). One JSON line per aligned frame, a summary line at the end (docs/follow.md).
+//
+// Sources: an image folder (its image files in name order), or "-" (image paths on standard input, one per line,
+// as a camera writer hands them over). A live source (standard input, or a folder read at --rate frames/s) does not
+// wait for the aligner: while a frame is aligned only the newest frame that arrives is kept, the ones in between are
+// dropped and counted (a one-frame mailbox, never a queue). A folder without --rate is read at the aligner's pace
+// and nothing is dropped; so is standard input with no_drop (--no-drop: a list of files piped in).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <iosfwd>
+#include <string>
+
+#include "airalign/align/aligner.h"
+
+namespace airalign::align {
+
+struct FollowOptions {
+  AlignerOptions aligner;  // weights, config, model, device, dtype, verify_weights
+  std::string target;      // the goal image
+  std::string input;       // an image folder, or "-" for image paths on standard input
+  double rate = 0;         // folder only: frames/s the folder is played at as a live source (0: the aligner's pace)
+  bool no_drop = false;    // standard input read at the aligner's pace too: every frame aligned, none dropped
+  int64_t every = 1;       // align every Nth frame of the source (the others are passed over, not dropped)
+  int64_t max_frames = 0;  // stop after this many aligned frames (0: the source's end)
+  std::string on_bad_frame = "skip";  // skip (count it, go on) | stop (exit 1 naming the frame)
+
+  void validate() const;  // UsageError naming the option
+};
+
+struct FollowSummary {
+  int64_t frames = 0;    // aligned
+  int64_t dropped = 0;   // arrived while one was aligned, and replaced by a newer one before their turn
+  int64_t skipped = 0;   // unreadable or corrupt frames (on_bad_frame = skip)
+  int64_t passed = 0;    // passed over by --every
+  double median_ms = 0, p95_ms = 0;  // per-frame latency (decode to result)
+  bool interrupted = false;          // stopped by SIGINT/SIGTERM
+};
+
+// Runs the loop, writing one JSON line per frame and the summary line to `out`; stops at the source's end, after
+// max_frames, or when `stop` turns true (the CLI sets it from SIGINT/SIGTERM). `in` is read for "-".
+FollowSummary run_follow(const FollowOptions& options, std::istream& in, std::ostream& out,
+                         const std::atomic<bool>& stop);
+
+}  // namespace airalign::align

@@ -1,0 +1,181 @@
+#include "airalign/common/hash_cache.h"
+
+#include <fcntl.h>
+#include <spdlog/spdlog.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <optional>
+#include <vector>
+
+#include "airalign/common/error.h"
+#include "airalign/common/fs.h"
+
+namespace airalign {
+
+namespace {
+
+using nlohmann::json;
+constexpr const char* kFormat = "airalign-checkpoint-hashes";
+constexpr int kVersion = 1;
+constexpr size_t kMaxEntries = 256;  // the oldest entries go first beyond this
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+bool is_hex_sha256(const std::string& s) {
+  return s.size() == 64 && std::all_of(s.begin(), s.end(), [](char c) {
+           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f');
+         });
+}
+
+json identity_json(const FileIdentity& id) {
+  return {{"size", id.size}, {"inode", id.inode}, {"device", id.device}, {"mtime_ns", id.mtime_ns},
+          {"ctime_ns", id.ctime_ns}};
+}
+
+// An entry's identity, or nullopt when it is malformed (a hand-edited or damaged cache entry is ignored).
+std::optional<FileIdentity> entry_identity(const json& e) {
+  try {
+    FileIdentity id;
+    id.size = e.at("size").get<uint64_t>();
+    id.inode = e.at("inode").get<uint64_t>();
+    id.device = e.at("device").get<uint64_t>();
+    id.mtime_ns = e.at("mtime_ns").get<int64_t>();
+    id.ctime_ns = e.at("ctime_ns").get<int64_t>();
+    if (!e.at("sha256").is_string() || !is_hex_sha256(e.at("sha256").get<std::string>())) return std::nullopt;
+    return id;
+  } catch (const json::exception&) {
+    return std::nullopt;
+  }
+}
+
+// The cache's entries; an absent file is empty, an unreadable or foreign one is empty with a warning.
+json read_cache(const fs::path& cache) {
+  std::error_code ec;
+  if (!fs::exists(cache, ec)) return json::object();
+  try {
+    json doc = json::parse(read_file(cache));
+    if (!doc.is_object() || doc.value("format", "") != kFormat || doc.value("version", 0) != kVersion ||
+        !doc.contains("files") || !doc.at("files").is_object()) {
+      spdlog::warn("{}: not an airalign checkpoint-hash cache of version {}: ignored (rewritten on the next hash)",
+                   cache.string(), kVersion);
+      return json::object();
+    }
+    return doc.at("files");
+  } catch (const std::exception& e) {
+    spdlog::warn("{}: checkpoint-hash cache unreadable ({}): ignored", cache.string(), e.what());
+    return json::object();
+  }
+}
+
+// Adds `key` -> entry under an exclusive lock (concurrent starts each add their own file); failures only warn.
+void remember(const fs::path& cache, const std::string& key, const FileIdentity& id, const std::string& sha) {
+  try {
+    std::error_code ec;
+    fs::create_directories(cache.parent_path(), ec);
+    const std::string lock_path = cache.string() + ".lock";
+    const int fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    if (fd < 0) fail("cannot open {}: {}", lock_path, std::strerror(errno));
+    struct Unlock {
+      int fd;
+      ~Unlock() { ::close(fd); }  // closing releases the flock
+    } unlock{fd};
+    if (::flock(fd, LOCK_EX) != 0) fail("cannot lock {}: {}", lock_path, std::strerror(errno));
+    json files = read_cache(cache);
+    json e = identity_json(id);
+    e["sha256"] = sha;
+    e["hashed_unix"] = std::chrono::duration_cast<std::chrono::seconds>(
+                           std::chrono::system_clock::now().time_since_epoch())
+                           .count();
+    files[key] = e;
+    if (files.size() > kMaxEntries) {
+      std::vector<std::pair<int64_t, std::string>> by_age;
+      for (auto it = files.begin(); it != files.end(); ++it)
+        by_age.emplace_back(it->is_object() ? it->value("hashed_unix", int64_t{0}) : 0, it.key());
+      std::sort(by_age.begin(), by_age.end());
+      for (size_t i = 0; i + kMaxEntries < by_age.size(); ++i) files.erase(by_age[i].second);
+    }
+    const json doc = {{"format", kFormat}, {"version", kVersion}, {"files", files}};
+    write_file_atomic(cache, doc.dump(1) + "\n");
+  } catch (const std::exception& e) {
+    spdlog::warn("{}: cannot remember the checkpoint hash ({}); the next start hashes the file again",
+                 cache.string(), e.what());
+  }
+}
+
+}  // namespace
+
+FileIdentity file_identity(const fs::path& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) fail("{}: cannot stat: {}", path.string(), std::strerror(errno));
+  FileIdentity id;
+  id.size = static_cast<uint64_t>(st.st_size);
+  id.inode = static_cast<uint64_t>(st.st_ino);
+  id.device = static_cast<uint64_t>(st.st_dev);
+  id.mtime_ns = static_cast<int64_t>(st.st_mtim.tv_sec) * 1000000000 + st.st_mtim.tv_nsec;
+  id.ctime_ns = static_cast<int64_t>(st.st_ctim.tv_sec) * 1000000000 + st.st_ctim.tv_nsec;
+  return id;
+}
+
+fs::path hash_cache_path() {
+  if (const char* p = std::getenv("AIRALIGN_HASH_CACHE")) {
+    const std::string s = p;
+    if (s == "off" || s == "0" || s == "none") return {};
+    if (!s.empty()) return s;
+  }
+  const char* xdg = std::getenv("XDG_CACHE_HOME");
+  if (xdg && *xdg) return fs::path(xdg) / "airalign" / "checkpoint-sha256.json";
+  const char* home = std::getenv("HOME");
+  if (home && *home) return fs::path(home) / ".cache" / "airalign" / "checkpoint-sha256.json";
+  return {};
+}
+
+FileHash checkpoint_sha256(const fs::path& path, bool verify) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const FileIdentity before = file_identity(path);
+  const fs::path cache = hash_cache_path();
+  std::error_code ec;
+  const fs::path canon = fs::weakly_canonical(path, ec);
+  const std::string key = (ec ? fs::absolute(path) : canon).string();
+  std::string remembered;
+  if (!cache.empty()) {
+    const json files = read_cache(cache);
+    if (files.contains(key)) {
+      const json& e = files.at(key);
+      const auto id = entry_identity(e);
+      if (id && *id == before) remembered = e.at("sha256").get<std::string>();
+    }
+  }
+  if (!remembered.empty() && !verify) {
+    spdlog::debug("{}: SHA-256 from {} (size, times, inode and device unchanged)", path.string(), cache.string());
+    return {remembered, true, seconds_since(t0)};
+  }
+  const int64_t started_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                 std::chrono::system_clock::now().time_since_epoch())
+                                 .count();
+  FileHash r{sha256_file(path), false, 0};
+  if (!remembered.empty() && remembered != r.sha256)
+    spdlog::warn(
+        "{}: its content changed behind unchanged size, times, inode and device (SHA-256 was {}, is {}): the "
+        "cache entry is replaced",
+        path.string(), remembered, r.sha256);
+  // Remember only a hash of a file that did not change while it was read, and had settled before (see
+  // kHashCacheSettleSeconds).
+  const auto settle_ns = static_cast<int64_t>(kHashCacheSettleSeconds * 1e9);
+  const bool settled = std::max(before.mtime_ns, before.ctime_ns) <= started_ns - settle_ns;
+  if (!cache.empty() && settled && file_identity(path) == before) remember(cache, key, before, r.sha256);
+  r.seconds = seconds_since(t0);
+  return r;
+}
+
+}  // namespace airalign
