@@ -231,7 +231,8 @@ endif()
 
 # Precompiled headers (AIRALIGN_PCH): parsing libtorch's headers costs 12-25 s per TU (1.13: ATen 12 s, torch/nn
 # 25 s; 2.11 more), far more than most of our code. airalign_core gets the torch-free set, airalign_lib the set with
-# libtorch; the executables reuse one with GoogleTest added (the tests) or one with CLI11 added (the CLI, benchmarks).
+# libtorch; the executables reuse one with GoogleTest added (the tests), or one with CLI11 added (the CLI and the
+# benchmarks; the CLI alone reuses airalign_lib's).
 # All targets share compile flags and definitions (build switches live in the generated config.h), as reuse needs.
 if(AIRALIGN_PCH)
   set(AIRALIGN_PCH_CORE <algorithm> <array> <atomic> <chrono> <cstdint> <filesystem> <fstream> <functional> <map>
@@ -256,8 +257,12 @@ list(REMOVE_ITEM AIRALIGN_CLI_SOURCES ${CMAKE_SOURCE_DIR}/src/airalign/cli/main_
 add_executable(airalign-torch ${AIRALIGN_CLI_SOURCES})
 target_compile_options(airalign-torch PRIVATE -Wall -Wextra)
 target_link_libraries(airalign-torch PRIVATE airalign_lib CLI11::CLI11 ${AIRALIGN_TCMALLOC})
-if(AIRALIGN_PCH)
+# CLI11 in a precompiled header pays off only when the benchmarks reuse it (3 CLI TUs save ~30 s of CLI11 parsing,
+# the header costs ~47 s to build); without them the CLI reuses airalign_lib's (the demo's build).
+if(AIRALIGN_PCH AND AIRALIGN_BUILD_BENCH)
   target_precompile_headers(airalign-torch PRIVATE ${AIRALIGN_PCH_TORCH} <CLI/CLI.hpp>)
+else()
+  airalign_use_pch(airalign-torch airalign_lib)
 endif()
 add_executable(airalign src/airalign/cli/main_front.cpp src/airalign/cli/app.cpp ${AIRALIGN_FRONT_COMMANDS})
 target_compile_options(airalign PRIVATE -Wall -Wextra)
@@ -325,6 +330,8 @@ if(AIRALIGN_FUZZ)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE airalign_lib)
     target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+    target_compile_options(${name} PRIVATE -Wall -Wextra)  # the flags of the precompiled header it reuses
+    airalign_use_pch(${name} airalign_lib)
     set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     if(AIRALIGN_BUILD_TESTS)
       # CI's bounded run: the seed corpus (read-only) plus a scratch corpus in the build tree for new inputs.

@@ -129,18 +129,22 @@ int main(int argc, char** argv) {
     const long long rss_end = rss_bytes();
     const double median = percentile(ms, 0.5), p95 = percentile(ms, 0.95);
 
-    // The two-image form on the same frames (decoding two buffers' worth: each frame and the goal as tensors).
+    // The two-image form against the stream form on the same input (a frame tensor, nothing to decode), the two
+    // interleaved call by call so that the machine's drift falls on both alike.
     const auto size = aligner.image_size();
     const auto frame_t = io::image_from_pixels(view(0), size, aligner.resize_method());
-    std::vector<double> pair_ms;
-    for (int i = 0; i < std::max(3, frames / 3); ++i) {
+    std::vector<double> pair_ms, stream_ms;
+    for (int i = 0; i < std::max(10, frames / 5); ++i) {
+      double p0 = bench::now_seconds();
+      (void)aligner.align(frame_t);
+      stream_ms.push_back(1000.0 * (bench::now_seconds() - p0));
       auto copy = aligner;
-      const double p0 = bench::now_seconds();
+      p0 = bench::now_seconds();
       copy.set_target(frame_t);
       (void)copy.align(frame_t);
       pair_ms.push_back(1000.0 * (bench::now_seconds() - p0));
     }
-    const double pair_median = percentile(pair_ms, 0.5);
+    const double pair_median = percentile(pair_ms, 0.5), stream_median = percentile(stream_ms, 0.5);
 
     // FLOPs per frame and the same run's GEMM rate.
     auto f = io::SafetensorsFile::open(o.weights);
@@ -162,8 +166,10 @@ int main(int argc, char** argv) {
     std::cout << fmt::format(
         "FLOPs per frame {:.3g} -> {:.1f} GFLOP/s = {:.0f}% of the reference GEMM ({:.1f} GFLOP/s, {})\n", flops,
         rate * 1e-9, 100.0 * rate / gemm, gemm * 1e-9, dtype_name(dt));
-    std::cout << fmt::format("two-image align per frame: median {:.1f} ms; the stream form saves {:.1f} ms ({:.0f}%)\n",
-                             pair_median, pair_median - median, 100.0 * (pair_median - median) / pair_median);
+    std::cout << fmt::format(
+        "two-image align per frame: median {:.1f} ms against {:.1f} ms for the stream form (interleaved, tensor input): "
+        "the stream form saves {:.1f} ms ({:.0f}%)\n",
+        pair_median, stream_median, pair_median - stream_median, 100.0 * (pair_median - stream_median) / pair_median);
     std::cout << fmt::format("resident memory: {:.0f} MiB at start, {:.0f} after opening, {:.0f} after warm-up, "
                              "{:.0f} after {} frames ({:+.1f} MiB); peak {:.0f} MiB\n",
                              rss_start / 1048576.0, rss_open / 1048576.0, rss_warm / 1048576.0, rss_end / 1048576.0,
@@ -186,6 +192,7 @@ int main(int argc, char** argv) {
            {"gemm_gflops", gemm * 1e-9},
            {"fraction_of_gemm", rate / gemm},
            {"two_image_ms_median", pair_median},
+           {"stream_tensor_ms_median", stream_median},
            {"rss_bytes", {{"start", rss_start}, {"opened", rss_open}, {"warm", rss_warm}, {"end", rss_end}}},
            {"peak_rss_bytes", peak_rss_bytes()}};
     if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
