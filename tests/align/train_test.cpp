@@ -595,7 +595,9 @@ TEST_F(Resume, KilledAtRandomMomentsResumesToTheSameResultAndNoReaderSeesAPartia
     // summary.json is the last file a run writes: a kill aimed at its write can land just after the rename (the
     // watcher stops the process on the temp file's creation, the write may finish first), and then the run was done
     const bool after_summary = plan[i].kind == K::kWriting && plan[i].pattern == ".summary.json.tmp" && !res.mid_write;
-    if (!after_summary) EXPECT_FALSE(fs::exists(run + "/summary.json")) << "a killed run wrote summary.json";
+    if (!after_summary) {
+      EXPECT_FALSE(fs::exists(run + "/summary.json")) << "a killed run wrote summary.json";
+    }
     auto problems = test::output_problems(run, file_rule, order_rule);
     EXPECT_TRUE(problems.empty()) << "after kill " << kills << " (" << res.moment << "):" << test::joined(problems);
     if (std::chrono::steady_clock::now() - t0 > budget) break;
