@@ -18,6 +18,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/stats.h"
 #include "airalign/io/image.h"
+#include "airalign/io/image_pnm.h"
 #include "airalign/io/json.h"
 
 namespace airalign::align {
@@ -34,8 +35,7 @@ double seconds_between(Clock::time_point a, Clock::time_point b) {
 }
 
 bool is_image_name(const fs::path& p) {
-  std::string ext = p.extension().string();
-  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  const std::string ext = io::image_file_extension(p.string());
   for (const char* e : {".jpg", ".jpeg", ".png", ".webp", ".ppm", ".pgm", ".pnm", ".bmp", ".tif", ".tiff"})
     if (ext == e) return true;
   return false;
@@ -95,6 +95,10 @@ class Mailbox {
   bool ended() {
     std::lock_guard<std::mutex> lk(m_);
     return ended_;
+  }
+  bool closed() {
+    std::lock_guard<std::mutex> lk(m_);
+    return closed_;
   }
 
  private:
@@ -159,7 +163,8 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   const auto t_start = Clock::now();
   FollowSummary sum;
   // The source: reads, decodes and resizes each frame it does not pass over, then hands it to the mailbox.
-  std::thread source([shared, listed, from_stdin, size, resize, t_start, &in, &stop, every = o.every,
+  // It stops at a closed mailbox, never reading `stop` (whose owner it may outlive).
+  std::thread source([shared, listed, from_stdin, size, resize, t_start, &in, every = o.every,
                       rate = o.rate] {
     auto decode = [&](int64_t index, const std::string& path, double timestamp) {
       Frame f;
@@ -178,7 +183,7 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
     };
     int64_t index = 0;
     if (from_stdin) {
-      for (std::string line; !stop.load() && std::getline(in, line);) {
+      for (std::string line; !shared->box.closed() && std::getline(in, line);) {
         if (!line.empty() && line.back() == '\r') line.pop_back();
         if (line.empty()) continue;
         const int64_t i = index++;
@@ -189,7 +194,7 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
         if (!shared->box.put(decode(i, line, seconds_between(t_start, Clock::now())))) break;
       }
     } else {
-      for (; index < static_cast<int64_t>(listed.size()) && !stop.load(); ++index) {
+      for (; index < static_cast<int64_t>(listed.size()) && !shared->box.closed(); ++index) {
         if (index % every != 0) {
           ++shared->passed;
           continue;
@@ -251,7 +256,6 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
     out << line.dump() << "\n" << std::flush;
   }
   sum.interrupted = stop.load();
-  box.close();
   finish.join_or_leave();
   sum.dropped = box.dropped();
   sum.passed = shared->passed.load();
