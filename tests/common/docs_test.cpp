@@ -19,6 +19,7 @@
 
 #include <fmt/format.h>
 
+#include "airalign/align/ablation.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -248,6 +249,36 @@ TEST(Docs, NothingCitesADocumentOutsideTheRepositoryOrAnIssueNumber) {
   }
   // and docs/ holds the three documents the code cites most
   for (const char* d : {"method.md", "pi3.md", "pairuav.md"}) EXPECT_TRUE(fs::exists(root / "docs" / d)) << d;
+}
+
+// docs/method.md §7 keeps the paper's ablation values as data; `ablate` prints them from its own row table. Both
+// must say the same: every row, its switch and its numbers, in the same order.
+TEST(Docs, ThePapersAblationValuesInMethodMdAreThoseAblatePrints) {
+  const auto text = slurp(repo_root() / "docs" / "method.md");
+  const auto start = text.find("## §7");
+  ASSERT_NE(start, std::string::npos);
+  std::istringstream in(text.substr(start, text.find("\n## ", start + 1) - start));
+  const std::regex row(R"(^\| [^|]+ \| (\w+) \| `?([^|`]+?)`? \| *([0-9.]*) *\| *([0-9.]*) *\| \**([0-9.]+)\** \|$)");
+  size_t i = 0;
+  const auto& rows = align::ablation_rows();
+  for (std::string line; std::getline(in, line);) {
+    std::smatch m;
+    if (!std::regex_match(line, m, row)) continue;
+    ASSERT_LT(i, rows.size()) << line;
+    const auto& r = rows[i++];
+    EXPECT_EQ(m[1].str(), r.name) << line;
+    EXPECT_EQ(m[2].str(), r.switch_text) << line;
+    EXPECT_EQ(std::stod(m[5].str()), r.paper_score) << line;
+    EXPECT_EQ(m[3].str().empty(), !r.paper_dist.has_value()) << line;
+    EXPECT_EQ(m[4].str().empty(), !r.paper_ang.has_value()) << line;
+    if (r.paper_dist) {
+      EXPECT_EQ(std::stod(m[3].str()), *r.paper_dist) << line;
+    }
+    if (r.paper_ang) {
+      EXPECT_EQ(std::stod(m[4].str()), *r.paper_ang) << line;
+    }
+  }
+  EXPECT_EQ(i, rows.size()) << "docs/method.md §7 lists " << i << " of the " << rows.size() << " rows";
 }
 
 }  // namespace

@@ -289,12 +289,52 @@ TEST(Plot, ScatterThinsAndDrawsTheDiagonal) {
   EXPECT_EQ(count(all, "class=\"diagonal\""), 0u);
 }
 
+TEST(Plot, BarChartGroupsSeriesAndDrawsWhiskers) {
+  // Two series over three categories; "paper" has no value for the last one.
+  BarChart b{"score per row", "row", "score", {"main", "folds3", "no_rel_ang"},
+             {{"ours", {0.002, 0.004, 0.003}, {0.0005, 0.0, NAN}}, {"paper", {0.001, 0.002, NAN}, {}}}};
+  std::string svg = bar_chart_svg(b);
+  EXPECT_EQ(xml_problem(svg), "");
+  std::regex re(R"re(<rect class="bar" x="([0-9.]+)" y="([0-9.]+)" width="([0-9.]+)" height="([0-9.]+)")re");
+  std::vector<double> x, h;
+  for (auto it = std::sregex_iterator(svg.begin(), svg.end(), re); it != std::sregex_iterator(); ++it) {
+    x.push_back(std::stod((*it)[1]));
+    h.push_back(std::stod((*it)[4]));
+  }
+  ASSERT_EQ(h.size(), 5u);  // 3 + 2 (the missing paper value draws none)
+  // Heights are proportional to the values (the y axis starts at 0): ours 2 : 4 : 3, paper 1 : 2.
+  EXPECT_NEAR(h[1] / h[0], 2.0, 0.01);
+  EXPECT_NEAR(h[2] / h[0], 1.5, 0.01);
+  EXPECT_NEAR(h[3] / h[0], 0.5, 0.01);
+  EXPECT_NEAR(h[4] / h[0], 1.0, 0.01);
+  // Each paper bar sits right of the matching ours bar, in the same group.
+  EXPECT_GT(x[3], x[0]);
+  EXPECT_LT(x[3], x[1]);
+  EXPECT_EQ(count(svg, "class=\"whisker\""), 1u);  // a zero or NaN error draws none
+  EXPECT_EQ(count(svg, "class=\"category\""), 3u);
+  EXPECT_NE(svg.find("1 missing value (no bar)"), std::string::npos);
+  EXPECT_NE(svg.find("no_rel_ang"), std::string::npos);
+  expect_on_canvas(svg, {});
+  // Every value missing: the empty-state plot.
+  EXPECT_NE(bar_chart_svg({"none", "row", "score", {"a"}, {{"s", {NAN}, {}}}}).find("no data"), std::string::npos);
+  // Inconsistent or impossible input is an error naming the plot.
+  test::expect_error([] { bar_chart_svg({"t", "x", "y", {"a", "b"}, {{"s", {1}, {}}}}); }, "bar chart \"t\"");
+  test::expect_error([] { bar_chart_svg({"t", "x", "y", {"a"}, {{"s", {1}, {1, 2}}}}); }, "bar chart \"t\"");
+  test::expect_error([] { bar_chart_svg({"t", "x", "y", {"a"}, {{"s", {-1}, {}}}}); }, "bar chart \"t\"");
+  test::expect_error([] { bar_chart_svg({"t", "x", "y", {"a"}, {{"s", {1}, {INFINITY}}}}); }, "bar chart \"t\"");
+  test::expect_error([] { bar_chart_svg({"t", "x", "y", {}, {}}); }, "bar chart \"t\"");
+}
+
 TEST(Plot, LabelsAreEscaped) {
   LinePlot p{"a<b & \"c\" 'd' \x01 \xFF end °", "x > 0", "y", {0, 1}, {{"</polyline>", {1, 2}}}};
   std::string svg = line_plot_svg(p);
   EXPECT_EQ(xml_problem(svg), "");
   EXPECT_NE(svg.find("a&lt;b &amp; &quot;c&quot; &apos;d&apos;   ? end °"), std::string::npos) << svg;
   EXPECT_EQ(polyline_points(svg).size(), 1u);
+}
+
+TEST(Plot, XmlEscapeKeepsLineBreaks) {
+  EXPECT_EQ(xml_escape("a<b\n & \"c\"\t\n\xFF"), "a&lt;b\n &amp; &quot;c&quot; \n?");
 }
 
 TEST(Plot, WritesAtomicallyAndXmllintAgrees) {

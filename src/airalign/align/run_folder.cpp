@@ -24,21 +24,6 @@ namespace {
 
 constexpr const char* kRunFormat = "airalign-run";
 
-// Temp files of common/fs.h's atomic writers (".<name>.tmp.<pid>.<n>.<t>"): what a killed run leaves behind.
-bool is_temp_name(const std::string& n) {
-  return n.size() > 1 && n[0] == '.' && n.find(".tmp.") != std::string::npos;
-}
-
-// Under the lock no other trainer writes here, so every temp file is a dead writer's.
-void remove_stale_temps(const fs::path& dir) {
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(dir, ec))
-    if (is_temp_name(e.path().filename().string())) {
-      spdlog::debug("train: removing {} left by an interrupted run", e.path().string());
-      fs::remove_all(e.path(), ec);
-    }
-}
-
 // "hidden (was 1024, now 16), the feature store (other fingerprint)": what makes `old` (a run.json) another run.
 std::string run_differences(const json& old, const TrainConfig& cfg, const features::StoreSpec& store) {
   std::string diff;
@@ -61,6 +46,19 @@ std::string run_differences(const json& old, const TrainConfig& cfg, const featu
 
 std::string fold_dir_name(int fold) {
   return fmt::format("fold_{}", fold);
+}
+
+bool is_temp_name(const std::string& n) {
+  return n.size() > 1 && n[0] == '.' && n.find(".tmp.") != std::string::npos;
+}
+
+void remove_stale_temps(const fs::path& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (is_temp_name(e.path().filename().string())) {
+      spdlog::debug("removing {} left by an interrupted run", e.path().string());
+      fs::remove_all(e.path(), ec);
+    }
 }
 
 std::string run_identity(const TrainConfig& cfg, const features::StoreSpec& store) {

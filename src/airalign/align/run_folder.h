@@ -14,6 +14,11 @@
 
 namespace airalign::align {
 
+// Temp files of common/fs.h's atomic writers (".<name>.tmp.<pid>..."): what a killed job leaves behind.
+bool is_temp_name(const std::string& name);
+// Removes them from `dir` (not recursively). Only under the folder's lock: then no live writer is among them.
+void remove_stale_temps(const std::filesystem::path& dir);
+
 // What a resumed run, its checkpoints and its summary must agree on.
 std::string run_identity(const TrainConfig& cfg, const features::StoreSpec& store);
 

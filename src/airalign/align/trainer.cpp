@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <optional>
 
 #include "airalign/align/checkpoint.h"
 #include "airalign/align/crash_hook.h"
@@ -26,8 +27,10 @@ namespace {
 
 class Trainer {
  public:
-  Trainer(const features::FeatureTable& table, std::string store_dir, std::string run_dir, TrainConfig config)
-      : table_(table),
+  Trainer(const features::FeatureTable& table, std::string store_dir, std::string run_dir, TrainConfig config,
+          Progress* outer)
+      : outer_(outer),
+        table_(table),
         store_dir_(std::move(store_dir)),
         run_dir_(std::move(run_dir)),
         cfg_(std::move(config)),
@@ -42,6 +45,7 @@ class Trainer {
     return FoldCheckpoint(run.fold_file(fold, "last.safetensors"), run.identity(), heads_, cfg_.epochs);
   }
 
+  Progress* outer_;
   const features::FeatureTable& table_;
   std::string store_dir_, run_dir_;
   TrainConfig cfg_;
@@ -87,7 +91,10 @@ TrainSummary Trainer::run() {
         last_report = now;
       }
     };
-    Progress progress("train", total, "pairs", done);
+    std::optional<Progress> own;
+    if (!outer_) own.emplace("train", total, "pairs", done);
+    if (outer_) outer_->skip(done);
+    Progress& progress = outer_ ? *outer_ : *own;
     auto report_done = [&](int k) {
       const auto& st = states[static_cast<size_t>(k)];
       spdlog::info("train: fold {}/{} done: best epoch {} of {}, held-out score {:.6f}", k + 1, cfg_.folds,
@@ -114,7 +121,7 @@ TrainSummary Trainer::run() {
         report_done(k);
       }
     }
-    progress.finish();
+    if (own) own->finish();
   }
 
   // Selected models, out-of-fold predictions, summary.
@@ -134,10 +141,10 @@ TrainSummary Trainer::run() {
 }  // namespace
 
 TrainSummary train(const features::FeatureTable& table, const std::string& store_dir, const std::string& run_dir,
-                   const TrainConfig& config) {
+                   const TrainConfig& config, Progress* progress) {
   warn_if_crash_hook_armed();
   config.validate("training config");
-  Trainer t(table, store_dir, run_dir, config);
+  Trainer t(table, store_dir, run_dir, config, progress);
   return t.run();
 }
 

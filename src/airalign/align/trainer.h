@@ -40,6 +40,10 @@
 #include "airalign/align/config.h"
 #include "airalign/features/store.h"
 
+namespace airalign {
+class Progress;
+}
+
 namespace airalign::align {
 
 struct FoldResult {
@@ -60,8 +64,14 @@ struct TrainSummary {
 // Trains (or resumes) RUN from a loaded labelled table, with progress (rate, ETA) on stderr. `store_dir` is
 // recorded in run.json. Inputs are checked before RUN is created or touched (labels present, enough scenes, the
 // device exists); a RUN started with another config or store is refused.
+// With `progress` (a job that trains several runs, such as `airalign ablate`), the run reports into that bar instead
+// of its own: the work its checkpoints show done is skipped (Progress::skip), the rest advanced, in "pairs" (epochs
+// times training rows, (K − 1) × rows per epoch over the K rounds); the caller finishes the bar.
 TrainSummary train(const features::FeatureTable& table, const std::string& store_dir, const std::string& run_dir,
-                   const TrainConfig& config);
+                   const TrainConfig& config, Progress* progress = nullptr);
+
+// The work train() counts for a run of `rows` labelled pairs: epochs × (folds − 1) × rows.
+inline int64_t train_work(const TrainConfig& config, int64_t rows) { return config.epochs * (config.folds - 1) * rows; }
 
 // load_store(store_dir) (fully validated: missing shards, mismatched dims, NaN features are errors) + train(...).
 TrainSummary train_from_store(const std::string& store_dir, const std::string& run_dir, const TrainConfig& config);

@@ -27,6 +27,7 @@ void setup_data(CLI::App& app);
 void setup_extract(CLI::App& app);
 void setup_features(CLI::App& app);
 void setup_train(CLI::App& app);
+void setup_ablate(CLI::App& app);
 void setup_predict(CLI::App& app);
 void setup_align(CLI::App& app);
 void setup_follow(CLI::App& app);

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <iostream>
 
+#include "airalign/align/ablation.h"
 #include "airalign/align/aligner.h"
 #include "airalign/align/predict.h"
 #include "airalign/align/trainer.h"
@@ -40,6 +41,8 @@ struct DemoOptions {
   std::string out = "airalign-demo";
   std::string weights, config, device = "cpu", dtype = "auto";
   bool quick = false;
+  bool ablate = false;      // also run the paper's ablation rows on the demo's stores (align/ablation.h)
+  int64_t ablate_seeds = 1;
   uint64_t seed = 1;
   // sizes (0: from the preset)
   int train_scenes = 0, test_scenes = 0, frames = 0, synth_size = 0;
@@ -56,6 +59,8 @@ struct DemoOptions {
     if (image_size < 0 || image_size % 14 != 0)
       usage_fail("demo: --image-size {}: must be a multiple of 14 (0: the preset's)", image_size);
     if (epochs < 0) usage_fail("demo: --epochs {}: must be >= 0 (0: the preset's)", epochs);
+    if (ablate_seeds < 1 || ablate_seeds > 1000) usage_fail("demo: --ablate-seeds {}: expected 1..1000", ablate_seeds);
+    if (ablate_seeds != 1 && !ablate) usage_fail("demo: --ablate-seeds {} needs --ablate", ablate_seeds);
   }
 };
 
@@ -83,21 +88,6 @@ eval::Metrics score_files(const fs::path& pred, const fs::path& truth) {
   auto p = eval::load_pair_table(pred), t = eval::load_pair_table(truth);
   auto m = eval::match_pairs(p, t);
   return eval::evaluate(m.pred_heading, m.pred_range, m.true_heading, m.true_range, eval::Rule::Default);
-}
-
-std::string html_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<')
-      o += "&lt;";
-    else if (c == '>')
-      o += "&gt;";
-    else if (c == '&')
-      o += "&amp;";
-    else
-      o += c;
-  }
-  return o;
 }
 
 void run_demo(const DemoOptions& o) {
@@ -266,6 +256,23 @@ void run_demo(const DemoOptions& o) {
   auto ens = score_files(result_txt, truth_txt);
   auto base = score_files(baseline_txt, truth_txt);
 
+  // optional: the paper's ablation rows on the same stores, scored on the test split (docs/ablation.md)
+  std::string ablation_md;
+  if (o.ablate) {
+    t0 = std::chrono::steady_clock::now();
+    align::AblationOptions ab;
+    ab.features = (out / "features" / "train").string();
+    ab.test = (out / "features" / "test").string();
+    ab.truth = truth_txt.string();
+    ab.out = (out / "ablation").string();
+    ab.seeds = o.ablate_seeds;
+    ab.base = tc;
+    ablation_md = align::run_ablation(ab).markdown;
+    timings["ablate_s"] = since(t0);
+    spdlog::info("demo: ablation of {} rows x {} seed(s) in {:.1f}s: {}", align::ablation_rows().size(),
+                 o.ablate_seeds, since(t0), (out / "ablation" / "ablation.md").string());
+  }
+
   // report: curves (written by train), error plots, table
   auto pred_rows = eval::read_result_txt(result_txt);
   std::vector<double> herr, rerr;
@@ -327,10 +334,16 @@ void run_demo(const DemoOptions& o) {
         {"folds", tc.folds},
         {"seed", o.seed},
         {"device", o.device},
-        {"dtype", o.dtype}}},
+        {"dtype", o.dtype},
+        {"ablate", o.ablate}}},
       {"beats_baseline", ens.score < base.score},
       {"align_example", align_example},
       {"report", "report/index.html"},
+      {"ablation", o.ablate ? json{{"dir", "ablation"},
+                                   {"table", "ablation/ablation.md"},
+                                   {"json", "ablation/ablation.json"},
+                                   {"seeds", o.ablate_seeds}}
+                            : json(nullptr)},
   };
   for (const auto& f : ts.folds)
     summary["folds"].push_back({{"fold", f.fold},
@@ -353,16 +366,19 @@ void run_demo(const DemoOptions& o) {
       std::to_string(tc.folds) +
       " scene-disjoint folds, the ensemble scored on the test "
       "split with the challenge metric (default rule), against a trivial baseline.</p>\n";
-  html += "<p><b>Backbone.</b> " + html_escape(backbone_note) + "</p>\n";
-  html += "<h2>Scores</h2><pre>" + html_escape(table) + "</pre>\n";
-  html += "<p>Recompute: <code>airalign eval --pred " + html_escape(result_txt.string()) + " --truth " +
-          html_escape(truth_txt.string()) + "</code></p>\n";
+  html += "<p><b>Backbone.</b> " + eval::xml_escape(backbone_note) + "</p>\n";
+  html += "<h2>Scores</h2><pre>" + eval::xml_escape(table) + "</pre>\n";
+  html += "<p>Recompute: <code>airalign eval --pred " + eval::xml_escape(result_txt.string()) + " --truth " +
+          eval::xml_escape(truth_txt.string()) + "</code></p>\n";
   html += "<h2>Training curves</h2><img src=\"curves.svg\" alt=\"held-out score per epoch\">\n";
   html +=
       "<h2>Test errors</h2><img src=\"range_scatter.svg\"><img src=\"heading_scatter.svg\">"
       "<img src=\"heading_error_hist.svg\"><img src=\"range_error_hist.svg\">\n";
-  html += "<h2>Settings</h2><pre>" + html_escape(summary["settings"].dump(2)) + "</pre>\n";
-  html += "<h2>Timings (s)</h2><pre>" + html_escape(timings.dump(2)) + "</pre></body></html>\n";
+  if (o.ablate)
+    html += "<h2>Ablation</h2><p>The paper's ablation rows trained on the same features and scored on the test "
+            "split: <a href=\"../ablation/ablation.html\">ablation/ablation.html</a>.</p>\n";
+  html += "<h2>Settings</h2><pre>" + eval::xml_escape(summary["settings"].dump(2)) + "</pre>\n";
+  html += "<h2>Timings (s)</h2><pre>" + eval::xml_escape(timings.dump(2)) + "</pre></body></html>\n";
   write_file_atomic(out / "report" / "index.html", html);
   write_file_atomic(out / "summary.json", summary.dump(2) + "\n");
 
@@ -374,7 +390,8 @@ void run_demo(const DemoOptions& o) {
             << fmt::format(" ({:.6f} vs {:.6f}; lower is better).\n", ens.score, base.score)
             << "Predictions: " << result_txt.string() << "\nTruth:       " << truth_txt.string()
             << "\nReport:      " << (out / "report" / "index.html").string()
-            << "\nSummary:     " << (out / "summary.json").string() << fmt::format("\nTook {:.0f}s.\n", since(t_all));
+            << "\nSummary:     " << (out / "summary.json").string()
+            << (o.ablate ? "\nAblation:    " + (out / "ablation" / "ablation.md").string() + "\n\n" + ablation_md : "") << fmt::format("\nTook {:.0f}s.\n", since(t_all));
 }
 
 }  // namespace
@@ -396,6 +413,11 @@ void setup_demo(CLI::App& app) {
   c->add_option("--synth-size", o->synth_size, "rendered image size (override the preset)");
   c->add_option("--image-size", o->image_size, "pi3 input size (override the preset)");
   c->add_option("--epochs", o->epochs, "training epochs per fold (override the preset)");
+  c->add_flag("--ablate", o->ablate,
+              "also train the paper's 8 ablation rows on the demo's features and score them on its test split "
+              "(OUT/ablation, like `airalign ablate`)");
+  c->add_option("--ablate-seeds", o->ablate_seeds, "seeds per ablation row (mean ± sd); with --ablate")
+      ->capture_default_str();
   c->callback([o] { run_demo(*o); });
 }
 

@@ -13,6 +13,7 @@ const airalign::cli::CommandTable kCommands = {
     {"extract", airalign::cli::setup_extract},
     {"features", airalign::cli::setup_features},
     {"train", airalign::cli::setup_train},
+    {"ablate", airalign::cli::setup_ablate},
     {"predict", airalign::cli::setup_predict},
     {"eval", airalign::cli::setup_eval},
     {"align", airalign::cli::setup_align},

@@ -13,7 +13,13 @@ class Progress {
   Progress(std::string label, int64_t total, std::string unit, int64_t done = 0);
   ~Progress();
   void advance(int64_t n = 1);
+  // Work found already done part-way through (a resumed part of a larger job): counted as done, not in the rate.
+  void skip(int64_t n) {
+    done_ += n;
+    start_done_ += n;
+  }
   void set_note(std::string note) { note_ = std::move(note); }
+  void set_label(std::string label) { label_ = std::move(label); }
   void finish();
   double rate() const;  // units per second over this run
 

@@ -396,6 +396,87 @@ std::string scatter_svg(const ScatterPlot& plot, PlotSize size) {
   return c.finish();
 }
 
+std::string bar_chart_svg(const BarChart& plot, PlotSize size) {
+  const size_t n = plot.categories.size();
+  if (n == 0) fail("bar chart \"{}\": no categories", plot.title);
+  if (plot.series.empty()) fail("bar chart \"{}\": no series", plot.title);
+  size_t missing = 0;
+  double top = 0;
+  for (const auto& s : plot.series) {
+    if (s.y.size() != n)
+      fail("bar chart \"{}\": series \"{}\" has {} values for {} categories", plot.title, s.name, s.y.size(), n);
+    if (!s.error.empty() && s.error.size() != n)
+      fail("bar chart \"{}\": series \"{}\" has {} errors for {} categories", plot.title, s.name, s.error.size(), n);
+    for (size_t i = 0; i < n; ++i) {
+      const double v = s.y[i], e = s.error.empty() ? 0.0 : s.error[i];
+      if (std::isnan(v)) {
+        ++missing;
+        continue;
+      }
+      if (!std::isfinite(v) || v < 0)
+        fail("bar chart \"{}\": series \"{}\", {}: value {} (expected finite and >= 0)", plot.title, s.name,
+             plot.categories[i], v);
+      if (!std::isnan(e) && (!std::isfinite(e) || e < 0))
+        fail("bar chart \"{}\": series \"{}\", {}: error {} (expected finite and >= 0)", plot.title, s.name,
+             plot.categories[i], e);
+      top = std::max(top, v + (std::isnan(e) ? 0.0 : e));
+    }
+  }
+  Canvas c(size, plot.title, missing ? fmt::format("{} missing value{} (no bar)", missing, missing == 1 ? "" : "s") : "");
+  if (missing == n * plot.series.size()) {
+    c.no_data(plot.x_label, plot.y_label);
+    return c.finish();
+  }
+  Axis x;
+  x.lo = 0;
+  x.hi = static_cast<double>(n);
+  Axis y = linear_axis(0, top > 0 ? top : 1);
+  c.axes(x, y, plot.x_label, plot.y_label);
+  auto o = c.out();
+  // Category labels under their group, staggered on two lines so that long names do not overlap.
+  for (size_t i = 0; i < n; ++i)
+    fmt::format_to(o, "<text class=\"category\" x=\"{:.2f}\" y=\"{:.2f}\" font-size=\"11\" text-anchor=\"middle\">{}</text>\n",
+                   c.px(static_cast<double>(i) + 0.5), c.py(y.lo) + (i % 2 ? 30 : 16), xml_text(plot.categories[i]));
+  const double group = 0.8, bar = group / static_cast<double>(plot.series.size());
+  std::vector<std::pair<std::string, const char*>> legend;
+  for (size_t k = 0; k < plot.series.size(); ++k) {
+    const auto& s = plot.series[k];
+    const char* colour = kPalette[k % 10];
+    legend.emplace_back(s.name, colour);
+    for (size_t i = 0; i < n; ++i) {
+      if (std::isnan(s.y[i])) continue;
+      const double l = static_cast<double>(i) + 0.1 + bar * static_cast<double>(k);
+      const double xl = c.px(l), xr = c.px(l + bar), yt = c.py(s.y[i]), yb = c.py(0);
+      fmt::format_to(o,
+                     "<rect class=\"bar\" x=\"{:.2f}\" y=\"{:.2f}\" width=\"{:.2f}\" height=\"{:.2f}\" fill=\"{}\">"
+                     "<title>{}: {:.6g}</title></rect>\n",
+                     xl, yt, std::max(xr - xl - 1, 0.5), yb - yt, colour, xml_text(plot.categories[i] + ", " + s.name),
+                     s.y[i]);
+      const double e = s.error.empty() ? NAN : s.error[i];
+      if (std::isnan(e) || e == 0) continue;
+      const double xm = (xl + xr) / 2, y_hi = c.py(s.y[i] + e), y_lo = c.py(std::max(s.y[i] - e, 0.0));
+      fmt::format_to(o,
+                     "<path class=\"whisker\" d=\"M{0:.2f} {1:.2f}V{2:.2f}M{3:.2f} {1:.2f}H{4:.2f}M{3:.2f} {2:.2f}H{4:.2f}\" "
+                     "stroke=\"#222\" stroke-width=\"1.2\" fill=\"none\"/>\n",
+                     xm, y_hi, y_lo, xm - 4, xm + 4);
+    }
+  }
+  c.legend(legend);
+  return c.finish();
+}
+
+std::string xml_escape(std::string_view text) {
+  // Line breaks kept (a <pre> block of a report): each line escaped on its own.
+  std::string out;
+  for (size_t start = 0;;) {
+    const size_t nl = text.find('\n', start);
+    out += xml_text(text.substr(start, nl == std::string_view::npos ? std::string_view::npos : nl - start));
+    if (nl == std::string_view::npos) return out;
+    out += '\n';
+    start = nl + 1;
+  }
+}
+
 void write_svg(const std::filesystem::path& path, const std::string& svg) {
   write_file_atomic(path, svg);
 }

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -47,9 +48,29 @@ struct ScatterPlot {
   size_t max_points = 20000;
 };
 
+// Grouped bars: one group per category, one bar per series, with an optional ± whisker per bar (e.g. mean ± sd
+// over seeds). A NaN value draws no bar (a series without a value for that category, counted in the subtitle); a
+// negative value or error is an error. The y axis starts at 0.
+struct BarSeries {
+  std::string name;
+  std::vector<double> y;      // one per category
+  std::vector<double> error;  // empty, or one per category (NaN: no whisker)
+};
+
+struct BarChart {
+  std::string title, x_label, y_label;
+  std::vector<std::string> categories;
+  std::vector<BarSeries> series;
+};
+
 std::string line_plot_svg(const LinePlot& plot, PlotSize size = {});
 std::string histogram_svg(const Histogram& plot, PlotSize size = {});
 std::string scatter_svg(const ScatterPlot& plot, PlotSize size = {});
+std::string bar_chart_svg(const BarChart& plot, PlotSize size = {});
+
+// Text for XML and HTML content or attribute values: escaped, control bytes but line breaks turned into spaces,
+// invalid UTF-8 into '?' (what every label of these plots goes through).
+std::string xml_escape(std::string_view text);
 
 // Writes an SVG document atomically.
 void write_svg(const std::filesystem::path& path, const std::string& svg);
