@@ -9,6 +9,8 @@
 #include <string>
 
 #include "airalign/align/ablation.h"
+#include "airalign/align/config.h"
+#include "airalign/align/trainer.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/json.h"
 #include "crash_watch.h"
@@ -34,6 +36,7 @@ test::SynthOptions ablate_store_opts() {
   return o;
 }
 
+// Also in EveryRowEqualsTrain... as config keys: change both together.
 const char* kAblateArgs = "--epochs 3 --batch 64 --hidden 16 --lr 3e-3 --seed 3";
 
 std::string ablate_cmd(const std::string& store, const std::string& out, const std::string& extra,
@@ -71,16 +74,16 @@ TEST_F(Ablate, EveryRowEqualsTrainWithItsSwitchAndIsScoredAsPredictScoresIt) {
   const json t = table(dir);
   EXPECT_TRUE(t.at("complete").get<bool>());
   EXPECT_EQ(t.at("scored_on").at("what"), "test");
-  // The switches as a `train` user types them, written here independently of the ablation's own row table.
+  // The switches as `train --set` takes them, written here independently of the ablation's own row table.
   const std::vector<std::pair<std::string, std::string>> want = {
       {"main", ""},
-      {"folds3", "--folds 3"},
-      {"folds7", "--folds 7"},
-      {"no_rel_ang", "--set rel_ang_loss=false"},
-      {"no_rel_dist", "--set rel_dist_loss=false"},
-      {"heading_cam_pts", "--set heading_input=cam+pts"},
-      {"translation_no_cam", "--set translation_input=pts"},
-      {"translation_no_pts", "--set translation_input=cam"}};
+      {"folds3", "folds=3"},
+      {"folds7", "folds=7"},
+      {"no_rel_ang", "rel_ang_loss=false"},
+      {"no_rel_dist", "rel_dist_loss=false"},
+      {"heading_cam_pts", "heading_input=cam+pts"},
+      {"translation_no_cam", "translation_input=pts"},
+      {"translation_no_pts", "translation_input=cam"}};
   ASSERT_EQ(t.at("rows").size(), want.size());
   const double main_score = t.at("rows")[0].at("score").at("mean").get<double>();
   std::set<double> scores;
@@ -92,11 +95,14 @@ TEST_F(Ablate, EveryRowEqualsTrainWithItsSwitchAndIsScoredAsPredictScoresIt) {
     ASSERT_EQ(row.at("runs").size(), 1u);
     const std::string rel = row.at("runs")[0].at("dir");
     EXPECT_EQ(rel, name + "/seed_3");
-    // The same run through `train`: summary, folds and held-out predictions bit for bit.
+    // The same run through the function `train` calls (in this process: a CLI start per row costs more than the
+    // run): summary, folds and held-out predictions bit for bit.
     const auto ref = tmp_->str("train_" + name);
-    auto tr = test::run_cli("train --features " + shell_quote(store_) + " --out " + shell_quote(ref) + " --device " +
-                            test::device_flag() + " " + kAblateArgs + " " + flags);
-    ASSERT_EQ(tr.exit_code, 0) << tr.err;
+    TrainConfig cfg;
+    for (const char* kv : {"epochs=3", "batch=64", "hidden=16", "lr=3e-3", "seed=3"}) cfg.set(kv);
+    cfg.set("device=" + test::device_flag());
+    if (!flags.empty()) cfg.set(flags);
+    (void)train_from_store(store_, ref, cfg);
     for (const char* f : {"summary.json", "folds.json", "config.json", "heldout_predictions.csv"})
       EXPECT_EQ(read_file(dir + "/" + rel + "/" + f), read_file(ref + "/" + f)) << f;
     // The score is what `predict` reports on the labelled test store (its own evaluate call, same rule).
