@@ -264,11 +264,15 @@ if(AIRALIGN_PCH AND AIRALIGN_BUILD_BENCH)
 else()
   airalign_use_pch(airalign-torch airalign_lib)
 endif()
-add_executable(airalign src/airalign/cli/main_front.cpp src/airalign/cli/app.cpp ${AIRALIGN_FRONT_COMMANDS})
-target_compile_options(airalign PRIVATE -Wall -Wextra)
+# The front's objects are a target of their own, so that they compile beside airalign-torch's: a dependency of the
+# executable on airalign-torch (`build/airalign` alone is no CLI without its torch half) then only delays its link.
+add_library(airalign_front OBJECT src/airalign/cli/main_front.cpp src/airalign/cli/app.cpp ${AIRALIGN_FRONT_COMMANDS})
+target_compile_options(airalign_front PRIVATE -Wall -Wextra)
+target_link_libraries(airalign_front PRIVATE airalign_core CLI11::CLI11)
+airalign_use_pch(airalign_front airalign_core)
+add_executable(airalign $<TARGET_OBJECTS:airalign_front>)
 target_link_libraries(airalign PRIVATE airalign_core CLI11::CLI11)
-airalign_use_pch(airalign airalign_core)
-add_dependencies(airalign airalign-torch)  # `build/airalign` alone is no CLI without its torch half
+add_dependencies(airalign airalign-torch)
 set_target_properties(airalign airalign-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 # Sanitizer settings for every test (and the CLI runs they spawn): stop at the first report, with a stack; short

@@ -69,10 +69,11 @@ struct Preset {
   int64_t image_size, epochs, hidden, batch;
 };
 
-// Sized for this 2-core machine: full < 10 min, quick < 2 min (the test suite runs quick).
+// Sized for the 2-core machines this project is built on, build included: full within 10 min of a fresh clone
+// (the README gives the figures), quick < 1 min once built (the test suite runs quick).
 Preset preset(bool quick) {
   if (quick) return {8, 2, 10, 128, 112, 60, 256, 256};
-  return {16, 4, 18, 256, 224, 150, 256, 512};
+  return {16, 4, 14, 256, 224, 120, 256, 512};
 }
 
 double since(std::chrono::steady_clock::time_point t0) {
@@ -178,8 +179,10 @@ void run_demo(const DemoOptions& o) {
     e.batch = 8;
     e.shard = "0/1";
     auto s = features::run_extract(e);
-    spdlog::info("demo: [3/6] {} features: {} pairs ({} decoder runs, {} encoder images) at {:.1f} pairs/s", split,
-                 s.pairs_written + s.shards_already, s.decoder_runs, s.encoder_images, s.pairs_per_second);
+    spdlog::info(
+        "demo: [3/6] {} features: {} pairs written ({} decoder runs, {} encoder images) at {:.1f} pairs/s{}", split,
+        s.pairs_written, s.decoder_runs, s.encoder_images, s.pairs_per_second,
+        s.shards_already ? fmt::format("; {} shard(s) were already complete", s.shards_already) : "");
   }
   timings["extract_s"] = since(t0);
 
