@@ -131,6 +131,20 @@ if(AIRALIGN_WITH_OPENCV)
   endif()
 endif()
 
+# OpenCV's video I/O (follow's video, camera and stream inputs; synth's approach video) is optional: without it
+# those inputs are refused with a message and image folders still work.
+set(AIRALIGN_HAVE_VIDEOIO 0)
+if(AIRALIGN_WITH_OPENCV)
+  find_path(AIRALIGN_OPENCV_VIDEOIO_INCLUDE opencv2/videoio.hpp HINTS ${AIRALIGN_OPENCV_INCLUDE} PATH_SUFFIXES opencv4)
+  find_library(AIRALIGN_OPENCV_videoio opencv_videoio)
+  if(AIRALIGN_OPENCV_VIDEOIO_INCLUDE AND AIRALIGN_OPENCV_videoio)
+    set(AIRALIGN_HAVE_VIDEOIO 1)
+    list(APPEND AIRALIGN_OPENCV_LIBS ${AIRALIGN_OPENCV_videoio})
+  else()
+    message(STATUS "OpenCV video I/O not found (libopencv-videoio-dev): follow reads image folders and stdin only")
+  endif()
+endif()
+
 find_package(OpenSSL QUIET COMPONENTS Crypto)
 # libzip's CMake config on Debian 12 references tools (zipcmp, ...) from other packages: find the library directly.
 find_path(AIRALIGN_LIBZIP_INCLUDE zip.h)

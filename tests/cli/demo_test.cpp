@@ -17,6 +17,7 @@
 #include "airalign/common/runtime.h"
 #include "airalign/io/image.h"
 #include "airalign/config.h"
+#include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
@@ -338,6 +339,88 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   EXPECT_TRUE(v.back()["summary"].get<bool>());
   EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
   EXPECT_LT(v.back()["frames"].get<int>(), n);
+}
+
+// The demo's approach flight (docs/synth.md, "Approach flights"): `follow` on its video reproduces the demo's own
+// loop frame for frame, tracks the truth better than the training mean, and reads the same flight from its folder.
+TEST_F(DemoQuick, FollowTracksTheApproachFlightFromItsVideoAndItsFrames) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  const auto s = io::read_json_file(out_ + "/summary.json");
+  const auto& a = s.at("approach");
+  EXPECT_EQ(a.at("frames").get<int>(), 20);
+  EXPECT_EQ(a.at("dropped").get<int>(), 0);
+  EXPECT_TRUE(a.at("beats_baseline").get<bool>()) << a.dump();
+  for (const auto& p : a.at("plots")) EXPECT_TRUE(fs::exists(out_ + "/" + p.get<std::string>())) << p;
+  EXPECT_NE(result_->out.find("approach flight (follow)"), std::string::npos);
+  const auto truth = test::slurp(out_ + "/approach/truth.csv");
+  std::vector<double> th, tr;
+  {
+    std::istringstream in(truth);
+    std::string l;
+    std::getline(in, l);  // header
+    while (std::getline(in, l)) {
+      std::vector<std::string> f;
+      std::stringstream ss(l);
+      for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+      ASSERT_EQ(f.size(), 7u) << l;
+      th.push_back(std::stod(f[5]));
+      tr.push_back(std::stod(f[6]));
+    }
+  }
+  ASSERT_EQ(th.size(), 20u);
+  const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
+                           shell_quote(out_ + "/run") + " --target " + shell_quote(out_ + "/approach/goal.jpeg") + " ";
+  auto frames_of = [](const std::string& text) {
+    std::vector<io::json> v;
+    std::istringstream in(text);
+    for (std::string l; std::getline(in, l);) {
+      auto j = io::parse_json_strict(l, "follow stdout line");
+      if (!j.contains("summary")) v.push_back(j);
+    }
+    return v;
+  };
+  const std::string input = a.at("input");
+  auto r = test::run_cli(base + shell_quote(out_ + "/" + input));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto video = frames_of(r.out);
+  const auto demo = frames_of(test::slurp(out_ + "/approach/follow.jsonl"));
+  ASSERT_EQ(video.size(), 20u);
+  ASSERT_EQ(demo.size(), 20u);
+  for (size_t i = 0; i < video.size(); ++i) {
+    EXPECT_EQ(video[i].at("frame").get<size_t>(), i);
+    EXPECT_EQ(video[i].at("heading_deg").get<double>(), demo[i].at("heading_deg").get<double>()) << i;
+    EXPECT_EQ(video[i].at("range_m").get<double>(), demo[i].at("range_m").get<double>()) << i;
+  }
+  // The frames folder: the same flight before video compression. Both track the truth better than the baseline.
+  r = test::run_cli(base + shell_quote(out_ + "/approach/frames"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto folder = frames_of(r.out);
+  ASSERT_EQ(folder.size(), 20u);
+  auto score = [&](const std::vector<io::json>& v) {
+    std::vector<double> ph, pr;
+    for (const auto& j : v) ph.push_back(j.at("heading_deg")), pr.push_back(j.at("range_m"));
+    return eval::evaluate(ph, pr, th, tr).score;
+  };
+  const double baseline = s.at("approach").at("baseline").at("score").get<double>();
+  EXPECT_LT(score(video), baseline);
+  EXPECT_LT(score(folder), baseline);
+  EXPECT_NEAR(score(video), a.at("follow").at("score").get<double>(), 1e-12);
+  if (input.find(".avi") != std::string::npos) {
+    EXPECT_NE(video[0].at("source").get<std::string>().find("approach.avi#0"), std::string::npos);
+    // A video file at --rate is a live source; a camera or URL is live already and refuses --rate.
+    r = test::run_cli(base + "--rate 1000 " + shell_quote(out_ + "/" + input));
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    r = test::run_cli(base + "--rate 5 /dev/video0");
+    EXPECT_EQ(r.exit_code, 2);
+    EXPECT_NE(r.err.find("is live already"), std::string::npos) << r.err;
+  }
+  r = test::run_cli(base + shell_quote(out_ + "/approach/none.avi"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("none.avi: no such file"), std::string::npos) << r.err;
+  test::write_file(tmp_->path() / "junk.avi", std::string(2048, 'j'));
+  r = test::run_cli(base + shell_quote((tmp_->path() / "junk.avi").string()));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("junk.avi"), std::string::npos) << r.err;
 }
 
 TEST_F(DemoQuick, AlignRefusesWhatPredictRefusesARunRecordWithoutThePi3Config) {

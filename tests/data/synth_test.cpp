@@ -20,11 +20,13 @@
 #include "airalign/data/labels.h"
 #include "airalign/data/pairuav.h"
 #include "airalign/data/synth.h"
+#include "airalign/data/synth_approach.h"
 #include "airalign/data/synth_render.h"
 #include "airalign/eval/circular.h"
 #include "airalign/eval/result_txt.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
+#include "airalign/io/video.h"
 #include "pairuav_tree.h"
 #include "test_util.h"
 
@@ -448,6 +450,66 @@ TEST_F(SynthRun, RerunSameSettingsAcceptedOthersRefused) {
   e = error_of([&] { data::generate_synth(tiny(foreign, 7)); });
   EXPECT_NE(e.find("synth.json"), std::string::npos) << e;
   EXPECT_EQ(list_names(foreign), std::vector<std::string>{"synth.json"});
+}
+
+// An approach flight along the first train scene from orbit frame 1 to 6, in 5 frames (steps 0, 6, 12, 18, 24): its
+// end poses render exactly the orbit frames `synth` wrote (same pixels, same encoder), its truth is the labels' rule.
+TEST_F(SynthRun, ApproachFlightRendersTheOrbitsPosesAndCarriesTheLabelsTruth) {
+  test::TempDir tmp;
+  data::ApproachOptions a;
+  a.out_dir = tmp.path() / "approach";
+  a.seed = 7;
+  a.split = "train";
+  a.scene = 0;
+  a.start_frame = 1;
+  a.goal_frame = kF;
+  a.frames = 5;
+  a.image_size = 64;
+  const auto r = data::generate_approach(a);
+  ASSERT_EQ(r.frames.size(), 5u);
+  const fs::path tour = out_ / "train_tour" / "0839";
+  EXPECT_EQ(test::slurp(r.goal), test::slurp(tour / "image-06.jpeg"));
+  EXPECT_EQ(test::slurp(r.out_dir / r.frames.front().file), test::slurp(tour / "image-01.jpeg"));
+  EXPECT_EQ(test::slurp(r.out_dir / r.frames.back().file), test::slurp(tour / "image-06.jpeg"));
+  const auto first = data::synth_closed_form(1, kF);
+  EXPECT_NEAR(r.frames.front().heading, first.heading_num, 1e-12);
+  EXPECT_NEAR(r.frames.front().range, first.range_num, 1e-12);
+  EXPECT_EQ(r.frames.back().heading, 0.0);
+  EXPECT_EQ(r.frames.back().range, 0.0);
+  for (size_t i = 0; i < r.frames.size(); ++i) {
+    const auto& f = r.frames[i];
+    EXPECT_DOUBLE_EQ(f.step, 6.0 * static_cast<double>(i));
+    EXPECT_NEAR(f.range, -0.5 * (24.0 - f.step), 1e-12);
+    EXPECT_NEAR(f.heading, eval::wrap_heading(4.0 * (24.0 - f.step)), 1e-12);
+    EXPECT_DOUBLE_EQ(f.timestamp, static_cast<double>(i) / a.fps);
+    EXPECT_TRUE(fs::exists(r.out_dir / f.file)) << f.file;
+  }
+  const auto lines = test::slurp(r.truth_csv);
+  EXPECT_EQ(std::count(lines.begin(), lines.end(), '\n'), 6);
+  const auto j = io::read_json_file(r.json.string());
+  EXPECT_TRUE(j.at("complete").get<bool>());
+  EXPECT_EQ(j.at("flight").size(), 5u);
+  // The video holds the same frames where the build can write one.
+  if (io::video_available()) {
+    ASSERT_FALSE(r.video.empty());
+    io::VideoReader v(r.video.string());
+    std::vector<uint8_t> bgr;
+    int w = 0, h = 0, n = 0;
+    double ts = 0;
+    while (v.read(bgr, w, h, ts)) {
+      EXPECT_EQ(w, 64);
+      EXPECT_EQ(h, 64);
+      ++n;
+    }
+    EXPECT_EQ(n, 5);
+  } else {
+    EXPECT_TRUE(r.video.empty());
+  }
+  // Bad options name themselves.
+  a.goal_frame = 1;
+  EXPECT_NE(error_of([&] { data::generate_approach(a); }).find("start and goal frames"), std::string::npos);
+  a.goal_frame = 55;
+  EXPECT_NE(error_of([&] { data::generate_approach(a); }).find("goal frame 55"), std::string::npos);
 }
 
 TEST(SynthArgs, BadOptionsFailClearly) {

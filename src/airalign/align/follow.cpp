@@ -20,6 +20,7 @@
 #include "airalign/io/image.h"
 #include "airalign/io/image_pnm.h"
 #include "airalign/io/json.h"
+#include "airalign/io/video.h"
 
 namespace airalign::align {
 
@@ -45,7 +46,7 @@ bool is_image_name(const fs::path& p) {
 // thread, beside the aligner), or the error that decoding it gave.
 struct Frame {
   int64_t index = 0;       // position in the source, from 0
-  double timestamp = 0;    // seconds: index / rate for a folder played at a rate, else since the loop started
+  double timestamp = 0;    // seconds: a video's own clock; index / rate for a folder at a rate; else since the start
   std::string path;
   at::Tensor image;        // [3, H, W] float, the store's size; undefined when `error` is set
   std::string error;
@@ -119,6 +120,8 @@ void FollowOptions::validate() const {
   if (input.empty()) usage_fail("follow: INPUT is required (an image folder, or - for image paths on stdin)");
   if (rate < 0) usage_fail("follow: --rate {} must be >= 0 (frames per second; 0 = the aligner's pace)", rate);
   if (rate > 0 && input == "-") usage_fail("follow: --rate applies to a folder; standard input is live already");
+  if (rate > 0 && io::is_live_video_source(input))
+    usage_fail("follow: --rate applies to a folder or a video file; {} is live already", input);
   if (no_drop && rate > 0)
     usage_fail("follow: --no-drop and --rate contradict each other (a folder at a rate is a live source)");
   if (every < 1) usage_fail("follow: --every {} must be >= 1", every);
@@ -131,10 +134,13 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   o.validate();
   std::vector<std::string> listed;
   const bool from_stdin = o.input == "-";
-  if (!from_stdin) {
-    std::error_code ec;
-    if (!fs::is_directory(o.input, ec))
-      fail("{}: not a folder (follow reads an image folder, or - for image paths on standard input)", o.input);
+  std::error_code ec;
+  const bool from_folder = !from_stdin && fs::is_directory(o.input, ec);
+  // Anything else is a video: a file, a camera or a stream, opened here so that a bad one fails before the model loads.
+  std::shared_ptr<io::VideoReader> video;
+  if (!from_stdin && !from_folder) video = std::make_shared<io::VideoReader>(o.input);
+  const bool live_video = video && io::is_live_video_source(o.input);
+  if (from_folder) {
     for (const auto& e : fs::directory_iterator(o.input))
       if (e.is_regular_file() && is_image_name(e.path())) listed.push_back(e.path().string());
     std::sort(listed.begin(), listed.end());
@@ -145,11 +151,12 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   const json target_ms = aligner.set_target(o.target);
   const io::ImageSize size = aligner.image_size();
   const io::ResizeMethod resize = aligner.resize_method();
-  const bool live = (from_stdin && !o.no_drop) || o.rate > 0;
+  const bool live = (from_stdin && !o.no_drop) || o.rate > 0 || (live_video && !o.no_drop);
   spdlog::info("follow: goal {} encoded in {:.0f} ms; frames from {}{}", o.target,
                target_ms.at("decode_resize_ms").get<double>() + target_ms.at("encoder_ms").get<double>(),
-               from_stdin ? (live ? "standard input (live: the newest frame wins)" : "standard input (--no-drop)")
-                          : o.input,
+               from_stdin  ? (live ? "standard input (live: the newest frame wins)" : "standard input (--no-drop)")
+               : live_video ? o.input + (live ? " (live: the newest frame wins)" : " (--no-drop)")
+                            : o.input,
                o.rate > 0 ? fmt::format(" played at {} frames/s (live: the newest frame wins)", o.rate) : "");
 
   // Shared with the source thread, which may outlive this call: a reader blocked on standard input cannot be
@@ -158,13 +165,14 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
     explicit Shared(bool live) : box(live) {}
     Mailbox box;
     std::atomic<int64_t> passed{0};
+    std::atomic<bool> source_gone{false};  // a live video stream stopped delivering frames
   };
   auto shared = std::make_shared<Shared>(live);
   const auto t_start = Clock::now();
   FollowSummary sum;
   // The source: reads, decodes and resizes each frame it does not pass over, then hands it to the mailbox.
   // It stops at a closed mailbox, never reading `stop` (whose owner it may outlive).
-  std::thread source([shared, listed, from_stdin, size, resize, t_start, &in, every = o.every,
+  std::thread source([shared, listed, from_stdin, video, size, resize, t_start, &in, every = o.every,
                       rate = o.rate] {
     auto decode = [&](int64_t index, const std::string& path, double timestamp) {
       Frame f;
@@ -182,7 +190,36 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
       return f;
     };
     int64_t index = 0;
-    if (from_stdin) {
+    if (video) {
+      std::vector<uint8_t> bgr;
+      int w = 0, h = 0;
+      double ts = 0;
+      while (!shared->box.closed()) {
+        Frame f;
+        const auto t0 = Clock::now();
+        try {
+          if (!video->read(bgr, w, h, ts)) break;
+          f.image = io::image_from_pixels({bgr.data(), w, h, 0, io::ChannelOrder::BGR}, size, resize,
+                                          fmt::format("{} frame {}", video->source(), index));
+        } catch (const std::exception& e) {
+          f.error = e.what();
+        }
+        f.index = index++;
+        f.path = fmt::format("{}#{}", video->source(), f.index);
+        f.timestamp = ts;
+        f.arrived = Clock::now();
+        f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
+        if (f.index % every != 0) {
+          ++shared->passed;
+          continue;
+        }
+        if (rate > 0)
+          std::this_thread::sleep_until(
+              t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.index / rate)));
+        if (!shared->box.put(std::move(f))) break;
+      }
+      shared->source_gone = video->gone();
+    } else if (from_stdin) {
       for (std::string line; !shared->box.closed() && std::getline(in, line);) {
         if (!line.empty() && line.back() == '\r') line.pop_back();
         if (line.empty()) continue;
@@ -257,6 +294,8 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   }
   sum.interrupted = stop.load();
   finish.join_or_leave();
+  if (shared->source_gone)
+    spdlog::warn("follow: {} stopped delivering frames after frame {}: the stream is gone", o.input, sum.frames);
   sum.dropped = box.dropped();
   sum.passed = shared->passed.load();
   sum.median_ms = percentile(latencies, 0.5);
@@ -269,7 +308,8 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
             {"latency_ms", {{"median", sum.median_ms}, {"p95", sum.p95_ms}}},
             {"seconds", seconds_between(t_start, Clock::now())},
             {"set_target_ms", target_ms},
-            {"interrupted", sum.interrupted}};
+            {"interrupted", sum.interrupted},
+            {"source_gone", shared->source_gone.load()}};
   s.update(aligner.provenance());
   out << s.dump() << "\n" << std::flush;
   return sum;

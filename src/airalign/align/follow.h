@@ -1,11 +1,14 @@
 // airalign follow: a fixed goal image and a stream of frames, aligned one after another as on board (the last
 // meter of an approach). One JSON line per aligned frame, a summary line at the end (docs/follow.md).
 //
-// Sources: an image folder (its image files in name order), or "-" (image paths on standard input, one per line,
-// as a camera writer hands them over). A live source (standard input, or a folder read at --rate frames/s) does not
-// wait for the aligner: while a frame is aligned only the newest frame that arrives is kept, the ones in between are
-// dropped and counted (a one-frame mailbox, never a queue). A folder without --rate is read at the aligner's pace
-// and nothing is dropped; so is standard input with no_drop (--no-drop: a list of files piped in).
+// Sources: an image folder (its image files in name order), "-" (image paths on standard input, one per line, as a
+// camera writer hands them over), or a video (io/video.h: a file, a V4L2 camera /dev/videoN, a stream URL; builds
+// with OpenCV's video I/O). A live source (standard input, a camera or stream, or a folder or video file read at
+// --rate frames/s) does not wait for the aligner: while a frame is aligned only the newest frame that arrives is
+// kept, the ones in between are dropped and counted (a one-frame mailbox, never a queue). A folder or video file
+// without --rate is read at the aligner's pace and nothing is dropped; so is standard input or a camera with
+// no_drop (--no-drop). A stream that stops delivering frames ends the loop like the end of a file, said in the
+// summary ("source_gone").
 #pragma once
 
 #include <atomic>
@@ -21,9 +24,9 @@ namespace airalign::align {
 struct FollowOptions {
   AlignerOptions aligner;  // weights, config, model, device, dtype, verify_weights
   std::string target;      // the goal image
-  std::string input;       // an image folder, or "-" for image paths on standard input
-  double rate = 0;         // folder only: frames/s the folder is played at as a live source (0: the aligner's pace)
-  bool no_drop = false;    // standard input read at the aligner's pace too: every frame aligned, none dropped
+  std::string input;       // an image folder, "-" for image paths on standard input, or a video / camera / URL
+  double rate = 0;         // folder or video file: frames/s it is played at as a live source (0: the aligner's pace)
+  bool no_drop = false;    // standard input or a camera read at the aligner's pace: every frame aligned, none dropped
   int64_t every = 1;       // align every Nth frame of the source (the others are passed over, not dropped)
   int64_t max_frames = 0;  // stop after this many aligned frames (0: the source's end)
   std::string on_bad_frame = "skip";  // skip (count it, go on) | stop (exit 1 naming the frame)

@@ -10,9 +10,11 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <sstream>
 
 #include "airalign/align/ablation.h"
 #include "airalign/align/aligner.h"
+#include "airalign/align/follow.h"
 #include "airalign/align/predict.h"
 #include "airalign/align/trainer.h"
 #include "airalign/cli/command.h"
@@ -20,6 +22,7 @@
 #include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
 #include "airalign/data/synth.h"
+#include "airalign/data/synth_approach.h"
 #include "airalign/eval/metric.h"
 #include "airalign/eval/pair_table.h"
 #include "airalign/eval/plot.h"
@@ -259,6 +262,52 @@ void run_demo(const DemoOptions& o) {
   auto ens = score_files(result_txt, truth_txt);
   auto base = score_files(baseline_txt, truth_txt);
 
+  // the on-board loop over a flight: an approach around the first test scene, from orbit frame 1 to the last, as a
+  // video (frames where the build has no video I/O), followed against its goal image with `follow`'s library loop
+  t0 = std::chrono::steady_clock::now();
+  data::ApproachOptions ap;
+  ap.out_dir = out / "approach";
+  ap.seed = o.seed;
+  ap.split = "test";
+  ap.scene = 0;
+  ap.start_frame = 1;
+  ap.goal_frame = p.frames;
+  ap.frames = o.quick ? 20 : 40;
+  ap.image_size = p.synth_size;
+  const auto flight = data::generate_approach(ap);
+  align::FollowOptions fo;
+  fo.aligner.weights = weights;
+  fo.aligner.config = o.config;
+  fo.aligner.model = run_dir;
+  fo.aligner.device = o.device;
+  fo.target = flight.goal.string();
+  fo.input = flight.video.empty() ? flight.frames_dir.string() : flight.video.string();
+  std::istringstream no_stdin;
+  std::ostringstream follow_lines;
+  const std::atomic<bool> no_stop{false};
+  const auto followed = align::run_follow(fo, no_stdin, follow_lines, no_stop);
+  write_file_atomic(out / "approach" / "follow.jsonl", follow_lines.str());
+  std::vector<double> fh, fr, th, tr, fx;
+  {
+    std::istringstream in(follow_lines.str());
+    for (std::string line; std::getline(in, line);) {
+      const auto j = io::parse_json_strict(line, "follow output");
+      if (j.contains("summary")) continue;
+      const auto& truth = flight.frames.at(j.at("frame").get<size_t>());
+      fx.push_back(truth.index);
+      fh.push_back(j.at("heading_deg").get<double>());
+      fr.push_back(j.at("range_m").get<double>());
+      th.push_back(truth.heading);
+      tr.push_back(truth.range);
+    }
+  }
+  const auto flight_m = eval::evaluate(fh, fr, th, tr, eval::Rule::Default);
+  const auto flight_base = eval::evaluate(std::vector<double>(th.size(), mean_h), std::vector<double>(tr.size(), mean_r),
+                                          th, tr, eval::Rule::Default);
+  timings["approach_s"] = since(t0);
+  spdlog::info("demo: approach flight: {} frames followed ({:.1f} ms median per frame), score {:.6f} (baseline {:.6f})",
+               followed.frames, followed.median_ms, flight_m.score, flight_base.score);
+
   // optional: the paper's ablation rows on the same stores, scored on the test split (docs/ablation.md)
   std::string ablation_md;
   if (o.ablate) {
@@ -295,6 +344,14 @@ void run_demo(const DemoOptions& o) {
                   eval::histogram_svg({"Test heading error (pred - true, wrapped)", "degrees", "pairs", herr, 60, {}}));
   eval::write_svg(out / "report" / "range_error_hist.svg",
                   eval::histogram_svg({"Test range error (pred - true)", "metres", "pairs", rerr, 60, {}}));
+  {
+    eval::LinePlot ph{"Approach flight: heading to the goal, predicted by follow and true", "frame", "heading (deg)", fx,
+                      {{"true", th}, {"follow", fh}, {"baseline (training mean)", std::vector<double>(fx.size(), mean_h)}}};
+    eval::write_svg(out / "report" / "approach_heading.svg", eval::line_plot_svg(ph));
+    eval::LinePlot pr{"Approach flight: range to the goal, predicted by follow and true", "frame", "range (m)", fx,
+                      {{"true", tr}, {"follow", fr}, {"baseline (training mean)", std::vector<double>(fx.size(), mean_r)}}};
+    eval::write_svg(out / "report" / "approach_range.svg", eval::line_plot_svg(pr));
+  }
   if (fs::exists(fs::path(run_dir) / "curves.svg"))
     fs::copy_file(fs::path(run_dir) / "curves.svg", out / "report" / "curves.svg",
                   fs::copy_options::overwrite_existing);
@@ -310,6 +367,10 @@ void run_demo(const DemoOptions& o) {
   table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "ENSEMBLE, test split", ens.dist, ens.ang, ens.score);
   table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "baseline (training mean)", base.dist, base.ang,
                        base.score);
+  table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "approach flight (follow)", flight_m.dist,
+                       flight_m.ang, flight_m.score);
+  table += fmt::format("{:<26} {:>10.6f} {:>10.6f} {:>10.6f}\n", "  its baseline", flight_base.dist, flight_base.ang,
+                       flight_base.score);
 
   json summary = {
       {"ensemble", metric_obj(ens)},
@@ -341,6 +402,16 @@ void run_demo(const DemoOptions& o) {
         {"ablate", o.ablate}}},
       {"beats_baseline", ens.score < base.score},
       {"align_example", align_example},
+      {"approach",
+       {{"dir", "approach"},
+        {"input", fs::relative(fo.input, out).string()},
+        {"frames", followed.frames},
+        {"dropped", followed.dropped},
+        {"latency_ms", {{"median", followed.median_ms}, {"p95", followed.p95_ms}}},
+        {"follow", metric_obj(flight_m)},
+        {"baseline", metric_obj(flight_base)},
+        {"beats_baseline", flight_m.score < flight_base.score},
+        {"plots", {"report/approach_heading.svg", "report/approach_range.svg"}}}},
       {"report", "report/index.html"},
       {"ablation", o.ablate ? json{{"dir", "ablation"},
                                    {"table", "ablation/ablation.md"},
@@ -377,6 +448,10 @@ void run_demo(const DemoOptions& o) {
   html +=
       "<h2>Test errors</h2><img src=\"range_scatter.svg\"><img src=\"heading_scatter.svg\">"
       "<img src=\"heading_error_hist.svg\"><img src=\"range_error_hist.svg\">\n";
+  html += "<h2>Approach flight</h2><p>An approach around the first test scene from orbit frame 1 to the goal "
+          "(frame " + std::to_string(p.frames) + "), " + std::to_string(ap.frames) +
+          " frames, followed with <code>airalign follow</code>'s loop against the goal image.</p>"
+          "<img src=\"approach_heading.svg\"><img src=\"approach_range.svg\">\n";
   if (o.ablate)
     html += "<h2>Ablation</h2><p>The paper's ablation rows trained on the same features and scored on the test "
             "split: <a href=\"../ablation/ablation.html\">ablation/ablation.html</a>.</p>\n";

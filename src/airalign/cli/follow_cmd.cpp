@@ -43,18 +43,20 @@ void setup_follow(CLI::App& app) {
   c->add_option("--config", a.config, pi3::kConfigOptionHelp);
   c->add_option("--model", a.model, "training run folder (the --out of `airalign train`)")->required();
   c->add_option("--target", o->target, "the goal image (the view to reach)")->required();
-  c->add_option("input", o->input, "an image folder (name order), or - for image paths on standard input")
+  c->add_option("input", o->input,
+                "an image folder (name order), - for image paths on standard input, a video file, a V4L2 camera "
+                "(/dev/video0) or a stream URL (rtsp://, http://: what OpenCV's video I/O opens)")
       ->required();
   c->add_option("--device", a.device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--dtype", a.dtype, "pi3 compute dtype (default: the training store's)");
   c->add_flag("--verify-weights", a.verify_weights,
               "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
   c->add_option("--rate", o->rate,
-                "play a folder as a live source at this many frames/s: frames that arrive while one is aligned "
+                "play a folder or video file as a live source at this many frames/s: frames that arrive while one is aligned "
                 "replace each other and are counted as dropped (0: the aligner's pace, nothing dropped)")
       ->capture_default_str();
   c->add_flag("--no-drop", o->no_drop,
-              "read standard input at the aligner's pace: every frame aligned, none dropped (a list piped in)");
+              "read standard input or a camera at the aligner's pace: every frame aligned, none dropped");
   c->add_option("--every", o->every, "align every Nth frame of the source")->capture_default_str();
   c->add_option("--max-frames", o->max_frames, "stop after this many aligned frames (0: the source's end)")
       ->capture_default_str();

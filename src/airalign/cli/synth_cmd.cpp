@@ -1,14 +1,20 @@
 // airalign synth: synthetic PairUAV-style orbit scenes in the PairUAV layout (see data/synth.h).
 #include <spdlog/spdlog.h>
 
+#include <filesystem>
 #include <iostream>
 #include <memory>
 
 #include "airalign/cli/command.h"
+#include "airalign/common/error.h"
 #include "airalign/data/synth.h"
+#include "airalign/data/synth_approach.h"
 #include "airalign/io/json.h"
 
 namespace airalign::cli {
+
+namespace fs = std::filesystem;
+
 void setup_synth(CLI::App& app) {
   auto* c = app.add_subcommand(
       "synth",
@@ -31,8 +37,33 @@ void setup_synth(CLI::App& app) {
   c->add_option("--image-format", o->image_format,
                 "pairuav (.jpeg train and .webp test images, as PairUAV) or ppm (lossless, read by every build)")
       ->capture_default_str();
-  c->callback([o, out] {
+  auto ap = std::make_shared<data::ApproachOptions>();
+  ap->frames = 0;
+  ap->goal_frame = 0;
+  c->add_option("--approach-frames", ap->frames,
+                "also an approach flight of this many frames into OUT/approach: video, frames, goal image, truth "
+                "(0: none)")
+      ->capture_default_str();
+  c->add_option("--approach-start", ap->start_frame, "orbit frame of the flight's start pose")->capture_default_str();
+  c->add_option("--approach-goal", ap->goal_frame, "orbit frame of the goal pose (0: the last, --frames)")
+      ->capture_default_str();
+  c->add_option("--approach-fps", ap->fps, "frame rate of the approach video")->capture_default_str();
+  c->callback([o, out, ap] {
     o->out_dir = *out;
+    if (ap->frames < 0) usage_fail("synth: --approach-frames {} must be >= 0", ap->frames);
+    data::ApproachOptions a = *ap;
+    if (a.frames > 0) {
+      // The flight goes around the first test scene (the first train scene when there is none), at synth's size.
+      a.out_dir = fs::path(*out) / "approach";
+      a.seed = o->seed;
+      a.split = o->test_scenes > 0 ? "test" : "train";
+      a.scene = 0;
+      if (a.goal_frame == 0) a.goal_frame = o->frames;
+      a.image_size = o->image_size;
+      a.supersample = o->supersample;
+      a.image_format = o->image_format;
+      a.validate();
+    }
     auto r = data::generate_synth(*o);
     io::json j = {{"out", r.out_dir.string()},
                   {"synth_json", r.synth_json.string()},
@@ -45,6 +76,14 @@ void setup_synth(CLI::App& app) {
                   {"test_pairs", r.test_pairs},
                   {"seconds", r.seconds},
                   {"images_per_second", r.images_per_second}};
+    if (a.frames > 0) {
+      auto f = data::generate_approach(a);
+      j["approach"] = {{"dir", f.out_dir.string()},
+                       {"frames", f.frames.size()},
+                       {"goal", f.goal.string()},
+                       {"video", f.video.empty() ? io::json(nullptr) : io::json(f.video.string())},
+                       {"truth", f.truth_csv.string()}};
+    }
     std::cout << j.dump() << std::endl;
   });
 }

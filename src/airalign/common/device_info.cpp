@@ -201,7 +201,9 @@ nlohmann::json runtime_info() {
   for (const auto& d : gpus)
     autod["cuda:" + std::to_string(d.index)] = dtype_name(resolve_dtype("auto", c10::Device(c10::kCUDA, d.index)));
   j["auto_dtype"] = autod;
-  j["build"] = {{"opencv", AIRALIGN_HAVE_OPENCV == 1}, {"sanitized", AIRALIGN_SANITIZED == 1}};
+  j["build"] = {{"opencv", AIRALIGN_HAVE_OPENCV == 1},
+                {"video_io", AIRALIGN_HAVE_VIDEOIO == 1},
+                {"sanitized", AIRALIGN_SANITIZED == 1}};
   return j;
 }
 

@@ -56,11 +56,17 @@ std::string synth_frame_stem(int frame, int frames) {
 }
 
 SynthFrame synth_frame_camera(int frame, int image_size, const std::array<double, 3>& target) {
-  SynthFrame f;
+  const int step = synth_trajectory_step(frame);
+  SynthFrame f = synth_step_camera(step, image_size, target);
   f.frame = frame;
-  f.step = synth_trajectory_step(frame);
-  f.azimuth_deg = kSynthAzimuth0Deg + kSynthAzimuthStepDeg * f.step;
-  f.distance = kSynthRho0 - kSynthRhoStep * f.step;
+  f.step = step;
+  return f;
+}
+
+SynthFrame synth_step_camera(double step, int image_size, const std::array<double, 3>& target) {
+  SynthFrame f;
+  f.azimuth_deg = kSynthAzimuth0Deg + kSynthAzimuthStepDeg * step;
+  f.distance = kSynthRho0 - kSynthRhoStep * step;
   const double az = f.azimuth_deg * M_PI / 180.0, el = kSynthElevationDeg * M_PI / 180.0;
   const double C[3] = {target[0] + f.distance * std::cos(el) * std::cos(az),
                        target[1] + f.distance * std::cos(el) * std::sin(az), target[2] + f.distance * std::sin(el)};

@@ -100,6 +100,9 @@ SynthLabel synth_closed_form(int frame_a, int frame_b);
 
 // The camera of a frame (1-based) for a square image of `image_size` pixels, looking at `target`.
 SynthFrame synth_frame_camera(int frame, int image_size, const std::array<double, 3>& target);
+// The same spiral at any real trajectory step (an approach flight between frames): azimuth
+// kSynthAzimuth0Deg + 4 step, distance 256 − 0.5 step. `frame` and `step` of the result are 0.
+SynthFrame synth_step_camera(double step, int image_size, const std::array<double, 3>& target);
 
 // "image-07" style stem for frame f of a run with `frames` frames (two digits while frames <= 99).
 std::string synth_frame_stem(int frame, int frames);
