@@ -211,7 +211,7 @@ sel=()
 # Without OpenCV the suites whose tests render JPEG/WebP scenes or decode them cannot run; the device-taking ones
 # that stay: pi3 (fixtures in f64/f32, bf16 over the full depth), common (info, devices), align (heads and
 # training), eval, io.
-[ "$opencv" = ON ] || sel=(-R '^(pi3|common|align|eval|io)$')
+[ "$opencv" = ON ] || sel=(-R '^(pi3|common|align|ablate|eval|io)$')
 run_step tests env AIRALIGN_TEST_DEVICE=$device ctest --test-dir "$bin" --output-on-failure -j "$(nproc)" \
   "${sel[@]+"${sel[@]}"}"
 

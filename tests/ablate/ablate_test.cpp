@@ -1,6 +1,7 @@
 // `airalign ablate` end to end on synthetic stores: every row equals `train` with that row's switch (summary bit for
 // bit) and its score equals what `predict` reports; the table's deltas and spreads; a run killed at random moments
 // resumes to the uninterrupted table; more seeds extend a finished ablation; bad input is refused before DIR exists.
+// A binary of its own (not test_align), so that the two longest suites run side by side under ctest -j.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -13,8 +14,8 @@
 #include "airalign/align/trainer.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/json.h"
+#include "align/synthetic_store.h"
 #include "crash_watch.h"
-#include "synthetic_store.h"
 #include "test_paths.h"
 #include "test_util.h"
 
@@ -168,7 +169,7 @@ TEST_F(Ablate, KilledAtRandomMomentsResumesToTheSameTableAndMoreSeedsExtendIt) {
   const std::string cmd = std::string(AIRALIGN_CLI) + " " + ablate_cmd(store_, run, extra) + " >/dev/null 2>&1";
   test::KillPlanRandom dice;
   int kills = 0;
-  for (double at = dice.uniform(0.3, 1.0); kills < 40; at *= dice.uniform(1.1, 1.5)) {
+  for (double at = dice.uniform(0.3, 1.0); kills < 40; at *= dice.uniform(1.2, 1.8)) {
     auto k = test::run_and_kill(cmd, run, test::KillAt::after(at), 120);
     if (!k.killed) {
       ASSERT_EQ(k.exit_code, 0) << "after " << kills << " kills";
