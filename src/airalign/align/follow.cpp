@@ -271,11 +271,15 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
       spdlog::warn("follow: frame {} skipped: {}", f->index, f->error);
       continue;
     }
+    const auto taken = Clock::now();
     AlignResult r = aligner.align(f->image);
     const auto done = Clock::now();
     json timings = r.timings;
     timings["decode_resize_ms"] = f->decode_ms;
-    const double latency_ms = f->decode_ms + 1000.0 * seconds_between(f->arrived, done);
+    // A live frame ages from its arrival, waiting in the mailbox included; a frame of a source that waits for the
+    // aligner (a folder or video file at its pace, --no-drop) was decoded ahead and did not age: its latency is
+    // its decoding and its alignment.
+    const double latency_ms = f->decode_ms + 1000.0 * seconds_between(live ? f->arrived : taken, done);
     timings["total_ms"] = latency_ms;
     latencies.push_back(latency_ms);
     ++sum.frames;

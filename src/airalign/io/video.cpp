@@ -57,7 +57,10 @@ VideoReader::VideoReader(const std::string& source) : impl_(std::make_unique<Imp
                ? impl_->cap.open(std::stoi(n), cv::CAP_V4L2)
                : impl_->cap.open(source, cv::CAP_V4L2);
     } else {
-      ok = impl_->cap.open(source);
+      // Files and URLs through FFmpeg, else OpenCV's own Motion-JPEG reader: never every backend in turn (CAP_ANY
+      // also probes gPhoto2, which enumerates USB devices and leaks what libusb hands it).
+      ok = impl_->cap.open(source, cv::CAP_FFMPEG);
+      if (!ok) ok = impl_->cap.open(source, cv::CAP_OPENCV_MJPEG);
     }
   } catch (const cv::Exception& e) {
     fail("{}: cannot open as a video: {}", source, e.what());
