@@ -195,24 +195,31 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
       int w = 0, h = 0;
       double ts = 0;
       while (!shared->box.closed()) {
-        Frame f;
+        // Every frame is read (a video only moves forward); only the ones not passed over are converted.
         const auto t0 = Clock::now();
+        Frame f;
         try {
           if (!video->read(bgr, w, h, ts)) break;
-          f.image = io::image_from_pixels({bgr.data(), w, h, 0, io::ChannelOrder::BGR}, size, resize,
-                                          fmt::format("{} frame {}", video->source(), index));
         } catch (const std::exception& e) {
           f.error = e.what();
         }
         f.index = index++;
-        f.path = fmt::format("{}#{}", video->source(), f.index);
-        f.timestamp = ts;
-        f.arrived = Clock::now();
-        f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
         if (f.index % every != 0) {
           ++shared->passed;
           continue;
         }
+        f.path = fmt::format("{}#{}", video->source(), f.index);
+        f.timestamp = ts;
+        if (f.error.empty()) {
+          try {
+            f.image = io::image_from_pixels({bgr.data(), w, h, 0, io::ChannelOrder::BGR}, size, resize,
+                                            fmt::format("{} frame {}", video->source(), f.index));
+          } catch (const std::exception& e) {
+            f.error = e.what();
+          }
+        }
+        f.arrived = Clock::now();
+        f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
         if (rate > 0)
           std::this_thread::sleep_until(
               t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.index / rate)));
