@@ -2,14 +2,9 @@
 // drives align::train and align::run_predict for each row and seed, and writes the table. No algorithm of its own.
 #include "airalign/align/ablation.h"
 
-#include <fcntl.h>
 #include <spdlog/spdlog.h>
-#include <sys/file.h>
-#include <unistd.h>
 
-#include <cerrno>
 #include <cmath>
-#include <cstring>
 #include <filesystem>
 #include <limits>
 #include <map>
@@ -133,24 +128,6 @@ void check_same_features(const features::StoreSpec& a, const std::string& a_dir,
     fail("{}: the test store's features were made with other settings than those of {}: {}; extract both alike",
          b_dir, a_dir, diff);
 }
-
-// flock on DIR/.lock: one ablation per folder (each run folder has its own lock too).
-class FolderLock {
- public:
-  explicit FolderLock(const fs::path& dir) {
-    const auto path = (dir / ".lock").string();
-    fd_ = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
-    if (fd_ < 0) fail("{}: cannot create: {}", path, std::strerror(errno));
-    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0)
-      fail("{}: another `airalign ablate` is working in this folder (its lock {} is held)", dir.string(), path);
-  }
-  FolderLock(const FolderLock&) = delete;
-  FolderLock& operator=(const FolderLock&) = delete;
-  ~FolderLock() { ::close(fd_); }
-
- private:
-  int fd_ = -1;
-};
 
 Spread spread(const std::vector<double>& v) {
   Spread s;
@@ -442,7 +419,9 @@ AblationResult run_ablation(const AblationOptions& o) {
              out.string(), kAblationIdentityFile);
   }
   fs::create_directories(out);
-  const FolderLock lock(out);
+  FolderLock lock;  // one ablation per folder (each run folder has its lock too)
+  lock.acquire(out, fmt::format("{}: another `airalign ablate` is working in this folder (its lock {} is held)",
+                                out.string(), (out / ".lock").string()));
   remove_stale_temps(out);
   if (!fs::exists(id_file)) write_file_atomic(id_file, identity.dump(2) + "\n");
 

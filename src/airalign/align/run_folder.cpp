@@ -87,8 +87,15 @@ json store_json(const features::StoreSpec& s, const std::string& dir) {
           {"rows", s.pairs.size()}};
 }
 
-RunFolder::Lock::~Lock() {
-  if (fd >= 0) ::close(fd);
+FolderLock::~FolderLock() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void FolderLock::acquire(const fs::path& dir, const std::string& busy) {
+  const auto path = (dir / ".lock").string();
+  fd_ = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (fd_ < 0) fail("{}: cannot create: {}", path, std::strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) fail("{}", busy);
 }
 
 fs::path RunFolder::fold_file(int fold, const std::string& name) const {
@@ -123,10 +130,7 @@ RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::St
   }
   fs::create_directories(run);
   // One trainer per RUN: a second one would interleave checkpoints.
-  const auto lock = (run / ".lock").string();
-  lock_.fd = ::open(lock.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
-  if (lock_.fd < 0) fail("{}: cannot create: {}", lock, std::strerror(errno));
-  if (::flock(lock_.fd, LOCK_EX | LOCK_NB) != 0) fail("{}: another `airalign train` is using this run folder", dir_);
+  lock_.acquire(run, fmt::format("{}: another `airalign train` is using this run folder", dir_));
   remove_stale_temps(run);
   if (!fs::exists(run_file)) write_file_atomic(run_file, run_j.dump(2) + "\n");  // first: marks the folder as this run
   // folds.json is derived from the store and the seed; config.json may differ in the GPU index only.
