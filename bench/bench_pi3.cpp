@@ -5,6 +5,11 @@
 //
 //   build/bench/bench_pi3 [--weights W.safetensors] [--size 448] [--dtype f32|bf16|both] [--no-load]
 //                         [google-benchmark flags]
+//   build/bench/bench_pi3 --load-memory [--weights W.safetensors]
+//
+// --load-memory measures what a load costs and nothing else: for f32 (zero-copy, the file's pages mapped) and bf16
+// (converted copies), one child process loads the whole model and one only the feature path (pi3::Parts::Features,
+// what `extract`, `align` and `follow` load); each child's peak RSS, load seconds and bytes of the file paged in.
 //
 // Without --weights a full-size random checkpoint is written to $TMPDIR (3.8 GB) to time a real load. The GEMM is
 // measured before and after the model runs and the faster of the two is the reference (this VM's speed drifts).
@@ -15,6 +20,8 @@
 #include <torch/version.h>
 
 #include <chrono>
+#include <cstdio>
+#include <nlohmann/json.hpp>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
@@ -138,9 +145,62 @@ class RatioReporter : public benchmark::ConsoleReporter {
 
 }  // namespace
 
+// The child of --load-memory: loads `path` with `parts` in `dtype`, prints one line "load-child {json}".
+int load_child(const std::string& path, const std::string& parts, const std::string& dtype) {
+  const long long rss0 = rss_bytes();
+  auto t0 = std::chrono::steady_clock::now();
+  auto l = pi3::load_pi3(path, "", pi3::Precision::make(dtype == "bf16" ? at::kBFloat16 : at::kFloat, at::kCPU),
+                         parts == "features" ? pi3::Parts::Features : pi3::Parts::All);
+  const double secs = seconds_since(t0);
+  std::cout << fmt::format(
+                   "load-child {{\"parts\": \"{}\", \"dtype\": \"{}\", \"seconds\": {:.3f}, \"rss_before\": {}, "
+                   "\"peak_rss\": {}, \"rss\": {}, \"bytes_paged\": {}, \"bytes_released\": {}, \"parameters\": {}, \"skipped_parameters\": {}}}",
+                   parts, dtype, secs, rss0, peak_rss_bytes(), rss_bytes(), l.stats.bytes_paged, l.stats.bytes_released, l.stats.parameters,
+                   l.stats.skipped_parameters)
+            << std::endl;
+  return 0;
+}
+
+// --load-memory: the four children, one after another, and their figures side by side.
+int load_memory(const std::string& path) {
+  std::cout << fmt::format("load memory: {} ({:.2f} GB); each row is a fresh process that only loads it\n", path,
+                           std::filesystem::file_size(path) / 1e9);
+  std::cout << fmt::format("{:<6} {:<9} {:>9} {:>14} {:>14} {:>13} {:>13}\n", "dtype", "parts", "load s",
+                           "peak RSS MiB", "RSS after MiB", "paged in MiB", "parameters");
+  for (const char* dtype : {"f32", "bf16"}) {
+    long long whole = 0;
+    for (const char* parts : {"all", "features"}) {
+      const std::string cmd = fmt::format("'{}' --load-child {} {} '{}'",
+                                          std::filesystem::read_symlink("/proc/self/exe").string(), parts, dtype, path);
+      FILE* f = ::popen(cmd.c_str(), "r");
+      if (!f) throw std::runtime_error("bench_pi3: cannot start " + cmd);
+      std::string out;
+      char buf[4096];
+      while (std::fgets(buf, sizeof buf, f)) out += buf;
+      const int rc = ::pclose(f);
+      const auto at = out.find("load-child ");
+      if (rc != 0 || at == std::string::npos) {
+        std::cerr << "bench_pi3: the load child failed (" << cmd << "):\n" << out;
+        return 1;
+      }
+      auto j = nlohmann::json::parse(out.substr(at + 11, out.find('\n', at) - at - 11));
+      const long long peak = j["peak_rss"].get<long long>();
+      if (std::string(parts) == "all") whole = peak;
+      std::cout << fmt::format("{:<6} {:<9} {:>9.2f} {:>14.0f} {:>14.0f} {:>13.0f} {:>13}{}\n", dtype, parts,
+                               j["seconds"].get<double>(), peak / 1048576.0, j["rss"].get<long long>() / 1048576.0,
+                               j["bytes_paged"].get<double>() / 1048576.0, j["parameters"].get<long long>(),
+                               whole > 0 && peak != whole
+                                   ? fmt::format("  ({:+.1f}% peak)", 100.0 * (double(peak) / double(whole) - 1))
+                                   : "");
+    }
+  }
+  return 0;
+}
+
 int main(int argc, char** argv) {
+  if (argc == 5 && std::string(argv[1]) == "--load-child") return load_child(argv[4], argv[2], argv[3]);
   benchmark::Initialize(&argc, argv);
-  bool do_load = true;
+  bool do_load = true, load_mem = false;
   std::string which = "both";
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -150,6 +210,8 @@ int main(int argc, char** argv) {
       g_size = std::atoll(argv[++i]);
     else if (a == "--no-load")
       do_load = false;
+    else if (a == "--load-memory")
+      load_mem = true;
     else if (a == "--dtype" && i + 1 < argc)
       which = argv[++i];
     else {
@@ -177,6 +239,15 @@ int main(int argc, char** argv) {
     std::cout << fmt::format("wrote a full-size random checkpoint ({:.2f} GB) in {:.1f}s\n",
                              std::filesystem::file_size(tmp) / 1e9, seconds_since(t0));
     path = tmp.string();
+  }
+  if (load_mem) {
+    if (path.empty()) {
+      std::cerr << "bench_pi3: --load-memory needs a checkpoint (--weights, or no --no-load)\n";
+      return 2;
+    }
+    const int rc = load_memory(path);
+    if (!tmp.empty()) std::filesystem::remove(tmp);
+    return rc;
   }
   if (!path.empty()) {
     auto t0 = std::chrono::steady_clock::now();

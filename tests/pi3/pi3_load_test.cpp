@@ -25,12 +25,12 @@ io::NamedTensors tiny_weights() {
   return ts;
 }
 
-std::string load_error(const io::NamedTensors& ts) {
+std::string load_error(const io::NamedTensors& ts, Parts parts = Parts::All) {
   test::TempDir d;
   auto p = d.str("w.safetensors");
   io::write_safetensors(p, ts);
   try {
-    load_pi3(p, data_path("pi3_tiny/config.json"), Precision::make(at::kFloat, at::kCPU));
+    load_pi3(p, data_path("pi3_tiny/config.json"), Precision::make(at::kFloat, at::kCPU), parts);
   } catch (const Error& e) {
     return e.what();
   }
@@ -78,6 +78,98 @@ TEST(Pi3Load, ConvertsStoredDtypes) {
   EXPECT_EQ(z.stats.zero_copy, z.stats.tensors);
   EXPECT_GT(z.stats.prefault_seconds, 0.0);  // the mapping was paged in at load
   EXPECT_EQ(z.stats.parameters, 661756);
+}
+
+// The weights features() never reads, named here independently of the loader's list.
+bool off_feature_path(const std::string& k) {
+  for (const char* p : {"conf_decoder.", "conf_head.", "point_head.", "camera_head.fc_t.", "camera_head.fc_rot."})
+    if (k.rfind(p, 0) == 0) return true;
+  return false;
+}
+
+TEST(Pi3Load, FeaturePathLoadGivesTheSameFeaturesAndLeavesTheRestEmpty) {
+  const auto w = data_path("pi3_tiny/weights.safetensors"), c = data_path("pi3_tiny/config.json");
+  auto whole = load_pi3(w, c, Precision::make(at::kFloat, at::kCPU));
+  auto feat = load_pi3(w, c, Precision::make(at::kFloat, at::kCPU), Parts::Features);
+  EXPECT_EQ(feat.model->parts(), Parts::Features);
+  EXPECT_EQ(whole.model->parts(), Parts::All);
+
+  // What was left out: exactly the keys off the feature path, as counted from the file itself.
+  auto file = io::SafetensorsFile::open(w);
+  int64_t off = 0, off_params = 0;
+  uint64_t on_bytes = 0;
+  for (const auto& e : file->tensors()) {
+    if (off_feature_path(e.name)) {
+      ++off;
+      off_params += static_cast<int64_t>(e.numel);  // all of them are parameters (the buffers are image mean/std)
+    } else {
+      on_bytes += e.end - e.begin;
+    }
+  }
+  ASSERT_GT(off, 0);
+  EXPECT_EQ(feat.stats.skipped, off);
+  EXPECT_EQ(feat.stats.skipped_parameters, off_params);
+  EXPECT_EQ(feat.stats.parameters + feat.stats.skipped_parameters, whole.stats.parameters);
+  EXPECT_EQ(feat.stats.tensors + feat.stats.skipped, whole.stats.tensors);
+  EXPECT_EQ(feat.stats.bytes_paged, on_bytes);
+  EXPECT_EQ(whole.stats.bytes_paged, file->header().data_size);
+  EXPECT_LT(feat.stats.bytes_paged, whole.stats.bytes_paged);
+
+  auto whole_params = whole.model->named_parameters(true);
+  for (const auto& kv : feat.model->named_parameters(true)) {
+    if (off_feature_path(kv.key()))
+      EXPECT_EQ(kv.value().numel(), 0) << kv.key();
+    else
+      EXPECT_TRUE(at::equal(kv.value(), whole_params[kv.key()])) << kv.key();
+  }
+
+  // The features are those of the whole model, bit for bit; the full forward pass is refused with a reason.
+  auto ref = io::SafetensorsFile::open(data_path("pi3_tiny/outputs.safetensors"));
+  auto images = io::tensor(*ref, "images").to(at::kFloat);
+  const int64_t B = images.size(0), N = images.size(1), H = images.size(3), W = images.size(4);
+  const int64_t p = whole.config.config.patch_size;
+  at::NoGradGuard ng;
+  auto run = [&](const Pi3Impl& m) {
+    auto tokens = m.encode(images.reshape({B * N, 3, H, W}));
+    return m.features(tokens, B, N, H / p, W / p);
+  };
+  auto a = run(*whole.model), b = run(*feat.model);
+  EXPECT_TRUE(at::equal(a.cam, b.cam));
+  EXPECT_TRUE(at::equal(a.pts, b.pts));
+  try {
+    feat.model->forward(images);
+    ADD_FAILURE() << "forward ran on a features-only model";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("loaded for features only"), std::string::npos) << e.what();
+  }
+
+  // Still a strict load: a missing or misshapen key off the feature path is refused all the same.
+  auto ts = tiny_weights();
+  ts.erase(std::remove_if(ts.begin(), ts.end(), [](auto& kv) { return kv.first == "conf_head.proj.weight"; }),
+           ts.end());
+  auto m = load_error(ts, Parts::Features);
+  EXPECT_NE(m.find("missing keys (1)"), std::string::npos) << m;
+  EXPECT_NE(m.find("conf_head.proj.weight"), std::string::npos) << m;
+  ts = tiny_weights();
+  for (auto& [k, v] : ts)
+    if (k == "conf_decoder.blocks.0.norm1.bias") v = at::zeros({v.size(0) + 1});
+  m = load_error(ts, Parts::Features);
+  EXPECT_NE(m.find("mismatched keys (1)"), std::string::npos) << m;
+  EXPECT_NE(m.find("conf_decoder.blocks.0.norm1.bias"), std::string::npos) << m;
+
+  // In bf16 the trunk is converted: the skipped tensors are not, and stay empty in their target dtype.
+  auto bf = load_pi3(w, c, Precision::make(at::kBFloat16, at::kCPU), Parts::Features);
+  EXPECT_EQ(bf.model->conf_decoder->linear_out->weight.numel(), 0);
+  EXPECT_EQ(bf.stats.skipped, off);
+  // The trunk's f32 pages were dropped again once converted (whole pages only: the tiny tensors are small, so
+  // fewer bytes than they hold); the heads, kept in f32, still alias the file.
+  EXPECT_GT(bf.stats.bytes_released, 0u);
+  EXPECT_GT(bf.stats.zero_copy, 0);
+  EXPECT_TRUE(bf.model->weights_file->aliases_mapping(bf.model->camera_head->more_mlps->at<LinearImpl>(0).weight.data_ptr()));
+  auto bf_whole = load_pi3(w, c, Precision::make(at::kBFloat16, at::kCPU));
+  auto bb = run(*bf_whole.model), bc = run(*bf.model);
+  EXPECT_TRUE(at::equal(bb.cam, bc.cam));
+  EXPECT_TRUE(at::equal(bb.pts, bc.pts));
 }
 
 TEST(Pi3Load, ReducedPrecisionKeepsHeadsAndNormsInFloat32) {

@@ -102,7 +102,8 @@ Aligner Aligner::load(const AlignerOptions& o) {
         "{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
         "on",
         o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
-  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device));
+  // The feature path only (no confidence decoder, point head or pose layers): less memory, fewer pages read.
+  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device), pi3::Parts::Features);
   if (loaded.config.config.to_json() != rec.at("backbone_config"))
     fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
          o.weights, loaded.config.source);

@@ -354,9 +354,11 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   auto index = data::load_pair_index(o.data_root, split, io_opts);
   if (index.pairs.empty()) fail("{}: the {} split selects no pairs", o.data_root, o.split);
 
-  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, device));
-  spdlog::info("extract: pi3 {} ({} parameters, config {}), {} on {}", o.weights, loaded.stats.parameters,
-               loaded.config.source, dtype_name(dtype), device.str());
+  // Only the feature path's weights: the confidence decoder and the pixel and pose heads are never run here.
+  auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, device), pi3::Parts::Features);
+  spdlog::info("extract: pi3 {} ({} parameters on the feature path, {} left unloaded; config {}), {} on {}", o.weights,
+               loaded.stats.parameters, loaded.stats.skipped_parameters, loaded.config.source, dtype_name(dtype),
+               device.str());
   FeatureExtractor fx(loaded.model, {o.image_size, o.image_size}, resize);
   const int64_t batch = o.batch > 0 ? o.batch : auto_batch(fx);
   sum.batch = batch;

@@ -228,23 +228,64 @@ std::shared_ptr<SafetensorsFile> SafetensorsFile::open(const std::string& path) 
   return f;
 }
 
+namespace {
+// Pages in [p, p + len) of a mapping: MADV_POPULATE_READ (Linux 5.14+), else one read per page (the mapping is
+// private, so reading never copies a page).
+void populate(const uint8_t* p, size_t len) {
+  if (len == 0) return;
+#ifdef MADV_POPULATE_READ
+  if (::madvise(const_cast<uint8_t*>(p), len, MADV_POPULATE_READ) == 0) return;
+#endif
+  const long page = ::sysconf(_SC_PAGESIZE);
+  const auto* b = static_cast<const volatile uint8_t*>(p);
+  uint8_t sink = 0;
+  for (size_t off = 0; off < len; off += static_cast<size_t>(page)) sink ^= b[off];
+  (void)sink;
+}
+}  // namespace
+
 double SafetensorsFile::prefault() const {
   const auto t0 = std::chrono::steady_clock::now();
+  if (map_ && map_len_ > 0) populate(static_cast<const uint8_t*>(map_), map_len_);
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+double SafetensorsFile::prefault(std::vector<std::pair<uint64_t, uint64_t>> ranges) const {
+  const auto t0 = std::chrono::steady_clock::now();
   if (map_ && map_len_ > 0) {
-    bool done = false;
-#ifdef MADV_POPULATE_READ
-    done = ::madvise(map_, map_len_, MADV_POPULATE_READ) == 0;  // Linux 5.14+
-#endif
-    if (!done) {
-      // Older kernels: read one byte of every page (the mapping is private, so reading never copies a page).
-      const long page = ::sysconf(_SC_PAGESIZE);
-      const auto* b = static_cast<const volatile uint8_t*>(map_);
-      uint8_t sink = 0;
-      for (size_t off = 0; off < map_len_; off += static_cast<size_t>(page)) sink ^= b[off];
-      (void)sink;
+    const auto page = static_cast<uint64_t>(::sysconf(_SC_PAGESIZE));
+    const auto* base = static_cast<const uint8_t*>(map_);
+    const auto data_start = static_cast<uint64_t>(data_ - base);
+    // Mapping offsets, widened to whole pages, sorted and merged so no page is asked for twice.
+    for (auto& [b, e] : ranges) {
+      b = std::min<uint64_t>(data_start + b, map_len_) / page * page;
+      e = std::min<uint64_t>((data_start + e + page - 1) / page * page, map_len_);
     }
+    std::sort(ranges.begin(), ranges.end());
+    uint64_t cur_b = 0, cur_e = 0;
+    for (const auto& [b, e] : ranges) {
+      if (b > cur_e) {
+        populate(base + cur_b, cur_e - cur_b);
+        cur_b = b;
+      }
+      cur_e = std::max(cur_e, e);
+    }
+    populate(base + cur_b, cur_e - cur_b);
   }
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+uint64_t SafetensorsFile::release(uint64_t begin, uint64_t end) const {
+  if (!map_ || end <= begin) return 0;
+  const auto page = static_cast<uint64_t>(::sysconf(_SC_PAGESIZE));
+  const auto* base = static_cast<const uint8_t*>(map_);
+  const auto data_start = static_cast<uint64_t>(data_ - base);
+  const uint64_t b = (data_start + begin + page - 1) / page * page;
+  const uint64_t e = std::min<uint64_t>(data_start + end, map_len_) / page * page;
+  if (e <= b) return 0;
+  // The mapping is private and these pages were only read: dropping them loses nothing.
+  if (::madvise(const_cast<uint8_t*>(base) + b, e - b, MADV_DONTNEED) != 0) return 0;
+  return e - b;
 }
 
 SafetensorsFile::~SafetensorsFile() {

@@ -84,6 +84,12 @@ class SafetensorsFile : public std::enable_shared_from_this<SafetensorsFile> {
   // tensors aliasing the mapping do not fault pages in, one by one, during the first forward pass. Reads the file
   // from disk if the page cache does not hold it. Returns the seconds it took.
   double prefault() const;
+  // The same for some ranges [begin, end) of the data section only (TensorEntry offsets; merged, page-aligned).
+  double prefault(std::vector<std::pair<uint64_t, uint64_t>> ranges) const;
+  // Drops this process's pages of the data-section range [begin, end) (whole pages inside it only, so no other
+  // tensor's bytes): after a tensor was converted to a copy, its file pages need not stay resident. Reading the
+  // range again pages it back in from the file. Returns the bytes released.
+  uint64_t release(uint64_t begin, uint64_t end) const;
   // A tensor's elements, copied out (any alignment); throws naming the file and tensor unless its dtype is I64 / F64.
   std::vector<int64_t> values_i64(const std::string& name) const;
   std::vector<double> values_f64(const std::string& name) const;

@@ -311,7 +311,17 @@ ViewFeatures Pi3Impl::features(const at::Tensor& tokens, int64_t B, int64_t N, i
   return {cam.more_mlps, patch_mean(pts_hidden)};
 }
 
+bool on_feature_path(const std::string& key) {
+  for (const char* prefix : {"conf_decoder.", "conf_head.", "point_head.", "camera_head.fc_t.", "camera_head.fc_rot."})
+    if (key.rfind(prefix, 0) == 0) return false;
+  return true;
+}
+
 Pi3Output Pi3Impl::forward(const at::Tensor& images, Taps* taps) const {
+  if (parts_ == Parts::Features)
+    fail(
+        "pi3: this model was loaded for features only (no confidence decoder, point head or camera pose); load it "
+        "whole for the full forward pass");
   if (images.dim() != 5 || images.size(2) != 3)
     fail("pi3: input images must be [B, N, 3, H, W], got {}", c10::str(images.sizes()));
   const int64_t B = images.size(0), N = images.size(1), H = images.size(3), W = images.size(4);
@@ -407,10 +417,15 @@ int64_t count_parameters(const Pi3Impl& m) {
   return n;
 }
 
-LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile> file, const Precision& p) {
+LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile> file, const Precision& p,
+                       Parts parts) {
   auto t0 = std::chrono::steady_clock::now();
   std::map<std::string, at::Tensor> slots;
-  for (auto& kv : model.named_parameters(true)) slots.emplace(kv.key(), kv.value());
+  std::set<std::string> parameter_names;
+  for (auto& kv : model.named_parameters(true)) {
+    slots.emplace(kv.key(), kv.value());
+    parameter_names.insert(kv.key());
+  }
   for (auto& kv : model.named_buffers(true)) slots.emplace(kv.key(), kv.value());
 
   std::vector<std::string> missing, unexpected, mismatched;
@@ -446,30 +461,54 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
   LoadStats st;
   auto targets = model.target_dtypes(p);
   torch::NoGradGuard ng;
+  std::vector<std::pair<uint64_t, uint64_t>> paged;  // data-section ranges of zero-copy tensors
   for (auto& [name, slot] : slots) {
+    if (parts == Parts::Features && !on_feature_path(name)) {
+      // Checked above like every key; left empty (frees the construction's storage), never read.
+      slot.set_data(torch::empty({0}, torch::TensorOptions().dtype(targets.at(name)).device(p.device)));
+      ++st.skipped;
+      if (parameter_names.count(name)) st.skipped_parameters += static_cast<int64_t>(file->find(name)->numel);
+      continue;
+    }
     auto src = io::tensor(*file, name);  // CPU, aliasing the mapping when aligned
     auto dst = src.scalar_type() == targets.at(name) && p.device.is_cpu() ? src : src.to(p.device, targets.at(name));
-    if (src.numel() > 0 && file->aliases_mapping(dst.data_ptr()))
+    const auto* e = file->find(name);
+    if (src.numel() > 0 && file->aliases_mapping(dst.data_ptr())) {
       ++st.zero_copy;
-    else
+      paged.emplace_back(e->begin, e->end);
+    } else {
       ++st.converted;
+      // The converted copy is all the model keeps: the file pages read to make it need not stay resident.
+      if (src.numel() > 0 && file->aliases_mapping(src.data_ptr())) st.bytes_released += file->release(e->begin, e->end);
+    }
     slot.set_data(dst);
     ++st.tensors;
   }
   model.set_precision(p);  // no-op for tensors already in place; records the precision
-  if (st.zero_copy > 0) st.prefault_seconds = file->prefault();
+  model.set_parts(parts);
+  if (st.zero_copy > 0) {
+    // The whole data section when every tensor aliases it (one call), else only the ranges in use.
+    if (parts == Parts::All && st.converted == 0) {
+      st.prefault_seconds = file->prefault();
+      st.bytes_paged = file->header().data_size;
+    } else {
+      st.prefault_seconds = file->prefault(paged);
+      for (const auto& [b, e] : paged) st.bytes_paged += e - b;
+    }
+  }
   model.weights_file = std::move(file);
   st.parameters = count_parameters(model);
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return st;
 }
 
-LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p) {
+LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p,
+                   Parts parts) {
   auto file = io::SafetensorsFile::open(weights_path);
   LoadedPi3 out;
   out.config = resolve_config(config_path, *file);
   out.model = Pi3(out.config.config);
-  out.stats = load_weights(*out.model, file, p);
+  out.stats = load_weights(*out.model, file, p, parts);
   return out;
 }
 

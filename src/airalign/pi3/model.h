@@ -142,11 +142,19 @@ struct ViewFeatures {
   at::Tensor pts;  // [V, point_decoder.out_dim]  p_v: patch-token mean of the point decoder's output
 };
 
+// Which of π³'s weights a load fills. Features: what Pi3Impl::features() runs (encoder, decoder, camera decoder and
+// camera head up to more_mlps, point decoder); the confidence decoder and head, the point head and the camera
+// head's fc_t / fc_rot stay empty (0 elements), so they take no memory and their pages of the file are never read.
+enum class Parts { All, Features };
+// Whether a checkpoint key is one that Parts::Features loads.
+bool on_feature_path(const std::string& key);
+
 class Pi3Impl : public torch::nn::Module {
  public:
   explicit Pi3Impl(const Pi3Config& c);
 
-  // Full π³: images [B, N, 3, H, W] in [0, 1] (H, W multiples of the patch size).
+  // Full π³: images [B, N, 3, H, W] in [0, 1] (H, W multiples of the patch size). Refused on a model loaded with
+  // Parts::Features.
   Pi3Output forward(const at::Tensor& images, Taps* taps = nullptr) const;
 
   // Encoder per view: images [V, 3, H, W] in [0, 1] -> patch tokens [V, ph*pw, dim] (activation dtype).
@@ -162,6 +170,8 @@ class Pi3Impl : public torch::nn::Module {
   void set_precision(const Precision& p);
   const Precision& precision() const { return prec_; }
   const Pi3Config& config() const { return cfg_; }
+  Parts parts() const { return parts_; }
+  void set_parts(Parts p) { parts_ = p; }  // load_weights records what it filled
   // dtype each parameter/buffer should have under `p`.
   std::map<std::string, c10::ScalarType> target_dtypes(const Precision& p) const;
 
@@ -182,6 +192,7 @@ class Pi3Impl : public torch::nn::Module {
   bool is_global_block(int64_t i) const;
   Pi3Config cfg_;
   Precision prec_;
+  Parts parts_ = Parts::All;
 };
 TORCH_MODULE(Pi3);
 
@@ -190,7 +201,10 @@ std::vector<std::pair<std::string, std::vector<int64_t>>> state_layout(const Pi3
 
 struct LoadStats {
   int64_t tensors = 0, zero_copy = 0, converted = 0;
-  int64_t parameters = 0;  // element count of parameters (buffers excluded)
+  int64_t parameters = 0;  // element count of the parameters loaded (buffers excluded)
+  int64_t skipped = 0, skipped_parameters = 0;  // tensors (and their parameter elements) left empty by Parts
+  uint64_t bytes_paged = 0;                     // bytes of the file's data section paged in (zero-copy tensors)
+  uint64_t bytes_released = 0;                  // file pages dropped again after their tensor was converted
   double seconds = 0;           // the whole load, prefault included
   double prefault_seconds = 0;  // paging in the mapping that zero-copy tensors alias (0 when none do)
 };
@@ -198,8 +212,10 @@ struct LoadStats {
 // Strict load: every key of the model present in the file with the same shape and every key of the file used.
 // On failure the error lists missing, unexpected and mismatched keys. Tensors already in the target dtype on the
 // CPU alias the mapping (no copy); the mapping is then paged in at once (SafetensorsFile::prefault), so the first
-// forward pass runs as fast as the next.
-LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile> file, const Precision& p);
+// forward pass runs as fast as the next. With Parts::Features every key is still checked (names, shapes, dtypes),
+// but only the feature path's tensors are read, converted or paged in.
+LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile> file, const Precision& p,
+                       Parts parts = Parts::All);
 
 // Builds a model from a checkpoint: config from `config_path` or inferred, then a strict load.
 struct LoadedPi3 {
@@ -207,7 +223,8 @@ struct LoadedPi3 {
   ResolvedConfig config;
   LoadStats stats;
 };
-LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p);
+LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p,
+                   Parts parts = Parts::All);
 
 // Seeded random weights in the real layout (for tests, benchmarks and the offline demo): Linear weights
 // N(0, 1/fan_in), biases N(0, 0.02²), norms γ=1+N(0, 0.1²) β=N(0, 0.02²), layer-scale γ~U(0.1, 0.5),
