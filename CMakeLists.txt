@@ -11,6 +11,7 @@ set(AIRALIGN_FUZZ_SECONDS 20 CACHE STRING "Seconds per fuzz target in the CTest 
 option(AIRALIGN_USE_TCMALLOC "Link tcmalloc (big speed-up for attention on these VMs)" ON)
 option(AIRALIGN_UNITY "Unity build: a handful of source files per translation unit (halves the build on 2 cores)" ON)
 option(AIRALIGN_PCH "Precompiled headers: libtorch's, nlohmann-json's and spdlog's headers parsed once per build" ON)
+option(AIRALIGN_BUILD_PYTHON "Build the Python module (python/airalign; `pip install .` turns it on)" OFF)
 option(AIRALIGN_REQUIRE_CUDA "Fail at configure time unless the libtorch found has CUDA (scripts/build-cuda.sh)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -44,7 +45,35 @@ set(AIRALIGN_EXTRA_PREFIX_PATH "" CACHE STRING "Prefixes searched first for depe
 if(AIRALIGN_EXTRA_PREFIX_PATH)
   list(PREPEND CMAKE_PREFIX_PATH ${AIRALIGN_EXTRA_PREFIX_PATH})
 endif()
+# The Python module builds against the torch of the Python it is built for (one libtorch per process): without a
+# Torch_DIR, that torch's CMake config is found through the interpreter (python/find_torch.py).
+if(AIRALIGN_BUILD_PYTHON)
+  find_package(Python 3.8 REQUIRED COMPONENTS Interpreter Development.Module)
+  if(NOT Torch_DIR)
+    execute_process(COMMAND ${Python_EXECUTABLE} ${CMAKE_SOURCE_DIR}/python/find_torch.py
+      OUTPUT_VARIABLE airalign_py_torch OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE airalign_rc)
+    if(NOT airalign_rc EQUAL 0 OR NOT airalign_py_torch)
+      message(FATAL_ERROR "airalign: no torch 2.x found for ${Python_EXECUTABLE}: install torch into that environment first")
+    endif()
+    list(PREPEND CMAKE_PREFIX_PATH ${airalign_py_torch})
+    set(Torch_DIR ${airalign_py_torch}/share/cmake/Torch CACHE PATH "" FORCE)
+    set(Caffe2_DIR ${airalign_py_torch}/share/cmake/Caffe2 CACHE PATH "" FORCE)
+  endif()
+  if(NOT CMAKE_CUDA_COMPILER AND EXISTS /usr/local/cuda/bin/nvcc)
+    set(CMAKE_CUDA_COMPILER /usr/local/cuda/bin/nvcc)
+  endif()
+  if(NOT DEFINED ENV{TORCH_CUDA_ARCH_LIST})
+    set(ENV{TORCH_CUDA_ARCH_LIST} "8.0;9.0")
+  endif()
+endif()
 find_package(Torch REQUIRED)
+# PyTorch's libtorch (2.x) is what the Python module links: its trees compile position-independent code, so that
+# `pip install .` can reuse a build-cuda/ tree (scripts/test-python.sh does) and only compile the module. -fPIC on
+# every translation unit, executables included (not the POSITION_INDEPENDENT_CODE property, which gives executables
+# -fPIE): one setting for all, so the precompiled headers stay valid across targets.
+if(Torch_VERSION VERSION_GREATER_EQUAL 2 OR AIRALIGN_BUILD_PYTHON)
+  add_compile_options(-fPIC)
+endif()
 find_package(nlohmann_json 3.9 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
@@ -381,4 +410,24 @@ if(AIRALIGN_BUILD_BENCH)
     set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bench)
     airalign_use_pch(${name} airalign-torch)
   endforeach()
+endif()
+
+# ---- the Python module (python/; docs/python.md) ---------------------------------------------------------------
+if(AIRALIGN_BUILD_PYTHON)
+  if(Torch_VERSION VERSION_LESS 2)
+    message(FATAL_ERROR "airalign: the Python module needs PyTorch's torch 2.x (found libtorch ${Torch_VERSION} at ${Torch_DIR})")
+  endif()
+  execute_process(COMMAND ${Python_EXECUTABLE} -m nanobind --cmake_dir OUTPUT_VARIABLE nanobind_ROOT
+    OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE airalign_rc)
+  if(NOT airalign_rc EQUAL 0)
+    message(FATAL_ERROR "airalign: nanobind not found for ${Python_EXECUTABLE} (pip install nanobind)")
+  endif()
+  # pip builds in a fresh isolated environment each time: forget where the previous build found nanobind.
+  unset(nanobind_DIR CACHE)
+  find_package(nanobind CONFIG REQUIRED)
+  # One translation unit: each one pays for parsing libtorch's and nanobind's headers.
+  nanobind_add_module(_airalign NB_STATIC python/src/module.cpp)
+  target_compile_definitions(_airalign PRIVATE AIRALIGN_VERSION="${PROJECT_VERSION}")
+  target_link_libraries(_airalign PRIVATE airalign_lib)
+  install(TARGETS _airalign LIBRARY DESTINATION airalign COMPONENT python)
 endif()

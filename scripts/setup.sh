@@ -16,6 +16,7 @@ if [ "${1:-}" != "--demo" ]; then
   packages+=(
     libgtest-dev libgmock-dev libbenchmark-dev python3-numpy
     clang libclang-rt-14-dev  # the sanitizer job and scripts/fuzz.sh: clang, libFuzzer, ASan, UBSan
+    python3-dev python3-venv python3-pip unzip  # the Python module (scripts/test-python.sh)
   )
 fi
 

@@ -6,8 +6,11 @@
 #                   clone, see scripts/build-cuda.sh)                  scripts/build-cuda.sh
 #      and on that build scripts/gpu-check.sh --cpu-smoke: every step of the GPU check on the CPU (exit 0), then
 #      once with a step made to fail (it must exit 1 and name the step in its JSON)
+#      and the Python module: `pip install .` into a virtual environment on the same PyTorch (its build folder is
+#      build-cuda/, so only the module compiles), then its pytest suite    scripts/test-python.sh
 #   3. build-san/   the suite under ASan + UBSan, plus bounded fuzzer runs   scripts/test-sanitized.sh
-# AIRALIGN_CUDA_JOB=0 skips step 2, AIRALIGN_SANITIZER_JOB=0 step 3. Extra arguments go to ctest. Each step prints
+# AIRALIGN_CUDA_JOB=0 skips step 2 (the Python module with it), AIRALIGN_PYTHON_JOB=0 the Python module alone,
+# AIRALIGN_SANITIZER_JOB=0 step 3. Extra arguments go to ctest. Each step prints
 # its wall time and the CPU it ran on, and a table of all steps comes last; the first failing step stops the run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -57,6 +60,9 @@ if [ "${AIRALIGN_CUDA_JOB:-1}" != 0 ]; then
   step "gpu-check --cpu-smoke (on build-cuda)" ./scripts/gpu-check.sh --cpu-smoke --skip-tests \
     --out "${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}/gpu-check-smoke"
   step "gpu-check --cpu-smoke with a failing step" gpu_check_failure_is_reported
+  if [ "${AIRALIGN_PYTHON_JOB:-1}" != 0 ]; then
+    step "Python module (pip install ., pytest)" ./scripts/test-python.sh
+  fi
 fi
 if [ "${AIRALIGN_SANITIZER_JOB:-1}" != 0 ]; then
   step "sanitizer job (ASan + UBSan, fuzzers)" ./scripts/test-sanitized.sh "$@"

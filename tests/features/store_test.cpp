@@ -54,6 +54,38 @@ ShardData make_shard(const StoreSpec& s, const std::string& name) {
   return d;
 }
 
+TEST(FeatureStore, OneShardReadsInItsOwnOrderAliasingItsFile) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  for (auto n : {"b", "a0", "a1"}) w.write_shard(make_shard(w.spec(), n));
+  auto d = read_shard(dir, "b");
+  EXPECT_EQ(d.name, "b");
+  EXPECT_EQ(d.device, "cpu");
+  ASSERT_EQ(d.pair_index.size(0), 3);
+  const std::vector<int64_t> planned = {6, 4, 5};  // the shard's write order, not sorted
+  auto f = io::SafetensorsFile::open(dir + "/shards/b.safetensors");
+  for (int64_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(d.pair_index[i].item<int64_t>(), planned[static_cast<size_t>(i)]);
+    EXPECT_FLOAT_EQ(d.f_cam[i][0].item<float>(), static_cast<float>(planned[static_cast<size_t>(i)]));
+    EXPECT_DOUBLE_EQ(d.range[i].item<double>(), -0.5 * static_cast<double>(planned[static_cast<size_t>(i)]));
+  }
+  EXPECT_TRUE(at::equal(d.f_pts, io::tensor(*f, "f_pts")));
+  // A name outside the plan, and a shard not written yet, are refused naming the store.
+  try {
+    read_shard(dir, "zz");
+    ADD_FAILURE() << "read an unknown shard";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no shard named \"zz\""), std::string::npos) << e.what();
+  }
+  test::TempDir tmp2;
+  auto dir2 = tmp2.str("store");
+  StoreWriter w2(dir2, make_spec());
+  w2.write_shard(make_shard(w2.spec(), "a0"));
+  EXPECT_THROW(read_shard(dir2, "b"), Error);
+  EXPECT_NO_THROW(read_shard(dir2, "a0"));
+}
+
 TEST(FeatureStore, RoundTripSortsRowsByPairIndex) {
   test::TempDir tmp;
   auto dir = tmp.str("store");

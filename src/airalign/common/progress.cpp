@@ -8,6 +8,18 @@
 
 namespace airalign {
 
+namespace {
+ProgressHook g_hook;
+bool g_quiet = false;
+}  // namespace
+
+ProgressHook set_progress_hook(ProgressHook hook, bool quiet) {
+  ProgressHook old = std::move(g_hook);
+  g_hook = std::move(hook);
+  g_quiet = g_hook && quiet;
+  return old;
+}
+
 std::string format_duration(double s) {
   if (!(s >= 0) || s > 1e9) return "?";
   long t = static_cast<long>(s + 0.5);
@@ -25,7 +37,7 @@ Progress::Progress(std::string label, int64_t total, std::string unit, int64_t d
 }
 
 Progress::~Progress() {
-  if (!finished_ && tty_) std::fputc('\n', stderr);
+  if (!finished_ && tty_ && !g_quiet) std::fputc('\n', stderr);
 }
 
 double Progress::rate() const {
@@ -35,6 +47,7 @@ double Progress::rate() const {
 
 void Progress::advance(int64_t n) {
   done_ += n;
+  if (g_hook) g_hook(ProgressEvent{label_, done_, total_, unit_, false});
   auto now = std::chrono::steady_clock::now();
   double since = std::chrono::duration<double>(now - last_print_).count();
   if ((tty_ && since >= 0.2) || (!tty_ && since >= 10.0)) {
@@ -44,6 +57,7 @@ void Progress::advance(int64_t n) {
 }
 
 void Progress::print(bool final) {
+  if (g_quiet) return;
   double r = rate();
   double eta = r > 0 ? static_cast<double>(total_ - done_) / r : -1;
   double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
@@ -70,6 +84,7 @@ void Progress::finish() {
   if (finished_) return;
   finished_ = true;
   print(true);
+  if (g_hook) g_hook(ProgressEvent{label_, done_, total_, unit_, true});
 }
 
 }  // namespace airalign

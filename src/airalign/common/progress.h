@@ -3,6 +3,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <string>
 
 namespace airalign {
@@ -32,5 +33,22 @@ class Progress {
 };
 
 std::string format_duration(double seconds);
+
+// An observer of every Progress of the process (the Python module's callback and Ctrl-C check): called on each
+// advance() and finish(), on the thread that advances the bar (the job's own thread, or a worker's under the job's
+// lock: one call at a time), with the label, the units done, the total and the unit name. It may throw to stop the
+// job: the exception leaves advance() and unwinds the job like any other error (outputs are written atomically, so
+// a rerun resumes).
+// With `quiet` the bar and the log lines are not printed (the observer shows progress its own way).
+struct ProgressEvent {
+  const std::string& label;
+  int64_t done, total;
+  const std::string& unit;
+  bool final;
+};
+using ProgressHook = std::function<void(const ProgressEvent&)>;
+// Installs `hook` (empty: none) and returns the one it replaces. Not thread-safe against running jobs: set it
+// before a job starts.
+ProgressHook set_progress_hook(ProgressHook hook, bool quiet);
 
 }  // namespace airalign

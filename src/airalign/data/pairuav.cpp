@@ -237,7 +237,8 @@ void run_in_parallel(size_t n, int threads, const std::string& progress, const s
         cv.notify_one();
       }
     });
-  {
+  std::exception_ptr stopped;  // a progress hook that threw (common/progress.h): the workers stop, then it is rethrown
+  try {
     std::unique_ptr<Progress> bar;
     if (!progress.empty()) bar = std::make_unique<Progress>(progress, n, "scenes");
     size_t shown = 0;
@@ -249,8 +250,12 @@ void run_in_parallel(size_t n, int threads, const std::string& progress, const s
       shown = d;
     }
     if (bar) bar->finish();
+  } catch (...) {
+    stopped = std::current_exception();
+    next.store(n);
   }
   for (auto& t : pool) t.join();
+  if (stopped) std::rethrow_exception(stopped);
 }
 
 // Every scene of the folder order, in parallel; rethrows the first crash (not a data problem) in folder order.

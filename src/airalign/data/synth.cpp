@@ -454,17 +454,19 @@ SynthResult generate_synth(const SynthOptions& o) {
     while (!stop) {
       size_t i = next++;
       if (i >= jobs.size()) return;
+      std::unique_lock<std::mutex> lk(mu, std::defer_lock);
       try {
         run_job(jobs[i]);
+        if (jobs[i].frame > 0 && progress) {
+          lk.lock();
+          progress->advance(1);  // a progress hook may throw to stop the job (common/progress.h)
+          lk.unlock();
+        }
       } catch (...) {
-        std::lock_guard<std::mutex> lk(mu);
+        if (!lk.owns_lock()) lk.lock();
         if (!error) error = std::current_exception();
         stop = true;
         return;
-      }
-      if (jobs[i].frame > 0 && progress) {
-        std::lock_guard<std::mutex> lk(mu);
-        progress->advance(1);
       }
     }
   };

@@ -236,6 +236,44 @@ FeatureTable load_store(const std::string& dir) {
   return t;
 }
 
+ShardData read_shard(const std::string& dir, const std::string& name) {
+  const StoreSpec s = read_manifest(dir);
+  const ShardPlan* plan = nullptr;
+  for (const auto& p : s.shards)
+    if (p.name == name) plan = &p;
+  if (!plan) {
+    std::string known;
+    for (size_t i = 0; i < s.shards.size() && i < 5; ++i) known += (i ? ", " : "") + s.shards[i].name;
+    fail("{}: no shard named \"{}\" in its manifest ({} shards: {}{})", dir, name, s.shards.size(), known,
+         s.shards.size() > 5 ? ", ..." : "");
+  }
+  std::shared_ptr<io::SafetensorsFile> f;
+  auto problem = shard_problem(dir, s, *plan, &f);
+  if (!problem.empty()) fail("{}: {}", dir, problem);
+  auto content = shard_content_problem(*f);
+  if (!content.empty()) fail("{}", content);
+  ShardData d;
+  d.name = name;
+  d.pair_index = io::tensor(*f, "pair_index");
+  d.f_cam = io::tensor(*f, "f_cam");
+  d.f_pts = io::tensor(*f, "f_pts");
+  auto check_finite = [&](const at::Tensor& x, const char* what) {
+    if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("{}: {} holds NaN or infinite values", f->path(), what);
+  };
+  check_finite(d.f_cam, "f_cam");
+  check_finite(d.f_pts, "f_pts");
+  if (s.labels) {
+    d.heading = io::tensor(*f, "heading");
+    d.range = io::tensor(*f, "range");
+    check_finite(d.heading, "heading");
+    check_finite(d.range, "range");
+  }
+  for (int64_t i : f->values_i64("skipped_pair_index")) d.skipped.push_back({i, "", ""});
+  auto dev = f->metadata().find("device");
+  if (dev != f->metadata().end()) d.device = dev->second;
+  return d;
+}
+
 StoreCheck check_store(const std::string& dir) {
   StoreCheck c;
   StoreSpec s;

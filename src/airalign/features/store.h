@@ -70,6 +70,11 @@ struct FeatureTable {
 // set, finite features and labels); refuses a store with missing or inconsistent shards, naming what is wrong.
 FeatureTable load_store(const std::string& dir);
 
+// One shard of a store, validated as load_store validates it (against the manifest, finite values, its content
+// checksum), its tensors aliasing the memory-mapped file where their alignment allows (no copy), rows in the
+// shard's own order. `name` is a shard of the manifest's plan (the file stem under shards/).
+ShardData read_shard(const std::string& dir, const std::string& name);
+
 struct StoreCheck {
   int64_t shards_planned = 0, shards_complete = 0, pairs_planned = 0, pairs_present = 0, pairs_skipped = 0;
   std::vector<std::string> problems;  // one line each; empty = complete and consistent

@@ -1,0 +1,617 @@
+// airalign's Python module (`import airalign`, docs/python.md): nanobind bindings of the library's controllers and
+// readers. Tensors cross the boundary through DLPack, without a copy where dtype and device allow: arrays come in
+// as nanobind ndarrays (numpy, torch, anything with __dlpack__) and are wrapped with at::from_blob; tensors go out
+// as torch tensors that own a reference to the libtorch tensor. Long calls release the GIL; progress goes through
+// the process-wide progress hook (common/progress.h), which also checks for Ctrl-C. The Python package
+// (python/airalign/__init__.py) adds keyword handling, path conversion, tqdm, and the torch version check.
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/optional.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+#include <torch/version.h>
+
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "airalign/align/aligner.h"
+#include "airalign/align/config.h"
+#include "airalign/align/predict.h"
+#include "airalign/align/trainer.h"
+#include "airalign/common/device_info.h"
+#include "airalign/common/error.h"
+#include "airalign/common/progress.h"
+#include "airalign/common/runtime.h"
+#include "airalign/eval/metric.h"
+#include "airalign/eval/predictions_csv.h"
+#include "airalign/eval/report.h"
+#include "airalign/eval/result_txt.h"
+#include "airalign/eval/score_files.h"
+#include "airalign/features/extract.h"
+#include "airalign/features/store.h"
+#include "airalign/features/store_read.h"
+#include "airalign/pi3/model.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using namespace airalign;
+
+namespace {
+
+// ---- exceptions ------------------------------------------------------------------------------------------------
+
+// Ctrl-C seen by the progress hook: unwinds the job, becomes KeyboardInterrupt at the boundary.
+struct Interrupted : std::exception {
+  const char* what() const noexcept override { return "interrupted"; }
+};
+
+// ---- tensors across the boundary -------------------------------------------------------------------------------
+
+c10::ScalarType scalar_of(nb::dlpack::dtype dt, const char* what) {
+  using nb::dlpack::dtype_code;
+  const auto code = static_cast<dtype_code>(dt.code);
+  if (dt.lanes == 1) {
+    if (code == dtype_code::Float && dt.bits == 32) return at::kFloat;
+    if (code == dtype_code::Float && dt.bits == 64) return at::kDouble;
+    if (code == dtype_code::Float && dt.bits == 16) return at::kHalf;
+    if (code == dtype_code::Bfloat && dt.bits == 16) return at::kBFloat16;
+    if (code == dtype_code::UInt && dt.bits == 8) return at::kByte;
+    if (code == dtype_code::Int && dt.bits == 64) return at::kLong;
+    if (code == dtype_code::Int && dt.bits == 32) return at::kInt;
+  }
+  usage_fail("{}: unsupported array dtype (code {}, {} bits)", what, static_cast<int>(dt.code), dt.bits);
+}
+
+nb::dlpack::dtype dlpack_of(c10::ScalarType t) {
+  using nb::dlpack::dtype_code;
+  auto mk = [](dtype_code c, int bits) {
+    nb::dlpack::dtype d;
+    d.code = static_cast<uint8_t>(c);
+    d.bits = static_cast<uint8_t>(bits);
+    d.lanes = 1;
+    return d;
+  };
+  switch (t) {
+    case at::kFloat: return mk(dtype_code::Float, 32);
+    case at::kDouble: return mk(dtype_code::Float, 64);
+    case at::kHalf: return mk(dtype_code::Float, 16);
+    case at::kBFloat16: return mk(dtype_code::Bfloat, 16);
+    case at::kByte: return mk(dtype_code::UInt, 8);
+    case at::kLong: return mk(dtype_code::Int, 64);
+    case at::kInt: return mk(dtype_code::Int, 32);
+    case at::kBool: return mk(dtype_code::Bool, 8);
+    default: fail("airalign: cannot hand a {} tensor to Python", c10::toString(t));
+  }
+}
+
+// A view of the caller's array (no copy). Valid while the ndarray is alive: used only inside the call.
+at::Tensor as_tensor(const nb::ndarray<>& a, const char* what) {
+  std::vector<int64_t> shape(a.ndim()), strides(a.ndim());
+  for (size_t i = 0; i < a.ndim(); ++i) {
+    shape[i] = static_cast<int64_t>(a.shape(i));
+    strides[i] = static_cast<int64_t>(a.stride(i));
+  }
+  c10::Device dev = c10::kCPU;
+  if (a.device_type() == nb::device::cuda::value)
+    dev = c10::Device(c10::kCUDA, static_cast<c10::DeviceIndex>(a.device_id()));
+  else if (a.device_type() != nb::device::cpu::value)
+    usage_fail("{}: arrays on device type {} are not supported (cpu or cuda)", what, a.device_type());
+  auto opts = at::TensorOptions().dtype(scalar_of(a.dtype(), what)).device(dev);
+  return at::from_blob(const_cast<void*>(a.data()), shape, strides, opts);
+}
+
+// An array of `Framework` (nb::pytorch, nb::numpy) sharing `t`'s memory: it keeps a reference to the tensor.
+template <typename Framework>
+nb::object share(const at::Tensor& t_in) {
+  auto* held = new at::Tensor(t_in);
+  nb::capsule owner(held, [](void* p) noexcept { delete static_cast<at::Tensor*>(p); });
+  const at::Tensor& t = *held;
+  std::vector<size_t> shape(static_cast<size_t>(t.dim()));
+  std::vector<int64_t> strides(static_cast<size_t>(t.dim()));
+  for (int64_t i = 0; i < t.dim(); ++i) {
+    shape[static_cast<size_t>(i)] = static_cast<size_t>(t.size(i));
+    strides[static_cast<size_t>(i)] = t.stride(i);
+  }
+  const int dev_type = t.is_cuda() ? nb::device::cuda::value : nb::device::cpu::value;
+  const int dev_id = t.is_cuda() ? t.device().index() : 0;
+  nb::ndarray<Framework> a(t.data_ptr(), shape.size(), shape.data(), owner, strides.data(), dlpack_of(t.scalar_type()),
+                           dev_type, dev_id);
+  return nb::cast(a, nb::rv_policy::reference);
+}
+
+nb::object to_python(const at::Tensor& t) { return t.defined() ? share<nb::pytorch>(t) : nb::none(); }
+
+// numpy has no bfloat16: such tensors come out as float32.
+nb::object to_numpy(const at::Tensor& t) {
+  if (!t.defined()) return nb::none();
+  at::Tensor c = t.cpu();
+  return share<nb::numpy>(c.scalar_type() == at::kBFloat16 ? c.to(at::kFloat) : c);
+}
+
+nb::object out_tensor(const at::Tensor& t, bool as_numpy) { return as_numpy ? to_numpy(t) : to_python(t); }
+
+// ---- progress and Ctrl-C -----------------------------------------------------------------------------------------
+
+// Installs a progress hook for the duration of one long call: it calls `callback(label, done, total, unit, final)`
+// (None: nothing) and checks for Ctrl-C, with the GIL held, at most every 50 ms except for final events.
+class ProgressScope {
+ public:
+  explicit ProgressScope(nb::object callback) : cb_(std::move(callback)) {
+    const bool quiet = !cb_.is_none();
+    prev_ = set_progress_hook([this](const ProgressEvent& e) { on_event(e); }, quiet);
+  }
+  ~ProgressScope() { set_progress_hook(std::move(prev_), false); }
+  ProgressScope(const ProgressScope&) = delete;
+  ProgressScope& operator=(const ProgressScope&) = delete;
+
+ private:
+  void on_event(const ProgressEvent& e) {
+    const auto now = std::chrono::steady_clock::now();
+    if (!e.final && now - last_ < std::chrono::milliseconds(50)) return;
+    last_ = now;
+    nb::gil_scoped_acquire gil;
+    if (PyErr_CheckSignals() != 0) {
+      PyErr_Clear();  // raised again as KeyboardInterrupt once the job has unwound
+      throw Interrupted();
+    }
+    if (!cb_.is_none()) cb_(e.label, e.done, e.total, e.unit, e.final);  // a Python error propagates as python_error
+  }
+  nb::object cb_;
+  ProgressHook prev_;
+  std::chrono::steady_clock::time_point last_{};
+};
+
+// ---- π³ ---------------------------------------------------------------------------------------------------------
+
+class PyPi3 {
+ public:
+  PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype) {
+    const auto dev = parse_device(device);
+    const auto dt = choose_compute_dtype(dtype, dev, "pi3");
+    loaded_ = pi3::load_pi3(weights, config, pi3::Precision::make(dt, dev));
+  }
+  // [B, N, 3, H, W] or [N, 3, H, W] as the model receives it: the caller's memory when dtype and device allow.
+  at::Tensor prepare(const nb::ndarray<>& images) const {
+    at::Tensor x = as_tensor(images, "images");
+    if (x.dim() == 4) x = x.unsqueeze(0);
+    if (x.dim() != 5 || x.size(2) != 3)
+      usage_fail("images: expected [B, N, 3, H, W] or [N, 3, H, W], got {}", c10::str(x.sizes()));
+    if (!at::isFloatingType(x.scalar_type()))
+      usage_fail("images: expected floating-point values in [0, 1], got {}", c10::toString(x.scalar_type()));
+    const auto& p = loaded_.model->precision();
+    return x.to(p.device, p.act);  // no copy when it already is (dtype, device)
+  }
+  nb::object prepared(const nb::ndarray<>& images) const { return to_python(prepare(images)); }
+
+  nb::dict forward(const nb::ndarray<>& images) const {
+    at::Tensor x = prepare(images);
+    pi3::Pi3Output out;
+    {
+      nb::gil_scoped_release nogil;
+      at::NoGradGuard ng;
+      out = loaded_.model->forward(x);
+    }
+    nb::dict d;
+    d["points"] = to_python(out.points);
+    d["local_points"] = to_python(out.local_points);
+    d["conf"] = to_python(out.conf);
+    d["camera_poses"] = to_python(out.camera_poses);
+    return d;
+  }
+
+  nb::tuple features(const nb::ndarray<>& images) const {
+    at::Tensor x = prepare(images);
+    pi3::ViewFeatures f;
+    {
+      nb::gil_scoped_release nogil;
+      at::NoGradGuard ng;
+      const int64_t B = x.size(0), N = x.size(1), H = x.size(3), W = x.size(4), p = loaded_.config.config.patch_size;
+      auto tokens = loaded_.model->encode(x.reshape({B * N, 3, H, W}));
+      f = loaded_.model->features(tokens, B, N, H / p, W / p);
+    }
+    return nb::make_tuple(to_python(f.cam), to_python(f.pts));
+  }
+
+  std::string config_json() const { return loaded_.config.config.to_json().dump(); }
+  std::string config_source() const { return loaded_.config.source; }
+  std::string device() const { return loaded_.model->precision().device.str(); }
+  std::string dtype() const { return dtype_name(loaded_.model->precision().compute); }
+  int64_t parameters() const { return loaded_.stats.parameters; }
+
+ private:
+  pi3::LoadedPi3 loaded_;
+};
+
+// ---- the Aligner ------------------------------------------------------------------------------------------------
+
+struct PyAlignResult {
+  double heading_deg, range_m, heading_spread_deg, range_std, total_ms;
+  bool self_pair;
+  std::string timings_json;
+};
+
+PyAlignResult to_result(const align::AlignResult& r) {
+  return {r.prediction.heading_deg, r.prediction.range_m, r.prediction.heading_spread_deg,
+          r.prediction.range_std,   r.total_ms,            r.self_pair,
+          r.timings.dump()};
+}
+
+class PyAligner {
+ public:
+  PyAligner(const std::string& weights, const std::string& model, const std::string& config,
+            const std::string& device, const std::string& dtype, bool verify_weights) {
+    align::AlignerOptions o;
+    o.weights = weights;
+    o.model = model;
+    o.config = config;
+    o.device = device;
+    o.dtype = dtype;
+    o.verify_weights = verify_weights;
+    o.validate();
+    nb::gil_scoped_release nogil;
+    a_ = std::make_unique<align::Aligner>(align::Aligner::load(o));
+  }
+
+  PyAlignResult align_paths(const std::string& source, const std::string& target) const {
+    nb::gil_scoped_release nogil;
+    return to_result(a_->align(source, target));
+  }
+  PyAlignResult align_frame_path(const std::string& frame) const {
+    nb::gil_scoped_release nogil;
+    return to_result(a_->align(frame));
+  }
+  PyAlignResult align_frame_array(const nb::ndarray<>& frame, const std::string& order) const {
+    auto [kind, t, view] = image_arg(frame, order);
+    nb::gil_scoped_release nogil;
+    return to_result(kind == 0 ? a_->align(view) : a_->align(t));
+  }
+  std::string set_target_path(const std::string& path) {
+    nb::gil_scoped_release nogil;
+    return a_->set_target(path).dump();
+  }
+  std::string set_target_array(const nb::ndarray<>& image, const std::string& order) {
+    auto [kind, t, view] = image_arg(image, order);
+    nb::gil_scoped_release nogil;
+    return (kind == 0 ? a_->set_target(view) : a_->set_target(t)).dump();
+  }
+  bool has_target() const { return a_->has_target(); }
+  std::string provenance() const { return a_->provenance().dump(); }
+  std::string load_timings() const { return a_->load_timings().dump(); }
+  size_t models() const { return a_->models(); }
+
+ private:
+  // An 8-bit [H, W, 3] buffer (kind 0, a PixelView over the caller's memory) or a float [3, H, W] image (kind 1).
+  static std::tuple<int, at::Tensor, io::PixelView> image_arg(const nb::ndarray<>& a, const std::string& order) {
+    at::Tensor t = as_tensor(a, "image");
+    if (t.scalar_type() == at::kByte) {
+      if (t.dim() != 3 || t.size(2) != 3 || t.stride(2) != 1 || t.stride(1) != 3 || !t.is_cpu())
+        usage_fail("image: an 8-bit image must be a CPU array [H, W, 3] with contiguous rows of pixels, got {}",
+                   c10::str(t.sizes()));
+      io::PixelView v;
+      v.data = t.data_ptr<uint8_t>();
+      v.height = t.size(0);
+      v.width = t.size(1);
+      v.stride = t.stride(0);
+      if (order == "rgb")
+        v.order = io::ChannelOrder::RGB;
+      else if (order == "bgr")
+        v.order = io::ChannelOrder::BGR;
+      else
+        usage_fail("order must be \"rgb\" or \"bgr\", got \"{}\"", order);
+      return {0, t, v};
+    }
+    if (!at::isFloatingType(t.scalar_type()) || t.dim() != 3 || t.size(0) != 3)
+      usage_fail("image: expected an 8-bit [H, W, 3] array or a float [3, H, W] RGB image in [0, 1], got {} {}",
+                 c10::toString(t.scalar_type()), c10::str(t.sizes()));
+    return {1, t, io::PixelView{}};
+  }
+  std::unique_ptr<align::Aligner> a_;
+};
+
+// ---- the feature store ------------------------------------------------------------------------------------------
+
+nb::dict table_dict(const at::Tensor& pair_index, const at::Tensor& f_cam, const at::Tensor& f_pts,
+                    const at::Tensor& heading, const at::Tensor& range, bool as_numpy) {
+  nb::dict d;
+  d["pair_index"] = out_tensor(pair_index, as_numpy);
+  d["f_cam"] = out_tensor(f_cam, as_numpy);
+  d["f_pts"] = out_tensor(f_pts, as_numpy);
+  d["heading"] = out_tensor(heading, as_numpy);
+  d["range"] = out_tensor(range, as_numpy);
+  return d;
+}
+
+nb::dict store_features(const std::string& dir, bool as_numpy) {
+  features::FeatureTable t;
+  {
+    nb::gil_scoped_release nogil;
+    t = features::load_store(dir);
+  }
+  return table_dict(t.pair_index, t.f_cam, t.f_pts, t.heading, t.range, as_numpy);
+}
+
+nb::dict store_shard(const std::string& dir, const std::string& name, bool as_numpy) {
+  features::ShardData s;
+  {
+    nb::gil_scoped_release nogil;
+    s = features::read_shard(dir, name);
+  }
+  return table_dict(s.pair_index, s.f_cam, s.f_pts, s.heading, s.range, as_numpy);
+}
+
+nb::dict store_pairs(const std::string& dir) {
+  const auto spec = features::read_manifest(dir);
+  std::vector<int64_t> idx;
+  std::vector<std::string> scene, json_path, a, b;
+  for (const auto& r : spec.pairs) {
+    idx.push_back(r.pair_index);
+    scene.push_back(r.scene);
+    json_path.push_back(r.json_path);
+    a.push_back(r.image_a);
+    b.push_back(r.image_b);
+  }
+  nb::dict d;
+  d["pair_index"] = idx;
+  d["scene"] = scene;
+  d["json_path"] = json_path;
+  d["image_a"] = a;
+  d["image_b"] = b;
+  return d;
+}
+
+std::vector<std::string> store_shard_names(const std::string& dir) {
+  std::vector<std::string> out;
+  for (const auto& s : features::read_manifest(dir).shards) out.push_back(s.name);
+  return out;
+}
+
+// ---- the metric -------------------------------------------------------------------------------------------------
+
+std::string metric_files(const std::string& pred, const std::string& truth, const std::optional<std::string>& rule) {
+  eval::ScoredFiles r;
+  {
+    nb::gil_scoped_release nogil;
+    r = eval::score_files(pred, truth, rule);
+  }
+  nlohmann::json j = eval::metrics_json(r.metrics);
+  j["pred"] = r.pred;
+  j["truth"] = r.truth;
+  return j.dump();
+}
+
+std::vector<double> doubles(const nb::ndarray<>& a, const char* what) {
+  at::Tensor t = as_tensor(a, what);
+  if (t.dim() != 1) usage_fail("{}: expected a 1-D array, got {}", what, c10::str(t.sizes()));
+  t = t.to(at::kCPU, at::kDouble).contiguous();
+  return std::vector<double>(t.data_ptr<double>(), t.data_ptr<double>() + t.numel());
+}
+
+std::string metric_arrays(const nb::ndarray<>& ph, const nb::ndarray<>& pr, const nb::ndarray<>& th,
+                          const nb::ndarray<>& tr, const std::string& rule) {
+  auto m = eval::evaluate(doubles(ph, "pred heading"), doubles(pr, "pred range"), doubles(th, "truth heading"),
+                          doubles(tr, "truth range"), eval::parse_rule(rule));
+  return eval::metrics_json(m).dump();
+}
+
+nb::tuple result_txt(const std::string& path) {
+  auto r = eval::read_result_txt(path);
+  return nb::make_tuple(r.heading, r.range);
+}
+
+nb::dict predictions_csv(const std::string& path) {
+  auto p = eval::read_predictions_csv(path);
+  std::vector<int64_t> idx;
+  std::vector<double> h, r, hs, rs;
+  for (const auto& row : p.rows) {
+    idx.push_back(row.pair_index);
+    h.push_back(row.heading);
+    r.push_back(row.range);
+    hs.push_back(row.heading_spread_deg);
+    rs.push_back(row.range_std);
+  }
+  nb::dict d;
+  d["pair_index"] = idx;
+  d["heading"] = h;
+  d["range"] = r;
+  d["heading_spread_deg"] = hs;
+  d["range_std"] = rs;
+  return d;
+}
+
+// ---- the long jobs ------------------------------------------------------------------------------------------------
+
+std::string run_extract(features::ExtractOptions o, nb::object progress) {
+  ProgressScope scope(std::move(progress));
+  features::ExtractSummary s;
+  {
+    nb::gil_scoped_release nogil;
+    s = features::run_extract(o);
+  }
+  nlohmann::json j = {{"rank", s.rank},
+                      {"world", s.world},
+                      {"shards_total", s.shards_total},
+                      {"shards_mine", s.shards_mine},
+                      {"shards_already", s.shards_already},
+                      {"shards_written", s.shards_written},
+                      {"pairs_written", s.pairs_written},
+                      {"pairs_skipped", s.pairs_skipped},
+                      {"seconds", s.seconds},
+                      {"pairs_per_second", s.pairs_per_second},
+                      {"batch", s.batch}};
+  return j.dump();
+}
+
+// The training options as `airalign train` resolves them: the config file, then each "key=value" of `sets`, then
+// the named options given (as sets, with the config's own checks and messages); validated once.
+std::string run_train(const std::string& features, const std::string& out, const std::string& config,
+                      const std::vector<std::string>& sets, nb::object progress) {
+  align::TrainConfig cfg;
+  if (!config.empty()) cfg = align::read_train_config(config);
+  for (const auto& s : sets) cfg.set(s);
+  cfg.validate("training config");
+  ProgressScope scope(std::move(progress));
+  align::TrainSummary s;
+  {
+    nb::gil_scoped_release nogil;
+    s = align::train_from_store(features, out, cfg);
+  }
+  return s.json.dump();
+}
+
+std::string run_predict(const align::PredictOptions& o, nb::object progress) {
+  ProgressScope scope(std::move(progress));
+  align::PredictResult r;
+  {
+    nb::gil_scoped_release nogil;
+    r = align::run_predict(o);
+  }
+  nlohmann::json j = {{"rows", r.rows}, {"self_pairs", r.self_pairs}, {"wrote_result_txt", r.wrote_result_txt}};
+  j["score"] = r.score ? nlohmann::json(*r.score) : nlohmann::json(nullptr);
+  return j.dump();
+}
+
+}  // namespace
+
+NB_MODULE(_airalign, m) {
+  m.doc() = "airalign's C++ core (use the airalign package, not this module)";
+  m.attr("torch_version") = TORCH_VERSION;
+  m.attr("version") = AIRALIGN_VERSION;
+
+  // Translators run newest first: the subclass (UsageError) is registered after its base (Error).
+  static nb::exception<Error> input_error(m, "InputError", PyExc_ValueError);
+  static nb::exception<UsageError> usage_error(m, "UsageError", PyExc_ValueError);
+  nb::register_exception_translator([](const std::exception_ptr& p, void*) {
+    try {
+      std::rethrow_exception(p);
+    } catch (const Interrupted&) {
+      PyErr_SetNone(PyExc_KeyboardInterrupt);
+    } catch (const std::filesystem::filesystem_error& e) {
+      PyErr_SetObject(PyExc_OSError,
+                      nb::make_tuple(e.code().value(), describe_exception(e), e.path1().string()).ptr());
+    } catch (const c10::Error& e) {
+      PyErr_SetString(PyExc_RuntimeError, describe_exception(e).c_str());
+    }
+  });
+
+  nb::class_<PyPi3>(m, "Pi3")
+      .def(nb::init<const std::string&, const std::string&, const std::string&, const std::string&>(), "weights"_a,
+           "config"_a, "device"_a, "dtype"_a)
+      .def("forward", &PyPi3::forward, "images"_a)
+      .def("features", &PyPi3::features, "images"_a)
+      .def("prepared", &PyPi3::prepared, "images"_a)
+      .def_prop_ro("config_json", &PyPi3::config_json)
+      .def_prop_ro("config_source", &PyPi3::config_source)
+      .def_prop_ro("device", &PyPi3::device)
+      .def_prop_ro("dtype", &PyPi3::dtype)
+      .def_prop_ro("parameters", &PyPi3::parameters);
+
+  nb::class_<PyAlignResult>(m, "AlignResult")
+      .def_ro("heading_deg", &PyAlignResult::heading_deg)
+      .def_ro("range_m", &PyAlignResult::range_m)
+      .def_ro("heading_spread_deg", &PyAlignResult::heading_spread_deg)
+      .def_ro("range_std", &PyAlignResult::range_std)
+      .def_ro("total_ms", &PyAlignResult::total_ms)
+      .def_ro("self_pair", &PyAlignResult::self_pair)
+      .def_ro("timings_json", &PyAlignResult::timings_json);
+
+  nb::class_<PyAligner>(m, "Aligner")
+      .def(nb::init<const std::string&, const std::string&, const std::string&, const std::string&,
+                    const std::string&, bool>(),
+           "weights"_a, "model"_a, "config"_a, "device"_a, "dtype"_a, "verify_weights"_a)
+      .def("align_paths", &PyAligner::align_paths)
+      .def("align_frame_path", &PyAligner::align_frame_path)
+      .def("align_frame_array", &PyAligner::align_frame_array)
+      .def("set_target_path", &PyAligner::set_target_path)
+      .def("set_target_array", &PyAligner::set_target_array)
+      .def_prop_ro("has_target", &PyAligner::has_target)
+      .def_prop_ro("provenance_json", &PyAligner::provenance)
+      .def_prop_ro("load_timings_json", &PyAligner::load_timings)
+      .def_prop_ro("models", &PyAligner::models);
+
+  m.def("set_log_level", [](const std::string& level) {
+    const auto l = spdlog::level::from_str(level == "warning" ? "warn" : level);
+    if (l == spdlog::level::off && level != "off")
+      usage_fail("log level must be debug, info, warning, error or off, got \"{}\"", level);
+    spdlog::set_level(l);
+  });
+  m.def("store_features", &store_features);
+  m.def("store_shard", &store_shard);
+  m.def("store_pairs", &store_pairs);
+  m.def("store_shard_names", &store_shard_names);
+  m.def("store_manifest_check", [](const std::string& dir) { (void)features::read_manifest(dir); });
+  m.def("metric_files", &metric_files);
+  m.def("metric_arrays", &metric_arrays);
+  m.def("read_result_txt", &result_txt);
+  m.def("read_predictions_csv", &predictions_csv);
+
+  m.def("extract",
+        [](const std::string& data, const std::string& weights, const std::string& out, const std::string& split,
+           const std::string& config, int64_t image_size, const std::string& resize, const std::string& dtype,
+           const std::string& store_dtype, const std::string& device, int64_t batch, const std::string& shard,
+           const std::vector<std::string>& scenes, int64_t pairs_per_scene, const std::string& subsample,
+           uint64_t seed, const std::string& on_bad_image, int64_t shard_pairs, int loader_threads, bool overlap,
+           bool verify_weights, nb::object progress) {
+          features::ExtractOptions o;
+          o.data_root = data;
+          o.weights = weights;
+          o.out = out;
+          o.split = split;
+          o.config = config;
+          o.image_size = image_size;
+          o.resize = resize;
+          o.dtype = dtype;
+          o.store_dtype = store_dtype;
+          o.device = device;
+          o.batch = batch;
+          o.shard = shard;
+          o.scenes = scenes;
+          o.pairs_per_scene = pairs_per_scene;
+          o.subsample = subsample;
+          o.seed = seed;
+          o.on_bad_image = on_bad_image;
+          o.shard_pairs = shard_pairs;
+          o.loader_threads = loader_threads;
+          o.overlap = overlap;
+          o.verify_weights = verify_weights;
+          return run_extract(o, std::move(progress));
+        },
+        "data"_a, "weights"_a, "out"_a, "split"_a, "config"_a, "image_size"_a, "resize"_a, "dtype"_a, "store_dtype"_a,
+        "device"_a, "batch"_a, "shard"_a, "scenes"_a, "pairs_per_scene"_a, "subsample"_a, "seed"_a, "on_bad_image"_a,
+        "shard_pairs"_a, "loader_threads"_a, "overlap"_a, "verify_weights"_a, "progress"_a.none());
+  m.def("train", &run_train, "features"_a, "out"_a, "config"_a, "sets"_a, "progress"_a.none());
+  m.def("predict",
+        [](const std::string& features, const std::string& model, const std::string& out, const std::string& snap,
+           double sigma_heading, double sigma_range, const std::string& device, int64_t batch, nb::object progress) {
+          align::PredictOptions o;
+          o.features = features;
+          o.model = model;
+          o.out = out;
+          o.snap = snap;
+          o.snap_options.sigma_heading_deg = sigma_heading;
+          o.snap_options.sigma_range_m = sigma_range;
+          o.device = device;
+          o.batch = batch;
+          return run_predict(o, std::move(progress));
+        },
+        "features"_a, "model"_a, "out"_a, "snap"_a, "sigma_heading"_a, "sigma_range"_a, "device"_a, "batch"_a,
+        "progress"_a.none());
+  m.def("default_extract_options", [] {
+    features::ExtractOptions o;
+    nlohmann::json j = {{"split", o.split},         {"image_size", o.image_size},
+                        {"resize", o.resize},       {"dtype", o.dtype},
+                        {"store_dtype", o.store_dtype}, {"device", o.device},
+                        {"batch", o.batch},         {"pairs_per_scene", o.pairs_per_scene},
+                        {"subsample", o.subsample}, {"seed", o.seed},
+                        {"on_bad_image", o.on_bad_image}, {"shard_pairs", o.shard_pairs},
+                        {"loader_threads", o.loader_threads}};
+    return j.dump();
+  });
+}

@@ -1,0 +1,273 @@
+"""The Python module against independent references: the CLI of the same build (pi3 dumps, eval --json, align),
+the `safetensors` package's own reader, and data pointers for zero-copy."""
+import json
+import os
+import pathlib
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+import airalign
+from conftest import CONFIG, DATA, WEIGHTS, run_cli
+
+# ---- π³ -------------------------------------------------------------------------------------------------------
+
+
+def test_forward_and_features_equal_the_cli_dump_bit_for_bit(tmp_path):
+    inputs = DATA / "pi3_tiny" / "outputs.safetensors"
+    dump = tmp_path / "dump.safetensors"
+    run_cli("-q", "pi3", "--weights", WEIGHTS, "--config", CONFIG, "--dtype", "f32", "--input", inputs, "--dump", dump)
+    ref = load_file(str(dump))
+    images = load_file(str(inputs))["images"].to(torch.float32)
+    pi3 = airalign.Pi3(WEIGHTS, config=CONFIG, dtype="f32")
+    assert pi3.dtype == "f32" and pi3.device == "cpu" and pi3.parameters > 0
+    out = pi3.forward(images)
+    compared = 0
+    for key in ("points", "local_points", "conf", "camera_poses"):
+        if key in ref:
+            assert torch.equal(out[key], ref[key]), key
+            compared += 1
+    assert compared >= 3, sorted(ref)
+    f_cam, f_pts = pi3.features(images)
+    B, N = images.shape[:2]
+    assert f_cam.shape[0] == B * N and f_pts.shape[0] == B * N
+    assert torch.equal(f_cam, ref["cam_more_mlps"].reshape(B * N, -1))
+    assert torch.equal(f_pts, ref["point_dec_patch_mean"].reshape(B * N, -1))
+    # [N, 3, H, W] is one view-set; numpy arrays go in as well.
+    f_cam3, _ = pi3.features(images[0].numpy())
+    assert torch.equal(f_cam3, f_cam)
+
+
+def test_images_are_not_copied_when_dtype_and_device_allow():
+    pi3 = airalign.Pi3(WEIGHTS, config=CONFIG, dtype="f32")
+    x = torch.rand(1, 2, 3, 56, 42)
+    assert pi3.prepared(x).data_ptr() == x.data_ptr()
+    a = np.random.rand(2, 3, 56, 42).astype(np.float32)
+    assert pi3.prepared(a).data_ptr() == a.ctypes.data
+    d = torch.rand(1, 2, 3, 56, 42, dtype=torch.float64)  # another dtype: converted, so a copy
+    assert pi3.prepared(d).data_ptr() != d.data_ptr()
+    # Outputs are torch tensors that share the library's memory: the same storage on every access.
+    f_cam, _ = pi3.features(x)
+    assert f_cam.is_contiguous() and f_cam.dtype == torch.float32
+
+
+# ---- the feature store ----------------------------------------------------------------------------------------------
+
+
+def test_store_reads_equal_the_safetensors_package(stores):
+    store = airalign.FeatureStore(stores["train"])
+    manifest = store.manifest
+    assert manifest["format"] == "airalign-feature-store"
+    names = store.shards
+    assert names
+    rows = []
+    for name in names:
+        mine = store.shard(name)
+        ref = load_file(os.path.join(stores["train"], "shards", name + ".safetensors"))
+        for key in ("pair_index", "f_cam", "f_pts", "heading", "range"):
+            assert torch.equal(mine[key], ref[key]), (name, key)
+        as_np = store.shard(name, as_numpy=True)
+        assert isinstance(as_np["f_cam"], np.ndarray)
+        assert np.array_equal(as_np["f_cam"], ref["f_cam"].numpy())
+        rows.append(ref)
+    whole = store.features()
+    order = torch.argsort(torch.cat([r["pair_index"] for r in rows]))
+    for key in ("pair_index", "f_cam", "f_pts", "heading", "range"):
+        assert torch.equal(whole[key], torch.cat([r[key] for r in rows])[order]), key
+    pairs = store.pairs
+    assert sorted(pairs["pair_index"]) == whole["pair_index"].tolist()
+    assert set(pairs) == {"pair_index", "scene", "json_path", "image_a", "image_b"}
+    test_store = airalign.FeatureStore(stores["test"]).features()
+    assert test_store["heading"] is None and test_store["f_cam"].shape[0] > 0
+
+
+# ---- the metric -------------------------------------------------------------------------------------------------
+
+
+def test_metric_equals_eval_json(run, stores, tmp_path):
+    pred = run / "heldout_predictions.csv"
+    for truth in (stores["train"],):
+        ref = json.loads(run_cli("-q", "eval", "--pred", pred, "--truth", truth, "--json").stdout)
+        mine = airalign.metric(pred, truth)
+        assert dict(mine) == ref
+        assert (mine.dist, mine.ang, mine.score) == (ref["dist"], ref["ang"], ref["score"])
+    # In-memory rows give the same numbers as the files they came from.
+    p = airalign.read_predictions_csv(pred)
+    t = airalign.FeatureStore(stores["train"]).features()
+    by_index = {int(i): k for k, i in enumerate(t["pair_index"])}
+    th = [float(t["heading"][by_index[i]]) for i in p["pair_index"]]
+    tr = [float(t["range"][by_index[i]]) for i in p["pair_index"]]
+    rule = json.load(open(run / "summary.json"))["rule"]
+    arrays = airalign.metric((p["heading"], p["range"]), (th, tr), rule=rule)
+    assert arrays.score == pytest.approx(ref["score"], rel=0, abs=0)
+    assert arrays.dist == ref["dist"] and arrays.ang == ref["ang"]
+    # result.txt files both ways.
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    a.write_text("10.000000 5.000000\n-20.000000 -3.000000\n")
+    b.write_text("12.000000 4.000000\n-20.000000 -6.000000\n")
+    ref = json.loads(run_cli("-q", "eval", "--pred", a, "--truth", b, "--json").stdout)
+    assert dict(airalign.metric(a, b)) == ref
+    assert airalign.read_result_txt(a) == ([10.0, -20.0], [5.0, -3.0])
+    assert airalign.metric(np.array([[10, 5], [-20, -3]]), np.array([[12, 4], [-20, -6]])).score == ref["score"]
+
+
+# ---- the Aligner --------------------------------------------------------------------------------------------------
+
+
+def read_ppm(path):
+    data = pathlib.Path(path).read_bytes()
+    m = re.match(rb"P6\s+(\d+)\s+(\d+)\s+(\d+)\s", data)
+    w, h = int(m.group(1)), int(m.group(2))
+    return np.frombuffer(data[m.end():m.end() + w * h * 3], dtype=np.uint8).reshape(h, w, 3).copy()
+
+
+def test_aligner_equals_the_cli_and_its_stream_form(run, scenes):
+    images = sorted((scenes / "train_tour").rglob("*.ppm"))
+    src, tgt = images[0], images[2]
+    ref = json.loads(run_cli("-q", "align", "--weights", WEIGHTS, "--config", CONFIG, "--model", run, src, tgt,
+                             "--json").stdout)
+    a = airalign.Aligner(WEIGHTS, run, config=CONFIG)
+    r = a.align(src, tgt)
+    assert r.heading_deg == ref["heading_deg"] and r.range_m == ref["range_m"]
+    assert r.total_ms > 0 and "encoder_ms" in r.timings
+    a.set_target(tgt)
+    assert a.has_target
+    s = a.align(src)
+    assert (s.heading_deg, s.range_m) == (r.heading_deg, r.range_m)
+    m = a.align(read_ppm(src))  # in memory: the same pixels, the same numbers
+    assert (m.heading_deg, m.range_m) == (r.heading_deg, r.range_m)
+    a.set_target(read_ppm(tgt))
+    assert a.align(read_ppm(src)).heading_deg == r.heading_deg
+    bgr = read_ppm(src)[:, :, ::-1].copy()
+    assert a.align(bgr, order="bgr").range_m == r.range_m
+    assert a.models == 5 and a.provenance["models"] == 5
+    with pytest.raises(TypeError):  # two images in memory: the stream form is the way
+        a.align(read_ppm(src), tgt)
+
+
+# ---- errors -------------------------------------------------------------------------------------------------------
+
+
+def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores):
+    bad = tmp_path / "bad_store"
+    bad.mkdir()
+    (bad / "manifest.json").write_text("{ not json")
+    with pytest.raises(airalign.InputError) as e:
+        airalign.FeatureStore(bad)
+    assert isinstance(e.value, ValueError) and "manifest.json" in str(e.value)
+    with pytest.raises(FileNotFoundError):
+        airalign.FeatureStore(tmp_path / "missing")
+    assert issubclass(FileNotFoundError, OSError)
+    with pytest.raises(airalign.UsageError) as e:
+        airalign.extract(data=tmp_path, weights=WEIGHTS, out=tmp_path / "o", batch=0)
+    assert "--batch" in str(e.value) and isinstance(e.value, ValueError)
+    with pytest.raises(airalign.UsageError):
+        airalign.Pi3(WEIGHTS, config=CONFIG, device="tpu")
+    with pytest.raises(airalign.InputError) as e:
+        airalign.train(features=stores["test"], out=tmp_path / "r", epochs=2)  # a store without labels
+    assert "label" in str(e.value)
+    assert not (tmp_path / "r").exists()
+    garbage = tmp_path / "w.safetensors"
+    garbage.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}")
+    with pytest.raises(airalign.InputError) as e:
+        airalign.Pi3(garbage, config=CONFIG)
+    assert str(garbage) in str(e.value)
+    with pytest.raises(airalign.UsageError):
+        airalign.metric(np.zeros((3, 3)), np.zeros((3, 2)))
+    with pytest.raises(airalign.UsageError) as e:
+        airalign.set_log_level("loud")
+    assert "loud" in str(e.value)
+    airalign.set_log_level("warning")
+    airalign.set_log_level("info")
+
+
+
+# ---- long calls: progress, Ctrl-C and resume, the GIL --------------------------------------------------------------
+
+
+def test_a_long_call_stopped_by_ctrl_c_resumes(stores, tmp_path):
+    events = []
+    ref = airalign.train(features=stores["train"], out=tmp_path / "ref", epochs=60, hidden=32, batch=64,
+                         progress=lambda *e: events.append(e))
+    assert events and events[-1][4] is True and events[-1][1] == events[-1][2]
+    # Ctrl-C from outside, once the job is under way (after its first progress step): a SIGINT sent by another
+    # thread while the main thread is inside C++ with the GIL released.
+    out = tmp_path / "run"
+    started, seen = threading.Event(), []
+
+    def on_progress(*e):
+        seen.append(e)
+        started.set()
+
+    def interrupt():
+        started.wait(60)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    killer = threading.Thread(target=interrupt)
+    killer.start()
+    with pytest.raises(KeyboardInterrupt):
+        airalign.train(features=stores["train"], out=out, epochs=60, hidden=32, batch=64, progress=on_progress)
+    killer.join()
+    assert seen and seen[-1][1] < seen[-1][2], seen[-1]  # stopped part-way
+    assert (out / "run.json").exists()
+    assert not (out / "summary.json").exists()
+    resumed = airalign.train(features=stores["train"], out=out, epochs=60, hidden=32, batch=64, progress=False)
+    assert resumed == ref
+
+
+def test_other_python_threads_run_while_a_call_is_inside_cpp(stores, tmp_path):
+    ticks = []
+    stop = threading.Event()
+
+    def count():
+        while not stop.is_set():
+            ticks.append(time.monotonic())
+            time.sleep(0.001)
+
+    t = threading.Thread(target=count)
+    t.start()
+    t0 = time.monotonic()
+    airalign.train(features=stores["train"], out=tmp_path / "run", epochs=30, hidden=32, batch=64, progress=False)
+    t1 = time.monotonic()
+    stop.set()
+    t.join()
+    inside = [x for x in ticks if t0 < x < t1]
+    assert t1 - t0 > 0.5
+    # The counter kept ticking during the call (with the GIL held it could not run at all).
+    assert len(inside) > 0.2 * (t1 - t0) / 0.002, (len(inside), t1 - t0)
+
+
+def test_predict_writes_what_the_cli_writes(run, stores, tmp_path):
+    mine = airalign.predict(features=stores["test"], model=run, out=tmp_path / "py", progress=False)
+    run_cli("-q", "predict", "--features", stores["test"], "--model", run, "--out", tmp_path / "cli")
+    assert mine["rows"] > 0 and mine["wrote_result_txt"]
+    for name in ("result.txt", "predictions.csv"):
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+
+
+def test_built_against_this_torch():
+    assert airalign.built_with_torch.split("+")[0] == torch.__version__.split("+")[0]
+    code = ("import sys, types, torch; torch.__version__ = '1.0.0'; import airalign")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.dirname(__file__))
+    assert r.returncode != 0 and "built against torch" in r.stderr and "1.0.0" in r.stderr
+
+
+def test_the_worked_example_of_docs_python_md_runs_as_written(run, scenes, stores, tmp_path):
+    doc = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "python.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", doc, re.S)
+    assert blocks, "docs/python.md has no python block"
+    example = tmp_path / "example.py"
+    example.write_text(blocks[0])
+    env = dict(os.environ, AIRALIGN_WEIGHTS=str(WEIGHTS), AIRALIGN_CONFIG=str(CONFIG), AIRALIGN_DATA=str(scenes),
+               AIRALIGN_IMAGE_SIZE="56", AIRALIGN_EPOCHS="10")
+    r = subprocess.run([sys.executable, str(example)], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "score" in r.stdout and "heading" in r.stdout
