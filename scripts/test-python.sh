@@ -76,6 +76,9 @@ log "installing the build and test tools (and torch's ${#torch_reqs[@]} pure-Pyt
 # build folder's CMake cache (a fresh configure, without scripts/build-cuda.sh's settings, rebuilds everything).
 # The tests and benchmarks stay switched on, as build-cuda/ has them; afterwards the folder is set back to a plain
 # build-cuda/ (the module's target off), so that scripts/build-cuda.sh does not need this environment.
+# scikit-build-core also clears the cache when its own install moved since the last build in this folder (another
+# environment): its record of that is removed, the folder is build-cuda's, not scikit-build-core's.
+rm -f "$build_dir/.skbuild-info.json"
 log "pip install . (build folder $build_dir: only the module compiles)"
 t0=$(date +%s)
 "$py" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation . -Cbuild-dir="$build_dir" \

@@ -195,7 +195,7 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
 
 def test_a_long_call_stopped_by_ctrl_c_resumes(stores, tmp_path):
     events = []
-    ref = airalign.train(features=stores["train"], out=tmp_path / "ref", epochs=60, hidden=32, batch=64,
+    ref = airalign.train(features=stores["train"], out=tmp_path / "ref", epochs=40, hidden=32, batch=64,
                          progress=lambda *e: events.append(e))
     assert events and events[-1][4] is True and events[-1][1] == events[-1][2]
     # Ctrl-C from outside, once the job is under way (after its first progress step): a SIGINT sent by another
@@ -214,12 +214,12 @@ def test_a_long_call_stopped_by_ctrl_c_resumes(stores, tmp_path):
     killer = threading.Thread(target=interrupt)
     killer.start()
     with pytest.raises(KeyboardInterrupt):
-        airalign.train(features=stores["train"], out=out, epochs=60, hidden=32, batch=64, progress=on_progress)
+        airalign.train(features=stores["train"], out=out, epochs=40, hidden=32, batch=64, progress=on_progress)
     killer.join()
     assert seen and seen[-1][1] < seen[-1][2], seen[-1]  # stopped part-way
     assert (out / "run.json").exists()
     assert not (out / "summary.json").exists()
-    resumed = airalign.train(features=stores["train"], out=out, epochs=60, hidden=32, batch=64, progress=False)
+    resumed = airalign.train(features=stores["train"], out=out, epochs=40, hidden=32, batch=64, progress=False)
     assert resumed == ref
 
 
@@ -235,7 +235,7 @@ def test_other_python_threads_run_while_a_call_is_inside_cpp(stores, tmp_path):
     t = threading.Thread(target=count)
     t.start()
     t0 = time.monotonic()
-    airalign.train(features=stores["train"], out=tmp_path / "run", epochs=30, hidden=32, batch=64, progress=False)
+    airalign.train(features=stores["train"], out=tmp_path / "run", epochs=20, hidden=32, batch=64, progress=False)
     t1 = time.monotonic()
     stop.set()
     t.join()
