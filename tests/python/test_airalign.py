@@ -16,7 +16,7 @@ import torch
 from safetensors.torch import load_file
 
 import airalign
-from conftest import CONFIG, DATA, WEIGHTS, run_cli
+from conftest import CONFIG, DATA, EPOCHS, WEIGHTS, run_cli
 
 # ---- π³ -------------------------------------------------------------------------------------------------------
 
@@ -193,11 +193,9 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
 # ---- long calls: progress, Ctrl-C and resume, the GIL --------------------------------------------------------------
 
 
-def test_a_long_call_stopped_by_ctrl_c_resumes(stores, tmp_path):
-    events = []
-    ref = airalign.train(features=stores["train"], out=tmp_path / "ref", epochs=40, hidden=32, batch=64,
-                         progress=lambda *e: events.append(e))
-    assert events and events[-1][4] is True and events[-1][1] == events[-1][2]
+def test_a_long_call_stopped_by_ctrl_c_resumes(stores, run, tmp_path):
+    # The reference: the session's run, trained uninterrupted with the same options.
+    ref = json.loads((run / "summary.json").read_text())
     # Ctrl-C from outside, once the job is under way (after its first progress step): a SIGINT sent by another
     # thread while the main thread is inside C++ with the GIL released.
     out = tmp_path / "run"
@@ -214,12 +212,12 @@ def test_a_long_call_stopped_by_ctrl_c_resumes(stores, tmp_path):
     killer = threading.Thread(target=interrupt)
     killer.start()
     with pytest.raises(KeyboardInterrupt):
-        airalign.train(features=stores["train"], out=out, epochs=40, hidden=32, batch=64, progress=on_progress)
+        airalign.train(features=stores["train"], out=out, epochs=EPOCHS, hidden=32, batch=64, progress=on_progress)
     killer.join()
-    assert seen and seen[-1][1] < seen[-1][2], seen[-1]  # stopped part-way
+    assert seen and seen[-1][1] < seen[-1][2] and not seen[-1][4], seen[-1]  # stopped part-way, never finished
     assert (out / "run.json").exists()
     assert not (out / "summary.json").exists()
-    resumed = airalign.train(features=stores["train"], out=out, epochs=40, hidden=32, batch=64, progress=False)
+    resumed = airalign.train(features=stores["train"], out=out, epochs=EPOCHS, hidden=32, batch=64, progress=False)
     assert resumed == ref
 
 
