@@ -92,12 +92,6 @@ def _progress(progress: Union[None, bool, Progress]) -> Any:
     return show
 
 
-def _call(fn, *args):
-    """Runs a long C++ call on this thread (the GIL is released inside it); Ctrl-C stops it at its next progress
-    step with KeyboardInterrupt, and a rerun resumes."""
-    return fn(*args)
-
-
 # ---- π³ ------------------------------------------------------------------------------------------------------------
 
 
@@ -225,11 +219,12 @@ class Aligner:
 
 
 class FeatureStore:
-    """A feature store (the `out` of `extract`), read with the same validation as `train` and `predict`."""
+    """A feature store (the `out` of `extract`), read with the same validation as `train` and `predict`. Its
+    manifest and pairs.tsv are read and checked once, when it is opened."""
 
     def __init__(self, path: PathLike) -> None:
         self.path = _path(path, "feature store")
-        _core.store_manifest_check(self.path)
+        self._s = _core.FeatureStore(self.path)
 
     @property
     def manifest(self) -> Dict[str, Any]:
@@ -240,21 +235,21 @@ class FeatureStore:
     @property
     def pairs(self) -> Dict[str, list]:
         """pairs.tsv as columns: pair_index, scene, json_path, image_a, image_b."""
-        return _core.store_pairs(self.path)
+        return self._s.pairs
 
     @property
     def shards(self) -> list:
         """The shard names of the manifest's plan."""
-        return _core.store_shard_names(self.path)
+        return self._s.shards
 
     def features(self, as_numpy: bool = False) -> Dict[str, Any]:
         """The whole store, rows sorted by pair_index: f_cam, f_pts (store dtype), heading, range (float64, None
         without labels), pair_index (int64)."""
-        return _core.store_features(self.path, as_numpy)
+        return self._s.features(as_numpy)
 
     def shard(self, name: str, as_numpy: bool = False) -> Dict[str, Any]:
         """One shard, validated, its tensors memory-mapped from the file where alignment allows."""
-        return _core.store_shard(self.path, name, as_numpy)
+        return self._s.shard(name, as_numpy)
 
 
 # ---- the metric ---------------------------------------------------------------------------------------------------
@@ -318,6 +313,7 @@ def read_predictions_csv(path: PathLike) -> Dict[str, list]:
 # ---- the long jobs ------------------------------------------------------------------------------------------------
 
 _EXTRACT_DEFAULTS = _json.loads(_core.default_extract_options())
+_PREDICT_DEFAULTS = _json.loads(_core.default_predict_options())
 
 
 def extract(*, data: PathLike, weights: PathLike, out: PathLike, split: str = _EXTRACT_DEFAULTS["split"],
@@ -336,7 +332,7 @@ def extract(*, data: PathLike, weights: PathLike, out: PathLike, split: str = _E
         batch = 0
     elif not isinstance(batch, int) or isinstance(batch, bool) or not 1 <= batch <= 4096:
         raise UsageError(f'--batch: "{batch}" is neither a number of pairs (1..4096) nor auto')
-    return _json.loads(_call(_core.extract, _path(data, "data"), _path(weights, "weights"),
+    return _json.loads(_core.extract(_path(data, "data"), _path(weights, "weights"),
                              _path(out, "out", must_exist=False), split, _path(config, "config"), image_size, resize,
                              dtype, store_dtype, device, batch, shard, list(scenes), pairs_per_scene, subsample, seed,
                              on_bad_image, shard_pairs, loader_threads, overlap, verify_weights, _progress(progress)))
@@ -361,15 +357,16 @@ def train(*, features: PathLike, out: PathLike, config: Optional[PathLike] = Non
     named = {"folds": folds, "epochs": epochs, "lr": lr, "batch": batch, "seed": seed, "device": device,
              "hidden": hidden, "fold_batched": fold_batched}
     sets += [_fmt_set(k, v) for k, v in named.items() if v is not None]
-    return _json.loads(_call(_core.train, _path(features, "features"), _path(out, "out", must_exist=False),
+    return _json.loads(_core.train(_path(features, "features"), _path(out, "out", must_exist=False),
                              _path(config, "config"), sets, _progress(progress)))
 
 
 def predict(*, features: PathLike, model: PathLike, out: PathLike, snap: str = "",
-            snap_sigma_heading: float = 0.0, snap_sigma_range: float = 0.0, device: str = "cpu",
-            batch: int = 16384, progress: Union[None, bool, Progress] = None) -> Dict[str, Any]:
+            snap_sigma_heading: float = 0.0, snap_sigma_range: float = 0.0,
+            device: str = _PREDICT_DEFAULTS["device"], batch: int = _PREDICT_DEFAULTS["batch"],
+            progress: Union[None, bool, Progress] = None) -> Dict[str, Any]:
     """`airalign predict`: the fold ensemble on a store into `out` (predictions.csv; result.txt for a test store).
     Returns rows, self_pairs, wrote_result_txt and the score on a labelled store."""
-    return _json.loads(_call(_core.predict, _path(features, "features"), _path(model, "model"),
-                             _path(out, "out", must_exist=False), snap, snap_sigma_heading, snap_sigma_range, device,
+    return _json.loads(_core.predict(_path(features, "features"), _path(model, "model"),
+                                     _path(out, "out", must_exist=False), snap, snap_sigma_heading, snap_sigma_range, device,
                              batch, _progress(progress)))

@@ -329,49 +329,57 @@ nb::dict table_dict(const at::Tensor& pair_index, const at::Tensor& f_cam, const
   return d;
 }
 
-nb::dict store_features(const std::string& dir, bool as_numpy) {
-  features::FeatureTable t;
-  {
+// A store opened once: its manifest (and pairs.tsv) read and validated at construction, kept for the shards.
+class PyFeatureStore {
+ public:
+  explicit PyFeatureStore(const std::string& dir) : dir_(dir) {
     nb::gil_scoped_release nogil;
-    t = features::load_store(dir);
+    spec_ = features::read_manifest(dir);
   }
-  return table_dict(t.pair_index, t.f_cam, t.f_pts, t.heading, t.range, as_numpy);
-}
-
-nb::dict store_shard(const std::string& dir, const std::string& name, bool as_numpy) {
-  features::ShardData s;
-  {
-    nb::gil_scoped_release nogil;
-    s = features::read_shard(dir, name);
+  nb::dict features(bool as_numpy) const {
+    features::FeatureTable t;
+    {
+      nb::gil_scoped_release nogil;
+      t = features::load_store(dir_);
+    }
+    return table_dict(t.pair_index, t.f_cam, t.f_pts, t.heading, t.range, as_numpy);
   }
-  return table_dict(s.pair_index, s.f_cam, s.f_pts, s.heading, s.range, as_numpy);
-}
-
-nb::dict store_pairs(const std::string& dir) {
-  const auto spec = features::read_manifest(dir);
-  std::vector<int64_t> idx;
-  std::vector<std::string> scene, json_path, a, b;
-  for (const auto& r : spec.pairs) {
-    idx.push_back(r.pair_index);
-    scene.push_back(r.scene);
-    json_path.push_back(r.json_path);
-    a.push_back(r.image_a);
-    b.push_back(r.image_b);
+  nb::dict shard(const std::string& name, bool as_numpy) const {
+    features::ShardData d;
+    {
+      nb::gil_scoped_release nogil;
+      d = features::read_shard(dir_, spec_, name);
+    }
+    return table_dict(d.pair_index, d.f_cam, d.f_pts, d.heading, d.range, as_numpy);
   }
-  nb::dict d;
-  d["pair_index"] = idx;
-  d["scene"] = scene;
-  d["json_path"] = json_path;
-  d["image_a"] = a;
-  d["image_b"] = b;
-  return d;
-}
+  nb::dict pairs() const {
+    std::vector<int64_t> idx;
+    std::vector<std::string> scene, json_path, a, b;
+    for (const auto& r : spec_.pairs) {
+      idx.push_back(r.pair_index);
+      scene.push_back(r.scene);
+      json_path.push_back(r.json_path);
+      a.push_back(r.image_a);
+      b.push_back(r.image_b);
+    }
+    nb::dict d;
+    d["pair_index"] = idx;
+    d["scene"] = scene;
+    d["json_path"] = json_path;
+    d["image_a"] = a;
+    d["image_b"] = b;
+    return d;
+  }
+  std::vector<std::string> shard_names() const {
+    std::vector<std::string> out;
+    for (const auto& p : spec_.shards) out.push_back(p.name);
+    return out;
+  }
 
-std::vector<std::string> store_shard_names(const std::string& dir) {
-  std::vector<std::string> out;
-  for (const auto& s : features::read_manifest(dir).shards) out.push_back(s.name);
-  return out;
-}
+ private:
+  std::string dir_;
+  features::StoreSpec spec_;
+};
 
 // ---- the metric -------------------------------------------------------------------------------------------------
 
@@ -542,11 +550,12 @@ NB_MODULE(_airalign, m) {
       usage_fail("log level must be debug, info, warning, error or off, got \"{}\"", level);
     spdlog::set_level(l);
   });
-  m.def("store_features", &store_features);
-  m.def("store_shard", &store_shard);
-  m.def("store_pairs", &store_pairs);
-  m.def("store_shard_names", &store_shard_names);
-  m.def("store_manifest_check", [](const std::string& dir) { (void)features::read_manifest(dir); });
+  nb::class_<PyFeatureStore>(m, "FeatureStore")
+      .def(nb::init<const std::string&>(), "path"_a)
+      .def("features", &PyFeatureStore::features, "as_numpy"_a)
+      .def("shard", &PyFeatureStore::shard, "name"_a, "as_numpy"_a)
+      .def_prop_ro("pairs", &PyFeatureStore::pairs)
+      .def_prop_ro("shards", &PyFeatureStore::shard_names);
   m.def("metric_files", &metric_files);
   m.def("metric_arrays", &metric_arrays);
   m.def("read_result_txt", &result_txt);
@@ -603,6 +612,10 @@ NB_MODULE(_airalign, m) {
         },
         "features"_a, "model"_a, "out"_a, "snap"_a, "sigma_heading"_a, "sigma_range"_a, "device"_a, "batch"_a,
         "progress"_a.none());
+  m.def("default_predict_options", [] {
+    align::PredictOptions o;
+    return nlohmann::json{{"device", o.device}, {"batch", o.batch}}.dump();
+  });
   m.def("default_extract_options", [] {
     features::ExtractOptions o;
     nlohmann::json j = {{"split", o.split},         {"image_size", o.image_size},

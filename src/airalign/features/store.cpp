@@ -162,6 +162,43 @@ void StoreWriter::write_shard(const ShardData& d) const {
   }
 }
 
+namespace {
+
+// The tensors of one shard file already checked against the manifest (shard_problem): pair_index, features and
+// labels aliasing the mapping, each required finite, then the content checksum; the skipped pairs as the shard's
+// metadata records them (pair, image, reason); the device that made it.
+ShardData shard_data(const std::shared_ptr<io::SafetensorsFile>& f, const StoreSpec& s, const std::string& name) {
+  ShardData d;
+  d.name = name;
+  auto check_finite = [&](const at::Tensor& x, const char* what) {
+    if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("{}: {} holds NaN or infinite values", f->path(), what);
+  };
+  d.pair_index = io::tensor(*f, "pair_index");
+  d.f_cam = io::tensor(*f, "f_cam");
+  d.f_pts = io::tensor(*f, "f_pts");
+  check_finite(d.f_cam, "f_cam");
+  check_finite(d.f_pts, "f_pts");
+  if (s.labels) {
+    d.heading = io::tensor(*f, "heading");
+    d.range = io::tensor(*f, "range");
+    check_finite(d.heading, "heading");
+    check_finite(d.range, "range");
+  }
+  auto content = shard_content_problem(*f);
+  if (!content.empty()) fail("{}", content);
+  auto meta = f->metadata().find("skipped");
+  if (meta != f->metadata().end() && !f->values_i64("skipped_pair_index").empty()) {
+    auto j = io::parse_json_strict(meta->second, f->path() + " (skipped)");
+    for (const auto& e : j)
+      d.skipped.push_back({e.value("pair_index", int64_t{-1}), e.value("image", ""), e.value("reason", "")});
+  }
+  auto dev = f->metadata().find("device");
+  if (dev != f->metadata().end()) d.device = dev->second;
+  return d;
+}
+
+}  // namespace
+
 FeatureTable load_store(const std::string& dir) {
   FeatureTable t;
   t.spec = read_manifest(dir);
@@ -177,6 +214,8 @@ FeatureTable load_store(const std::string& dir) {
     n += f->entry("pair_index").shape[0];
     files.push_back(f);
   }
+  std::vector<ShardData> shards;
+  for (size_t i = 0; i < files.size(); ++i) shards.push_back(shard_data(files[i], s, s.shards[i].name));
   auto st = store_scalar(s.store_dtype, dir);
   t.f_cam = at::empty({n, s.cam_dim}, at::TensorOptions().dtype(st));
   t.f_pts = at::empty({n, s.pts_dim}, at::TensorOptions().dtype(st));
@@ -189,12 +228,7 @@ FeatureTable load_store(const std::string& dir) {
   for (size_t i = 0; i < files.size(); ++i) {
     auto sk = as_set(files[i]->values_i64("skipped_pair_index"));
     skipped.insert(sk.begin(), sk.end());
-    auto meta = files[i]->metadata().find("skipped");
-    if (meta != files[i]->metadata().end() && !sk.empty()) {
-      auto j = io::parse_json_strict(meta->second, files[i]->path() + " (skipped)");
-      for (const auto& e : j)
-        t.skipped.push_back({e.value("pair_index", int64_t{-1}), e.value("image", ""), e.value("reason", "")});
-    }
+    t.skipped.insert(t.skipped.end(), shards[i].skipped.begin(), shards[i].skipped.end());
   }
   std::unordered_map<int64_t, int64_t> pos;
   int64_t k = 0;
@@ -204,30 +238,17 @@ FeatureTable load_store(const std::string& dir) {
       t.rows.push_back(r);
     }
   if (k != n) fail("{}: shards hold {} pairs but pairs.tsv lists {} unskipped pairs", dir, n, k);
-  for (const auto& f : files) {
-    auto pi = io::tensor(*f, "pair_index");
-    const int64_t* p = pi.data_ptr<int64_t>();
-    std::vector<int64_t> dst(static_cast<size_t>(pi.size(0)));
-    for (int64_t i = 0; i < pi.size(0); ++i) dst[i] = pos.at(p[i]);
+  for (const auto& d : shards) {
+    const int64_t* p = d.pair_index.data_ptr<int64_t>();
+    std::vector<int64_t> dst(static_cast<size_t>(d.pair_index.size(0)));
+    for (int64_t i = 0; i < d.pair_index.size(0); ++i) dst[i] = pos.at(p[i]);
     auto idx = at::tensor(dst, at::kLong);
-    auto check_finite = [&](const at::Tensor& x, const char* name) {
-      if (x.numel() && !at::isfinite(x).all().item<bool>())
-        fail("{}: {} holds NaN or infinite values", f->path(), name);
-    };
-    auto fc = io::tensor(*f, "f_cam"), fp = io::tensor(*f, "f_pts");
-    check_finite(fc, "f_cam");
-    check_finite(fp, "f_pts");
-    t.f_cam.index_copy_(0, idx, fc);
-    t.f_pts.index_copy_(0, idx, fp);
+    t.f_cam.index_copy_(0, idx, d.f_cam);
+    t.f_pts.index_copy_(0, idx, d.f_pts);
     if (s.labels) {
-      auto h = io::tensor(*f, "heading"), r = io::tensor(*f, "range");
-      check_finite(h, "heading");
-      check_finite(r, "range");
-      t.heading.index_copy_(0, idx, h);
-      t.range.index_copy_(0, idx, r);
+      t.heading.index_copy_(0, idx, d.heading);
+      t.range.index_copy_(0, idx, d.range);
     }
-    auto content = shard_content_problem(*f);
-    if (!content.empty()) fail("{}", content);
   }
   std::vector<int64_t> ids;
   ids.reserve(t.rows.size());
@@ -236,42 +257,24 @@ FeatureTable load_store(const std::string& dir) {
   return t;
 }
 
-ShardData read_shard(const std::string& dir, const std::string& name) {
-  const StoreSpec s = read_manifest(dir);
+ShardData read_shard(const std::string& dir, const StoreSpec& spec, const std::string& name) {
   const ShardPlan* plan = nullptr;
-  for (const auto& p : s.shards)
+  for (const auto& p : spec.shards)
     if (p.name == name) plan = &p;
   if (!plan) {
     std::string known;
-    for (size_t i = 0; i < s.shards.size() && i < 5; ++i) known += (i ? ", " : "") + s.shards[i].name;
-    fail("{}: no shard named \"{}\" in its manifest ({} shards: {}{})", dir, name, s.shards.size(), known,
-         s.shards.size() > 5 ? ", ..." : "");
+    for (size_t i = 0; i < spec.shards.size() && i < 5; ++i) known += (i ? ", " : "") + spec.shards[i].name;
+    fail("{}: no shard named \"{}\" in its manifest ({} shards: {}{})", dir, name, spec.shards.size(), known,
+         spec.shards.size() > 5 ? ", ..." : "");
   }
   std::shared_ptr<io::SafetensorsFile> f;
-  auto problem = shard_problem(dir, s, *plan, &f);
+  auto problem = shard_problem(dir, spec, *plan, &f);
   if (!problem.empty()) fail("{}: {}", dir, problem);
-  auto content = shard_content_problem(*f);
-  if (!content.empty()) fail("{}", content);
-  ShardData d;
-  d.name = name;
-  d.pair_index = io::tensor(*f, "pair_index");
-  d.f_cam = io::tensor(*f, "f_cam");
-  d.f_pts = io::tensor(*f, "f_pts");
-  auto check_finite = [&](const at::Tensor& x, const char* what) {
-    if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("{}: {} holds NaN or infinite values", f->path(), what);
-  };
-  check_finite(d.f_cam, "f_cam");
-  check_finite(d.f_pts, "f_pts");
-  if (s.labels) {
-    d.heading = io::tensor(*f, "heading");
-    d.range = io::tensor(*f, "range");
-    check_finite(d.heading, "heading");
-    check_finite(d.range, "range");
-  }
-  for (int64_t i : f->values_i64("skipped_pair_index")) d.skipped.push_back({i, "", ""});
-  auto dev = f->metadata().find("device");
-  if (dev != f->metadata().end()) d.device = dev->second;
-  return d;
+  return shard_data(f, spec, name);
+}
+
+ShardData read_shard(const std::string& dir, const std::string& name) {
+  return read_shard(dir, read_manifest(dir), name);
 }
 
 StoreCheck check_store(const std::string& dir) {

@@ -74,6 +74,8 @@ FeatureTable load_store(const std::string& dir);
 // checksum), its tensors aliasing the memory-mapped file where their alignment allows (no copy), rows in the
 // shard's own order. `name` is a shard of the manifest's plan (the file stem under shards/).
 ShardData read_shard(const std::string& dir, const std::string& name);
+// The same with the store's manifest already read (read_manifest(dir)), for callers that read several shards.
+ShardData read_shard(const std::string& dir, const StoreSpec& spec, const std::string& name);
 
 struct StoreCheck {
   int64_t shards_planned = 0, shards_complete = 0, pairs_planned = 0, pairs_present = 0, pairs_skipped = 0;
