@@ -199,20 +199,20 @@ endif()
 # built from it starts at once. airalign_lib: the rest (π³, extraction, training, images), on libtorch.
 set(AIRALIGN_CORE_SOURCES
   src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/hash_cache.cpp
-  src/airalign/common/progress.cpp
+  src/airalign/common/progress.cpp src/airalign/common/types.cpp src/airalign/common/parallel.cpp
   src/airalign/io/json.cpp src/airalign/io/safetensors_file.cpp
   src/airalign/data/labels.cpp src/airalign/data/index_cache.cpp src/airalign/data/pairuav.cpp
   src/airalign/data/folder_listing.cpp src/airalign/data/image_paths.cpp src/airalign/data/scene_scan.cpp
   src/airalign/data/pair_order.cpp src/airalign/data/index_cache_files.cpp
   src/airalign/data/subsample.cpp src/airalign/data/check.cpp
-  src/airalign/features/store_read.cpp
-  src/airalign/pi3/config.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp)
+  src/airalign/features/store_read.cpp src/airalign/features/store_public.cpp
+  src/airalign/pi3/config.cpp src/airalign/pi3/config_resolve.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp)
 file(GLOB AIRALIGN_EVAL_SOURCES CONFIGURE_DEPENDS src/airalign/eval/*.cpp)
 list(APPEND AIRALIGN_CORE_SOURCES ${AIRALIGN_EVAL_SOURCES})
 
 file(GLOB AIRALIGN_SOURCES CONFIGURE_DEPENDS
   src/airalign/common/*.cpp src/airalign/io/*.cpp src/airalign/pi3/*.cpp src/airalign/data/*.cpp
-  src/airalign/features/*.cpp src/airalign/align/*.cpp)
+  src/airalign/features/*.cpp src/airalign/align/*.cpp src/airalign/pipeline/*.cpp)
 foreach(core_src ${AIRALIGN_CORE_SOURCES})
   list(REMOVE_ITEM AIRALIGN_SOURCES ${CMAKE_SOURCE_DIR}/${core_src})
 endforeach()
@@ -250,9 +250,16 @@ if(libzip_FOUND)
   set(AIRALIGN_HAVE_LIBZIP 1)
 endif()
 configure_file(src/airalign/config.h.in ${CMAKE_BINARY_DIR}/generated/airalign/config.h @ONLY)
+# The public API's version header (include/airalign/airalign.h includes it); installed with the public headers.
+configure_file(include/airalign/version.h.in ${CMAKE_BINARY_DIR}/generated-public/airalign/version.h @ONLY)
 
 add_library(airalign_core STATIC ${AIRALIGN_CORE_SOURCES})
-target_include_directories(airalign_core PUBLIC src ${CMAKE_BINARY_DIR}/generated)
+# include/ is the public API (installed); src/ and generated/ are private to this build tree, but every target of
+# the tree reaches them through airalign_core.
+target_include_directories(airalign_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated-public> $<INSTALL_INTERFACE:include>)
+target_include_directories(airalign_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src>
+  $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
 target_compile_options(airalign_core PRIVATE -Wall -Wextra)
 # spdlog as Debian builds it (libspdlog.so): its header-only form compiles the whole logger into every TU (~14 s each).
 target_link_libraries(airalign_core PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
@@ -411,6 +418,32 @@ if(AIRALIGN_BUILD_BENCH)
     airalign_use_pch(${name} airalign-torch)
   endforeach()
 endif()
+
+# ---- install: the public headers, both libraries, the CLI and a CMake package (docs/architecture.md §5) ----------
+# cmake --install BUILD --prefix PREFIX; a program then finds it with find_package(airalign) (examples/align_pair,
+# built against an install by scripts/test-install.sh).
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+set_target_properties(airalign_core PROPERTIES EXPORT_NAME core)
+set_target_properties(airalign_lib PROPERTIES EXPORT_NAME airalign)
+# A program linking PyTorch's libtorch needs the system's libstdc++ first, as our executables do (see above).
+if(Torch_VERSION VERSION_GREATER_EQUAL 2 AND NOT AIRALIGN_SANITIZE)
+  target_link_options(airalign_lib INTERFACE "$<INSTALL_INTERFACE:LINKER:--push-state,--no-as-needed,-lstdc++,--pop-state>")
+endif()
+set(AIRALIGN_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/airalign)
+install(TARGETS airalign_core airalign_lib EXPORT airalignTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+# The installed CLI finds its libtorch where the build found it.
+set_target_properties(airalign-torch PROPERTIES INSTALL_RPATH_USE_LINK_PATH TRUE)
+install(TARGETS airalign airalign-torch RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY include/airalign DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")
+install(FILES ${CMAKE_BINARY_DIR}/generated-public/airalign/version.h
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/airalign)
+install(EXPORT airalignTargets NAMESPACE airalign:: DESTINATION ${AIRALIGN_CMAKE_DIR})
+configure_package_config_file(cmake/airalignConfig.cmake.in ${CMAKE_BINARY_DIR}/airalignConfig.cmake
+  INSTALL_DESTINATION ${AIRALIGN_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/airalignConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/airalignConfig.cmake ${CMAKE_BINARY_DIR}/airalignConfigVersion.cmake
+  DESTINATION ${AIRALIGN_CMAKE_DIR})
 
 # ---- the Python module (python/; docs/python.md) ---------------------------------------------------------------
 if(AIRALIGN_BUILD_PYTHON)

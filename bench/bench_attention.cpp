@@ -31,6 +31,7 @@
 #include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
 #include "airalign/pi3/layers.h"
+#include "airalign/pipeline/runtime_info.h"
 #include "bench_timing.h"
 
 extern char** environ;
@@ -166,7 +167,7 @@ int main(int argc, char** argv) {
       write_file_atomic(child_out, run_case(c, dt, dev, rows, reps, heads, tokens_per_frame).dump() + "\n");
       return 0;
     }
-    const auto info = runtime_info();
+    const auto info = pipeline::runtime_info();
     const std::string dev_name =
         dev.is_cuda() && !info["cuda_devices"].empty()
             ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()

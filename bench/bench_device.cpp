@@ -28,6 +28,7 @@
 #include "airalign/common/runtime.h"
 #include "airalign/pi3/flops.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pipeline/runtime_info.h"
 #include "bench_timing.h"
 
 using namespace airalign;
@@ -78,7 +79,7 @@ int main(int argc, char** argv) {
     pi3::Pi3Config cfg = config == "full"   ? pi3::Pi3Config::full()
                          : config == "tiny" ? pi3::Pi3Config::small()
                                             : pi3::Pi3Config::from_file(config);
-    const auto info = runtime_info();
+    const auto info = pipeline::runtime_info();
     const std::string dev_name =
         dev.is_cuda() && !info["cuda_devices"].empty()
             ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()

@@ -47,6 +47,7 @@
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/flops.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pipeline/extract.h"
 
 using namespace airalign;
 namespace fs = std::filesystem;
@@ -206,7 +207,7 @@ int main(int argc, char** argv) {
     std::cout << fmt::format("CPU: {}; device {}; {} scenes of {} images at {}x{}, {} config, {}, batch {}\n",
                              cpu_info().model, device.str(), scenes, images, size, size, config, dtype_s, batch);
     auto index = data::load_pair_index(so.out_dir.string(), data::Split::Train);
-    features::ExtractOptions e;
+    pipeline::ExtractOptions e;
     e.data_root = so.out_dir.string();
     e.weights = weights;
     e.image_size = size;
@@ -258,7 +259,7 @@ int main(int argc, char** argv) {
           const bool overlap = which == 1;
           e.overlap = overlap;
           e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
-          auto s = features::run_extract(e);
+          auto s = pipeline::run_extract(e);
           if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
             std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
                       << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images
@@ -338,7 +339,7 @@ int main(int argc, char** argv) {
   const double gemm_before = gemm_gflops(dtype, L, device);
 
   // engine
-  features::ExtractOptions e;
+  pipeline::ExtractOptions e;
   e.data_root = so.out_dir.string();
   e.weights = weights;
   e.out = (tmp / "store").string();
@@ -348,7 +349,7 @@ int main(int argc, char** argv) {
   e.batch = batch;
   e.shard = "0/1";
   auto t0 = std::chrono::steady_clock::now();
-  auto s = features::run_extract(e);
+  auto s = pipeline::run_extract(e);
   const double t_engine = since(t0);
 
   // naive: full π³ per ordered pair, images decoded once beforehand

@@ -21,17 +21,19 @@
 #include <iostream>
 #include <vector>
 
-#include "airalign/align/aligner.h"
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
-#include "airalign/common/stats.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/hash_cache.h"
 #include "airalign/common/runtime.h"
+#include "airalign/common/stats.h"
 #include "airalign/io/image.h"
 #include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/flops.h"
+#include "airalign/pipeline/aligner.h"
+#include "airalign/pipeline/runtime_info.h"
 #include "bench_timing.h"
 
 using namespace airalign;
@@ -54,7 +56,7 @@ bool evict_from_page_cache(const std::string& path) {
 
 int main(int argc, char** argv) {
   CLI::App app{"bench_follow: the on-board loop (Aligner stream form) timed"};
-  align::AlignerOptions o;
+  pipeline::AlignerOptions o;
   int frames = 30;
   std::string frame_size = "640x480", json_out;
   app.add_option("--weights", o.weights, "pi3 checkpoint")->required();
@@ -74,7 +76,7 @@ int main(int argc, char** argv) {
     if (std::sscanf(frame_size.c_str(), "%dx%d", &fw, &fh) != 2 || fw <= 0 || fh <= 0)
       usage_fail("--frame-size '{}' must be WxH", frame_size);
     const auto dev = parse_device(o.device);
-    const auto info = runtime_info();
+    const auto info = pipeline::runtime_info();
     const std::string dev_name =
         dev.is_cuda() && !info["cuda_devices"].empty()
             ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
@@ -89,7 +91,7 @@ int main(int argc, char** argv) {
       auto oo = o;
       oo.verify_weights = verify;
       const double t0 = bench::now_seconds();
-      auto a = align::Aligner::load(oo);
+      auto a = pipeline::Aligner::load(oo);
       return std::make_pair(bench::now_seconds() - t0, a);
     };
     (void)checkpoint_sha256(o.weights);  // the hash remembered (when the file has settled)

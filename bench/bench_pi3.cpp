@@ -18,13 +18,14 @@
 #include <benchmark/benchmark.h>
 #include <spdlog/spdlog.h>
 #include <torch/version.h>
+#include <CLI/CLI.hpp>
 
 #include <chrono>
 #include <cstdio>
-#include <nlohmann/json.hpp>
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <nlohmann/json.hpp>
 
 #include "airalign/common/runtime.h"
 #include "airalign/io/safetensors.h"
@@ -154,9 +155,10 @@ int load_child(const std::string& path, const std::string& parts, const std::str
   const double secs = seconds_since(t0);
   std::cout << fmt::format(
                    "load-child {{\"parts\": \"{}\", \"dtype\": \"{}\", \"seconds\": {:.3f}, \"rss_before\": {}, "
-                   "\"peak_rss\": {}, \"rss\": {}, \"bytes_paged\": {}, \"bytes_released\": {}, \"parameters\": {}, \"skipped_parameters\": {}}}",
-                   parts, dtype, secs, rss0, peak_rss_bytes(), rss_bytes(), l.stats.bytes_paged, l.stats.bytes_released, l.stats.parameters,
-                   l.stats.skipped_parameters)
+                   "\"peak_rss\": {}, \"rss\": {}, \"bytes_paged\": {}, \"bytes_released\": {}, \"parameters\": {}, "
+                   "\"skipped_parameters\": {}}}",
+                   parts, dtype, secs, rss0, peak_rss_bytes(), rss_bytes(), l.stats.bytes_paged, l.stats.bytes_released,
+                   l.stats.parameters, l.stats.skipped_parameters)
             << std::endl;
   return 0;
 }
@@ -199,26 +201,30 @@ int load_memory(const std::string& path) {
 
 int main(int argc, char** argv) {
   if (argc == 5 && std::string(argv[1]) == "--load-child") return load_child(argv[4], argv[2], argv[3]);
-  benchmark::Initialize(&argc, argv);
-  bool do_load = true, load_mem = false;
+  CLI::App app{"bench_pi3: the full-size pi3 forward and feature path timed against the same run's GEMM (also takes "
+               "Google Benchmark's --benchmark_* flags)"};
+  bool no_load = false, load_mem = false;
   std::string which = "both";
-  for (int i = 1; i < argc; ++i) {
-    std::string a = argv[i];
-    if (a == "--weights" && i + 1 < argc)
-      g_weights = argv[++i];
-    else if (a == "--size" && i + 1 < argc)
-      g_size = std::atoll(argv[++i]);
-    else if (a == "--no-load")
-      do_load = false;
-    else if (a == "--load-memory")
-      load_mem = true;
-    else if (a == "--dtype" && i + 1 < argc)
-      which = argv[++i];
-    else {
-      std::cerr << "bench_pi3: unknown argument " << a << "\n";
-      return 2;
-    }
+  app.add_option("--weights", g_weights, "pi3 checkpoint (default: a full-size random one written to $TMPDIR)");
+  app.add_option("--size", g_size, "input side in pixels, a multiple of 14")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--dtype", which, "f32 | bf16 | both")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"f32", "bf16", "both"}));
+  app.add_flag("--no-load", no_load, "random weights in memory: no checkpoint written or loaded");
+  app.add_flag("--load-memory", load_mem,
+               "only measure loads: peak memory, seconds and bytes paged of the whole model and the feature path, "
+               "each in a fresh process");
+  bool help = false;
+  for (int i = 1; i < argc; ++i) help = help || std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h";
+  if (!help) benchmark::Initialize(&argc, argv);  // takes the --benchmark_* flags; the rest are ours
+  CLI11_PARSE(app, argc, argv);
+  if (g_size % 14 != 0) {
+    std::cerr << "bench_pi3: --size " << g_size << " must be a multiple of 14\n";
+    return 2;
   }
+  const bool do_load = !no_load;
   int threads = configure_threads();
   const char* ct = std::getenv("OPENBLAS_CORETYPE");
   const char* l2 = std::getenv("OPENBLAS_L2_SIZE");

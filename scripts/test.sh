@@ -2,6 +2,8 @@
 # The test command: installs what the builds need (apt), then builds and runs the whole CTest suite on both
 # libtorch stacks airalign supports, then the sanitizer job:
 #   1. build/       Debian's libtorch 1.13 (CPU)                      scripts/build.sh
+#      then the installed package: `cmake --install` into a temporary prefix, examples/align_pair built against
+#      it with find_package(airalign) and run on a demo the installed CLI made    scripts/test-install.sh
 #   2. build-cuda/  PyTorch 2.11's libtorch with CUDA (on the CPU here; downloaded once into a cache outside the
 #                   clone, see scripts/build-cuda.sh)                  scripts/build-cuda.sh
 #      and on that build scripts/gpu-check.sh --cpu-smoke: every step of the GPU check on the CPU (exit 0), then
@@ -52,6 +54,7 @@ PY
 step "setup (apt)" ./scripts/setup.sh
 step "build (Debian libtorch 1.13)" ./scripts/build.sh -DAIRALIGN_BUILD_TESTS=ON -DAIRALIGN_BUILD_BENCH=ON
 step "tests (Debian libtorch 1.13)" ctest --test-dir "${AIRALIGN_BUILD_DIR:-build}" --output-on-failure -j "$(nproc)" "$@"
+step "install + find_package example (Debian libtorch 1.13)" ./scripts/test-install.sh
 if [ "${AIRALIGN_CUDA_JOB:-1}" != 0 ]; then
   step "build (PyTorch libtorch 2.x + CUDA)" ./scripts/build-cuda.sh -DAIRALIGN_BUILD_TESTS=ON -DAIRALIGN_BUILD_BENCH=ON
   step "tests (PyTorch libtorch 2.x + CUDA, on the CPU)" \

@@ -5,7 +5,6 @@
 // the process-wide progress hook (common/progress.h), which also checks for Ctrl-C. The Python package
 // (python/airalign/__init__.py) adds keyword handling, path conversion, tqdm, and the torch version check.
 #include <ATen/ATen.h>
-#include <spdlog/spdlog.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/optional.h>
@@ -13,6 +12,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
+#include <spdlog/spdlog.h>
 #include <torch/version.h>
 
 #include <filesystem>
@@ -22,15 +22,11 @@
 #include <string>
 #include <vector>
 
-#include "airalign/align/aligner.h"
 #include "airalign/align/config.h"
-#include "airalign/align/predict.h"
-#include "airalign/align/trainer.h"
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
-#include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/report.h"
 #include "airalign/eval/result_txt.h"
@@ -38,7 +34,12 @@
 #include "airalign/features/extract.h"
 #include "airalign/features/store.h"
 #include "airalign/features/store_read.h"
+#include "airalign/metric.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pipeline/aligner.h"
+#include "airalign/pipeline/extract.h"
+#include "airalign/pipeline/predict.h"
+#include "airalign/pipeline/train.h"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -80,15 +81,24 @@ nb::dlpack::dtype dlpack_of(c10::ScalarType t) {
     return d;
   };
   switch (t) {
-    case at::kFloat: return mk(dtype_code::Float, 32);
-    case at::kDouble: return mk(dtype_code::Float, 64);
-    case at::kHalf: return mk(dtype_code::Float, 16);
-    case at::kBFloat16: return mk(dtype_code::Bfloat, 16);
-    case at::kByte: return mk(dtype_code::UInt, 8);
-    case at::kLong: return mk(dtype_code::Int, 64);
-    case at::kInt: return mk(dtype_code::Int, 32);
-    case at::kBool: return mk(dtype_code::Bool, 8);
-    default: fail("airalign: cannot hand a {} tensor to Python", c10::toString(t));
+    case at::kFloat:
+      return mk(dtype_code::Float, 32);
+    case at::kDouble:
+      return mk(dtype_code::Float, 64);
+    case at::kHalf:
+      return mk(dtype_code::Float, 16);
+    case at::kBFloat16:
+      return mk(dtype_code::Bfloat, 16);
+    case at::kByte:
+      return mk(dtype_code::UInt, 8);
+    case at::kLong:
+      return mk(dtype_code::Int, 64);
+    case at::kInt:
+      return mk(dtype_code::Int, 32);
+    case at::kBool:
+      return mk(dtype_code::Bool, 8);
+    default:
+      fail("airalign: cannot hand a {} tensor to Python", c10::toString(t));
   }
 }
 
@@ -127,7 +137,9 @@ nb::object share(const at::Tensor& t_in) {
   return nb::cast(a, nb::rv_policy::reference);
 }
 
-nb::object to_python(const at::Tensor& t) { return t.defined() ? share<nb::pytorch>(t) : nb::none(); }
+nb::object to_python(const at::Tensor& t) {
+  return t.defined() ? share<nb::pytorch>(t) : nb::none();
+}
 
 // numpy has no bfloat16: such tensors come out as float32.
 nb::object to_numpy(const at::Tensor& t) {
@@ -136,7 +148,9 @@ nb::object to_numpy(const at::Tensor& t) {
   return share<nb::numpy>(c.scalar_type() == at::kBFloat16 ? c.to(at::kFloat) : c);
 }
 
-nb::object out_tensor(const at::Tensor& t, bool as_numpy) { return as_numpy ? to_numpy(t) : to_python(t); }
+nb::object out_tensor(const at::Tensor& t, bool as_numpy) {
+  return as_numpy ? to_numpy(t) : to_python(t);
+}
 
 // ---- progress and Ctrl-C -----------------------------------------------------------------------------------------
 
@@ -238,17 +252,17 @@ struct PyAlignResult {
   std::string timings_json;
 };
 
-PyAlignResult to_result(const align::AlignResult& r) {
+PyAlignResult to_result(const pipeline::AlignResult& r) {
   return {r.prediction.heading_deg, r.prediction.range_m, r.prediction.heading_spread_deg,
-          r.prediction.range_std,   r.total_ms,            r.self_pair,
+          r.prediction.range_std,   r.total_ms,           r.self_pair,
           r.timings.dump()};
 }
 
 class PyAligner {
  public:
-  PyAligner(const std::string& weights, const std::string& model, const std::string& config,
-            const std::string& device, const std::string& dtype, bool verify_weights) {
-    align::AlignerOptions o;
+  PyAligner(const std::string& weights, const std::string& model, const std::string& config, const std::string& device,
+            const std::string& dtype, bool verify_weights) {
+    pipeline::AlignerOptions o;
     o.weights = weights;
     o.model = model;
     o.config = config;
@@ -257,7 +271,7 @@ class PyAligner {
     o.verify_weights = verify_weights;
     o.validate();
     nb::gil_scoped_release nogil;
-    a_ = std::make_unique<align::Aligner>(align::Aligner::load(o));
+    a_ = std::make_unique<pipeline::Aligner>(pipeline::Aligner::load(o));
   }
 
   PyAlignResult align_paths(const std::string& source, const std::string& target) const {
@@ -313,7 +327,7 @@ class PyAligner {
                  c10::toString(t.scalar_type()), c10::str(t.sizes()));
     return {1, t, io::PixelView{}};
   }
-  std::unique_ptr<align::Aligner> a_;
+  std::unique_ptr<pipeline::Aligner> a_;
 };
 
 // ---- the feature store ------------------------------------------------------------------------------------------
@@ -385,9 +399,10 @@ class PyFeatureStore {
 
 std::string metric_files(const std::string& pred, const std::string& truth, const std::optional<std::string>& rule) {
   eval::ScoredFiles r;
+  const auto parsed = rule ? std::optional<eval::Rule>(eval::parse_rule(*rule)) : std::nullopt;
   {
     nb::gil_scoped_release nogil;
-    r = eval::score_files(pred, truth, rule);
+    r = eval::score_files(pred, truth, parsed);
   }
   nlohmann::json j = eval::metrics_json(r.metrics);
   j["pred"] = r.pred;
@@ -436,12 +451,12 @@ nb::dict predictions_csv(const std::string& path) {
 
 // ---- the long jobs ------------------------------------------------------------------------------------------------
 
-std::string run_extract(features::ExtractOptions o, nb::object progress) {
+std::string run_extract(pipeline::ExtractOptions o, nb::object progress) {
   ProgressScope scope(std::move(progress));
-  features::ExtractSummary s;
+  pipeline::ExtractSummary s;
   {
     nb::gil_scoped_release nogil;
-    s = features::run_extract(o);
+    s = pipeline::run_extract(o);
   }
   nlohmann::json j = {{"rank", s.rank},
                       {"world", s.world},
@@ -469,17 +484,17 @@ std::string run_train(const std::string& features, const std::string& out, const
   align::TrainSummary s;
   {
     nb::gil_scoped_release nogil;
-    s = align::train_from_store(features, out, cfg);
+    s = pipeline::train_from_store(features, out, cfg);
   }
   return s.json.dump();
 }
 
-std::string run_predict(const align::PredictOptions& o, nb::object progress) {
+std::string run_predict(const pipeline::PredictOptions& o, nb::object progress) {
   ProgressScope scope(std::move(progress));
-  align::PredictResult r;
+  pipeline::PredictResult r;
   {
     nb::gil_scoped_release nogil;
-    r = align::run_predict(o);
+    r = pipeline::run_predict(o);
   }
   nlohmann::json j = {{"rows", r.rows}, {"self_pairs", r.self_pairs}, {"wrote_result_txt", r.wrote_result_txt}};
   j["score"] = r.score ? nlohmann::json(*r.score) : nlohmann::json(nullptr);
@@ -502,8 +517,7 @@ NB_MODULE(_airalign, m) {
     } catch (const Interrupted&) {
       PyErr_SetNone(PyExc_KeyboardInterrupt);
     } catch (const std::filesystem::filesystem_error& e) {
-      PyErr_SetObject(PyExc_OSError,
-                      nb::make_tuple(e.code().value(), describe_exception(e), e.path1().string()).ptr());
+      PyErr_SetObject(PyExc_OSError, nb::make_tuple(e.code().value(), describe_exception(e), e.path1().string()).ptr());
     } catch (const c10::Error& e) {
       PyErr_SetString(PyExc_RuntimeError, describe_exception(e).c_str());
     }
@@ -531,8 +545,8 @@ NB_MODULE(_airalign, m) {
       .def_ro("timings_json", &PyAlignResult::timings_json);
 
   nb::class_<PyAligner>(m, "Aligner")
-      .def(nb::init<const std::string&, const std::string&, const std::string&, const std::string&,
-                    const std::string&, bool>(),
+      .def(nb::init<const std::string&, const std::string&, const std::string&, const std::string&, const std::string&,
+                    bool>(),
            "weights"_a, "model"_a, "config"_a, "device"_a, "dtype"_a, "verify_weights"_a)
       .def("align_paths", &PyAligner::align_paths)
       .def("align_frame_path", &PyAligner::align_frame_path)
@@ -561,69 +575,77 @@ NB_MODULE(_airalign, m) {
   m.def("read_result_txt", &result_txt);
   m.def("read_predictions_csv", &predictions_csv);
 
-  m.def("extract",
-        [](const std::string& data, const std::string& weights, const std::string& out, const std::string& split,
-           const std::string& config, int64_t image_size, const std::string& resize, const std::string& dtype,
-           const std::string& store_dtype, const std::string& device, int64_t batch, const std::string& shard,
-           const std::vector<std::string>& scenes, int64_t pairs_per_scene, const std::string& subsample,
-           uint64_t seed, const std::string& on_bad_image, int64_t shard_pairs, int loader_threads, bool overlap,
-           bool verify_weights, nb::object progress) {
-          features::ExtractOptions o;
-          o.data_root = data;
-          o.weights = weights;
-          o.out = out;
-          o.split = split;
-          o.config = config;
-          o.image_size = image_size;
-          o.resize = resize;
-          o.dtype = dtype;
-          o.store_dtype = store_dtype;
-          o.device = device;
-          o.batch = batch;
-          o.shard = shard;
-          o.scenes = scenes;
-          o.pairs_per_scene = pairs_per_scene;
-          o.subsample = subsample;
-          o.seed = seed;
-          o.on_bad_image = on_bad_image;
-          o.shard_pairs = shard_pairs;
-          o.loader_threads = loader_threads;
-          o.overlap = overlap;
-          o.verify_weights = verify_weights;
-          return run_extract(o, std::move(progress));
-        },
-        "data"_a, "weights"_a, "out"_a, "split"_a, "config"_a, "image_size"_a, "resize"_a, "dtype"_a, "store_dtype"_a,
-        "device"_a, "batch"_a, "shard"_a, "scenes"_a, "pairs_per_scene"_a, "subsample"_a, "seed"_a, "on_bad_image"_a,
-        "shard_pairs"_a, "loader_threads"_a, "overlap"_a, "verify_weights"_a, "progress"_a.none());
+  m.def(
+      "extract",
+      [](const std::string& data, const std::string& weights, const std::string& out, const std::string& split,
+         const std::string& config, int64_t image_size, const std::string& resize, const std::string& dtype,
+         const std::string& store_dtype, const std::string& device, int64_t batch, const std::string& shard,
+         const std::vector<std::string>& scenes, int64_t pairs_per_scene, const std::string& subsample, uint64_t seed,
+         const std::string& on_bad_image, int64_t shard_pairs, int loader_threads, bool overlap, bool verify_weights,
+         nb::object progress) {
+        pipeline::ExtractOptions o;
+        o.data_root = data;
+        o.weights = weights;
+        o.out = out;
+        o.split = split;
+        o.config = config;
+        o.image_size = image_size;
+        o.resize = resize;
+        o.dtype = dtype;
+        o.store_dtype = store_dtype;
+        o.device = device;
+        o.batch = batch;
+        o.shard = shard;
+        o.scenes = scenes;
+        o.pairs_per_scene = pairs_per_scene;
+        o.subsample = subsample;
+        o.seed = seed;
+        o.on_bad_image = on_bad_image;
+        o.shard_pairs = shard_pairs;
+        o.loader_threads = loader_threads;
+        o.overlap = overlap;
+        o.verify_weights = verify_weights;
+        return run_extract(o, std::move(progress));
+      },
+      "data"_a, "weights"_a, "out"_a, "split"_a, "config"_a, "image_size"_a, "resize"_a, "dtype"_a, "store_dtype"_a,
+      "device"_a, "batch"_a, "shard"_a, "scenes"_a, "pairs_per_scene"_a, "subsample"_a, "seed"_a, "on_bad_image"_a,
+      "shard_pairs"_a, "loader_threads"_a, "overlap"_a, "verify_weights"_a, "progress"_a.none());
   m.def("train", &run_train, "features"_a, "out"_a, "config"_a, "sets"_a, "progress"_a.none());
-  m.def("predict",
-        [](const std::string& features, const std::string& model, const std::string& out, const std::string& snap,
-           double sigma_heading, double sigma_range, const std::string& device, int64_t batch, nb::object progress) {
-          align::PredictOptions o;
-          o.features = features;
-          o.model = model;
-          o.out = out;
-          o.snap = snap;
-          o.snap_options.sigma_heading_deg = sigma_heading;
-          o.snap_options.sigma_range_m = sigma_range;
-          o.device = device;
-          o.batch = batch;
-          return run_predict(o, std::move(progress));
-        },
-        "features"_a, "model"_a, "out"_a, "snap"_a, "sigma_heading"_a, "sigma_range"_a, "device"_a, "batch"_a,
-        "progress"_a.none());
+  m.def(
+      "predict",
+      [](const std::string& features, const std::string& model, const std::string& out, const std::string& snap,
+         double sigma_heading, double sigma_range, const std::string& device, int64_t batch, nb::object progress) {
+        pipeline::PredictOptions o;
+        o.features = features;
+        o.model = model;
+        o.out = out;
+        o.snap = snap;
+        o.snap_options.sigma_heading_deg = sigma_heading;
+        o.snap_options.sigma_range_m = sigma_range;
+        o.device = device;
+        o.batch = batch;
+        return run_predict(o, std::move(progress));
+      },
+      "features"_a, "model"_a, "out"_a, "snap"_a, "sigma_heading"_a, "sigma_range"_a, "device"_a, "batch"_a,
+      "progress"_a.none());
   m.def("default_predict_options", [] {
-    align::PredictOptions o;
+    pipeline::PredictOptions o;
     return nlohmann::json{{"device", o.device}, {"batch", o.batch}}.dump();
   });
   m.def("default_extract_options", [] {
-    features::ExtractOptions o;
-    nlohmann::json j = {{"split", o.split},         {"image_size", o.image_size},
-                        {"resize", o.resize},       {"dtype", o.dtype},
-                        {"store_dtype", o.store_dtype}, {"device", o.device},
-                        {"batch", o.batch},         {"pairs_per_scene", o.pairs_per_scene},
-                        {"subsample", o.subsample}, {"seed", o.seed},
-                        {"on_bad_image", o.on_bad_image}, {"shard_pairs", o.shard_pairs},
+    pipeline::ExtractOptions o;
+    nlohmann::json j = {{"split", o.split},
+                        {"image_size", o.image_size},
+                        {"resize", o.resize},
+                        {"dtype", o.dtype},
+                        {"store_dtype", o.store_dtype},
+                        {"device", o.device},
+                        {"batch", o.batch},
+                        {"pairs_per_scene", o.pairs_per_scene},
+                        {"subsample", o.subsample},
+                        {"seed", o.seed},
+                        {"on_bad_image", o.on_bad_image},
+                        {"shard_pairs", o.shard_pairs},
                         {"loader_threads", o.loader_threads}};
     return j.dump();
   });

@@ -4,16 +4,18 @@
 // A binary of its own (not test_align), so that the two longest suites run side by side under ctest -j.
 #include <gtest/gtest.h>
 
+#include <chrono>
+
 #include <cmath>
 #include <filesystem>
 #include <map>
 #include <string>
 
-#include "airalign/align/ablation.h"
 #include "airalign/align/config.h"
-#include "airalign/align/trainer.h"
 #include "airalign/common/fs.h"
 #include "airalign/io/json.h"
+#include "airalign/pipeline/ablation.h"
+#include "airalign/pipeline/train.h"
 #include "align/synthetic_store.h"
 #include "crash_watch.h"
 #include "test_paths.h"
@@ -24,6 +26,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+using pipeline::train_from_store;
 using test::shell_quote;
 
 // 8 scenes (7 folds need 7), 24 pairs each with 2 self-pairs, f_cam 6, f_pts 5.
@@ -139,7 +142,10 @@ TEST_F(Ablate, EveryRowEqualsTrainWithItsSwitchAndIsScoredAsPredictScoresIt) {
 TEST_F(Ablate, KilledAtRandomMomentsResumesToTheSameTableAndMoreSeedsExtendIt) {
   const std::string extra = "--rows no_rel_dist --seeds 2";
   const auto ref = tmp_->str("ref");
+  const auto t_ref0 = std::chrono::steady_clock::now();
   auto r = test::run_cli(ablate_cmd(store_, ref, extra));
+  // The kills below are timed against this uninterrupted run, so that a fast machine still sees several.
+  const double t_ref = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_ref0).count();
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("the main row runs too"), std::string::npos) << r.err;
   const json t = table(ref);
@@ -169,7 +175,7 @@ TEST_F(Ablate, KilledAtRandomMomentsResumesToTheSameTableAndMoreSeedsExtendIt) {
   const std::string cmd = std::string(AIRALIGN_CLI) + " " + ablate_cmd(store_, run, extra) + " >/dev/null 2>&1";
   test::KillPlanRandom dice;
   int kills = 0;
-  for (double at = dice.uniform(0.3, 1.0); kills < 40; at *= dice.uniform(1.2, 1.8)) {
+  for (double at = dice.uniform(0.1, 0.35) * t_ref; kills < 40; at *= dice.uniform(1.2, 1.8)) {
     auto k = test::run_and_kill(cmd, run, test::KillAt::after(at), 120);
     if (!k.killed) {
       ASSERT_EQ(k.exit_code, 0) << "after " << kills << " kills";
@@ -177,7 +183,7 @@ TEST_F(Ablate, KilledAtRandomMomentsResumesToTheSameTableAndMoreSeedsExtendIt) {
     }
     ++kills;
   }
-  EXPECT_GE(kills, 2);
+  EXPECT_GE(kills, 2) << "the uninterrupted run took " << t_ref << " s";
   r = test::run_cli(ablate_cmd(store_, run, extra));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(read_file(run + "/ablation.json"), read_file(ref + "/ablation.json")) << kills << " kills";

@@ -8,7 +8,7 @@
 
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
-#include "airalign/eval/metric.h"
+#include "airalign/metric.h"
 #include "test_util.h"
 
 namespace airalign::align {

@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "airalign/eval/circular.h"
+#include "airalign/common/circular.h"
 #include "airalign/features/store.h"
 #include "closed_form.h"
 
@@ -54,7 +54,7 @@ inline std::vector<SynthRow> synth_rows(const SynthOptions& o) {
       if (p >= o.self_per_scene)
         while (r.fb == r.fa) r.fb = frame(rng);
       const int64_t d = spec_step(r.fb) - spec_step(r.fa);
-      r.heading = eval::wrap180(4.0 * static_cast<double>(d));
+      r.heading = angles::wrap180(4.0 * static_cast<double>(d));
       // the real labels carry float noise around the grid values (docs/pairuav.md §3.2)
       if (r.heading == 0.0 && d != 0) r.heading = (p % 2) ? -2.842170943040401e-14 : 2.842170943040401e-14;
       r.range = -0.5 * static_cast<double>(d);

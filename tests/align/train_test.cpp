@@ -26,11 +26,11 @@
 #include "airalign/common/fs.h"
 #include "airalign/config.h"
 #include "airalign/data/labels.h"
-#include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/metric.h"
 #include "crash_watch.h"
 #include "synthetic_store.h"
 #include "test_util.h"
@@ -190,7 +190,7 @@ void PredictOnATestStoreWritesResultTxtInOfficialOrder() {
       EXPECT_EQ(pred.rows[i].heading_spread_deg, 0.0);
     } else {
       herr.push_back(
-          eval::circular_distance(eval::floor_mod360(pred.rows[i].heading), eval::floor_mod360(rows[i].heading)));
+          angles::circular_distance(angles::floor_mod360(pred.rows[i].heading), angles::floor_mod360(rows[i].heading)));
       rerr.push_back(std::abs(pred.rows[i].range - rows[i].range));
     }
   }

@@ -5,22 +5,25 @@
 
 #include <ATen/ATen.h>
 
+#include <fnmatch.h>
+
 #include <cstring>
+#include <map>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <vector>
 
-#include "airalign/align/aligner.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
-#include "airalign/io/image.h"
 #include "airalign/config.h"
-#include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/features/store.h"
+#include "airalign/io/image.h"
 #include "airalign/io/json.h"
+#include "airalign/metric.h"
+#include "airalign/pipeline/aligner.h"
 #include "test_paths.h"
 #include "test_util.h"
 
@@ -67,6 +70,50 @@ TEST_F(DemoQuick, RunsToItsTableAndBeatsTheBaseline) {
   EXPECT_LT(s["ensemble"]["score"].get<double>(), s["baseline"]["score"].get<double>());
   EXPECT_TRUE(fs::exists(fs::path(out_) / s["report"].get<std::string>()));
   EXPECT_TRUE(fs::exists(fs::path(out_) / "report" / "curves.svg"));
+}
+
+// The bytes of the demo's deterministic files equal the ones recorded before the code was reorganised into
+// layers (tests/data/demo_quick_bytes.json, tests/tools/record_demo_bytes.py): the synthetic scenes on every
+// machine; the features, the run and the predictions where this machine's kernels have a record.
+TEST_F(DemoQuick, FilesEqualTheRecordedBytes) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  if (test::device_flag() != "cpu") GTEST_SKIP() << "the bytes are recorded for CPU runs";
+  const auto rec = io::read_json_file(test::data_path("demo_quick_bytes.json"));
+  std::vector<std::string> skipped = rec.at("skipped").get<std::vector<std::string>>();
+  std::map<std::string, std::string> portable, machine;
+  for (const auto& e : fs::recursive_directory_iterator(out_)) {
+    if (!e.is_regular_file()) continue;
+    const std::string rel = fs::relative(e.path(), out_).string();
+    bool skip = false;
+    for (const auto& p : skipped) skip = skip || fnmatch(p.c_str(), rel.c_str(), 0) == 0;
+    if (!skip) (rel.rfind("data/", 0) == 0 ? portable : machine)[rel] = sha256_file(e.path());
+  }
+  auto compare = [](const std::map<std::string, std::string>& got, const nlohmann::json& want, const char* what) {
+    size_t differ = 0;
+    for (const auto& [rel, h] : want.items()) {
+      auto it = got.find(rel);
+      if (it == got.end()) {
+        ADD_FAILURE() << what << ": " << rel << " was not written";
+      } else if (it->second != h.get<std::string>() && differ++ < 10) {
+        ADD_FAILURE() << what << ": " << rel << " differs from the recorded bytes";
+      }
+    }
+    for (const auto& [rel, h] : got)
+      if (!want.contains(rel)) ADD_FAILURE() << what << ": " << rel << " is new (not recorded)";
+    EXPECT_EQ(differ, 0u) << what << ": files that differ";
+  };
+  compare(portable, rec.at("portable"), "synthetic scenes");
+  auto info = test::run_cli("info --json");
+  ASSERT_EQ(info.exit_code, 0) << info.err;
+  const auto j = nlohmann::json::parse(info.out);
+  const std::string core = j["blas"].value("openblas_core", "");
+  const std::string key = fmt::format("libtorch {}, {}, openblas {}, sanitized {}", j["libtorch"].get<std::string>(),
+                                      j["cpu"]["torch_capability"].get<std::string>(), core.empty() ? "none" : core,
+                                      j["build"]["sanitized"].get<bool>() ? "true" : "false");
+  if (!rec.at("machines").contains(key))
+    GTEST_SKIP() << "no recorded bytes for \"" << key << "\": the synthetic scenes were compared, the "
+                 << machine.size() << " machine-dependent files (features, run, predictions) were not";
+  compare(machine, rec["machines"][key], key.c_str());
 }
 
 TEST_F(DemoQuick, SummaryNumbersAreWhatEvalGivesOnTheWrittenFiles) {
@@ -172,12 +219,12 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
     if (e.is_regular_file() && e.path().extension() != ".json") images.push_back(e.path().string());
   std::sort(images.begin(), images.end());
   ASSERT_GE(images.size(), 2u);
-  align::AlignerOptions o;
+  pipeline::AlignerOptions o;
   o.weights = out_ + "/pi3-small-random.safetensors";
   o.model = out_ + "/run";
   o.device = test::device_flag();
-  auto aligner = align::Aligner::load(o);
-  const align::Aligner untargeted = aligner;  // copies share the model; each has its own target
+  auto aligner = pipeline::Aligner::load(o);
+  const pipeline::Aligner untargeted = aligner;  // copies share the model; each has its own target
   const std::string& goal = images[0];
   auto pair = aligner.align(images[1], goal);
   EXPECT_FALSE(pair.self_pair);
@@ -185,7 +232,7 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
 
   auto t = aligner.set_target(goal);
   EXPECT_TRUE(t.contains("encoder_ms")) << t.dump();
-  auto same = [&](const align::AlignResult& r, const std::string& how) {
+  auto same = [&](const pipeline::AlignResult& r, const std::string& how) {
     EXPECT_EQ(r.prediction.heading_deg, pair.prediction.heading_deg) << how;
     EXPECT_EQ(r.prediction.range_m, pair.prediction.range_m) << how;
     EXPECT_EQ(r.prediction.heading_spread_deg, pair.prediction.heading_spread_deg) << how;

@@ -19,7 +19,7 @@
 
 #include <fmt/format.h>
 
-#include "airalign/align/ablation.h"
+#include "airalign/pipeline/ablation.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -260,7 +260,7 @@ TEST(Docs, ThePapersAblationValuesInMethodMdAreThoseAblatePrints) {
   std::istringstream in(text.substr(start, text.find("\n## ", start + 1) - start));
   const std::regex row(R"(^\| [^|]+ \| (\w+) \| `?([^|`]+?)`? \| *([0-9.]*) *\| *([0-9.]*) *\| \**([0-9.]+)\** \|$)");
   size_t i = 0;
-  const auto& rows = align::ablation_rows();
+  const auto& rows = pipeline::ablation_rows();
   for (std::string line; std::getline(in, line);) {
     std::smatch m;
     if (!std::regex_match(line, m, row)) continue;

@@ -14,6 +14,7 @@
 #include <set>
 #include <sstream>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/data/check.h"
@@ -22,7 +23,6 @@
 #include "airalign/data/synth.h"
 #include "airalign/data/synth_approach.h"
 #include "airalign/data/synth_render.h"
-#include "airalign/eval/circular.h"
 #include "airalign/eval/result_txt.h"
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
@@ -146,11 +146,11 @@ TEST(SynthClosedForm, StepsAndRealLabels) {
     EXPECT_NEAR(l.range_num, c.r, 1e-12) << c.a << "_" << c.b;
   }
   // Headings lie in (-180, 180]; |D| = 45 steps gives 180 from both sides.
-  EXPECT_EQ(eval::wrap_heading(-180.0), 180.0);
-  EXPECT_EQ(eval::wrap_heading(180.0), 180.0);
-  EXPECT_EQ(eval::wrap_heading(-179.0), -179.0);
-  EXPECT_EQ(eval::wrap_heading(540.0), 180.0);
-  EXPECT_EQ(eval::wrap_heading(-720.0), 0.0);
+  EXPECT_EQ(angles::wrap_heading(-180.0), 180.0);
+  EXPECT_EQ(angles::wrap_heading(180.0), 180.0);
+  EXPECT_EQ(angles::wrap_heading(-179.0), -179.0);
+  EXPECT_EQ(angles::wrap_heading(540.0), 180.0);
+  EXPECT_EQ(angles::wrap_heading(-720.0), 0.0);
   for (int a = 1; a <= 54; ++a)
     for (int b = 1; b <= 54; ++b) {
       auto l = data::synth_closed_form(a, b);
@@ -480,7 +480,7 @@ TEST_F(SynthRun, ApproachFlightRendersTheOrbitsPosesAndCarriesTheLabelsTruth) {
     const auto& f = r.frames[i];
     EXPECT_DOUBLE_EQ(f.step, 6.0 * static_cast<double>(i));
     EXPECT_NEAR(f.range, -0.5 * (24.0 - f.step), 1e-12);
-    EXPECT_NEAR(f.heading, eval::wrap_heading(4.0 * (24.0 - f.step)), 1e-12);
+    EXPECT_NEAR(f.heading, angles::wrap_heading(4.0 * (24.0 - f.step)), 1e-12);
     EXPECT_DOUBLE_EQ(f.timestamp, static_cast<double>(i) / a.fps);
     EXPECT_TRUE(fs::exists(r.out_dir / f.file)) << f.file;
   }

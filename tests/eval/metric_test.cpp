@@ -1,16 +1,18 @@
 // The challenge metric on hand-made cases; every expected value is worked out by hand in the comments
 // (docs/method.md §6, docs/pairuav.md §6).
-#include "airalign/eval/metric.h"
+#include "airalign/metric.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/circular.h"
 
 namespace airalign::eval {
 namespace {
+
+using namespace angles;
 
 constexpr double kTol = 1e-14;
 

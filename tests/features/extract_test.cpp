@@ -25,6 +25,7 @@
 #include "airalign/io/image.h"
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pipeline/extract.h"
 #include "crash_watch.h"
 #include "pairuav_tree.h"
 #include "test_util.h"
@@ -33,6 +34,7 @@ namespace airalign::features {
 namespace {
 
 namespace fs = std::filesystem;
+using namespace pipeline;  // the extraction controller under test with its engine
 using test::data_path;
 using test::shell_quote;
 
@@ -140,7 +142,7 @@ TEST_F(ExtractTest, FeaturesEqualDirectPi3RunsOfBothOrders) {
 }
 
 TEST_F(ExtractTest, EncoderOncePerImageAndDecoderOncePerUnorderedPair) {
-  features::ExtractOptions o;
+  pipeline::ExtractOptions o;
   test::TempDir out;
   o.data_root = root();
   o.weights = weights();
@@ -377,7 +379,7 @@ TEST_F(ExtractTest, OverlapAndLoaderThreadsLeaveTheStoreByteIdentical) {
   EXPECT_NE(three.err.find("beside it (loader and writer threads)"), std::string::npos) << three.err;
   EXPECT_EQ(differing_files(test::snapshot_files(out.str("three")), want), std::vector<std::string>{});
 
-  features::ExtractOptions o;
+  pipeline::ExtractOptions o;
   o.data_root = root();
   o.weights = weights();
   o.config = config();

@@ -14,6 +14,7 @@
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/layout.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pi3/config_resolve.h"
 #include "test_util.h"
 
 namespace airalign::pi3 {

@@ -3,10 +3,10 @@
 #include <filesystem>
 
 #include "airalign/align/heads.h"
-#include "airalign/align/trainer.h"
+#include "airalign/align/run_layout.h"
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
-#include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
 
@@ -27,7 +27,7 @@ Combined combine_members(const at::Tensor& unit_in, const at::Tensor& range_in) 
   c.heading = at::atan2(mean.select(1, 1), mean.select(1, 0)) * (180.0 / M_PI);
   auto member_heading = at::atan2(unit.select(2, 1), unit.select(2, 0)) * (180.0 / M_PI);  // [M, N]
   auto mod = [](const at::Tensor& deg) { return at::where(deg < 0, deg + 360.0, deg); };
-  c.heading_spread_deg = eval::circular_distance(mod(member_heading), mod(c.heading).unsqueeze(0)).mean(0);
+  c.heading_spread_deg = angles::circular_distance(mod(member_heading), mod(c.heading).unsqueeze(0)).mean(0);
   c.range = range.mean(0);
   c.range_std = range.std(0, /*unbiased=*/false);
   return c;

@@ -2,7 +2,7 @@
 //   heading = atan2 of the mean of the M unit vectors ĥ_m (vector averaging: 350° and 10° give 0°, not 180°),
 //   range   = mean of the M de-normalised translations t̃_m,
 // and, per prediction, the spread across the members:
-//   heading_spread_deg = mean over m of the circular distance (eval::circular_distance) between member m's heading
+//   heading_spread_deg = mean over m of the circular distance (angles::circular_distance) between member m's heading
 //                        and the ensemble heading (the mean angular deviation, degrees, in [0, 180]; 0 for M = 1),
 //   range_std          = population standard deviation (divide by M) of the M translations (metres).
 // Also what the on-board `airalign align` calls on one pair's features.

@@ -2,7 +2,7 @@
 // held-out fold scored after every epoch with eval::evaluate (the function `airalign eval` uses) under the
 // configured rule, and the epoch with the lowest held-out score kept (ties keep the earlier epoch). Every epoch
 // ends with the round's checkpoint (align/checkpoint.h); a resumed round continues after its last saved epoch.
-// The controller (align/trainer.cpp) drives the rounds; this file knows one round.
+// The controller (pipeline/train.cpp) drives the rounds; this file knows one round.
 #pragma once
 
 #include <ATen/ATen.h>
@@ -20,8 +20,8 @@
 #include "airalign/align/heads.h"
 #include "airalign/align/losses.h"
 #include "airalign/common/progress.h"
-#include "airalign/eval/metric.h"
 #include "airalign/features/store.h"
+#include "airalign/metric.h"
 
 namespace airalign::align {
 

@@ -3,8 +3,8 @@
 #include <cmath>
 
 #include "airalign/align/heads.h"
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/circular.h"
 
 namespace airalign::align {
 
@@ -22,7 +22,7 @@ LossTargets make_loss_targets(const at::Tensor& heading, const at::Tensor& range
   const double span = t_max - t_min;
   for (int64_t i = 0; i < n; ++i) {
     const double rad = ph[i] * (M_PI / 180.0);
-    const double g = eval::floor_mod360(ph[i]);
+    const double g = angles::floor_mod360(ph[i]);
     double* row = po + 7 * i;
     row[0] = std::cos(rad);
     row[1] = std::sin(rad);
@@ -75,7 +75,7 @@ LossTerms loss_terms(const at::Tensor& heading_unit, const at::Tensor& trans_nor
     auto theta_hat = heading_degrees(heading_unit);                               // (-180, 180]
     auto theta_hat_mod = at::where(theta_hat < 0, theta_hat + 360.0, theta_hat);  // floored mod 360
     auto theta_mod = tg.theta_mod().to(dtype);
-    auto d = eval::circular_distance(theta_hat_mod, theta_mod);
+    auto d = angles::circular_distance(theta_hat_mod, theta_mod);
     L.rel_ang = masked_relative_mean(d, theta_mod + c.eps, counts(tg.ang_valid()));
     L.total = L.total + c.lambda_ang * L.rel_ang;
   } else {

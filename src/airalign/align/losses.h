@@ -7,10 +7,10 @@
 //   L = L_head + λ_ang L_rel-ang + L_trans + λ_dist L_rel-dist (each relative term can be switched off).
 // Validity (the metric's default rule, docs/method.md §6): a row counts in L_rel-ang when θ_mod = floor_mod360(θ) >
 // 1e-9 (computed in double from the label) and in L_rel-dist when |t| > 1e-9; a batch without valid rows gives 0 for
-// that term. The circular difference is eval::circular_distance, the metric's own helper.
+// that term. The circular difference is angles::circular_distance, the metric's own helper.
 #pragma once
 
-#include "airalign/eval/metric.h"
+#include "airalign/metric.h"
 
 #include <ATen/ATen.h>
 
@@ -46,7 +46,7 @@ struct LossTargets {
 };
 
 // heading (degrees) and range (metres) as float64 CPU tensors [N]; the result has `dtype` (float32 for training,
-// float64 in tests). θ_mod and the validity flags are computed in double with eval::floor_mod360.
+// float64 in tests). θ_mod and the validity flags are computed in double with angles::floor_mod360.
 LossTargets make_loss_targets(const at::Tensor& heading, const at::Tensor& range, double t_min, double t_max,
                               at::ScalarType dtype = at::kFloat);
 

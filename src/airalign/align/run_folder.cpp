@@ -9,7 +9,7 @@
 #include <cerrno>
 #include <cstring>
 
-#include "airalign/align/trainer.h"
+#include "airalign/align/run_layout.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/config.h"

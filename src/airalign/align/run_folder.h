@@ -1,4 +1,4 @@
-// RUN, the run folder of `airalign train` (its layout: align/trainer.h): the run's identity (a hash of the config's
+// RUN, the run folder of `airalign train` (its layout: align/run_layout.h): the run's identity (a hash of the config's
 // identity keys and the store's fingerprint), the resume check against run.json, the lock that keeps a second
 // trainer out, and the removal of the temp files a killed run left.
 #pragma once

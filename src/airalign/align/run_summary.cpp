@@ -5,8 +5,8 @@
 #include <cmath>
 
 #include "airalign/align/crash_hook.h"
+#include "airalign/common/circular.h"
 #include "airalign/common/fs.h"
-#include "airalign/eval/circular.h"
 #include "airalign/eval/plot.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/report.h"
@@ -138,7 +138,7 @@ TrainSummary write_run_summary(const RunFolder& run, const TrainConfig& cfg, con
   size_t n_res = 0;
   for (size_t i = 0; i < n; ++i) {
     if (d.is_self[i]) continue;
-    const double dh = eval::circular_distance(eval::floor_mod360(oof.heading[i]), eval::floor_mod360(d.heading[i]));
+    const double dh = angles::circular_distance(angles::floor_mod360(oof.heading[i]), angles::floor_mod360(d.heading[i]));
     se_h += dh * dh;
     se_r += (oof.range[i] - d.range[i]) * (oof.range[i] - d.range[i]);
     ++n_res;

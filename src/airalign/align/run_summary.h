@@ -13,8 +13,8 @@
 #include "airalign/align/fold_training.h"
 #include "airalign/align/heads.h"
 #include "airalign/align/run_folder.h"
-#include "airalign/align/trainer.h"
-#include "airalign/eval/metric.h"
+#include "airalign/align/run_layout.h"
+#include "airalign/metric.h"
 
 namespace airalign::align {
 

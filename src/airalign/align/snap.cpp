@@ -4,9 +4,9 @@
 #include <cmath>
 #include <limits>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
 #include "airalign/data/labels.h"
-#include "airalign/eval/circular.h"
 
 namespace airalign::align {
 
@@ -18,13 +18,13 @@ const std::vector<int64_t>& pairuav_offsets() {
 Snapped snap_pairuav(double heading_deg, double range_m, const SnapOptions& o) {
   if (!std::isfinite(heading_deg) || !std::isfinite(range_m)) fail("snap: the prediction is not finite");
   if (!(o.sigma_heading_deg > 0) || !(o.sigma_range_m > 0)) fail("snap: σ_h and σ_r must be positive");
-  const double h_mod = eval::floor_mod360(heading_deg);
+  const double h_mod = angles::floor_mod360(heading_deg);
   Snapped best;
   best.cost = std::numeric_limits<double>::infinity();
   for (int64_t d : pairuav_offsets()) {
     const double hd = data::closed_form_heading(d);
     const double rd = data::closed_form_range(d);
-    const double eh = eval::circular_distance(h_mod, eval::floor_mod360(hd)) / o.sigma_heading_deg;
+    const double eh = angles::circular_distance(h_mod, angles::floor_mod360(hd)) / o.sigma_heading_deg;
     const double er = (range_m - rd) / o.sigma_range_m;
     const double cost = eh * eh + er * er;
     if (cost < best.cost) best = {d, hd, rd == 0.0 ? 0.0 : rd, cost};  // ascending D: ties keep the smaller

@@ -1,15 +1,16 @@
 // airalign align: the on-board use. One pair of images in, the ensemble's heading and range out, with their spread
-// across the fold models and the time taken per stage: the library entry point align::Aligner (align/aligner.h),
+// across the fold models and the time taken per stage: the library entry point pipeline::Aligner (pipeline/aligner.h),
 // the same code path as extract + predict.
 #include <spdlog/spdlog.h>
 
 #include <iostream>
 
-#include "airalign/align/aligner.h"
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
+#include "airalign/pipeline/aligner.h"
 
 namespace airalign::cli {
 namespace {
@@ -17,13 +18,13 @@ namespace {
 using io::json;
 
 struct AlignArgs {
-  align::AlignerOptions options;
+  pipeline::AlignerOptions options;
   std::string source, target;
   bool json_out = false;
 };
 
 void run_align(const AlignArgs& a) {
-  auto aligner = align::Aligner::load(a.options);
+  auto aligner = pipeline::Aligner::load(a.options);
   auto r = aligner.align(a.source, a.target);
   json timings = aligner.load_timings();
   timings.update(r.timings);

@@ -8,11 +8,11 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/metric.h"
-#include "airalign/eval/score_files.h"
 #include "airalign/eval/pair_table.h"
 #include "airalign/eval/report.h"
+#include "airalign/eval/score_files.h"
 #include "airalign/io/json.h"
+#include "airalign/metric.h"
 
 namespace airalign::cli {
 namespace {
@@ -24,8 +24,8 @@ struct EvalArgs {
 };
 
 void run_eval(const EvalArgs& a) {
-  const eval::ScoredFiles r =
-      eval::score_files(a.pred, a.truth, a.rule_given ? std::optional<std::string>(a.rule) : std::nullopt);
+  const auto rule = a.rule_given ? std::optional<eval::Rule>(eval::parse_rule(a.rule)) : std::nullopt;
+  const eval::ScoredFiles r = eval::score_files(a.pred, a.truth, rule);
   if (a.json) {
     nlohmann::json j = eval::metrics_json(r.metrics);
     j["pred"] = r.pred;

@@ -11,12 +11,14 @@
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
+#include "airalign/pipeline/extract.h"
 
 namespace airalign::cli {
 
 void setup_extract(CLI::App& app) {
   auto* c = app.add_subcommand("extract", "Extract pi3 geometry features of a PairUAV split into a feature store");
-  auto o = std::make_shared<features::ExtractOptions>();
+  auto o = std::make_shared<pipeline::ExtractOptions>();
   c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
   c->add_option("--split", o->split, "train | test")->capture_default_str();
   c->add_option("--weights", o->weights, "pi3 checkpoint (.safetensors)")->required();
@@ -68,7 +70,7 @@ void setup_extract(CLI::App& app) {
       ->capture_default_str();
   c->add_option("--shard-pairs", o->shard_pairs, "ordered pairs per shard file at most")->capture_default_str();
   c->callback([o] {
-    auto s = features::run_extract(*o);
+    auto s = pipeline::run_extract(*o);
     spdlog::info(
         "extract: worker {}/{} done in {:.1f}s: {} shards written ({} were complete), {} pairs ({:.2f} pairs/s), {} "
         "skipped; {} encoder images, {} decoder runs in batches of {}",

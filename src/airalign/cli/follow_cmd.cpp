@@ -1,23 +1,26 @@
 // airalign follow: a goal image and a stream of frames (an image folder, or image paths on standard input), one JSON
-// line per aligned frame on stdout and a summary line at the end: align::run_follow (align/follow.h).
+// line per aligned frame on stdout and a summary line at the end: pipeline::run_follow (pipeline/follow.h).
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
 #include <atomic>
 #include <iostream>
 
-#include "airalign/align/follow.h"
 #include "airalign/cli/command.h"
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
+#include "airalign/pipeline/follow.h"
 
 namespace airalign::cli {
 namespace {
 
 std::atomic<bool> g_stop{false};
 
-extern "C" void on_stop_signal(int) { g_stop.store(true); }
+extern "C" void on_stop_signal(int) {
+  g_stop.store(true);
+}
 
-void run_follow_cmd(const align::FollowOptions& o) {
+void run_follow_cmd(const pipeline::FollowOptions& o) {
   o.validate();  // before the handlers: a usage error exits as any other
   struct sigaction sa {};
   sa.sa_handler = on_stop_signal;
@@ -25,11 +28,11 @@ void run_follow_cmd(const align::FollowOptions& o) {
   sa.sa_flags = 0;  // no SA_RESTART: a read of standard input returns at once
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
-  const auto s = align::run_follow(o, std::cin, std::cout, g_stop);
-  spdlog::info("follow: {} frames aligned, {} dropped, {} skipped, {} passed over; latency median {:.1f} ms, p95 "
-               "{:.1f} ms{}",
-               s.frames, s.dropped, s.skipped, s.passed, s.median_ms, s.p95_ms,
-               s.interrupted ? " (stopped by a signal)" : "");
+  const auto s = pipeline::run_follow(o, std::cin, std::cout, g_stop);
+  spdlog::info(
+      "follow: {} frames aligned, {} dropped, {} skipped, {} passed over; latency median {:.1f} ms, p95 "
+      "{:.1f} ms{}",
+      s.frames, s.dropped, s.skipped, s.passed, s.median_ms, s.p95_ms, s.interrupted ? " (stopped by a signal)" : "");
 }
 
 }  // namespace
@@ -37,7 +40,7 @@ void run_follow_cmd(const align::FollowOptions& o) {
 void setup_follow(CLI::App& app) {
   auto* c = app.add_subcommand(
       "follow", "A goal image and a stream of frames: one JSON line per aligned frame (the last-meter loop)");
-  auto o = std::make_shared<align::FollowOptions>();
+  auto o = std::make_shared<pipeline::FollowOptions>();
   auto& a = o->aligner;
   c->add_option("--weights", a.weights, "pi3 checkpoint the heads were trained on")->required();
   c->add_option("--config", a.config, pi3::kConfigOptionHelp);
@@ -51,9 +54,10 @@ void setup_follow(CLI::App& app) {
   c->add_option("--dtype", a.dtype, "pi3 compute dtype (default: the training store's)");
   c->add_flag("--verify-weights", a.verify_weights,
               "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
-  c->add_option("--rate", o->rate,
-                "play a folder or video file as a live source at this many frames/s: frames that arrive while one is aligned "
-                "replace each other and are counted as dropped (0: the aligner's pace, nothing dropped)")
+  c->add_option(
+       "--rate", o->rate,
+       "play a folder or video file as a live source at this many frames/s: frames that arrive while one is aligned "
+       "replace each other and are counted as dropped (0: the aligner's pace, nothing dropped)")
       ->capture_default_str();
   c->add_flag("--no-drop", o->no_drop,
               "read standard input or a camera at the aligner's pace: every frame aligned, none dropped");

@@ -7,6 +7,7 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/common/device_info.h"
+#include "airalign/pipeline/runtime_info.h"
 
 namespace airalign::cli {
 
@@ -60,7 +61,7 @@ void setup_info(CLI::App& app) {
   auto json_out = std::make_shared<bool>(false);
   c->add_flag("--json", *json_out, "print one JSON object (and nothing else) on stdout");
   c->callback([json_out] {
-    const auto j = runtime_info();
+    const auto j = pipeline::runtime_info();
     if (*json_out)
       std::cout << j.dump(1) << "\n";
     else

@@ -15,6 +15,7 @@
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/layout.h"
 
 namespace airalign::cli {

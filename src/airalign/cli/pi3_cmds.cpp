@@ -14,6 +14,7 @@
 #include "airalign/io/safetensors.h"
 #include "airalign/pi3/model.h"
 #include "airalign/pi3/reconstruct.h"
+#include "airalign/pi3/config_resolve.h"
 
 namespace airalign::cli {
 namespace {

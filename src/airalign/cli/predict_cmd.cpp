@@ -1,8 +1,8 @@
-// airalign predict: the fold-model ensemble on a feature store (align/predict.h).
+// airalign predict: the fold-model ensemble on a feature store (pipeline/predict.h).
 #include <memory>
 
-#include "airalign/align/predict.h"
 #include "airalign/cli/command.h"
+#include "airalign/pipeline/predict.h"
 
 namespace airalign::cli {
 void setup_predict(CLI::App& app) {
@@ -10,7 +10,7 @@ void setup_predict(CLI::App& app) {
       "predict",
       "Predict heading and range for every pair of a feature store with the ensemble of a training run; for a test "
       "store also write result.txt and submission.zip");
-  auto o = std::make_shared<align::PredictOptions>();
+  auto o = std::make_shared<pipeline::PredictOptions>();
   c->add_option("--features", o->features, "feature store (labelled or not)")->required();
   c->add_option("--model", o->model, "training run folder (the --out of `airalign train`)")->required();
   c->add_option("--out", o->out, "output folder")->required();
@@ -23,7 +23,7 @@ void setup_predict(CLI::App& app) {
                 "σ_r of the snap cost, metres (default: the run's held-out RMS range error)");
   c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
   c->add_option("--batch", o->batch, "rows per forward pass")->capture_default_str();
-  c->callback([=] { align::run_predict(*o); });
+  c->callback([=] { pipeline::run_predict(*o); });
 }
 
 }  // namespace airalign::cli

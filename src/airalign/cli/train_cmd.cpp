@@ -1,14 +1,14 @@
-// airalign train: K-fold training of AirAlign's heads on a feature store (align/trainer.h); the training options it
+// airalign train: K-fold training of AirAlign's heads on a feature store (pipeline/train.h); the training options it
 // shares with `ablate` (cli/train_flags.h).
 #include <spdlog/spdlog.h>
 
 #include <memory>
 
 #include "airalign/align/config.h"
-#include "airalign/align/trainer.h"
 #include "airalign/cli/command.h"
 #include "airalign/cli/train_flags.h"
 #include "airalign/common/error.h"
+#include "airalign/pipeline/train.h"
 
 namespace airalign::cli {
 
@@ -74,7 +74,7 @@ void setup_train(CLI::App& app) {
   c->callback([a, flags] {
     align::TrainConfig cfg = flags->resolve();
     cfg.validate("training config");
-    auto summary = align::train_from_store(a->features, a->out, cfg);
+    auto summary = pipeline::train_from_store(a->features, a->out, cfg);
     (void)summary;
   });
 }

@@ -1,6 +1,6 @@
 // What this build of airalign and this machine can run: the libtorch it links, the CUDA and cuDNN compiled into
 // that libtorch, the GPUs it sees, the CPU and its BLAS, the attention path, and which dtypes run on which device.
-// `airalign info` prints it; benchmarks and tests use the pieces.
+// `airalign info` prints it (pipeline/runtime_info.h puts the pieces together); benchmarks and tests use them.
 #pragma once
 
 #include <c10/core/Device.h>
@@ -71,9 +71,5 @@ c10::ScalarType resolve_dtype(const std::string& name, c10::Device device);
 // log (for "auto") and a warning when bf16 is asked for on a CPU without native bf16 (it is emulated there, about
 // 3x slower than f32). `who` names the command in the messages.
 c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device, const char* who);
-
-// The whole `airalign info --json` object: keys version, libtorch, cuda_compiled, cudnn_compiled, cuda_devices,
-// threads, attention, and more (cpu, blas, onednn, dtypes per device, build switches).
-nlohmann::json runtime_info();
 
 }  // namespace airalign

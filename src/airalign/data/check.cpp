@@ -15,6 +15,7 @@
 #include <unordered_map>
 
 #include "airalign/common/error.h"
+#include "airalign/common/parallel.h"
 #include "airalign/common/progress.h"
 
 namespace airalign::data {
@@ -70,33 +71,25 @@ std::vector<Problem> check_images(const PairIndex& index, const CheckOptions& op
   std::vector<std::string> images = index.images();
   std::vector<Problem> found(images.size());
   std::vector<char> bad(images.size(), 0);
-  std::atomic<size_t> next{0};
-  int threads = opts.index.threads > 0 ? opts.index.threads
-                                       : std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1, 16);
-  threads = static_cast<int>(std::min<size_t>(static_cast<size_t>(threads), std::max<size_t>(images.size(), 1)));
-  auto worker = [&] {
-    for (size_t i; (i = next.fetch_add(1)) < images.size();) {
-      std::string path = index.path(images[i]);
-      std::string code;
-      std::string msg = read_check(path, &code);
-      if (msg.empty() && opts.decode) {
-        try {
-          opts.decode(path);
-        } catch (const std::exception& e) {
-          code = "bad_image";
-          msg = describe_exception(e);
-          if (msg.rfind(path, 0) != 0) msg = path + ": " + msg;
-        }
-      }
-      if (!msg.empty()) {
-        found[i] = error(code, path, msg);
-        bad[i] = 1;
+  auto check = [&](size_t i) {
+    std::string path = index.path(images[i]);
+    std::string code;
+    std::string msg = read_check(path, &code);
+    if (msg.empty() && opts.decode) {
+      try {
+        opts.decode(path);
+      } catch (const std::exception& e) {
+        code = "bad_image";
+        msg = describe_exception(e);
+        if (msg.rfind(path, 0) != 0) msg = path + ": " + msg;
       }
     }
+    if (!msg.empty()) {
+      found[i] = error(code, path, msg);
+      bad[i] = 1;
+    }
   };
-  std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
-  for (auto& t : pool) t.join();
+  parallel_for(images.size(), pool_threads(opts.index.threads, images.size()), check);
   std::vector<Problem> out;
   for (size_t i = 0; i < images.size(); ++i)
     if (bad[i]) out.push_back(std::move(found[i]));

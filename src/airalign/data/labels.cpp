@@ -3,8 +3,8 @@
 #include <cmath>
 #include <set>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 
 namespace airalign::data {
@@ -23,7 +23,7 @@ int64_t frame_offset(int frame_a, int frame_b) {
 }
 
 double closed_form_heading(int64_t offset) {
-  return eval::wrap_heading(4.0 * static_cast<double>(offset));
+  return angles::wrap_heading(4.0 * static_cast<double>(offset));
 }
 
 double closed_form_range(int64_t offset) {
@@ -39,7 +39,7 @@ std::vector<int64_t> legal_offsets(int frames) {
 }
 
 double heading_distance(double a, double b) {
-  return eval::circular_distance(eval::floor_mod360(a), eval::floor_mod360(b));
+  return angles::circular_distance(angles::floor_mod360(a), angles::floor_mod360(b));
 }
 
 std::optional<int> frame_number(std::string_view name) {

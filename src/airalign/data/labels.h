@@ -33,7 +33,7 @@ double closed_form_range(int64_t offset);  // -0.5 D metres
 // Every D that two frames of 1..frames can give, ascending (211 values for 54 frames, 0 included).
 std::vector<int64_t> legal_offsets(int frames = kDefaultFrames);
 
-// Circular distance in degrees between two headings, in [0, 180] (eval/circular.h's helpers).
+// Circular distance in degrees between two headings, in [0, 180] (common/circular.h's helpers).
 double heading_distance(double a, double b);
 
 // The frame number of an image name like "image-07.jpeg" or "0839/image-7.jpg" (basename "image-<digits>" plus an

@@ -33,6 +33,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/parallel.h"
 #include "airalign/common/progress.h"
 #include "airalign/data/folder_listing.h"
 #include "airalign/data/index_cache.h"
@@ -224,38 +225,14 @@ SceneResult load_scene(ScanContext& ctx, size_t i, const std::string& name, cons
 // Runs work(0 .. n-1) on `threads` threads, showing a progress bar over the finished items when `progress` names
 // one ("" for none).
 void run_in_parallel(size_t n, int threads, const std::string& progress, const std::function<void(size_t)>& work) {
-  std::atomic<size_t> next{0}, done{0};
-  std::mutex mu;
-  std::condition_variable cv;
-  std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t)
-    pool.emplace_back([&] {
-      for (size_t i; (i = next.fetch_add(1)) < n;) {
-        work(i);
-        done.fetch_add(1);
-        std::lock_guard<std::mutex> lk(mu);
-        cv.notify_one();
-      }
-    });
-  std::exception_ptr stopped;  // a progress hook that threw (common/progress.h): the workers stop, then it is rethrown
-  try {
-    std::unique_ptr<Progress> bar;
-    if (!progress.empty()) bar = std::make_unique<Progress>(progress, n, "scenes");
-    size_t shown = 0;
-    std::unique_lock<std::mutex> lk(mu);
-    while (shown < n) {
-      cv.wait_for(lk, std::chrono::milliseconds(200), [&] { return done.load() != shown; });
-      size_t d = done.load();
-      if (bar && d > shown) bar->advance(static_cast<int64_t>(d - shown));
-      shown = d;
-    }
-    if (bar) bar->finish();
-  } catch (...) {
-    stopped = std::current_exception();
-    next.store(n);
-  }
-  for (auto& t : pool) t.join();
-  if (stopped) std::rethrow_exception(stopped);
+  if (progress.empty()) return parallel_for(n, threads, work);
+  Progress bar(progress, static_cast<int64_t>(n), "scenes");
+  size_t shown = 0;
+  parallel_for(n, threads, work, [&](size_t done) {
+    if (done > shown) bar.advance(static_cast<int64_t>(done - shown));
+    shown = done;
+  });
+  bar.finish();
 }
 
 // Every scene of the folder order, in parallel; rethrows the first crash (not a data problem) in folder order.
@@ -270,10 +247,7 @@ std::vector<SceneResult> scan_scenes(ScanContext& ctx, const SceneFolders& folde
       results[i].crash = std::current_exception();
     }
   };
-  int threads =
-      opts.threads > 0 ? opts.threads : std::clamp(static_cast<int>(std::thread::hardware_concurrency()), 1, 16);
-  threads = static_cast<int>(std::min<size_t>(static_cast<size_t>(threads), std::max<size_t>(n, 1)));
-  run_in_parallel(n, threads, opts.progress && n >= 50 ? "index " + sname : "", work);
+  run_in_parallel(n, pool_threads(opts.threads, n), opts.progress && n >= 50 ? "index " + sname : "", work);
   for (auto& r : results)
     if (r.crash) std::rethrow_exception(r.crash);
   return results;

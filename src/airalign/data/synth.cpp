@@ -25,13 +25,14 @@
 #include <set>
 #include <thread>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/parallel.h"
 #include "airalign/common/progress.h"
 #include "airalign/data/labels.h"
 #include "airalign/data/synth_render.h"
 #include "airalign/io/image.h"
-#include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 
 namespace airalign::data {
@@ -270,25 +271,11 @@ std::array<double, 3> arr(const synth_detail::Vec3& v) {
   return {v.x, v.y, v.z};
 }
 
-}  // namespace
+using TestOrder = std::vector<std::vector<std::pair<int, int>>>;  // per test scene, its (frame a, frame b) rows
 
-SynthResult generate_synth(const SynthOptions& o) {
-  const auto t0 = std::chrono::steady_clock::now();
-  o.validate();
-  if (o.image_format == "pairuav" && !io::image_support_built())
-    fail(
-        "{}: airalign synth writes PairUAV's JPEG and WebP images through OpenCV, and this airalign was built "
-        "without it; rebuild with -DAIRALIGN_WITH_OPENCV=ON, or write PPM images (--image-format ppm)",
-        o.out_dir.string());
-  prepare_out_dir(o);
-  const fs::path& out = o.out_dir;
+// Scenes, cameras and file names (cheap; everything the workers need is decided here, in a fixed order).
+std::vector<Scene> plan_scenes(const SynthOptions& o, SynthResult& res) {
   const int F = o.frames;
-
-  // -- scenes, cameras and file names (cheap; everything the workers need is decided here, in a fixed order) --
-  SynthResult res;
-  res.out_dir = out;
-  res.synth_json = out / "synth.json";
-  res.test_truth = out / "test_truth.txt";
   std::vector<Scene> scenes;
   uint64_t name_state = stream_seed(o.seed, 1);
   std::set<std::string> used_names;
@@ -318,7 +305,12 @@ SynthResult generate_synth(const SynthOptions& o) {
       res.scenes.push_back(std::move(info));
     }
   }
-  // Test pair order inside each group: a seeded shuffle, so that file order is not the frame order.
+  return scenes;
+}
+
+// Test pair order inside each group: a seeded shuffle, so that file order is not the frame order.
+TestOrder test_pair_order(const SynthOptions& o, const SynthResult& res) {
+  const int F = o.frames;
   std::vector<std::vector<std::pair<int, int>>> test_order;
   for (const auto& sc : res.scenes) {
     if (sc.split != "test") continue;
@@ -336,7 +328,19 @@ SynthResult generate_synth(const SynthOptions& o) {
     test_order.push_back(std::move(pairs));
   }
 
-  // -- synth.json, first marked incomplete: a crash leaves a folder that a rerun with the same settings accepts --
+  return test_order;
+}
+
+// Each scene's slot in the test order (0 for train scenes).
+std::vector<size_t> test_slots(const SynthResult& res) {
+  std::vector<size_t> test_slot(res.scenes.size(), 0);
+  for (size_t s = 0, k = 0; s < res.scenes.size(); ++s)
+    if (res.scenes[s].split == "test") test_slot[s] = k++;
+  return test_slot;
+}
+
+// synth.json's content, marked incomplete.
+ojson synth_metadata(const SynthOptions& o, const SynthResult& res, const std::vector<Scene>& scenes) {
   ojson meta;
   meta["format"] = "airalign-synth";
   meta["complete"] = false;
@@ -377,9 +381,11 @@ SynthResult generate_synth(const SynthOptions& o) {
     scenes_json.push_back(sj);
   }
   meta["scenes"] = scenes_json;
-  write_file_atomic(res.synth_json, meta.dump(1) + "\n");
+  return meta;
+}
 
-  // -- folders --
+void make_folders(const SynthOptions& o, const SynthResult& res) {
+  const fs::path& out = o.out_dir;
   for (const auto& sc : res.scenes) {
     if (sc.split == "train") {
       make_dir(out / "train_tour" / sc.id);
@@ -389,8 +395,14 @@ SynthResult generate_synth(const SynthOptions& o) {
     }
   }
   if (o.test_scenes > 0) make_dir(out / "test_tour");
+}
 
-  // -- jobs: every image, then the label files per scene and first frame; any thread count gives the same bytes --
+// Every image, then the label files per scene and first frame, on the worker pool; any thread count gives the same
+// bytes. Returns the seconds it took.
+double render_all(const SynthOptions& o, const SynthResult& res, const std::vector<Scene>& scenes,
+                  const TestOrder& test_order, const std::vector<size_t>& test_slot) {
+  const fs::path& out = o.out_dir;
+  const int F = o.frames;
   struct Job {
     int scene, frame;  // frame >= 1: image of that frame; frame < 0: label files of row -frame
   };
@@ -400,9 +412,6 @@ SynthResult generate_synth(const SynthOptions& o) {
   for (size_t s = 0; s < res.scenes.size(); ++s)
     for (int f = 1; f <= F; ++f) jobs.push_back({static_cast<int>(s), -f});
   const int n_images = static_cast<int>(res.scenes.size()) * F;
-  std::vector<size_t> test_slot(res.scenes.size(), 0);
-  for (size_t s = 0, k = 0; s < res.scenes.size(); ++s)
-    if (res.scenes[s].split == "test") test_slot[s] = k++;
 
   auto run_job = [&](const Job& job) {
     const auto& sc = res.scenes[static_cast<size_t>(job.scene)];
@@ -439,63 +448,79 @@ SynthResult generate_synth(const SynthOptions& o) {
     }
   };
 
-  int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  threads = std::min<int>(threads, static_cast<int>(jobs.size()));
+  const int threads = pool_threads(o.threads, jobs.size());
   spdlog::info("synth: {} train + {} test scenes x {} frames at {} px ({}x{} samples), FOV {} deg, {} threads -> {}",
                o.train_scenes, o.test_scenes, F, o.image_size, o.supersample, o.supersample, kSynthFovDeg, threads,
                out.string());
-  std::atomic<size_t> next{0};
-  std::atomic<bool> stop{false};
-  std::exception_ptr error;
-  std::mutex mu;
-  std::unique_ptr<Progress> progress;
-  if (o.progress) progress = std::make_unique<Progress>("synth", n_images, "images");
-  auto worker = [&] {
-    while (!stop) {
-      size_t i = next++;
-      if (i >= jobs.size()) return;
-      std::unique_lock<std::mutex> lk(mu, std::defer_lock);
-      try {
-        run_job(jobs[i]);
-        if (jobs[i].frame > 0 && progress) {
-          lk.lock();
-          progress->advance(1);  // a progress hook may throw to stop the job (common/progress.h)
-          lk.unlock();
-        }
-      } catch (...) {
-        if (!lk.owns_lock()) lk.lock();
-        if (!error) error = std::current_exception();
-        stop = true;
-        return;
-      }
-    }
-  };
   const auto tr = std::chrono::steady_clock::now();
-  std::vector<std::thread> pool;
-  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
-  if (progress) progress->finish();
-  res.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - tr).count();
-
-  // -- truth of the test split in the official row order (docs/pairuav.md §5): groups ascending, files ascending --
-  {
-    AtomicFile tf(res.test_truth);
-    for (size_t s = 0; s < res.scenes.size(); ++s) {
-      if (res.scenes[s].split != "test") continue;
-      for (const auto& [fa, fb] : test_order[test_slot[s]]) {
-        const SynthLabel l = synth_closed_form(fa, fb);
-        tf.stream() << fmt::format("{:.6f} {:.6f}\n", l.heading_num, l.range_num);
-      }
-    }
-    tf.commit();
+  // Progress counts images (a job with frame 0 writes a scene's labels, no image), advanced on this thread.
+  std::atomic<int64_t> images_done{0};
+  auto render = [&](size_t i) {
+    run_job(jobs[i]);
+    if (jobs[i].frame > 0) images_done.fetch_add(1);
+  };
+  if (o.progress) {
+    Progress progress("synth", n_images, "images");
+    int64_t shown = 0;
+    parallel_for(jobs.size(), threads, render, [&](size_t) {
+      const int64_t d = images_done.load();
+      if (d > shown) progress.advance(d - shown);  // a progress hook may throw to stop the job (common/progress.h)
+      shown = d;
+    });
+    progress.finish();
+  } else {
+    parallel_for(jobs.size(), threads, render);
   }
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - tr).count();
+}
+
+// The truth of the test split in the official row order (docs/pairuav.md §5): groups ascending, files ascending.
+void write_test_truth(const SynthResult& res, const TestOrder& test_order, const std::vector<size_t>& test_slot) {
+  AtomicFile tf(res.test_truth);
+  for (size_t s = 0; s < res.scenes.size(); ++s) {
+    if (res.scenes[s].split != "test") continue;
+    for (const auto& [fa, fb] : test_order[test_slot[s]]) {
+      const SynthLabel l = synth_closed_form(fa, fb);
+      tf.stream() << fmt::format("{:.6f} {:.6f}\n", l.heading_num, l.range_num);
+    }
+  }
+  tf.commit();
+}
+
+}  // namespace
+
+SynthResult generate_synth(const SynthOptions& o) {
+  const auto t0 = std::chrono::steady_clock::now();
+  o.validate();
+  if (o.image_format == "pairuav" && !io::image_support_built())
+    fail(
+        "{}: airalign synth writes PairUAV's JPEG and WebP images through OpenCV, and this airalign was built "
+        "without it; rebuild with -DAIRALIGN_WITH_OPENCV=ON, or write PPM images (--image-format ppm)",
+        o.out_dir.string());
+  prepare_out_dir(o);
+  const fs::path& out = o.out_dir;
+  const int F = o.frames;
+
+  SynthResult res;
+  res.out_dir = out;
+  res.synth_json = out / "synth.json";
+  res.test_truth = out / "test_truth.txt";
+  const std::vector<Scene> scenes = plan_scenes(o, res);
+  const TestOrder test_order = test_pair_order(o, res);
+  const std::vector<size_t> test_slot = test_slots(res);
+
+  // synth.json, first marked incomplete: a crash leaves a folder that a rerun with the same settings accepts.
+  ojson meta = synth_metadata(o, res, scenes);
+  write_file_atomic(res.synth_json, meta.dump(1) + "\n");
+  make_folders(o, res);
+  res.render_seconds = render_all(o, res, scenes, test_order, test_slot);
+  write_test_truth(res, test_order, test_slot);
 
   sync_tree(out);
   meta["complete"] = true;
   write_file_atomic(res.synth_json, meta.dump(1) + "\n");
 
+  const int n_images = static_cast<int>(res.scenes.size()) * F;
   res.images = n_images;
   res.train_pairs = static_cast<int64_t>(o.train_scenes) * F * F;
   res.test_pairs = static_cast<int64_t>(o.test_scenes) * F * F;

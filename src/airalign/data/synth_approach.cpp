@@ -4,12 +4,12 @@
 
 #include <cmath>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/data/synth.h"
 #include "airalign/data/synth_render.h"
 #include "airalign/data/synth_scene.h"
-#include "airalign/eval/circular.h"
 #include "airalign/io/json.h"
 #include "airalign/io/video.h"
 
@@ -77,7 +77,7 @@ ApproachResult generate_approach(const ApproachOptions& o) {
     f.azimuth_deg = cam.azimuth_deg;
     f.distance = cam.distance;
     const double d = s_goal - f.step;
-    f.heading = eval::wrap_heading(kSynthAzimuthStepDeg * d);
+    f.heading = angles::wrap_heading(kSynthAzimuthStepDeg * d);
     f.range = -kSynthRhoStep * d;
     f.file = fmt::format("frames/frame-{:0{}d}{}", i + 1, width, ext);
     const auto rgb = synth_detail::render(scene, cam.camera, o.supersample);

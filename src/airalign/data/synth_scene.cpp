@@ -125,23 +125,13 @@ bool overlaps(const Aabb& a, const Aabb& b, double margin) {
   return a.lo.x - margin < b.hi.x && b.lo.x - margin < a.hi.x && a.lo.y - margin < b.hi.y && b.lo.y - margin < a.hi.y;
 }
 
-}  // namespace
+// The building's look: storey height, windows, and the materials its blocks share.
+struct BuildingStyle {
+  double floor_h = 0, win_spacing = 0, win_frac = 0;
+  Vec3 glass;
+  int main_wall = 0, gable_end_mat = 0, flat_roof_mat = 0, tile_mat = 0;
 
-Scene make_scene(uint64_t seed, const std::string& split, int index, const std::string& id) {
-  Scene s;
-  s.split = split;
-  s.id = id;
-  s.index = index;
-  Rng rng(scene_seed(seed, split, index));
-  Builder b{s};
-
-  // -- building: a main block, 1-3 wings attached to it, maybe a tower (block sizes in metres) --
-  const double floor_h = rng.range(3.2, 4.0);
-  const Vec3 main_color = rng.jitter(pick(rng, kWallPalette), 0.04);
-  const Vec3 glass = rng.jitter(pick(rng, kGlassPalette), 0.03);
-  const double win_spacing = rng.range(2.6, 4.2);
-  const double win_frac = rng.range(0.4, 0.7);
-  auto wall_material = [&](Vec3 color) {
+  int wall_material(Builder& b, Vec3 color) const {
     Material m;
     m.kind = MaterialKind::Wall;
     m.color = color;
@@ -150,25 +140,38 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     m.win_spacing = win_spacing;
     m.win_frac = win_frac;
     return b.material(m);
-  };
-  const int main_wall = wall_material(main_color);
+  }
+};
+
+BuildingStyle pick_style(Rng& rng, Builder& b) {
+  BuildingStyle st;
+  st.floor_h = rng.range(3.2, 4.0);
+  const Vec3 main_color = rng.jitter(pick(rng, kWallPalette), 0.04);
+  st.glass = rng.jitter(pick(rng, kGlassPalette), 0.03);
+  st.win_spacing = rng.range(2.6, 4.2);
+  st.win_frac = rng.range(0.4, 0.7);
+  st.main_wall = st.wall_material(b, main_color);
   Material gable_end;
   gable_end.kind = MaterialKind::Wall;
   gable_end.color = main_color;
   gable_end.windows = false;
-  const int gable_end_mat = b.material(gable_end);
+  st.gable_end_mat = b.material(gable_end);
   Material flat_roof;
   flat_roof.kind = MaterialKind::FlatRoof;
   double g = rng.range(0.42, 0.62);
   flat_roof.color = rng.jitter({g, g, g * 0.97}, 0.02);
   flat_roof.color2 = clamp01(flat_roof.color * 1.25);
-  const int flat_roof_mat = b.material(flat_roof);
+  st.flat_roof_mat = b.material(flat_roof);
   Material tile;
   tile.kind = MaterialKind::TileRoof;
   tile.color = rng.jitter(pick(rng, kTilePalette), 0.04);
   tile.color2 = tile.color * 0.7;
-  const int tile_mat = b.material(tile);
+  st.tile_mat = b.material(tile);
+  return st;
+}
 
+// A main block, 1-3 wings attached to it, maybe a tower (block sizes in metres).
+std::vector<Block> lay_out_blocks(Rng& rng, Builder& b, const BuildingStyle& st) {
   std::vector<Block> blocks;
   auto roof_for = [&](Block& bl) {
     double r = rng.uniform();
@@ -182,8 +185,8 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     double w = rng.range(18, 38), d = rng.range(14, 26);
     m.x0 = -w / 2, m.x1 = w / 2, m.y0 = -d / 2, m.y1 = d / 2;
     m.floors = rng.int_range(3, 8);
-    m.h = m.floors * floor_h + 0.6;
-    m.wall_mat = main_wall;
+    m.h = m.floors * st.floor_h + 0.6;
+    m.wall_mat = st.main_wall;
     m.role = "main";
     roof_for(m);
     blocks.push_back(m);
@@ -208,8 +211,8 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
         wgt.x0 = parent.x0 - depth, wgt.x1 = parent.x0 + 0.01;
     }
     wgt.floors = rng.int_range(2, blocks[0].floors + 1);
-    wgt.h = wgt.floors * floor_h + 0.6;
-    wgt.wall_mat = rng.chance(0.6) ? main_wall : wall_material(rng.jitter(pick(rng, kWallPalette), 0.04));
+    wgt.h = wgt.floors * st.floor_h + 0.6;
+    wgt.wall_mat = rng.chance(0.6) ? st.main_wall : st.wall_material(b, rng.jitter(pick(rng, kWallPalette), 0.04));
     wgt.role = "wing";
     roof_for(wgt);
     blocks.push_back(wgt);
@@ -224,43 +227,53 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     int max_floors = 0;
     for (const auto& bl : blocks) max_floors = std::max(max_floors, bl.floors);
     t.floors = max_floors + rng.int_range(3, 7);
-    t.h = t.floors * floor_h + 0.6;
-    t.wall_mat = rng.chance(0.5) ? main_wall : wall_material(rng.jitter(pick(rng, kWallPalette), 0.04));
+    t.h = t.floors * st.floor_h + 0.6;
+    t.wall_mat = rng.chance(0.5) ? st.main_wall : st.wall_material(b, rng.jitter(pick(rng, kWallPalette), 0.04));
     t.role = "tower";
     t.roof = rng.chance(0.5) ? "pyramid" : "flat";
     t.rise = rng.range(0.5, 1.0) * side;
     blocks.push_back(t);
   }
 
-  // Centre the footprint on the origin: the camera looks at the building centre (synth.h).
+  return blocks;
+}
+
+// Centres the footprint on the origin (the camera looks at the building centre, synth.h); returns the footprint
+// and sets `top` to the highest point.
+Aabb centre_blocks(std::vector<Block>& blocks, double& top) {
   Aabb foot;
   for (const auto& bl : blocks) {
     foot.lo.x = std::min(foot.lo.x, bl.x0), foot.hi.x = std::max(foot.hi.x, bl.x1);
     foot.lo.y = std::min(foot.lo.y, bl.y0), foot.hi.y = std::max(foot.hi.y, bl.y1);
   }
   const double cx = (foot.lo.x + foot.hi.x) / 2, cy = (foot.lo.y + foot.hi.y) / 2;
-  double top = 0;
+  top = 0;
   for (auto& bl : blocks) {
     bl.x0 -= cx, bl.x1 -= cx, bl.y0 -= cy, bl.y1 -= cy;
     top = std::max(top, bl.h + (bl.roof == "flat" ? 0.0 : bl.roof == "pyramid" ? bl.rise : bl.rise));
   }
   foot.lo.x -= cx, foot.hi.x -= cx, foot.lo.y -= cy, foot.hi.y -= cy;
+  return foot;
+}
 
+// The blocks as primitives, with their roofs and rooftop plant; returns their description for synth.json.
+nlohmann::ordered_json build_blocks(Rng& rng, Builder& b, Scene& s, const std::vector<Block>& blocks,
+                                    const BuildingStyle& st) {
   nlohmann::ordered_json blocks_json = nlohmann::ordered_json::array();
   const double overhang = 0.5;
   for (size_t k = 0; k < blocks.size(); ++k) {
     const auto& bl = blocks[k];
     const int group = static_cast<int>(k);
-    b.box(bl.x0, bl.x1, bl.y0, bl.y1, 0, bl.h, bl.wall_mat, flat_roof_mat, group);
+    b.box(bl.x0, bl.x1, bl.y0, bl.y1, 0, bl.h, bl.wall_mat, st.flat_roof_mat, group);
     if (k == 0) {
       s.convexes.back().entrance = true;
     }
     if (bl.roof == "gable") {
       b.gable(bl.x0 - overhang, bl.x1 + overhang, bl.y0 - overhang, bl.y1 + overhang, bl.h - 0.15, bl.rise,
-              bl.ridge_along_x, tile_mat, gable_end_mat, group);
+              bl.ridge_along_x, st.tile_mat, st.gable_end_mat, group);
     } else if (bl.roof == "pyramid") {
-      b.pyramid(bl.x0 - overhang, bl.x1 + overhang, bl.y0 - overhang, bl.y1 + overhang, bl.h - 0.15, bl.rise, tile_mat,
-                group);
+      b.pyramid(bl.x0 - overhang, bl.x1 + overhang, bl.y0 - overhang, bl.y1 + overhang, bl.h - 0.15, bl.rise,
+                st.tile_mat, group);
     } else if (bl.role == "main" || rng.chance(0.5)) {
       // Rooftop plant on flat roofs: small grey boxes.
       int units = rng.int_range(0, 3);
@@ -285,21 +298,12 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
                            {"ridge", bl.roof == "gable" ? (bl.ridge_along_x ? "east-west" : "north-south") : "none"},
                            {"wall_color", vec_json(s.materials[static_cast<size_t>(bl.wall_mat)].color)}});
   }
+  return blocks_json;
+}
 
-  // Entrance: door in the middle of the main block's south wall under a red canopy (orientation cue).
-  const Block& mb = blocks[0];
-  const double ex = (mb.x0 + mb.x1) / 2;
-  Material canopy;
-  canopy.kind = MaterialKind::Canopy;
-  canopy.color = kCanopyColor;
-  const int canopy_mat = b.material(canopy);
-  b.box(ex - 3.5, ex + 3.5, mb.y0 - 4.0, mb.y0 + 0.01, 3.0, 3.45, canopy_mat, canopy_mat, 0);
-  foot.lo.y = std::min(foot.lo.y, mb.y0 - 4.0);
-  s.target = {0, 0, top / 2};
-
-  // -- ground: grass, plaza around the building, the two roads, a path from the entrance, maybe a parking lot --
-  Ground& gr = s.ground;
-  gr.seed = hash_u64(scene_seed(seed, split, index) ^ 0x6a09e667f3bcc909ull);
+// Grass, the plaza around the building, the two roads, a path from the entrance, maybe a parking lot.
+void lay_ground(Rng& rng, Ground& gr, uint64_t ground_seed, const Aabb& foot, double ex) {
+  gr.seed = ground_seed;
   gr.grass = rng.jitter({0.30, 0.44, 0.19}, 0.04);
   gr.grass2 = rng.jitter({0.46, 0.50, 0.26}, 0.04);
   double margin = rng.range(3, 6);
@@ -315,20 +319,22 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     double y0 = rng.range(foot.lo.y - 5, foot.hi.y - 10), y1 = y0 + rng.range(16, 26);
     gr.parking_box = {{x0, y0, 0}, {x1, y1, 0}};
   }
+}
 
-  // Keep-out areas for trees and outbuildings.
-  auto on_road = [&](double x, double y, double m) {
-    double ns = gr.road_half_width + gr.sidewalk + m;
-    double ew = 3.5 + gr.sidewalk + m;
-    if (std::abs(x - gr.road_ns_x) < ns) return true;
-    if (std::abs(y - gr.road_ew_y) < ew && x < gr.road_ns_x + ns) return true;
-    if (x > gr.path_x0 - m && x < gr.path_x1 + m && y > gr.road_ew_y && y < gr.plaza.hi.y) return true;
-    return false;
-  };
-  std::vector<Aabb> taken{gr.plaza};
-  if (gr.parking) taken.push_back(gr.parking_box);
+// Keep-out areas for trees and outbuildings: the roads (with sidewalks) and the path, widened by m.
+bool on_road(const Ground& gr, double x, double y, double m) {
+  double ns = gr.road_half_width + gr.sidewalk + m;
+  double ew = 3.5 + gr.sidewalk + m;
+  if (std::abs(x - gr.road_ns_x) < ns) return true;
+  if (std::abs(y - gr.road_ew_y) < ew && x < gr.road_ns_x + ns) return true;
+  if (x > gr.path_x0 - m && x < gr.path_x1 + m && y > gr.road_ew_y && y < gr.plaza.hi.y) return true;
+  return false;
+}
 
-  // -- outbuildings: low flat-roofed boxes 55-150 m away (context and parallax) --
+// Outbuildings: low flat-roofed boxes 55-150 m away (context and parallax), clear of `taken` (which they join).
+nlohmann::ordered_json add_outbuildings(Rng& rng, Builder& b, const Ground& gr, std::vector<Aabb>& taken,
+                                        int flat_roof_mat) {
+  auto on_road = [&gr](double x, double y, double m) { return synth_detail::on_road(gr, x, y, m); };
   nlohmann::ordered_json out_json = nlohmann::ordered_json::array();
   const int outbuildings = rng.int_range(2, 7);
   for (int k = 0, tries = 0; k < outbuildings && tries < 200; ++tries) {
@@ -354,8 +360,13 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     out_json.push_back({{"min", {bb.lo.x, bb.lo.y, 0.0}}, {"max", {bb.hi.x, bb.hi.y, h}}});
     ++k;
   }
+  return out_json;
+}
 
-  // -- trees: a sphere crown on a box trunk; scattered, plus maybe an avenue along the north-south road --
+// Trees: a sphere crown on a box trunk; scattered, plus maybe an avenue along the north-south road. Returns the
+// count and whether there is an avenue.
+std::pair<int, bool> add_trees(Rng& rng, Builder& b, Scene& s, const Ground& gr, const std::vector<Aabb>& taken) {
+  auto on_road = [&gr](double x, double y, double m) { return synth_detail::on_road(gr, x, y, m); };
   std::vector<int> foliage;
   for (int k = 0; k < 3; ++k) {
     Material m;
@@ -395,6 +406,43 @@ Scene make_scene(uint64_t seed, const std::string& split, int index, const std::
     add_tree(x, y);
     ++k;
   }
+  return {tree_count, avenue};
+}
+
+}  // namespace
+
+Scene make_scene(uint64_t seed, const std::string& split, int index, const std::string& id) {
+  Scene s;
+  s.split = split;
+  s.id = id;
+  s.index = index;
+  Rng rng(scene_seed(seed, split, index));
+  Builder b{s};
+
+  const BuildingStyle st = pick_style(rng, b);
+  std::vector<Block> blocks = lay_out_blocks(rng, b, st);
+  double top = 0;
+  Aabb foot = centre_blocks(blocks, top);
+  const nlohmann::ordered_json blocks_json = build_blocks(rng, b, s, blocks, st);
+  const double floor_h = st.floor_h, win_spacing = st.win_spacing;
+
+  // Entrance: door in the middle of the main block's south wall under a red canopy (orientation cue).
+  const Block& mb = blocks[0];
+  const double ex = (mb.x0 + mb.x1) / 2;
+  Material canopy;
+  canopy.kind = MaterialKind::Canopy;
+  canopy.color = kCanopyColor;
+  const int canopy_mat = b.material(canopy);
+  b.box(ex - 3.5, ex + 3.5, mb.y0 - 4.0, mb.y0 + 0.01, 3.0, 3.45, canopy_mat, canopy_mat, 0);
+  foot.lo.y = std::min(foot.lo.y, mb.y0 - 4.0);
+  s.target = {0, 0, top / 2};
+
+  Ground& gr = s.ground;
+  lay_ground(rng, gr, hash_u64(scene_seed(seed, split, index) ^ 0x6a09e667f3bcc909ull), foot, ex);
+  std::vector<Aabb> taken{gr.plaza};
+  if (gr.parking) taken.push_back(gr.parking_box);
+  const nlohmann::ordered_json out_json = add_outbuildings(rng, b, gr, taken, st.flat_roof_mat);
+  const auto [tree_count, avenue] = add_trees(rng, b, s, gr, taken);
 
   s.params = {{"floor_height", floor_h},
               {"window_pitch", win_spacing},

@@ -1,12 +1,14 @@
-#include "airalign/eval/metric.h"
+#include "airalign/metric.h"
 
 #include <algorithm>
 #include <cmath>
 
+#include "airalign/common/circular.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/circular.h"
 
 namespace airalign::eval {
+
+using namespace angles;  // the circular difference the metric and the loss share
 
 namespace {
 

@@ -422,7 +422,8 @@ std::string bar_chart_svg(const BarChart& plot, PlotSize size) {
       top = std::max(top, v + (std::isnan(e) ? 0.0 : e));
     }
   }
-  Canvas c(size, plot.title, missing ? fmt::format("{} missing value{} (no bar)", missing, missing == 1 ? "" : "s") : "");
+  Canvas c(size, plot.title,
+           missing ? fmt::format("{} missing value{} (no bar)", missing, missing == 1 ? "" : "s") : "");
   if (missing == n * plot.series.size()) {
     c.no_data(plot.x_label, plot.y_label);
     return c.finish();
@@ -435,8 +436,9 @@ std::string bar_chart_svg(const BarChart& plot, PlotSize size) {
   auto o = c.out();
   // Category labels under their group, staggered on two lines so that long names do not overlap.
   for (size_t i = 0; i < n; ++i)
-    fmt::format_to(o, "<text class=\"category\" x=\"{:.2f}\" y=\"{:.2f}\" font-size=\"11\" text-anchor=\"middle\">{}</text>\n",
-                   c.px(static_cast<double>(i) + 0.5), c.py(y.lo) + (i % 2 ? 30 : 16), xml_text(plot.categories[i]));
+    fmt::format_to(
+        o, "<text class=\"category\" x=\"{:.2f}\" y=\"{:.2f}\" font-size=\"11\" text-anchor=\"middle\">{}</text>\n",
+        c.px(static_cast<double>(i) + 0.5), c.py(y.lo) + (i % 2 ? 30 : 16), xml_text(plot.categories[i]));
   const double group = 0.8, bar = group / static_cast<double>(plot.series.size());
   std::vector<std::pair<std::string, const char*>> legend;
   for (size_t k = 0; k < plot.series.size(); ++k) {
@@ -455,10 +457,11 @@ std::string bar_chart_svg(const BarChart& plot, PlotSize size) {
       const double e = s.error.empty() ? NAN : s.error[i];
       if (std::isnan(e) || e == 0) continue;
       const double xm = (xl + xr) / 2, y_hi = c.py(s.y[i] + e), y_lo = c.py(std::max(s.y[i] - e, 0.0));
-      fmt::format_to(o,
-                     "<path class=\"whisker\" d=\"M{0:.2f} {1:.2f}V{2:.2f}M{3:.2f} {1:.2f}H{4:.2f}M{3:.2f} {2:.2f}H{4:.2f}\" "
-                     "stroke=\"#222\" stroke-width=\"1.2\" fill=\"none\"/>\n",
-                     xm, y_hi, y_lo, xm - 4, xm + 4);
+      fmt::format_to(
+          o,
+          "<path class=\"whisker\" d=\"M{0:.2f} {1:.2f}V{2:.2f}M{3:.2f} {1:.2f}H{4:.2f}M{3:.2f} {2:.2f}H{4:.2f}\" "
+          "stroke=\"#222\" stroke-width=\"1.2\" fill=\"none\"/>\n",
+          xm, y_hi, y_lo, xm - 4, xm + 4);
     }
   }
   c.legend(legend);

@@ -6,7 +6,7 @@
 
 #include <string>
 
-#include "airalign/eval/metric.h"
+#include "airalign/metric.h"
 
 namespace airalign::eval {
 

@@ -26,16 +26,17 @@ std::string run_rule_of(const std::string& pred) {
   return s["rule"].get<std::string>();
 }
 
-ScoredFiles score_files(const std::string& pred_path, const std::string& truth_path,
-                        const std::optional<std::string>& rule) {
+ScoredFiles score_files(const std::filesystem::path& pred_file, const std::filesystem::path& truth_file,
+                        std::optional<Rule> rule) {
+  const std::string pred_path = pred_file.string(), truth_path = truth_file.string();
   // Scored by default with the rule its training run selected epochs by, so that the numbers are the run's own
   // (docs/method.md §6); an explicit rule wins, with a note when it differs.
-  std::string rule_s = rule.value_or("default");
+  std::string rule_s = rule ? rule_name(*rule) : "default";
   const std::string run_rule = run_rule_of(pred_path);
   if (!run_rule.empty() && run_rule != rule_s) {
     if (rule) {
-      spdlog::warn("eval: {} comes from a run that selected its epochs with rule {}; scoring with --rule {}",
-                   pred_path, run_rule, rule_s);
+      spdlog::warn("eval: {} comes from a run that selected its epochs with rule {}; scoring with --rule {}", pred_path,
+                   run_rule, rule_s);
     } else {
       rule_s = run_rule;
       spdlog::info(

@@ -1,5 +1,5 @@
-// Geometry features from the frozen π³ (docs/method.md §2) and the extraction engine that fills a feature
-// store from a PairUAV split.
+// Geometry features from the frozen π³ (docs/method.md §2): the engine that the extraction controller
+// (pipeline/extract.h) drives to fill a feature store from a PairUAV split.
 //
 // The engine exploits what π³ is: the encoder output of an image does not depend on its partner, so each image of
 // a scene is encoded once and reused by every pair holding it; π³ is permutation-equivariant, so one decoder run
@@ -59,51 +59,6 @@ class FeatureExtractor {
 // f_cam = [c_s; c_t], f_pts = [p_s; p_t] of the ordered pair (view `first` as source), float32 CPU.
 std::pair<at::Tensor, at::Tensor> ordered_features(const PairViewFeatures& f, int64_t k, bool swapped);
 
-struct ExtractOptions {
-  std::string data_root, split = "train", weights, config, out;
-  int64_t image_size = 448;
-  std::string resize = "area";
-  std::string dtype = "auto", store_dtype = "f16", device = "cpu";  // dtype: auto = bf16 where native, else f32
-  int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch); 0: auto (auto_batch)
-  std::string shard;  // "i/N"; empty: from the launcher's environment (resolve_rank), else 0/1
-  std::vector<std::string> scenes;
-  int64_t pairs_per_scene = 0;
-  std::string subsample = "uniform";
-  uint64_t seed = 0;
-  std::string on_bad_image = "error";  // error | skip
-  int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
-  int loader_threads = 0;              // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
-  bool overlap = true;  // false (--no-overlap): decode each scene and write each shard in line with the backbone
-  bool verify_weights = false;  // hash the whole checkpoint even when the hash cache knows it (common/hash_cache.h)
-
-  // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
-  // before anything is read or written.
-  void validate() const;
-};
-
-struct ExtractSummary {
-  int rank = 0, world = 1;
-  int64_t shards_total = 0, shards_mine = 0, shards_already = 0, shards_written = 0;
-  int64_t pairs_written = 0, pairs_skipped = 0, encoder_images = 0, decoder_runs = 0;
-  double seconds = 0, pairs_per_second = 0;
-  // Where the time went. compute: the encoder and decoder runs, with the host copy of each shard's features (on a
-  // GPU the kernels are waited for there); image_wait / store_wait: the backbone idle, waiting for a scene's images
-  // or for the previous shard's write; decode / write: the loader and writer threads' own time (hidden behind the
-  // compute when they overlap it, in line with --no-overlap).
-  // setup: reading the index, loading and hashing the checkpoint, planning, before the first scene.
-  double compute_seconds = 0, image_wait_seconds = 0, store_wait_seconds = 0, decode_seconds = 0, write_seconds = 0;
-  double setup_seconds = 0;
-  int64_t batch = 0;  // pairs per decoder batch that ran (--batch, or what auto picked)
-};
-
-// Worker rank/size: --shard i/N, else the launcher's environment (srun, mpirun, MPICH/Intel MPI, torchrun, Slurm job
-// arrays, Kubernetes Indexed Jobs with JOB_COMPLETIONS; docs/cluster.md), else 0/1.
-std::pair<int, int> resolve_rank(const std::string& shard_arg);
-// The device of this worker: plain "cuda" becomes cuda:<local rank> (LOCAL_RANK, SLURM_LOCALID,
-// OMPI_COMM_WORLD_LOCAL_RANK or MPI_LOCALRANKID) when the node shows several GPUs, cuda:0 when it shows one (the
-// launcher has isolated them); any other value is returned as given. A local rank beyond the GPUs is refused.
-std::string worker_device(const std::string& device, int64_t cuda_devices);
-
 // --batch auto. On CUDA: the largest batch (at most `cap` pairs) whose decoder run fits the device's free memory, from
 // a probe that runs the feature path on one and on two pairs of random tokens and measures the allocator's peak
 // (the fixed part and the cost of each further pair), keeping 15 % of the free memory in reserve for the encoder and
@@ -112,7 +67,5 @@ std::string worker_device(const std::string& device, int64_t cuda_devices);
 int64_t auto_batch(const FeatureExtractor& fx, int64_t cap = 64);
 // The arithmetic of auto_batch: pairs of `per_pair` bytes over `fixed` bytes that fit 85 % of `free`, in 1..cap.
 int64_t batch_that_fits(int64_t free, int64_t fixed, int64_t per_pair, int64_t cap);
-
-ExtractSummary run_extract(const ExtractOptions& o);
 
 }  // namespace airalign::features

@@ -38,7 +38,7 @@ struct StoreSpec {
   uint64_t backbone_size = 0;
   std::string backbone_sha256;
   nlohmann::json backbone_config = nlohmann::json::object();
-  std::string backbone_config_source;  // where the π³ config came from (pi3/config.h ResolvedConfig::source)
+  std::string backbone_config_source;  // where the π³ config came from (pi3/config_resolve.h ResolvedConfig::source)
   std::string compute_dtype = "f32";
   std::string store_dtype = "f16";
   int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts (2 × the per-view widths)

@@ -1,7 +1,7 @@
 // π³ configuration: every dimension, depth and numerical constant of the network (docs/pi3.md §1, §8). Read from
 // JSON (the schema of docs/pi3.md §8, strictly: every value that changes the numbers must be there, unknown keys
 // are errors), embedded in a checkpoint's `__metadata__` ("airalign_config"), or the published model's when a
-// checkpoint has exactly its layout (docs/pi3.md §9).
+// checkpoint has exactly its layout (docs/pi3.md §9): pi3/config_resolve.h.
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -118,42 +118,5 @@ struct Pi3Config {
   int64_t camera_feature_dim() const { return camera_head.dim; }
   int64_t point_feature_dim() const { return point_decoder.out_dim; }
 };
-
-// Where a config came from and what backs each of its values (docs/pi3.md §9).
-struct ResolvedConfig {
-  Pi3Config config;
-  // "--config FILE", "checkpoint metadata (airalign_config)" or "published pi3 layout"
-  std::string source;
-  // Per config value (dotted key, e.g. "decoder.num_heads"): {"value", "source", "checked"}. source is "config
-  // file", "checkpoint metadata", "published layout", "shapes" (read off tensor shapes) or "checkpoint buffers"
-  // (image_mean / image_std); checked: whether the checkpoint's shapes or buffers confirm a given value.
-  nlohmann::json origins;
-};
-
-// What `inspect` shows for a checkpoint: the resolution, or why there is none. Never throws for a file that merely
-// cannot run without a config.
-struct ConfigReport {
-  bool resolved = false;
-  ResolvedConfig result;             // when resolved
-  std::vector<std::string> unknown;  // config values neither given nor fixed by the shapes (when not resolved)
-  nlohmann::json origins;            // as ResolvedConfig::origins; "unknown" where nothing gives the value
-  std::string problem;               // why it is not resolved: the message resolve_config would throw
-};
-
-// The π³ config to run `file` with, from the first of: `config_path` (--config), the checkpoint's __metadata__
-// "airalign_config", the published π³ when the file holds exactly its keys and shapes. Anything else is refused
-// with an airalign::Error that names the file, the values the shapes cannot fix and --config. The values the shapes
-// do fix (dims, depths, register counts, patch size, grid, switches shown by which keys exist; head counts where
-// q_norm shows the head dim) and the image_mean / image_std buffers are checked against the config used.
-ResolvedConfig resolve_config(const std::string& config_path, const io::SafetensorsFile& file);
-ConfigReport describe_config(const std::string& config_path, const io::SafetensorsFile& file);
-
-// The --config help of every command that loads π³ weights.
-inline constexpr const char* kConfigOptionHelp =
-    "pi3 config JSON (default: the checkpoint's airalign_config metadata, or the published pi3's for a checkpoint "
-    "with exactly its layout; any other checkpoint needs one: docs/pi3.md §9)";
-
-// Whether the file holds exactly the published π³'s keys with their shapes (docs/pi3.md §6).
-bool has_published_layout(const io::SafetensorsFile& file);
 
 }  // namespace airalign::pi3

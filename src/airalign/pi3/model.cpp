@@ -9,6 +9,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/runtime.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/config_resolve.h"
 
 namespace airalign::pi3 {
 

@@ -14,6 +14,7 @@
 #include <tuple>
 
 #include "airalign/pi3/config.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/layers.h"
 
 namespace airalign::io {

@@ -1,4 +1,4 @@
-#include "airalign/align/follow.h"
+#include "airalign/pipeline/follow.h"
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -22,7 +22,9 @@
 #include "airalign/io/json.h"
 #include "airalign/io/video.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
+
+using namespace align;  // the heads, folds, ensemble and run folder this controller drives
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -45,10 +47,10 @@ bool is_image_name(const fs::path& p) {
 // A frame as the source hands it to the aligner: decoded and resized already (the decoder runs in the source's
 // thread, beside the aligner), or the error that decoding it gave.
 struct Frame {
-  int64_t index = 0;       // position in the source, from 0
-  double timestamp = 0;    // seconds: a video's own clock; index / rate for a folder at a rate; else since the start
+  int64_t index = 0;     // position in the source, from 0
+  double timestamp = 0;  // seconds: a video's own clock; index / rate for a folder at a rate; else since the start
   std::string path;
-  at::Tensor image;        // [3, H, W] float, the store's size; undefined when `error` is set
+  at::Tensor image;  // [3, H, W] float, the store's size; undefined when `error` is set
   std::string error;
   double decode_ms = 0;
   Clock::time_point arrived;
@@ -111,7 +113,6 @@ class Mailbox {
   int64_t dropped_ = 0;
 };
 
-
 }  // namespace
 
 void FollowOptions::validate() const {
@@ -129,6 +130,145 @@ void FollowOptions::validate() const {
   if (on_bad_frame != "skip" && on_bad_frame != "stop")
     usage_fail("follow: --on-bad-frame '{}' must be skip or stop", on_bad_frame);
 }
+
+namespace {
+
+// What the source thread reads frames from, and how it prepares them.
+struct FrameSource {
+  std::vector<std::string> listed;  // a folder's image files, in name order
+  bool from_stdin = false;
+  std::shared_ptr<io::VideoReader> video;
+  io::ImageSize size;
+  io::ResizeMethod resize = io::ResizeMethod::Area;
+  Clock::time_point t_start;
+  int64_t every = 1;
+  double rate = 0;
+};
+
+// Shared with the source thread, which may outlive run_follow: a reader blocked on standard input cannot be woken,
+// so on an early stop (a signal, --max-frames, a bad frame) it is left to end with the process.
+struct FollowShared {
+  explicit FollowShared(bool live) : box(live) {}
+  Mailbox box;
+  std::atomic<int64_t> passed{0};
+  std::atomic<bool> source_gone{false};  // a live video stream stopped delivering frames
+};
+
+// An image file read, decoded and resized; a bad one comes back with its error.
+Frame decode_frame(const FrameSource& src, int64_t index, const std::string& path, double timestamp) {
+  Frame f;
+  f.index = index;
+  f.path = path;
+  f.timestamp = timestamp;
+  const auto t0 = Clock::now();
+  try {
+    f.image = io::load_image(path, src.size, src.resize);
+  } catch (const std::exception& e) {
+    f.error = e.what();
+  }
+  f.arrived = Clock::now();
+  f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
+  return f;
+}
+
+void read_video(const FrameSource& src, FollowShared& shared) {
+  int64_t index = 0;
+  std::vector<uint8_t> bgr;
+  int w = 0, h = 0;
+  double ts = 0;
+  while (!shared.box.closed()) {
+    // Every frame is read (a video only moves forward); only the ones not passed over are converted.
+    const auto t0 = Clock::now();
+    Frame f;
+    try {
+      if (!src.video->read(bgr, w, h, ts)) break;
+    } catch (const std::exception& e) {
+      f.error = e.what();
+    }
+    f.index = index++;
+    if (f.index % src.every != 0) {
+      ++shared.passed;
+      continue;
+    }
+    f.path = fmt::format("{}#{}", src.video->source(), f.index);
+    f.timestamp = ts;
+    if (f.error.empty()) {
+      try {
+        f.image = io::image_from_pixels({bgr.data(), w, h, 0, io::ChannelOrder::BGR}, src.size, src.resize,
+                                        fmt::format("{} frame {}", src.video->source(), f.index));
+      } catch (const std::exception& e) {
+        f.error = e.what();
+      }
+    }
+    f.arrived = Clock::now();
+    f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
+    if (src.rate > 0)
+      std::this_thread::sleep_until(
+          src.t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.index / src.rate)));
+    if (!shared.box.put(std::move(f))) break;
+  }
+  shared.source_gone = src.video->gone();
+}
+
+void read_stdin(const FrameSource& src, FollowShared& shared, std::istream& in) {
+  int64_t index = 0;
+  for (std::string line; !shared.box.closed() && std::getline(in, line);) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
+    const int64_t i = index++;
+    if (i % src.every != 0) {
+      ++shared.passed;
+      continue;
+    }
+    if (!shared.box.put(decode_frame(src, i, line, seconds_between(src.t_start, Clock::now())))) break;
+  }
+}
+
+void read_folder(const FrameSource& src, FollowShared& shared) {
+  int64_t index = 0;
+  for (; index < static_cast<int64_t>(src.listed.size()) && !shared.box.closed(); ++index) {
+    if (index % src.every != 0) {
+      ++shared.passed;
+      continue;
+    }
+    const double ts = src.rate > 0 ? static_cast<double>(index) / src.rate : seconds_between(src.t_start, Clock::now());
+    if (src.rate > 0)
+      std::this_thread::sleep_until(src.t_start +
+                                    std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ts)));
+    if (!shared.box.put(decode_frame(src, index, src.listed[static_cast<size_t>(index)], ts))) break;
+  }
+}
+
+// The source thread: reads, decodes and resizes each frame it does not pass over, then hands it to the mailbox.
+// It stops at a closed mailbox, never reading run_follow's `stop` (whose owner it may outlive).
+void run_source(const FrameSource& src, const std::shared_ptr<FollowShared>& shared, std::istream* in) {
+  if (src.video)
+    read_video(src, *shared);
+  else if (src.from_stdin)
+    read_stdin(src, *shared, *in);
+  else
+    read_folder(src, *shared);
+  shared->box.end();
+}
+
+// The source is joined once the mailbox is closed (a folder's stops at its next frame), except a reader of the
+// process's standard input still blocked in a read, which nothing can wake: it ends with the process.
+struct SourceJoin {
+  std::thread& t;
+  Mailbox& box;
+  bool process_stdin;
+  void join_or_leave() {
+    box.close();
+    if (!t.joinable()) return;
+    if (process_stdin && !box.ended())
+      t.detach();
+    else
+      t.join();
+  }
+  ~SourceJoin() { join_or_leave(); }
+};
+
+}  // namespace
 
 FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream& out, const std::atomic<bool>& stop) {
   o.validate();
@@ -154,118 +294,17 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   const bool live = (from_stdin && !o.no_drop) || o.rate > 0 || (live_video && !o.no_drop);
   spdlog::info("follow: goal {} encoded in {:.0f} ms; frames from {}{}", o.target,
                target_ms.at("decode_resize_ms").get<double>() + target_ms.at("encoder_ms").get<double>(),
-               from_stdin  ? (live ? "standard input (live: the newest frame wins)" : "standard input (--no-drop)")
+               from_stdin   ? (live ? "standard input (live: the newest frame wins)" : "standard input (--no-drop)")
                : live_video ? o.input + (live ? " (live: the newest frame wins)" : " (--no-drop)")
                             : o.input,
                o.rate > 0 ? fmt::format(" played at {} frames/s (live: the newest frame wins)", o.rate) : "");
 
-  // Shared with the source thread, which may outlive this call: a reader blocked on standard input cannot be
-  // woken, so on an early stop (a signal, --max-frames, a bad frame) it is left to end with the process.
-  struct Shared {
-    explicit Shared(bool live) : box(live) {}
-    Mailbox box;
-    std::atomic<int64_t> passed{0};
-    std::atomic<bool> source_gone{false};  // a live video stream stopped delivering frames
-  };
-  auto shared = std::make_shared<Shared>(live);
   const auto t_start = Clock::now();
+  auto shared = std::make_shared<FollowShared>(live);
+  FrameSource src{listed, from_stdin, video, size, resize, t_start, o.every, o.rate};
   FollowSummary sum;
-  // The source: reads, decodes and resizes each frame it does not pass over, then hands it to the mailbox.
-  // It stops at a closed mailbox, never reading `stop` (whose owner it may outlive).
-  std::thread source([shared, listed, from_stdin, video, size, resize, t_start, &in, every = o.every,
-                      rate = o.rate] {
-    auto decode = [&](int64_t index, const std::string& path, double timestamp) {
-      Frame f;
-      f.index = index;
-      f.path = path;
-      f.timestamp = timestamp;
-      const auto t0 = Clock::now();
-      try {
-        f.image = io::load_image(path, size, resize);
-      } catch (const std::exception& e) {
-        f.error = e.what();
-      }
-      f.arrived = Clock::now();
-      f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
-      return f;
-    };
-    int64_t index = 0;
-    if (video) {
-      std::vector<uint8_t> bgr;
-      int w = 0, h = 0;
-      double ts = 0;
-      while (!shared->box.closed()) {
-        // Every frame is read (a video only moves forward); only the ones not passed over are converted.
-        const auto t0 = Clock::now();
-        Frame f;
-        try {
-          if (!video->read(bgr, w, h, ts)) break;
-        } catch (const std::exception& e) {
-          f.error = e.what();
-        }
-        f.index = index++;
-        if (f.index % every != 0) {
-          ++shared->passed;
-          continue;
-        }
-        f.path = fmt::format("{}#{}", video->source(), f.index);
-        f.timestamp = ts;
-        if (f.error.empty()) {
-          try {
-            f.image = io::image_from_pixels({bgr.data(), w, h, 0, io::ChannelOrder::BGR}, size, resize,
-                                            fmt::format("{} frame {}", video->source(), f.index));
-          } catch (const std::exception& e) {
-            f.error = e.what();
-          }
-        }
-        f.arrived = Clock::now();
-        f.decode_ms = 1000.0 * seconds_between(t0, f.arrived);
-        if (rate > 0)
-          std::this_thread::sleep_until(
-              t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(f.index / rate)));
-        if (!shared->box.put(std::move(f))) break;
-      }
-      shared->source_gone = video->gone();
-    } else if (from_stdin) {
-      for (std::string line; !shared->box.closed() && std::getline(in, line);) {
-        if (!line.empty() && line.back() == '\r') line.pop_back();
-        if (line.empty()) continue;
-        const int64_t i = index++;
-        if (i % every != 0) {
-          ++shared->passed;
-          continue;
-        }
-        if (!shared->box.put(decode(i, line, seconds_between(t_start, Clock::now())))) break;
-      }
-    } else {
-      for (; index < static_cast<int64_t>(listed.size()) && !shared->box.closed(); ++index) {
-        if (index % every != 0) {
-          ++shared->passed;
-          continue;
-        }
-        const double ts = rate > 0 ? static_cast<double>(index) / rate : seconds_between(t_start, Clock::now());
-        if (rate > 0)
-          std::this_thread::sleep_until(
-              t_start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(ts)));
-        if (!shared->box.put(decode(index, listed[static_cast<size_t>(index)], ts))) break;
-      }
-    }
-    shared->box.end();
-  });
-  // The source is joined once the mailbox is closed (a folder's stops at its next frame), except a reader of the
-  // process's standard input still blocked in a read, which nothing can wake: it ends with the process.
-  struct Finish {
-    std::thread& t;
-    Mailbox& box;
-    bool process_stdin;
-    void join_or_leave() {
-      box.close();
-      if (!t.joinable()) return;
-      if (process_stdin && !box.ended()) t.detach();
-      else t.join();
-    }
-    ~Finish() { join_or_leave(); }
-  } finish{source, shared->box, from_stdin && &in == &std::cin};
+  std::thread source(run_source, std::move(src), shared, &in);
+  SourceJoin finish{source, shared->box, from_stdin && &in == &std::cin};
   Mailbox& box = shared->box;
 
   std::vector<double> latencies;
@@ -291,16 +330,11 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
     latencies.push_back(latency_ms);
     ++sum.frames;
     const auto& p = r.prediction;
-    json line = {{"frame", f->index},
-                 {"timestamp", f->timestamp},
-                 {"source", f->path},
-                 {"heading_deg", p.heading_deg},
-                 {"range_m", p.range_m},
-                 {"heading_spread_deg", p.heading_spread_deg},
-                 {"range_std", p.range_std},
-                 {"latency_ms", timings},
-                 {"dropped", box.dropped()},
-                 {"skipped", sum.skipped}};
+    json line = {{"frame", f->index},        {"timestamp", f->timestamp},
+                 {"source", f->path},        {"heading_deg", p.heading_deg},
+                 {"range_m", p.range_m},     {"heading_spread_deg", p.heading_spread_deg},
+                 {"range_std", p.range_std}, {"latency_ms", timings},
+                 {"dropped", box.dropped()}, {"skipped", sum.skipped}};
     out << line.dump() << "\n" << std::flush;
   }
   sum.interrupted = stop.load();
@@ -326,4 +360,4 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   return sum;
 }
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

@@ -4,11 +4,11 @@
 // rounded to the store's dtype, and the ensemble of the fold models gives the heading and range with their spread.
 // `airalign align` and the demo call it; a program can link airalign_lib and use it without the CLI.
 //
-//   align::AlignerOptions o;
+//   pipeline::AlignerOptions o;
 //   o.weights = "model.safetensors";
 //   o.model = "run";
-//   auto aligner = align::Aligner::load(o);
-//   align::AlignResult r = aligner.align("source.jpg", "target.jpg");
+//   auto aligner = pipeline::Aligner::load(o);
+//   pipeline::AlignResult r = aligner.align("source.jpg", "target.jpg");
 //
 // In a stream (the last meter of an approach: one goal image, a camera's frames), the goal is encoded once:
 //
@@ -29,7 +29,7 @@
 #include "airalign/align/ensemble.h"
 #include "airalign/io/image.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
 
 struct AlignerOptions {
   std::string weights;  // π³ checkpoint the heads were trained on
@@ -45,8 +45,8 @@ struct AlignerOptions {
 };
 
 struct AlignResult {
-  Prediction prediction;   // heading_deg, range_m and their spread across the fold models
-  bool self_pair = false;  // the same file twice: exactly 0 0, as `predict` writes self-pairs
+  align::Prediction prediction;  // heading_deg, range_m and their spread across the fold models
+  bool self_pair = false;        // the same file twice: exactly 0 0, as `predict` writes self-pairs
   // Milliseconds per stage: decode_resize_ms, encoder_ms, decoder_features_ms, heads_ms (the frame's alone in the
   // stream form; both images' in the two-image form). total_ms is their sum.
   nlohmann::json timings;
@@ -99,4 +99,4 @@ class Aligner {
   std::shared_ptr<const Target> target_;
 };
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

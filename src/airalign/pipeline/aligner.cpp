@@ -1,4 +1,4 @@
-#include "airalign/align/aligner.h"
+#include "airalign/pipeline/aligner.h"
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -16,8 +16,11 @@
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/model.h"
+#include "airalign/pi3/config_resolve.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
+
+using namespace align;  // the heads, folds, ensemble and run folder this controller drives
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -264,4 +267,4 @@ size_t Aligner::models() const {
   return impl_->ens.size();
 }
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

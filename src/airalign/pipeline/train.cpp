@@ -2,7 +2,7 @@
 // once, reads what the checkpoints say is done (align/checkpoint.h), drives the rounds (align/fold_training.h) and
 // has the results written (align/run_summary.h). It holds no algorithm of its own. With fold_batched the rounds run
 // together (align/fold_batch_training.h), else one after another (align/fold_training.h).
-#include "airalign/align/trainer.h"
+#include "airalign/pipeline/train.h"
 
 #include <spdlog/spdlog.h>
 
@@ -21,7 +21,9 @@
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
+
+using namespace align;  // the heads, folds, ensemble and run folder this controller drives
 
 namespace {
 
@@ -155,4 +157,4 @@ TrainSummary train_from_store(const std::string& store_dir, const std::string& r
   return train(table, store_dir, run_dir, config);
 }
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

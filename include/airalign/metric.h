@@ -2,7 +2,7 @@
 // error, and their mean. The same function scores held-out folds in training and `airalign eval`
 // (one implementation per idea: model selection scores what `eval` scores).
 //
-// Per row, with t the true range, θ the true heading, and g = floor_mod360(θ) (eval/circular.h):
+// Per row, with t the true range, θ the true heading, and g = floor_mod360(θ) (common/circular.h):
 //   Rule::Default (docs/method.md §6): dist counts when |t| > 1e-9, e_dist = |t̂ - t| / |t|;
 //                  ang counts when g > 1e-9, e_ang = circular_distance(floor_mod360(θ̂), g) / g.
 //   Rule::Lamp    (LaMP's compute_metrics_np, docs/pairuav.md §6, term for term): e_ang = |wrap180(θ̂ - θ)| / g and
@@ -17,7 +17,9 @@
 #pragma once
 
 #include <cstddef>
+#include <filesystem>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -70,5 +72,18 @@ struct Metrics {
 Metrics evaluate(const std::vector<double>& pred_heading, const std::vector<double>& pred_range,
                  const std::vector<double>& true_heading, const std::vector<double>& true_range,
                  Rule rule = Rule::Default);
+
+// `airalign eval`: two tables (result.txt, predictions.csv or a labelled feature store) read in full and checked,
+// matched by pair index and scored. `rule`: none for the rule the predictions' training run selected its epochs
+// with (RUN/heldout_predictions.csv, or a predict folder whose predict.json names the run), else Default; an
+// explicit rule that differs from the run's is used, with a warning. Fails (airalign::Error) naming the file on
+// bad input and when no row matches.
+struct ScoredFiles {
+  Metrics metrics;
+  std::string pred, truth;  // the paths as read
+  std::string rule;         // the rule scored with
+};
+ScoredFiles score_files(const std::filesystem::path& pred, const std::filesystem::path& truth,
+                        std::optional<Rule> rule = std::nullopt);
 
 }  // namespace airalign::eval

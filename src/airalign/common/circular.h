@@ -1,11 +1,11 @@
-// Angles on the circle, shared by the challenge metric (doubles) and the training loss (tensors): one
+// Angles on the circle, shared by the challenge metric (doubles), the labels and the training loss (tensors): one
 // implementation of the circular difference, so that the loss optimises the error the metric measures.
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 
-namespace airalign::eval {
+namespace airalign::angles {
 
 // θ mod 360 as Python's % and numpy's mod compute it on doubles (docs/method.md §6): fmod, then + 360 when
 // negative, no folding afterwards. So -2.842170943040401e-14 gives exactly 360.0 and +2.842e-14 stays 2.842e-14.
@@ -39,4 +39,4 @@ inline double wrap_heading(double theta) {
   return 180.0 - floor_mod360(180.0 - theta);
 }
 
-}  // namespace airalign::eval
+}  // namespace airalign::angles

@@ -1,6 +1,6 @@
-// The controller of `airalign ablate` (align/ablation.h): plans the runs, checks every input before DIR is touched,
+// The controller of `airalign ablate` (pipeline/ablation.h): plans the runs, checks every input before DIR is touched,
 // drives align::train and align::run_predict for each row and seed, and writes the table. No algorithm of its own.
-#include "airalign/align/ablation.h"
+#include "airalign/pipeline/ablation.h"
 
 #include <spdlog/spdlog.h>
 
@@ -11,19 +11,21 @@
 #include <set>
 
 #include "airalign/align/folds.h"
-#include "airalign/align/predict.h"
 #include "airalign/align/run_folder.h"
-#include "airalign/align/trainer.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/progress.h"
-#include "airalign/eval/metric.h"
 #include "airalign/eval/pair_table.h"
 #include "airalign/eval/plot.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
+#include "airalign/metric.h"
+#include "airalign/pipeline/predict.h"
+#include "airalign/pipeline/train.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
+
+using namespace align;  // the heads, folds, ensemble and run folder this controller drives
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -106,7 +108,7 @@ struct PlannedRun {
 };
 
 // The settings `predict` compares between a run's training store and the store it is applied to
-// (align/predict.cpp): checked here before anything is trained.
+// (pipeline/predict.cpp): checked here before anything is trained.
 void check_same_features(const features::StoreSpec& a, const std::string& a_dir, const features::StoreSpec& b,
                          const std::string& b_dir) {
   const std::vector<std::tuple<const char*, json, json>> keys = {
@@ -122,11 +124,12 @@ void check_same_features(const features::StoreSpec& a, const std::string& a_dir,
       {"store_dtype", a.store_dtype, b.store_dtype}};
   std::string diff;
   for (const auto& [key, va, vb] : keys)
-    if (va != vb) diff += fmt::format("{}{} (training store: {}, test store: {})", diff.empty() ? "" : ", ", key,
-                                      va.dump(), vb.dump());
+    if (va != vb)
+      diff +=
+          fmt::format("{}{} (training store: {}, test store: {})", diff.empty() ? "" : ", ", key, va.dump(), vb.dump());
   if (!diff.empty())
-    fail("{}: the test store's features were made with other settings than those of {}: {}; extract both alike",
-         b_dir, a_dir, diff);
+    fail("{}: the test store's features were made with other settings than those of {}: {}; extract both alike", b_dir,
+         a_dir, diff);
 }
 
 Spread spread(const std::vector<double>& v) {
@@ -141,11 +144,19 @@ Spread spread(const std::vector<double>& v) {
   return s;
 }
 
-json opt_json(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
+json opt_json(const std::optional<double>& v) {
+  return v ? json(*v) : json(nullptr);
+}
 
-std::string fixed(double v) { return fmt::format("{:.6f}", v); }
-std::string signed_fixed(double v) { return fmt::format("{:+.6f}", v); }
-std::string with_sd(const Spread& s) { return s.sd ? fmt::format("{:.6f} ± {:.6f}", s.mean, *s.sd) : fixed(s.mean); }
+std::string fixed(double v) {
+  return fmt::format("{:.6f}", v);
+}
+std::string signed_fixed(double v) {
+  return fmt::format("{:+.6f}", v);
+}
+std::string with_sd(const Spread& s) {
+  return s.sd ? fmt::format("{:.6f} ± {:.6f}", s.mean, *s.sd) : fixed(s.mean);
+}
 
 // The table's cells of one row, shared by the Markdown and the HTML table.
 std::vector<std::string> table_cells(const AblationRowResult& r, const AblationRowResult& main) {
@@ -311,21 +322,11 @@ AblationResult write_table(const fs::path& out, const std::vector<const Ablation
 
 }  // namespace
 
-AblationResult run_ablation(const AblationOptions& o) {
-  o.validate();
-  const eval::Rule rule = eval::parse_rule(o.base.selection_rule);
-  const std::set<std::string> wanted(o.rows.begin(), o.rows.end());
-  std::vector<const AblationRow*> selected;
-  for (const auto& r : ablation_rows())
-    if (wanted.empty() || wanted.count(r.name) || r.name == "main") selected.push_back(&r);
-  if (!wanted.empty() && !wanted.count("main"))
-    spdlog::info("ablate: the main row runs too: every delta is taken against it");
+namespace {
 
-  // ---- every input checked before DIR is touched ----
-  const features::FeatureTable table = features::load_store(o.features);
-  if (!table.has_labels())
-    fail("{}: the store has no labels (split \"{}\"): an ablation trains on a labelled store", o.features,
-         table.spec.split);
+// One training run per selected row and seed, each config checked (and its folds made) before anything is written.
+std::vector<PlannedRun> plan_runs(const AblationOptions& o, const std::vector<const AblationRow*>& selected,
+                                  const features::FeatureTable& table) {
   std::vector<std::string> scenes;
   for (const auto& r : table.rows) scenes.push_back(r.scene);
   std::vector<PlannedRun> plan;
@@ -344,9 +345,21 @@ AblationResult run_ablation(const AblationOptions& o) {
       plan.push_back(std::move(p));
     }
 
+  return plan;
+}
+
+// What the runs are scored on: the test split with its truth, or each run's cross-validated predictions.
+struct Scoring {
   std::optional<eval::PairTable> truth;
   json scored_on;
-  std::string scored_sentence;
+  std::string sentence;
+};
+
+Scoring plan_scoring(const AblationOptions& o, const features::FeatureTable& table, eval::Rule rule) {
+  Scoring sc;
+  auto& truth = sc.truth;
+  auto& scored_on = sc.scored_on;
+  auto& scored_sentence = sc.sentence;
   if (!o.test.empty()) {
     const auto spec = features::read_manifest(o.test);
     check_same_features(table.spec, o.features, spec, o.test);
@@ -386,7 +399,12 @@ AblationResult run_ablation(const AblationOptions& o) {
         eval::rule_name(rule));
   }
 
-  // ---- DIR: this ablation's, or new ----
+  return sc;
+}
+
+// DIR: this ablation's (same base config and store: resumed), or new; refused when it holds anything else. Takes
+// the folder's lock and writes its identity file.
+void open_ablation_dir(const AblationOptions& o, const features::FeatureTable& table, FolderLock& lock) {
   const fs::path out = o.out;
   const json identity = {{"format", kAblationFormat},
                          {"format_version", 1},
@@ -415,33 +433,39 @@ AblationResult run_ablation(const AblationOptions& o) {
   } else if (fs::exists(out) && !fs::is_empty(out)) {
     for (const auto& e : fs::directory_iterator(out))
       if (e.path().filename() != ".lock" && !is_temp_name(e.path().filename().string()))
-        fail("{}: the folder is not empty and holds no {}: not an airalign ablation; use another --out",
-             out.string(), kAblationIdentityFile);
+        fail("{}: the folder is not empty and holds no {}: not an airalign ablation; use another --out", out.string(),
+             kAblationIdentityFile);
   }
   fs::create_directories(out);
-  FolderLock lock;  // one ablation per folder (each run folder has its lock too)
   lock.acquire(out, fmt::format("{}: another `airalign ablate` is working in this folder (its lock {} is held)",
                                 out.string(), (out / ".lock").string()));
   remove_stale_temps(out);
   if (!fs::exists(id_file)) write_file_atomic(id_file, identity.dump(2) + "\n");
+}
 
-  // ---- train and score, row by row ----
+// The sentences of the table's header: what is scored, the seeds, the training.
+TableContext table_context(const AblationOptions& o, size_t runs_planned, const std::string& scored_sentence) {
   std::string seeds_list;
   for (int64_t s = 0; s < o.seeds; ++s) seeds_list += (s ? ", " : "") + std::to_string(o.base.seed + s);
   TableContext ctx;
   ctx.scored_on = scored_sentence;
-  ctx.seeds = o.seeds == 1 ? fmt::format("One seed per row ({}): no spread; rerun with --seeds N for mean ± sd.",
-                                         seeds_list)
-                           : fmt::format(
-                                 "{} seeds per row ({}): mean ± sample standard deviation. A delta is above the "
-                                 "noise when |Δ| > 2 SE, SE = sqrt(sd² / n + sd_main² / n_main).",
-                                 o.seeds, seeds_list);
+  ctx.seeds = o.seeds == 1
+                  ? fmt::format("One seed per row ({}): no spread; rerun with --seeds N for mean ± sd.", seeds_list)
+                  : fmt::format(
+                        "{} seeds per row ({}): mean ± sample standard deviation. A delta is above the "
+                        "noise when |Δ| > 2 SE, SE = sqrt(sd² / n + sd_main² / n_main).",
+                        o.seeds, seeds_list);
   ctx.training = fmt::format(
       "Training, every row alike but for its switch: {} epochs, batch {}, lr {:g}, hidden {}, schedule {}, device "
       "{}{} (every key: ablation.json \"training\").",
       o.base.epochs, o.base.batch, o.base.lr, o.base.heads.hidden, o.base.schedule, o.base.device,
       o.base.fold_batched ? ", fold-batched" : "");
-  ctx.runs_planned = plan.size();
+  ctx.runs_planned = runs_planned;
+  return ctx;
+}
+
+// ablation.json's head: scoring, seeds, the training config and the store.
+json table_head(const AblationOptions& o, const features::FeatureTable& table, const json& scored_on) {
   json head = {{"format", "airalign-ablation-table"},
                {"format_version", 1},
                {"scored_on", scored_on},
@@ -456,6 +480,37 @@ AblationResult run_ablation(const AblationOptions& o) {
                 "(sample standard deviations over seeds; two or more seeds)"}};
   for (int64_t s = 0; s < o.seeds; ++s) head["seeds"].push_back(o.base.seed + static_cast<uint64_t>(s));
 
+  return head;
+}
+
+}  // namespace
+
+AblationResult run_ablation(const AblationOptions& o) {
+  o.validate();
+  const eval::Rule rule = eval::parse_rule(o.base.selection_rule);
+  const std::set<std::string> wanted(o.rows.begin(), o.rows.end());
+  std::vector<const AblationRow*> selected;
+  for (const auto& r : ablation_rows())
+    if (wanted.empty() || wanted.count(r.name) || r.name == "main") selected.push_back(&r);
+  if (!wanted.empty() && !wanted.count("main"))
+    spdlog::info("ablate: the main row runs too: every delta is taken against it");
+
+  // ---- every input checked before DIR is touched ----
+  const features::FeatureTable table = features::load_store(o.features);
+  if (!table.has_labels())
+    fail("{}: the store has no labels (split \"{}\"): an ablation trains on a labelled store", o.features,
+         table.spec.split);
+  const std::vector<PlannedRun> plan = plan_runs(o, selected, table);
+  Scoring scoring = plan_scoring(o, table, rule);
+  const auto& truth = scoring.truth;
+
+  const fs::path out = o.out;
+  FolderLock lock;  // one ablation per folder (each run folder has its lock too)
+  open_ablation_dir(o, table, lock);
+
+  // ---- train and score, row by row ----
+  TableContext ctx = table_context(o, plan.size(), scoring.sentence);
+  const json head = table_head(o, table, scoring.scored_on);
   int64_t total = 0;
   for (const auto& p : plan) total += train_work(p.cfg, table.size());
   std::map<std::string, std::vector<AblationRun>> done;
@@ -465,8 +520,8 @@ AblationResult run_ablation(const AblationOptions& o) {
     for (size_t i = 0; i < plan.size(); ++i) {
       const auto& p = plan[i];
       progress.set_label(fmt::format("ablate {}/{} {} seed {}", i + 1, plan.size(), p.row->name, p.cfg.seed));
-      spdlog::info("ablate: run {}/{}: row {} ({}), seed {} -> {}", i + 1, plan.size(), p.row->name,
-                   p.row->switch_text, p.cfg.seed, (out / p.rel).string());
+      spdlog::info("ablate: run {}/{}: row {} ({}), seed {} -> {}", i + 1, plan.size(), p.row->name, p.row->switch_text,
+                   p.cfg.seed, (out / p.rel).string());
       const auto summary = train(table, o.features, (out / p.rel).string(), p.cfg, &progress);
       AblationRun run{p.cfg.seed, p.rel, summary.cv_dist, summary.cv_ang, summary.cv_score};
       if (truth) {
@@ -484,8 +539,8 @@ AblationResult run_ablation(const AblationOptions& o) {
         run.ang = met.ang;
         run.score = met.score;
       }
-      spdlog::info("ablate: row {} seed {}: dist {:.6f}, ang {:.6f}, score {:.6f}", p.row->name, p.cfg.seed,
-                   run.dist, run.ang, run.score);
+      spdlog::info("ablate: row {} seed {}: dist {:.6f}, ang {:.6f}, score {:.6f}", p.row->name, p.cfg.seed, run.dist,
+                   run.ang, run.score);
       done[p.row->name].push_back(run);
       ctx.runs_done = i + 1;
       if (i + 1 == plan.size() || plan[i + 1].row != p.row) res = write_table(out, selected, done, ctx, head);
@@ -496,4 +551,4 @@ AblationResult run_ablation(const AblationOptions& o) {
   return res;
 }
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

@@ -17,9 +17,9 @@
 #include <iosfwd>
 #include <string>
 
-#include "airalign/align/aligner.h"
+#include "airalign/pipeline/aligner.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
 
 struct FollowOptions {
   AlignerOptions aligner;  // weights, config, model, device, dtype, verify_weights
@@ -35,10 +35,10 @@ struct FollowOptions {
 };
 
 struct FollowSummary {
-  int64_t frames = 0;    // aligned
-  int64_t dropped = 0;   // arrived while one was aligned, and replaced by a newer one before their turn
-  int64_t skipped = 0;   // unreadable or corrupt frames (on_bad_frame = skip)
-  int64_t passed = 0;    // passed over by --every
+  int64_t frames = 0;                // aligned
+  int64_t dropped = 0;               // arrived while one was aligned, and replaced by a newer one before their turn
+  int64_t skipped = 0;               // unreadable or corrupt frames (on_bad_frame = skip)
+  int64_t passed = 0;                // passed over by --every
   double median_ms = 0, p95_ms = 0;  // per-frame latency (decode to result)
   bool interrupted = false;          // stopped by SIGINT/SIGTERM
 };
@@ -48,4 +48,4 @@ struct FollowSummary {
 FollowSummary run_follow(const FollowOptions& options, std::istream& in, std::ostream& out,
                          const std::atomic<bool>& stop);
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

@@ -1,4 +1,7 @@
-// `airalign train`: K rounds of scene-disjoint cross-validation (docs/method.md §5). Round k trains fresh heads
+// RUN, the folder a training run writes (`airalign train --out RUN`, pipeline/train.h drives it): what it holds
+// and the result records the run's parts share.
+//
+// Training is K rounds of scene-disjoint cross-validation (docs/method.md §5). Round k trains fresh heads
 // on the other K−1 folds with AdamW, scores fold k after every epoch with eval::evaluate (the function `airalign
 // eval` uses) under the configured rule, and keeps the epoch with the lowest held-out score.
 //
@@ -20,15 +23,6 @@
 //   fold_k/heldout_predictions.csv
 // A killed run (kill -9 at any moment) rerun with the same arguments resumes after the last finished epoch;
 // finished folds are not retrained; the result equals that of an uninterrupted run on the same machine.
-//
-// Code map: align/trainer.cpp is the controller that drives the parts, each of which does one job:
-//   align/run_folder.h     RUN itself: identity, run.json resume check, lock, stale temp files, folds/config.json
-//   align/checkpoint.h     fold_k/last.safetensors: model, AdamW state, best model, history
-//   align/fold_training.h  one round: the data on the device, the epoch loop, held-out scoring, best epoch
-//   align/fold_batch_training.h  all rounds as one batched model (fold_batched): same per-fold results
-//   align/run_summary.h    log.csv, the curves, each fold's exported model, heldout_predictions.csv, summary.json
-//   align/epoch_record.h   one row of log.csv and of a checkpoint's history, from one field table
-//   align/crash_hook.h     the test-only AIRALIGN_TRAIN_CRASH hook of the resume tests
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -38,11 +32,6 @@
 #include <vector>
 
 #include "airalign/align/config.h"
-#include "airalign/features/store.h"
-
-namespace airalign {
-class Progress;
-}
 
 namespace airalign::align {
 
@@ -61,20 +50,10 @@ struct TrainSummary {
   nlohmann::json json;  // what summary.json holds
 };
 
-// Trains (or resumes) RUN from a loaded labelled table, with progress (rate, ETA) on stderr. `store_dir` is
-// recorded in run.json. Inputs are checked before RUN is created or touched (labels present, enough scenes, the
-// device exists); a RUN started with another config or store is refused.
-// With `progress` (a job that trains several runs, such as `airalign ablate`), the run reports into that bar instead
-// of its own: the work its checkpoints show done is skipped (Progress::skip), the rest advanced, in "pairs" (epochs
-// times training rows, (K − 1) × rows per epoch over the K rounds); the caller finishes the bar.
-TrainSummary train(const features::FeatureTable& table, const std::string& store_dir, const std::string& run_dir,
-                   const TrainConfig& config, Progress* progress = nullptr);
-
 // The work train() counts for a run of `rows` labelled pairs: epochs × (folds − 1) × rows.
-inline int64_t train_work(const TrainConfig& config, int64_t rows) { return config.epochs * (config.folds - 1) * rows; }
-
-// load_store(store_dir) (fully validated: missing shards, mismatched dims, NaN features are errors) + train(...).
-TrainSummary train_from_store(const std::string& store_dir, const std::string& run_dir, const TrainConfig& config);
+inline int64_t train_work(const TrainConfig& config, int64_t rows) {
+  return config.epochs * (config.folds - 1) * rows;
+}
 
 // File names inside RUN (shared with the ensemble).
 inline constexpr const char* kRunFile = "run.json";

@@ -16,14 +16,14 @@
 
 #include "airalign/align/snap.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
 
 struct PredictOptions {
   std::string features;  // STORE
   std::string model;     // RUN (the --out of `airalign train`)
   std::string out;       // DIR
   std::string snap;      // "" (off) | "pairuav"
-  SnapOptions snap_options;
+  align::SnapOptions snap_options;
   std::string device = "cpu";
   int64_t batch = 16384;  // rows per forward pass
 
@@ -39,4 +39,4 @@ struct PredictResult {
 
 PredictResult run_predict(const PredictOptions& options);
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

@@ -1,4 +1,4 @@
-#include "airalign/align/predict.h"
+#include "airalign/pipeline/predict.h"
 
 #include <signal.h>
 #include <spdlog/spdlog.h>
@@ -13,15 +13,17 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
-#include "airalign/eval/metric.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/report.h"
 #include "airalign/eval/result_txt.h"
 #include "airalign/eval/submission.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
+#include "airalign/metric.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
+
+using namespace align;  // the heads, folds, ensemble and run folder this controller drives
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -51,7 +53,8 @@ void check_features_match(const Ensemble& ens, const features::FeatureTable& t, 
   std::string diff;
   for (const auto& [key, value] : mine)
     if (rec.at(key) != value)
-      diff += fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec.at(key).dump(), value.dump());
+      diff +=
+          fmt::format("{}{} (model: {}, store: {})", diff.empty() ? "" : ", ", key, rec.at(key).dump(), value.dump());
   if (!diff.empty())
     fail(
         "{}: the store's features were made with other settings than the training store of {}: {}; extract them "
@@ -248,4 +251,4 @@ PredictResult run_predict(const PredictOptions& o) {
   return res;
 }
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

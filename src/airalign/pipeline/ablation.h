@@ -1,6 +1,6 @@
 // `airalign ablate`: the AirAlign paper's ablation table (docs/ablation.md) in one command. Every row is an ordinary
-// training run (align/trainer.h) of the base training config with the row's switches applied; the rows are scored
-// on a labelled test split through `predict` (align/predict.h), or by their cross-validated held-out predictions
+// training run (pipeline/train.h) of the base training config with the row's switches applied; the rows are scored
+// on a labelled test split through `predict` (pipeline/predict.h), or by their cross-validated held-out predictions
 // when no test split is given, and the table sets each row against the main row and against the paper's values
 // (docs/method.md §7).
 //
@@ -24,15 +24,15 @@
 
 #include "airalign/align/config.h"
 
-namespace airalign::align {
+namespace airalign::pipeline {
 
 // One row of the paper's Table 2 (docs/method.md §7).
 struct AblationRow {
-  std::string name;               // what --rows takes: main, folds3, ...
-  std::string what;               // the paper's wording
-  std::vector<std::string> sets;  // TrainConfig::set overrides applied to the base config
-  std::string switch_text;        // the same as a `train` user types it ("--folds 3")
-  double paper_score = 0;         // PairUAV test score in the paper
+  std::string name;                             // what --rows takes: main, folds3, ...
+  std::string what;                             // the paper's wording
+  std::vector<std::string> sets;                // TrainConfig::set overrides applied to the base config
+  std::string switch_text;                      // the same as a `train` user types it ("--folds 3")
+  double paper_score = 0;                       // PairUAV test score in the paper
   std::optional<double> paper_dist, paper_ang;  // given by the paper for the main row only
 };
 
@@ -49,7 +49,7 @@ struct AblationOptions {
   std::string truth;     // labels of the test split when its store has none (result.txt, predictions.csv, a store)
   std::vector<std::string> rows;  // names; empty: all. The main row always runs (the deltas need it)
   int64_t seeds = 1;              // seeds base.seed, base.seed + 1, ... per row
-  TrainConfig base;               // every training option but the rows' switches
+  align::TrainConfig base;        // every training option but the rows' switches
 
   // Fails (UsageError) naming the option: an unknown row (listing the known ones), --truth without --test, seeds
   // out of 1..1000, a base config that sets a key the rows vary, a config value out of range.
@@ -90,4 +90,4 @@ AblationResult run_ablation(const AblationOptions& options);
 inline constexpr const char* kAblationIdentityFile = "ablate.json";
 inline constexpr const char* kAblationFormat = "airalign-ablation";
 
-}  // namespace airalign::align
+}  // namespace airalign::pipeline

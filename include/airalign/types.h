@@ -1,0 +1,42 @@
+// The typed choices of airalign's public API: where π³ runs, in which dtype, and how images are resized. Each is
+// parsed once from its text form (what the CLI and config files spell) and printed back in that form.
+#pragma once
+
+#include <optional>
+#include <string>
+
+namespace airalign {
+
+// cpu, cuda (the current CUDA device, or the worker's own under a launcher: docs/cluster.md) or cuda:N.
+struct Device {
+  enum class Kind { CPU, CUDA };
+  Kind kind = Kind::CPU;
+  std::optional<int> index;  // cuda:N; none: plain "cuda"
+
+  static Device cpu() { return {}; }
+  static Device cuda(std::optional<int> index = std::nullopt) { return {Kind::CUDA, index}; }
+  // "cpu" | "cuda" | "cuda:N"; anything else is a UsageError naming the value.
+  static Device parse(const std::string& text);
+  std::string str() const;  // the text form parse() reads
+  bool operator==(const Device& o) const { return kind == o.kind && index == o.index; }
+  bool operator!=(const Device& o) const { return !(*this == o); }
+};
+
+// π³'s compute dtype. Auto: bf16 where the device runs it natively (a CPU with avx512_bf16 or AMX; CUDA compute
+// capability 8.0 or newer), f16 on an older CUDA GPU, else f32 (docs/pi3.md §5).
+enum class ComputeDtype { Auto, F32, BF16, F16 };
+// How a feature store rounds its features on disk (docs/feature-store.md).
+enum class StoreDtype { F16, F32 };
+// How images are brought to π³'s input size: OpenCV's INTER_AREA (the default), or antialiased bicubic.
+enum class Resize { Area, BicubicAA };
+
+// Text forms: "auto" | "f32" | "bf16" | "f16"; "f16" | "f32"; "area" | "bicubic-aa". parse_* fail with a
+// UsageError naming the value and what is accepted.
+ComputeDtype parse_compute_dtype(const std::string& text);
+std::string to_string(ComputeDtype d);
+StoreDtype parse_store_dtype(const std::string& text);
+std::string to_string(StoreDtype d);
+Resize parse_resize(const std::string& text);
+std::string to_string(Resize r);
+
+}  // namespace airalign

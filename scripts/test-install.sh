@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The installed package works outside the build tree: `cmake --install` of a build into a temporary prefix, the
+# example consumer examples/align_pair configured against that prefix alone (find_package(airalign)), built, and run
+# on a pair of the quick demo made by the *installed* CLI, with the demo's tiny random-weight π³ and its trained
+# run. The example's numbers must equal, bit for bit, the ones the demo's own Aligner wrote (summary.json).
+# Called by scripts/test.sh; AIRALIGN_BUILD_DIR picks the build (default build/).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+build=${AIRALIGN_BUILD_DIR:-build}
+work=$(mktemp -d "${TMPDIR:-/tmp}/airalign-install.XXXXXX")
+trap 'rm -rf "$work"' EXIT
+prefix=$work/prefix
+
+cmake --install "$build" --prefix "$prefix" >"$work/install.log"
+echo "test-install: installed into $prefix: $(find "$prefix" -type f | wc -l) files"
+for f in bin/airalign bin/airalign-torch include/airalign/airalign.h include/airalign/version.h \
+  lib/cmake/airalign/airalignConfig.cmake lib/cmake/airalign/airalignConfigVersion.cmake; do
+  [ -e "$prefix/$f" ] || { echo "test-install: $prefix/$f missing" >&2; exit 1; }
+done
+# Only the public headers are installed.
+if [ -n "$(find "$prefix/include" -type f ! -path "$prefix/include/airalign/*.h" | head -n1)" ] ||
+  [ -d "$prefix/include/airalign/pipeline" ]; then
+  echo "test-install: more than the public headers were installed" >&2
+  exit 1
+fi
+
+launcher=()
+command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+# The example sees the prefix and the system only: no path into this source tree or its build.
+cmake -S examples/align_pair -B "$work/example" -G Ninja -DCMAKE_BUILD_TYPE=Release "${launcher[@]}" \
+  -DCMAKE_PREFIX_PATH="$prefix" >"$work/configure.log" || { cat "$work/configure.log" >&2; exit 1; }
+cmake --build "$work/example" >"$work/build.log" || { cat "$work/build.log" >&2; exit 1; }
+if grep -F -e "$PWD/src" -e "$PWD/$build" "$work/example/build.ninja" >/dev/null; then
+  echo "test-install: the example's build refers to this source tree or its build" >&2
+  exit 1
+fi
+echo "test-install: examples/align_pair built against the installed package"
+
+# A trained run to align with: the quick demo, made by the installed CLI.
+AIRALIGN_HASH_CACHE=$work/hash-cache.json "$prefix/bin/airalign" demo --quick --out "$work/demo" >"$work/demo.log" 2>&1 ||
+  { tail -n 30 "$work/demo.log" >&2; exit 1; }
+read -r source target < <(python3 -c '
+import json, sys
+e = json.load(open(sys.argv[1]))["align_example"]
+print(e["source"], e["target"])' "$work/demo/summary.json")
+AIRALIGN_HASH_CACHE=$work/hash-cache.json "$work/example/align_pair" --weights "$work/demo/pi3-small-random.safetensors" \
+  --model "$work/demo/run" "$work/demo/data/$source" "$work/demo/data/$target" >"$work/align.json"
+python3 - "$work/align.json" "$work/demo/summary.json" <<'PY'
+import json, sys
+got = json.load(open(sys.argv[1]))
+want = json.load(open(sys.argv[2]))["align_example"]
+assert got["stream_form_equal"] is True, got
+for k_got, k_want in (("heading_deg", "heading_deg"), ("range_m", "range_m"),
+                      ("heading_spread_deg", "heading_spread_deg"), ("range_std_m", "range_std")):
+    assert got[k_got] == want[k_want], (k_got, got[k_got], want[k_want])
+assert got["models"] >= 2, got
+print("test-install: align_pair equals the demo's Aligner: heading %.6f deg, range %.6f m (%d models, libtorch %s)"
+      % (got["heading_deg"], got["range_m"], got["models"], got["libtorch"]))
+PY
