@@ -351,6 +351,12 @@ if(AIRALIGN_BUILD_TESTS)
   if(AIRALIGN_PCH)
     target_precompile_headers(airalign_testlib PRIVATE ${AIRALIGN_PCH_TORCH} <gtest/gtest.h>)
   endif()
+  # Seconds each suite took on a 2-core AMD EPYC (Debian build), for the order in which ctest -j starts them.
+  set(AIRALIGN_TEST_COST_pi3 320)
+  set(AIRALIGN_TEST_COST_align 100)
+  set(AIRALIGN_TEST_COST_cli 80)
+  set(AIRALIGN_TEST_COST_matrix 50)
+  set(AIRALIGN_TEST_COST_features 40)
   # One test binary per module (tests/<module>/*.cpp), so a change in one module relinks one binary.
   file(GLOB AIRALIGN_TEST_DIRS LIST_DIRECTORIES true RELATIVE ${CMAKE_SOURCE_DIR}/tests ${CMAKE_SOURCE_DIR}/tests/*)
   foreach(dir ${AIRALIGN_TEST_DIRS})
@@ -370,7 +376,18 @@ if(AIRALIGN_BUILD_TESTS)
       # The checkpoint-hash cache of the tests' commands is the build tree's, not the user's (common/hash_cache.h).
       set(test_env AIRALIGN_THREADS=1 AIRALIGN_HASH_CACHE=${CMAKE_BINARY_DIR}/test-checkpoint-sha256.json
         ${AIRALIGN_SANITIZER_ENV})
+      # Under the sanitizers the full-size bf16 precision test is left out: minutes of libtorch's own kernels on
+      # 959M random weights (the longest test of the job), whose numbers both other builds check; the π³ code it
+      # runs is the tiny π³'s of the other pi3 tests, which do run instrumented.
+      if(AIRALIGN_SANITIZE AND dir STREQUAL "pi3")
+        list(APPEND test_env "GTEST_FILTER=-Pi3Precision.*")
+      endif()
       set_tests_properties(${dir} PROPERTIES LABELS ${dir} TIMEOUT 1800 ENVIRONMENT "${test_env}")
+      # The longest suites start first under ctest -j (a fresh build tree has no timings of its own yet): pi3's
+      # full-size precision test alone is about as long as all the others together on 2 cores.
+      if(DEFINED AIRALIGN_TEST_COST_${dir})
+        set_tests_properties(${dir} PROPERTIES COST ${AIRALIGN_TEST_COST_${dir}})
+      endif()
     endif()
   endforeach()
 endif()
