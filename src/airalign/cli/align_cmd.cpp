@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
 #include "airalign/pi3/config.h"
@@ -61,15 +62,14 @@ void setup_align(CLI::App& app) {
   auto* c = app.add_subcommand("align", "One image pair in: relative heading and range from the trained ensemble");
   auto a = std::make_shared<AlignArgs>();
   auto& o = a->options;
-  c->add_option("--weights", o.weights, "pi3 checkpoint the heads were trained on")->required();
-  c->add_option("--config", o.config, pi3::kConfigOptionHelp);
-  c->add_option("--model", o.model, "training run folder (the --out of `airalign train`)")->required();
+  add_weights_flag(c, o.weights)->required();
+  add_pi3_config_flag(c, o.config);
+  add_model_flag(c, o.model)->required();
   c->add_option("source", a->source, "source image (current view)")->required();
   c->add_option("target", a->target, "target image")->required();
-  c->add_option("--device", o.device, "cpu | cuda[:N]")->capture_default_str();
-  c->add_option("--dtype", o.dtype, "pi3 compute dtype (default: the training store's)");
-  c->add_flag("--verify-weights", o.verify_weights,
-              "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
+  add_device_flag(c, o.device);
+  add_dtype_flag(c, o.dtype, true);
+  add_verify_weights_flag(c, o.verify_weights);
   c->add_flag("--json", a->json_out, "print one JSON object");
   c->callback([a] { run_align(*a); });
 }

@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/data/check.h"
@@ -56,7 +57,7 @@ void setup_check(CLI::App* group) {
   c->add_flag("--decode", a->decode, "also read every image's header (OpenCV)");
   c->add_flag("--no-cache", a->no_cache, "read every label file again (neither read nor write the index cache)");
   c->add_option("--frames", a->frames, "frames per scene for the closed form")->capture_default_str();
-  c->add_option("--threads", a->threads, "scan threads (0: one per core, at most 16)")->capture_default_str();
+  add_threads_flag(c, a->threads);
   c->add_option("--max-problems", a->max_problems, "problems listed per split (all are counted)")
       ->capture_default_str();
   c->callback([a] {
@@ -145,7 +146,7 @@ void setup_index(CLI::App* group) {
   c->add_option("--pairs-per-scene", a->pairs_per_scene, "subsample K pairs per scene (0: all)");
   c->add_option("--subsample", a->subsample, "uniform | balanced (over the frame offset D)")->capture_default_str();
   c->add_option("--seed", a->seed, "subsampling seed")->capture_default_str();
-  c->add_option("--threads", a->threads, "scan threads (0: one per core, at most 16)")->capture_default_str();
+  add_threads_flag(c, a->threads);
   c->add_option("--pairs-tsv", a->pairs_tsv, "write the (selected) pairs as TSV (one split only)");
   c->add_flag("--json", a->json, "print one JSON object on stdout");
   c->callback([a] {

@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/pi3/config.h"
 #include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/demo.h"
@@ -18,13 +19,12 @@ void setup_demo(CLI::App& app) {
   auto* c = app.add_subcommand("demo", "Run AirAlign end to end on synthetic PairUAV-style scenes it makes itself");
   auto o = std::make_shared<DemoOptions>();
   c->add_option("--out", o->out, "output folder")->capture_default_str();
-  c->add_option("--weights", o->weights, "the official pi3 checkpoint (default: a small random-weight pi3)");
-  c->add_option("--config", o->config, pi3::kConfigOptionHelp);
+  add_weights_flag(c, o->weights)->default_str("none: a small pi3 of the real architecture with random weights");
+  add_pi3_config_flag(c, o->config);
   c->add_flag("--quick", o->quick, "a smaller run (under 2 minutes on 2 cores; what the test suite runs)");
   c->add_option("--seed", o->seed, "seed of scenes, random weights and training")->capture_default_str();
-  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
-  c->add_option("--dtype", o->dtype, "pi3 compute dtype: auto (bf16 where native, else f32) | f32 | bf16 | f16")
-      ->capture_default_str();
+  add_device_flag(c, o->device);
+  add_dtype_flag(c, o->dtype);
   c->add_option("--train-scenes", o->train_scenes, "override the preset");
   c->add_option("--test-scenes", o->test_scenes, "override the preset");
   c->add_option("--frames", o->frames, "override the preset");

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/common/error.h"
 #include "airalign/features/extract.h"
 #include "airalign/features/store.h"
@@ -21,16 +22,13 @@ void setup_extract(CLI::App& app) {
   auto o = std::make_shared<pipeline::ExtractOptions>();
   c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
   c->add_option("--split", o->split, "train | test")->capture_default_str();
-  c->add_option("--weights", o->weights, "pi3 checkpoint (.safetensors)")->required();
-  c->add_flag("--verify-weights", o->verify_weights,
-              "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
-  c->add_option("--config", o->config, pi3::kConfigOptionHelp);
+  add_weights_flag(c, o->weights)->required();
+  add_verify_weights_flag(c, o->verify_weights);
+  add_pi3_config_flag(c, o->config);
   c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
   c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
   c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
-  c->add_option("--dtype", o->dtype,
-                "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | f16 | f64")
-      ->capture_default_str();
+  add_dtype_flag(c, o->dtype);
   c->add_option("--store-dtype", o->store_dtype, "f16 | f32")->capture_default_str();
   c->add_option("--loader-threads", o->loader_threads,
                 "threads decoding the next scene's images while the current one runs (0: 4 on CUDA, 1 on the CPU)")
@@ -54,10 +52,7 @@ void setup_extract(CLI::App& app) {
        },
        "unordered pairs per decoder batch, or auto (the largest that fits the GPU's free memory; 4 on the CPU)")
       ->default_str(std::to_string(o->batch));
-  c->add_option("--device", o->device,
-                "cpu | cuda[:N]; plain cuda under a launcher takes the GPU of the worker's local rank (LOCAL_RANK, "
-                "SLURM_LOCALID, OMPI_COMM_WORLD_LOCAL_RANK)")
-      ->capture_default_str();
+  add_device_flag(c, o->device);
   c->add_option("--shard", o->shard,
                 "this worker's part i/N (default: SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE, "
                 "RANK/WORLD_SIZE (torchrun), SLURM_ARRAY_TASK_ID/COUNT, JOB_COMPLETION_INDEX/JOB_COMPLETIONS "

@@ -7,6 +7,7 @@
 #include <iostream>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/pi3/config.h"
 #include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/follow.h"
@@ -42,18 +43,17 @@ void setup_follow(CLI::App& app) {
       "follow", "A goal image and a stream of frames: one JSON line per aligned frame (the last-meter loop)");
   auto o = std::make_shared<pipeline::FollowOptions>();
   auto& a = o->aligner;
-  c->add_option("--weights", a.weights, "pi3 checkpoint the heads were trained on")->required();
-  c->add_option("--config", a.config, pi3::kConfigOptionHelp);
-  c->add_option("--model", a.model, "training run folder (the --out of `airalign train`)")->required();
+  add_weights_flag(c, a.weights)->required();
+  add_pi3_config_flag(c, a.config);
+  add_model_flag(c, a.model)->required();
   c->add_option("--target", o->target, "the goal image (the view to reach)")->required();
   c->add_option("input", o->input,
                 "an image folder (name order), - for image paths on standard input, a video file, a V4L2 camera "
                 "(/dev/video0) or a stream URL (rtsp://, http://: what OpenCV's video I/O opens)")
       ->required();
-  c->add_option("--device", a.device, "cpu | cuda[:N]")->capture_default_str();
-  c->add_option("--dtype", a.dtype, "pi3 compute dtype (default: the training store's)");
-  c->add_flag("--verify-weights", a.verify_weights,
-              "hash the whole checkpoint even when the hash cache knows it unchanged (size, times, inode, device)");
+  add_device_flag(c, a.device);
+  add_dtype_flag(c, a.dtype, true);
+  add_verify_weights_flag(c, a.verify_weights);
   c->add_option(
        "--rate", o->rate,
        "play a folder or video file as a live source at this many frames/s: frames that arrive while one is aligned "

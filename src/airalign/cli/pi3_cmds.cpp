@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -12,9 +13,9 @@
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/model.h"
 #include "airalign/pi3/reconstruct.h"
-#include "airalign/pi3/config_resolve.h"
 
 namespace airalign::cli {
 namespace {
@@ -26,12 +27,11 @@ struct ModelArgs {
 };
 
 void add_model_options(CLI::App* c, ModelArgs& a, bool weights_required = true) {
-  auto* w = c->add_option("--weights", a.weights, "pi3 checkpoint (.safetensors, e.g. the official model.safetensors)");
+  auto* w = add_weights_flag(c, a.weights);
   if (weights_required) w->required();
-  c->add_option("--config", a.config, pi3::kConfigOptionHelp);
-  c->add_option("--dtype", a.dtype, "auto (bf16 where the device runs it natively, else f32) | f32 | f64 | bf16 | f16")
-      ->capture_default_str();
-  c->add_option("--device", a.device, "cpu | cuda[:N] (default cpu)")->capture_default_str();
+  add_pi3_config_flag(c, a.config);
+  add_dtype_flag(c, a.dtype);
+  add_device_flag(c, a.device);
 }
 
 pi3::LoadedPi3 load_model(const ModelArgs& a) {

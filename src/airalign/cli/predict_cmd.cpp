@@ -2,6 +2,7 @@
 #include <memory>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/pipeline/predict.h"
 
 namespace airalign::cli {
@@ -12,7 +13,7 @@ void setup_predict(CLI::App& app) {
       "store also write result.txt and submission.zip");
   auto o = std::make_shared<pipeline::PredictOptions>();
   c->add_option("--features", o->features, "feature store (labelled or not)")->required();
-  c->add_option("--model", o->model, "training run folder (the --out of `airalign train`)")->required();
+  add_model_flag(c, o->model)->required();
   c->add_option("--out", o->out, "output folder")->required();
   c->add_option("--snap", o->snap,
                 "pairuav: replace each prediction by the labels of the legal PairUAV frame offset that explains it "
@@ -21,7 +22,7 @@ void setup_predict(CLI::App& app) {
                 "σ_h of the snap cost, degrees (default: the run's held-out RMS heading error)");
   c->add_option("--snap-sigma-range", o->snap_options.sigma_range_m,
                 "σ_r of the snap cost, metres (default: the run's held-out RMS range error)");
-  c->add_option("--device", o->device, "cpu | cuda[:N]")->capture_default_str();
+  add_device_flag(c, o->device);
   c->add_option("--batch", o->batch, "rows per forward pass")->capture_default_str();
   c->callback([=] { pipeline::run_predict(*o); });
 }

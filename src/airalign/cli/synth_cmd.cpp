@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/common/error.h"
 #include "airalign/data/synth.h"
 #include "airalign/data/synth_approach.h"
@@ -30,8 +31,7 @@ void setup_synth(CLI::App& app) {
   c->add_option("--image-size", o->image_size, "square image size in pixels (>= 16)")->capture_default_str();
   c->add_option("--seed", o->seed, "random seed (same seed and settings: byte-identical output)")
       ->capture_default_str();
-  c->add_option("--threads", o->threads, "render threads, 0 = all cores (the output does not depend on it)")
-      ->capture_default_str();
+  add_threads_flag(c, o->threads);
   c->add_option("--supersample", o->supersample, "anti-aliasing samples per pixel along each axis")
       ->capture_default_str();
   c->add_option("--image-format", o->image_format,

@@ -6,6 +6,7 @@
 
 #include "airalign/align/config.h"
 #include "airalign/cli/command.h"
+#include "airalign/cli/options.h"
 #include "airalign/cli/train_flags.h"
 #include "airalign/common/error.h"
 #include "airalign/pipeline/train.h"
@@ -42,8 +43,7 @@ std::shared_ptr<TrainFlags> add_train_flags(CLI::App* c, bool with_folds) {
       [t] { return "batch=" + std::to_string(t->flags.batch); });
   add(c->add_option("--seed", t->seed, "seed of folds, initialisation and batch order")->capture_default_str(),
       [t] { return "seed=" + std::to_string(t->seed); });
-  add(c->add_option("--device", f.device, "cpu | cuda[:N]")->capture_default_str(),
-      [t] { return "device=" + t->flags.device; });
+  add(add_device_flag(c, f.device), [t] { return "device=" + t->flags.device; });
   add(c->add_option("--hidden", f.heads.hidden, "hidden width h of both heads")->capture_default_str(),
       [t] { return "hidden=" + std::to_string(t->flags.heads.hidden); });
   add(c->add_flag("--fold-batched", f.fold_batched,

@@ -68,7 +68,7 @@ struct IndexOptions {
   CacheMode cache = CacheMode::Auto;
   std::string cache_dir;  // where the cache lives; empty: ROOT, falling back to $XDG_CACHE_HOME/airalign (or
                           // ~/.cache/airalign) when ROOT is read-only, else no cache (logged)
-  int threads = 0;        // scan threads; 0: hardware concurrency, at most 16
+  int threads = 0;        // scan threads; 0: the pool's default (common/parallel.h: the cores, at most 16)
   bool progress = true;   // progress bar / log lines while scanning (only for scans big enough to notice)
   ErrorPolicy errors = ErrorPolicy::Throw;
 };

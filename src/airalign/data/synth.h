@@ -41,7 +41,7 @@ struct SynthOptions {
   int frames = 54;
   int image_size = 512;
   uint64_t seed = 1;
-  int threads = 0;      // 0: every core this process may use; the output does not depend on it
+  int threads = 0;      // 0: the pool's default (common/parallel.h); the output does not depend on it
   int supersample = 2;  // samples per pixel along each axis (2 = 2x2 anti-aliasing)
   int jpeg_quality = 92;
   int webp_quality = 90;
