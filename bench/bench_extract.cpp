@@ -92,8 +92,8 @@ void enlarge_images(const fs::path& root, int64_t width, int64_t height, int qua
     bytes += static_cast<int64_t>(fs::file_size(e.path()));
     ++n;
   }
-  std::cout << fmt::format("source images: {} {} files of {}x{} (JPEG quality {}), {:.1f} MB each on average\n", n,
-                           ext, width, height, quality, n ? bytes / 1e6 / n : 0.0);
+  std::cout << fmt::format("source images: {} {} files of {}x{} (JPEG quality {}), {:.1f} MB each on average\n", n, ext,
+                           width, height, quality, n ? bytes / 1e6 / n : 0.0);
 }
 
 // The files of a folder tree, relative path -> bytes.
@@ -122,214 +122,194 @@ double median(std::vector<double> v) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  CLI::App app{"extraction engine vs naive per-pair pi3"};
-  std::string config = "tiny", dtype_s = "f32";
-  int images = 54;
-  int64_t size = 448;
-  app.add_option("--config", config, "tiny | full | a pi3 config JSON")->capture_default_str();
-  app.add_option("--images", images, "images in the scene (all N^2 ordered pairs are extracted)")
-      ->capture_default_str();
-  app.add_option("--image-size", size, "pi3 input size")->capture_default_str();
-  app.add_option("--dtype", dtype_s, "f32 | bf16")->capture_default_str();
-  std::string device_s = "cpu", json_out;
-  int64_t batch = 4;
-  bool no_naive = false;
-  app.add_option("--device", device_s)->capture_default_str();
-  app.add_option("--batch", batch, "unordered pairs per decoder run of the engine (0: auto, as extract --batch auto)")
-      ->capture_default_str();
-  app.add_flag("--no-naive", no_naive, "time the engine only (the naive plan is N^2 full forwards)");
-  app.add_option("--json", json_out, "also write the results as JSON here");
-  bool pipeline = false;
-  int scenes = 1, repeats = 1, loader_threads = 0, quality = 92;
-  std::string source_size;
-  // Without OpenCV the scenes are lossless PPM files, which every build reads (the decoder path then measured is
-  // airalign's own PNM reader, not JPEG decoding).
-  std::string image_format = io::image_support_built() ? "pairuav" : "ppm";
-  app.add_flag("--pipeline", pipeline,
-               "measure the overlap of image decoding and store writing with the backbone (see the file's header)");
-  app.add_option("--scenes", scenes, "training scenes of --images images each")->capture_default_str();
-  app.add_option("--source-size", source_size, "re-encode the scenes' images at WIDTHxHEIGHT (e.g. 4000x3000), JPEG or PPM as --image-format");
-  app.add_option("--jpeg-quality", quality, "quality of the re-encoded JPEGs")->capture_default_str();
-  app.add_option("--image-format", image_format,
-                 "images of the synthetic scenes: pairuav (JPEG, needs OpenCV) or ppm (default without OpenCV)")
-      ->capture_default_str();
-  app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")
-      ->capture_default_str();
-  app.add_option("--loader-threads", loader_threads, "as extract --loader-threads (0: 4 on CUDA, 1 on the CPU)")
-      ->capture_default_str();
-  CLI11_PARSE(app, argc, argv);
-  int64_t src_w = 0, src_h = 0;
-  if (!source_size.empty() && (std::sscanf(source_size.c_str(), "%ldx%ld", &src_w, &src_h) != 2 || src_w < 16 ||
-                               src_h < 16 || src_w > 20000 || src_h > 20000)) {
-    std::cerr << "bench_extract: --source-size \"" << source_size << "\": expected WIDTHxHEIGHT, 16..20000 each\n";
-    return 2;
-  }
-  if (scenes < 1 || repeats < 1) {
-    std::cerr << "bench_extract: --scenes and --repeats must be at least 1\n";
-    return 2;
-  }
-  const auto device = parse_device(device_s);
-  spdlog::set_level(spdlog::level::warn);
-  int threads = configure_threads();
-  const char* ct = std::getenv("OPENBLAS_CORETYPE");
-  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
-  std::cout << fmt::format("bench_extract: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}\n",
-                           threads, TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
-  pi3::Pi3Config cfg = config == "tiny"   ? pi3::Pi3Config::small()
-                       : config == "full" ? pi3::Pi3Config::full()
-                                          : pi3::Pi3Config::from_file(config);
-  auto dtype = parse_dtype(dtype_s);
-  auto tmp = fs::temp_directory_path() / fmt::format("airalign-bench-extract-{}", ::getpid());
-  fs::create_directories(tmp);
+// The command line.
+struct BenchArgs {
+  std::string config = "tiny", dtype_s = "f32", device_s = "cpu", json_out, source_size, image_format;
+  int images = 54, scenes = 1, repeats = 1, loader_threads = 0, quality = 92;
+  int64_t size = 448, batch = 4, src_w = 0, src_h = 0;
+  bool no_naive = false, pipeline = false;
+};
+
+// What every mode runs on: the π³ config, device and dtype, the synthetic scenes and a random checkpoint.
+struct Prepared {
+  pi3::Pi3Config cfg;
+  c10::ScalarType dtype = at::kFloat;
+  c10::Device device = c10::kCPU;
+  fs::path tmp;
   data::SynthOptions so;
-  so.out_dir = tmp / "data";
-  so.train_scenes = scenes;
-  so.test_scenes = 0;
-  so.frames = images;
-  so.image_size = static_cast<int>(size);
-  so.progress = false;
-  so.image_format = image_format;
-  std::cout << fmt::format("bench_extract: images as {} ({})\n", image_format,
-                           image_format == "ppm" ? "binary PPM, airalign's own reader" : "JPEG, through OpenCV");
-  data::generate_synth(so);
-  if (src_w > 0) enlarge_images(so.out_dir, src_w, src_h, quality);
-  auto weights = (tmp / "w.safetensors").string();
-  {
-    pi3::Pi3 m(cfg);
-    pi3::init_random_weights(*m, 0);
-    io::NamedTensors ts;
-    for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
-    for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
-    io::write_safetensors(weights, ts, {{"airalign_config", cfg.to_json().dump()}});
+  std::string weights;
+};
+
+struct BackboneAlone {
+  double decode_seconds = 0, seconds = 0;
+  int64_t decoder_runs = 0, encoder_images = 0;
+};
+
+// The backbone alone on every scene: its images decoded beforehand, then the same encoder and decoder runs as the
+// engine's, timed apart. `batch` 0 is replaced by auto_batch's choice (once: every run then uses it).
+BackboneAlone backbone_alone(const BenchArgs& a, const Prepared& pr, const data::PairIndex& index, int64_t& batch) {
+  const int64_t size = a.size;
+  const auto prec = pi3::Precision::make(pr.dtype, pr.device);
+  const auto& weights = pr.weights;
+  BackboneAlone r;
+  features::FeatureExtractor fx(pi3::load_pi3(weights, "", prec).model, {size, size}, io::ResizeMethod::Area);
+  if (batch == 0) batch = features::auto_batch(fx);  // once: every run then uses the same batch
+  std::map<std::string, std::vector<std::string>> by_scene;
+  for (const auto& p : index.pairs) {
+    auto& v = by_scene[p.scene];
+    for (const auto* img : {&p.image_a, &p.image_b})
+      if (std::find(v.begin(), v.end(), *img) == v.end()) v.push_back(*img);
   }
-  if (pipeline) {
-    std::cout << fmt::format("CPU: {}; device {}; {} scenes of {} images at {}x{}, {} config, {}, batch {}\n",
-                             cpu_info().model, device.str(), scenes, images, size, size, config, dtype_s, batch);
-    auto index = data::load_pair_index(so.out_dir.string(), data::Split::Train);
-    pipeline::ExtractOptions e;
-    e.data_root = so.out_dir.string();
-    e.weights = weights;
-    e.image_size = size;
-    e.dtype = dtype_s;
-    e.device = device_s;
-    e.batch = batch;
-    e.shard = "0/1";
-    e.loader_threads = loader_threads;
-    std::vector<double> t_alone, t_decode, t_over, t_over_compute, t_over_wait, t_serial, t_serial_decode,
-        t_serial_write;
-    bool identical = true;
-    int64_t decoder_runs = 0, encoder_images = 0;
-    const auto prec = pi3::Precision::make(dtype, device);
-    for (int rep = 0; rep < repeats; ++rep) {
-      // The three runs in a rotating order (this machine's speed drifts over minutes; no run always goes first).
-      for (int slot = 0; slot < 3; ++slot) {
-        const int which = (slot + rep) % 3;
-        if (which == 0) {  // the backbone alone: images decoded beforehand, the same encoder and decoder runs
-          features::FeatureExtractor fx(pi3::load_pi3(weights, "", prec).model, {size, size}, io::ResizeMethod::Area);
-          if (e.batch == 0) e.batch = features::auto_batch(fx);  // once: every run then uses the same batch
-          std::map<std::string, std::vector<std::string>> by_scene;
-          for (const auto& p : index.pairs) {
-            auto& v = by_scene[p.scene];
-            for (const auto* img : {&p.image_a, &p.image_b})
-              if (std::find(v.begin(), v.end(), *img) == v.end()) v.push_back(*img);
-          }
-          auto t0 = std::chrono::steady_clock::now();
-          std::vector<at::Tensor> decoded;
-          for (const auto& [scene, imgs] : by_scene) {
-            std::vector<at::Tensor> v;
-            for (const auto& img : imgs) v.push_back(fx.load(index.path(img)));
-            decoded.push_back(at::stack(v));
-          }
-          t_decode.push_back(since(t0));
-          t0 = std::chrono::steady_clock::now();
-          decoder_runs = encoder_images = 0;
-          for (const auto& imgs : decoded) {
-            auto tokens = fx.encode(imgs, e.batch);
-            std::vector<std::pair<int64_t, int64_t>> runs;
-            for (int64_t a = 0; a < imgs.size(0); ++a)
-              for (int64_t b = a; b < imgs.size(0); ++b) runs.emplace_back(a, b);
-            auto f = fx.decode_pairs(tokens, runs, e.batch);
-            decoder_runs += static_cast<int64_t>(runs.size());
-            encoder_images += imgs.size(0);
-          }
-          device_synchronize(device);
-          t_alone.push_back(since(t0));
+  auto t0 = std::chrono::steady_clock::now();
+  std::vector<at::Tensor> decoded;
+  for (const auto& [scene, imgs] : by_scene) {
+    std::vector<at::Tensor> v;
+    for (const auto& img : imgs) v.push_back(fx.load(index.path(img)));
+    decoded.push_back(at::stack(v));
+  }
+  r.decode_seconds = since(t0);
+  t0 = std::chrono::steady_clock::now();
+  for (const auto& imgs : decoded) {
+    auto tokens = fx.encode(imgs, batch);
+    std::vector<std::pair<int64_t, int64_t>> runs;
+    for (int64_t a = 0; a < imgs.size(0); ++a)
+      for (int64_t b = a; b < imgs.size(0); ++b) runs.emplace_back(a, b);
+    auto f = fx.decode_pairs(tokens, runs, batch);
+    r.decoder_runs += static_cast<int64_t>(runs.size());
+    r.encoder_images += imgs.size(0);
+  }
+  device_synchronize(pr.device);
+  r.seconds = since(t0);
+  return r;
+}
+
+// --pipeline: the backbone alone, the engine and the engine with --no-overlap, in a rotating order per round.
+int run_pipeline_mode(const BenchArgs& a, const Prepared& pr) {
+  const int loader_threads = a.loader_threads;
+  const std::string &config = a.config, &dtype_s = a.dtype_s, &device_s = a.device_s, &json_out = a.json_out;
+  const std::string &source_size = a.source_size, &image_format = a.image_format;
+  const int images = a.images, scenes = a.scenes, repeats = a.repeats;
+  const int64_t size = a.size, batch = a.batch;
+  const bool no_naive = a.no_naive;
+  const auto& cfg = pr.cfg;
+  const auto dtype = pr.dtype;
+  const auto device = pr.device;
+  const auto& tmp = pr.tmp;
+  const auto& so = pr.so;
+  const auto& weights = pr.weights;
+  std::cout << fmt::format("CPU: {}; device {}; {} scenes of {} images at {}x{}, {} config, {}, batch {}\n",
+                           cpu_info().model, device.str(), scenes, images, size, size, config, dtype_s, batch);
+  auto index = data::load_pair_index(so.out_dir.string(), data::Split::Train);
+  pipeline::ExtractOptions e;
+  e.data_root = so.out_dir.string();
+  e.weights = weights;
+  e.image_size = size;
+  e.dtype = dtype_s;
+  e.device = device_s;
+  e.batch = batch;
+  e.shard = "0/1";
+  e.loader_threads = loader_threads;
+  std::vector<double> t_alone, t_decode, t_over, t_over_compute, t_over_wait, t_serial, t_serial_decode, t_serial_write;
+  bool identical = true;
+  int64_t decoder_runs = 0, encoder_images = 0;
+  for (int rep = 0; rep < repeats; ++rep) {
+    // The three runs in a rotating order (this machine's speed drifts over minutes; no run always goes first).
+    for (int slot = 0; slot < 3; ++slot) {
+      const int which = (slot + rep) % 3;
+      if (which == 0) {  // the backbone alone: images decoded beforehand, the same encoder and decoder runs
+        const auto r = backbone_alone(a, pr, index, e.batch);
+        t_decode.push_back(r.decode_seconds);
+        t_alone.push_back(r.seconds);
+        decoder_runs = r.decoder_runs;
+        encoder_images = r.encoder_images;
+      } else {
+        const bool overlap = which == 1;
+        e.overlap = overlap;
+        e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
+        auto s = pipeline::run_extract(e);
+        if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
+          std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
+                    << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images << "\n";
+        const double loop = s.seconds - s.setup_seconds;  // the scenes, without loading and hashing the checkpoint
+        if (overlap) {
+          t_over.push_back(loop);
+          t_over_compute.push_back(s.compute_seconds);
+          t_over_wait.push_back(s.image_wait_seconds + s.store_wait_seconds);
         } else {
-          const bool overlap = which == 1;
-          e.overlap = overlap;
-          e.out = (tmp / fmt::format("store-{}-{}", rep, overlap ? "overlap" : "serial")).string();
-          auto s = pipeline::run_extract(e);
-          if (s.decoder_runs != decoder_runs || s.encoder_images != encoder_images)
-            std::cerr << "bench_extract: the engine ran " << s.decoder_runs << " decoder runs and " << s.encoder_images
-                      << " encoder images, the backbone-alone run " << decoder_runs << " and " << encoder_images
-                      << "\n";
-          const double loop = s.seconds - s.setup_seconds;  // the scenes, without loading and hashing the checkpoint
-          if (overlap) {
-            t_over.push_back(loop);
-            t_over_compute.push_back(s.compute_seconds);
-            t_over_wait.push_back(s.image_wait_seconds + s.store_wait_seconds);
-          } else {
-            t_serial.push_back(loop);
-            t_serial_decode.push_back(s.decode_seconds);
-            t_serial_write.push_back(s.write_seconds);
-          }
+          t_serial.push_back(loop);
+          t_serial_decode.push_back(s.decode_seconds);
+          t_serial_write.push_back(s.write_seconds);
         }
       }
-      const auto a = snapshot(tmp / fmt::format("store-{}-overlap", rep)),
-                 b = snapshot(tmp / fmt::format("store-{}-serial", rep));
-      identical = identical && a == b && !a.empty();
-      for (const char* k : {"overlap", "serial"}) fs::remove_all(tmp / fmt::format("store-{}-{}", rep, k));
-      std::cout << fmt::format(
-          "round {}: backbone alone {:.2f}s (decoding beforehand {:.2f}s); engine {:.2f}s (its backbone {:.2f}s, "
-          "idle {:.2f}s); --no-overlap {:.2f}s (decoding {:.2f}s, writing {:.2f}s in line); engine times after its "
-          "setup\n",
-          rep + 1, t_alone.back(), t_decode.back(), t_over.back(), t_over_compute.back(), t_over_wait.back(),
-          t_serial.back(), t_serial_decode.back(), t_serial_write.back());
     }
-    const double alone = median(t_alone), over = median(t_over), serial = median(t_serial);
-    const double flops = encoder_images * pi3::encoder_flops_per_image(cfg, size, size) +
-                         decoder_runs * pi3::feature_flops_per_pair(cfg, size, size).total();
-    const double gemm = gemm_gflops(dtype, L_of(cfg, size), device);
+    const auto a = snapshot(tmp / fmt::format("store-{}-overlap", rep)),
+               b = snapshot(tmp / fmt::format("store-{}-serial", rep));
+    identical = identical && a == b && !a.empty();
+    for (const char* k : {"overlap", "serial"}) fs::remove_all(tmp / fmt::format("store-{}-{}", rep, k));
     std::cout << fmt::format(
-        "median of {}: backbone alone {:.2f}s ({:.1f} GFLOP/s, {:.1f}% of the GEMM's {:.1f}); engine {:.2f}s = "
-        "{:+.1f}% over the backbone alone ({:+.1f}% over its own backbone time); --no-overlap {:.2f}s = {:+.1f}%; "
-        "decoding the images costs {:.2f}s\n",
-        repeats, alone, flops / alone * 1e-9, 100 * flops / alone * 1e-9 / gemm, gemm, over, 100 * (over / alone - 1),
-        100 * (over / median(t_over_compute) - 1), serial, 100 * (serial / alone - 1), median(t_decode));
-    std::cout << fmt::format("batch {}; stores of the engine and of --no-overlap: {}\n", e.batch,
-                             identical ? "byte-identical" : "DIFFERENT");
-    if (!json_out.empty()) {
-      nlohmann::json j{{"mode", "pipeline"},
-                       {"cpu", cpu_info().model},
-                       {"device", device.str()},
-                       {"config", config},
-                       {"dtype", dtype_s},
-                       {"scenes", scenes},
-                       {"images", images},
-                       {"image_size", size},
-                       {"source_size", source_size},
-                       {"image_format", image_format},
-                       {"batch", batch},
-                       {"batch_used", e.batch},
-                       {"repeats", repeats},
-                       {"backbone_alone_seconds", alone},
-                       {"decode_seconds", median(t_decode)},
-                       {"engine_seconds", over},
-                       {"engine_backbone_seconds", median(t_over_compute)},
-                       {"engine_idle_seconds", median(t_over_wait)},
-                       {"no_overlap_seconds", serial},
-                       {"engine_over_backbone", over / alone - 1},
-                       {"no_overlap_over_backbone", serial / alone - 1},
-                       {"backbone_fraction_of_gemm", flops / alone * 1e-9 / gemm},
-                       {"gemm_gflops", gemm},
-                       {"stores_identical", identical}};
-      write_file_atomic(json_out, j.dump(1) + "\n");
-    }
-    std::error_code ec;
-    fs::remove_all(tmp, ec);
-    return identical ? 0 : 1;
+        "round {}: backbone alone {:.2f}s (decoding beforehand {:.2f}s); engine {:.2f}s (its backbone {:.2f}s, "
+        "idle {:.2f}s); --no-overlap {:.2f}s (decoding {:.2f}s, writing {:.2f}s in line); engine times after its "
+        "setup\n",
+        rep + 1, t_alone.back(), t_decode.back(), t_over.back(), t_over_compute.back(), t_over_wait.back(),
+        t_serial.back(), t_serial_decode.back(), t_serial_write.back());
   }
+  const double alone = median(t_alone), over = median(t_over), serial = median(t_serial);
+  const double flops = encoder_images * pi3::encoder_flops_per_image(cfg, size, size) +
+                       decoder_runs * pi3::feature_flops_per_pair(cfg, size, size).total();
+  const double gemm = gemm_gflops(dtype, L_of(cfg, size), device);
+  std::cout << fmt::format(
+      "median of {}: backbone alone {:.2f}s ({:.1f} GFLOP/s, {:.1f}% of the GEMM's {:.1f}); engine {:.2f}s = "
+      "{:+.1f}% over the backbone alone ({:+.1f}% over its own backbone time); --no-overlap {:.2f}s = {:+.1f}%; "
+      "decoding the images costs {:.2f}s\n",
+      repeats, alone, flops / alone * 1e-9, 100 * flops / alone * 1e-9 / gemm, gemm, over, 100 * (over / alone - 1),
+      100 * (over / median(t_over_compute) - 1), serial, 100 * (serial / alone - 1), median(t_decode));
+  std::cout << fmt::format("batch {}; stores of the engine and of --no-overlap: {}\n", e.batch,
+                           identical ? "byte-identical" : "DIFFERENT");
+  if (!json_out.empty()) {
+    nlohmann::json j{{"mode", "pipeline"},
+                     {"cpu", cpu_info().model},
+                     {"device", device.str()},
+                     {"config", config},
+                     {"dtype", dtype_s},
+                     {"scenes", scenes},
+                     {"images", images},
+                     {"image_size", size},
+                     {"source_size", source_size},
+                     {"image_format", image_format},
+                     {"batch", batch},
+                     {"batch_used", e.batch},
+                     {"repeats", repeats},
+                     {"backbone_alone_seconds", alone},
+                     {"decode_seconds", median(t_decode)},
+                     {"engine_seconds", over},
+                     {"engine_backbone_seconds", median(t_over_compute)},
+                     {"engine_idle_seconds", median(t_over_wait)},
+                     {"no_overlap_seconds", serial},
+                     {"engine_over_backbone", over / alone - 1},
+                     {"no_overlap_over_backbone", serial / alone - 1},
+                     {"backbone_fraction_of_gemm", flops / alone * 1e-9 / gemm},
+                     {"gemm_gflops", gemm},
+                     {"stores_identical", identical}};
+    write_file_atomic(json_out, j.dump(1) + "\n");
+  }
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+  return identical ? 0 : 1;
+}
+
+// The engine against the naive plan (a full π³ forward per ordered pair) on one scene.
+int run_engine_vs_naive(const BenchArgs& a, const Prepared& pr) {
+  const std::string &config = a.config, &dtype_s = a.dtype_s, &device_s = a.device_s, &json_out = a.json_out;
+  const std::string &source_size = a.source_size, &image_format = a.image_format;
+  const int images = a.images, scenes = a.scenes, repeats = a.repeats;
+  const int64_t size = a.size, batch = a.batch;
+  const bool no_naive = a.no_naive;
+  const auto& cfg = pr.cfg;
+  const auto dtype = pr.dtype;
+  const auto device = pr.device;
+  const auto& tmp = pr.tmp;
+  const auto& so = pr.so;
+  const auto& weights = pr.weights;
   const int64_t n_pairs = static_cast<int64_t>(images) * images;
   const int64_t unordered = static_cast<int64_t>(images) * (images - 1) / 2 + images;
   const int64_t L = L_of(cfg, size);
@@ -418,4 +398,91 @@ int main(int argc, char** argv) {
   std::error_code ec;
   fs::remove_all(tmp, ec);
   return 0;
+}
+
+int main(int argc, char** argv) {
+  BenchArgs args;
+  std::string &config = args.config, &dtype_s = args.dtype_s, &device_s = args.device_s, &json_out = args.json_out;
+  std::string &source_size = args.source_size, &image_format = args.image_format;
+  int &images = args.images, &scenes = args.scenes, &repeats = args.repeats, &loader_threads = args.loader_threads,
+      &quality = args.quality;
+  int64_t &size = args.size, &batch = args.batch, &src_w = args.src_w, &src_h = args.src_h;
+  bool &no_naive = args.no_naive, &pipeline = args.pipeline;
+  CLI::App app{"extraction engine vs naive per-pair pi3"};
+  app.add_option("--config", config, "tiny | full | a pi3 config JSON")->capture_default_str();
+  app.add_option("--images", images, "images in the scene (all N^2 ordered pairs are extracted)")
+      ->capture_default_str();
+  app.add_option("--image-size", size, "pi3 input size")->capture_default_str();
+  app.add_option("--dtype", dtype_s, "f32 | bf16")->capture_default_str();
+  app.add_option("--device", device_s)->capture_default_str();
+  app.add_option("--batch", batch, "unordered pairs per decoder run of the engine (0: auto, as extract --batch auto)")
+      ->capture_default_str();
+  app.add_flag("--no-naive", no_naive, "time the engine only (the naive plan is N^2 full forwards)");
+  app.add_option("--json", json_out, "also write the results as JSON here");
+  // Without OpenCV the scenes are lossless PPM files, which every build reads (the decoder path then measured is
+  // airalign's own PNM reader, not JPEG decoding).
+  image_format = io::image_support_built() ? "pairuav" : "ppm";
+  app.add_flag("--pipeline", pipeline,
+               "measure the overlap of image decoding and store writing with the backbone (see the file's header)");
+  app.add_option("--scenes", scenes, "training scenes of --images images each")->capture_default_str();
+  app.add_option("--source-size", source_size,
+                 "re-encode the scenes' images at WIDTHxHEIGHT (e.g. 4000x3000), JPEG or PPM as --image-format");
+  app.add_option("--jpeg-quality", quality, "quality of the re-encoded JPEGs")->capture_default_str();
+  app.add_option("--image-format", image_format,
+                 "images of the synthetic scenes: pairuav (JPEG, needs OpenCV) or ppm (default without OpenCV)")
+      ->capture_default_str();
+  app.add_option("--repeats", repeats, "--pipeline: rounds of the three runs (medians reported)")
+      ->capture_default_str();
+  app.add_option("--loader-threads", loader_threads, "as extract --loader-threads (0: 4 on CUDA, 1 on the CPU)")
+      ->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  if (!source_size.empty() && (std::sscanf(source_size.c_str(), "%ldx%ld", &src_w, &src_h) != 2 || src_w < 16 ||
+                               src_h < 16 || src_w > 20000 || src_h > 20000)) {
+    std::cerr << "bench_extract: --source-size \"" << source_size << "\": expected WIDTHxHEIGHT, 16..20000 each\n";
+    return 2;
+  }
+  if (scenes < 1 || repeats < 1) {
+    std::cerr << "bench_extract: --scenes and --repeats must be at least 1\n";
+    return 2;
+  }
+  Prepared pr;
+  pr.device = parse_device(device_s);
+  const auto device = pr.device;
+  spdlog::set_level(spdlog::level::warn);
+  int threads = configure_threads();
+  const char* ct = std::getenv("OPENBLAS_CORETYPE");
+  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
+  std::cout << fmt::format("bench_extract: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}\n",
+                           threads, TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)");
+  pr.cfg = config == "tiny"   ? pi3::Pi3Config::small()
+           : config == "full" ? pi3::Pi3Config::full()
+                              : pi3::Pi3Config::from_file(config);
+  pr.dtype = parse_dtype(dtype_s);
+  const auto& cfg = pr.cfg;
+  pr.tmp = fs::temp_directory_path() / fmt::format("airalign-bench-extract-{}", ::getpid());
+  const auto& tmp = pr.tmp;
+  fs::create_directories(tmp);
+  auto& so = pr.so;
+  so.out_dir = tmp / "data";
+  so.train_scenes = scenes;
+  so.test_scenes = 0;
+  so.frames = images;
+  so.image_size = static_cast<int>(size);
+  so.progress = false;
+  so.image_format = image_format;
+  std::cout << fmt::format("bench_extract: images as {} ({})\n", image_format,
+                           image_format == "ppm" ? "binary PPM, airalign's own reader" : "JPEG, through OpenCV");
+  data::generate_synth(so);
+  if (src_w > 0) enlarge_images(so.out_dir, src_w, src_h, quality);
+  pr.weights = (tmp / "w.safetensors").string();
+  const auto& weights = pr.weights;
+  {
+    pi3::Pi3 m(cfg);
+    pi3::init_random_weights(*m, 0);
+    io::NamedTensors ts;
+    for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
+    for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
+    io::write_safetensors(weights, ts, {{"airalign_config", cfg.to_json().dump()}});
+  }
+  return pipeline ? run_pipeline_mode(args, pr) : run_engine_vs_naive(args, pr);
 }
