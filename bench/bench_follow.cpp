@@ -51,6 +51,83 @@ bool evict_from_page_cache(const std::string& path) {
   return ok;
 }
 
+// Opening the Aligner: warm (page cache, hash remembered), warm with the full hash, cold (evicted first) both
+// ways. Returns the times and the warm Aligner.
+std::pair<json, pipeline::Aligner> time_open(const pipeline::AlignerOptions& o) {
+  auto timed_open = [&](bool cold, bool verify) {
+    if (cold && !evict_from_page_cache(o.weights)) std::cout << "  (could not evict the checkpoint's pages)\n";
+    auto oo = o;
+    oo.verify_weights = verify;
+    const double t0 = bench::now_seconds();
+    auto a = pipeline::Aligner::load(oo);
+    return std::make_pair(bench::now_seconds() - t0, a);
+  };
+  json open;
+  (void)checkpoint_sha256(o.weights);  // the hash remembered (when the file has settled)
+  auto [warm_s, aligner] = timed_open(false, false);
+  open["warm_s"] = warm_s;
+  open["warm_hash_from"] = aligner.provenance().value("backbone_sha256_from", "");
+  open["warm_verify_s"] = timed_open(false, true).first;
+  open["cold_s"] = timed_open(true, false).first;
+  open["cold_verify_s"] = timed_open(true, true).first;
+  return {open, aligner};
+}
+
+// Camera frames: 8-bit BGR noise (content does not change the cost), two alternating buffers.
+struct Frames {
+  int width = 0, height = 0;
+  std::vector<at::Tensor> bufs;
+  io::PixelView view(int i) const {
+    const auto& b = bufs[static_cast<size_t>(i % 2)];
+    return io::PixelView{b.data_ptr<uint8_t>(), width, height, 0, io::ChannelOrder::BGR};
+  }
+};
+
+// The stream form over `frames` frames after 3 warm-up frames.
+struct StreamTimes {
+  double set_target_ms = 0, wall = 0, median = 0, p95 = 0;
+  long long rss_warm = 0, rss_end = 0;
+  json stages = json::object();  // mean ms per stage
+};
+
+StreamTimes time_stream(pipeline::Aligner& aligner, const Frames& fr, int frames) {
+  StreamTimes t;
+  const auto st = aligner.set_target(fr.view(1));
+  t.set_target_ms = st.at("decode_resize_ms").get<double>() + st.at("encoder_ms").get<double>();
+  for (int i = 0; i < 3; ++i) (void)aligner.align(fr.view(i));
+  t.rss_warm = rss_bytes();
+  std::vector<double> ms;
+  const double t0 = bench::now_seconds();
+  for (int i = 0; i < frames; ++i) {
+    auto r = aligner.align(fr.view(i));
+    ms.push_back(r.total_ms);
+    for (auto it = r.timings.begin(); it != r.timings.end(); ++it)
+      t.stages[it.key()] = t.stages.value(it.key(), 0.0) + it.value().get<double>() / frames;
+  }
+  t.wall = bench::now_seconds() - t0;
+  t.rss_end = rss_bytes();
+  t.median = percentile(ms, 0.5);
+  t.p95 = percentile(ms, 0.95);
+  return t;
+}
+
+// The two-image form against the stream form on the same input (a frame tensor, nothing to decode), the two
+// interleaved call by call so that the machine's drift falls on both alike: medians in ms {two-image, stream}.
+std::pair<double, double> two_image_vs_stream(const pipeline::Aligner& aligner, const Frames& fr, int frames) {
+  const auto frame_t = io::image_from_pixels(fr.view(0), aligner.image_size(), aligner.resize_method());
+  std::vector<double> pair_ms, stream_ms;
+  for (int i = 0; i < std::max(10, frames / 5); ++i) {
+    double p0 = bench::now_seconds();
+    (void)aligner.align(frame_t);
+    stream_ms.push_back(1000.0 * (bench::now_seconds() - p0));
+    auto copy = aligner;
+    p0 = bench::now_seconds();
+    copy.set_target(frame_t);
+    (void)copy.align(frame_t);
+    pair_ms.push_back(1000.0 * (bench::now_seconds() - p0));
+  }
+  return {percentile(pair_ms, 0.5), percentile(stream_ms, 0.5)};
+}
 
 }  // namespace
 
@@ -83,70 +160,23 @@ int main(int argc, char** argv) {
             : info["cpu"]["model"].get<std::string>();
     std::cout << fmt::format("bench_follow: {} ({}), libtorch {}, {} threads\n", dev.str(), dev_name, TORCH_VERSION,
                              threads);
-    // Open: warm (page cache, hash remembered), warm with the full hash, cold (evicted first) both ways.
-    json open;
     const long long rss_start = rss_bytes();
-    auto timed_open = [&](bool cold, bool verify) {
-      if (cold && !evict_from_page_cache(o.weights)) std::cout << "  (could not evict the checkpoint's pages)\n";
-      auto oo = o;
-      oo.verify_weights = verify;
-      const double t0 = bench::now_seconds();
-      auto a = pipeline::Aligner::load(oo);
-      return std::make_pair(bench::now_seconds() - t0, a);
-    };
-    (void)checkpoint_sha256(o.weights);  // the hash remembered (when the file has settled)
-    auto [warm_s, aligner] = timed_open(false, false);
-    open["warm_s"] = warm_s;
-    open["warm_hash_from"] = aligner.provenance().value("backbone_sha256_from", "");
-    open["warm_verify_s"] = timed_open(false, true).first;
-    open["cold_s"] = timed_open(true, false).first;
-    open["cold_verify_s"] = timed_open(true, true).first;
+    auto [open, aligner] = time_open(o);
+    const double warm_s = open["warm_s"].get<double>();
     const long long rss_open = rss_bytes();
-    std::cout << fmt::format("open: warm {:.2f} s (hash from {}), warm with full hash {:.2f} s, cold {:.2f} s, cold "
-                             "with full hash {:.2f} s; resident {:.0f} MiB after opening\n",
-                             warm_s, open["warm_hash_from"].get<std::string>(), open["warm_verify_s"].get<double>(),
-                             open["cold_s"].get<double>(), open["cold_verify_s"].get<double>(), rss_open / 1048576.0);
+    std::cout << fmt::format(
+        "open: warm {:.2f} s (hash from {}), warm with full hash {:.2f} s, cold {:.2f} s, cold "
+        "with full hash {:.2f} s; resident {:.0f} MiB after opening\n",
+        warm_s, open["warm_hash_from"].get<std::string>(), open["warm_verify_s"].get<double>(),
+        open["cold_s"].get<double>(), open["cold_verify_s"].get<double>(), rss_open / 1048576.0);
 
-    // Camera frames: 8-bit BGR noise (content does not change the cost), two alternating buffers.
-    std::vector<at::Tensor> bufs = {at::randint(0, 256, {fh, fw, 3}, at::kByte),
-                                    at::randint(0, 256, {fh, fw, 3}, at::kByte)};
-    auto view = [&](int i) {
-      const auto& b = bufs[static_cast<size_t>(i % 2)];
-      return io::PixelView{b.data_ptr<uint8_t>(), fw, fh, 0, io::ChannelOrder::BGR};
-    };
-    const auto st = aligner.set_target(view(1));
-    const double set_target_ms = st.at("decode_resize_ms").get<double>() + st.at("encoder_ms").get<double>();
-    for (int i = 0; i < 3; ++i) (void)aligner.align(view(i));
-    const long long rss_warm = rss_bytes();
-    std::vector<double> ms;
-    json stages = json::object();
-    const double t0 = bench::now_seconds();
-    for (int i = 0; i < frames; ++i) {
-      auto r = aligner.align(view(i));
-      ms.push_back(r.total_ms);
-      for (auto it = r.timings.begin(); it != r.timings.end(); ++it)
-        stages[it.key()] = stages.value(it.key(), 0.0) + it.value().get<double>() / frames;
-    }
-    const double wall = bench::now_seconds() - t0;
-    const long long rss_end = rss_bytes();
-    const double median = percentile(ms, 0.5), p95 = percentile(ms, 0.95);
-
-    // The two-image form against the stream form on the same input (a frame tensor, nothing to decode), the two
-    // interleaved call by call so that the machine's drift falls on both alike.
+    Frames fr{fw, fh, {at::randint(0, 256, {fh, fw, 3}, at::kByte), at::randint(0, 256, {fh, fw, 3}, at::kByte)}};
+    const StreamTimes t = time_stream(aligner, fr, frames);
+    const double set_target_ms = t.set_target_ms, wall = t.wall, median = t.median, p95 = t.p95;
+    const long long rss_warm = t.rss_warm, rss_end = t.rss_end;
+    const json& stages = t.stages;
     const auto size = aligner.image_size();
-    const auto frame_t = io::image_from_pixels(view(0), size, aligner.resize_method());
-    std::vector<double> pair_ms, stream_ms;
-    for (int i = 0; i < std::max(10, frames / 5); ++i) {
-      double p0 = bench::now_seconds();
-      (void)aligner.align(frame_t);
-      stream_ms.push_back(1000.0 * (bench::now_seconds() - p0));
-      auto copy = aligner;
-      p0 = bench::now_seconds();
-      copy.set_target(frame_t);
-      (void)copy.align(frame_t);
-      pair_ms.push_back(1000.0 * (bench::now_seconds() - p0));
-    }
-    const double pair_median = percentile(pair_ms, 0.5), stream_median = percentile(stream_ms, 0.5);
+    const auto [pair_median, stream_median] = two_image_vs_stream(aligner, fr, frames);
 
     // FLOPs per frame and the same run's GEMM rate.
     auto f = io::SafetensorsFile::open(o.weights);
@@ -169,13 +199,15 @@ int main(int argc, char** argv) {
         "FLOPs per frame {:.3g} -> {:.1f} GFLOP/s = {:.0f}% of the reference GEMM ({:.1f} GFLOP/s, {})\n", flops,
         rate * 1e-9, 100.0 * rate / gemm, gemm * 1e-9, dtype_name(dt));
     std::cout << fmt::format(
-        "two-image align per frame: median {:.1f} ms against {:.1f} ms for the stream form (interleaved, tensor input): "
+        "two-image align per frame: median {:.1f} ms against {:.1f} ms for the stream form (interleaved, tensor "
+        "input): "
         "the stream form saves {:.1f} ms ({:.0f}%)\n",
         pair_median, stream_median, pair_median - stream_median, 100.0 * (pair_median - stream_median) / pair_median);
-    std::cout << fmt::format("resident memory: {:.0f} MiB at start, {:.0f} after opening, {:.0f} after warm-up, "
-                             "{:.0f} after {} frames ({:+.1f} MiB); peak {:.0f} MiB\n",
-                             rss_start / 1048576.0, rss_open / 1048576.0, rss_warm / 1048576.0, rss_end / 1048576.0,
-                             frames, (rss_end - rss_warm) / 1048576.0, peak_rss_bytes() / 1048576.0);
+    std::cout << fmt::format(
+        "resident memory: {:.0f} MiB at start, {:.0f} after opening, {:.0f} after warm-up, "
+        "{:.0f} after {} frames ({:+.1f} MiB); peak {:.0f} MiB\n",
+        rss_start / 1048576.0, rss_open / 1048576.0, rss_warm / 1048576.0, rss_end / 1048576.0, frames,
+        (rss_end - rss_warm) / 1048576.0, peak_rss_bytes() / 1048576.0);
     json j{{"device", dev.str()},
            {"device_name", dev_name},
            {"libtorch", TORCH_VERSION},
