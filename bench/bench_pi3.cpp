@@ -199,62 +199,23 @@ int load_memory(const std::string& path) {
   return 0;
 }
 
-int main(int argc, char** argv) {
-  if (argc == 5 && std::string(argv[1]) == "--load-child") return load_child(argv[4], argv[2], argv[3]);
-  CLI::App app{"bench_pi3: the full-size pi3 forward and feature path timed against the same run's GEMM (also takes "
-               "Google Benchmark's --benchmark_* flags)"};
-  bool no_load = false, load_mem = false;
-  std::string which = "both";
-  app.add_option("--weights", g_weights, "pi3 checkpoint (default: a full-size random one written to $TMPDIR)");
-  app.add_option("--size", g_size, "input side in pixels, a multiple of 14")
-      ->capture_default_str()
-      ->check(CLI::PositiveNumber);
-  app.add_option("--dtype", which, "f32 | bf16 | both")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"f32", "bf16", "both"}));
-  app.add_flag("--no-load", no_load, "random weights in memory: no checkpoint written or loaded");
-  app.add_flag("--load-memory", load_mem,
-               "only measure loads: peak memory, seconds and bytes paged of the whole model and the feature path, "
-               "each in a fresh process");
-  bool help = false;
-  for (int i = 1; i < argc; ++i) help = help || std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h";
-  if (!help) benchmark::Initialize(&argc, argv);  // takes the --benchmark_* flags; the rest are ours
-  CLI11_PARSE(app, argc, argv);
-  if (g_size % 14 != 0) {
-    std::cerr << "bench_pi3: --size " << g_size << " must be a multiple of 14\n";
-    return 2;
-  }
-  const bool do_load = !no_load;
-  int threads = configure_threads();
-  const char* ct = std::getenv("OPENBLAS_CORETYPE");
-  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
-  std::cout << fmt::format("bench_pi3: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}{}\n", threads,
-                           TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)",
-                           (ct || l2) ? "" : "  [unset by the caller: OpenBLAS picks its own kernel]");
-  std::string path = g_weights;
-  std::filesystem::path tmp;
-  if (path.empty() && do_load) {
-    tmp = std::filesystem::temp_directory_path() / "airalign-bench-pi3-full.safetensors";
-    auto t0 = std::chrono::steady_clock::now();
-    pi3::Pi3 m(pi3::Pi3Config::full());
-    pi3::init_random_weights(*m, 0);
-    io::NamedTensors ts;
-    for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
-    for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
-    io::write_safetensors(tmp.string(), ts);
-    std::cout << fmt::format("wrote a full-size random checkpoint ({:.2f} GB) in {:.1f}s\n",
-                             std::filesystem::file_size(tmp) / 1e9, seconds_since(t0));
-    path = tmp.string();
-  }
-  if (load_mem) {
-    if (path.empty()) {
-      std::cerr << "bench_pi3: --load-memory needs a checkpoint (--weights, or no --no-load)\n";
-      return 2;
-    }
-    const int rc = load_memory(path);
-    if (!tmp.empty()) std::filesystem::remove(tmp);
-    return rc;
-  }
+// A full-size checkpoint with seeded random weights in the published layout, written to $TMPDIR (3.8 GB).
+std::filesystem::path write_random_checkpoint() {
+  const auto tmp = std::filesystem::temp_directory_path() / "airalign-bench-pi3-full.safetensors";
+  auto t0 = std::chrono::steady_clock::now();
+  pi3::Pi3 m(pi3::Pi3Config::full());
+  pi3::init_random_weights(*m, 0);
+  io::NamedTensors ts;
+  for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
+  for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
+  io::write_safetensors(tmp.string(), ts);
+  std::cout << fmt::format("wrote a full-size random checkpoint ({:.2f} GB) in {:.1f}s\n",
+                           std::filesystem::file_size(tmp) / 1e9, seconds_since(t0));
+  return tmp;
+}
+
+// The models to time (g_f32, g_bf16 as `which` asks): loaded from `path` with the load timed, or random in memory.
+void prepare_models(const std::string& path, const std::string& which) {
   if (!path.empty()) {
     auto t0 = std::chrono::steady_clock::now();
     auto l = pi3::load_pi3(path, "", pi3::Precision::make(at::kFloat, at::kCPU));
@@ -281,6 +242,9 @@ int main(int argc, char** argv) {
       g_bf16->set_precision(pi3::Precision::make(at::kBFloat16, at::kCPU));
     }
   }
+}
+
+void register_benchmarks(const std::string& which) {
   benchmark::RegisterBenchmark("GemmF32", BM_GemmF32)
       ->Unit(benchmark::kMillisecond)
       ->MinTime(2.0)
@@ -331,23 +295,78 @@ int main(int argc, char** argv) {
       ->Unit(benchmark::kMillisecond)
       ->MinTime(2.0)
       ->UseRealTime();
-  {
-    // Warm-up outside the timed runs, reported: the first pair after the load (work buffers allocated for the
-    // first time; the mapped weights were paged in by the load) against the second, warm one.
-    at::NoGradGuard ng;
-    auto imgs = pair_images();
-    for (auto [m, name] : {std::pair{&g_f32, "f32"}, std::pair{&g_bf16, "bf16"}}) {
-      if (m->is_empty()) continue;
-      auto t0 = std::chrono::steady_clock::now();
-      (*m)->forward(imgs);
-      const double first = seconds_since(t0);
-      t0 = std::chrono::steady_clock::now();
-      (*m)->forward(imgs);
-      const double second = seconds_since(t0);
-      std::cout << fmt::format("first pair after start ({}): {:.2f}s, the next (warm): {:.2f}s ({:+.1f}%)\n", name,
-                               first, second, 100 * (first / second - 1));
-    }
+}
+
+// Warm-up outside the timed runs, reported: the first pair after the load (work buffers allocated for the first
+// time; the mapped weights were paged in by the load) against the second, warm one.
+void report_first_pair() {
+  // first time; the mapped weights were paged in by the load) against the second, warm one.
+  at::NoGradGuard ng;
+  auto imgs = pair_images();
+  for (auto [m, name] : {std::pair{&g_f32, "f32"}, std::pair{&g_bf16, "bf16"}}) {
+    if (m->is_empty()) continue;
+    auto t0 = std::chrono::steady_clock::now();
+    (*m)->forward(imgs);
+    const double first = seconds_since(t0);
+    t0 = std::chrono::steady_clock::now();
+    (*m)->forward(imgs);
+    const double second = seconds_since(t0);
+    std::cout << fmt::format("first pair after start ({}): {:.2f}s, the next (warm): {:.2f}s ({:+.1f}%)\n", name, first,
+                             second, 100 * (first / second - 1));
   }
+}
+
+int main(int argc, char** argv) {
+  if (argc == 5 && std::string(argv[1]) == "--load-child") return load_child(argv[4], argv[2], argv[3]);
+  CLI::App app{
+      "bench_pi3: the full-size pi3 forward and feature path timed against the same run's GEMM (also takes "
+      "Google Benchmark's --benchmark_* flags)"};
+  bool no_load = false, load_mem = false;
+  std::string which = "both";
+  app.add_option("--weights", g_weights, "pi3 checkpoint (default: a full-size random one written to $TMPDIR)");
+  app.add_option("--size", g_size, "input side in pixels, a multiple of 14")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--dtype", which, "f32 | bf16 | both")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"f32", "bf16", "both"}));
+  app.add_flag("--no-load", no_load, "random weights in memory: no checkpoint written or loaded");
+  app.add_flag("--load-memory", load_mem,
+               "only measure loads: peak memory, seconds and bytes paged of the whole model and the feature path, "
+               "each in a fresh process");
+  bool help = false;
+  for (int i = 1; i < argc; ++i) help = help || std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h";
+  if (!help) benchmark::Initialize(&argc, argv);  // takes the --benchmark_* flags; the rest are ours
+  CLI11_PARSE(app, argc, argv);
+  if (g_size % 14 != 0) {
+    std::cerr << "bench_pi3: --size " << g_size << " must be a multiple of 14\n";
+    return 2;
+  }
+  const bool do_load = !no_load;
+  int threads = configure_threads();
+  const char* ct = std::getenv("OPENBLAS_CORETYPE");
+  const char* l2 = std::getenv("OPENBLAS_L2_SIZE");
+  std::cout << fmt::format("bench_pi3: {} threads, libtorch {}, OPENBLAS_CORETYPE={} OPENBLAS_L2_SIZE={}{}\n", threads,
+                           TORCH_VERSION, ct ? ct : "(unset)", l2 ? l2 : "(unset)",
+                           (ct || l2) ? "" : "  [unset by the caller: OpenBLAS picks its own kernel]");
+  std::string path = g_weights;
+  std::filesystem::path tmp;
+  if (path.empty() && do_load) {
+    tmp = write_random_checkpoint();
+    path = tmp.string();
+  }
+  if (load_mem) {
+    if (path.empty()) {
+      std::cerr << "bench_pi3: --load-memory needs a checkpoint (--weights, or no --no-load)\n";
+      return 2;
+    }
+    const int rc = load_memory(path);
+    if (!tmp.empty()) std::filesystem::remove(tmp);
+    return rc;
+  }
+  prepare_models(path, which);
+  register_benchmarks(which);
+  report_first_pair();
   RatioReporter rep;
   benchmark::RunSpecifiedBenchmarks(&rep);
   std::cout << fmt::format("peak RSS: {:.2f} GB\n", peak_rss_bytes() / 1e9);
