@@ -58,6 +58,111 @@ std::vector<int64_t> parse_list(const std::string& s) {
 
 }  // namespace
 
+// The GEMM rates both timings are measured against, TFLOP/s.
+struct Gemms {
+  double bf16 = 0, f32 = 0;
+};
+
+// One decoder block of a pair at this size, frame (2 sequences of L tokens) and global (1 of 2L), as the
+// attention-heavy unit of the backbone: 24 C^2 per token for the projections and the MLP, 4 T^2 C per sequence
+// for the scores and their product with v.
+void time_blocks(const pi3::Pi3Config& cfg, c10::Device dev, int64_t size, int reps, const std::string& dtypes_s,
+                 const Gemms& g, nlohmann::json& j) {
+  const int64_t ph = size / 14;
+  const double gemm_bf16 = g.bf16, gemm_f32 = g.f32;
+  pi3::Pi3 blk_model(cfg);  // only its first decoder block is used
+  auto& blk = blk_model->decoder->at<pi3::BlockImpl>(0);
+  for (auto& t : blk.parameters()) t.normal_(0.0, 0.02);
+  const int64_t C = cfg.decoder.dim, R = cfg.decoder.num_register_tokens, L = R + ph * ph;
+  auto pos = at::zeros({2, L, 2}, at::kLong);
+  for (int64_t y = 0; y < ph; ++y)
+    for (int64_t x = 0; x < ph; ++x) {
+      pos.select(1, R + y * ph + x).select(1, 0).fill_(y + 1);
+      pos.select(1, R + y * ph + x).select(1, 1).fill_(x + 1);
+    }
+  pos = pos.to(dev);
+  for (const auto& dts : split_list(dtypes_s)) {
+    const auto dt = parse_dtype(dts);
+    blk_model->set_precision(pi3::Precision::make(dt, dev));
+    const auto prec = blk_model->precision();
+    auto rope = pi3::make_rope_tables(pos, C / cfg.decoder.num_heads, cfg.rope.freq, prec.compute);
+    auto x = at::randn({2, L, C}, at::TensorOptions().device(dev).dtype(prec.act));
+    at::NoGradGuard ng;
+    for (bool global : {false, true}) {
+      const int64_t S = global ? 1 : 2, T = global ? 2 * L : L;
+      auto xs = x.reshape({S, T, C});
+      auto rs = rope.reshaped(S, T);
+      const double s = median_seconds(reps, dev, [&] { (void)blk.forward(xs, &rs); });
+      const double flops = 24.0 * S * T * C * C + 4.0 * S * static_cast<double>(T) * T * C;
+      const double tf = flops / s * 1e-12;
+      const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
+      std::cout << fmt::format("block    {:>4} {}: {:.4f} s, {:.2f} TFLOP/s = {:.1f}% of {} GEMM\n", dts,
+                               global ? "global (1 x 2L)" : "frame (2 x L)  ", s, tf, 100 * tf / own, dts);
+      j["blocks"].push_back({{"dtype", dts},
+                             {"kind", global ? "global" : "frame"},
+                             {"tokens", T},
+                             {"sequences", S},
+                             {"seconds", s},
+                             {"tflops", tf},
+                             {"fraction_of_own_gemm", tf / own},
+                             {"fraction_of_bf16_gemm", tf / gemm_bf16}});
+    }
+  }
+}
+
+// The whole forward and the feature path per call of B pairs, for each dtype and batch; a size that fails (out of
+// memory) is reported and skipped.
+void time_batches(const pi3::Pi3Config& cfg, c10::Device dev, int64_t size, int reps, const std::string& dtypes_s,
+                  const std::string& batches_s, const Gemms& g, nlohmann::json& j) {
+  const int64_t ph = size / 14;
+  const double gemm_bf16 = g.bf16, gemm_f32 = g.f32;
+  const double fwd_flops = pi3::forward_flops(cfg, 1, 2, size, size).total();
+  const double feat_flops = pi3::feature_flops_per_pair(cfg, size, size).total();
+  pi3::Pi3 m(cfg);
+  pi3::init_random_weights(*m, 0);
+  for (const auto& dts : split_list(dtypes_s)) {
+    const auto dt = parse_dtype(dts);
+    m->set_precision(pi3::Precision::make(dt, dev));
+    for (int64_t B : parse_list(batches_s)) {
+      for (const char* what : {"forward", "features"}) {
+        nlohmann::json r{{"dtype", dts}, {"batch_pairs", B}, {"what", what}};
+        try {
+          at::NoGradGuard ng;
+          reset_device_peak_memory(dev);
+          auto imgs = at::rand({B, 2, 3, size, size}, at::TensorOptions().device(dev));
+          double s;
+          if (std::string(what) == "forward") {
+            s = median_seconds(reps, dev, [&] { (void)m->forward(imgs); });
+          } else {
+            auto tok = m->encode(imgs.flatten(0, 1));
+            s = median_seconds(reps, dev, [&] { (void)m->features(tok, B, 2, ph, ph); });
+          }
+          const double flops = B * (std::string(what) == "forward" ? fwd_flops : feat_flops);
+          const double tf = flops / s * 1e-12;
+          const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
+          r.update({{"seconds", s},
+                    {"pairs_per_s", B / s},
+                    {"tflop_per_pair", flops / B * 1e-12},
+                    {"tflops", tf},
+                    {"fraction_of_bf16_gemm", tf / gemm_bf16},
+                    {"fraction_of_own_gemm", tf / own},
+                    {"peak_memory_gb", static_cast<double>(device_peak_memory_bytes(dev)) / 1e9}});
+          std::cout << fmt::format(
+              "{:<8} {:>4} {:>3} pairs: {:.4f} s/call, {:.2f} pairs/s, {:.2f} TFLOP/s = {:.1f}% of bf16 GEMM "
+              "({:.1f}% of {} GEMM), peak {:.2f} GB\n",
+              what, dts, B, s, B / s, tf, 100 * tf / gemm_bf16, 100 * tf / own, dts, r["peak_memory_gb"].get<double>());
+        } catch (const std::exception& e) {
+          // Out of memory (or any failure) at this size: say so and go on with the next one.
+          r["error"] = describe_exception(e).substr(0, 300);
+          std::cout << fmt::format("{:<8} {:>4} {:>3} pairs: FAILED: {}\n", what, dts, B,
+                                   r["error"].get<std::string>());
+        }
+        j["runs"].push_back(r);
+      }
+    }
+  }
+}
+
 int main(int argc, char** argv) {
   CLI::App app{"bench_device: pi3 forward and feature path per batch of pairs on one device"};
   std::string device_s = "cpu", config = "full", dtypes_s = "bf16,f32", batches_s = "1,4,16,64", json_out;
@@ -102,99 +207,12 @@ int main(int argc, char** argv) {
                      {"gemm_tflops", {{"bf16", gemm_bf16}, {"f32", gemm_f32}}},
                      {"blocks", nlohmann::json::array()},
                      {"runs", nlohmann::json::array()}};
-    // One decoder block of a pair at this size, frame (2 sequences of L tokens) and global (1 of 2L), as the
-    // attention-heavy unit of the backbone: 24 C^2 per token for the projections and the MLP, 4 T^2 C per sequence
-    // for the scores and their product with v.
-    {
-      pi3::Pi3 blk_model(cfg);  // only its first decoder block is used
-      auto& blk = blk_model->decoder->at<pi3::BlockImpl>(0);
-      for (auto& t : blk.parameters()) t.normal_(0.0, 0.02);
-      const int64_t C = cfg.decoder.dim, R = cfg.decoder.num_register_tokens, L = R + ph * ph;
-      auto pos = at::zeros({2, L, 2}, at::kLong);
-      for (int64_t y = 0; y < ph; ++y)
-        for (int64_t x = 0; x < ph; ++x) {
-          pos.select(1, R + y * ph + x).select(1, 0).fill_(y + 1);
-          pos.select(1, R + y * ph + x).select(1, 1).fill_(x + 1);
-        }
-      pos = pos.to(dev);
-      for (const auto& dts : split_list(dtypes_s)) {
-        const auto dt = parse_dtype(dts);
-        blk_model->set_precision(pi3::Precision::make(dt, dev));
-        const auto prec = blk_model->precision();
-        auto rope = pi3::make_rope_tables(pos, C / cfg.decoder.num_heads, cfg.rope.freq, prec.compute);
-        auto x = at::randn({2, L, C}, at::TensorOptions().device(dev).dtype(prec.act));
-        at::NoGradGuard ng;
-        for (bool global : {false, true}) {
-          const int64_t S = global ? 1 : 2, T = global ? 2 * L : L;
-          auto xs = x.reshape({S, T, C});
-          auto rs = rope.reshaped(S, T);
-          const double s = median_seconds(reps, dev, [&] { (void)blk.forward(xs, &rs); });
-          const double flops = 24.0 * S * T * C * C + 4.0 * S * static_cast<double>(T) * T * C;
-          const double tf = flops / s * 1e-12;
-          const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
-          std::cout << fmt::format("block    {:>4} {}: {:.4f} s, {:.2f} TFLOP/s = {:.1f}% of {} GEMM\n", dts,
-                                   global ? "global (1 x 2L)" : "frame (2 x L)  ", s, tf, 100 * tf / own, dts);
-          j["blocks"].push_back({{"dtype", dts},
-                                 {"kind", global ? "global" : "frame"},
-                                 {"tokens", T},
-                                 {"sequences", S},
-                                 {"seconds", s},
-                                 {"tflops", tf},
-                                 {"fraction_of_own_gemm", tf / own},
-                                 {"fraction_of_bf16_gemm", tf / gemm_bf16}});
-        }
-      }
-    }
+    time_blocks(cfg, dev, size, reps, dtypes_s, {gemm_bf16, gemm_f32}, j);
     if (blocks_only) {
       if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
       return 0;
     }
-    const double fwd_flops = pi3::forward_flops(cfg, 1, 2, size, size).total();
-    const double feat_flops = pi3::feature_flops_per_pair(cfg, size, size).total();
-    pi3::Pi3 m(cfg);
-    pi3::init_random_weights(*m, 0);
-    for (const auto& dts : split_list(dtypes_s)) {
-      const auto dt = parse_dtype(dts);
-      m->set_precision(pi3::Precision::make(dt, dev));
-      for (int64_t B : parse_list(batches_s)) {
-        for (const char* what : {"forward", "features"}) {
-          nlohmann::json r{{"dtype", dts}, {"batch_pairs", B}, {"what", what}};
-          try {
-            at::NoGradGuard ng;
-            reset_device_peak_memory(dev);
-            auto imgs = at::rand({B, 2, 3, size, size}, at::TensorOptions().device(dev));
-            double s;
-            if (std::string(what) == "forward") {
-              s = median_seconds(reps, dev, [&] { (void)m->forward(imgs); });
-            } else {
-              auto tok = m->encode(imgs.flatten(0, 1));
-              s = median_seconds(reps, dev, [&] { (void)m->features(tok, B, 2, ph, ph); });
-            }
-            const double flops = B * (std::string(what) == "forward" ? fwd_flops : feat_flops);
-            const double tf = flops / s * 1e-12;
-            const double own = dt == c10::kBFloat16 ? gemm_bf16 : gemm_f32;
-            r.update({{"seconds", s},
-                      {"pairs_per_s", B / s},
-                      {"tflop_per_pair", flops / B * 1e-12},
-                      {"tflops", tf},
-                      {"fraction_of_bf16_gemm", tf / gemm_bf16},
-                      {"fraction_of_own_gemm", tf / own},
-                      {"peak_memory_gb", static_cast<double>(device_peak_memory_bytes(dev)) / 1e9}});
-            std::cout << fmt::format(
-                "{:<8} {:>4} {:>3} pairs: {:.4f} s/call, {:.2f} pairs/s, {:.2f} TFLOP/s = {:.1f}% of bf16 GEMM "
-                "({:.1f}% of {} GEMM), peak {:.2f} GB\n",
-                what, dts, B, s, B / s, tf, 100 * tf / gemm_bf16, 100 * tf / own, dts,
-                r["peak_memory_gb"].get<double>());
-          } catch (const std::exception& e) {
-            // Out of memory (or any failure) at this size: say so and go on with the next one.
-            r["error"] = describe_exception(e).substr(0, 300);
-            std::cout << fmt::format("{:<8} {:>4} {:>3} pairs: FAILED: {}\n", what, dts, B,
-                                     r["error"].get<std::string>());
-          }
-          j["runs"].push_back(r);
-        }
-      }
-    }
+    time_batches(cfg, dev, size, reps, dtypes_s, batches_s, {gemm_bf16, gemm_f32}, j);
     if (!json_out.empty()) write_file_atomic(json_out, j.dump(1) + "\n");
   } catch (const std::exception& e) {
     std::cerr << "bench_device: error: " << describe_exception(e) << "\n";
