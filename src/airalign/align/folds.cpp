@@ -47,7 +47,6 @@ SceneFolds make_scene_folds(const std::vector<std::string>& row_scenes, int64_t 
   uint64_t state = mix_seed(seed, 0x666f6c6473ULL);  // "folds"
   for (size_t i = scenes.size() - 1; i > 0; --i) std::swap(scenes[i], scenes[below(state, i + 1)]);
   SceneFolds f;
-  f.k = k;
   f.seed = seed;
   f.scenes.resize(static_cast<size_t>(k));
   std::map<std::string, int> fold_of;
@@ -87,7 +86,7 @@ nlohmann::json SceneFolds::to_json() const {
   std::vector<int64_t> rows(scenes.size(), 0);
   for (int f : row_fold) ++rows[static_cast<size_t>(f)];
   for (size_t i = 0; i < scenes.size(); ++i) folds.push_back({{"fold", i}, {"scenes", scenes[i]}, {"rows", rows[i]}});
-  return {{"k", k}, {"seed", seed}, {"folds", folds}};
+  return {{"k", k()}, {"seed", seed}, {"folds", folds}};
 }
 
 }  // namespace airalign::align

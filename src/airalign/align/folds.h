@@ -12,12 +12,13 @@
 namespace airalign::align {
 
 struct SceneFolds {
-  int64_t k = 0;
   uint64_t seed = 0;
-  std::vector<std::vector<std::string>> scenes;  // scenes[f]: fold f's scenes, sorted
+  std::vector<std::vector<std::string>> scenes;  // scenes[f]: fold f's scenes, sorted; K = scenes.size()
   // Fold of every row of the table the folds were made for (same order as its rows).
   std::vector<int> row_fold;
 
+  // K, the number of folds: the training config's `folds` the assignment was made with, held nowhere else here.
+  int64_t k() const { return static_cast<int64_t>(scenes.size()); }
   int fold_of_scene(const std::string& scene) const;  // -1 when absent
   std::vector<int64_t> rows_in(int fold) const;       // row numbers whose fold is `fold`, ascending
   std::vector<int64_t> rows_not_in(int fold) const;
