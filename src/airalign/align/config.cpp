@@ -243,4 +243,15 @@ TrainConfig read_train_config(const std::string& path) {
   return TrainConfig::from_json(io::read_json_file(path), path);
 }
 
+void TrainOverrides::apply_to(TrainConfig& cfg) const {
+  if (folds) cfg.set("folds=" + std::to_string(*folds));
+  if (epochs) cfg.set("epochs=" + std::to_string(*epochs));
+  if (lr) cfg.set(fmt::format("lr={:.17g}", *lr));
+  if (batch) cfg.set("batch=" + std::to_string(*batch));
+  if (seed) cfg.set("seed=" + std::to_string(*seed));
+  if (device) cfg.set("device=" + *device);
+  if (hidden) cfg.set("hidden=" + std::to_string(*hidden));
+  if (fold_batched) cfg.set(std::string("fold_batched=") + (*fold_batched ? "true" : "false"));
+}
+
 }  // namespace airalign::align

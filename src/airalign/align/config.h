@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -78,6 +79,20 @@ struct TrainConfig {
   // CPU; any CUDA GPU may take over from another. fold_batched is left out at its default (false), so runs started
   // before the key existed keep their identity; a run with the other setting is another run.
   nlohmann::json identity_json() const;
+};
+
+// The keys users vary most, as `airalign train`'s named flags and the public train() take them: each given one is
+// applied as its "key=value" override (TrainConfig::set: the same type and range checks and messages), in this
+// order. The seed is signed so that a negative one gets the config's own error.
+struct TrainOverrides {
+  std::optional<int64_t> folds, epochs;
+  std::optional<double> lr;
+  std::optional<int64_t> batch, seed;
+  std::optional<std::string> device;
+  std::optional<int64_t> hidden;
+  std::optional<bool> fold_batched;
+
+  void apply_to(TrainConfig& cfg) const;
 };
 
 // The known keys, in declaration order (for messages and docs).

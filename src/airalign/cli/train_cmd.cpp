@@ -18,8 +18,10 @@ align::TrainConfig TrainFlags::resolve() const {
   if (!config.empty()) cfg = align::read_train_config(config);
   for (const auto& s : sets) cfg.set(s);
   // Named flags last: they are what a user types to vary one run.
-  for (const auto& [option, key_value] : named)
-    if (option->count()) cfg.set(key_value());
+  align::TrainOverrides given;
+  for (const auto& [option, fill] : named)
+    if (option->count()) fill(given);
+  given.apply_to(cfg);
   return cfg;
 }
 
@@ -31,26 +33,28 @@ std::shared_ptr<TrainFlags> add_train_flags(CLI::App* c, bool with_folds) {
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   auto& f = t->flags;
-  auto add = [&](CLI::Option* o, std::function<std::string()> kv) { t->named.emplace_back(o, std::move(kv)); };
+  auto add = [&](CLI::Option* o, std::function<void(align::TrainOverrides&)> fill) {
+    t->named.emplace_back(o, std::move(fill));
+  };
   if (with_folds)
     add(c->add_option("--folds", f.folds, "K, number of scene-disjoint folds")->capture_default_str(),
-        [t] { return "folds=" + std::to_string(t->flags.folds); });
+        [t](align::TrainOverrides& g) { g.folds = t->flags.folds; });
   add(c->add_option("--epochs", f.epochs, "epochs per fold")->capture_default_str(),
-      [t] { return "epochs=" + std::to_string(t->flags.epochs); });
+      [t](align::TrainOverrides& g) { g.epochs = t->flags.epochs; });
   add(c->add_option("--lr", f.lr, "AdamW learning rate")->capture_default_str(),
-      [t] { return fmt::format("lr={:.17g}", t->flags.lr); });
+      [t](align::TrainOverrides& g) { g.lr = t->flags.lr; });
   add(c->add_option("--batch", f.batch, "batch size")->capture_default_str(),
-      [t] { return "batch=" + std::to_string(t->flags.batch); });
+      [t](align::TrainOverrides& g) { g.batch = t->flags.batch; });
   add(c->add_option("--seed", t->seed, "seed of folds, initialisation and batch order")->capture_default_str(),
-      [t] { return "seed=" + std::to_string(t->seed); });
-  add(add_device_flag(c, f.device), [t] { return "device=" + t->flags.device; });
+      [t](align::TrainOverrides& g) { g.seed = t->seed; });
+  add(add_device_flag(c, f.device), [t](align::TrainOverrides& g) { g.device = t->flags.device; });
   add(c->add_option("--hidden", f.heads.hidden, "hidden width h of both heads")->capture_default_str(),
-      [t] { return "hidden=" + std::to_string(t->flags.heads.hidden); });
+      [t](align::TrainOverrides& g) { g.hidden = t->flags.heads.hidden; });
   add(c->add_flag("--fold-batched", f.fold_batched,
                   "train the K folds as one batched model (same results within float rounding; config key "
                   "fold_batched)")
           ->capture_default_str(),
-      [t] { return std::string("fold_batched=") + (t->flags.fold_batched ? "true" : "false"); });
+      [t](align::TrainOverrides& g) { g.fold_batched = t->flags.fold_batched; });
   return a;
 }
 

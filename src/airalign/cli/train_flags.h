@@ -22,8 +22,8 @@ struct TrainFlags {
   align::TrainConfig flags;
   // Parsed signed, so that a negative seed gets the config's own error (as --set seed=-3 does), not CLI11's.
   int64_t seed = static_cast<int64_t>(flags.seed);
-  // Each named flag and the "key=value" it stands for when given.
-  std::vector<std::pair<CLI::Option*, std::function<std::string()>>> named;
+  // Each named flag and how it fills align::TrainOverrides when given (the overrides apply as --set does).
+  std::vector<std::pair<CLI::Option*, std::function<void(align::TrainOverrides&)>>> named;
 
   align::TrainConfig resolve() const;
 };

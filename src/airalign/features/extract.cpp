@@ -5,26 +5,16 @@
 #include <torch/cuda.h>
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <future>
-#include <map>
-#include <set>
-#include <thread>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
-#include "airalign/common/hash_cache.h"
-#include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
-#include "airalign/data/pairuav.h"
-#include "airalign/features/store.h"
 #include "airalign/io/json.h"
-#include "airalign/io/safetensors.h"
 
 namespace airalign::features {
 

@@ -23,6 +23,7 @@
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
 #include "airalign/metric.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/model.h"
 #include "airalign/pipeline/ablation.h"
 #include "airalign/pipeline/aligner.h"
@@ -30,7 +31,6 @@
 #include "airalign/pipeline/follow.h"
 #include "airalign/pipeline/predict.h"
 #include "airalign/pipeline/train.h"
-#include "airalign/pi3/config_resolve.h"
 
 namespace airalign::pipeline {
 
@@ -71,13 +71,6 @@ double demo_since(std::chrono::steady_clock::time_point t0) {
 
 json demo_metric_json(const eval::Metrics& m) {
   return {{"dist", m.dist}, {"ang", m.ang}, {"score", m.score}};
-}
-
-// Scores two files exactly as `airalign eval` does: read back as written, matched by row, default rule.
-eval::Metrics demo_score_files(const fs::path& pred, const fs::path& truth) {
-  auto p = eval::load_pair_table(pred), t = eval::load_pair_table(truth);
-  auto m = eval::match_pairs(p, t);
-  return eval::evaluate(m.pred_heading, m.pred_range, m.true_heading, m.true_range, eval::Rule::Default);
 }
 
 // What the demo's steps make and the later steps use.
@@ -571,9 +564,9 @@ void run_demo(const DemoOptions& o) {
   predict_test(d);
   align_one_pair(d);
   write_baseline(d);
-  // 6. score the files as written
-  d.ens = demo_score_files(d.result_txt, d.truth_txt);
-  d.base = demo_score_files(d.baseline_txt, d.truth_txt);
+  // 6. score the files as written, exactly as `airalign eval` does (its own function), default rule
+  d.ens = eval::score_files(d.result_txt, d.truth_txt, eval::Rule::Default).metrics;
+  d.base = eval::score_files(d.baseline_txt, d.truth_txt, eval::Rule::Default).metrics;
   follow_approach(d);
   if (o.ablate) run_demo_ablation(d);
   write_plots(d);

@@ -171,15 +171,17 @@ TrainSummary train(const TrainOptions& options) {
   align::TrainConfig cfg;
   if (!options.config.empty()) cfg = align::read_train_config(options.config.string());
   for (const auto& s : options.set) cfg.set(s);
-  // The typed options last, each checked as its config key is (the same order as `airalign train`'s flags).
-  if (options.folds) cfg.set(fmt::format("folds={}", *options.folds));
-  if (options.epochs) cfg.set(fmt::format("epochs={}", *options.epochs));
-  if (options.lr) cfg.set(fmt::format("lr={:.17g}", *options.lr));
-  if (options.batch) cfg.set(fmt::format("batch={}", *options.batch));
-  if (options.seed) cfg.set(fmt::format("seed={}", *options.seed));
-  if (options.device) cfg.set("device=" + options.device->str());
-  if (options.hidden) cfg.set(fmt::format("hidden={}", *options.hidden));
-  if (options.fold_batched) cfg.set(std::string("fold_batched=") + (*options.fold_batched ? "true" : "false"));
+  // The typed options last, each checked as its config key is (as `airalign train`'s named flags).
+  align::TrainOverrides given;
+  given.folds = options.folds;
+  given.epochs = options.epochs;
+  given.lr = options.lr;
+  given.batch = options.batch;
+  if (options.device) given.device = options.device->str();
+  given.hidden = options.hidden;
+  given.fold_batched = options.fold_batched;
+  given.apply_to(cfg);
+  if (options.seed) cfg.seed = *options.seed;  // every unsigned value is a valid seed
   cfg.validate("training config");
   const align::TrainSummary s = pipeline::train_from_store(options.features.string(), options.out.string(), cfg);
   TrainSummary out;
