@@ -206,7 +206,8 @@ set(AIRALIGN_CORE_SOURCES
   src/airalign/data/pair_order.cpp src/airalign/data/index_cache_files.cpp
   src/airalign/data/subsample.cpp src/airalign/data/check.cpp
   src/airalign/features/store_read.cpp src/airalign/features/store_public.cpp
-  src/airalign/pi3/config.cpp src/airalign/pi3/config_resolve.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp)
+  src/airalign/pi3/config.cpp src/airalign/pi3/config_resolve.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp
+  src/airalign/pipeline/inspect.cpp)
 file(GLOB AIRALIGN_EVAL_SOURCES CONFIGURE_DEPENDS src/airalign/eval/*.cpp)
 list(APPEND AIRALIGN_CORE_SOURCES ${AIRALIGN_EVAL_SOURCES})
 

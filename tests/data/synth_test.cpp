@@ -585,6 +585,40 @@ TEST(SynthArgs, CliExitCodes) {
   EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
 }
 
+// `synth --approach-frames N`: the flight goes around the first test scene at synth's own size and format, into
+// OUT/approach, and is the one generate_approach makes for those settings; a bad flight value is refused before
+// anything is written.
+TEST(SynthArgs, CliApproachFlightUsesTheScenesSettings) {
+  test::TempDir tmp;
+  auto r = test::run_cli(synth_args(tmp.path() / "s", 3, "--image-format ppm --approach-frames 3 --approach-start 2"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_TRUE(j.contains("approach")) << r.out;
+  EXPECT_EQ(j["approach"]["frames"], 3);
+  EXPECT_EQ(j["approach"]["goal"], (tmp.path() / "s" / "approach" / "goal.ppm").string());
+  data::ApproachOptions a;
+  a.out_dir = tmp.path() / "direct";
+  a.seed = 3;
+  a.split = "test";
+  a.start_frame = 2;
+  a.goal_frame = 6;  // the last orbit frame (--frames 6)
+  a.frames = 3;
+  a.image_size = 64;
+  a.image_format = "ppm";
+  a.video = false;
+  data::generate_approach(a);
+  EXPECT_EQ(read_file(tmp.path() / "s" / "approach" / "truth.csv"), read_file(tmp.path() / "direct" / "truth.csv"));
+  EXPECT_EQ(read_file(tmp.path() / "s" / "approach" / "goal.ppm"), read_file(tmp.path() / "direct" / "goal.ppm"));
+
+  r = test::run_cli(synth_args(tmp.path() / "bad", 3, "--approach-frames -1"));
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("--approach-frames -1"), std::string::npos) << r.err;
+  r = test::run_cli(synth_args(tmp.path() / "bad", 3, "--approach-frames 3 --approach-goal 60"));
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("goal frame 60"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(tmp.path() / "bad"));
+}
+
 }  // namespace
 }  // namespace airalign
 

@@ -1,4 +1,5 @@
-// airalign data check | index: the PairUAV tree (docs/pairuav.md §2-§5) and its index cache.
+// airalign data check | index: the PairUAV tree (docs/pairuav.md §2-§5) and its index cache. The flags bind to the
+// controllers in pipeline/data_tree.h; this file prints what they return.
 #include <spdlog/spdlog.h>
 
 #include <iostream>
@@ -7,28 +8,11 @@
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
 #include "airalign/common/error.h"
-#include "airalign/common/fs.h"
-#include "airalign/data/check.h"
-#include "airalign/data/pairuav.h"
-#include "airalign/io/image.h"
 #include "airalign/io/json.h"
+#include "airalign/pipeline/data_tree.h"
 
 namespace airalign::cli {
 namespace {
-
-using data::Split;
-
-// "both" = the splits whose label folder exists (at least one must); "train" / "test" = that one, required.
-std::vector<Split> splits_of(const std::string& root, const std::string& which) {
-  if (which == "train") return {Split::Train};
-  if (which == "test") return {Split::Test};
-  if (which != "both") usage_fail("--split must be train, test or both, got \"{}\"", which);
-  std::vector<Split> v;
-  for (Split s : {Split::Train, Split::Test})
-    if (fs::is_directory(fs::path(root) / data::split_name(s))) v.push_back(s);
-  if (v.empty()) fail("{}: neither train/ nor test/ found (is this the PairUAV root?)", root);
-  return v;
-}
 
 // File names need not be UTF-8; JSON output must be (nlohmann throws otherwise): bad bytes become U+FFFD.
 std::string dump(const io::json& j) {
@@ -61,24 +45,19 @@ void setup_check(CLI::App* group) {
   c->add_option("--max-problems", a->max_problems, "problems listed per split (all are counted)")
       ->capture_default_str();
   c->callback([a] {
-    if (a->frames < 1) usage_fail("--frames must be at least 1");
-    if (a->max_problems < 0) usage_fail("--max-problems must be >= 0");
-    data::CheckOptions opts;
+    pipeline::DataCheckOptions opts;
+    opts.root = a->root;
+    opts.split = pipeline::parse_split_choice(a->split);
+    opts.decode = a->decode;
+    opts.use_cache = !a->no_cache;
     opts.frames = a->frames;
-    opts.index.cache = a->no_cache ? data::CacheMode::Off : data::CacheMode::Auto;
-    opts.index.threads = a->threads;
-    if (a->decode) {
-      if (!io::image_support_built())
-        spdlog::warn("data check --decode: built without OpenCV, this airalign decodes binary PNM images only");
-      opts.decode = [](const std::string& path) { io::probe_image(path); };
-    }
-    int64_t errors = 0, warnings = 0;
+    opts.threads = a->threads;
+    opts.max_problems = a->max_problems;
+    const auto result = pipeline::check_tree(opts);
+    const int64_t errors = result.errors, warnings = result.warnings;
     io::json out = {{"root", a->root}, {"splits", io::json::array()}};
-    for (Split s : splits_of(a->root, a->split)) {
-      auto rep = data::check_split(a->root, s, opts);
-      errors += rep.errors();
-      warnings += rep.warnings();
-      const auto name = data::split_name(s);
+    for (const auto& rep : result.splits) {
+      const auto name = data::split_name(rep.split);
       if (a->json) {
         io::json problems = io::json::array();
         for (size_t i = 0; i < rep.problems.size() && static_cast<int64_t>(i) < a->max_problems; ++i) {
@@ -151,29 +130,21 @@ void setup_index(CLI::App* group) {
   c->add_flag("--json", a->json, "print one JSON object on stdout");
   c->callback([a] {
     if (a->refresh && a->no_cache) usage_fail("--refresh and --no-cache exclude each other");
-    if (a->pairs_per_scene < 0) usage_fail("--pairs-per-scene must be >= 0");
-    data::IndexOptions opts;
-    opts.cache = a->no_cache ? data::CacheMode::Off : a->refresh ? data::CacheMode::Refresh : data::CacheMode::Auto;
-    opts.cache_dir = a->cache_dir;
-    opts.scenes = a->scenes;
-    opts.pairs_per_scene = a->pairs_per_scene;
-    if (a->subsample == "uniform")
-      opts.subsample = data::SubsampleMode::Uniform;
-    else if (a->subsample == "balanced")
-      opts.subsample = data::SubsampleMode::Balanced;
-    else
-      usage_fail("--subsample must be uniform or balanced, got \"{}\"", a->subsample);
-    opts.seed = a->seed;
-    opts.threads = a->threads;
-    auto splits = splits_of(a->root, a->split);
-    if (!a->pairs_tsv.empty() && splits.size() != 1) usage_fail("--pairs-tsv needs one split (--split train|test)");
+    pipeline::DataIndexOptions opts;
+    opts.root = a->root;
+    opts.split = pipeline::parse_split_choice(a->split);
+    auto& ix = opts.index;
+    ix.cache = a->no_cache ? data::CacheMode::Off : a->refresh ? data::CacheMode::Refresh : data::CacheMode::Auto;
+    ix.cache_dir = a->cache_dir;
+    ix.scenes = a->scenes;
+    ix.pairs_per_scene = a->pairs_per_scene;
+    ix.subsample = data::parse_subsample_mode(a->subsample);
+    ix.seed = a->seed;
+    ix.threads = a->threads;
+    opts.pairs_tsv = a->pairs_tsv;
     io::json out = {{"root", a->root}, {"splits", io::json::array()}};
-    for (Split s : splits) {
-      auto index = data::load_pair_index(a->root, s, opts);
-      auto images = index.images().size();
-      const auto name = data::split_name(s);
-      int64_t labelled =
-          std::count_if(index.pairs.begin(), index.pairs.end(), [](const data::Pair& p) { return p.has_label; });
+    for (const auto& [index, images, labelled] : pipeline::index_tree(opts)) {
+      const auto name = data::split_name(index.split);
       if (a->json) {
         out["splits"].push_back({{"split", name},
                                  {"scenes", index.scenes.size()},
@@ -192,23 +163,6 @@ void setup_index(CLI::App* group) {
             name, index.scenes.size(), images, index.pairs.size(), labelled, index.total_pairs,
             index.stats.cache_path.empty() ? "none" : index.stats.cache_path, index.stats.scenes_from_cache,
             index.stats.scenes_scanned, index.stats.json_files_read, index.stats.seconds);
-      }
-      if (!a->pairs_tsv.empty()) {
-        AtomicFile f(a->pairs_tsv);
-        auto& o = f.stream();
-        o << "index\tscene\tjson_path\timage_a\timage_b\theading_num\trange_num\n";
-        for (const auto& p : index.pairs) {
-          for (const std::string* v : {&p.scene, &p.json_path})
-            if (v->find_first_of("\t\n\r") != std::string::npos)
-              fail("{}: a tab or newline in \"{}\" cannot be written as TSV", a->pairs_tsv, *v);
-          o << p.index << '\t' << p.scene << '\t' << p.json_path << '\t' << p.image_a << '\t' << p.image_b << '\t';
-          if (p.has_label)
-            o << fmt::format("{}\t{}", p.heading, p.range);  // shortest round-trip form
-          else
-            o << '\t';
-          o << '\n';
-        }
-        f.commit();
       }
     }
     if (a->json) std::cout << dump(out) << "\n";

@@ -1,31 +1,20 @@
-// airalign inspect: validate a safetensors file, list its tensors and describe a pi3 checkpoint. Needs no model and
-// no libtorch (the front binary serves it, cli/main_front.cpp), so it answers at once on any file.
+// airalign inspect: validate a safetensors file, list its tensors and describe a pi3 checkpoint (the controller:
+// pipeline/inspect.h; this file prints its result). Needs no model and no libtorch (the front binary serves it,
+// cli/main_front.cpp), so it answers at once on any file.
 #include <fmt/format.h>
 
 #include <cstdint>
 #include <iostream>
 #include <map>
 #include <memory>
-#include <set>
 #include <string>
 #include <vector>
 
 #include "airalign/cli/command.h"
-#include "airalign/common/error.h"
 #include "airalign/io/json.h"
-#include "airalign/io/safetensors_file.h"
-#include "airalign/pi3/config.h"
-#include "airalign/pi3/config_resolve.h"
-#include "airalign/pi3/layout.h"
+#include "airalign/pipeline/inspect.h"
 
 namespace airalign::cli {
-namespace {
-
-bool looks_like_pi3(const io::SafetensorsFile& f) {
-  return f.contains("encoder.patch_embed.proj.weight") && f.contains("register_token");
-}
-
-}  // namespace
 
 void setup_inspect(CLI::App& app) {
   auto* c = app.add_subcommand("inspect", "Validate a safetensors file; list its tensors; describe a pi3 checkpoint");
@@ -38,68 +27,15 @@ void setup_inspect(CLI::App& app) {
   auto config = std::make_shared<std::string>();
   c->add_option("--config", *config, "check this pi3 config JSON against the file (default: the file's own, if any)");
   c->callback([=] {
-    auto f = io::SafetensorsFile::open(*file);  // full validation; throws with the rule broken
-    io::json j;
-    j["file"] = *file;
-    j["valid"] = true;
-    j["file_size"] = f->file_size();
-    j["header_bytes"] = f->header().header_len;
-    j["metadata"] = f->metadata();
-    std::map<std::string, uint64_t> by_dtype;
-    uint64_t total = 0;
-    io::json list = io::json::array();
-    for (const auto& e : f->tensors()) {
-      by_dtype[e.dtype] += e.numel;
-      total += e.numel;
-      list.push_back({{"name", e.name}, {"dtype", e.dtype}, {"shape", e.shape}});
-    }
-    j["tensor_count"] = f->tensors().size();
-    j["elements"] = total;
-    j["elements_by_dtype"] = by_dtype;
-    std::string pi3_error;
-    pi3::ConfigReport report;
-    if (looks_like_pi3(*f) || !config->empty()) {
-      try {
-        report = pi3::describe_config(*config, *f);
-        io::json pj;
-        pj["config_source"] = report.resolved ? io::json(report.result.source) : io::json(nullptr);
-        pj["runnable_without_config"] = report.resolved && config->empty();
-        pj["config_origins"] = report.origins;
-        pj["full_pi3_layout"] = pi3::has_published_layout(*f);
-        if (report.resolved) {
-          // The layout comes from the config alone (pi3/layout.h): no model is built and libtorch is not loaded.
-          const auto layout = pi3::checkpoint_layout(report.result.config);
-          std::set<std::string> model_keys;
-          std::vector<std::string> missing, mismatched, unexpected;
-          for (const auto& [k, shape] : layout.tensors) {
-            model_keys.insert(k);
-            const auto* e = f->find(k);
-            if (!e)
-              missing.push_back(k);
-            else if (e->shape != shape)
-              mismatched.push_back(k);
-          }
-          for (const auto& e : f->tensors())
-            if (!model_keys.count(e.name)) unexpected.push_back(e.name);
-          pj["config"] = report.result.config.to_json();
-          pj["parameters"] = layout.parameters;
-          pj["loadable"] = missing.empty() && mismatched.empty() && unexpected.empty();
-          pj["missing_keys"] = missing;
-          pj["unexpected_keys"] = unexpected;
-          pj["mismatched_keys"] = mismatched;
-        } else {
-          pj["loadable"] = false;
-          pj["needs_config"] = report.unknown;
-          pj["problem"] = report.problem;
-        }
-        j["pi3"] = pj;
-      } catch (const std::exception& e) {
-        pi3_error = describe_exception(e);
-        j["pi3"] = {{"error", pi3_error}};
-      }
-    }
+    const auto r = pipeline::inspect_file(*file, *config);
+    const auto& f = r.file;
+    const auto& report = r.config;
+    const auto& pi3_error = r.pi3_error;
+    io::json j = r.report;
+    const auto total = j["elements"].get<uint64_t>();
+    const auto by_dtype = j["elements_by_dtype"].get<std::map<std::string, uint64_t>>();
     if (*json_out) {
-      j["tensors"] = list;
+      j["tensors"] = r.tensors;
       std::cout << j.dump(1) << "\n";
       return;
     }

@@ -59,6 +59,9 @@ enum class SubsampleMode {
   Uniform,   // K pairs per scene uniformly at random (seeded)
   Balanced,  // K pairs per scene spread evenly over the frame offset D (near-equal count per D value)
 };
+// "uniform" | "balanced" (the --subsample values); anything else is a UsageError naming the value.
+SubsampleMode parse_subsample_mode(const std::string& text);
+const char* subsample_mode_name(SubsampleMode m);
 
 struct IndexOptions {
   std::vector<std::string> scenes;  // keep only these scene folders (empty: all); an unknown name is an error

@@ -128,6 +128,16 @@ void select_scenes(PairIndex& index, const std::vector<std::string>& scenes) {
   rebuild_scenes(index);
 }
 
+SubsampleMode parse_subsample_mode(const std::string& text) {
+  if (text == "uniform") return SubsampleMode::Uniform;
+  if (text == "balanced") return SubsampleMode::Balanced;
+  usage_fail("--subsample must be uniform or balanced, got \"{}\"", text);
+}
+
+const char* subsample_mode_name(SubsampleMode m) {
+  return m == SubsampleMode::Uniform ? "uniform" : "balanced";
+}
+
 void subsample_pairs(PairIndex& index, int64_t k, SubsampleMode mode, uint64_t seed) {
   if (k <= 0) return;
   std::unordered_map<std::string, std::vector<size_t>> by_scene;  // positions in official order

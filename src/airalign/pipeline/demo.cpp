@@ -29,6 +29,7 @@
 #include "airalign/pipeline/aligner.h"
 #include "airalign/pipeline/extract.h"
 #include "airalign/pipeline/follow.h"
+#include "airalign/pipeline/pi3_tools.h"
 #include "airalign/pipeline/predict.h"
 #include "airalign/pipeline/train.h"
 
@@ -151,15 +152,7 @@ void make_backbone(Demo& d) {
             "with",
             weights, it == f->metadata().end() ? "(none recorded)" : it->second, o.seed, out.string());
     } else {
-      pi3::Pi3 m(cfg);
-      pi3::init_random_weights(*m, o.seed);
-      io::NamedTensors ts;
-      for (const auto& kv : m->named_parameters(true)) ts.emplace_back(kv.key(), kv.value());
-      for (const auto& kv : m->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());
-      io::write_safetensors(weights, ts,
-                            {{"airalign_config", cfg.to_json().dump()},
-                             {"airalign_random_seed", std::to_string(o.seed)},
-                             {"note", "random weights in the pi3 layout, not a trained model"}});
+      make_random_weights(cfg, o.seed, weights);
     }
     backbone_note = fmt::format(
         "NO CHECKPOINT GIVEN: a small pi3 of the real architecture (same modules, keys and code path; encoder dim 64, "

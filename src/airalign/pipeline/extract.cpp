@@ -25,15 +25,19 @@
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 #include "airalign/data/pairuav.h"
+#include "airalign/features/extract.h"
 #include "airalign/features/store.h"
+#include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
 
 namespace airalign::pipeline {
 
 using namespace features;  // the feature engine and the store this controller drives
 
 namespace fs = std::filesystem;
+using nlohmann::json;
 
 // ---- rank / size --------------------------------------------------------------------------------------------
 

@@ -1,0 +1,147 @@
+#include "airalign/pipeline/pi3_tools.h"
+
+#include <ATen/ATen.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "airalign/common/device_info.h"
+#include "airalign/common/error.h"
+#include "airalign/common/runtime.h"
+#include "airalign/io/image.h"
+#include "airalign/io/json.h"
+#include "airalign/io/safetensors.h"
+#include "airalign/pi3/model.h"
+#include "airalign/pi3/reconstruct.h"
+
+namespace airalign::pipeline {
+namespace {
+
+namespace fs = std::filesystem;
+
+pi3::LoadedPi3 load_model(const Pi3RunOptions& a) {
+  auto device = parse_device(a.device);
+  auto dtype = choose_compute_dtype(a.dtype, device, "pi3");
+  auto loaded = pi3::load_pi3(a.weights, a.config, pi3::Precision::make(dtype, device));
+  spdlog::info(
+      "pi3: {} ({} parameters, config from {}), {} on {}, loaded in {:.2f}s ({} tensors zero-copy, {} converted)",
+      a.weights, loaded.stats.parameters, loaded.config.source, dtype_name(dtype), device.str(), loaded.stats.seconds,
+      loaded.stats.zero_copy, loaded.stats.converted);
+  return loaded;
+}
+
+at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, const std::string& resize) {
+  if (paths.empty()) usage_fail("--images needs at least one image");
+  auto method = io::parse_resize_method(resize);
+  std::vector<at::Tensor> views;
+  for (const auto& p : paths) views.push_back(io::load_image(p, {size, size}, method));
+  return at::stack(views).unsqueeze(0);  // [1, N, 3, H, W]
+}
+
+at::Tensor load_input_tensor(const std::string& path) {
+  auto f = io::SafetensorsFile::open(path);
+  if (!f->contains("images")) fail("{}: no tensor named \"images\" (expected [B, N, 3, H, W] in [0, 1])", path);
+  auto t = io::tensor(*f, "images");
+  if (t.dim() != 5 || t.size(2) != 3) fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
+  if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
+  return t.clone();  // detach from the mapping
+}
+
+double forward_seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+void Pi3DumpOptions::validate() const {
+  if (input.empty() && images.empty()) usage_fail("pi3: give --input IN.safetensors or --images A B ...");
+  if (!input.empty() && !images.empty()) usage_fail("pi3: give --input or --images, not both");
+}
+
+Pi3DumpSummary run_pi3_dump(const Pi3DumpOptions& o) {
+  o.validate();
+  at::Tensor imgs = o.input.empty() ? load_images_arg(o.images, o.image_size, o.resize) : load_input_tensor(o.input);
+  auto loaded = load_model(o.model);
+  const auto& prec = loaded.model->precision();
+  at::NoGradGuard ng;
+  pi3::Taps taps;
+  const auto t0 = std::chrono::steady_clock::now();
+  loaded.model->forward(imgs.to(prec.device), &taps);
+  Pi3DumpSummary s;
+  s.seconds = forward_seconds_since(t0);
+  io::NamedTensors out;
+  for (auto& [k, v] : taps) out.emplace_back(k, v.cpu());
+  io::write_safetensors(o.dump, out,
+                        {{"B", std::to_string(imgs.size(0))},
+                         {"N", std::to_string(imgs.size(1))},
+                         {"H", std::to_string(imgs.size(3))},
+                         {"W", std::to_string(imgs.size(4))},
+                         {"dtype", dtype_name(prec.compute)},
+                         {"device", prec.device.str()},
+                         {"weights", fs::path(o.model.weights).filename().string()},
+                         {"weights_size", std::to_string(fs::file_size(o.model.weights))},
+                         {"config_source", loaded.config.source},
+                         {"input", o.input.empty() ? fmt::format("{} image(s) resized to {} ({})", o.images.size(),
+                                                                 o.image_size, o.resize)
+                                                   : "--input " + fs::path(o.input).filename().string()},
+                         {"airalign_config", loaded.config.config.to_json().dump()}});
+  s.views = imgs.size(0) * imgs.size(1);
+  s.tensors = static_cast<int64_t>(out.size());
+  return s;
+}
+
+MakeWeightsSummary make_random_weights(const pi3::Pi3Config& cfg, uint64_t seed, const std::string& out,
+                                       const std::string& dtype) {
+  const auto st = parse_dtype(dtype);
+  pi3::Pi3 model(cfg);
+  pi3::init_random_weights(*model, seed);
+  io::NamedTensors ts;
+  for (const auto& kv : model->named_parameters(true)) ts.emplace_back(kv.key(), kv.value().to(st));
+  for (const auto& kv : model->named_buffers(true)) ts.emplace_back(kv.key(), kv.value());  // float32, as published
+  io::write_safetensors(out, ts,
+                        {{"airalign_config", cfg.to_json().dump()},
+                         {"airalign_random_seed", std::to_string(seed)},
+                         {"note", "random weights in the pi3 layout, not a trained model"}});
+  return {static_cast<int64_t>(ts.size()), pi3::count_parameters(*model)};
+}
+
+MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o) {
+  pi3::Pi3Config cfg;
+  if (!o.config.empty()) {
+    if (!o.preset.empty()) usage_fail("make-weights: give --config or --preset, not both");
+    cfg = pi3::Pi3Config::from_file(o.config);
+  } else if (o.preset == "full" || o.preset.empty()) {
+    cfg = pi3::Pi3Config::full();
+  } else {
+    usage_fail("unknown --preset '{}': use full, or pass --config", o.preset);
+  }
+  return make_random_weights(cfg, o.seed, o.out, o.dtype);
+}
+
+ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
+  auto imgs = load_images_arg(o.images, o.image_size, o.resize);
+  auto loaded = load_model(o.model);
+  const auto& prec = loaded.model->precision();
+  at::NoGradGuard ng;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto out = loaded.model->forward(imgs.to(prec.device));
+  ReconstructSummary s;
+  s.seconds = forward_seconds_since(t0);
+  const io::json made_with = {{"weights", fs::absolute(o.model.weights).lexically_normal().string()},
+                              {"weights_size", fs::file_size(o.model.weights)},
+                              {"config_source", loaded.config.source},
+                              {"image_size", o.image_size},
+                              {"resize_method", o.resize},
+                              {"dtype", dtype_name(prec.compute)},
+                              {"device", prec.device.str()}};
+  auto r = pi3::write_reconstruction(o.out, o.images, imgs[0], out, o.conf_threshold, made_with);
+  s.ply = r.ply;
+  s.cameras = r.cameras;
+  s.kept = r.kept;
+  s.total = r.total;
+  s.views = static_cast<int64_t>(o.images.size());
+  return s;
+}
+
+}  // namespace airalign::pipeline
