@@ -194,29 +194,14 @@ if(AIRALIGN_USE_TCMALLOC)
 endif()
 
 # ---- the libraries -------------------------------------------------------------------------------------------
-# airalign_core: everything that only reads and writes files (safetensors reader, PairUAV labels and index, the
-# feature-store reader, eval and the metric, pi3 configs and layouts). It links no libtorch, so the front binary
-# built from it starts at once. airalign_lib: the rest (π³, extraction, training, images), on libtorch.
-set(AIRALIGN_CORE_SOURCES
-  src/airalign/common/error.cpp src/airalign/common/fs.cpp src/airalign/common/hash_cache.cpp
-  src/airalign/common/progress.cpp src/airalign/common/types.cpp src/airalign/common/parallel.cpp
-  src/airalign/io/json.cpp src/airalign/io/safetensors_file.cpp
-  src/airalign/data/labels.cpp src/airalign/data/index_cache.cpp src/airalign/data/pairuav.cpp
-  src/airalign/data/folder_listing.cpp src/airalign/data/image_paths.cpp src/airalign/data/scene_scan.cpp
-  src/airalign/data/pair_order.cpp src/airalign/data/index_cache_files.cpp
-  src/airalign/data/subsample.cpp src/airalign/data/check.cpp
-  src/airalign/features/store_read.cpp src/airalign/features/store_public.cpp
-  src/airalign/pi3/config.cpp src/airalign/pi3/config_resolve.cpp src/airalign/pi3/flops.cpp src/airalign/pi3/layout.cpp
-  src/airalign/pipeline/inspect.cpp)
-file(GLOB AIRALIGN_EVAL_SOURCES CONFIGURE_DEPENDS src/airalign/eval/*.cpp)
-list(APPEND AIRALIGN_CORE_SOURCES ${AIRALIGN_EVAL_SOURCES})
-
-file(GLOB AIRALIGN_SOURCES CONFIGURE_DEPENDS
-  src/airalign/common/*.cpp src/airalign/io/*.cpp src/airalign/pi3/*.cpp src/airalign/data/*.cpp
-  src/airalign/features/*.cpp src/airalign/align/*.cpp src/airalign/pipeline/*.cpp)
-foreach(core_src ${AIRALIGN_CORE_SOURCES})
-  list(REMOVE_ITEM AIRALIGN_SOURCES ${CMAKE_SOURCE_DIR}/${core_src})
-endforeach()
+# Two libraries: airalign_core, everything that only reads and writes files (safetensors reader, PairUAV labels and
+# index, the feature-store reader, eval and the metric, pi3 configs and layouts, inspect). It links no libtorch, so
+# the front binary built from it starts at once. airalign_lib: the rest (π³, extraction, training, images), on
+# libtorch.
+# Each folder of src/airalign/ says which of its sources are which, in its own CMakeLists.txt, as one or two source
+# targets named for it: airalign_<folder>_core (torch-free, compiled into airalign_core) and
+# airalign_<folder>_torch (compiled into airalign_lib). They are INTERFACE targets that only carry sources, so each
+# library still compiles its sources together (one set of unity batches and one precompiled header per library).
 # Sources with a build variant come in twins: NAME_<tag>.cpp (built when `enabled`) and NAME_no<tag>.cpp (else).
 # _cv / _nocv: image decoding through OpenCV, or clear errors without it. _cuda / _nocuda: the CUDA runtime API
 # (device properties), only in builds against a CUDA libtorch.
@@ -234,8 +219,47 @@ function(airalign_pick_variant list_var tag enabled)
   endif()
   set(${list_var} ${all} PARENT_SCOPE)
 endfunction()
-airalign_pick_variant(AIRALIGN_SOURCES cv ${AIRALIGN_WITH_OPENCV})
-airalign_pick_variant(AIRALIGN_SOURCES cuda ${AIRALIGN_HAVE_CUDA})
+# airalign_folder(NAME [TORCH_FREE file.cpp ... | ALL_TORCH_FREE]), called from src/airalign/NAME/CMakeLists.txt:
+# the files after TORCH_FREE (or all of them) go to airalign_NAME_core, the folder's other .cpp files to
+# airalign_NAME_torch.
+set(AIRALIGN_CORE_FOLDERS "")
+set(AIRALIGN_TORCH_FOLDERS "")
+function(airalign_folder name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "ALL_TORCH_FREE" "" "TORCH_FREE")
+  file(GLOB all CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+  set(core "")
+  if(arg_ALL_TORCH_FREE)
+    set(core ${all})
+  endif()
+  foreach(f ${arg_TORCH_FREE})
+    if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${f})
+      message(FATAL_ERROR "src/airalign/${name}/CMakeLists.txt: ${f} does not exist")
+    endif()
+    list(APPEND core ${CMAKE_CURRENT_SOURCE_DIR}/${f})
+  endforeach()
+  set(torch ${all})
+  foreach(f ${core})
+    list(REMOVE_ITEM torch ${f})
+  endforeach()
+  airalign_pick_variant(torch cv ${AIRALIGN_WITH_OPENCV})
+  airalign_pick_variant(torch cuda ${AIRALIGN_HAVE_CUDA})
+  if(core)
+    add_library(airalign_${name}_core INTERFACE)
+    target_sources(airalign_${name}_core INTERFACE ${core})
+    set_property(GLOBAL APPEND PROPERTY AIRALIGN_CORE_FOLDERS ${name})
+  endif()
+  if(torch)
+    add_library(airalign_${name}_torch INTERFACE)
+    target_sources(airalign_${name}_torch INTERFACE ${torch})
+    set_property(GLOBAL APPEND PROPERTY AIRALIGN_TORCH_FOLDERS ${name})
+  endif()
+endfunction()
+# In layer order (docs/architecture.md §1).
+foreach(folder common io data pi3 features eval align pipeline)
+  add_subdirectory(src/airalign/${folder})
+endforeach()
+get_property(AIRALIGN_CORE_FOLDERS GLOBAL PROPERTY AIRALIGN_CORE_FOLDERS)
+get_property(AIRALIGN_TORCH_FOLDERS GLOBAL PROPERTY AIRALIGN_TORCH_FOLDERS)
 
 # Build switches go through a generated header, not -D flags, so that every target can share one precompiled header.
 set(AIRALIGN_HAVE_OPENCV 0)
@@ -254,7 +278,10 @@ configure_file(src/airalign/config.h.in ${CMAKE_BINARY_DIR}/generated/airalign/c
 # The public API's version header (include/airalign/airalign.h includes it); installed with the public headers.
 configure_file(include/airalign/version.h.in ${CMAKE_BINARY_DIR}/generated-public/airalign/version.h @ONLY)
 
-add_library(airalign_core STATIC ${AIRALIGN_CORE_SOURCES})
+add_library(airalign_core STATIC)
+foreach(folder ${AIRALIGN_CORE_FOLDERS})
+  target_link_libraries(airalign_core PRIVATE $<BUILD_INTERFACE:airalign_${folder}_core>)
+endforeach()
 # include/ is the public API (installed); src/ and generated/ are private to this build tree, but every target of
 # the tree reaches them through airalign_core.
 target_include_directories(airalign_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/include>
@@ -272,7 +299,10 @@ if(libzip_FOUND)
   target_link_libraries(airalign_core PUBLIC ${AIRALIGN_LIBZIP_LIB})
 endif()
 
-add_library(airalign_lib STATIC ${AIRALIGN_SOURCES})
+add_library(airalign_lib STATIC)
+foreach(folder ${AIRALIGN_TORCH_FOLDERS})
+  target_link_libraries(airalign_lib PRIVATE $<BUILD_INTERFACE:airalign_${folder}_torch>)
+endforeach()
 target_compile_options(airalign_lib PRIVATE -Wall -Wextra)
 target_link_libraries(airalign_lib PUBLIC airalign_core ${TORCH_LIBRARIES})
 if(AIRALIGN_WITH_OPENCV)

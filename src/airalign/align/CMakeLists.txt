@@ -1,0 +1,2 @@
+# align/: the heads, losses, folds, ensemble and checkpoints, all on libtorch.
+airalign_folder(align)
