@@ -204,8 +204,8 @@ int run_pipeline_mode(const BenchArgs& a, const Prepared& pr) {
   e.data_root = so.out_dir.string();
   e.weights = weights;
   e.image_size = size;
-  e.dtype = dtype_s;
-  e.device = device_s;
+  e.dtype = parse_compute_dtype(dtype_s);
+  e.device = Device::parse(device_s);
   e.batch = batch;
   e.shard = "0/1";
   e.loader_threads = loader_threads;
@@ -324,8 +324,8 @@ int run_engine_vs_naive(const BenchArgs& a, const Prepared& pr) {
   e.weights = weights;
   e.out = (tmp / "store").string();
   e.image_size = size;
-  e.dtype = dtype_s;
-  e.device = device_s;
+  e.dtype = parse_compute_dtype(dtype_s);
+  e.device = Device::parse(device_s);
   e.batch = batch;
   e.shard = "0/1";
   auto t0 = std::chrono::steady_clock::now();

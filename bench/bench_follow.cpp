@@ -135,12 +135,12 @@ int main(int argc, char** argv) {
   CLI::App app{"bench_follow: the on-board loop (Aligner stream form) timed"};
   pipeline::AlignerOptions o;
   int frames = 30;
-  std::string frame_size = "640x480", json_out;
+  std::string frame_size = "640x480", json_out, device = "cpu", dtype;
   app.add_option("--weights", o.weights, "pi3 checkpoint")->required();
   app.add_option("--config", o.config, "pi3 config JSON (default: the checkpoint's)");
   app.add_option("--model", o.model, "training run folder made on these weights")->required();
-  app.add_option("--device", o.device, "cpu | cuda[:N]")->capture_default_str();
-  app.add_option("--dtype", o.dtype, "pi3 compute dtype (default: the training store's)");
+  app.add_option("--device", device, "cpu | cuda[:N]")->capture_default_str();
+  app.add_option("--dtype", dtype, "pi3 compute dtype (default: the training store's)");
   app.add_option("--frames", frames, "timed frames (after 3 warm-up frames)")->capture_default_str();
   app.add_option("--frame-size", frame_size, "camera frame WxH (8-bit BGR, resized to the store's size)")
       ->capture_default_str();
@@ -152,6 +152,8 @@ int main(int argc, char** argv) {
     int fw = 0, fh = 0;
     if (std::sscanf(frame_size.c_str(), "%dx%d", &fw, &fh) != 2 || fw <= 0 || fh <= 0)
       usage_fail("--frame-size '{}' must be WxH", frame_size);
+    o.device = Device::parse(device);
+    if (!dtype.empty()) o.dtype = parse_compute_dtype(dtype);
     const auto dev = parse_device(o.device);
     const auto info = pipeline::runtime_info();
     const std::string dev_name =

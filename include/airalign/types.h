@@ -23,15 +23,16 @@ struct Device {
 };
 
 // π³'s compute dtype. Auto: bf16 where the device runs it natively (a CPU with avx512_bf16 or AMX; CUDA compute
-// capability 8.0 or newer), f16 on an older CUDA GPU, else f32 (docs/pi3.md §5).
-enum class ComputeDtype { Auto, F32, BF16, F16 };
+// capability 8.0 or newer), f16 on an older CUDA GPU, else f32 (docs/pi3.md §5). F64: for reference checks.
+enum class ComputeDtype { Auto, F32, BF16, F16, F64 };
 // How a feature store rounds its features on disk (docs/feature-store.md).
 enum class StoreDtype { F16, F32 };
 // How images are brought to π³'s input size: OpenCV's INTER_AREA (the default), or antialiased bicubic.
 enum class Resize { Area, BicubicAA };
 
-// Text forms: "auto" | "f32" | "bf16" | "f16"; "f16" | "f32"; "area" | "bicubic-aa". parse_* fail with a
-// UsageError naming the value and what is accepted.
+// Text forms: "auto" | "f32" | "bf16" | "f16" | "f64" (also float32/fp32, bfloat16, float16/fp16/half,
+// float64/fp64); "f16" | "f32"; "area" | "bicubic-aa". parse_* fail with a UsageError naming the value and what is
+// accepted.
 ComputeDtype parse_compute_dtype(const std::string& text);
 std::string to_string(ComputeDtype d);
 StoreDtype parse_store_dtype(const std::string& text);

@@ -189,7 +189,7 @@ class PyPi3 {
  public:
   PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype) {
     const auto dev = parse_device(device);
-    const auto dt = choose_compute_dtype(dtype, dev, "pi3");
+    const auto dt = choose_compute_dtype(parse_compute_dtype(dtype), dev, "pi3");
     loaded_ = pi3::load_pi3(weights, config, pi3::Precision::make(dt, dev));
   }
   // [B, N, 3, H, W] or [N, 3, H, W] as the model receives it: the caller's memory when dtype and device allow.
@@ -266,8 +266,8 @@ class PyAligner {
     o.weights = weights;
     o.model = model;
     o.config = config;
-    o.device = device;
-    o.dtype = dtype;
+    o.device = Device::parse(device);
+    if (!dtype.empty()) o.dtype = parse_compute_dtype(dtype);  // empty: the training store's
     o.verify_weights = verify_weights;
     o.validate();
     nb::gil_scoped_release nogil;
@@ -587,20 +587,20 @@ NB_MODULE(_airalign, m) {
         o.data_root = data;
         o.weights = weights;
         o.out = out;
-        o.split = split;
+        o.split = data::parse_split(split);
         o.config = config;
         o.image_size = image_size;
-        o.resize = resize;
-        o.dtype = dtype;
-        o.store_dtype = store_dtype;
-        o.device = device;
+        o.resize = parse_resize(resize);
+        o.dtype = parse_compute_dtype(dtype);
+        o.store_dtype = parse_store_dtype(store_dtype);
+        o.device = Device::parse(device);
         o.batch = batch;
         o.shard = shard;
         o.scenes = scenes;
         o.pairs_per_scene = pairs_per_scene;
-        o.subsample = subsample;
+        o.subsample = data::parse_subsample_mode(subsample);
         o.seed = seed;
-        o.on_bad_image = on_bad_image;
+        o.on_bad_image = pipeline::parse_on_bad_image(on_bad_image);
         o.shard_pairs = shard_pairs;
         o.loader_threads = loader_threads;
         o.overlap = overlap;
@@ -619,10 +619,10 @@ NB_MODULE(_airalign, m) {
         o.features = features;
         o.model = model;
         o.out = out;
-        o.snap = snap;
+        o.snap = pipeline::parse_snap(snap);
         o.snap_options.sigma_heading_deg = sigma_heading;
         o.snap_options.sigma_range_m = sigma_range;
-        o.device = device;
+        o.device = Device::parse(device);
         o.batch = batch;
         return run_predict(o, std::move(progress));
       },
@@ -630,21 +630,21 @@ NB_MODULE(_airalign, m) {
       "progress"_a.none());
   m.def("default_predict_options", [] {
     pipeline::PredictOptions o;
-    return nlohmann::json{{"device", o.device}, {"batch", o.batch}}.dump();
+    return nlohmann::json{{"device", o.device.str()}, {"batch", o.batch}}.dump();
   });
   m.def("default_extract_options", [] {
     pipeline::ExtractOptions o;
-    nlohmann::json j = {{"split", o.split},
+    nlohmann::json j = {{"split", data::split_name(o.split)},
                         {"image_size", o.image_size},
-                        {"resize", o.resize},
-                        {"dtype", o.dtype},
-                        {"store_dtype", o.store_dtype},
-                        {"device", o.device},
+                        {"resize", to_string(o.resize)},
+                        {"dtype", to_string(o.dtype)},
+                        {"store_dtype", to_string(o.store_dtype)},
+                        {"device", o.device.str()},
                         {"batch", o.batch},
                         {"pairs_per_scene", o.pairs_per_scene},
-                        {"subsample", o.subsample},
+                        {"subsample", data::subsample_mode_name(o.subsample)},
                         {"seed", o.seed},
-                        {"on_bad_image", o.on_bad_image},
+                        {"on_bad_image", pipeline::on_bad_image_name(o.on_bad_image)},
                         {"shard_pairs", o.shard_pairs},
                         {"loader_threads", o.loader_threads}};
     return j.dump();

@@ -24,18 +24,19 @@ namespace {
 TEST(PublicApi, DefaultsAreTheControllers) {
   const ExtractOptions e;
   const pipeline::ExtractOptions ie;
-  EXPECT_EQ(e.split, ie.split);
+  EXPECT_EQ(e.split, data::split_name(ie.split));
   EXPECT_EQ(e.image_size, ie.image_size);
-  EXPECT_EQ(to_string(e.resize), ie.resize);
-  EXPECT_EQ(to_string(e.dtype), ie.dtype);
-  EXPECT_EQ(to_string(e.store_dtype), ie.store_dtype);
-  EXPECT_EQ(e.device.str(), ie.device);
+  EXPECT_EQ(e.resize, ie.resize);
+  EXPECT_EQ(e.dtype, ie.dtype);
+  EXPECT_EQ(e.store_dtype, ie.store_dtype);
+  EXPECT_EQ(e.device, ie.device);
   EXPECT_EQ(e.batch, ie.batch);
   EXPECT_EQ(e.shard.has_value(), !ie.shard.empty());
   EXPECT_EQ(e.pairs_per_scene, ie.pairs_per_scene);
-  EXPECT_EQ(e.subsample == ExtractOptions::Subsample::Uniform ? "uniform" : "balanced", ie.subsample);
+  EXPECT_EQ(e.subsample == ExtractOptions::Subsample::Uniform, ie.subsample == data::SubsampleMode::Uniform);
   EXPECT_EQ(e.seed, ie.seed);
-  EXPECT_EQ(e.on_bad_image == ExtractOptions::OnBadImage::Error ? "error" : "skip", ie.on_bad_image);
+  EXPECT_EQ(e.on_bad_image == ExtractOptions::OnBadImage::Error,
+            ie.on_bad_image == pipeline::ExtractOptions::OnBadImage::Error);
   EXPECT_EQ(e.shard_pairs, ie.shard_pairs);
   EXPECT_EQ(e.loader_threads, ie.loader_threads);
   EXPECT_EQ(e.overlap, ie.overlap);
@@ -43,14 +44,14 @@ TEST(PublicApi, DefaultsAreTheControllers) {
 
   const PredictOptions p;
   const pipeline::PredictOptions ip;
-  EXPECT_EQ(p.snap == PredictOptions::Snap::Off, ip.snap.empty());
-  EXPECT_EQ(p.device.str(), ip.device);
+  EXPECT_EQ(p.snap == PredictOptions::Snap::Off, ip.snap == pipeline::PredictOptions::Snap::Off);
+  EXPECT_EQ(p.device, ip.device);
   EXPECT_EQ(p.batch, ip.batch);
 
   const AlignerOptions a;
   const pipeline::AlignerOptions ia;
-  EXPECT_EQ(a.device.str(), ia.device);
-  EXPECT_EQ(a.dtype.has_value(), !ia.dtype.empty());
+  EXPECT_EQ(a.device, ia.device);
+  EXPECT_EQ(a.dtype, ia.dtype);
   EXPECT_EQ(a.verify_weights, ia.verify_weights);
 }
 
@@ -63,7 +64,7 @@ TEST(PublicApi, TypedChoicesReadAndPrintTheCliSpellings) {
     test::expect_error([&] { Device::parse(bad); },
                        std::string("device \"") + bad + "\": expected cpu, cuda or cuda:N");
   }
-  for (auto d : {ComputeDtype::Auto, ComputeDtype::F32, ComputeDtype::BF16, ComputeDtype::F16})
+  for (auto d : {ComputeDtype::Auto, ComputeDtype::F32, ComputeDtype::BF16, ComputeDtype::F16, ComputeDtype::F64})
     EXPECT_EQ(parse_compute_dtype(to_string(d)), d);
   EXPECT_EQ(parse_compute_dtype("bfloat16"), ComputeDtype::BF16);
   EXPECT_THROW(parse_compute_dtype("f8"), UsageError);

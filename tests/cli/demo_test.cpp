@@ -8,9 +8,9 @@
 #include <fnmatch.h>
 
 #include <cstring>
-#include <map>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <vector>
 
@@ -222,7 +222,7 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
   pipeline::AlignerOptions o;
   o.weights = out_ + "/pi3-small-random.safetensors";
   o.model = out_ + "/run";
-  o.device = test::device_flag();
+  o.device = Device::parse(test::device_flag());
   auto aligner = pipeline::Aligner::load(o);
   const pipeline::Aligner untargeted = aligner;  // copies share the model; each has its own target
   const std::string& goal = images[0];
@@ -258,13 +258,13 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
   same(aligner.align(io::PixelView{bgr.data(), w, h, stride, io::ChannelOrder::BGR}), "BGR buffer, padded rows");
   // A tensor at the store's size is taken as it is.
   auto info = io::read_json_file(out_ + "/run/fold_0/config.json");
-  const io::ImageSize size{info["store"]["image_size"][0].get<int64_t>(), info["store"]["image_size"][1].get<int64_t>()};
+  const io::ImageSize size{info["store"]["image_size"][0].get<int64_t>(),
+                           info["store"]["image_size"][1].get<int64_t>()};
   same(aligner.align(io::load_image(images[1], size)), "tensor at the store's size");
 
   // The goal given as pixels is the same goal.
   auto other = aligner;
-  const at::Tensor goal8 =
-      (io::load_image(goal, {0, 0}) * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
+  const at::Tensor goal8 = (io::load_image(goal, {0, 0}) * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
   other.set_target(io::PixelView{goal8.data_ptr<uint8_t>(), goal8.size(1), goal8.size(0), 0, io::ChannelOrder::RGB});
   same(other.align(images[1]), "goal as a buffer");
 
@@ -276,10 +276,16 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
 
   // Bad input: a clear error, and the target stays.
   test::expect_error([&] { (void)untargeted.align(images[1]); }, "align: no target set");
-  test::expect_error([&] { aligner.set_target(io::PixelView{nullptr, w, h, 0, io::ChannelOrder::RGB}); }, "",
-                     {"goal image", "null"});
-  test::expect_error([&] { (void)aligner.align(io::PixelView{src, w, h, w * 3 - 1, io::ChannelOrder::RGB}); }, "",
-                     {"frame", "stride"});
+  test::expect_error(
+      [&] {
+        aligner.set_target(io::PixelView{nullptr, w, h, 0, io::ChannelOrder::RGB});
+      },
+      "", {"goal image", "null"});
+  test::expect_error(
+      [&] {
+        (void)aligner.align(io::PixelView{src, w, h, w * 3 - 1, io::ChannelOrder::RGB});
+      },
+      "", {"frame", "stride"});
   test::expect_error([&] { (void)aligner.align(at::zeros({4, 8, 8})); }, "", {"frame", "[3, H, W]"});
   same(aligner.align(px), "after the refused calls");
 
@@ -306,7 +312,8 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   fs::create_directories(frames);
   const int n = 4;
   for (int i = 0; i < n; ++i)
-    fs::copy_file(images[static_cast<size_t>(i)], frames / fmt::format("f{:02d}{}", i, fs::path(images[0]).extension().string()));
+    fs::copy_file(images[static_cast<size_t>(i)],
+                  frames / fmt::format("f{:02d}{}", i, fs::path(images[0]).extension().string()));
   test::write_file(frames / "f02b.jpg", "not a jpeg");  // sorts between f02 and f03: frame index 3
   const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
                            shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
@@ -329,9 +336,11 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   EXPECT_FALSE(sum["interrupted"].get<bool>());
   EXPECT_NE(r.err.find("f02b.jpg"), std::string::npos) << r.err;
   // Frame 1's numbers are those of `align` on that frame and the goal.
-  auto a = test::run_cli("align --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
-                         shell_quote(out_ + "/run") + " " + shell_quote((frames / fmt::format("f01{}",
-                         fs::path(images[0]).extension().string())).string()) + " " + shell_quote(goal) + " --json");
+  auto a =
+      test::run_cli("align --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
+                    shell_quote(out_ + "/run") + " " +
+                    shell_quote((frames / fmt::format("f01{}", fs::path(images[0]).extension().string())).string()) +
+                    " " + shell_quote(goal) + " --json");
   ASSERT_EQ(a.exit_code, 0) << a.err;
   auto j = io::parse_json_strict(a.out, "align stdout");
   EXPECT_EQ(v[1]["frame"].get<int>(), 1);
@@ -499,7 +508,8 @@ TEST_F(DemoQuick, AlignRefusesWhatPredictRefusesARunRecordWithoutThePi3Config) {
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
   r = test::run_cli("align --weights " + shell_quote(weights) + " --model " + shell_quote(old) + " " +
-                    shell_quote(out_ + "/data/" + rows[0].image_a) + " " + shell_quote(out_ + "/data/" + rows[0].image_b));
+                    shell_quote(out_ + "/data/" + rows[0].image_a) + " " +
+                    shell_quote(out_ + "/data/" + rows[0].image_b));
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
   EXPECT_NE(r.err.find(old), std::string::npos) << r.err;

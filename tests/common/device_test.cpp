@@ -96,11 +96,12 @@ TEST(Devices, NamesParseAndBadNamesAreUsageErrors) {
 }
 
 TEST(Dtypes, AutoPicksNativeBf16OrFloat32) {
-  EXPECT_EQ(resolve_dtype("auto", c10::kCPU), cpu_info().native_bf16 ? c10::kBFloat16 : c10::kFloat);
-  EXPECT_EQ(resolve_dtype("f64", c10::kCPU), c10::kDouble);
-  EXPECT_THROW(resolve_dtype("f8", c10::kCPU), UsageError);
+  EXPECT_EQ(resolve_dtype(ComputeDtype::Auto, c10::kCPU), cpu_info().native_bf16 ? c10::kBFloat16 : c10::kFloat);
+  EXPECT_EQ(resolve_dtype(parse_compute_dtype("f64"), c10::kCPU), c10::kDouble);
+  EXPECT_THROW(parse_compute_dtype("f8"), UsageError);
   for (const auto& d : cuda_devices())
-    EXPECT_EQ(resolve_dtype("auto", c10::Device(c10::kCUDA, d.index)), d.major >= 8 ? c10::kBFloat16 : c10::kHalf);
+    EXPECT_EQ(resolve_dtype(ComputeDtype::Auto, c10::Device(c10::kCUDA, d.index)),
+              d.major >= 8 ? c10::kBFloat16 : c10::kHalf);
 }
 
 // The adaptive thread count (docs/cpu.md §2) from two readings: the usable cores minus what the others kept busy.

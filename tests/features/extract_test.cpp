@@ -384,8 +384,8 @@ TEST_F(ExtractTest, OverlapAndLoaderThreadsLeaveTheStoreByteIdentical) {
   o.weights = weights();
   o.config = config();
   o.image_size = 56;
-  o.dtype = "f32";
-  o.device = test::device_flag();
+  o.dtype = ComputeDtype::F32;
+  o.device = Device::parse(test::device_flag());
   for (bool overlap : {false, true}) {
     o.overlap = overlap;
     o.out = out.str(overlap ? "api_overlap" : "api_serial");
@@ -511,18 +511,18 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
 }
 
 TEST(ExtractRank, OneGpuPerWorkerFromTheLocalRank) {
-  EXPECT_EQ(worker_device("cuda", 4), "cuda");  // no local rank: as given
+  EXPECT_EQ(worker_device(Device::parse("cuda"), 4).str(), "cuda");  // no local rank: as given
   setenv("SLURM_LOCALID", "2", 1);
-  EXPECT_EQ(worker_device("cuda", 4), "cuda:2");
-  EXPECT_EQ(worker_device("cuda:1", 4), "cuda:1");  // an explicit index wins
-  EXPECT_EQ(worker_device("cpu", 4), "cpu");
-  EXPECT_EQ(worker_device("cuda", 1), "cuda:0");  // each worker sees its own GPU
-  EXPECT_EQ(worker_device("cuda", 0), "cuda");    // no GPU: the device check says so later
-  EXPECT_THROW(worker_device("cuda", 2), UsageError);
+  EXPECT_EQ(worker_device(Device::parse("cuda"), 4).str(), "cuda:2");
+  EXPECT_EQ(worker_device(Device::parse("cuda:1"), 4).str(), "cuda:1");  // an explicit index wins
+  EXPECT_EQ(worker_device(Device::parse("cpu"), 4).str(), "cpu");
+  EXPECT_EQ(worker_device(Device::parse("cuda"), 1).str(), "cuda:0");  // each worker sees its own GPU
+  EXPECT_EQ(worker_device(Device::parse("cuda"), 0).str(), "cuda");    // no GPU: the device check says so later
+  EXPECT_THROW(worker_device(Device::parse("cuda"), 2), UsageError);
   setenv("LOCAL_RANK", "1", 1);  // torchrun's comes first
-  EXPECT_EQ(worker_device("cuda", 4), "cuda:1");
+  EXPECT_EQ(worker_device(Device::parse("cuda"), 4).str(), "cuda:1");
   setenv("LOCAL_RANK", "x", 1);
-  EXPECT_THROW(worker_device("cuda", 4), UsageError);
+  EXPECT_THROW(worker_device(Device::parse("cuda"), 4), UsageError);
   unsetenv("LOCAL_RANK");
   unsetenv("SLURM_LOCALID");
 }

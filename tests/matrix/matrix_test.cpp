@@ -804,6 +804,45 @@ bool can_drop_root() {
 }
 const std::string kAsNobody = "setpriv --reuid=65534 --regid=65534 --clear-groups";
 
+// A choice flag with a value it does not take is a usage error (exit 2) naming the value, raised while the command
+// line is read: before any input is opened (the inputs here exist, so an input check would say something else) and
+// before any output exists. One parser per choice serves every command that has the flag.
+TEST_F(Matrix, BadChoiceFlagIsRefusedWhileTheCommandLineIsRead) {
+  const std::string data = q(suite_->str("data")), w = q(tiny_weights()), c = q(tiny_config());
+  const auto out = tmp_.path() / "out";
+  const std::string extract =
+      "extract --data " + data + " --weights " + w + " --config " + c + " --out " + q(out.string());
+  const std::vector<std::pair<std::string, std::string>> rows = {
+      {extract + " --device gpu", "device \"gpu\": expected cpu, cuda or cuda:N"},
+      {extract + " --dtype f8", "unknown dtype \"f8\": expected auto, f32, bf16, f16 or f64"},
+      {extract + " --store-dtype bf16", "store dtype \"bf16\": expected f16 or f32"},
+      {extract + " --resize nearest", "unknown resize method \"nearest\": expected area or bicubic-aa"},
+      {extract + " --subsample random", "--subsample must be uniform or balanced, got \"random\""},
+      {extract + " --on-bad-image ignore", "--on-bad-image \"ignore\": must be error or skip"},
+      {extract + " --split val", "unknown split \"val\" (expected train or test)"},
+      {"pi3 --weights " + w + " --config " + c + " --images " + data + " --dump " + q(out.string()) + " --dtype half8",
+       "unknown dtype \"half8\""},
+      {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --resize box",
+       "unknown resize method \"box\""},
+      {"predict --features " + q(suite_->str("store")) + " --model " + data + " --out " + q(out.string()) +
+           " --snap nearest",
+       "--snap \"nearest\": the only snapping rule is pairuav"},
+      {"predict --features " + q(suite_->str("store")) + " --model " + data + " --out " + q(out.string()) +
+           " --device cuda:x",
+       "device \"cuda:x\""},
+      {"align --weights " + w + " --model " + data + " " + w + " " + w + " --dtype 16", "unknown dtype \"16\""},
+      {"follow --weights " + w + " --model " + data + " --target " + w + " " + data + " --on-bad-frame retry",
+       "--on-bad-frame 'retry' must be skip or stop"},
+      {"train --features " + q(suite_->str("store")) + " --out " + q(out.string()) + " --device tpu", "device \"tpu\""},
+      {"demo --out " + q(out.string()) + " --device gpu", "device \"gpu\""},
+  };
+  for (const auto& [args, fragment] : rows) {
+    SCOPED_TRACE(args);
+    expect_refused(run(args), 2, {fragment});
+    EXPECT_FALSE(fs::exists(out)) << "an output was made";
+  }
+}
+
 TEST_F(Matrix, PermissionDeniedOnTheOutputFolder) {
   if (!can_drop_root() && ::geteuid() == 0) GTEST_SKIP() << "root without setpriv: permission bits cannot be tested";
   const std::string prefix = ::geteuid() == 0 ? kAsNobody : "";

@@ -68,7 +68,7 @@ void setup_align(CLI::App& app) {
   c->add_option("source", a->source, "source image (current view)")->required();
   c->add_option("target", a->target, "target image")->required();
   add_device_flag(c, o.device);
-  add_dtype_flag(c, o.dtype, true);
+  add_dtype_flag(c, o.dtype);
   add_verify_weights_flag(c, o.verify_weights);
   c->add_flag("--json", a->json_out, "print one JSON object");
   c->callback([a] { run_align(*a); });

@@ -21,15 +21,16 @@ void setup_extract(CLI::App& app) {
   auto* c = app.add_subcommand("extract", "Extract pi3 geometry features of a PairUAV split into a feature store");
   auto o = std::make_shared<pipeline::ExtractOptions>();
   c->add_option("--data", o->data_root, "PairUAV root (holds train/, train_tour/, test/, test_tour/)")->required();
-  c->add_option("--split", o->split, "train | test")->capture_default_str();
+  add_typed_flag(c, "--split", o->split, data::parse_split, data::split_name, "train | test");
   add_weights_flag(c, o->weights)->required();
   add_verify_weights_flag(c, o->verify_weights);
   add_pi3_config_flag(c, o->config);
   c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
   c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
-  c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
+  add_resize_flag(c, o->resize);
   add_dtype_flag(c, o->dtype);
-  c->add_option("--store-dtype", o->store_dtype, "f16 | f32")->capture_default_str();
+  add_typed_flag(
+      c, "--store-dtype", o->store_dtype, parse_store_dtype, [](StoreDtype d) { return to_string(d); }, "f16 | f32");
   c->add_option("--loader-threads", o->loader_threads,
                 "threads decoding the next scene's images while the current one runs (0: 4 on CUDA, 1 on the CPU)")
       ->capture_default_str();
@@ -59,10 +60,11 @@ void setup_extract(CLI::App& app) {
                 "(Kubernetes Indexed Job))");
   c->add_option("--scenes", o->scenes, "only these scene folders");
   c->add_option("--pairs-per-scene", o->pairs_per_scene, "subsample K pairs per scene (0: all)")->capture_default_str();
-  c->add_option("--subsample", o->subsample, "uniform | balanced (over the frame offset)")->capture_default_str();
+  add_typed_flag(c, "--subsample", o->subsample, data::parse_subsample_mode, data::subsample_mode_name,
+                 "uniform | balanced (over the frame offset)");
   c->add_option("--seed", o->seed, "subsampling seed")->capture_default_str();
-  c->add_option("--on-bad-image", o->on_bad_image, "error | skip (record the skipped pairs and go on)")
-      ->capture_default_str();
+  add_typed_flag(c, "--on-bad-image", o->on_bad_image, pipeline::parse_on_bad_image, pipeline::on_bad_image_name,
+                 "error | skip (record the skipped pairs and go on)");
   c->add_option("--shard-pairs", o->shard_pairs, "ordered pairs per shard file at most")->capture_default_str();
   c->callback([o] {
     auto s = pipeline::run_extract(*o);

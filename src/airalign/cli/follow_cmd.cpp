@@ -52,7 +52,7 @@ void setup_follow(CLI::App& app) {
                 "(/dev/video0) or a stream URL (rtsp://, http://: what OpenCV's video I/O opens)")
       ->required();
   add_device_flag(c, a.device);
-  add_dtype_flag(c, a.dtype, true);
+  add_dtype_flag(c, a.dtype);
   add_verify_weights_flag(c, a.verify_weights);
   c->add_option(
        "--rate", o->rate,
@@ -64,9 +64,8 @@ void setup_follow(CLI::App& app) {
   c->add_option("--every", o->every, "align every Nth frame of the source")->capture_default_str();
   c->add_option("--max-frames", o->max_frames, "stop after this many aligned frames (0: the source's end)")
       ->capture_default_str();
-  c->add_option("--on-bad-frame", o->on_bad_frame,
-                "an unreadable or corrupt frame: skip (count it and go on) or stop (exit 1 naming it)")
-      ->capture_default_str();
+  add_typed_flag(c, "--on-bad-frame", o->on_bad_frame, pipeline::parse_on_bad_frame, pipeline::on_bad_frame_name,
+                 "an unreadable or corrupt frame: skip (count it and go on) or stop (exit 1 naming it)");
   c->callback([o] { run_follow_cmd(*o); });
 }
 

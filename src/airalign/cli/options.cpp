@@ -4,20 +4,42 @@
 
 namespace airalign::cli {
 
-CLI::Option* add_device_flag(CLI::App* c, std::string& device) {
-  return c
-      ->add_option("--device", device,
-                   "cpu | cuda | cuda:N (plain cuda: the first GPU; `extract` under a cluster launcher: the worker's "
-                   "local GPU by LOCAL_RANK, SLURM_LOCALID or OMPI_COMM_WORLD_LOCAL_RANK, docs/cluster.md)")
-      ->capture_default_str();
+namespace {
+
+const char* const kDeviceHelp =
+    "cpu | cuda | cuda:N (plain cuda: the first GPU; `extract` under a cluster launcher: the worker's local GPU by "
+    "LOCAL_RANK, SLURM_LOCALID or OMPI_COMM_WORLD_LOCAL_RANK, docs/cluster.md)";
+const char* const kDtypeHelp =
+    "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | f16 | f64";
+
+}  // namespace
+
+CLI::Option* add_device_flag(CLI::App* c, Device& device) {
+  return add_typed_flag(
+      c, "--device", device, Device::parse, [](const Device& d) { return d.str(); }, kDeviceHelp);
 }
 
-CLI::Option* add_dtype_flag(CLI::App* c, std::string& dtype, bool store_default) {
-  auto* o = c->add_option("--dtype", dtype,
-                          "pi3 compute dtype: auto (bf16 where the device runs it natively, else f32) | f32 | bf16 | "
-                          "f16 | f64");
-  if (store_default) return o->default_str("the training store's");
-  return o->capture_default_str();
+CLI::Option* add_device_flag(CLI::App* c, std::string& device) {
+  return add_typed_flag(
+      c, "--device", device, [](const std::string& text) { return Device::parse(text).str(); },
+      [](const std::string& d) { return d; }, kDeviceHelp);
+}
+
+CLI::Option* add_dtype_flag(CLI::App* c, ComputeDtype& dtype) {
+  return add_typed_flag(
+      c, "--dtype", dtype, parse_compute_dtype, [](ComputeDtype d) { return to_string(d); }, kDtypeHelp);
+}
+
+CLI::Option* add_dtype_flag(CLI::App* c, std::optional<ComputeDtype>& dtype) {
+  return add_typed_flag(
+      c, "--dtype", dtype, [](const std::string& text) { return std::optional(parse_compute_dtype(text)); },
+      [](const std::optional<ComputeDtype>& d) { return d ? to_string(*d) : std::string("the training store's"); },
+      kDtypeHelp);
+}
+
+CLI::Option* add_resize_flag(CLI::App* c, Resize& resize) {
+  return add_typed_flag(
+      c, "--resize", resize, parse_resize, [](Resize r) { return to_string(r); }, "area | bicubic-aa");
 }
 
 CLI::Option* add_weights_flag(CLI::App* c, std::string& weights) {

@@ -31,7 +31,7 @@ void setup_pi3(CLI::App& app) {
   in->excludes(im);
   c->add_option("--image-size", o->image_size, "square size images are resized to (multiple of 14)")
       ->capture_default_str();
-  c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
+  add_resize_flag(c, o->resize);
   c->add_option("--dump", o->dump, "output safetensors of intermediates and outputs")->required();
   c->callback([o] {
     const auto s = pipeline::run_pi3_dump(*o);
@@ -68,7 +68,7 @@ void setup_reconstruct(CLI::App& app) {
   c->add_option("--out", o->out, "output folder (points.ply, cameras.json)")->required();
   c->add_option("--image-size", o->image_size, "square size images are resized to (multiple of 14)")
       ->capture_default_str();
-  c->add_option("--resize", o->resize, "area | bicubic-aa")->capture_default_str();
+  add_resize_flag(c, o->resize);
   c->add_option("--conf-threshold", o->conf_threshold, "keep points with sigmoid(conf) above this")
       ->capture_default_str();
   c->callback([o] {

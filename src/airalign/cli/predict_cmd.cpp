@@ -15,9 +15,9 @@ void setup_predict(CLI::App& app) {
   c->add_option("--features", o->features, "feature store (labelled or not)")->required();
   add_model_flag(c, o->model)->required();
   c->add_option("--out", o->out, "output folder")->required();
-  c->add_option("--snap", o->snap,
-                "pairuav: replace each prediction by the labels of the legal PairUAV frame offset that explains it "
-                "best (PairUAV-specific; off by default)");
+  add_typed_flag(c, "--snap", o->snap, pipeline::parse_snap, pipeline::snap_name,
+                 "pairuav: replace each prediction by the labels of the legal PairUAV frame offset that explains it "
+                 "best (PairUAV-specific; off by default)");
   c->add_option("--snap-sigma-heading", o->snap_options.sigma_heading_deg,
                 "σ_h of the snap cost, degrees (default: the run's held-out RMS heading error)");
   c->add_option("--snap-sigma-range", o->snap_options.sigma_range_m,

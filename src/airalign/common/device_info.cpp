@@ -93,18 +93,29 @@ BlasInUse blas_in_use() {
   return b;
 }
 
-c10::ScalarType resolve_dtype(const std::string& name, c10::Device device) {
-  if (name != "auto") return parse_dtype(name);
+c10::ScalarType resolve_dtype(ComputeDtype dtype, c10::Device device) {
+  switch (dtype) {
+    case ComputeDtype::F32:
+      return c10::kFloat;
+    case ComputeDtype::BF16:
+      return c10::kBFloat16;
+    case ComputeDtype::F16:
+      return c10::kHalf;
+    case ComputeDtype::F64:
+      return c10::kDouble;
+    case ComputeDtype::Auto:
+      break;
+  }
   if (device.is_cpu()) return cpu_info().native_bf16 ? c10::kBFloat16 : c10::kFloat;
   for (const auto& d : cuda_devices())
     if (d.index == (device.has_index() ? device.index() : 0)) return d.major >= 8 ? c10::kBFloat16 : c10::kHalf;
   return c10::kFloat;
 }
 
-c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device, const char* who) {
-  const auto t = resolve_dtype(name, device);
+c10::ScalarType choose_compute_dtype(ComputeDtype dtype, c10::Device device, const char* who) {
+  const auto t = resolve_dtype(dtype, device);
   check_dtype_supported(t, device);
-  if (name == "auto")
+  if (dtype == ComputeDtype::Auto)
     spdlog::info("{}: --dtype auto: {} on {} ({})", who, dtype_name(t), device.str(),
                  t == c10::kBFloat16 ? "native bf16 matrix products" : "no native bf16 here");
   else if (t == c10::kBFloat16 && device.is_cpu() && !cpu_info().native_bf16)

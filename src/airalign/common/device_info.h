@@ -3,6 +3,8 @@
 // `airalign info` prints it (pipeline/runtime_info.h puts the pieces together); benchmarks and tests use them.
 #pragma once
 
+#include "airalign/types.h"
+
 #include <c10/core/Device.h>
 #include <c10/core/ScalarType.h>
 #include <nlohmann/json.hpp>
@@ -63,13 +65,13 @@ struct BlasInUse {
 };
 BlasInUse blas_in_use();
 
-// --dtype: f32 | f64 | bf16 | f16, or "auto": bf16 where `device` runs it natively (a CPU with avx512_bf16 or AMX;
+// The scalar type of a compute dtype; Auto: bf16 where `device` runs it natively (a CPU with avx512_bf16 or AMX;
 // CUDA compute capability >= 8.0), f16 on an older CUDA GPU, else f32.
-c10::ScalarType resolve_dtype(const std::string& name, c10::Device device);
+c10::ScalarType resolve_dtype(ComputeDtype dtype, c10::Device device);
 
-// The π³ compute dtype of a command: resolve_dtype(name), checked to run on `device`, with the choice said in the
-// log (for "auto") and a warning when bf16 is asked for on a CPU without native bf16 (it is emulated there, about
-// 3x slower than f32). `who` names the command in the messages.
-c10::ScalarType choose_compute_dtype(const std::string& name, c10::Device device, const char* who);
+// The π³ compute dtype of a command: resolve_dtype, checked to run on `device`, with the choice said in the log (for
+// auto) and a warning when bf16 is asked for on a CPU without native bf16 (it is emulated there, about 3x slower than
+// f32). `who` names the command in the messages.
+c10::ScalarType choose_compute_dtype(ComputeDtype dtype, c10::Device device, const char* who);
 
 }  // namespace airalign

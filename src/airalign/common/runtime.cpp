@@ -172,6 +172,10 @@ c10::Device parse_device(const std::string& name) {
   return d;
 }
 
+c10::Device parse_device(const Device& device) {
+  return parse_device(device.str());
+}
+
 c10::ScalarType parse_dtype(const std::string& name) {
   if (name == "f32" || name == "float32" || name == "fp32") return c10::kFloat;
   if (name == "f64" || name == "float64" || name == "fp64") return c10::kDouble;

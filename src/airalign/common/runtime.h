@@ -1,6 +1,8 @@
 // Process-wide runtime set-up and the device/dtype vocabulary shared by every command.
 #pragma once
 
+#include "airalign/types.h"
+
 #include <c10/core/Device.h>
 #include <c10/core/ScalarType.h>
 
@@ -16,9 +18,9 @@ int configure_threads();
 
 // With an automatic thread count (and AIRALIGN_ADAPT_THREADS not 0): the usable cores minus the cores that other
 // processes kept busy since the last evaluation (user + system time of /proc/stat, this process's own CPU time taken
-// out; a core counts as taken from 0.75 of it on), at least 1. Evaluated at most every 2 s and after at least 0.1 s of measurement; the long loops call it (per
-// scene in extraction, per epoch in training, per image batch in align). A change is logged. Main thread only.
-// Returns the thread count in use.
+// out; a core counts as taken from 0.75 of it on), at least 1. Evaluated at most every 2 s and after at least 0.1 s of
+// measurement; the long loops call it (per scene in extraction, per epoch in training, per image batch in align). A
+// change is logged. Main thread only. Returns the thread count in use.
 int adapt_threads();
 
 // One reading of the CPU time spent on the cores this process may use, for adapt_threads().
@@ -34,6 +36,7 @@ int threads_beside_others(int cores, const CpuSample& before, const CpuSample& a
 // Parses "cpu", "cuda", "cuda:1"; fails clearly (exit 1) when this libtorch has no CUDA or no such GPU. For CUDA it
 // also turns TF32 off, so that f32 computes in f32.
 c10::Device parse_device(const std::string& name);
+c10::Device parse_device(const Device& device);  // the same checks, for a device parsed already
 
 // Parses f32 | f64 | bf16 | f16 (also float32, float64, bfloat16, float16).
 c10::ScalarType parse_dtype(const std::string& name);

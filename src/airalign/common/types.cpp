@@ -28,10 +28,11 @@ std::string Device::str() const {
 
 ComputeDtype parse_compute_dtype(const std::string& text) {
   if (text == "auto") return ComputeDtype::Auto;
-  if (text == "f32" || text == "float32") return ComputeDtype::F32;
+  if (text == "f32" || text == "float32" || text == "fp32") return ComputeDtype::F32;
   if (text == "bf16" || text == "bfloat16") return ComputeDtype::BF16;
-  if (text == "f16" || text == "float16") return ComputeDtype::F16;
-  usage_fail("dtype \"{}\": expected auto, f32, bf16 or f16", text);
+  if (text == "f16" || text == "float16" || text == "fp16" || text == "half") return ComputeDtype::F16;
+  if (text == "f64" || text == "float64" || text == "fp64") return ComputeDtype::F64;
+  usage_fail("unknown dtype \"{}\": expected auto, f32, bf16, f16 or f64", text);
 }
 
 std::string to_string(ComputeDtype d) {
@@ -44,6 +45,8 @@ std::string to_string(ComputeDtype d) {
       return "bf16";
     case ComputeDtype::F16:
       return "f16";
+    case ComputeDtype::F64:
+      return "f64";
   }
   return "?";
 }
@@ -60,8 +63,8 @@ std::string to_string(StoreDtype d) {
 
 Resize parse_resize(const std::string& text) {
   if (text == "area") return Resize::Area;
-  if (text == "bicubic-aa") return Resize::BicubicAA;
-  usage_fail("resize \"{}\": expected area or bicubic-aa", text);
+  if (text == "bicubic-aa" || text == "bicubic") return Resize::BicubicAA;
+  usage_fail("unknown resize method \"{}\": expected area or bicubic-aa", text);
 }
 
 std::string to_string(Resize r) {

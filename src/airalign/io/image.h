@@ -3,6 +3,8 @@
 // message (the core needs no OpenCV).
 #pragma once
 
+#include "airalign/types.h"
+
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
@@ -10,13 +12,16 @@
 
 namespace airalign::io {
 
-enum class ResizeMethod {
-  Area,       // OpenCV INTER_AREA: pixel-area averaging, antialiased when shrinking (the default)
-  BicubicAA,  // antialiased bicubic (PIL-style, a = -0.5), by libtorch's kernel, clamped to [0, 1]
-};
-
-ResizeMethod parse_resize_method(const std::string& s);  // "area" | "bicubic-aa"
-std::string resize_method_name(ResizeMethod m);
+// How images are resized to π³'s input: the public choice (airalign/types.h). Area: OpenCV INTER_AREA, pixel-area
+// averaging, antialiased when shrinking (the default); BicubicAA: antialiased bicubic (PIL-style, a = -0.5), by
+// libtorch's kernel, clamped to [0, 1].
+using ResizeMethod = Resize;
+inline ResizeMethod parse_resize_method(const std::string& s) {
+  return parse_resize(s);
+}  // "area" | "bicubic-aa"
+inline std::string resize_method_name(ResizeMethod m) {
+  return to_string(m);
+}
 
 struct ImageSize {
   int64_t height = 0, width = 0;

@@ -529,7 +529,7 @@ AblationResult run_ablation(const AblationOptions& o) {
         po.features = o.test;
         po.model = (out / p.rel).string();
         po.out = (out / "predict" / p.rel).string();
-        po.device = p.cfg.device;
+        po.device = Device::parse(p.cfg.device);
         po.batch = p.cfg.eval_batch;
         run_predict(po);
         const auto pred = eval::load_pair_table(fs::path(po.out) / "predictions.csv");

@@ -15,8 +15,8 @@
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors_file.h"
-#include "airalign/pi3/model.h"
 #include "airalign/pi3/config_resolve.h"
+#include "airalign/pi3/model.h"
 
 namespace airalign::pipeline {
 
@@ -39,8 +39,6 @@ double ms_since(std::chrono::steady_clock::time_point& t0) {
 void AlignerOptions::validate() const {
   if (weights.empty()) usage_fail("align: --weights is required (the pi3 checkpoint the heads were trained on)");
   if (model.empty()) usage_fail("align: --model is required (the training run folder)");
-  if (device.empty()) usage_fail("align: --device must not be empty (cpu, cuda or cuda:N)");
-  if (!dtype.empty() && dtype != "auto") parse_dtype(dtype);  // names the bad value
 }
 
 struct Aligner::Impl {
@@ -82,7 +80,7 @@ Aligner Aligner::load(const AlignerOptions& o) {
   if (io::require_string(info, "feature_recipe", what) != features::kFeatureRecipe)
     fail("{}: the heads were trained on features \"{}\"; this airalign makes \"{}\"", o.model,
          info.at("feature_recipe").get<std::string>(), features::kFeatureRecipe);
-  auto dtype = choose_compute_dtype(o.dtype.empty() ? train_dtype : o.dtype, impl->device, "align");
+  auto dtype = choose_compute_dtype(o.dtype ? *o.dtype : parse_compute_dtype(train_dtype), impl->device, "align");
   if (dtype_name(dtype) != train_dtype)
     spdlog::warn(
         "align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "

@@ -26,8 +26,11 @@
 #include <memory>
 #include <string>
 
+#include <optional>
+
 #include "airalign/align/ensemble.h"
 #include "airalign/io/image.h"
+#include "airalign/types.h"
 
 namespace airalign::pipeline {
 
@@ -35,8 +38,8 @@ struct AlignerOptions {
   std::string weights;  // π³ checkpoint the heads were trained on
   std::string config;   // π³ config JSON (default: from the checkpoint, docs/pi3.md §9)
   std::string model;    // training run folder (the --out of `airalign train`)
-  std::string device = "cpu";
-  std::string dtype;  // π³ compute dtype; "" = the training store's
+  Device device;
+  std::optional<ComputeDtype> dtype;  // π³ compute dtype; none: the training store's
   // Read the whole checkpoint to hash it even when the hash cache knows the file unchanged (common/hash_cache.h).
   bool verify_weights = false;
 

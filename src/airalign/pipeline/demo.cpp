@@ -40,8 +40,6 @@ using io::json;
 
 void DemoOptions::validate() const {
   if (out.empty()) usage_fail("demo: --out must not be empty");
-  if (device.empty()) usage_fail("demo: --device must not be empty (cpu, cuda or cuda:N)");
-  if (dtype != "auto") parse_dtype(dtype);
   for (auto [v, name] : {std::pair{train_scenes, "--train-scenes"}, std::pair{test_scenes, "--test-scenes"},
                          std::pair{frames, "--frames"}, std::pair{synth_size, "--synth-size"}})
     if (v < 0) usage_fail("demo: {} {}: must be >= 0 (0: the preset's)", name, v);
@@ -174,13 +172,13 @@ void extract_features(Demo& d) {
   const auto& so = d.so;
   const auto& weights = d.weights;
   const auto t0 = std::chrono::steady_clock::now();
-  for (const char* split : {"train", "test"}) {
+  for (const auto split : {data::Split::Train, data::Split::Test}) {
     pipeline::ExtractOptions e;
     e.data_root = so.out_dir.string();
     e.split = split;
     e.weights = weights;
     e.config = o.config;
-    e.out = (out / "features" / split).string();
+    e.out = (out / "features" / data::split_name(split)).string();
     e.image_size = p.image_size;
     e.device = o.device;
     e.dtype = o.dtype;
@@ -188,7 +186,7 @@ void extract_features(Demo& d) {
     e.shard = "0/1";
     auto s = pipeline::run_extract(e);
     spdlog::info("demo: [3/6] {} features: {} pairs written ({} decoder runs, {} encoder images) at {:.1f} pairs/s{}",
-                 split, s.pairs_written, s.decoder_runs, s.encoder_images, s.pairs_per_second,
+                 data::split_name(split), s.pairs_written, s.decoder_runs, s.encoder_images, s.pairs_per_second,
                  s.shards_already ? fmt::format("; {} shard(s) were already complete", s.shards_already) : "");
   }
   d.timings["extract_s"] = demo_since(t0);
@@ -205,7 +203,7 @@ void train_heads(Demo& d) {
   tc.heads.hidden = p.hidden;
   tc.batch = p.batch;
   tc.seed = o.seed;
-  tc.device = o.device;
+  tc.device = o.device.str();
   d.run_dir = (out / "run").string();
   d.ts = pipeline::train_from_store((out / "features" / "train").string(), d.run_dir, tc);
   d.timings["train_s"] = demo_since(t0);
@@ -460,8 +458,8 @@ json demo_summary(const Demo& d) {
         {"batch", p.batch},
         {"folds", tc.folds},
         {"seed", o.seed},
-        {"device", o.device},
-        {"dtype", o.dtype},
+        {"device", o.device.str()},
+        {"dtype", to_string(o.dtype)},
         {"ablate", o.ablate}}},
       {"beats_baseline", ens.score < base.score},
       {"align_example", d.align_example},

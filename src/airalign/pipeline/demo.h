@@ -8,11 +8,15 @@
 #include <cstdint>
 #include <string>
 
+#include "airalign/types.h"
+
 namespace airalign::pipeline {
 
 struct DemoOptions {
   std::string out = "airalign-demo";
-  std::string weights, config, device = "cpu", dtype = "auto";
+  std::string weights, config;
+  Device device;
+  ComputeDtype dtype = ComputeDtype::Auto;
   bool quick = false;
   bool ablate = false;  // also run the paper's ablation rows on the demo's stores (pipeline/ablation.h)
   int64_t ablate_seeds = 1;

@@ -97,18 +97,19 @@ std::pair<int, int> resolve_rank(const std::string& shard_arg) {
   return {rank, world};
 }
 
-std::string worker_device(const std::string& device, int64_t cuda_devices) {
-  if (device != "cuda" || cuda_devices < 1) return device;  // an explicit index, the CPU, or no GPU to pick from
+Device worker_device(const Device& device, int64_t cuda_devices) {
+  // An explicit index, the CPU, or no GPU to pick from.
+  if (device != Device::cuda() || cuda_devices < 1) return device;
   for (const char* var : {"LOCAL_RANK", "SLURM_LOCALID", "OMPI_COMM_WORLD_LOCAL_RANK", "MPI_LOCALRANKID"}) {
     const char* v = std::getenv(var);
     if (!v || !*v) continue;
     const int64_t local = parse_worker_number(v, var);
     // One visible GPU: the launcher has given each worker its own (CUDA_VISIBLE_DEVICES), whatever its local rank.
-    if (cuda_devices == 1) return "cuda:0";
+    if (cuda_devices == 1) return Device::cuda(0);
     if (local >= cuda_devices)
       usage_fail("{}={} but this node shows {} CUDA devices: run at most one worker per GPU, or pass --device cuda:N",
                  var, local, cuda_devices);
-    return fmt::format("cuda:{}", local);
+    return Device::cuda(static_cast<int>(local));
   }
   return device;
 }
@@ -193,23 +194,23 @@ void ExtractOptions::validate() const {
   if (data_root.empty()) usage_fail("extract: --data is required (the PairUAV root)");
   if (weights.empty()) usage_fail("extract: --weights is required (the pi3 checkpoint)");
   if (out.empty()) usage_fail("extract: --out is required (the feature store folder)");
-  if (split != "train" && split != "test") usage_fail("extract: --split \"{}\": must be train or test", split);
   if (image_size < 14 || image_size % 14 != 0 || image_size > 14 * 1000)
     usage_fail("extract: --image-size {}: must be a multiple of 14 (the patch size), 14..14000", image_size);
-  io::parse_resize_method(resize);
-  if (dtype != "auto") parse_dtype(dtype);
-  if (store_dtype != "f16" && store_dtype != "f32")
-    usage_fail("extract: --store-dtype \"{}\": must be f16 or f32", store_dtype);
-  if (device.empty()) usage_fail("extract: --device must not be empty (cpu, cuda or cuda:N)");
   if (batch < 0) usage_fail("extract: --batch {}: must be at least 1 (or auto)", batch);
   if (loader_threads < 0 || loader_threads > 256)
     usage_fail("extract: --loader-threads {}: must be 0 (auto) .. 256", loader_threads);
   if (shard_pairs < 2) usage_fail("extract: --shard-pairs {}: must be at least 2", shard_pairs);
   if (pairs_per_scene < 0) usage_fail("extract: --pairs-per-scene {}: must be >= 0 (0: all)", pairs_per_scene);
-  if (subsample != "uniform" && subsample != "balanced")
-    usage_fail("extract: --subsample \"{}\": must be uniform or balanced", subsample);
-  if (on_bad_image != "error" && on_bad_image != "skip")
-    usage_fail("extract: --on-bad-image \"{}\": must be error or skip", on_bad_image);
+}
+
+ExtractOptions::OnBadImage parse_on_bad_image(const std::string& text) {
+  if (text == "error") return ExtractOptions::OnBadImage::Error;
+  if (text == "skip") return ExtractOptions::OnBadImage::Skip;
+  usage_fail("extract: --on-bad-image \"{}\": must be error or skip", text);
+}
+
+const char* on_bad_image_name(ExtractOptions::OnBadImage v) {
+  return v == ExtractOptions::OnBadImage::Error ? "error" : "skip";
 }
 
 namespace {
@@ -232,15 +233,10 @@ data::PairIndex load_split(const ExtractOptions& o, data::Split split) {
   data::IndexOptions io_opts;
   io_opts.scenes = o.scenes;
   io_opts.pairs_per_scene = o.pairs_per_scene;
-  if (o.subsample == "uniform")
-    io_opts.subsample = data::SubsampleMode::Uniform;
-  else if (o.subsample == "balanced")
-    io_opts.subsample = data::SubsampleMode::Balanced;
-  else
-    usage_fail("--subsample must be uniform or balanced, got \"{}\"", o.subsample);
+  io_opts.subsample = o.subsample;
   io_opts.seed = o.seed;
   auto index = data::load_pair_index(o.data_root, split, io_opts);
-  if (index.pairs.empty()) fail("{}: the {} split selects no pairs", o.data_root, o.split);
+  if (index.pairs.empty()) fail("{}: the {} split selects no pairs", o.data_root, data::split_name(split));
   return index;
 }
 
@@ -263,16 +259,16 @@ StoreSpec make_spec(const ExtractOptions& o, data::Split split, const data::Pair
   spec.backbone_config = loaded.config.config.to_json();
   spec.backbone_config_source = loaded.config.source;
   spec.compute_dtype = dtype_name(dtype);
-  spec.store_dtype = o.store_dtype;
+  spec.store_dtype = to_string(o.store_dtype);
   spec.cam_dim = 2 * fx.cam_dim();
   spec.pts_dim = 2 * fx.pts_dim();
   spec.labels = split == data::Split::Train;
   spec.selection = {{"scenes", o.scenes.empty() ? json("all") : json(o.scenes)},
                     {"pairs_per_scene", o.pairs_per_scene},
-                    {"subsample", o.subsample},
+                    {"subsample", data::subsample_mode_name(o.subsample)},
                     {"seed", o.seed},
                     {"shard_pairs", o.shard_pairs},
-                    {"on_bad_image", o.on_bad_image},
+                    {"on_bad_image", on_bad_image_name(o.on_bad_image)},
                     {"total_pairs", index.total_pairs}};  // pairs of the whole split: a subset store can be told
   for (const auto& p : index.pairs) {
     if (spec.labels && !p.has_label) fail("{}: training pair without labels", index.path(p.json_path));
@@ -337,7 +333,7 @@ DecodedScene decode_scene(const FeatureExtractor& fx, const data::PairIndex& ind
   for (size_t i = 0; i < sp->images.size(); ++i) {
     const auto& img = sp->images[i];
     if (errors[i]) {
-      if (o.on_bad_image == "error") std::rethrow_exception(errors[i]);
+      if (o.on_bad_image == ExtractOptions::OnBadImage::Error) std::rethrow_exception(errors[i]);
       spdlog::warn("extract: skipping pairs with {}: {}", img, why[i]);
       d.bad[img] = why[i];
       continue;
@@ -412,15 +408,15 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   ExtractSummary sum;
   std::tie(sum.rank, sum.world) = resolve_rank(o.shard);
   o.validate();
-  const std::string device_s = worker_device(o.device, static_cast<int64_t>(torch::cuda::device_count()));
-  if (device_s != o.device)
-    spdlog::info("extract: worker {}/{} runs on {} (its local rank)", sum.rank, sum.world, device_s);
-  auto device = parse_device(device_s);
+  const Device worker = worker_device(o.device, static_cast<int64_t>(torch::cuda::device_count()));
+  if (worker != o.device)
+    spdlog::info("extract: worker {}/{} runs on {} (its local rank)", sum.rank, sum.world, worker.str());
+  auto device = parse_device(worker);
   auto dtype = choose_compute_dtype(o.dtype, device, "extract");
-  auto resize = io::parse_resize_method(o.resize);
+  const auto resize = o.resize;
   if (!io::image_support_built())
     spdlog::warn("extract: this airalign was built without OpenCV: it reads binary PNM images only (.ppm, .pgm)");
-  const auto split = data::parse_split(o.split);
+  const auto split = o.split;
   const auto index = load_split(o, split);
 
   // Only the feature path's weights: the confidence decoder and the pixel and pose heads are never run here.

@@ -9,23 +9,31 @@
 #include <utility>
 #include <vector>
 
+#include "airalign/data/pairuav.h"
+#include "airalign/types.h"
+
 namespace airalign::pipeline {
 
 struct ExtractOptions {
-  std::string data_root, split = "train", weights, config, out;
+  std::string data_root;
+  data::Split split = data::Split::Train;
+  std::string weights, config, out;
   int64_t image_size = 448;
-  std::string resize = "area";
-  std::string dtype = "auto", store_dtype = "f16", device = "cpu";  // dtype: auto = bf16 where native, else f32
+  Resize resize = Resize::Area;
+  ComputeDtype dtype = ComputeDtype::Auto;  // auto: bf16 where native, else f32
+  StoreDtype store_dtype = StoreDtype::F16;
+  Device device;
   int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch); 0: auto (auto_batch)
   std::string shard;  // "i/N"; empty: from the launcher's environment (resolve_rank), else 0/1
   std::vector<std::string> scenes;
   int64_t pairs_per_scene = 0;
-  std::string subsample = "uniform";
+  data::SubsampleMode subsample = data::SubsampleMode::Uniform;
   uint64_t seed = 0;
-  std::string on_bad_image = "error";  // error | skip
-  int64_t shard_pairs = 2916;          // ordered pairs per shard file at most
-  int loader_threads = 0;              // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
-  bool overlap = true;  // false (--no-overlap): decode each scene and write each shard in line with the backbone
+  enum class OnBadImage { Error, Skip };  // skip: record the pairs of a bad image as skipped and go on
+  OnBadImage on_bad_image = OnBadImage::Error;
+  int64_t shard_pairs = 2916;  // ordered pairs per shard file at most
+  int loader_threads = 0;      // threads decoding the next scene's images; 0: 4 on CUDA, 1 on the CPU
+  bool overlap = true;         // false (--no-overlap): decode each scene and write each shard in line with the backbone
   bool verify_weights = false;  // hash the whole checkpoint even when the hash cache knows it (common/hash_cache.h)
 
   // Fails (UsageError) naming the option and the value when one is missing or out of range; run_extract calls it
@@ -54,7 +62,10 @@ std::pair<int, int> resolve_rank(const std::string& shard_arg);
 // The device of this worker: plain "cuda" becomes cuda:<local rank> (LOCAL_RANK, SLURM_LOCALID,
 // OMPI_COMM_WORLD_LOCAL_RANK or MPI_LOCALRANKID) when the node shows several GPUs, cuda:0 when it shows one (the
 // launcher has isolated them); any other value is returned as given. A local rank beyond the GPUs is refused.
-std::string worker_device(const std::string& device, int64_t cuda_devices);
+Device worker_device(const Device& device, int64_t cuda_devices);
+// "error" | "skip"; else a UsageError naming the value.
+ExtractOptions::OnBadImage parse_on_bad_image(const std::string& text);
+const char* on_bad_image_name(ExtractOptions::OnBadImage v);
 
 ExtractSummary run_extract(const ExtractOptions& o);
 

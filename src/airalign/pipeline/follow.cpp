@@ -127,8 +127,16 @@ void FollowOptions::validate() const {
     usage_fail("follow: --no-drop and --rate contradict each other (a folder at a rate is a live source)");
   if (every < 1) usage_fail("follow: --every {} must be >= 1", every);
   if (max_frames < 0) usage_fail("follow: --max-frames {} must be >= 0 (0 = to the source's end)", max_frames);
-  if (on_bad_frame != "skip" && on_bad_frame != "stop")
-    usage_fail("follow: --on-bad-frame '{}' must be skip or stop", on_bad_frame);
+}
+
+FollowOptions::OnBadFrame parse_on_bad_frame(const std::string& text) {
+  if (text == "skip") return FollowOptions::OnBadFrame::Skip;
+  if (text == "stop") return FollowOptions::OnBadFrame::Stop;
+  usage_fail("follow: --on-bad-frame '{}' must be skip or stop", text);
+}
+
+std::string on_bad_frame_name(FollowOptions::OnBadFrame v) {
+  return v == FollowOptions::OnBadFrame::Skip ? "skip" : "stop";
 }
 
 namespace {
@@ -312,7 +320,7 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
     auto f = box.take(stop);
     if (!f) break;
     if (!f->error.empty()) {
-      if (o.on_bad_frame == "stop") fail("follow: frame {}: {}", f->index, f->error);
+      if (o.on_bad_frame == FollowOptions::OnBadFrame::Stop) fail("follow: frame {}: {}", f->index, f->error);
       ++sum.skipped;
       spdlog::warn("follow: frame {} skipped: {}", f->index, f->error);
       continue;

@@ -29,7 +29,8 @@ struct FollowOptions {
   bool no_drop = false;    // standard input or a camera read at the aligner's pace: every frame aligned, none dropped
   int64_t every = 1;       // align every Nth frame of the source (the others are passed over, not dropped)
   int64_t max_frames = 0;  // stop after this many aligned frames (0: the source's end)
-  std::string on_bad_frame = "skip";  // skip (count it, go on) | stop (exit 1 naming the frame)
+  enum class OnBadFrame { Skip, Stop };  // skip: count it and go on; stop: exit 1 naming the frame
+  OnBadFrame on_bad_frame = OnBadFrame::Skip;
 
   void validate() const;  // UsageError naming the option
 };
@@ -45,6 +46,10 @@ struct FollowSummary {
 
 // Runs the loop, writing one JSON line per frame and the summary line to `out`; stops at the source's end, after
 // max_frames, or when `stop` turns true (the CLI sets it from SIGINT/SIGTERM). `in` is read for "-".
+// --on-bad-frame: "skip" | "stop"; else a UsageError naming the value.
+FollowOptions::OnBadFrame parse_on_bad_frame(const std::string& text);
+std::string on_bad_frame_name(FollowOptions::OnBadFrame v);
+
 FollowSummary run_follow(const FollowOptions& options, std::istream& in, std::ostream& out,
                          const std::atomic<bool>& stop);
 

@@ -31,11 +31,10 @@ pi3::LoadedPi3 load_model(const Pi3RunOptions& a) {
   return loaded;
 }
 
-at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, const std::string& resize) {
+at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, Resize resize) {
   if (paths.empty()) usage_fail("--images needs at least one image");
-  auto method = io::parse_resize_method(resize);
   std::vector<at::Tensor> views;
-  for (const auto& p : paths) views.push_back(io::load_image(p, {size, size}, method));
+  for (const auto& p : paths) views.push_back(io::load_image(p, {size, size}, resize));
   return at::stack(views).unsqueeze(0);  // [1, N, 3, H, W]
 }
 
@@ -83,7 +82,7 @@ Pi3DumpSummary run_pi3_dump(const Pi3DumpOptions& o) {
                          {"weights_size", std::to_string(fs::file_size(o.model.weights))},
                          {"config_source", loaded.config.source},
                          {"input", o.input.empty() ? fmt::format("{} image(s) resized to {} ({})", o.images.size(),
-                                                                 o.image_size, o.resize)
+                                                                 o.image_size, to_string(o.resize))
                                                    : "--input " + fs::path(o.input).filename().string()},
                          {"airalign_config", loaded.config.config.to_json().dump()}});
   s.views = imgs.size(0) * imgs.size(1);
@@ -132,7 +131,7 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
                               {"weights_size", fs::file_size(o.model.weights)},
                               {"config_source", loaded.config.source},
                               {"image_size", o.image_size},
-                              {"resize_method", o.resize},
+                              {"resize_method", to_string(o.resize)},
                               {"dtype", dtype_name(prec.compute)},
                               {"device", prec.device.str()}};
   auto r = pi3::write_reconstruction(o.out, o.images, imgs[0], out, o.conf_threshold, made_with);

@@ -8,12 +8,15 @@
 #include <vector>
 
 #include "airalign/pi3/config.h"
+#include "airalign/types.h"
 
 namespace airalign::pipeline {
 
 // Which π³ to load, in which dtype, on which device (the --weights/--config/--dtype/--device flags).
 struct Pi3RunOptions {
-  std::string weights, config, dtype = "auto", device = "cpu";
+  std::string weights, config;
+  ComputeDtype dtype = ComputeDtype::Auto;
+  Device device;
 };
 
 struct Pi3DumpOptions {
@@ -21,7 +24,7 @@ struct Pi3DumpOptions {
   std::string input;                // safetensors with `images` [B, N, 3, H, W] in [0, 1]; or
   std::vector<std::string> images;  // image files, one view each (one view-set)
   int64_t image_size = 448;
-  std::string resize = "area";
+  Resize resize = Resize::Area;
   std::string dump;  // output safetensors
 
   void validate() const;
@@ -56,7 +59,7 @@ struct ReconstructOptions {
   std::vector<std::string> images;  // two or more views of one scene
   std::string out;                  // folder: points.ply, cameras.json
   int64_t image_size = 448;
-  std::string resize = "area";
+  Resize resize = Resize::Area;
   double conf_threshold = 0.1;  // keep points with sigmoid(conf) above this
 };
 

@@ -134,14 +134,22 @@ class Staging {
 
 }  // namespace
 
+PredictOptions::Snap parse_snap(const std::string& text) {
+  if (text == "pairuav") return PredictOptions::Snap::PairUAV;
+  if (text.empty() || text == "off") return PredictOptions::Snap::Off;
+  usage_fail("predict: --snap \"{}\": the only snapping rule is pairuav", text);
+}
+
+std::string snap_name(PredictOptions::Snap s) {
+  return s == PredictOptions::Snap::PairUAV ? "pairuav" : "off";
+}
+
 void PredictOptions::validate() const {
   if (features.empty()) usage_fail("predict: --features is required (the feature store)");
   if (model.empty()) usage_fail("predict: --model is required (the training run folder)");
   if (out.empty()) usage_fail("predict: --out is required (the output folder)");
-  if (!snap.empty() && snap != "pairuav") usage_fail("predict: --snap \"{}\": the only snapping rule is pairuav", snap);
   if (!(snap_options.sigma_heading_deg >= 0) || !(snap_options.sigma_range_m >= 0))
     usage_fail("predict: --snap-sigma-heading / --snap-sigma-range must be >= 0 (0: the run's held-out RMS errors)");
-  if (device.empty()) usage_fail("predict: --device must not be empty (cpu, cuda or cuda:N)");
   if (batch < 1) usage_fail("predict: --batch {}: must be at least 1", batch);
 }
 
@@ -156,7 +164,7 @@ PredictResult run_predict(const PredictOptions& o) {
   if (test_store) check_covers_split(t, o.features);  // before any work or output
 
   SnapOptions snap = o.snap_options;
-  if (o.snap == "pairuav" && (snap.sigma_heading_deg <= 0 || snap.sigma_range_m <= 0)) {
+  if (o.snap == PredictOptions::Snap::PairUAV && (snap.sigma_heading_deg <= 0 || snap.sigma_range_m <= 0)) {
     const auto& rms = ens.summary().value("heldout_rms", json::object());
     if (!rms.contains("heading_deg") || !rms.contains("range_m"))
       fail(
@@ -179,7 +187,7 @@ PredictResult run_predict(const PredictOptions& o) {
       ++res.self_pairs;
       continue;
     }
-    if (o.snap == "pairuav") {
+    if (o.snap == PredictOptions::Snap::PairUAV) {
       auto s = snap_pairuav(b.heading_deg[i], b.range_m[i], snap);
       snapped += (s.heading != b.heading_deg[i] || s.range != b.range_m[i]);
       b.heading_deg[i] = s.heading;
@@ -193,13 +201,13 @@ PredictResult run_predict(const PredictOptions& o) {
                {"split", t.spec.split},
                {"rows", res.rows},
                {"self_pairs", res.self_pairs},
-               {"snap", o.snap.empty() ? json(nullptr) : json(o.snap)},
+               {"snap", o.snap == PredictOptions::Snap::Off ? json(nullptr) : json(snap_name(o.snap))},
                {"device", device.str()},
                {"batch", o.batch},
                {"run_identity", ens.summary().value("identity", json(nullptr))}};
   for (const auto& m : ens.members())
     info["members"].push_back({{"fold", m.fold}, {"epoch", m.epoch}, {"score", m.score}});
-  if (!o.snap.empty()) {
+  if (o.snap != PredictOptions::Snap::Off) {
     info["snap_sigma"] = {{"heading_deg", snap.sigma_heading_deg}, {"range_m", snap.sigma_range_m}};
     // what "pairuav" means: the offsets two of PairUAV's 54 frames can give (docs/pairuav.md §3.2)
     info["snap_frames"] = 54;
@@ -244,8 +252,8 @@ PredictResult run_predict(const PredictOptions& o) {
   files.push_back("predict.json");
   stage.commit(files, stale);
   spdlog::info("predict: {} pairs ({} self-pairs set to 0 0{}) -> {}{}", res.rows, res.self_pairs,
-               o.snap.empty() ? "" : fmt::format(", {} snapped to a legal frame offset", snapped), o.out,
-               test_store ? " (predictions.csv, result.txt, submission.zip)" : " (predictions.csv)");
+               o.snap == PredictOptions::Snap::Off ? "" : fmt::format(", {} snapped to a legal frame offset", snapped),
+               o.out, test_store ? " (predictions.csv, result.txt, submission.zip)" : " (predictions.csv)");
   if (test_store && res.rows != 2773116 && t.spec.split == "test")
     spdlog::warn("predict: result.txt has {} rows; the PairUAV test set has 2,773,116 (docs/pairuav.md §4)", res.rows);
   return res;

@@ -16,15 +16,18 @@
 
 #include "airalign/align/snap.h"
 
+#include "airalign/types.h"
+
 namespace airalign::pipeline {
 
 struct PredictOptions {
-  std::string features;  // STORE
-  std::string model;     // RUN (the --out of `airalign train`)
-  std::string out;       // DIR
-  std::string snap;      // "" (off) | "pairuav"
+  std::string features;              // STORE
+  std::string model;                 // RUN (the --out of `airalign train`)
+  std::string out;                   // DIR
+  enum class Snap { Off, PairUAV };  // PairUAV: snap to the dataset's label lattice (align/snap.h)
+  Snap snap = Snap::Off;
   align::SnapOptions snap_options;
-  std::string device = "cpu";
+  Device device;
   int64_t batch = 16384;  // rows per forward pass
 
   // Fails (UsageError) naming the option and the value; run_predict calls it before anything is read.
@@ -36,6 +39,10 @@ struct PredictResult {
   bool wrote_result_txt = false;
   std::optional<double> score;  // labelled store: the score of the predictions under the run's selection rule
 };
+
+// --snap: "pairuav" | "off" (also ""); else a UsageError naming the value.
+PredictOptions::Snap parse_snap(const std::string& text);
+std::string snap_name(PredictOptions::Snap s);
 
 PredictResult run_predict(const PredictOptions& options);
 

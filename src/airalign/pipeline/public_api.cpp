@@ -73,8 +73,8 @@ Aligner Aligner::load(const AlignerOptions& options) {
   o.weights = options.weights.string();
   o.config = options.config.string();
   o.model = options.model.string();
-  o.device = options.device.str();
-  o.dtype = options.dtype ? to_string(*options.dtype) : "";
+  o.device = options.device;
+  o.dtype = options.dtype;
   o.verify_weights = options.verify_weights;
   return Aligner(std::make_unique<Impl>(Impl{pipeline::Aligner::load(o)}));
 }
@@ -131,22 +131,25 @@ std::pair<int64_t, int64_t> Aligner::image_size() const {
 ExtractSummary extract(const ExtractOptions& options) {
   pipeline::ExtractOptions o;
   o.data_root = options.data_root.string();
-  o.split = options.split;
+  o.split = data::parse_split(options.split);
   o.weights = options.weights.string();
   o.config = options.config.string();
   o.out = options.out.string();
   o.image_size = options.image_size;
-  o.resize = to_string(options.resize);
-  o.dtype = to_string(options.dtype);
-  o.store_dtype = to_string(options.store_dtype);
-  o.device = options.device.str();
+  o.resize = options.resize;
+  o.dtype = options.dtype;
+  o.store_dtype = options.store_dtype;
+  o.device = options.device;
   o.batch = options.batch;
   if (options.shard) o.shard = fmt::format("{}/{}", options.shard->first, options.shard->second);
   o.scenes = options.scenes;
   o.pairs_per_scene = options.pairs_per_scene;
-  o.subsample = options.subsample == ExtractOptions::Subsample::Uniform ? "uniform" : "balanced";
+  o.subsample = options.subsample == ExtractOptions::Subsample::Uniform ? data::SubsampleMode::Uniform
+                                                                        : data::SubsampleMode::Balanced;
   o.seed = options.seed;
-  o.on_bad_image = options.on_bad_image == ExtractOptions::OnBadImage::Error ? "error" : "skip";
+  o.on_bad_image = options.on_bad_image == ExtractOptions::OnBadImage::Error
+                       ? pipeline::ExtractOptions::OnBadImage::Error
+                       : pipeline::ExtractOptions::OnBadImage::Skip;
   o.shard_pairs = options.shard_pairs;
   o.loader_threads = options.loader_threads;
   o.overlap = options.overlap;
@@ -199,8 +202,9 @@ PredictSummary predict(const PredictOptions& options) {
   o.features = options.features.string();
   o.model = options.model.string();
   o.out = options.out.string();
-  o.snap = options.snap == PredictOptions::Snap::PairUAV ? "pairuav" : "";
-  o.device = options.device.str();
+  o.snap = options.snap == PredictOptions::Snap::PairUAV ? pipeline::PredictOptions::Snap::PairUAV
+                                                         : pipeline::PredictOptions::Snap::Off;
+  o.device = options.device;
   o.batch = options.batch;
   const pipeline::PredictResult r = pipeline::run_predict(o);
   return {r.rows, r.self_pairs, r.wrote_result_txt, r.score};

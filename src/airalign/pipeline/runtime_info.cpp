@@ -95,9 +95,10 @@ nlohmann::json runtime_info() {
     dt["cuda:" + std::to_string(d.index)] = dtype_table(c10::Device(c10::kCUDA, d.index), true);
   j["dtypes"] = dt;
   nlohmann::json autod;
-  autod["cpu"] = dtype_name(resolve_dtype("auto", c10::kCPU));
+  autod["cpu"] = dtype_name(resolve_dtype(ComputeDtype::Auto, c10::kCPU));
   for (const auto& d : gpus)
-    autod["cuda:" + std::to_string(d.index)] = dtype_name(resolve_dtype("auto", c10::Device(c10::kCUDA, d.index)));
+    autod["cuda:" + std::to_string(d.index)] =
+        dtype_name(resolve_dtype(ComputeDtype::Auto, c10::Device(c10::kCUDA, d.index)));
   j["auto_dtype"] = autod;
   j["build"] = {{"opencv", AIRALIGN_HAVE_OPENCV == 1},
                 {"video_io", AIRALIGN_HAVE_VIDEOIO == 1},
