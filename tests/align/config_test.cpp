@@ -1,6 +1,7 @@
 // Training config: the paper's defaults, strict keys, overrides.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "airalign/align/config.h"
@@ -98,6 +99,45 @@ TEST(TrainConfig, SetParsesValuesByTheKeysType) {
   EXPECT_THROW(c.set("folds=2.5"), Error);
   EXPECT_THROW(c.set("noequals"), Error);
   EXPECT_DOUBLE_EQ(c.lr, 5e-4);  // a failed set leaves the config unchanged
+}
+
+// The named flags and the public train() reach their keys through the field table, typed: every named key is a
+// field of its own type, a copied value arrives bit for bit (no text in between), and one out of range is refused
+// naming what gave it.
+TEST(TrainConfig, NamedKeysAreCopiedTypedThroughTheFieldTable) {
+  for (const auto& nf : named_train_flags()) {
+    SCOPED_TRACE(nf.key);
+    TrainConfig c;
+    EXPECT_NO_THROW(train_field(c, nf.key));
+    EXPECT_EQ(
+        std::string(nf.flag), "--" + [&] {
+          std::string k = nf.key;
+          std::replace(k.begin(), k.end(), '_', '-');
+          return k;
+        }());
+  }
+  TrainConfig from, to;
+  from.lr = 0.1 + 0.2;  // 0.30000000000000004: a text form with too few digits would not give it back
+  copy_train_field(from, to, "lr", "--lr x");
+  EXPECT_EQ(to.lr, from.lr);
+  EXPECT_EQ(to.epochs, TrainConfig{}.epochs);  // only that key
+  from.heads.hidden = 0;
+  test::expect_error([&] { copy_train_field(from, to, "hidden", "--hidden 0"); },
+                     "--hidden 0: field \"hidden\" must be at least 1");
+  EXPECT_THROW(train_field(to, "hiden"), UsageError);
+
+  TrainOverrides o;
+  o.seed = 18446744073709551615ull;  // every unsigned value is a seed
+  o.lr = from.lr;
+  o.device = "cuda:1";
+  TrainConfig c;
+  o.apply_to(c);
+  EXPECT_EQ(c.seed, 18446744073709551615ull);
+  EXPECT_EQ(c.lr, from.lr);
+  EXPECT_EQ(c.device, "cuda:1");
+  o = {};
+  o.folds = 1;
+  test::expect_error([&] { o.apply_to(c); }, "folds 1: field \"folds\" must be at least 2");
 }
 
 TEST(TrainConfig, PartialFileKeepsDefaults) {

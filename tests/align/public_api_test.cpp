@@ -171,7 +171,7 @@ TEST(PublicApi, TrainAndPredictEqualTheControllers) {
   TrainOptions bad = t;
   bad.out = tmp.str("run_bad");
   bad.folds = 1;
-  test::expect_error([&] { train(bad); }, "--set folds=1: field \"folds\" must be at least 2");
+  test::expect_error([&] { train(bad); }, "folds 1: field \"folds\" must be at least 2");
   EXPECT_FALSE(std::filesystem::exists(tmp.path() / "run_bad"));
 }
 

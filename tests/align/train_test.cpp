@@ -655,7 +655,7 @@ TEST(TrainCli, HelpShowsTheConfigsDefaults) {
                                            fmt::format("--epochs INT={}", d.epochs),
                                            fmt::format("--batch INT={}", d.batch),
                                            fmt::format("--hidden INT={}", d.heads.hidden),
-                                           fmt::format("--seed INT={}", d.seed),
+                                           fmt::format("--seed UINT:0..2^64-1={}", d.seed),
                                            "--device TEXT=" + d.device,
                                            "--lr FLOAT=0.002",
                                            "--fold-batched"};

@@ -835,6 +835,12 @@ TEST_F(Matrix, BadChoiceFlagIsRefusedWhileTheCommandLineIsRead) {
        "--on-bad-frame 'retry' must be skip or stop"},
       {"train --features " + q(suite_->str("store")) + " --out " + q(out.string()) + " --device tpu", "device \"tpu\""},
       {"demo --out " + q(out.string()) + " --device gpu", "device \"gpu\""},
+      // A negative seed: CLI11 alone would wrap it around into 2^64 - 3 and run.
+      {"synth --out " + q(out.string()) + " --seed -3", "--seed: must be >= 0, got -3"},
+      {extract + " --seed -1", "--seed: must be >= 0, got -1"},
+      {"train --features " + q(suite_->str("store")) + " --out " + q(out.string()) + " --seed -3",
+       "--seed: must be >= 0, got -3"},
+      {"make-weights --config " + c + " --out " + q(out.string()) + " --seed -2", "--seed: must be >= 0"},
   };
   for (const auto& [args, fragment] : rows) {
     SCOPED_TRACE(args);

@@ -16,7 +16,7 @@ namespace {
 // One table of fields drives reading, writing and the unknown-key check, so a new field cannot be forgotten in
 // one of them. A field is reached through a path of member pointers (&TrainConfig::heads, &Heads::hidden), so the
 // groups keep the flat key of their member.
-using Ref = std::variant<int64_t*, uint64_t*, double*, bool*, std::string*>;
+using Ref = TrainFieldRef;
 struct Field {
   const char* name;
   Ref (*ref)(TrainConfig&);
@@ -243,15 +243,61 @@ TrainConfig read_train_config(const std::string& path) {
   return TrainConfig::from_json(io::read_json_file(path), path);
 }
 
+TrainFieldRef train_field(TrainConfig& cfg, const std::string& key) {
+  const Field* f = find_field(key);
+  if (!f) usage_fail("unknown training config key \"{}\" (known keys: {})", key, known_keys());
+  return f->at(cfg);
+}
+
+void copy_train_field(const TrainConfig& from, TrainConfig& to, const std::string& key, const std::string& what) {
+  const TrainFieldRef src = train_field(const_cast<TrainConfig&>(from), key);  // read only
+  std::visit(
+      [&](auto* dst) {
+        using T = std::decay_t<decltype(*dst)>;
+        *dst = *std::get<T*>(src);
+      },
+      train_field(to, key));
+  to.validate(what);
+}
+
+const std::vector<NamedTrainFlag>& named_train_flags() {
+  static const std::vector<NamedTrainFlag> flags = {
+      {"folds", "--folds", "K, number of scene-disjoint folds"},
+      {"epochs", "--epochs", "epochs per fold"},
+      {"lr", "--lr", "AdamW learning rate"},
+      {"batch", "--batch", "batch size"},
+      {"seed", "--seed", "seed of folds, initialisation and batch order"},
+      {"device", "--device", ""},  // the shared --device flag (cli/options.h) and its help
+      {"hidden", "--hidden", "hidden width h of both heads"},
+      {"fold_batched", "--fold-batched",
+       "train the K folds as one batched model (same results within float rounding; config key fold_batched)"},
+  };
+  return flags;
+}
+
 void TrainOverrides::apply_to(TrainConfig& cfg) const {
-  if (folds) cfg.set("folds=" + std::to_string(*folds));
-  if (epochs) cfg.set("epochs=" + std::to_string(*epochs));
-  if (lr) cfg.set(fmt::format("lr={:.17g}", *lr));
-  if (batch) cfg.set("batch=" + std::to_string(*batch));
-  if (seed) cfg.set("seed=" + std::to_string(*seed));
-  if (device) cfg.set("device=" + *device);
-  if (hidden) cfg.set("hidden=" + std::to_string(*hidden));
-  if (fold_batched) cfg.set(std::string("fold_batched=") + (*fold_batched ? "true" : "false"));
+  TrainConfig given = cfg;
+  auto take = [&](const char* key, const auto& v) {
+    if (!v) return;
+    std::visit(
+        [&](auto* dst) {
+          using T = std::decay_t<decltype(*dst)>;
+          if constexpr (std::is_same_v<T, std::decay_t<decltype(*v)>>)
+            *dst = *v;
+          else
+            throw std::logic_error(std::string("TrainOverrides: the type of ") + key + " is not its field's");
+        },
+        train_field(given, key));
+    copy_train_field(given, cfg, key, fmt::format("{} {}", key, io::json(*v).dump()));
+  };
+  take("folds", folds);
+  take("epochs", epochs);
+  take("lr", lr);
+  take("batch", batch);
+  take("seed", seed);
+  take("device", device);
+  take("hidden", hidden);
+  take("fold_batched", fold_batched);
 }
 
 }  // namespace airalign::align

@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <variant>
 #include <vector>
 
 namespace airalign::align {
@@ -81,13 +82,29 @@ struct TrainConfig {
   nlohmann::json identity_json() const;
 };
 
-// The keys users vary most, as `airalign train`'s named flags and the public train() take them: each given one is
-// applied as its "key=value" override (TrainConfig::set: the same type and range checks and messages), in this
-// order. The seed is signed so that a negative one gets the config's own error.
+// A field of a config, typed, as the field table holds it (what reading, writing and the named flags go through).
+using TrainFieldRef = std::variant<int64_t*, uint64_t*, double*, bool*, std::string*>;
+// The field `key` of `cfg`; an unknown key is a UsageError naming it and the known keys.
+TrainFieldRef train_field(TrainConfig& cfg, const std::string& key);
+// Copies the field `key` from `from` into `to` (its typed value: no text in between), then checks `to`, naming
+// `what` (the flag or option that gave the value) in the message of a value out of range.
+void copy_train_field(const TrainConfig& from, TrainConfig& to, const std::string& key, const std::string& what);
+
+// The keys users vary most, as `airalign train`'s named flags (cli/train_flags.h binds each to its field through
+// train_field, typed, with this help text) and the public train() take them.
+struct NamedTrainFlag {
+  const char* key;   // the config key
+  const char* flag;  // its flag
+  const char* help;
+};
+const std::vector<NamedTrainFlag>& named_train_flags();
+
+// Those keys as the public train() gives them: each one set is copied into the config as its flag is.
 struct TrainOverrides {
   std::optional<int64_t> folds, epochs;
   std::optional<double> lr;
-  std::optional<int64_t> batch, seed;
+  std::optional<int64_t> batch;
+  std::optional<uint64_t> seed;
   std::optional<std::string> device;
   std::optional<int64_t> hidden;
   std::optional<bool> fold_batched;

@@ -124,7 +124,7 @@ void setup_index(CLI::App* group) {
   c->add_option("--scenes", a->scenes, "keep only these scene folders")->delimiter(',');
   c->add_option("--pairs-per-scene", a->pairs_per_scene, "subsample K pairs per scene (0: all)");
   c->add_option("--subsample", a->subsample, "uniform | balanced (over the frame offset D)")->capture_default_str();
-  c->add_option("--seed", a->seed, "subsampling seed")->capture_default_str();
+  add_seed_flag(c, a->seed, "subsampling seed");
   add_threads_flag(c, a->threads);
   c->add_option("--pairs-tsv", a->pairs_tsv, "write the (selected) pairs as TSV (one split only)");
   c->add_flag("--json", a->json, "print one JSON object on stdout");

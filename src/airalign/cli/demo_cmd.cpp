@@ -22,7 +22,7 @@ void setup_demo(CLI::App& app) {
   add_weights_flag(c, o->weights)->default_str("none: a small pi3 of the real architecture with random weights");
   add_pi3_config_flag(c, o->config);
   c->add_flag("--quick", o->quick, "a smaller run (under 2 minutes on 2 cores; what the test suite runs)");
-  c->add_option("--seed", o->seed, "seed of scenes, random weights and training")->capture_default_str();
+  add_seed_flag(c, o->seed, "seed of scenes, random weights and training");
   add_device_flag(c, o->device);
   add_dtype_flag(c, o->dtype);
   c->add_option("--train-scenes", o->train_scenes, "override the preset");

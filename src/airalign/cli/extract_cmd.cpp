@@ -62,7 +62,7 @@ void setup_extract(CLI::App& app) {
   c->add_option("--pairs-per-scene", o->pairs_per_scene, "subsample K pairs per scene (0: all)")->capture_default_str();
   add_typed_flag(c, "--subsample", o->subsample, data::parse_subsample_mode, data::subsample_mode_name,
                  "uniform | balanced (over the frame offset)");
-  c->add_option("--seed", o->seed, "subsampling seed")->capture_default_str();
+  add_seed_flag(c, o->seed, "subsampling seed");
   add_typed_flag(c, "--on-bad-image", o->on_bad_image, pipeline::parse_on_bad_image, pipeline::on_bad_image_name,
                  "error | skip (record the skipped pairs and go on)");
   c->add_option("--shard-pairs", o->shard_pairs, "ordered pairs per shard file at most")->capture_default_str();

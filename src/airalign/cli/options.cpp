@@ -62,6 +62,15 @@ CLI::Option* add_verify_weights_flag(CLI::App* c, bool& verify) {
                      "device)");
 }
 
+CLI::Option* add_seed_flag(CLI::App* c, uint64_t& seed, const std::string& help, const std::string& name) {
+  const CLI::Validator non_negative(
+      [](std::string& text) {
+        return text.find('-') == std::string::npos ? std::string() : "must be >= 0, got " + text;
+      },
+      "0..2^64-1");
+  return c->add_option(name, seed, help)->check(non_negative)->capture_default_str();
+}
+
 CLI::Option* add_threads_flag(CLI::App* c, int& threads) {
   return c
       ->add_option("--threads", threads,

@@ -36,6 +36,8 @@ CLI::Option* add_weights_flag(CLI::App* c, std::string& weights);
 CLI::Option* add_pi3_config_flag(CLI::App* c, std::string& config);
 CLI::Option* add_model_flag(CLI::App* c, std::string& model);
 CLI::Option* add_verify_weights_flag(CLI::App* c, bool& verify);
+// A seed (unsigned): a negative value is refused (CLI11 alone would wrap it around into a huge unsigned one).
+CLI::Option* add_seed_flag(CLI::App* c, uint64_t& seed, const std::string& help, const std::string& name = "--seed");
 // The threads of airalign's worker pool (scanning, checking, rendering): common/parallel.h.
 CLI::Option* add_threads_flag(CLI::App* c, int& threads);
 

@@ -49,7 +49,7 @@ void setup_make_weights(CLI::App& app) {
   auto* co = c->add_option("--config", o->config, "pi3 config JSON");
   c->add_option("--preset", o->preset, "full (the published size) instead of --config")->excludes(co);
   c->add_option("--out", o->out, "output .safetensors")->required();
-  c->add_option("--seed", o->seed, "random seed")->capture_default_str();
+  add_seed_flag(c, o->seed, "random seed");
   c->add_option("--dtype", o->dtype, "stored dtype: f32 | bf16 | f16 | f64")->capture_default_str();
   c->callback([o] {
     const auto s = pipeline::run_make_weights(*o);

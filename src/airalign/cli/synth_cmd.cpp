@@ -27,8 +27,7 @@ void setup_synth(CLI::App& app) {
   c->add_option("--test-scenes", o->test_scenes, "test scenes (groups 0000, 0001, ...)")->capture_default_str();
   c->add_option("--frames", o->frames, "frames per scene, 2..54 (image-01 ... image-F)")->capture_default_str();
   c->add_option("--image-size", o->image_size, "square image size in pixels (>= 16)")->capture_default_str();
-  c->add_option("--seed", o->seed, "random seed (same seed and settings: byte-identical output)")
-      ->capture_default_str();
+  add_seed_flag(c, o->seed, "random seed (same seed and settings: byte-identical output)");
   add_threads_flag(c, o->threads);
   c->add_option("--supersample", o->supersample, "anti-aliasing samples per pixel along each axis")
       ->capture_default_str();

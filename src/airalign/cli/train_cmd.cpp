@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <memory>
+#include <variant>
 
 #include "airalign/align/config.h"
 #include "airalign/cli/command.h"
@@ -17,11 +18,13 @@ align::TrainConfig TrainFlags::resolve() const {
   align::TrainConfig cfg;
   if (!config.empty()) cfg = align::read_train_config(config);
   for (const auto& s : sets) cfg.set(s);
-  // Named flags last: they are what a user types to vary one run.
-  align::TrainOverrides given;
-  for (const auto& [option, fill] : named)
-    if (option->count()) fill(given);
-  given.apply_to(cfg);
+  // Named flags last: they are what a user types to vary one run. Each given one is copied from the config the flags
+  // were parsed into, typed, and checked naming the flag.
+  for (const auto& [option, key] : named)
+    if (option->count())
+      align::copy_train_field(
+          flags, cfg, key,
+          option->get_expected_min() == 0 ? option->get_name() : option->get_name() + " " + option->as<std::string>());
   return cfg;
 }
 
@@ -32,29 +35,30 @@ std::shared_ptr<TrainFlags> add_train_flags(CLI::App* c, bool with_folds) {
   c->add_option("--set", t->sets, "override one config key: --set key=value (repeatable; applied after --config)")
       ->expected(1)
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
-  auto& f = t->flags;
-  auto add = [&](CLI::Option* o, std::function<void(align::TrainOverrides&)> fill) {
-    t->named.emplace_back(o, std::move(fill));
-  };
-  if (with_folds)
-    add(c->add_option("--folds", f.folds, "K, number of scene-disjoint folds")->capture_default_str(),
-        [t](align::TrainOverrides& g) { g.folds = t->flags.folds; });
-  add(c->add_option("--epochs", f.epochs, "epochs per fold")->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.epochs = t->flags.epochs; });
-  add(c->add_option("--lr", f.lr, "AdamW learning rate")->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.lr = t->flags.lr; });
-  add(c->add_option("--batch", f.batch, "batch size")->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.batch = t->flags.batch; });
-  add(c->add_option("--seed", t->seed, "seed of folds, initialisation and batch order")->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.seed = t->seed; });
-  add(add_device_flag(c, f.device), [t](align::TrainOverrides& g) { g.device = t->flags.device; });
-  add(c->add_option("--hidden", f.heads.hidden, "hidden width h of both heads")->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.hidden = t->flags.heads.hidden; });
-  add(c->add_flag("--fold-batched", f.fold_batched,
-                  "train the K folds as one batched model (same results within float rounding; config key "
-                  "fold_batched)")
-          ->capture_default_str(),
-      [t](align::TrainOverrides& g) { g.fold_batched = t->flags.fold_batched; });
+  // Each named flag is bound to its field of `flags` (a default config, so --help shows TrainConfig's defaults) with
+  // the field's own type.
+  for (const auto& nf : align::named_train_flags()) {
+    const std::string key = nf.key;
+    if (key == "folds" && !with_folds) continue;
+    CLI::Option* o = nullptr;
+    if (key == "device") {
+      o = add_device_flag(c, t->flags.device);
+    } else {
+      std::visit(
+          [&](auto* field) {
+            using T = std::decay_t<decltype(*field)>;
+            if constexpr (std::is_same_v<T, bool>) {
+              o = c->add_flag(nf.flag, *field, nf.help)->capture_default_str();
+            } else if constexpr (std::is_same_v<T, uint64_t>) {
+              o = add_seed_flag(c, *field, nf.help, nf.flag);
+            } else {
+              o = c->add_option(nf.flag, *field, nf.help)->capture_default_str();
+            }
+          },
+          align::train_field(t->flags, key));
+    }
+    t->named.emplace_back(o, key);
+  }
   return a;
 }
 
@@ -76,8 +80,7 @@ void setup_train(CLI::App& app) {
   c->add_option("--out", a->out, "run folder (models, folds.json, log.csv, curves.svg, summary.json)")->required();
   auto flags = add_train_flags(c, true);
   c->callback([a, flags] {
-    align::TrainConfig cfg = flags->resolve();
-    cfg.validate("training config");
+    const align::TrainConfig cfg = flags->resolve();
     auto summary = pipeline::train_from_store(a->features, a->out, cfg);
     (void)summary;
   });

@@ -1,7 +1,8 @@
 // The training options shared by `airalign train` and `airalign ablate`, declared once (defined in
 // cli/train_cmd.cpp): --config, --set and the named flags for the keys users vary most. The named flags write into
-// a default-constructed config, so --help shows TrainConfig's own defaults; resolve() applies the config file, then
-// the --set overrides, then each named flag given (as a --set, with the same type and range checks).
+// a default-constructed config through the config's field table (align::train_field), so each has its field's type
+// and --help shows TrainConfig's own defaults; resolve() applies the config file, then the --set overrides, then
+// each named flag given (its typed value copied into its key, checked naming the flag).
 #pragma once
 
 #include <CLI/CLI.hpp>
@@ -19,11 +20,9 @@ namespace airalign::cli {
 struct TrainFlags {
   std::string config;
   std::vector<std::string> sets;
-  align::TrainConfig flags;
-  // Parsed signed, so that a negative seed gets the config's own error (as --set seed=-3 does), not CLI11's.
-  int64_t seed = static_cast<int64_t>(flags.seed);
-  // Each named flag and how it fills align::TrainOverrides when given (the overrides apply as --set does).
-  std::vector<std::pair<CLI::Option*, std::function<void(align::TrainOverrides&)>>> named;
+  align::TrainConfig flags;  // what the named flags are parsed into, each into its own typed field
+  // Each named flag and its config key (align::named_train_flags).
+  std::vector<std::pair<CLI::Option*, std::string>> named;
 
   align::TrainConfig resolve() const;
 };

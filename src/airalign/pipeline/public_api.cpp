@@ -174,7 +174,7 @@ TrainSummary train(const TrainOptions& options) {
   align::TrainConfig cfg;
   if (!options.config.empty()) cfg = align::read_train_config(options.config.string());
   for (const auto& s : options.set) cfg.set(s);
-  // The typed options last, each checked as its config key is (as `airalign train`'s named flags).
+  // The typed options last, each copied into its config key and checked (as `airalign train`'s named flags).
   align::TrainOverrides given;
   given.folds = options.folds;
   given.epochs = options.epochs;
@@ -183,9 +183,8 @@ TrainSummary train(const TrainOptions& options) {
   if (options.device) given.device = options.device->str();
   given.hidden = options.hidden;
   given.fold_batched = options.fold_batched;
+  given.seed = options.seed;
   given.apply_to(cfg);
-  if (options.seed) cfg.seed = *options.seed;  // every unsigned value is a valid seed
-  cfg.validate("training config");
   const align::TrainSummary s = pipeline::train_from_store(options.features.string(), options.out.string(), cfg);
   TrainSummary out;
   for (const auto& f : s.folds)

@@ -152,9 +152,10 @@ TrainSummary train(const features::FeatureTable& table, const std::string& store
 
 TrainSummary train_from_store(const std::string& store_dir, const std::string& run_dir, const TrainConfig& config) {
   warn_if_crash_hook_armed();
-  config.validate("training config");
+  config.validate("training config");  // before the store is read
   auto table = features::load_store(store_dir);
-  return train(table, store_dir, run_dir, config);
+  Trainer t(table, store_dir, run_dir, config, nullptr);
+  return t.run();
 }
 
 }  // namespace airalign::pipeline
