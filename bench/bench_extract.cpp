@@ -207,7 +207,7 @@ int run_pipeline_mode(const BenchArgs& a, const Prepared& pr) {
   e.dtype = parse_compute_dtype(dtype_s);
   e.device = Device::parse(device_s);
   e.batch = batch;
-  e.shard = "0/1";
+  e.shard = std::make_pair(0, 1);
   e.loader_threads = loader_threads;
   std::vector<double> t_alone, t_decode, t_over, t_over_compute, t_over_wait, t_serial, t_serial_decode, t_serial_write;
   bool identical = true;
@@ -327,7 +327,7 @@ int run_engine_vs_naive(const BenchArgs& a, const Prepared& pr) {
   e.dtype = parse_compute_dtype(dtype_s);
   e.device = Device::parse(device_s);
   e.batch = batch;
-  e.shard = "0/1";
+  e.shard = std::make_pair(0, 1);
   auto t0 = std::chrono::steady_clock::now();
   auto s = pipeline::run_extract(e);
   const double t_engine = since(t0);

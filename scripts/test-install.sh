@@ -45,7 +45,7 @@ e = json.load(open(sys.argv[1]))["align_example"]
 print(e["source"], e["target"])' "$work/demo/summary.json")
 AIRALIGN_HASH_CACHE=$work/hash-cache.json "$work/example/align_pair" --weights "$work/demo/pi3-small-random.safetensors" \
   --model "$work/demo/run" "$work/demo/data/$source" "$work/demo/data/$target" >"$work/align.json"
-python3 - "$work/align.json" "$work/demo/summary.json" <<'PY'
+python3 - "$work/align.json" "$work/demo/summary.json" "$work/demo/features/train/manifest.json" <<'PY'
 import json, sys
 got = json.load(open(sys.argv[1]))
 want = json.load(open(sys.argv[2]))["align_example"]
@@ -54,6 +54,10 @@ for k_got, k_want in (("heading_deg", "heading_deg"), ("range_m", "range_m"),
                       ("heading_spread_deg", "heading_spread_deg"), ("range_std_m", "range_std")):
     assert got[k_got] == want[k_want], (k_got, got[k_got], want[k_want])
 assert got["models"] >= 2, got
+# The typed provenance (airalign/aligner.h) prints what the training store was made with, and where pi3 ran.
+store = json.load(open(sys.argv[3]))
+assert (got["resize"], got["dtype"]) == (store["resize_method"], store["compute_dtype"]), (got, store)
+assert got["device"] == "cpu", got
 print("test-install: align_pair equals the demo's Aligner: heading %.6f deg, range %.6f m (%d models, libtorch %s)"
       % (got["heading_deg"], got["range_m"], got["models"], got["libtorch"]))
 PY

@@ -47,10 +47,12 @@ int main(int argc, char** argv) {
     std::printf(
         "{\"airalign\": \"%s\", \"libtorch\": \"%s\", \"heading_deg\": %.17g, \"range_m\": %.17g, "
         "\"heading_spread_deg\": %.17g, \"range_std_m\": %.17g, \"stream_form_equal\": %s, \"models\": %zu, "
-        "\"image_size\": [%lld, %lld], \"total_ms\": %.3f}\n",
+        "\"image_size\": [%lld, %lld], \"device\": \"%s\", \"dtype\": \"%s\", \"resize\": \"%s\", "
+        "\"total_ms\": %.3f}\n",
         AIRALIGN_VERSION, AIRALIGN_LIBTORCH_VERSION, pair.heading_deg, pair.range_m, pair.heading_spread_deg,
         pair.range_std_m, same ? "true" : "false", p.models, static_cast<long long>(p.image_height),
-        static_cast<long long>(p.image_width), pair.timings.total_ms);
+        static_cast<long long>(p.image_width), p.device.str().c_str(), airalign::to_string(p.dtype).c_str(),
+        airalign::to_string(p.resize).c_str(), pair.timings.total_ms);
     return same ? 0 : 1;
   } catch (const airalign::UsageError& e) {
     std::fprintf(stderr, "align_pair: %s\n", airalign::describe_exception(e).c_str());

@@ -55,7 +55,11 @@ struct AlignResult {
 
 // What results are made with (the run's and the checkpoint's identity, the image recipe).
 struct AlignerProvenance {
-  std::string device, dtype, training_dtype, store_dtype, resize;
+  Device device;
+  ComputeDtype dtype = ComputeDtype::F32;           // π³'s here (never Auto: the one that runs)
+  ComputeDtype training_dtype = ComputeDtype::F32;  // π³'s when the training features were made
+  StoreDtype store_dtype = StoreDtype::F16;         // how the training features were rounded (and these are)
+  Resize resize = Resize::Area;
   int64_t image_height = 0, image_width = 0;
   std::string backbone_sha256, run_id;
   size_t models = 0;

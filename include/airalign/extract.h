@@ -16,11 +16,11 @@ namespace airalign {
 
 struct ExtractOptions {
   std::filesystem::path data_root;  // the PairUAV root (docs/pairuav.md)
-  std::string split = "train";      // train | test
-  std::filesystem::path weights;    // π³ checkpoint
-  std::filesystem::path config;     // π³ config JSON; empty: read off the checkpoint
-  std::filesystem::path out;        // the store
-  int64_t image_size = 448;         // π³ input side, a multiple of 14
+  Split split = Split::Train;
+  std::filesystem::path weights;  // π³ checkpoint
+  std::filesystem::path config;   // π³ config JSON; empty: read off the checkpoint
+  std::filesystem::path out;      // the store
+  int64_t image_size = 448;       // π³ input side, a multiple of 14
   Resize resize = Resize::Area;
   ComputeDtype dtype = ComputeDtype::Auto;
   StoreDtype store_dtype = StoreDtype::F16;

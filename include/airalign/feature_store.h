@@ -9,21 +9,24 @@
 #include <string>
 #include <vector>
 
+#include "airalign/types.h"
+
 namespace airalign {
 
 struct StoreInfo {
-  std::string split;           // train | test
+  Split split = Split::Train;
   std::string feature_recipe;  // what the features are (pi3.cam_more_mlps+point_dec_patch_mean.v1)
   int64_t image_height = 0, image_width = 0;
-  std::string resize;                // area | bicubic-aa
-  std::string backbone_sha256;       // of the π³ checkpoint the features came from
-  std::string compute_dtype;         // π³'s dtype: f32 | bf16 | f16
-  std::string store_dtype;           // f16 | f32 on disk
+  Resize resize = Resize::Area;
+  std::string backbone_sha256;                     // of the π³ checkpoint the features came from
+  ComputeDtype compute_dtype = ComputeDtype::F32;  // π³'s dtype (never Auto: the one that ran)
+  StoreDtype store_dtype = StoreDtype::F16;        // the features' rounding on disk
   int64_t cam_dim = 0, pts_dim = 0;  // widths of f_cam and f_pts per ordered pair (source and target concatenated)
   bool labels = false;               // heading and range present (a train split)
   size_t pairs = 0, shards = 0;
   std::string fingerprint;  // SHA-256 of the settings and the pair list (what a training run records)
 };
+// A manifest field that holds none of its type's text forms fails with airalign::Error naming the manifest.
 StoreInfo read_store_info(const std::filesystem::path& store);
 
 struct StorePair {

@@ -80,8 +80,8 @@ Metrics evaluate(const std::vector<double>& pred_heading, const std::vector<doub
 // bad input and when no row matches.
 struct ScoredFiles {
   Metrics metrics;
-  std::string pred, truth;  // the paths as read
-  std::string rule;         // the rule scored with
+  std::string pred, truth;    // the paths as read
+  Rule rule = Rule::Default;  // the rule scored with
 };
 ScoredFiles score_files(const std::filesystem::path& pred, const std::filesystem::path& truth,
                         std::optional<Rule> rule = std::nullopt);

@@ -27,17 +27,23 @@ struct Device {
 enum class ComputeDtype { Auto, F32, BF16, F16, F64 };
 // How a feature store rounds its features on disk (docs/feature-store.md).
 enum class StoreDtype { F16, F32 };
+// A PairUAV split (docs/pairuav.md §2): train (labelled) or test.
+enum class Split { Train, Test };
 // How images are brought to π³'s input size: OpenCV's INTER_AREA (the default), or antialiased bicubic.
 enum class Resize { Area, BicubicAA };
 
 // Text forms: "auto" | "f32" | "bf16" | "f16" | "f64" (also float32/fp32, bfloat16, float16/fp16/half,
-// float64/fp64); "f16" | "f32"; "area" | "bicubic-aa". parse_* fail with a UsageError naming the value and what is
-// accepted.
+// float64/fp64); "f16" | "f32"; "area" | "bicubic-aa"; "train" | "test". parse_* fail with a UsageError naming the
+// value and what is accepted.
 ComputeDtype parse_compute_dtype(const std::string& text);
 std::string to_string(ComputeDtype d);
+// A dtype that ran, as files record it: parse_compute_dtype, but "auto" is refused too.
+ComputeDtype parse_recorded_dtype(const std::string& text);
 StoreDtype parse_store_dtype(const std::string& text);
 std::string to_string(StoreDtype d);
 Resize parse_resize(const std::string& text);
 std::string to_string(Resize r);
+Split parse_split(const std::string& text);
+std::string to_string(Split s);
 
 }  // namespace airalign

@@ -595,7 +595,7 @@ NB_MODULE(_airalign, m) {
         o.store_dtype = parse_store_dtype(store_dtype);
         o.device = Device::parse(device);
         o.batch = batch;
-        o.shard = shard;
+        if (!shard.empty()) o.shard = pipeline::parse_shard(shard);
         o.scenes = scenes;
         o.pairs_per_scene = pairs_per_scene;
         o.subsample = data::parse_subsample_mode(subsample);

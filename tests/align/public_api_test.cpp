@@ -24,14 +24,14 @@ namespace {
 TEST(PublicApi, DefaultsAreTheControllers) {
   const ExtractOptions e;
   const pipeline::ExtractOptions ie;
-  EXPECT_EQ(e.split, data::split_name(ie.split));
+  EXPECT_EQ(e.split, ie.split);
   EXPECT_EQ(e.image_size, ie.image_size);
   EXPECT_EQ(e.resize, ie.resize);
   EXPECT_EQ(e.dtype, ie.dtype);
   EXPECT_EQ(e.store_dtype, ie.store_dtype);
   EXPECT_EQ(e.device, ie.device);
   EXPECT_EQ(e.batch, ie.batch);
-  EXPECT_EQ(e.shard.has_value(), !ie.shard.empty());
+  EXPECT_EQ(e.shard, ie.shard);
   EXPECT_EQ(e.pairs_per_scene, ie.pairs_per_scene);
   EXPECT_EQ(e.subsample == ExtractOptions::Subsample::Uniform, ie.subsample == data::SubsampleMode::Uniform);
   EXPECT_EQ(e.seed, ie.seed);
@@ -72,6 +72,11 @@ TEST(PublicApi, TypedChoicesReadAndPrintTheCliSpellings) {
   EXPECT_THROW(parse_store_dtype("bf16"), UsageError);  // extract refuses it too
   for (auto r : {Resize::Area, Resize::BicubicAA}) EXPECT_EQ(parse_resize(to_string(r)), r);
   EXPECT_THROW(parse_resize("nearest"), UsageError);
+  for (auto s : {Split::Train, Split::Test}) EXPECT_EQ(parse_split(to_string(s)), s);
+  test::expect_error([] { parse_split("val"); }, "unknown split \"val\" (expected train or test)");
+  // What a file records ran in a concrete dtype: "auto" is a choice, not a record.
+  EXPECT_EQ(parse_recorded_dtype("bf16"), ComputeDtype::BF16);
+  test::expect_error([] { parse_recorded_dtype("auto"); }, "dtype \"auto\": a recorded dtype is the one that ran");
 }
 
 test::SynthOptions small_store() {
@@ -88,10 +93,12 @@ TEST(PublicApi, StoreReaderGivesWhatTheStoreHolds) {
   test::write_synth_store(dir, small_store());
   const features::StoreSpec spec = features::read_manifest(dir);
   const StoreInfo info = read_store_info(dir);
-  EXPECT_EQ(info.split, spec.split);
+  EXPECT_EQ(to_string(info.split), spec.split);
+  EXPECT_EQ(to_string(info.resize), spec.resize_method);
+  EXPECT_EQ(to_string(info.compute_dtype), spec.compute_dtype);
   EXPECT_EQ(info.cam_dim, spec.cam_dim);
   EXPECT_EQ(info.pts_dim, spec.pts_dim);
-  EXPECT_EQ(info.store_dtype, spec.store_dtype);
+  EXPECT_EQ(to_string(info.store_dtype), spec.store_dtype);
   EXPECT_EQ(info.labels, spec.labels);
   EXPECT_EQ(info.pairs, spec.pairs.size());
   EXPECT_EQ(info.shards, spec.shards.size());

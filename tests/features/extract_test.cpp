@@ -472,42 +472,44 @@ TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
 }
 
 TEST(ExtractRank, FromFlagOrEnvironment) {
-  EXPECT_EQ(resolve_rank("3/8"), std::make_pair(3, 8));
-  EXPECT_THROW(resolve_rank("8/8"), UsageError);
-  EXPECT_THROW(resolve_rank("x/2"), UsageError);
+  EXPECT_EQ(resolve_rank(parse_shard("3/8")), std::make_pair(3, 8));
+  EXPECT_THROW(parse_shard("8/8"), UsageError);
+  EXPECT_THROW(parse_shard("x/2"), UsageError);
+  EXPECT_THROW(parse_shard("3"), UsageError);
+  EXPECT_THROW(resolve_rank(std::make_pair(8, 8)), UsageError);  // the public API's typed share is checked too
   setenv("OMPI_COMM_WORLD_RANK", "2", 1);
   setenv("OMPI_COMM_WORLD_SIZE", "4", 1);
-  EXPECT_EQ(resolve_rank(""), std::make_pair(2, 4));
-  EXPECT_EQ(resolve_rank("0/1"), std::make_pair(0, 1));  // the flag wins
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(2, 4));
+  EXPECT_EQ(resolve_rank(parse_shard("0/1")), std::make_pair(0, 1));  // the flag wins
   unsetenv("OMPI_COMM_WORLD_RANK");
   unsetenv("OMPI_COMM_WORLD_SIZE");
   setenv("SLURM_ARRAY_TASK_ID", "5", 1);
   setenv("SLURM_ARRAY_TASK_MIN", "4", 1);
   setenv("SLURM_ARRAY_TASK_COUNT", "3", 1);
-  EXPECT_EQ(resolve_rank(""), std::make_pair(1, 3));
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(1, 3));
   unsetenv("SLURM_ARRAY_TASK_ID");
   unsetenv("SLURM_ARRAY_TASK_MIN");
   unsetenv("SLURM_ARRAY_TASK_COUNT");
-  EXPECT_EQ(resolve_rank(""), std::make_pair(0, 1));
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(0, 1));
   setenv("RANK", "3", 1);  // torchrun
   setenv("WORLD_SIZE", "6", 1);
-  EXPECT_EQ(resolve_rank(""), std::make_pair(3, 6));
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(3, 6));
   unsetenv("RANK");
   unsetenv("WORLD_SIZE");
   setenv("JOB_COMPLETION_INDEX", "7", 1);  // a Kubernetes Indexed Job: the count must be given
   try {
-    resolve_rank("");
+    resolve_rank(std::nullopt);
     ADD_FAILURE() << "JOB_COMPLETION_INDEX without JOB_COMPLETIONS was accepted";
   } catch (const UsageError& e) {
     EXPECT_NE(std::string(e.what()).find("JOB_COMPLETIONS"), std::string::npos) << e.what();
   }
   setenv("JOB_COMPLETIONS", "10", 1);
-  EXPECT_EQ(resolve_rank(""), std::make_pair(7, 10));
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(7, 10));
   setenv("JOB_COMPLETIONS", "7", 1);
-  EXPECT_THROW(resolve_rank(""), UsageError);  // index 7 of 7 workers
+  EXPECT_THROW(resolve_rank(std::nullopt), UsageError);  // index 7 of 7 workers
   unsetenv("JOB_COMPLETION_INDEX");
   unsetenv("JOB_COMPLETIONS");
-  EXPECT_EQ(resolve_rank(""), std::make_pair(0, 1));
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(0, 1));
 }
 
 TEST(ExtractRank, OneGpuPerWorkerFromTheLocalRank) {

@@ -2,6 +2,7 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <torch/version.h>
+#include <array>
 
 #include <filesystem>
 #include <fstream>
@@ -291,6 +292,22 @@ TEST(FeatureStore, ManifestRefusesNegativeSizes) {
   EXPECT_EQ(s.image_height, 448);
   s.fingerprint_value = s.fingerprint();
   EXPECT_EQ(StoreSpec::from_manifest(s.to_manifest(), "m (rewritten)").settings(), s.settings());
+}
+
+// The typed fields hold one of the canonical text forms the writer spells; the public reader (read_store_info) turns
+// them into enums, so anything else is refused here, naming the manifest and the field.
+TEST(FeatureStore, ManifestRefusesUnknownChoices) {
+  for (const auto& [field, good, bad] :
+       std::vector<std::array<std::string, 3>>{{"/split", "\"test\"", "\"val\""},
+                                               {"/resize_method", "\"bicubic-aa\"", "\"bicubic\""},
+                                               {"/compute_dtype", "\"bf16\"", "\"auto\""},
+                                               {"/compute_dtype", "\"f16\"", "\"float32\""}}) {
+    EXPECT_EQ(manifest_error(seed_manifest(field, good)), "(accepted)") << field << " " << good;
+    const auto msg = manifest_error(seed_manifest(field, bad));
+    const std::string want = fmt::format(
+        "STORE/manifest.json: field \"{}\" holds {}, which this airalign does not know", field.substr(1), bad);
+    EXPECT_NE(msg.find(want), std::string::npos) << msg;
+  }
 }
 
 TEST(FeatureStore, PairsTsvFromBytesMatchesTheFileReader) {

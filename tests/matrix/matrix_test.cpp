@@ -731,11 +731,17 @@ TEST_F(MatrixStore, ManifestEdited) {
   auto s = store_copy();
   auto mp = (fs::path(s) / "manifest.json").string();
   auto m = read_file(mp);
+  const std::string original = m;
   auto at = m.find("\"split\": \"train\"");
   ASSERT_NE(at, std::string::npos) << m.substr(0, 400);
   m.replace(at, 16, "\"split\": \"test\"");
   write_file(mp, m);
   expect_store_refused(s, {mp, "fingerprint mismatch"});
+  // A typed field holding what no airalign writes is named before the fingerprint is looked at.
+  std::string unknown = original;
+  unknown.replace(at, 16, "\"split\": \"val\"");
+  write_file(mp, unknown);
+  expect_store_refused(s, {mp, "field \"split\" holds \"val\", which this airalign does not know"});
   write_file(mp, m.substr(0, m.size() / 2));
   expect_store_refused(s, {mp, "invalid JSON"});
 }

@@ -1,5 +1,6 @@
 // airalign eval: the challenge metric (docs/method.md §6) of predictions against truths.
 #include <spdlog/spdlog.h>
+#include <optional>
 
 #include <filesystem>
 #include <iostream>
@@ -18,14 +19,13 @@ namespace airalign::cli {
 namespace {
 
 struct EvalArgs {
-  std::string pred, truth, rule = "default";
-  bool rule_given = false;
+  std::string pred, truth;
+  std::optional<eval::Rule> rule;  // none: the predictions' training run's rule, else the default
   bool json = false;
 };
 
 void run_eval(const EvalArgs& a) {
-  const auto rule = a.rule_given ? std::optional<eval::Rule>(eval::parse_rule(a.rule)) : std::nullopt;
-  const eval::ScoredFiles r = eval::score_files(a.pred, a.truth, rule);
+  const eval::ScoredFiles r = eval::score_files(a.pred, a.truth, a.rule);
   if (a.json) {
     nlohmann::json j = eval::metrics_json(r.metrics);
     j["pred"] = r.pred;
@@ -47,16 +47,14 @@ void setup_eval(CLI::App& app) {
       ->required();
   c->add_option("--truth", a->truth, "truths: result.txt-style file or a CSV with the predictions.csv header")
       ->required();
-  c->add_option("--rule", a->rule,
-                "validity rule for zero truths: default | lamp | clamp1 (default: the training run's rule when the "
-                "predictions come from a run, else default)")
+  c->add_option_function<std::string>(
+       "--rule", [a](const std::string& text) { a->rule = eval::parse_rule(text); },
+       "validity rule for zero truths: default | lamp | clamp1 (default: the training run's rule when the "
+       "predictions come from a run, else default)")
       ->check(CLI::IsMember({"default", "lamp", "clamp1"}))
-      ->capture_default_str();
+      ->default_str("default");
   c->add_flag("--json", a->json, "print one JSON object on stdout (logs stay on stderr)");
-  c->callback([a, c] {
-    a->rule_given = c->count("--rule") > 0;
-    run_eval(*a);
-  });
+  c->callback([a] { run_eval(*a); });
 }
 
 }  // namespace airalign::cli

@@ -54,10 +54,11 @@ void setup_extract(CLI::App& app) {
        "unordered pairs per decoder batch, or auto (the largest that fits the GPU's free memory; 4 on the CPU)")
       ->default_str(std::to_string(o->batch));
   add_device_flag(c, o->device);
-  c->add_option("--shard", o->shard,
-                "this worker's part i/N (default: SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE, "
-                "RANK/WORLD_SIZE (torchrun), SLURM_ARRAY_TASK_ID/COUNT, JOB_COMPLETION_INDEX/JOB_COMPLETIONS "
-                "(Kubernetes Indexed Job))");
+  c->add_option_function<std::string>(
+      "--shard", [o](const std::string& text) { o->shard = pipeline::parse_shard(text); },
+      "this worker's part i/N (default: SLURM_PROCID/SLURM_NTASKS, OMPI_COMM_WORLD_RANK/SIZE, PMI_RANK/SIZE, "
+      "RANK/WORLD_SIZE (torchrun), SLURM_ARRAY_TASK_ID/COUNT, JOB_COMPLETION_INDEX/JOB_COMPLETIONS "
+      "(Kubernetes Indexed Job))");
   c->add_option("--scenes", o->scenes, "only these scene folders");
   c->add_option("--pairs-per-scene", o->pairs_per_scene, "subsample K pairs per scene (0: all)")->capture_default_str();
   add_typed_flag(c, "--subsample", o->subsample, data::parse_subsample_mode, data::subsample_mode_name,

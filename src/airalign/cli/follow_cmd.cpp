@@ -22,7 +22,6 @@ extern "C" void on_stop_signal(int) {
 }
 
 void run_follow_cmd(const pipeline::FollowOptions& o) {
-  o.validate();  // before the handlers: a usage error exits as any other
   struct sigaction sa {};
   sa.sa_handler = on_stop_signal;
   sigemptyset(&sa.sa_mask);

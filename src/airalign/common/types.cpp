@@ -35,6 +35,13 @@ ComputeDtype parse_compute_dtype(const std::string& text) {
   usage_fail("unknown dtype \"{}\": expected auto, f32, bf16, f16 or f64", text);
 }
 
+ComputeDtype parse_recorded_dtype(const std::string& text) {
+  const ComputeDtype d = parse_compute_dtype(text);
+  if (d == ComputeDtype::Auto)
+    usage_fail("dtype \"auto\": a recorded dtype is the one that ran (f32, bf16, f16 or f64)");
+  return d;
+}
+
 std::string to_string(ComputeDtype d) {
   switch (d) {
     case ComputeDtype::Auto:
@@ -69,6 +76,16 @@ Resize parse_resize(const std::string& text) {
 
 std::string to_string(Resize r) {
   return r == Resize::Area ? "area" : "bicubic-aa";
+}
+
+Split parse_split(const std::string& text) {
+  if (text == "train") return Split::Train;
+  if (text == "test") return Split::Test;
+  usage_fail("unknown split \"{}\" (expected train or test)", text);
+}
+
+std::string to_string(Split s) {
+  return s == Split::Train ? "train" : "test";
 }
 
 }  // namespace airalign

@@ -46,16 +46,6 @@ namespace airalign::data {
 
 // ---- small public helpers -----------------------------------------------------------------------------------------
 
-std::string split_name(Split s) {
-  return s == Split::Train ? "train" : "test";
-}
-
-Split parse_split(const std::string& name) {
-  if (name == "train") return Split::Train;
-  if (name == "test") return Split::Test;
-  usage_fail("unknown split \"{}\" (expected train or test)", name);
-}
-
 std::optional<int64_t> Pair::offset() const {
   if (frame_a < 1 || frame_b < 1) return std::nullopt;
   return frame_offset(frame_a, frame_b);

@@ -14,11 +14,15 @@
 #include <string>
 #include <vector>
 
+#include "airalign/types.h"
+
 namespace airalign::data {
 
-enum class Split { Train, Test };
-std::string split_name(Split s);             // "train" | "test"
-Split parse_split(const std::string& name);  // throws UsageError for anything else
+using airalign::parse_split;  // "train" | "test"; a UsageError for anything else (airalign/types.h)
+using airalign::Split;
+inline std::string split_name(Split s) {
+  return to_string(s);
+}
 
 struct Pair {
   int64_t index = 0;      // row in the split's official order (docs/pairuav.md §5) = row of result.txt

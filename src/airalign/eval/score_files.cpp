@@ -57,7 +57,7 @@ ScoredFiles score_files(const std::filesystem::path& pred_file, const std::files
   out.metrics = evaluate(m.pred_heading, m.pred_range, m.true_heading, m.true_range, r);
   out.pred = pred.path;
   out.truth = truth.path;
-  out.rule = rule_name(r);
+  out.rule = r;
   return out;
 }
 

@@ -9,14 +9,15 @@ namespace airalign {
 StoreInfo read_store_info(const std::filesystem::path& store) {
   const features::StoreSpec spec = features::read_manifest(store.string());
   StoreInfo i;
-  i.split = spec.split;
+  // from_manifest has checked each of these holds a canonical text form.
+  i.split = parse_split(spec.split);
   i.feature_recipe = spec.feature_recipe;
   i.image_height = spec.image_height;
   i.image_width = spec.image_width;
-  i.resize = spec.resize_method;
+  i.resize = parse_resize(spec.resize_method);
   i.backbone_sha256 = spec.backbone_sha256;
-  i.compute_dtype = spec.compute_dtype;
-  i.store_dtype = spec.store_dtype;
+  i.compute_dtype = parse_compute_dtype(spec.compute_dtype);
+  i.store_dtype = parse_store_dtype(spec.store_dtype);
   i.cam_dim = spec.cam_dim;
   i.pts_dim = spec.pts_dim;
   i.labels = spec.labels;

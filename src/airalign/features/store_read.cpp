@@ -15,6 +15,7 @@
 #include "airalign/features/store_detail.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors_file.h"
+#include "airalign/types.h"
 
 namespace airalign::features {
 
@@ -211,7 +212,7 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
     fail("{}: store format version {} is not supported (this airalign reads version {})", what, ver,
          kStoreFormatVersion);
   StoreSpec s;
-  s.split = io::require_string(j, "split", what);
+  s.split = to_string(io::require_choice(j, "split", what, parse_split));
   s.feature_recipe = io::require_string(j, "feature_recipe", what);
   s.recipe_detail = io::require_field(j, "recipe", what);
   const auto& is = io::require_field(j, "image_size", what);
@@ -225,7 +226,7 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
     fail("{}: image_size must be [height, width] in pixels, positive (up to 1000000), got {}", what, is.dump());
   s.image_height = is[0].get<int64_t>();
   s.image_width = is[1].get<int64_t>();
-  s.resize_method = io::require_string(j, "resize_method", what);
+  s.resize_method = to_string(io::require_choice(j, "resize_method", what, parse_resize));
   const auto& b = io::require_field(j, "backbone", what);
   s.backbone_file = io::require_string(b, "file", what + " backbone");
   auto backbone_size = io::require_int(b, "size", what + " backbone");
@@ -235,9 +236,8 @@ StoreSpec StoreSpec::from_manifest(const json& j, const std::string& what) {
   s.backbone_config = io::require_field(b, "config", what + " backbone");
   if (!s.backbone_config.is_object()) fail("{} backbone: field \"config\" must be an object", what);
   s.backbone_config_source = io::require_string(b, "config_source", what + " backbone");
-  s.compute_dtype = io::require_string(j, "compute_dtype", what);
-  s.store_dtype = io::require_string(j, "store_dtype", what);
-  check_store_dtype(s.store_dtype, what);
+  s.compute_dtype = to_string(io::require_choice(j, "compute_dtype", what, parse_recorded_dtype));
+  s.store_dtype = to_string(io::require_choice(j, "store_dtype", what, parse_store_dtype));
   const auto& d = io::require_field(j, "dims", what);
   s.cam_dim = io::require_int(d, "f_cam", what + " dims");
   s.pts_dim = io::require_int(d, "f_pts", what + " dims");

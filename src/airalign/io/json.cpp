@@ -67,7 +67,9 @@ json parse_json_strict(std::string_view text, const std::string& what, JsonLimit
   }
 }
 
-json read_json_file(const std::string& path, JsonLimits limits) { return parse_json_strict(read_file(path), path, limits); }
+json read_json_file(const std::string& path, JsonLimits limits) {
+  return parse_json_strict(read_file(path), path, limits);
+}
 
 const json& require_field(const json& obj, const char* key, const std::string& what) {
   if (!obj.is_object()) fail("{}: expected a JSON object", what);
@@ -88,6 +90,10 @@ std::string require_string(const json& obj, const char* key, const std::string& 
   const auto& v = require_field(obj, key, what);
   if (!v.is_string()) fail("{}: field \"{}\" must be a string, got {}", what, key, v.type_name());
   return v.get<std::string>();
+}
+
+void choice_fail(const std::string& what, const char* key, const std::string& text) {
+  fail("{}: field \"{}\" holds \"{}\", which this airalign does not know", what, key, text);
 }
 
 int64_t require_int(const json& obj, const char* key, const std::string& what) {

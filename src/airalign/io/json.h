@@ -5,6 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -28,6 +29,21 @@ double require_number(const json& obj, const char* key, const std::string& what)
 std::string require_string(const json& obj, const char* key, const std::string& what);
 int64_t require_int(const json& obj, const char* key, const std::string& what);
 bool require_bool(const json& obj, const char* key, const std::string& what);
+
+// A field holding one of a typed choice's canonical text forms (airalign/types.h: `parse` and its to_string), as
+// airalign writes it; a synonym, a misspelling or what `parse` refuses fails naming the file and the field.
+[[noreturn]] void choice_fail(const std::string& what, const char* key, const std::string& text);
+template <class Parse>
+auto require_choice(const json& obj, const char* key, const std::string& what, Parse parse) {
+  const std::string text = require_string(obj, key, what);
+  std::optional<decltype(parse(text))> value;
+  try {
+    value = parse(text);
+  } catch (const std::exception&) {
+  }
+  if (!value || to_string(*value) != text) choice_fail(what, key, text);
+  return *value;
+}
 
 // Optional fields: default when absent, error when present with the wrong type.
 double get_number(const json& obj, const char* key, double def, const std::string& what);

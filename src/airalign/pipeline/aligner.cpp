@@ -74,19 +74,19 @@ Aligner Aligner::load(const AlignerOptions& o) {
          rec.at("recipe").dump(), features::feature_recipe_detail().dump());
   const auto isz = io::require_field(info, "image_size", what);
   const io::ImageSize size{isz.at(0).get<int64_t>(), isz.at(1).get<int64_t>()};
-  const auto resize = io::parse_resize_method(io::require_string(info, "resize_method", what));
-  const std::string train_dtype = io::require_string(info, "compute_dtype", what);
-  const std::string store_dtype = io::require_string(info, "store_dtype", what);
+  const Resize resize = io::require_choice(info, "resize_method", what, parse_resize);
+  const ComputeDtype train_dtype = io::require_choice(info, "compute_dtype", what, parse_recorded_dtype);
+  const StoreDtype store_dtype = io::require_choice(info, "store_dtype", what, parse_store_dtype);
   if (io::require_string(info, "feature_recipe", what) != features::kFeatureRecipe)
     fail("{}: the heads were trained on features \"{}\"; this airalign makes \"{}\"", o.model,
          info.at("feature_recipe").get<std::string>(), features::kFeatureRecipe);
-  auto dtype = choose_compute_dtype(o.dtype ? *o.dtype : parse_compute_dtype(train_dtype), impl->device, "align");
-  if (dtype_name(dtype) != train_dtype)
+  auto dtype = choose_compute_dtype(o.dtype ? *o.dtype : train_dtype, impl->device, "align");
+  if (dtype_name(dtype) != to_string(train_dtype))
     spdlog::warn(
         "align: pi3 runs in {} (--dtype), the training features were computed in {}: expect small "
         "differences from predict",
-        dtype_name(dtype), train_dtype);
-  impl->store_dtype = parse_dtype(store_dtype);
+        dtype_name(dtype), to_string(train_dtype));
+  impl->store_dtype = store_dtype == StoreDtype::F16 ? at::kHalf : at::kFloat;
   const auto& bb = io::require_field(info, "backbone", what);
   const uint64_t size_bytes = fs::file_size(o.weights);
   if (size_bytes != bb.at("size").get<uint64_t>())
@@ -117,8 +117,8 @@ Aligner Aligner::load(const AlignerOptions& o) {
   impl->provenance = {{"models", impl->ens.size()},
                       {"device", impl->device.str()},
                       {"dtype", dtype_name(dtype)},
-                      {"training_dtype", train_dtype},
-                      {"feature_rounding", store_dtype},
+                      {"training_dtype", to_string(train_dtype)},
+                      {"feature_rounding", to_string(store_dtype)},
                       {"image_size", {size.height, size.width}},
                       {"resize_method", io::resize_method_name(resize)},
                       {"backbone_sha256", sha},

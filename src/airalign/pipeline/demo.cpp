@@ -183,7 +183,7 @@ void extract_features(Demo& d) {
     e.device = o.device;
     e.dtype = o.dtype;
     e.batch = 8;
-    e.shard = "0/1";
+    e.shard = std::make_pair(0, 1);
     auto s = pipeline::run_extract(e);
     spdlog::info("demo: [3/6] {} features: {} pairs written ({} decoder runs, {} encoder images) at {:.1f} pairs/s{}",
                  data::split_name(split), s.pairs_written, s.decoder_runs, s.encoder_images, s.pairs_per_second,

@@ -16,6 +16,7 @@
 #include <map>
 #include <set>
 #include <thread>
+#include <tuple>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
@@ -50,16 +51,27 @@ int parse_worker_number(const std::string& v, const char* what) {
     usage_fail("{}: \"{}\" is not a valid number", what, v);
   return static_cast<int>(n);
 }
+
+void check_worker(std::pair<int, int> w) {
+  if (w.second < 1 || w.first < 0 || w.first >= w.second)
+    usage_fail("worker rank {} is not in 0..{}", w.first, w.second - 1);
+}
 }  // namespace
 
-std::pair<int, int> resolve_rank(const std::string& shard_arg) {
+std::pair<int, int> parse_shard(const std::string& text) {
+  const auto slash = text.find('/');
+  if (slash == std::string::npos) usage_fail("--shard must be i/N (e.g. 0/8), got \"{}\"", text);
+  const std::pair<int, int> shard{parse_worker_number(text.substr(0, slash), "--shard i"),
+                                  parse_worker_number(text.substr(slash + 1), "--shard N")};
+  check_worker(shard);
+  return shard;
+}
+
+std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard) {
   const auto parse = parse_worker_number;
   int rank = 0, world = 1;
-  if (!shard_arg.empty()) {
-    auto slash = shard_arg.find('/');
-    if (slash == std::string::npos) usage_fail("--shard must be i/N (e.g. 0/8), got \"{}\"", shard_arg);
-    rank = parse(shard_arg.substr(0, slash), "--shard i");
-    world = parse(shard_arg.substr(slash + 1), "--shard N");
+  if (shard) {
+    std::tie(rank, world) = *shard;
   } else {
     auto env = [](const char* k) -> std::string {
       const char* v = std::getenv(k);
@@ -93,7 +105,7 @@ std::pair<int, int> resolve_rank(const std::string& shard_arg) {
       world = parse(env("JOB_COMPLETIONS"), "JOB_COMPLETIONS");
     }
   }
-  if (world < 1 || rank < 0 || rank >= world) usage_fail("worker rank {} is not in 0..{}", rank, world - 1);
+  check_worker({rank, world});
   return {rank, world};
 }
 

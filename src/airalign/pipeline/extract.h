@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -24,7 +25,7 @@ struct ExtractOptions {
   StoreDtype store_dtype = StoreDtype::F16;
   Device device;
   int64_t batch = 4;  // unordered pairs per decoder batch (and images per encoder batch); 0: auto (auto_batch)
-  std::string shard;  // "i/N"; empty: from the launcher's environment (resolve_rank), else 0/1
+  std::optional<std::pair<int, int>> shard;  // {i, N}; none: from the launcher's environment (resolve_rank), else 0/1
   std::vector<std::string> scenes;
   int64_t pairs_per_scene = 0;
   data::SubsampleMode subsample = data::SubsampleMode::Uniform;
@@ -58,7 +59,9 @@ struct ExtractSummary {
 
 // Worker rank/size: --shard i/N, else the launcher's environment (srun, mpirun, MPICH/Intel MPI, torchrun, Slurm job
 // arrays, Kubernetes Indexed Jobs with JOB_COMPLETIONS; docs/cluster.md), else 0/1.
-std::pair<int, int> resolve_rank(const std::string& shard_arg);
+std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard);
+// --shard's text "i/N" (0 <= i < N); else a UsageError naming the value.
+std::pair<int, int> parse_shard(const std::string& text);
 // The device of this worker: plain "cuda" becomes cuda:<local rank> (LOCAL_RANK, SLURM_LOCALID,
 // OMPI_COMM_WORLD_LOCAL_RANK or MPI_LOCALRANKID) when the node shows several GPUs, cuda:0 when it shows one (the
 // launcher has isolated them); any other value is returned as given. A local rank beyond the GPUs is refused.

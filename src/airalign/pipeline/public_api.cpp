@@ -106,11 +106,12 @@ AlignResult Aligner::align(const Pixels& frame) const {
 AlignerProvenance Aligner::provenance() const {
   const nlohmann::json& j = impl_->aligner.provenance();
   AlignerProvenance p;
-  p.device = j.value("device", "");
-  p.dtype = j.value("dtype", "");
-  p.training_dtype = j.value("training_dtype", "");
-  p.store_dtype = j.value("feature_rounding", "");
-  p.resize = j.value("resize_method", "");
+  // The record holds the canonical text forms the loader wrote from these very types.
+  p.device = Device::parse(j.at("device").get<std::string>());
+  p.dtype = parse_recorded_dtype(j.at("dtype").get<std::string>());
+  p.training_dtype = parse_recorded_dtype(j.at("training_dtype").get<std::string>());
+  p.store_dtype = parse_store_dtype(j.at("feature_rounding").get<std::string>());
+  p.resize = parse_resize(j.at("resize_method").get<std::string>());
   const auto size = impl_->aligner.image_size();
   p.image_height = size.height;
   p.image_width = size.width;
@@ -131,7 +132,7 @@ std::pair<int64_t, int64_t> Aligner::image_size() const {
 ExtractSummary extract(const ExtractOptions& options) {
   pipeline::ExtractOptions o;
   o.data_root = options.data_root.string();
-  o.split = data::parse_split(options.split);
+  o.split = options.split;
   o.weights = options.weights.string();
   o.config = options.config.string();
   o.out = options.out.string();
@@ -141,7 +142,7 @@ ExtractSummary extract(const ExtractOptions& options) {
   o.store_dtype = options.store_dtype;
   o.device = options.device;
   o.batch = options.batch;
-  if (options.shard) o.shard = fmt::format("{}/{}", options.shard->first, options.shard->second);
+  o.shard = options.shard;
   o.scenes = options.scenes;
   o.pairs_per_scene = options.pairs_per_scene;
   o.subsample = options.subsample == ExtractOptions::Subsample::Uniform ? data::SubsampleMode::Uniform
