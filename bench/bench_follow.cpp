@@ -4,14 +4,16 @@
 // two-frame decoder + camera/point decoders) and its rate as a fraction of the same run's GEMM rate, and what the
 // stream form saves against the two-image align(source, target) per frame, measured.
 //
-//   build/bench/bench_follow --weights W --model RUN [--frames 30] [--frame-size 640x480] [--device cpu]
-//                            [--dtype ""] [--json out.json]
+//   build/bench/bench_follow --weights W --model RUN [--frames 30] [--compare 0] [--frame-size 640x480]
+//                            [--device cpu] [--dtype ""] [--json out.json]
 //
 // W and RUN are a checkpoint and a training run made on it (`airalign demo --quick` leaves both in its --out). The
 // cold open evicts the checkpoint from the page cache first (posix_fadvise DONTNEED, no root needed).
 #include <ATen/ATen.h>
 #include <fcntl.h>
 #include <fmt/format.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
 #include <torch/version.h>
 #include <unistd.h>
 
@@ -51,11 +53,36 @@ bool evict_from_page_cache(const std::string& path) {
   return ok;
 }
 
-// Opening the Aligner: warm (page cache, hash remembered), warm with the full hash, cold (evicted first) both
-// ways. Returns the times and the warm Aligner.
+// The fraction of the file's pages now in the page cache (mincore over a mapping of its own, which faults nothing
+// in); -1 when it cannot be told.
+double resident_fraction(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return -1;
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || st.st_size <= 0) {
+    ::close(fd);
+    return -1;
+  }
+  const auto size = static_cast<size_t>(st.st_size);
+  void* p = ::mmap(nullptr, size, PROT_READ, MAP_SHARED, fd, 0);
+  ::close(fd);
+  if (p == MAP_FAILED) return -1;
+  const size_t page = static_cast<size_t>(::sysconf(_SC_PAGESIZE));
+  std::vector<unsigned char> in((size + page - 1) / page);
+  const bool ok = ::mincore(p, size, in.data()) == 0;
+  ::munmap(p, size);
+  if (!ok) return -1;
+  size_t resident = 0;
+  for (unsigned char c : in) resident += c & 1;
+  return static_cast<double>(resident) / static_cast<double>(in.size());
+}
+
+// Opening the Aligner: cold (the checkpoint evicted from the page cache first) and warm, each with the hash
+// remembered and read in full. The cold opens come first and each Aligner is gone before the next opens: a live
+// one maps the file, and mapped pages stay in the page cache whatever posix_fadvise asks (the fraction of pages
+// still cached when each cold open starts is reported). Returns the times and the last, warm Aligner.
 std::pair<json, pipeline::Aligner> time_open(const pipeline::AlignerOptions& o) {
-  auto timed_open = [&](bool cold, bool verify) {
-    if (cold && !evict_from_page_cache(o.weights)) std::cout << "  (could not evict the checkpoint's pages)\n";
+  auto timed_open = [&](bool verify) {
     auto oo = o;
     oo.verify_weights = verify;
     const double t0 = bench::now_seconds();
@@ -64,12 +91,16 @@ std::pair<json, pipeline::Aligner> time_open(const pipeline::AlignerOptions& o) 
   };
   json open;
   (void)checkpoint_sha256(o.weights);  // the hash remembered (when the file has settled)
-  auto [warm_s, aligner] = timed_open(false, false);
+  for (const bool verify : {false, true}) {
+    const std::string key = verify ? "cold_verify" : "cold";
+    if (!evict_from_page_cache(o.weights)) std::cout << "  (could not evict the checkpoint's pages)\n";
+    open[key + "_cached_fraction_before"] = resident_fraction(o.weights);
+    open[key + "_s"] = timed_open(verify).first;
+  }
+  open["warm_verify_s"] = timed_open(true).first;
+  auto [warm_s, aligner] = timed_open(false);
   open["warm_s"] = warm_s;
   open["warm_hash_from"] = aligner.provenance().value("backbone_sha256_from", "");
-  open["warm_verify_s"] = timed_open(false, true).first;
-  open["cold_s"] = timed_open(true, false).first;
-  open["cold_verify_s"] = timed_open(true, true).first;
   return {open, aligner};
 }
 
@@ -113,10 +144,10 @@ StreamTimes time_stream(pipeline::Aligner& aligner, const Frames& fr, int frames
 
 // The two-image form against the stream form on the same input (a frame tensor, nothing to decode), the two
 // interleaved call by call so that the machine's drift falls on both alike: medians in ms {two-image, stream}.
-std::pair<double, double> two_image_vs_stream(const pipeline::Aligner& aligner, const Frames& fr, int frames) {
+std::pair<double, double> two_image_vs_stream(const pipeline::Aligner& aligner, const Frames& fr, int rounds) {
   const auto frame_t = io::image_from_pixels(fr.view(0), aligner.image_size(), aligner.resize_method());
   std::vector<double> pair_ms, stream_ms;
-  for (int i = 0; i < std::max(10, frames / 5); ++i) {
+  for (int i = 0; i < rounds; ++i) {
     double p0 = bench::now_seconds();
     (void)aligner.align(frame_t);
     stream_ms.push_back(1000.0 * (bench::now_seconds() - p0));
@@ -134,7 +165,7 @@ std::pair<double, double> two_image_vs_stream(const pipeline::Aligner& aligner, 
 int main(int argc, char** argv) {
   CLI::App app{"bench_follow: the on-board loop (Aligner stream form) timed"};
   pipeline::AlignerOptions o;
-  int frames = 30;
+  int frames = 30, compare = 0;
   std::string frame_size = "640x480", json_out, device = "cpu", dtype;
   app.add_option("--weights", o.weights, "pi3 checkpoint")->required();
   app.add_option("--config", o.config, "pi3 config JSON (default: the checkpoint's)");
@@ -142,6 +173,9 @@ int main(int argc, char** argv) {
   app.add_option("--device", device, "cpu | cuda[:N]")->capture_default_str();
   app.add_option("--dtype", dtype, "pi3 compute dtype (default: the training store's)");
   app.add_option("--frames", frames, "timed frames (after 3 warm-up frames)")->capture_default_str();
+  app.add_option("--compare", compare,
+                 "interleaved two-image / stream-form rounds (0: max(10, frames / 5); fewer for the full-size model)")
+      ->capture_default_str();
   app.add_option("--frame-size", frame_size, "camera frame WxH (8-bit BGR, resized to the store's size)")
       ->capture_default_str();
   app.add_option("--json", json_out, "also write the results as JSON here");
@@ -149,6 +183,8 @@ int main(int argc, char** argv) {
   try {
     const int threads = configure_threads();
     if (frames < 2) usage_fail("--frames {} must be >= 2", frames);
+    if (compare < 0) usage_fail("--compare {} must be >= 0", compare);
+    if (compare == 0) compare = std::max(10, frames / 5);
     int fw = 0, fh = 0;
     if (std::sscanf(frame_size.c_str(), "%dx%d", &fw, &fh) != 2 || fw <= 0 || fh <= 0)
       usage_fail("--frame-size '{}' must be WxH", frame_size);
@@ -168,9 +204,12 @@ int main(int argc, char** argv) {
     const long long rss_open = rss_bytes();
     std::cout << fmt::format(
         "open: warm {:.2f} s (hash from {}), warm with full hash {:.2f} s, cold {:.2f} s, cold "
-        "with full hash {:.2f} s; resident {:.0f} MiB after opening\n",
+        "with full hash {:.2f} s ({:.0f}% / {:.0f}% of the checkpoint still cached when they began); resident "
+        "{:.0f} MiB after opening\n",
         warm_s, open["warm_hash_from"].get<std::string>(), open["warm_verify_s"].get<double>(),
-        open["cold_s"].get<double>(), open["cold_verify_s"].get<double>(), rss_open / 1048576.0);
+        open["cold_s"].get<double>(), open["cold_verify_s"].get<double>(),
+        100.0 * open["cold_cached_fraction_before"].get<double>(),
+        100.0 * open["cold_verify_cached_fraction_before"].get<double>(), rss_open / 1048576.0);
 
     Frames fr{fw, fh, {at::randint(0, 256, {fh, fw, 3}, at::kByte), at::randint(0, 256, {fh, fw, 3}, at::kByte)}};
     const StreamTimes t = time_stream(aligner, fr, frames);
@@ -178,7 +217,7 @@ int main(int argc, char** argv) {
     const long long rss_warm = t.rss_warm, rss_end = t.rss_end;
     const json& stages = t.stages;
     const auto size = aligner.image_size();
-    const auto [pair_median, stream_median] = two_image_vs_stream(aligner, fr, frames);
+    const auto [pair_median, stream_median] = two_image_vs_stream(aligner, fr, compare);
 
     // FLOPs per frame and the same run's GEMM rate.
     auto f = io::SafetensorsFile::open(o.weights);
@@ -228,6 +267,7 @@ int main(int argc, char** argv) {
            {"gemm_gflops", gemm * 1e-9},
            {"fraction_of_gemm", rate / gemm},
            {"two_image_ms_median", pair_median},
+           {"compare_rounds", compare},
            {"stream_tensor_ms_median", stream_median},
            {"rss_bytes", {{"start", rss_start}, {"opened", rss_open}, {"warm", rss_warm}, {"end", rss_end}}},
            {"peak_rss_bytes", peak_rss_bytes()}};
