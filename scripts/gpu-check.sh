@@ -13,10 +13,13 @@
 #   bench_pipeline  3 scenes of 8 12-MP JPEGs: the engine against the backbone alone and against --no-overlap
 #                   (without OpenCV both extraction benchmarks run on lossless PPM scenes, read by airalign itself)
 #   bench_train     head training at the paper's sizes: samples/s
+#   bench_follow    the on-board loop (bench/full_size_follow.sh): full-size random weights, a short run on a small
+#                   synthetic store at 448 in bf16, then 100 camera frames through the Aligner's stream form: open
+#                   times, per-frame latency, frames/s, fraction of the same run's GEMM rate, peak memory
 # The summary (OUT/summary.json) is rewritten after every step, so a run cut short still returns what finished; it
 # names every step with its state (ok, FAILED, TIMED OUT, SKIPPED, omitted) and seconds. The script exits 0 only
 # when every step it was to run is ok: a failed, timed-out or skipped step (a benchmark left out because this
-# machine cannot run it) makes it exit 1. Sized for 8 minutes on a 16-core H100 machine (the budgets below).
+# machine cannot run it) makes it exit 1. Sized for under 10 minutes on a 16-core H100 machine (the budgets below).
 # Options:
 #   --out DIR          results and logs (default gpu-check/)
 #   --cpu-smoke        the same steps on the CPU with a tiny pi3 and small sizes (checks the script itself)
@@ -48,7 +51,7 @@ mkdir -p "$out"
 out=$(cd "$out" && pwd)
 t_start=$(date +%s)
 log() { echo "gpu-check [$(($(date +%s) - t_start)) s]: $*" >&2; }
-all_steps=(build tests bench_device bench_attention bench_extract bench_pipeline bench_train)
+all_steps=(build tests bench_device bench_attention bench_extract bench_pipeline bench_train bench_follow)
 declare -A status seconds budget
 order=()
 
@@ -63,15 +66,18 @@ order=()
 #     ~20 s at 30 % of the bf16 peak, plus the checkpoint (3.8 GB) made and hashed.
 #   bench_pipeline: 3 scenes of 8 12-MP JPEGs (84 pairs) x 3 runs x 1 round, the JPEGs made first on the CPU.
 #   bench_train: 409,600 rows at batch 2048, one epoch per variant: seconds.
-# The sum is 470 s; each step is stopped at its budget (a hung step cannot take the rest of a lease).
+#   bench_follow: the checkpoint made again (3.8 GB), 12 pairs extracted (36 TFLOP), 2 x 5 epochs of 6 rows, then
+#     4 opens, 103 frames and 20 two-image / stream rounds at 3.7 TFLOP per frame (about 0.4 PFLOP): the opens and
+#     the checkpoint dominate.
+# The sum is 570 s; each step is stopped at its budget (a hung step cannot take the rest of a lease).
 if ((smoke)); then
   # Here (2 cores, the tiny pi3) the CPU-smoke steps took: build of an existing tree seconds (a fresh one about 10
   # min plus the PyTorch download), tests 115-135 s, every benchmark under a minute.
   budget=([build]=3600 [tests]=1200 [bench_device]=300 [bench_attention]=300 [bench_extract]=300
-    [bench_pipeline]=300 [bench_train]=300)
+    [bench_pipeline]=300 [bench_train]=300 [bench_follow]=300)
 else
   budget=([build]=140 [tests]=150 [bench_device]=75 [bench_attention]=15 [bench_extract]=45 [bench_pipeline]=30
-    [bench_train]=15)
+    [bench_train]=15 [bench_follow]=100)
 fi
 total_budget=0
 for s in "${all_steps[@]}"; do total_budget=$((total_budget + budget[$s])); done
@@ -108,7 +114,7 @@ s = {"gpu_check": "cpu-smoke" if smoke else "cuda", "seconds": secs, "passed": n
      "libtorch": info.get("libtorch"), "cuda_compiled": info.get("cuda_compiled"),
      "cudnn_compiled": info.get("cudnn_compiled"), "cuda_devices": info.get("cuda_devices"),
      "cpu": info.get("cpu"), "attention": info.get("attention")}
-for b in ("bench_device", "bench_attention", "bench_extract", "bench_pipeline", "bench_train"):
+for b in ("bench_device", "bench_attention", "bench_extract", "bench_pipeline", "bench_train", "bench_follow"):
     s[b] = load(b + ".json")
 print(json.dumps(s, indent=1))
 EOF
@@ -247,5 +253,13 @@ if ((smoke)); then
   run_step bench_train "$B/bench_train" --device cpu --rows 8192 --batch 2048 --json "$out/bench_train.json"
 else
   run_step bench_train "$B/bench_train" --device cuda --rows 409600 --batch 2048 --json "$out/bench_train.json"
+fi
+if ((smoke)); then
+  run_step bench_follow env AIRALIGN_BUILD_DIR="$bin" ./bench/full_size_follow.sh "$out/follow" \
+    --config tests/data/pi3_tiny/config.json --size 112 --frames 5 --compare 2 --device cpu \
+    --json "$out/bench_follow.json"
+else
+  run_step bench_follow env AIRALIGN_BUILD_DIR="$bin" ./bench/full_size_follow.sh "$out/follow" --size 448 \
+    --frames 100 --compare 20 --device cuda --json "$out/bench_follow.json"
 fi
 finish

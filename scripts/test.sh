@@ -51,6 +51,22 @@ print("test.sh: gpu-check named the failed step (bench_train) in its JSON and ex
 PY
 }
 
+# gpu-check --cpu-smoke: every step but the suite (which has just run on this build) must pass and leave its figures.
+gpu_check_smoke() {
+  local dir=${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}/gpu-check-smoke
+  ./scripts/gpu-check.sh --cpu-smoke --skip-tests --out "$dir" || return 1
+  python3 - "$dir/summary.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+benches = ("bench_device", "bench_attention", "bench_extract", "bench_pipeline", "bench_train", "bench_follow")
+bad = [b for b in benches if not isinstance(s.get(b), (dict, list)) or "unreadable" in s[b]]
+assert s["passed"] and not bad, f"gpu-check summary: no figures from {bad}"
+f = s["bench_follow"]
+assert f["frames"] == 5 and f["frames_per_second"] > 0 and 0 < f["fraction_of_gemm"], f
+print("test.sh: gpu-check --cpu-smoke left the figures of every benchmark in its summary")
+PY
+}
+
 step "setup (apt)" ./scripts/setup.sh
 step "build (Debian libtorch 1.13)" ./scripts/build.sh -DAIRALIGN_BUILD_TESTS=ON -DAIRALIGN_BUILD_BENCH=ON
 step "tests (Debian libtorch 1.13)" ctest --test-dir "${AIRALIGN_BUILD_DIR:-build}" --output-on-failure -j "$(nproc)" "$@"
@@ -60,8 +76,7 @@ if [ "${AIRALIGN_CUDA_JOB:-1}" != 0 ]; then
   step "tests (PyTorch libtorch 2.x + CUDA, on the CPU)" \
     ctest --test-dir "${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}" --output-on-failure -j "$(nproc)" "$@"
   # The suite has just run on this build: the smoke check runs the rest of its steps.
-  step "gpu-check --cpu-smoke (on build-cuda)" ./scripts/gpu-check.sh --cpu-smoke --skip-tests \
-    --out "${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}/gpu-check-smoke"
+  step "gpu-check --cpu-smoke (on build-cuda)" gpu_check_smoke
   step "gpu-check --cpu-smoke with a failing step" gpu_check_failure_is_reported
   if [ "${AIRALIGN_PYTHON_JOB:-1}" != 0 ]; then
     step "Python module (pip install ., pytest)" ./scripts/test-python.sh
