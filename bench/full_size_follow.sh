@@ -14,11 +14,12 @@
 # the store, and so for the Aligner (auto: bf16 where the device runs it natively, else f32). --config: another π³
 # size than the published one, written into the checkpoint (scripts/gpu-check.sh --cpu-smoke passes the tiny test
 # config). --json: where the figures go (default WORK/follow-SIZE.json). Needs a build with
-# -DAIRALIGN_BUILD_BENCH=ON (AIRALIGN_BUILD_DIR, default the checkout's build/). Run it alone on the machine; at 448 px on a 2-core
-# CPU it takes about a quarter of an hour.
+# -DAIRALIGN_BUILD_BENCH=ON (AIRALIGN_BUILD_DIR, default the checkout's build/). Run it alone on the machine; at
+# 448 px on a 2-core CPU it takes about a quarter of an hour.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-usage="usage: bench/full_size_follow.sh WORK [--size N] [--frames N] [--compare N] [--device D] [--dtype T] [--config F] [--json F]"
+usage="usage: bench/full_size_follow.sh WORK [--size N] [--frames N] [--compare N] [--device D] [--dtype T]"
+usage+=" [--config F] [--json F]"
 work=${1:?$usage}
 shift
 size=448 frames=3 compare=4 device=cpu dtype=auto config="" json=""
@@ -39,7 +40,8 @@ done
 build=${AIRALIGN_BUILD_DIR:-$root/build}
 A=$build/airalign
 [ -x "$A" ] && [ -x "$build/bench/bench_follow" ] ||
-  { echo "full_size_follow: needs $A and $build/bench/bench_follow (scripts/build.sh -DAIRALIGN_BUILD_BENCH=ON)" >&2; exit 2; }
+  { echo "full_size_follow: needs $A and $build/bench/bench_follow (scripts/build.sh -DAIRALIGN_BUILD_BENCH=ON)" >&2
+    exit 2; }
 mkdir -p "$work"
 json=${json:-$work/follow-$size.json}
 t0=$(date +%s)

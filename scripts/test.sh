@@ -58,9 +58,9 @@ gpu_check_smoke() {
   python3 - "$dir/summary.json" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))
-benches = ("bench_device", "bench_attention", "bench_extract", "bench_pipeline", "bench_train", "bench_follow")
+benches = [k for k in s["steps"] if k.startswith("bench_")]  # every benchmark step gpu-check ran
 bad = [b for b in benches if not isinstance(s.get(b), (dict, list)) or "unreadable" in s[b]]
-assert s["passed"] and not bad, f"gpu-check summary: no figures from {bad}"
+assert s["passed"] and "bench_follow" in benches and not bad, f"gpu-check summary: no figures from {bad}"
 f = s["bench_follow"]
 assert f["frames"] == 5 and f["frames_per_second"] > 0 and 0 < f["fraction_of_gemm"], f
 print("test.sh: gpu-check --cpu-smoke left the figures of every benchmark in its summary")
