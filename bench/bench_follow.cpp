@@ -1,8 +1,10 @@
 // The on-board loop's figures (docs/follow.md): the Aligner's open time (checkpoint in the page cache or not; hash
 // remembered or read in full), set_target, per-frame latency (median, p95) and frames/s of align(frame) on
 // in-memory camera frames, the resident memory over the frames, the per-frame FLOP count (one encoder + the
-// two-frame decoder + camera/point decoders) and its rate as a fraction of the same run's GEMM rate, and what the
-// stream form saves against the two-image align(source, target) per frame, measured.
+// two-frame decoder + camera/point decoders) and its rate as a fraction of the same run's GEMM rate (sampled all
+// through the timed loop, each frame set against the samples around it, for the encoder and decoder stages too),
+// and what the stream form saves against the two-image align(source, target) per frame, measured. The thread
+// count stays fixed (no adapting to other processes' load).
 //
 //   build/bench/bench_follow --weights W --model RUN [--frames 30] [--compare 0] [--frame-size 640x480]
 //                            [--device cpu] [--dtype ""] [--json out.json]
@@ -114,31 +116,59 @@ struct Frames {
   }
 };
 
-// The stream form over `frames` frames after 3 warm-up frames.
+// The stream form over `frames` frames after 3 warm-up frames, the reference GEMM sampled through the loop (before
+// the first timed frame, after the last and between frames when due) and each frame's rate set against the samples
+// around it.
 struct StreamTimes {
   double set_target_ms = 0, wall = 0, median = 0, p95 = 0;
   long long rss_warm = 0, rss_end = 0;
   json stages = json::object();  // mean ms per stage
+  // Medians over the frames of each frame's FLOP rate (whole frame, encoder stage, decoder stage) as a fraction of
+  // the GEMM rate sampled around it.
+  double fraction = 0, encoder_fraction = 0, decoders_fraction = 0;
+  std::vector<double> gemm_rates;  // FLOP/s, each sample
 };
 
-StreamTimes time_stream(pipeline::Aligner& aligner, const Frames& fr, int frames) {
+struct FrameFlops {
+  double encoder = 0, decoders = 0;
+  double total() const { return encoder + decoders; }
+};
+
+StreamTimes time_stream(pipeline::Aligner& aligner, const Frames& fr, int frames, const FrameFlops& flops,
+                        bench::GemmSampler& gemm) {
   StreamTimes t;
   const auto st = aligner.set_target(fr.view(1));
   t.set_target_ms = st.at("decode_resize_ms").get<double>() + st.at("encoder_ms").get<double>();
   for (int i = 0; i < 3; ++i) (void)aligner.align(fr.view(i));
+  gemm.maybe_sample(true);  // before the warm reading: the samples' buffers are reused from the allocator's cache
   t.rss_warm = rss_bytes();
-  std::vector<double> ms;
+  std::vector<double> ms, frac, enc_frac, dec_frac;
+  std::vector<std::pair<double, pipeline::AlignResult>> done;  // (steady seconds at the end, result)
+  double sampling = 0;
   const double t0 = bench::now_seconds();
   for (int i = 0; i < frames; ++i) {
     auto r = aligner.align(fr.view(i));
+    done.emplace_back(bench::now_seconds(), r);
     ms.push_back(r.total_ms);
     for (auto it = r.timings.begin(); it != r.timings.end(); ++it)
       t.stages[it.key()] = t.stages.value(it.key(), 0.0) + it.value().get<double>() / frames;
+    if (i + 1 < frames) sampling += gemm.maybe_sample();
   }
-  t.wall = bench::now_seconds() - t0;
+  t.wall = bench::now_seconds() - t0 - sampling;
   t.rss_end = rss_bytes();
+  gemm.maybe_sample(true);
+  for (const auto& [end, r] : done) {
+    const double g = gemm.around(end);
+    frac.push_back(flops.total() / (r.total_ms / 1000.0) / g);
+    enc_frac.push_back(flops.encoder / (r.timings.at("encoder_ms").get<double>() / 1000.0) / g);
+    dec_frac.push_back(flops.decoders / (r.timings.at("decoder_features_ms").get<double>() / 1000.0) / g);
+  }
   t.median = percentile(ms, 0.5);
   t.p95 = percentile(ms, 0.95);
+  t.fraction = percentile(frac, 0.5);
+  t.encoder_fraction = percentile(enc_frac, 0.5);
+  t.decoders_fraction = percentile(dec_frac, 0.5);
+  t.gemm_rates = gemm.rates();
   return t;
 }
 
@@ -158,6 +188,12 @@ std::pair<double, double> two_image_vs_stream(const pipeline::Aligner& aligner, 
     pair_ms.push_back(1000.0 * (bench::now_seconds() - p0));
   }
   return {percentile(pair_ms, 0.5), percentile(stream_ms, 0.5)};
+}
+
+std::vector<double> gflops_of(const std::vector<double>& rates) {
+  std::vector<double> g;
+  for (double r : rates) g.push_back(r * 1e-9);
+  return g;
 }
 
 }  // namespace
@@ -181,7 +217,10 @@ int main(int argc, char** argv) {
   app.add_option("--json", json_out, "also write the results as JSON here");
   CLI11_PARSE(app, argc, argv);
   try {
+    // A fixed thread count: the Aligner's loop would otherwise fit it to the load of other processes, and a frame on
+    // one thread would be set against a GEMM on two (a benchmark runs alone; docs/cpu.md §2).
     const int threads = configure_threads();
+    fix_threads();
     if (frames < 2) usage_fail("--frames {} must be >= 2", frames);
     if (compare < 0) usage_fail("--compare {} must be >= 0", compare);
     if (compare == 0) compare = std::max(10, frames / 5);
@@ -212,21 +251,24 @@ int main(int argc, char** argv) {
         100.0 * open["cold_verify_cached_fraction_before"].get<double>(), rss_open / 1048576.0);
 
     Frames fr{fw, fh, {at::randint(0, 256, {fh, fw, 3}, at::kByte), at::randint(0, 256, {fh, fw, 3}, at::kByte)}};
-    const StreamTimes t = time_stream(aligner, fr, frames);
+    // FLOPs per frame, and the GEMM rate of the same run sampled through the timed loop.
+    const auto size = aligner.image_size();
+    auto f = io::SafetensorsFile::open(o.weights);
+    const auto cfg = pi3::resolve_config(o.config, *f).config;
+    const FrameFlops ff{pi3::encoder_flops_per_image(cfg, size.height, size.width),
+                        pi3::feature_flops_per_pair(cfg, size.height, size.width).total()};
+    const double flops = ff.total();
+    const auto dt = parse_dtype(aligner.provenance().at("dtype").get<std::string>());
+    const int64_t tokens = (size.height / cfg.patch_size) * (size.width / cfg.patch_size);
+    bench::GemmSampler sampler(dt, dev, std::max<int64_t>(2 * tokens, 256));
+    const StreamTimes t = time_stream(aligner, fr, frames, ff, sampler);
     const double set_target_ms = t.set_target_ms, wall = t.wall, median = t.median, p95 = t.p95;
     const long long rss_warm = t.rss_warm, rss_end = t.rss_end;
     const json& stages = t.stages;
-    const auto size = aligner.image_size();
     const auto [pair_median, stream_median] = two_image_vs_stream(aligner, fr, compare);
-
-    // FLOPs per frame and the same run's GEMM rate.
-    auto f = io::SafetensorsFile::open(o.weights);
-    const auto cfg = pi3::resolve_config(o.config, *f).config;
-    const double flops = pi3::encoder_flops_per_image(cfg, size.height, size.width) +
-                         pi3::feature_flops_per_pair(cfg, size.height, size.width).total();
-    const auto dt = parse_dtype(aligner.provenance().at("dtype").get<std::string>());
-    const int64_t tokens = (size.height / cfg.patch_size) * (size.width / cfg.patch_size);
-    const double gemm = bench::reference_gemm_flops(dt, dev, std::max<int64_t>(2 * tokens, 256));
+    const double gemm = percentile(t.gemm_rates, 0.5);
+    const double gemm_min = *std::min_element(t.gemm_rates.begin(), t.gemm_rates.end());
+    const double gemm_max = *std::max_element(t.gemm_rates.begin(), t.gemm_rates.end());
     const double rate = flops / (median / 1000.0);
     std::cout << fmt::format(
         "set_target {:.1f} ms; per frame ({}x{} BGR -> {}x{}, {}): median {:.1f} ms, p95 {:.1f} ms, {:.2f} frames/s "
@@ -237,8 +279,11 @@ int main(int argc, char** argv) {
       std::cout << fmt::format(" {} {:.1f}", it.key(), it.value().get<double>());
     std::cout << "\n";
     std::cout << fmt::format(
-        "FLOPs per frame {:.3g} -> {:.1f} GFLOP/s = {:.0f}% of the reference GEMM ({:.1f} GFLOP/s, {})\n", flops,
-        rate * 1e-9, 100.0 * rate / gemm, gemm * 1e-9, dtype_name(dt));
+        "FLOPs per frame {:.3g} (encoder {:.3g}, decoders {:.3g}) -> {:.1f} GFLOP/s at the median frame; each frame "
+        "against the reference GEMM ({}) sampled around it: median {:.0f}% (encoder {:.0f}%, decoders {:.0f}%); GEMM "
+        "{:.1f} GFLOP/s (median of {} samples through the loop, {:.1f} to {:.1f})\n",
+        flops, ff.encoder, ff.decoders, rate * 1e-9, dtype_name(dt), 100.0 * t.fraction, 100.0 * t.encoder_fraction,
+        100.0 * t.decoders_fraction, gemm * 1e-9, t.gemm_rates.size(), gemm_min * 1e-9, gemm_max * 1e-9);
     std::cout << fmt::format(
         "two-image align per frame: median {:.1f} ms against {:.1f} ms for the stream form (interleaved, tensor "
         "input): "
@@ -265,7 +310,10 @@ int main(int argc, char** argv) {
            {"flops_per_frame", flops},
            {"gflops", rate * 1e-9},
            {"gemm_gflops", gemm * 1e-9},
-           {"fraction_of_gemm", rate / gemm},
+           {"gemm_gflops_samples", gflops_of(t.gemm_rates)},
+           {"fraction_of_gemm", t.fraction},
+           {"stage_fraction_of_gemm", {{"encoder", t.encoder_fraction}, {"decoders", t.decoders_fraction}}},
+           {"threads_fixed", true},
            {"two_image_ms_median", pair_median},
            {"compare_rounds", compare},
            {"stream_tensor_ms_median", stream_median},

@@ -63,6 +63,8 @@ bad = [b for b in benches if not isinstance(s.get(b), (dict, list)) or "unreadab
 assert s["passed"] and "bench_follow" in benches and not bad, f"gpu-check summary: no figures from {bad}"
 f = s["bench_follow"]
 assert f["frames"] == 5 and f["frames_per_second"] > 0 and 0 < f["fraction_of_gemm"], f
+assert len(f["gemm_gflops_samples"]) >= 2 and all(0 < g for g in f["gemm_gflops_samples"]), f
+assert all(0 < f["stage_fraction_of_gemm"][k] for k in ("encoder", "decoders")) and f["threads_fixed"], f
 print("test.sh: gpu-check --cpu-smoke left the figures of every benchmark in its summary")
 PY
 }

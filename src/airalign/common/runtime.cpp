@@ -118,6 +118,10 @@ int configure_threads() {
   return at::get_num_threads();
 }
 
+void fix_threads() {
+  thread_policy().automatic = false;
+}
+
 int adapt_threads() {
   auto& p = thread_policy();
   if (!p.automatic) return at::get_num_threads();

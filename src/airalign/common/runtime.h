@@ -23,6 +23,10 @@ int configure_threads();
 // change is logged. Main thread only. Returns the thread count in use.
 int adapt_threads();
 
+// Keeps the thread count in use from now on (adapt_threads() no longer changes it): for benchmarks, which run alone
+// and set their figures against a reference measured on this many threads.
+void fix_threads();
+
 // One reading of the CPU time spent on the cores this process may use, for adapt_threads().
 struct CpuSample {
   double wall_seconds = 0;  // steady clock
