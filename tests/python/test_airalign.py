@@ -198,16 +198,23 @@ def test_a_long_call_stopped_by_ctrl_c_resumes(stores, run, tmp_path):
     ref = json.loads((run / "summary.json").read_text())
     # Ctrl-C from outside, once the job is under way (after its first progress step): a SIGINT sent by another
     # thread while the main thread is inside C++ with the GIL released.
+    # The job takes about a second: on a busy machine the sending thread may not run before it ends, so later
+    # progress steps wait until the signal is sent (it then lands during the C++ work after the step, or, if the
+    # sender ran only during this wait, as soon as the callback returns to Python: a Ctrl-C either way).
     out = tmp_path / "run"
-    started, seen = threading.Event(), []
+    started, sent, seen = threading.Event(), threading.Event(), []
 
     def on_progress(*e):
         seen.append(e)
-        started.set()
+        if not started.is_set():
+            started.set()
+        elif not e[4]:
+            sent.wait(60)
 
     def interrupt():
         started.wait(60)
         os.kill(os.getpid(), signal.SIGINT)
+        sent.set()
 
     killer = threading.Thread(target=interrupt)
     killer.start()
