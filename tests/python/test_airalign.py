@@ -198,29 +198,28 @@ def test_a_long_call_stopped_by_ctrl_c_resumes(stores, run, tmp_path):
     ref = json.loads((run / "summary.json").read_text())
     # Ctrl-C from outside, once the job is under way (after its first progress step): a SIGINT sent by another
     # thread while the main thread is inside C++ with the GIL released.
-    # The job takes about a second: on a busy machine the sending thread may not run before it ends, so later
-    # progress steps wait until the signal is sent (it then lands during the C++ work after the step, or, if the
-    # sender ran only during this wait, as soon as the callback returns to Python: a Ctrl-C either way).
     out = tmp_path / "run"
-    started, sent, seen = threading.Event(), threading.Event(), []
+    started, seen = threading.Event(), []
 
     def on_progress(*e):
         seen.append(e)
-        if not started.is_set():
-            started.set()
-        elif not e[4]:
-            sent.wait(60)
+        started.set()
 
     def interrupt():
         started.wait(60)
         os.kill(os.getpid(), signal.SIGINT)
-        sent.set()
 
+    # Python raises KeyboardInterrupt on SIGINT only with its own handler installed, which it leaves out when started
+    # with SIGINT ignored (a job started in the background by a non-interactive shell, as some CI runners do).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     killer = threading.Thread(target=interrupt)
     killer.start()
-    with pytest.raises(KeyboardInterrupt):
-        airalign.train(features=stores["train"], out=out, epochs=EPOCHS, hidden=32, batch=64, progress=on_progress)
-    killer.join()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            airalign.train(features=stores["train"], out=out, epochs=EPOCHS, hidden=32, batch=64, progress=on_progress)
+    finally:
+        killer.join()
+        signal.signal(signal.SIGINT, previous)
     assert seen and seen[-1][1] < seen[-1][2] and not seen[-1][4], seen[-1]  # stopped part-way, never finished
     assert (out / "run.json").exists()
     assert not (out / "summary.json").exists()
