@@ -1,11 +1,13 @@
 // π³'s global attention alone, at the sizes of 2 and 8 frames (one view-set of F x 1029 tokens at 448, 16 heads of
-// 64): the plain form that makes the whole T x T score matrix against the query-blocked form libtorch 1.13 runs
-// (pi3/layers.h attention_plain / attention_blocked), and on libtorch 2.x the fused scaled_dot_product_attention
-// that it runs instead. Per case: median seconds of --reps calls after one warm-up, GFLOP/s (4 T^2 d per head: the
-// scores and their product with v), the fraction of the same run's GEMM rate, and the peak memory the call adds.
+// 64): the plain form that makes the whole T x T score matrix, the query-blocked form, airalign's fused float32
+// kernel that libtorch 1.13 runs on a CPU with AVX2 and FMA or AVX-512 (pi3/layers.h attention_plain /
+// attention_blocked, pi3/attention_cpu.h attention_kernel; kernel-avx2 / kernel-avx512 pick its instruction set),
+// and on libtorch 2.x the fused scaled_dot_product_attention it runs instead.
+// Per case: median seconds of --reps calls after one warm-up, GFLOP/s (4 T^2 d per head: the scores and their product
+// with v), the fraction of the same run's GEMM rate, and the peak memory the call adds.
 //
-//   build/bench/bench_attention [--frames 2,8] [--dtype f32] [--forms plain,blocked,fused] [--rows 0] [--reps 3]
-//                               [--device cpu] [--json out.json]
+//   build/bench/bench_attention [--frames 2,8] [--dtype f32] [--forms plain,blocked,kernel,fused] [--rows 0]
+//                               [--reps 3] [--device cpu] [--json out.json]
 //
 // On the CPU each case runs in a child process of its own (this binary again, --child), so that the peak resident
 // set it reports (VmHWM minus the resident set before the call, q/k/v already made) is that case's alone. On CUDA
@@ -30,6 +32,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
 #include "airalign/common/runtime.h"
+#include "airalign/pi3/attention_cpu.h"
 #include "airalign/pi3/layers.h"
 #include "airalign/pipeline/runtime_info.h"
 #include "bench_timing.h"
@@ -46,7 +49,6 @@ using bench::timed_calls;
 double gemm_gflops(c10::ScalarType dt, c10::Device dev, int64_t m) {
   return bench::reference_gemm_flops(dt, dev, m) * 1e-9;
 }
-
 
 struct Case {
   std::string form;
@@ -69,7 +71,17 @@ nlohmann::json run_case(const Case& c, c10::ScalarType dt, c10::Device dev, int6
       f = [&] { return pi3::attention_plain(q, k, v); };
     else if (c.form == "blocked")
       f = [&, rows] { return pi3::attention_blocked(q, k, v, rows); };
-    else if (c.form == "fused") {
+    else if (c.form == "kernel" || c.form == "kernel-avx2" || c.form == "kernel-avx512") {
+      const auto isa = c.form == "kernel"        ? pi3::attention_kernel_best_isa()
+                       : c.form == "kernel-avx2" ? pi3::AttentionIsa::kAvx2
+                                                 : pi3::AttentionIsa::kAvx512;
+      if (!pi3::attention_kernel_applies(q, k, v) || !pi3::attention_kernel_supported(isa)) {
+        r["error"] = "airalign's kernel needs float32 on a CPU with AVX2 and FMA (kernel-avx512: AVX-512)";
+        return r;
+      }
+      r["isa"] = pi3::attention_isa_name(isa);
+      f = [&, isa] { return pi3::attention_kernel(q, k, v, isa); };
+    } else if (c.form == "fused") {
 #if TORCH_VERSION_MAJOR >= 2
       f = [&] { return at::scaled_dot_product_attention(q, k, v); };
 #else
@@ -77,7 +89,8 @@ nlohmann::json run_case(const Case& c, c10::ScalarType dt, c10::Device dev, int6
       return r;
 #endif
     } else {
-      usage_fail("bench_attention: unknown form \"{}\" (plain, blocked, fused)", c.form);
+      usage_fail("bench_attention: unknown form \"{}\" (plain, blocked, kernel, kernel-avx2, kernel-avx512, fused)",
+                 c.form);
     }
     device_synchronize(dev);
     const int64_t base = dev.is_cuda() ? device_allocated_bytes(dev) : rss_bytes();
@@ -136,9 +149,9 @@ int main(int argc, char** argv) {
   CLI::App app{"pi3's global attention alone: plain score matrix vs query blocks (vs fused on libtorch 2.x)"};
   std::string device_s = "cpu", dtype_s = "f32", frames_s = "2,8", json_out, child, child_out;
 #if TORCH_VERSION_MAJOR >= 2
-  std::string forms_s = "plain,blocked,fused";
+  std::string forms_s = "plain,blocked,kernel,fused";
 #else
-  std::string forms_s = "plain,blocked";
+  std::string forms_s = "plain,blocked,kernel";
 #endif
   int64_t rows = 0, heads = 16, tokens_per_frame = 1029;
   int reps = 3;
@@ -146,7 +159,10 @@ int main(int argc, char** argv) {
   app.add_option("--dtype", dtype_s, "f32 | f64 | bf16")->capture_default_str();
   app.add_option("--frames", frames_s, "views in the view-set (global attention over all their tokens)")
       ->capture_default_str();
-  app.add_option("--forms", forms_s, "plain | blocked | fused (libtorch 2.x)")->capture_default_str();
+  app.add_option("--forms", forms_s,
+                 "plain | blocked | kernel (airalign's, f32; -avx2 / -avx512 to pick its instruction set) | "
+                 "fused (libtorch 2.x)")
+      ->capture_default_str();
   app.add_option("--rows", rows, "query rows per block of the blocked form (0: what the 1.13 path picks)")
       ->capture_default_str();
   app.add_option("--heads", heads)->capture_default_str();
@@ -161,6 +177,8 @@ int main(int argc, char** argv) {
     const int threads = configure_threads();
     const auto dev = parse_device(device_s);
     const auto dt = parse_dtype(dtype_s);
+    // airalign's kernel is the CPU's float32 path: not among the default forms elsewhere
+    if (app.count("--forms") == 0 && (dev.is_cuda() || dt != at::kFloat)) forms_s.erase(forms_s.find(",kernel"), 7);
     if (!child.empty()) {
       const auto colon = child.find(':');
       Case c{child.substr(0, colon), std::stoll(child.substr(colon + 1))};
@@ -172,29 +190,40 @@ int main(int argc, char** argv) {
         dev.is_cuda() && !info["cuda_devices"].empty()
             ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
             : info["cpu"]["model"].get<std::string>();
-    std::cout << fmt::format("bench_attention: {} ({}), libtorch {}, {} threads, {}, {} heads of 64, {} tokens/frame\n",
-                             dev.str(), dev_name, TORCH_VERSION, threads, dtype_name(dt), heads, tokens_per_frame);
+    std::cout << fmt::format(
+        "bench_attention: {} ({}), libtorch {}, {} threads, {}, {} heads of 64, {} tokens/frame, {}\n", dev.str(),
+        dev_name, TORCH_VERSION, threads, dtype_name(dt), heads, tokens_per_frame, bench::openblas_env_text());
     const double gemm = gemm_gflops(dt, dev, 2 * tokens_per_frame);
     std::cout << fmt::format("GEMM [{} x 1024]·[1024 x 4096] in {}: {:.1f} GFLOP/s\n", 2 * tokens_per_frame,
                              dtype_name(dt), gemm);
-    nlohmann::json j{{"device", dev.str()},   {"device_name", dev_name}, {"libtorch", TORCH_VERSION},
-                     {"threads", threads},    {"dtype", dtype_name(dt)}, {"gemm_gflops", gemm},
-                     {"rows", rows},          {"cases", nlohmann::json::array()}};
-    std::vector<std::string> base_args = {argv[0],   "--device", device_s, "--dtype", dtype_s, "--rows",
-                                          std::to_string(rows), "--reps", std::to_string(reps), "--heads",
-                                          std::to_string(heads), "--tokens-per-frame",
+    nlohmann::json j{
+        {"device", dev.str()}, {"device_name", dev_name},          {"libtorch", TORCH_VERSION},
+        {"threads", threads},  {"dtype", dtype_name(dt)},          {"gemm_gflops", gemm},
+        {"rows", rows},        {"cases", nlohmann::json::array()}, {"openblas_env", bench::openblas_env()}};
+    std::vector<std::string> base_args = {argv[0],
+                                          "--device",
+                                          device_s,
+                                          "--dtype",
+                                          dtype_s,
+                                          "--rows",
+                                          std::to_string(rows),
+                                          "--reps",
+                                          std::to_string(reps),
+                                          "--heads",
+                                          std::to_string(heads),
+                                          "--tokens-per-frame",
                                           std::to_string(tokens_per_frame)};
-    std::cout << fmt::format("{:>7} {:>8} {:>7} {:>10} {:>9} {:>8} {:>12}\n", "frames", "form", "tokens", "seconds",
+    std::cout << fmt::format("{:>7} {:>13} {:>7} {:>10} {:>9} {:>8} {:>12}\n", "frames", "form", "tokens", "seconds",
                              "GFLOP/s", "of GEMM", "peak added");
     for (const auto& fs : split_list(frames_s))
       for (const auto& form : split_list(forms_s)) {
         Case c{form, std::stoll(fs)};
         auto r = dev.is_cuda() ? run_case(c, dt, dev, rows, reps, heads, tokens_per_frame) : run_child(base_args, c);
         if (r.contains("error")) {
-          std::cout << fmt::format("{:>7} {:>8}  {}\n", c.frames, form, r["error"].get<std::string>());
+          std::cout << fmt::format("{:>7} {:>13}  {}\n", c.frames, form, r["error"].get<std::string>());
         } else {
           r["fraction_of_gemm"] = r["gflops"].get<double>() / gemm;
-          std::cout << fmt::format("{:>7} {:>8} {:>7} {:>10.4f} {:>9.1f} {:>7.0f}% {:>9.1f} MiB\n", c.frames, form,
+          std::cout << fmt::format("{:>7} {:>13} {:>7} {:>10.4f} {:>9.1f} {:>7.0f}% {:>9.1f} MiB\n", c.frames, form,
                                    r["tokens"].get<int64_t>(), r["seconds"].get<double>(), r["gflops"].get<double>(),
                                    100.0 * r["fraction_of_gemm"].get<double>(),
                                    r["peak_added_bytes"].get<int64_t>() / 1048576.0);

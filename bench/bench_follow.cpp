@@ -36,6 +36,7 @@
 #include "airalign/pi3/config.h"
 #include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/flops.h"
+#include "airalign/pi3/layers.h"
 #include "airalign/pipeline/aligner.h"
 #include "airalign/pipeline/runtime_info.h"
 #include "bench_timing.h"
@@ -235,8 +236,8 @@ int main(int argc, char** argv) {
         dev.is_cuda() && !info["cuda_devices"].empty()
             ? info["cuda_devices"][dev.has_index() ? dev.index() : 0]["name"].get<std::string>()
             : info["cpu"]["model"].get<std::string>();
-    std::cout << fmt::format("bench_follow: {} ({}), libtorch {}, {} threads\n", dev.str(), dev_name, TORCH_VERSION,
-                             threads);
+    std::cout << fmt::format("bench_follow: {} ({}), libtorch {}, {} threads, {}\n", dev.str(), dev_name, TORCH_VERSION,
+                             threads, bench::openblas_env_text());
     const long long rss_start = rss_bytes();
     auto [open, aligner] = time_open(o);
     const double warm_s = open["warm_s"].get<double>();
@@ -259,6 +260,7 @@ int main(int argc, char** argv) {
                         pi3::feature_flops_per_pair(cfg, size.height, size.width).total()};
     const double flops = ff.total();
     const auto dt = parse_dtype(aligner.provenance().at("dtype").get<std::string>());
+    std::cout << fmt::format("compute dtype {}, attention: {}\n", dtype_name(dt), pi3::attention_backend(dev, dt));
     const int64_t tokens = (size.height / cfg.patch_size) * (size.width / cfg.patch_size);
     bench::GemmSampler sampler(dt, dev, std::max<int64_t>(2 * tokens, 256));
     const StreamTimes t = time_stream(aligner, fr, frames, ff, sampler);
@@ -314,6 +316,8 @@ int main(int argc, char** argv) {
            {"fraction_of_gemm", t.fraction},
            {"stage_fraction_of_gemm", {{"encoder", t.encoder_fraction}, {"decoders", t.decoders_fraction}}},
            {"threads_fixed", true},
+           {"openblas_env", bench::openblas_env()},
+           {"attention", pi3::attention_backend(dev, dt)},
            {"two_image_ms_median", pair_median},
            {"compare_rounds", compare},
            {"stream_tensor_ms_median", stream_median},

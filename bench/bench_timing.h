@@ -4,14 +4,35 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
+#include <string>
 #include <utility>
 #include <vector>
 
 #include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
 
 #include "airalign/common/device_info.h"
 
 namespace airalign::bench {
+
+// The two OpenBLAS settings that pick its kernels, and so the reference GEMM's rate on the CPU (some machines set
+// OPENBLAS_CORETYPE to an older core than theirs, e.g. Haswell's AVX2 kernels on an AVX-512 CPU): printed by every
+// benchmark that sets a rate against that GEMM, "(unset)" where unset.
+inline nlohmann::json openblas_env() {
+  nlohmann::json j;
+  for (const char* v : {"OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE"}) {
+    const char* x = std::getenv(v);
+    j[v] = x ? nlohmann::json(x) : nlohmann::json(nullptr);
+  }
+  return j;
+}
+inline std::string openblas_env_text() {
+  std::string s;
+  for (const auto& [k, v] : openblas_env().items())
+    s += (s.empty() ? "" : " ") + k + "=" + (v.is_null() ? "(unset)" : v.get<std::string>());
+  return s;
+}
 
 inline double now_seconds() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();

@@ -9,8 +9,9 @@
 #include <iostream>
 
 #include "airalign/common/device_info.h"
-#include "airalign/config.h"
 #include "airalign/common/error.h"
+#include "airalign/config.h"
+#include "airalign/pi3/attention_cpu.h"
 #include "airalign/pi3/layers.h"
 #include "airalign/pi3/model.h"
 #include "test_util.h"
@@ -65,14 +66,20 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
     double rel;
   };
   const bool f32_accumulation = dev.is_cuda() || TORCH_VERSION_MAJOR >= 2 || cpu_info().native_bf16;
-  const std::vector<Bound> bounds =
-      f32_accumulation
-          ? std::vector<Bound>{{"enc_patch_tokens", 9e-3}, {"dec_out", 1.2e-2}, {"cam_more_mlps", 1.1e-2},
-                               {"point_dec_patch_mean", 1.2e-2}, {"camera_poses", 1.1e-2}, {"local_points", 2e-2},
-                               {"conf", 1.5e-2}}
-          : std::vector<Bound>{{"enc_patch_tokens", 5.3e-2}, {"dec_out", 4.3e-2}, {"cam_more_mlps", 2.6e-2},
-                               {"point_dec_patch_mean", 2.4e-2}, {"camera_poses", 2e-2}, {"local_points", 6.1e-2},
-                               {"conf", 3.8e-2}};
+  const std::vector<Bound> bounds = f32_accumulation ? std::vector<Bound>{{"enc_patch_tokens", 9e-3},
+                                                                          {"dec_out", 1.2e-2},
+                                                                          {"cam_more_mlps", 1.1e-2},
+                                                                          {"point_dec_patch_mean", 1.2e-2},
+                                                                          {"camera_poses", 1.1e-2},
+                                                                          {"local_points", 2e-2},
+                                                                          {"conf", 1.5e-2}}
+                                                     : std::vector<Bound>{{"enc_patch_tokens", 5.3e-2},
+                                                                          {"dec_out", 4.3e-2},
+                                                                          {"cam_more_mlps", 2.6e-2},
+                                                                          {"point_dec_patch_mean", 2.4e-2},
+                                                                          {"camera_poses", 2e-2},
+                                                                          {"local_points", 6.1e-2},
+                                                                          {"conf", 3.8e-2}};
   std::cout << "bf16 path: " << (f32_accumulation ? "f32 accumulation" : "libtorch 1.13 emulation") << "\n";
   for (const auto& b : bounds) {
     ASSERT_TRUE(f32.count(b.tap) && bf.count(b.tap)) << b.tap;
@@ -123,8 +130,7 @@ TEST(Pi3Attention, BlockedAgreesWithThePlainScoreMatrix) {
     const double tol = c.dtype == at::kBFloat16 ? 6e-2 : c.tol;
     const double d = (attention(qc, kc, vc).to(at::kDouble) - plain.to(at::kDouble)).abs().max().item<double>();
     EXPECT_LE(d, tol) << "attention(), dtype " << c10::toString(c.dtype);
-    std::cout << c10::toString(c.dtype) << ": plain form's error " << e_plain << ", attention() vs plain " << d
-              << "\n";
+    std::cout << c10::toString(c.dtype) << ": plain form's error " << e_plain << ", attention() vs plain " << d << "\n";
   }
   EXPECT_THROW(attention_blocked(q, k, v, 0), Error);
   // the 1.13 path's block heights (72 MiB of f32 scores): a pair's global attention at 448, 8 views, a pair's
@@ -133,6 +139,74 @@ TEST(Pi3Attention, BlockedAgreesWithThePlainScoreMatrix) {
   EXPECT_EQ(attention_block_rows(1, 16, 8232), 128);
   EXPECT_EQ(attention_block_rows(2, 16, 1029), 512);
   EXPECT_EQ(attention_block_rows(128, 16, 1029), 64);
+}
+
+// airalign's fused float32 kernel (attention_cpu.h) against the float64 plain form, on the CPU. Token counts that
+// leave partial register tiles and row blocks (T = 1, 5, 17, 300: not multiples of 16 or 24) and q, k, v taken as
+// strided views of one [S, T, 3, heads, 64] tensor, as the model's qkv projection gives them. Its error may be at
+// most twice the float32 plain form's plus 1e-6 (the order of sums, a polynomial exp of about 1 ulp), and the two
+// agree to 2e-5, as the blocked form must.
+TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
+  if (!attention_kernel_supported()) GTEST_SKIP() << "this build or CPU has no AVX2 and FMA: the kernel is not used";
+  at::manual_seed(6);
+  for (int64_t T : {1, 5, 17, 300}) {
+    auto qkv = at::randn({2, T, 3, 4, 64}, at::kDouble);
+    qkv.select(2, 0).mul_(3.0);                   // spread scores: a softmax far from uniform
+    const auto p = qkv.permute({2, 0, 3, 1, 4});  // [3, S, heads, T, 64]
+    const auto ref = attention_plain(p[0], p[1], p[2]);
+    const auto p32 = qkv.to(at::kFloat).permute({2, 0, 3, 1, 4});
+    const auto q = p32[0], k = p32[1], v = p32[2];
+    ASSERT_TRUE(attention_kernel_applies(q, k, v));
+    const auto plain = attention_plain(q.contiguous(), k.contiguous(), v.contiguous());
+    const double e_plain = (plain.to(at::kDouble) - ref).abs().max().item<double>();
+    for (auto isa : {AttentionIsa::kAvx2, AttentionIsa::kAvx512}) {  // each instruction set this CPU has
+      if (!attention_kernel_supported(isa)) continue;
+      const std::string what = std::string(attention_isa_name(isa)) + ", T " + std::to_string(T);
+      const auto out = attention_kernel(q, k, v, isa);
+      ASSERT_EQ(out.sizes(), q.sizes()) << what;
+      const double e_kernel = (out.to(at::kDouble) - ref).abs().max().item<double>();
+      EXPECT_LE(e_kernel, 2 * e_plain + 1e-6) << what << " (plain form's error " << e_plain << ")";
+      EXPECT_LE((out - plain).abs().max().item<double>(), 2e-5) << what;
+      EXPECT_TRUE(out.transpose(1, 2).is_contiguous()) << what << ": the heads' merge after it should be free";
+      std::cout << what << ": kernel's error " << e_kernel << ", plain f32 form's " << e_plain << "\n";
+    }
+  }
+#if TORCH_VERSION_MAJOR < 2
+  {  // bf16 on libtorch 1.13: attention() runs the kernel on float32 copies, so on bf16 inputs its error is the
+     // output's rounding to bf16 (at most 2^-8 of each value, + 1e-5 for the float32 sums), which the bf16 plain
+     // form (scores and weights rounded too) does not meet
+    auto qkv = at::randn({2, 300, 3, 4, 64}, at::kDouble);
+    qkv.select(2, 0).mul_(3.0);
+    qkv = qkv.to(at::kBFloat16).to(at::kDouble);  // inputs that bf16 holds exactly
+    const auto p = qkv.permute({2, 0, 3, 1, 4});
+    const auto ref = attention_plain(p[0], p[1], p[2]);
+    const auto pb = qkv.to(at::kBFloat16).permute({2, 0, 3, 1, 4});
+    ASSERT_TRUE(attention_kernel_applies(pb[0], pb[1], pb[2], /*float32_copies=*/true));
+    auto excess = [&](const at::Tensor& out) {  // error beyond 2^-8 of each value
+      return ((out.to(at::kDouble) - ref).abs() - ref.abs() / 256.0).max().item<double>();
+    };
+    const double e = excess(attention(pb[0], pb[1], pb[2])), e_plain = excess(attention_plain(pb[0], pb[1], pb[2]));
+    EXPECT_LE(e, 1e-5) << "bf16 plain form's " << e_plain;
+    std::cout << "bf16 through float32 copies: error beyond 2^-8 of each value " << e << ", bf16 plain form's "
+              << e_plain << "\n";
+  }
+#endif
+  // what it refuses: another dtype, another head dim, mismatched shapes
+  const auto q = at::randn({1, 2, 8, 64});
+  EXPECT_FALSE(attention_kernel_applies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble)));
+  EXPECT_FALSE(attention_kernel_applies(q.to(at::kBFloat16), q.to(at::kBFloat16), q.to(at::kBFloat16)));
+  EXPECT_FALSE(attention_kernel_applies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble), true));
+  const auto q32 = at::randn({1, 2, 8, 32});
+  EXPECT_FALSE(attention_kernel_applies(q32, q32, q32));
+  EXPECT_FALSE(attention_kernel_applies(q, q, at::randn({1, 2, 9, 64})));
+  EXPECT_THROW(attention_kernel(q32, q32, q32), Error);
+  if (!attention_kernel_supported(AttentionIsa::kAvx512)) {
+    EXPECT_THROW(attention_kernel(q, q, q, AttentionIsa::kAvx512), Error);
+  }
+#if TORCH_VERSION_MAJOR < 2
+  EXPECT_EQ(attention_backend(c10::kCPU, at::kFloat),
+            std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa()) + ")");
+#endif
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "airalign/common/error.h"
+#include "airalign/pi3/attention_cpu.h"
 
 namespace airalign::pi3 {
 
@@ -135,9 +136,18 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
     return at::scaled_dot_product_attention(a, b, c);
   };
 #else
-  // Query blocks in every dtype (attention_block_rows): a block's scores stay in cache from the product through the
-  // softmax to the product with v, and no T x T matrix is ever made (8 views: 4.3 GB of f32 scores for 16 heads).
-  // Chunked over sequences so that even a block of the smallest height holds at most ~512 MiB.
+  // airalign's fused kernel where it applies (float32 on a CPU with AVX2 and FMA or AVX-512, head dim 64:
+  // attention_cpu.h); it holds no more than 24 rows of scores per thread, so it needs no chunking.
+  if (attention_kernel_applies(q, k, v)) return attention_kernel(q, k, v);
+  // bf16 / f16 on such a CPU: the same kernel on float32 copies (scores, softmax and sums in float32, as a fused
+  // kernel keeps them), the result rounded back. 1.13's bf16 products run at a fraction of its bf16 GEMM rate.
+  if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
+    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
+    return attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
+  }
+  // Otherwise query blocks in every dtype (attention_block_rows): a block's scores stay in cache from the product
+  // through the softmax to the product with v, and no T x T matrix is ever made (8 views: 4.3 GB of f32 scores for 16
+  // heads). Chunked over sequences so that even a block of the smallest height holds at most ~512 MiB.
   const int64_t per_seq = H * std::min<int64_t>(64, T) * T * 4;
   auto run = [](const at::Tensor& a, const at::Tensor& b, const at::Tensor& c) {
     return attention_blocked(a, b, c, attention_block_rows(a.size(0), a.size(1), a.size(2)));
@@ -171,8 +181,11 @@ std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
       return "sdpa:none";
   }
 #else
-  (void)device;
-  (void)dtype;
+  if (device.is_cpu() && attention_kernel_supported()) {
+    const std::string kernel = std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa());
+    if (dtype == c10::kFloat) return kernel + ")";
+    if (dtype == c10::kBFloat16 || dtype == c10::kHalf) return kernel + ", on float32 copies)";
+  }
   return "math, query blocks of up to 72 MiB of scores";
 #endif
 }

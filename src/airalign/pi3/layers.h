@@ -65,7 +65,8 @@ RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, in
 at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
 
 // softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]. libtorch 2.x: the fused scaled_dot_product_attention (chunked
-// over sequences to bound a fallback's score matrix to about 512 MiB); 1.13: attention_blocked with
+// over sequences to bound a fallback's score matrix to about 512 MiB); 1.13: airalign's fused float32 kernel where
+// it applies (attention_cpu.h: a CPU with AVX2 and FMA or AVX-512, head dim 64), otherwise attention_blocked with
 // attention_block_rows() query rows (no T×T score matrix, in any dtype), over chunks of sequences.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
 
@@ -84,7 +85,7 @@ int64_t attention_block_rows(int64_t S, int64_t H, int64_t T);
 
 // The kernel `attention` runs on this device and dtype, for π³'s head dim 64: with libtorch 2.x its fused
 // scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...); with 1.13
-// "math, query blocks" (attention_blocked).
+// "airalign fused kernel (AVX-512)" or "(AVX2, FMA)" (attention_kernel) or "math, query blocks" (attention_blocked).
 std::string attention_backend(c10::Device device, c10::ScalarType dtype);
 
 class AttentionImpl : public torch::nn::Module {

@@ -1,0 +1,36 @@
+// airalign's own fused softmax attention for float32 on x86-64 CPUs with AVX2 and FMA, or AVX-512: what `attention`
+// runs on libtorch 1.13, which has no fused kernel (docs/cpu.md §3). Per (sequence, head) the keys and values are
+// packed once into panels two vectors wide; each task then takes 24 query rows, computes their scores against every
+// key with a register tile of 6 rows × 2 vectors, soft-maxes each row exactly (its maximum, then exp and sum over all
+// keys) and multiplies the weights by the values with the same tile. Only 24 × T scores per thread exist at a time;
+// no T × T matrix is made. Its numbers are the plain form's up to the order of sums and a polynomial exp of about
+// 1 ulp (tests/pi3/precision_test.cpp). The instruction set is picked at run time, so one build serves both.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+
+namespace airalign::pi3 {
+
+inline constexpr int64_t kAttentionKernelHeadDim = 64;
+
+// The instruction sets the kernel is built for (x86-64 builds only): 8-float vectors with FMA, or 16-float ones.
+enum class AttentionIsa { kNone, kAvx2, kAvx512 };
+// The widest set this CPU has (kNone: not an x86-64 build, or a CPU without AVX2 and FMA).
+AttentionIsa attention_kernel_best_isa();
+// Whether this build and CPU can run the kernel with `isa` (kNone: never).
+bool attention_kernel_supported(AttentionIsa isa = attention_kernel_best_isa());
+const char* attention_isa_name(AttentionIsa isa);  // "AVX2, FMA", "AVX-512", "none"
+// Whether the kernel takes these tensors: float32 on the CPU, [S, heads, T, 64] of one shape, the last dim
+// contiguous (any other strides), no autograd, on a CPU that attention_kernel_supported(). With float32_copies:
+// whether it takes their float32 copies (bf16 and f16 too, any strides).
+bool attention_kernel_applies(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                              bool float32_copies = false);
+// softmax(q kᵀ / 8) v; [S, heads, T, 64], a view of [S, T, heads, 64] memory, with `isa` (kNone: the best one).
+// Runs on libtorch's thread count. Fails (airalign::Error) where attention_kernel_applies() is false or the CPU
+// lacks `isa`.
+at::Tensor attention_kernel(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
+                            AttentionIsa isa = AttentionIsa::kNone);
+
+}  // namespace airalign::pi3
