@@ -28,8 +28,9 @@ inline nlohmann::json openblas_env() {
   return j;
 }
 inline std::string openblas_env_text() {
+  const nlohmann::json env = openblas_env();  // held here: items() refers to it
   std::string s;
-  for (const auto& [k, v] : openblas_env().items())
+  for (const auto& [k, v] : env.items())
     s += (s.empty() ? "" : " ") + k + "=" + (v.is_null() ? "(unset)" : v.get<std::string>());
   return s;
 }

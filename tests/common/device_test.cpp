@@ -19,6 +19,7 @@
 #include "airalign/common/runtime.h"
 #include "airalign/config.h"
 #include "airalign/io/json.h"
+#include "airalign/pi3/attention_cpu.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -51,10 +52,13 @@ TEST(Info, JsonIsOneObjectWithTheDocumentedKeys) {
   for (const auto& d : j["cuda_devices"])
     for (const char* k : {"name", "memory_bytes", "compute_capability", "multiprocessors"}) EXPECT_TRUE(d.contains(k));
   EXPECT_GE(j["threads"]["intra_op"].get<int>(), 1);
-  // f32 runs everywhere; the attention path is the fused kernel on 2.x, the math fallback on 1.13.
+  // f32 runs everywhere; the CPU's attention path is airalign's kernel where the CPU has its instruction sets, else
+  // the fused kernel on 2.x and the math fallback on 1.13.
   EXPECT_TRUE(j["dtypes"]["cpu"]["f32"]["runs"].get<bool>());
   const std::string att = j["attention"];
-  EXPECT_EQ(att.rfind("sdpa:", 0) == 0, TORCH_VERSION_MAJOR >= 2) << att;
+  const bool kernel = pi3::attention_kernel_supported();
+  EXPECT_EQ(att.rfind("airalign fused kernel", 0) == 0, kernel) << att;
+  EXPECT_EQ(att.rfind("sdpa:", 0) == 0, !kernel && TORCH_VERSION_MAJOR >= 2) << att;
   EXPECT_EQ(j["auto_dtype"]["cpu"], cpu_info().native_bf16 ? "bf16" : "f32");
   // the human form carries the same facts
   auto t = test::run_cli("info");

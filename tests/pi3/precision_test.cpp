@@ -171,8 +171,7 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
       std::cout << what << ": kernel's error " << e_kernel << ", plain f32 form's " << e_plain << "\n";
     }
   }
-#if TORCH_VERSION_MAJOR < 2
-  {  // bf16 on libtorch 1.13: attention() runs the kernel on float32 copies, so on bf16 inputs its error is the
+  {  // bf16: attention() runs the kernel on float32 copies, so on bf16 inputs its error is the
      // output's rounding to bf16 (at most 2^-8 of each value, + 1e-5 for the float32 sums), which the bf16 plain
      // form (scores and weights rounded too) does not meet
     auto qkv = at::randn({2, 300, 3, 4, 64}, at::kDouble);
@@ -190,7 +189,6 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
     std::cout << "bf16 through float32 copies: error beyond 2^-8 of each value " << e << ", bf16 plain form's "
               << e_plain << "\n";
   }
-#endif
   // what it refuses: another dtype, another head dim, mismatched shapes
   const auto q = at::randn({1, 2, 8, 64});
   EXPECT_FALSE(attention_kernel_applies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble)));
@@ -203,10 +201,8 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
   if (!attention_kernel_supported(AttentionIsa::kAvx512)) {
     EXPECT_THROW(attention_kernel(q, q, q, AttentionIsa::kAvx512), Error);
   }
-#if TORCH_VERSION_MAJOR < 2
   EXPECT_EQ(attention_backend(c10::kCPU, at::kFloat),
             std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa()) + ")");
-#endif
 }
 
 }  // namespace

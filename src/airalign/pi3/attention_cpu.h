@@ -1,10 +1,11 @@
 // airalign's own fused softmax attention for float32 on x86-64 CPUs with AVX2 and FMA, or AVX-512: what `attention`
-// runs on libtorch 1.13, which has no fused kernel (docs/cpu.md §3). Per (sequence, head) the keys and values are
-// packed once into panels two vectors wide; each task then takes 24 query rows, computes their scores against every
-// key with a register tile of 6 rows × 2 vectors, soft-maxes each row exactly (its maximum, then exp and sum over all
-// keys) and multiplies the weights by the values with the same tile. Only 24 × T scores per thread exist at a time;
-// no T × T matrix is made. Its numbers are the plain form's up to the order of sums and a polynomial exp of about
-// 1 ulp (tests/pi3/precision_test.cpp). The instruction set is picked at run time, so one build serves both.
+// runs on such a CPU with either libtorch (1.13 has no fused kernel; 2.x's ran at half this one's rate on the
+// project's AMD EPYC: docs/cpu.md §3). Per (sequence, head) the keys and values are packed once into panels two
+// vectors wide; each task then takes 24 query rows, computes their scores against every key with a register tile of
+// 6 rows × 2 vectors, soft-maxes each row exactly (its maximum, then exp and sum over all keys) and multiplies the
+// weights by the values with the same tile. Only 24 × T scores per thread exist at a time; no T × T matrix is made.
+// Its numbers are the plain form's up to the order of sums and a polynomial exp of about 1 ulp
+// (tests/pi3/precision_test.cpp). The instruction set is picked at run time, so one build serves both.
 #pragma once
 
 #include <ATen/core/Tensor.h>

@@ -128,6 +128,15 @@ int64_t attention_block_rows(int64_t S, int64_t H, int64_t T) {
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
   const int64_t S = q.size(0), H = q.size(1), T = q.size(2);
   constexpr int64_t kChunkBytes = int64_t{512} << 20;
+  // On a CPU with AVX2 and FMA or AVX-512, head dim 64: airalign's fused kernel (attention_cpu.h), with either
+  // libtorch (on the project's AMD EPYC it runs twice as fast as 2.11's fused CPU kernel, docs/cpu.md §3). It holds
+  // no more than 24 rows of scores per thread, so it needs no chunking. bf16 / f16 run it on float32 copies (scores,
+  // softmax and sums in float32, as a fused kernel keeps them), the result rounded back.
+  if (attention_kernel_applies(q, k, v)) return attention_kernel(q, k, v);
+  if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
+    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
+    return attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
+  }
 #if TORCH_VERSION_MAJOR >= 2
   // Fused kernels (flash / memory-efficient on CUDA, a blocked kernel on CPU); default scale 1/sqrt(d). Chunked so
   // that a fallback to its math form would hold at most ~512 MiB of scores.
@@ -136,15 +145,6 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
     return at::scaled_dot_product_attention(a, b, c);
   };
 #else
-  // airalign's fused kernel where it applies (float32 on a CPU with AVX2 and FMA or AVX-512, head dim 64:
-  // attention_cpu.h); it holds no more than 24 rows of scores per thread, so it needs no chunking.
-  if (attention_kernel_applies(q, k, v)) return attention_kernel(q, k, v);
-  // bf16 / f16 on such a CPU: the same kernel on float32 copies (scores, softmax and sums in float32, as a fused
-  // kernel keeps them), the result rounded back. 1.13's bf16 products run at a fraction of its bf16 GEMM rate.
-  if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
-    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
-    return attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
-  }
   // Otherwise query blocks in every dtype (attention_block_rows): a block's scores stay in cache from the product
   // through the softmax to the product with v, and no T x T matrix is ever made (8 views: 4.3 GB of f32 scores for 16
   // heads). Chunked over sequences so that even a block of the smallest height holds at most ~512 MiB.
@@ -164,6 +164,11 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
 }
 
 std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
+  if (device.is_cpu() && attention_kernel_supported()) {
+    const std::string kernel = std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa());
+    if (dtype == c10::kFloat) return kernel + ")";
+    if (dtype == c10::kBFloat16 || dtype == c10::kHalf) return kernel + ", on float32 copies)";
+  }
 #if TORCH_VERSION_MAJOR >= 2
   auto q = at::zeros({1, 2, 8, 64}, at::TensorOptions().dtype(dtype).device(device));
   switch (at::_fused_sdp_choice(q, q, q)) {
@@ -181,11 +186,6 @@ std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
       return "sdpa:none";
   }
 #else
-  if (device.is_cpu() && attention_kernel_supported()) {
-    const std::string kernel = std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa());
-    if (dtype == c10::kFloat) return kernel + ")";
-    if (dtype == c10::kBFloat16 || dtype == c10::kHalf) return kernel + ", on float32 copies)";
-  }
   return "math, query blocks of up to 72 MiB of scores";
 #endif
 }

@@ -64,10 +64,11 @@ RopeTables make_rope_tables(const at::Tensor& pos /*[S, T, 2] int64 (y, x)*/, in
 // tokens [S, heads, T, head_dim]: first half rotated by y, second by x, rotate-half pairing.
 at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t);
 
-// softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]. libtorch 2.x: the fused scaled_dot_product_attention (chunked
-// over sequences to bound a fallback's score matrix to about 512 MiB); 1.13: airalign's fused float32 kernel where
-// it applies (attention_cpu.h: a CPU with AVX2 and FMA or AVX-512, head dim 64), otherwise attention_blocked with
-// attention_block_rows() query rows (no T×T score matrix, in any dtype), over chunks of sequences.
+// softmax(q kᵀ / sqrt(d)) v over [S, heads, T, d]. On a CPU with AVX2 and FMA or AVX-512 and head dim 64, with
+// either libtorch: airalign's fused kernel (attention_cpu.h; bf16/f16 on float32 copies). Otherwise libtorch 2.x:
+// the fused scaled_dot_product_attention (chunked over sequences to bound a fallback's score matrix to about
+// 512 MiB); 1.13: attention_blocked with attention_block_rows() query rows (no T×T score matrix, in any dtype),
+// over chunks of sequences.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
 
 // The two exact forms of softmax attention (scale 1/sqrt(d), no mask) behind `attention` on libtorch 1.13, public
@@ -83,9 +84,10 @@ at::Tensor attention_blocked(const at::Tensor& q, const at::Tensor& k, const at:
 inline constexpr int64_t kAttentionBlockBytes = int64_t{72} << 20;
 int64_t attention_block_rows(int64_t S, int64_t H, int64_t T);
 
-// The kernel `attention` runs on this device and dtype, for π³'s head dim 64: with libtorch 2.x its fused
-// scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...); with 1.13
-// "airalign fused kernel (AVX-512)" or "(AVX2, FMA)" (attention_kernel) or "math, query blocks" (attention_blocked).
+// The kernel `attention` runs on this device and dtype, for π³'s head dim 64: "airalign fused kernel (AVX-512)" or
+// "(AVX2, FMA)" (attention_kernel; ", on float32 copies)" for bf16/f16); else with libtorch 2.x its fused
+// scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...), with 1.13
+// "math, query blocks" (attention_blocked).
 std::string attention_backend(c10::Device device, c10::ScalarType dtype);
 
 class AttentionImpl : public torch::nn::Module {
