@@ -238,15 +238,23 @@ def test_other_python_threads_run_while_a_call_is_inside_cpp(stores, tmp_path):
 
     t = threading.Thread(target=count)
     t.start()
-    t0 = time.monotonic()
-    airalign.train(features=stores["train"], out=tmp_path / "run", epochs=20, hidden=32, batch=64, progress=False)
-    t1 = time.monotonic()
+    # Calls into C++ until they have lasted half a second in all (one on a slow machine; a fast one trains these
+    # 20 epochs in under that).
+    windows = []
+    for i in range(50):
+        t0 = time.monotonic()
+        airalign.train(features=stores["train"], out=tmp_path / f"run{i}", epochs=20, hidden=32, batch=64,
+                       progress=False)
+        windows.append((t0, time.monotonic()))
+        if sum(b - a for a, b in windows) > 0.5:
+            break
     stop.set()
     t.join()
-    inside = [x for x in ticks if t0 < x < t1]
-    assert t1 - t0 > 0.5
-    # The counter kept ticking during the call (with the GIL held it could not run at all).
-    assert len(inside) > 0.2 * (t1 - t0) / 0.002, (len(inside), t1 - t0)
+    inside_s = sum(b - a for a, b in windows)
+    inside = [x for x in ticks if any(a < x < b for a, b in windows)]
+    assert inside_s > 0.5, "50 calls took under half a second: too short to measure"
+    # The counter kept ticking during the calls (with the GIL held it could not run at all).
+    assert len(inside) > 0.2 * inside_s / 0.002, (len(inside), inside_s, len(windows))
 
 
 def test_predict_writes_what_the_cli_writes(run, stores, tmp_path):

@@ -1,5 +1,5 @@
-// Fused softmax attention for float32 on x86-64 CPUs with AVX2 and FMA (attention_cpu.h): register-blocked products
-// over packed keys and values, an exact two-pass softmax per query row, no score matrix beyond a block of rows.
+// Fused softmax attention for float32 on x86-64 CPUs with AVX2 and FMA, or AVX-512 (attention_cpu.h): register-tiled
+// products over packed keys and values, an exact two-pass softmax per query row, no score matrix beyond a row block.
 #include "airalign/pi3/attention_cpu.h"
 
 #include <ATen/ATen.h>
