@@ -1,8 +1,9 @@
 // π³'s global attention alone, at the sizes of 2 and 8 frames (one view-set of F x 1029 tokens at 448, 16 heads of
-// 64): the plain form that makes the whole T x T score matrix, the query-blocked form, airalign's fused float32
-// kernel that libtorch 1.13 runs on a CPU with AVX2 and FMA or AVX-512 (pi3/layers.h attention_plain /
-// attention_blocked, pi3/attention_cpu.h attention_kernel; kernel-avx2 / kernel-avx512 pick its instruction set),
-// and on libtorch 2.x the fused scaled_dot_product_attention it runs instead.
+// 64): the plain form that makes the whole T x T score matrix, the query-blocked form (libtorch 1.13's fallback),
+// airalign's fused float32 kernel that `attention` runs on a CPU with AVX2 and FMA or AVX-512 with either libtorch
+// (pi3/layers.h attention_plain / attention_blocked, pi3/attention_cpu.h attention_kernel; kernel-avx2 /
+// kernel-avx512 pick its instruction set), and on libtorch 2.x the fused scaled_dot_product_attention (its fallback,
+// and the GPU's form).
 // Per case: median seconds of --reps calls after one warm-up, GFLOP/s (4 T^2 d per head: the scores and their product
 // with v), the fraction of the same run's GEMM rate, and the peak memory the call adds.
 //

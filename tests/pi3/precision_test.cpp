@@ -197,6 +197,9 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
   const auto q32 = at::randn({1, 2, 8, 32});
   EXPECT_FALSE(attention_kernel_applies(q32, q32, q32));
   EXPECT_FALSE(attention_kernel_applies(q, q, at::randn({1, 2, 9, 64})));
+  const auto q3 = at::randn({2, 8, 64});  // not [S, heads, T, 64]: refused, not an error
+  EXPECT_FALSE(attention_kernel_applies(q3, q3, q3));
+  EXPECT_FALSE(attention_kernel_applies(q3, q3, q3, /*float32_copies=*/true));
   EXPECT_THROW(attention_kernel(q32, q32, q32), Error);
   if (!attention_kernel_supported(AttentionIsa::kAvx512)) {
     EXPECT_THROW(attention_kernel(q, q, q, AttentionIsa::kAvx512), Error);

@@ -168,11 +168,11 @@ const char* attention_isa_name(AttentionIsa isa) {
 
 bool attention_kernel_applies(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, bool float32_copies) {
   auto fits = [&](const at::Tensor& x) {
+    if (!x.device().is_cpu() || x.layout() != at::kStrided || x.dim() != 4 || x.size(3) != kD) return false;
     const auto t = x.scalar_type();
     const bool dtype_ok = float32_copies ? (t == at::kFloat || t == at::kBFloat16 || t == at::kHalf)
                                          : t == at::kFloat && x.stride(3) == 1;
-    return x.device().is_cpu() && x.dim() == 4 && x.size(3) == kD && dtype_ok && x.sizes() == q.sizes() &&
-           !x.requires_grad() && x.layout() == at::kStrided;
+    return dtype_ok && x.sizes() == q.sizes() && !x.requires_grad();
   };
   return attention_kernel_best_isa() != AttentionIsa::kNone && fits(q) && fits(k) && fits(v) && q.size(2) > 0;
 }
