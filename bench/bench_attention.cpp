@@ -2,8 +2,9 @@
 // 64): the plain form that makes the whole T x T score matrix, the query-blocked form (libtorch 1.13's fallback),
 // airalign's fused float32 kernel that `attention` runs on a CPU with AVX2 and FMA or AVX-512 with either libtorch
 // (pi3/layers.h attention_plain / attention_blocked, pi3/attention_cpu.h attention_kernel; kernel-avx2 /
-// kernel-avx512 pick its instruction set), and on libtorch 2.x the fused scaled_dot_product_attention (its fallback,
-// and the GPU's form).
+// kernel-avx512 / kernel-avx512bf16 pick its instruction set, kernel-copies runs bf16 on float32 copies as a CPU
+// without avx512_bf16 does), and on libtorch 2.x the fused scaled_dot_product_attention (its fallback, and the GPU's
+// form).
 // Per case: median seconds of --reps calls after one warm-up, GFLOP/s (4 T^2 d per head: the scores and their product
 // with v), the fraction of the same run's GEMM rate, and the peak memory the call adds.
 //
@@ -72,16 +73,31 @@ nlohmann::json run_case(const Case& c, c10::ScalarType dt, c10::Device dev, int6
       f = [&] { return pi3::attention_plain(q, k, v); };
     else if (c.form == "blocked")
       f = [&, rows] { return pi3::attention_blocked(q, k, v, rows); };
-    else if (c.form == "kernel" || c.form == "kernel-avx2" || c.form == "kernel-avx512") {
-      const auto isa = c.form == "kernel"        ? pi3::attention_kernel_best_isa()
-                       : c.form == "kernel-avx2" ? pi3::AttentionIsa::kAvx2
-                                                 : pi3::AttentionIsa::kAvx512;
-      if (!pi3::attention_kernel_applies(q, k, v) || !pi3::attention_kernel_supported(isa)) {
-        r["error"] = "airalign's kernel needs float32 on a CPU with AVX2 and FMA (kernel-avx512: AVX-512)";
+    else if (c.form == "kernel" || c.form == "kernel-avx2" || c.form == "kernel-avx512" ||
+             c.form == "kernel-avx512bf16") {
+      const auto isa = c.form == "kernel"          ? pi3::attention_kernel_best_isa()
+                       : c.form == "kernel-avx2"   ? pi3::AttentionIsa::kAvx2
+                       : c.form == "kernel-avx512" ? pi3::AttentionIsa::kAvx512
+                                                   : pi3::AttentionIsa::kAvx512Bf16;
+      const bool bf16_isa = isa == pi3::AttentionIsa::kAvx512Bf16;
+      if (!pi3::attention_kernel_applies(q, k, v) || !pi3::attention_kernel_supported(isa) ||
+          (dt == at::kBFloat16 && !bf16_isa)) {
+        r["error"] =
+            "airalign's kernel needs float32 on a CPU with AVX2 and FMA (kernel-avx512: AVX-512), or bf16 on one with "
+            "AVX-512 BF16 (kernel-copies runs bf16 on float32 copies)";
         return r;
       }
-      r["isa"] = pi3::attention_isa_name(isa);
+      r["isa"] = pi3::attention_isa_name(dt == at::kFloat && bf16_isa ? pi3::AttentionIsa::kAvx512 : isa);
       f = [&, isa] { return pi3::attention_kernel(q, k, v, isa); };
+    } else if (c.form == "kernel-copies") {  // what attention() runs for bf16 / f16 on a CPU without avx512_bf16
+      if (!pi3::attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
+        r["error"] = "airalign's kernel needs a CPU with AVX2 and FMA";
+        return r;
+      }
+      f = [&] {
+        auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
+        return pi3::attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
+      };
     } else if (c.form == "fused") {
 #if TORCH_VERSION_MAJOR >= 2
       f = [&] { return at::scaled_dot_product_attention(q, k, v); };
@@ -90,8 +106,11 @@ nlohmann::json run_case(const Case& c, c10::ScalarType dt, c10::Device dev, int6
       return r;
 #endif
     } else {
-      usage_fail("bench_attention: unknown form \"{}\" (plain, blocked, kernel, kernel-avx2, kernel-avx512, fused)",
-                 c.form);
+      usage_fail(
+          "bench_attention: unknown form \"{}\" (plain, blocked, kernel, kernel-avx2, kernel-avx512, "
+          "kernel-avx512bf16, "
+          "kernel-copies, fused)",
+          c.form);
     }
     device_synchronize(dev);
     const int64_t base = dev.is_cuda() ? device_allocated_bytes(dev) : rss_bytes();
@@ -161,8 +180,8 @@ int main(int argc, char** argv) {
   app.add_option("--frames", frames_s, "views in the view-set (global attention over all their tokens)")
       ->capture_default_str();
   app.add_option("--forms", forms_s,
-                 "plain | blocked | kernel (airalign's, f32; -avx2 / -avx512 to pick its instruction set) | "
-                 "fused (libtorch 2.x)")
+                 "plain | blocked | kernel (airalign's: f32, or bf16 on AVX-512 BF16; -avx2 / -avx512 / -avx512bf16 "
+                 "to pick its instruction set) | kernel-copies (bf16 on float32 copies) | fused (libtorch 2.x)")
       ->capture_default_str();
   app.add_option("--rows", rows, "query rows per block of the blocked form (0: what the 1.13 path picks)")
       ->capture_default_str();
@@ -178,8 +197,14 @@ int main(int argc, char** argv) {
     const int threads = configure_threads();
     const auto dev = parse_device(device_s);
     const auto dt = parse_dtype(dtype_s);
-    // airalign's kernel is the CPU's float32 path: not among the default forms elsewhere
-    if (app.count("--forms") == 0 && (dev.is_cuda() || dt != at::kFloat)) forms_s.erase(forms_s.find(",kernel"), 7);
+    // airalign's kernel is the CPU's float32 path, and its bf16 one on avx512_bf16 (else on float32 copies): not
+    // among the default forms elsewhere
+    if (app.count("--forms") == 0) {
+      if (dev.is_cuda() || dt == at::kDouble || dt == at::kHalf)
+        forms_s.erase(forms_s.find(",kernel"), 7);
+      else if (dt == at::kBFloat16 && !pi3::attention_kernel_supported(pi3::AttentionIsa::kAvx512Bf16))
+        forms_s.replace(forms_s.find(",kernel"), 7, ",kernel-copies");
+    }
     if (!child.empty()) {
       const auto colon = child.find(':');
       Case c{child.substr(0, colon), std::stoll(child.substr(colon + 1))};

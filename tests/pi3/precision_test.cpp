@@ -171,9 +171,9 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
       std::cout << what << ": kernel's error " << e_kernel << ", plain f32 form's " << e_plain << "\n";
     }
   }
-  {  // bf16: attention() runs the kernel on float32 copies, so on bf16 inputs its error is the
-     // output's rounding to bf16 (at most 2^-8 of each value, + 1e-5 for the float32 sums), which the bf16 plain
-     // form (scores and weights rounded too) does not meet
+  {  // bf16 through float32 copies (what attention() runs on a CPU without avx512_bf16): on bf16 inputs its error
+     // is the output's rounding to bf16 (at most 2^-8 of each value, + 1e-5 for the float32 sums), which the bf16
+     // plain form (scores and weights rounded too) does not meet
     auto qkv = at::randn({2, 300, 3, 4, 64}, at::kDouble);
     qkv.select(2, 0).mul_(3.0);
     qkv = qkv.to(at::kBFloat16).to(at::kDouble);  // inputs that bf16 holds exactly
@@ -184,15 +184,24 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
     auto excess = [&](const at::Tensor& out) {  // error beyond 2^-8 of each value
       return ((out.to(at::kDouble) - ref).abs() - ref.abs() / 256.0).max().item<double>();
     };
-    const double e = excess(attention(pb[0], pb[1], pb[2])), e_plain = excess(attention_plain(pb[0], pb[1], pb[2]));
+    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
+    const auto copies = attention_kernel(f32(pb[0]), f32(pb[1]), f32(pb[2])).to(at::kBFloat16);
+    const double e = excess(copies), e_plain = excess(attention_plain(pb[0], pb[1], pb[2]));
     EXPECT_LE(e, 1e-5) << "bf16 plain form's " << e_plain;
     std::cout << "bf16 through float32 copies: error beyond 2^-8 of each value " << e << ", bf16 plain form's "
               << e_plain << "\n";
+    // attention() runs the bf16 kernel where the CPU has avx512_bf16, else exactly these copies
+    if (!attention_kernel_supported(AttentionIsa::kAvx512Bf16))
+      EXPECT_TRUE(at::equal(attention(pb[0], pb[1], pb[2]), copies));
+    else
+      EXPECT_TRUE(at::equal(attention(pb[0], pb[1], pb[2]), attention_kernel(pb[0], pb[1], pb[2])));
   }
   // what it refuses: another dtype, another head dim, mismatched shapes
   const auto q = at::randn({1, 2, 8, 64});
+  const bool native_bf16 = attention_kernel_supported(AttentionIsa::kAvx512Bf16);
   EXPECT_FALSE(attention_kernel_applies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble)));
-  EXPECT_FALSE(attention_kernel_applies(q.to(at::kBFloat16), q.to(at::kBFloat16), q.to(at::kBFloat16)));
+  EXPECT_EQ(attention_kernel_applies(q.to(at::kBFloat16), q.to(at::kBFloat16), q.to(at::kBFloat16)), native_bf16);
+  EXPECT_FALSE(attention_kernel_applies(q.to(at::kHalf), q.to(at::kHalf), q.to(at::kHalf)));
   EXPECT_FALSE(attention_kernel_applies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble), true));
   const auto q32 = at::randn({1, 2, 8, 32});
   EXPECT_FALSE(attention_kernel_applies(q32, q32, q32));
@@ -204,8 +213,63 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
   if (!attention_kernel_supported(AttentionIsa::kAvx512)) {
     EXPECT_THROW(attention_kernel(q, q, q, AttentionIsa::kAvx512), Error);
   }
-  EXPECT_EQ(attention_backend(c10::kCPU, at::kFloat),
-            std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa()) + ")");
+  const auto qb = q.to(at::kBFloat16);
+  EXPECT_THROW(attention_kernel(qb, qb, qb, AttentionIsa::kAvx2), Error);  // bf16 takes the bf16 dot products only
+  if (!native_bf16) {
+    EXPECT_THROW(attention_kernel(qb, qb, qb), Error);
+  }
+  const AttentionIsa best = attention_kernel_best_isa();
+  const std::string floats = attention_isa_name(best == AttentionIsa::kAvx512Bf16 ? AttentionIsa::kAvx512 : best);
+  EXPECT_EQ(attention_backend(c10::kCPU, at::kFloat), "airalign fused kernel (" + floats + ")");
+  EXPECT_EQ(attention_backend(c10::kCPU, at::kBFloat16),
+            native_bf16 ? std::string("airalign fused kernel (AVX-512 BF16)")
+                        : "airalign fused kernel (" + floats + ", on float32 copies)");
+  EXPECT_EQ(attention_backend(c10::kCPU, at::kHalf), "airalign fused kernel (" + floats + ", on float32 copies)");
+}
+
+// The bf16 kernel on avx512_bf16's dot products against the float64 plain form of the same (bf16-exact) inputs. Its
+// scores are exact sums of exact products, its softmax float32; what it adds is the weights' rounding to bf16 for
+// their product with v (each weight within 2^-9 of itself, after an exp within 2.5e-6) and the output's rounding
+// (within 2^-8 of the value). With weights w and output o, weights w(1 + δ), |δ| <= δmax = 2^-9 + 1e-5, give an
+// output that differs from o by Σ w δ (v − o) / Σ w (1 + δ), so by at most δmax / (1 − δmax) · D,
+// D = Σ w |v − o| / Σ w. Each output must stay within 2^-8 |o| + δmax / (1 − δmax) · D + 1e-5; T as in the float32
+// test (partial tiles and masked lanes), plus 40.
+TEST(Pi3Attention, Bf16KernelStaysWithinItsRoundingBound) {
+  if (!attention_kernel_supported(AttentionIsa::kAvx512Bf16))
+    GTEST_SKIP() << "this CPU has no avx512_bf16: bf16 runs the float32 kernel on copies (tested above)";
+  at::manual_seed(7);
+  for (int64_t T : {1, 5, 17, 40, 300}) {
+    auto qkv = at::randn({2, T, 3, 4, 64}, at::kDouble);
+    qkv.select(2, 0).mul_(3.0);
+    qkv = qkv.to(at::kBFloat16).to(at::kDouble);
+    const auto p = qkv.permute({2, 0, 3, 1, 4});
+    const auto pb = qkv.to(at::kBFloat16).permute({2, 0, 3, 1, 4});
+    ASSERT_TRUE(attention_kernel_applies(pb[0], pb[1], pb[2]));
+    const auto out = attention_kernel(pb[0], pb[1], pb[2]);
+    ASSERT_EQ(out.scalar_type(), at::kBFloat16);
+    ASSERT_EQ(out.sizes(), pb[0].sizes());
+    EXPECT_TRUE(out.transpose(1, 2).is_contiguous());
+    const auto w = at::softmax(at::matmul(p[0], p[1].transpose(-2, -1)) / 8.0, -1);  // [S, H, T, T]
+    const auto ref = at::matmul(w, p[2]);                                            // [S, H, T, 64]
+    // D per output, one (sequence, head) at a time: Σ_t w[i, t] |v[t, j] − o[i, j]|
+    auto D = at::empty_like(ref);
+    for (int64_t s = 0; s < 2; ++s)
+      for (int64_t h = 0; h < 4; ++h)
+        D[s][h] = (w[s][h].unsqueeze(-1) * (p[2][s][h].unsqueeze(0) - ref[s][h].unsqueeze(1)).abs()).sum(1);
+    const double dmax = 1.0 / 512 + 1e-5;
+    const auto bound = ref.abs() / 256.0 + D * (dmax / (1 - dmax)) + 1e-5;
+    const auto err = (out.to(at::kDouble) - ref).abs();
+    const double worst = (err / bound).max().item<double>();
+    EXPECT_LE(worst, 1.0) << "T " << T << ": the largest error is " << worst << " of its bound";
+    // the bf16 plain form (scores and weights rounded to bf16) is far from it: the bound is not loose
+    const double plain =
+        ((attention_plain(pb[0], pb[1], pb[2]).to(at::kDouble) - ref).abs() / bound).max().item<double>();
+    if (T == 300) {
+      EXPECT_GT(plain, 1.0) << "the bf16 plain form should miss the bound";
+    }
+    std::cout << "bf16 kernel, T " << T << ": error at most " << worst << " of its bound (bf16 plain form: " << plain
+              << "), largest " << err.max().item<double>() << "\n";
+  }
 }
 
 }  // namespace

@@ -130,8 +130,9 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
   constexpr int64_t kChunkBytes = int64_t{512} << 20;
   // On a CPU with AVX2 and FMA or AVX-512, head dim 64: airalign's fused kernel (attention_cpu.h), with either
   // libtorch (on the project's AMD EPYC it runs twice as fast as 2.11's fused CPU kernel, docs/cpu.md §3). It holds
-  // no more than 24 rows of scores per thread, so it needs no chunking. bf16 / f16 run it on float32 copies (scores,
-  // softmax and sums in float32, as a fused kernel keeps them), the result rounded back.
+  // no more than 24 rows of scores per thread, so it needs no chunking. bf16 runs on the CPU's bf16 dot products
+  // where it has avx512_bf16; elsewhere bf16 / f16 run it on float32 copies (scores, softmax and sums in float32, as
+  // a fused kernel keeps them), the result rounded back.
   if (attention_kernel_applies(q, k, v)) return attention_kernel(q, k, v);
   if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
     auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
@@ -164,10 +165,9 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
 }
 
 std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
-  if (device.is_cpu() && attention_kernel_supported()) {
-    const std::string kernel = std::string("airalign fused kernel (") + attention_isa_name(attention_kernel_best_isa());
-    if (dtype == c10::kFloat) return kernel + ")";
-    if (dtype == c10::kBFloat16 || dtype == c10::kHalf) return kernel + ", on float32 copies)";
+  if (device.is_cpu()) {
+    const std::string form = attention_kernel_form(dtype);
+    if (!form.empty()) return "airalign fused kernel (" + form + ")";
   }
 #if TORCH_VERSION_MAJOR >= 2
   auto q = at::zeros({1, 2, 8, 64}, at::TensorOptions().dtype(dtype).device(device));

@@ -84,8 +84,9 @@ at::Tensor attention_blocked(const at::Tensor& q, const at::Tensor& k, const at:
 inline constexpr int64_t kAttentionBlockBytes = int64_t{72} << 20;
 int64_t attention_block_rows(int64_t S, int64_t H, int64_t T);
 
-// The kernel `attention` runs on this device and dtype, for π³'s head dim 64: "airalign fused kernel (AVX-512)" or
-// "(AVX2, FMA)" (attention_kernel; ", on float32 copies)" for bf16/f16); else with libtorch 2.x its fused
+// The kernel `attention` runs on this device and dtype, for π³'s head dim 64: "airalign fused kernel (AVX-512)",
+// "(AVX2, FMA)", "(AVX-512 BF16)" (attention_kernel_form: bf16 on avx512_bf16, or "..., on float32 copies)" for
+// bf16/f16 elsewhere); else with libtorch 2.x its fused
 // scaled_dot_product_attention and the backend that picks ("sdpa:flash_attention", "sdpa:math", ...), with 1.13
 // "math, query blocks" (attention_blocked).
 std::string attention_backend(c10::Device device, c10::ScalarType dtype);
