@@ -1,15 +1,20 @@
 // The one worker pool (common/parallel.h): every item once, the first error stops the job and reaches the caller,
-// the tick runs on the caller's thread and sees the end, and the default thread count's rules.
+// the tick runs on the caller's thread and sees the end, and the default thread count's rules. And
+// intraop_parallel_for (common/runtime.h): the same guarantees on libtorch's own threads.
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <mutex>
+#include <set>
 #include <stdexcept>
 #include <thread>
 #include <vector>
 
 #include "airalign/common/parallel.h"
+#include "airalign/common/runtime.h"
 
 namespace airalign {
 namespace {
@@ -71,6 +76,55 @@ TEST(ParallelFor, TheTickRunsOnTheCallersThreadAndMayStopTheJob) {
       0, 4, [](size_t) { FAIL(); }, [&](size_t done) { ++ticks, seen = done; });
   EXPECT_EQ(ticks, 1u);
   EXPECT_EQ(seen, 0u);
+}
+
+// On libtorch's threads: every index once, for fewer indices than threads too; as many distinct threads as
+// libtorch's count at most, the caller among them; where libtorch uses OpenMP, the same threads on every call (its
+// team, kept between regions, not threads made per call); the first error reaches the caller; nested, it runs on
+// the calling thread.
+TEST(IntraopParallelFor, RunsEveryIndexOnceOnLibtorchsThreads) {
+  const int before = at::get_num_threads();
+  at::set_num_threads(2);
+  const bool openmp = at::get_parallel_info().find("parallel backend: OpenMP") != std::string::npos;
+  EXPECT_EQ(intraop_backend().rfind("libtorch's OpenMP team (", 0) == 0, openmp) << intraop_backend();
+  std::set<std::thread::id> first;
+  for (int call = 0; call < 3; ++call) {
+    for (size_t n : {size_t{0}, size_t{1}, size_t{2}, size_t{1000}}) {
+      std::vector<std::atomic<int>> hits(n);
+      std::mutex m;
+      std::set<std::thread::id> ids;
+      intraop_parallel_for(n, [&](size_t i) {
+        hits[i]++;
+        std::this_thread::sleep_for(std::chrono::microseconds(50));
+        std::lock_guard<std::mutex> lock(m);
+        ids.insert(std::this_thread::get_id());
+      });
+      for (size_t i = 0; i < n; ++i) ASSERT_EQ(hits[i].load(), 1) << "index " << i << " of " << n;
+      EXPECT_LE(ids.size(), std::min<size_t>(n, 2));
+      if (n == 1000) {
+        EXPECT_EQ(ids.size(), 2u) << "two threads asked for";
+        EXPECT_TRUE(ids.count(std::this_thread::get_id())) << "the caller is one of them";
+        if (call == 0) first = ids;
+        if (openmp) EXPECT_EQ(ids, first) << "the OpenMP team's threads are kept between calls";
+      }
+    }
+  }
+  std::atomic<size_t> ran{0};
+  try {
+    intraop_parallel_for(100000, [&](size_t i) {
+      ran.fetch_add(1);
+      if (i == 10) throw std::invalid_argument("item 10");
+    });
+    FAIL() << "no exception";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_STREQ(e.what(), "item 10");
+  }
+  EXPECT_LT(ran.load(), 100000u) << "nothing more is handed out after the failure";
+  // nested: every inner index still runs once
+  std::vector<std::atomic<int>> inner(4 * 50);
+  intraop_parallel_for(4, [&](size_t i) { intraop_parallel_for(50, [&](size_t j) { inner[i * 50 + j]++; }); });
+  for (auto& h : inner) EXPECT_EQ(h.load(), 1);
+  at::set_num_threads(before);
 }
 
 TEST(ParallelFor, PoolThreads) {

@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
+#include <dlfcn.h>
 #include <sched.h>
 #include <torch/cuda.h>
 #include <torch/version.h>
@@ -10,17 +11,20 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
+#include <mutex>
 #include <sstream>
 #include <thread>
 
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
+#include "airalign/common/parallel.h"
 
 namespace airalign {
 
@@ -120,6 +124,81 @@ int configure_threads() {
 
 void fix_threads() {
   thread_policy().automatic = false;
+}
+
+namespace {
+// GNU OpenMP's entry point for a parallel region (what `#pragma omp parallel` compiles to; LLVM's and Intel's
+// runtimes provide it too): every thread of a team of num_threads (0: the default) calls fn(data).
+using GompParallel = void (*)(void (*fn)(void*), void* data, unsigned num_threads, unsigned flags);
+struct OpenMpRuntime {
+  GompParallel parallel = nullptr;
+  int (*in_parallel)() = nullptr;
+  std::string library;
+};
+// The OpenMP runtime libtorch runs its threads on, if it does: looked up from libtorch's own library, whose
+// dependencies are searched (the PyTorch wheel carries a renamed copy of libgomp; Debian's libtorch links the
+// system's), so that a second runtime loaded by something else is never picked.
+const OpenMpRuntime& libtorch_openmp() {
+  static const OpenMpRuntime rt = [] {
+    OpenMpRuntime r;
+    if (at::get_parallel_info().find("parallel backend: OpenMP") == std::string::npos) return r;
+    Dl_info self{};
+    if (dladdr(reinterpret_cast<void*>(&at::get_num_threads), &self) == 0 || self.dli_fname == nullptr) return r;
+    void* torch = dlopen(self.dli_fname, RTLD_LAZY | RTLD_NOLOAD);  // already loaded: only a handle to search from
+    if (torch == nullptr) return r;
+    auto parallel = reinterpret_cast<GompParallel>(dlsym(torch, "GOMP_parallel"));
+    auto in_parallel = reinterpret_cast<int (*)()>(dlsym(torch, "omp_in_parallel"));
+    Dl_info lib{};
+    if (parallel == nullptr || in_parallel == nullptr || dladdr(reinterpret_cast<void*>(parallel), &lib) == 0) return r;
+    r.parallel = parallel;
+    r.in_parallel = in_parallel;
+    r.library = lib.dli_fname != nullptr ? lib.dli_fname : "?";
+    return r;
+  }();
+  return rt;
+}
+struct IntraopJob {
+  const std::function<void(size_t)>* work = nullptr;
+  size_t n = 0;
+  std::atomic<size_t> next{0};
+  std::atomic<bool> stop{false};
+  std::mutex mutex;
+  std::exception_ptr error;
+};
+void run_intraop_job(void* data) {
+  auto& job = *static_cast<IntraopJob*>(data);
+  while (!job.stop.load(std::memory_order_relaxed)) {
+    const size_t i = job.next.fetch_add(1, std::memory_order_relaxed);
+    if (i >= job.n) break;
+    try {
+      (*job.work)(i);
+    } catch (...) {  // nothing may leave an OpenMP region: kept for the caller
+      std::lock_guard<std::mutex> lock(job.mutex);
+      if (!job.error) job.error = std::current_exception();
+      job.stop = true;
+    }
+  }
+}
+}  // namespace
+
+void intraop_parallel_for(size_t n, const std::function<void(size_t)>& work) {
+  if (n == 0) return;
+  const auto threads = static_cast<size_t>(std::clamp<int64_t>(at::get_num_threads(), 1, static_cast<int64_t>(n)));
+  const auto& omp = libtorch_openmp();
+  if (omp.parallel == nullptr) return parallel_for(n, static_cast<int>(threads), work);
+  IntraopJob job;
+  job.work = &work;
+  job.n = n;
+  if (threads == 1 || omp.in_parallel() != 0)
+    run_intraop_job(&job);
+  else
+    omp.parallel(run_intraop_job, &job, static_cast<unsigned>(threads), 0);
+  if (job.error) std::rethrow_exception(job.error);
+}
+
+std::string intraop_backend() {
+  const auto& omp = libtorch_openmp();
+  return omp.parallel != nullptr ? "libtorch's OpenMP team (" + omp.library + ")" : "airalign's pool";
 }
 
 int adapt_threads() {

@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "airalign/common/error.h"
-#include "airalign/common/parallel.h"
+#include "airalign/common/runtime.h"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define AIRALIGN_ATTENTION_X86 1
@@ -303,10 +303,9 @@ bool cpu_has(AttentionIsa) {
 // keys and values of each (sequence, head), then runs attend(q0, q_t, n, T, kp, vp, o0, out_t) on each task of
 // kRowBlock query rows. Returns the [S, H, T, 64] view of its output in [S, T, H, 64] memory, so that the heads'
 // merge that follows is free. libtorch's own at::parallel_for runs serially in a file built without OpenMP, so
-// airalign's pool fans out, with libtorch's thread count.
+// intraop_parallel_for (common/runtime.h) hands the tasks to libtorch's threads: its OpenMP team where it has one.
 template <typename E, int P, typename Attend>
 at::Tensor drive(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, int64_t NR, const Attend& attend) {
-  const int threads = std::max(1, at::get_num_threads());
   const int64_t S = q.size(0), H = q.size(1), T = q.size(2), Tpad = round_up(T, NR);
   const int64_t blocks = (T + kRowBlock - 1) / kRowBlock;
   const auto qv = view_of<E>(q), kv = view_of<E>(k), vv = view_of<E>(v);
@@ -315,12 +314,12 @@ at::Tensor drive(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, 
   auto packed = at::empty({2, S * H, Tpad * kD}, q.options());  // 64-byte aligned; each panel a multiple of 64 bytes
   auto* kp = static_cast<E*>(packed[0].data_ptr());
   auto* vp = static_cast<E*>(packed[1].data_ptr());
-  parallel_for(static_cast<size_t>(S * H), threads, [&](size_t sh) {
+  intraop_parallel_for(static_cast<size_t>(S * H), [&](size_t sh) {
     const auto i = static_cast<int64_t>(sh);
     pack_keys<P>(kv, i / H, i % H, T, NR, kp + i * Tpad * kD);
     pack_values<P>(vv, i / H, i % H, T, NR, vp + i * Tpad * kD);
   });
-  parallel_for(static_cast<size_t>(S * H * blocks), threads, [&](size_t task) {
+  intraop_parallel_for(static_cast<size_t>(S * H * blocks), [&](size_t task) {
     const auto t = static_cast<int64_t>(task);
     const int64_t sh = t / blocks, i0 = t % blocks * kRowBlock, si = sh / H, hi = sh % H;
     attend(qv.row(si, hi, i0), qv.t, std::min(kRowBlock, T - i0), T, kp + sh * Tpad * kD, vp + sh * Tpad * kD,
