@@ -52,6 +52,7 @@ TEST(Info, JsonIsOneObjectWithTheDocumentedKeys) {
   for (const auto& d : j["cuda_devices"])
     for (const char* k : {"name", "memory_bytes", "compute_capability", "multiprocessors"}) EXPECT_TRUE(d.contains(k));
   EXPECT_GE(j["threads"]["intra_op"].get<int>(), 1);
+  EXPECT_EQ(j["threads"]["kernels"], intraop_backend());
   // f32 runs everywhere; the CPU's attention path is airalign's kernel where the CPU has its instruction sets, else
   // the fused kernel on 2.x and the math fallback on 1.13.
   EXPECT_TRUE(j["dtypes"]["cpu"]["f32"]["runs"].get<bool>());

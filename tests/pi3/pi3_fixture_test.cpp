@@ -144,6 +144,40 @@ TEST(Pi3Unit, RopeMatchesReference) {
   }
 }
 
+// apply_rope's one-pass form (a swap of quarters, the sign in the sin table) is the rotate-half form per axis bit for
+// bit, in every dtype: each product and their sum are rounded the same way.
+TEST(Pi3Unit, RopeIsTheRotateHalfFormExactly) {
+  at::manual_seed(3);
+  const auto pos = at::randint(0, 37, {2, 50, 2}, at::kLong);
+  for (auto dt : {at::kDouble, at::kFloat, at::kBFloat16}) {
+    const auto x = (at::randn({2, 4, 50, 64}, at::kDouble) * 3).to(dt);
+    const auto t = make_rope_tables(pos, 64, 100.0, dt, 37);
+    ASSERT_EQ(t.cos.sizes(), (std::vector<int64_t>{2, 1, 50, 64}));
+    // the per-axis tables back: halves of cos, and of sin with the first quarter's sign undone (exact)
+    const auto sign = at::cat({-at::ones({16}), at::ones({16})}).repeat({2}).to(dt);
+    const auto sin = t.sin * sign;
+    auto rotate_half = [](const at::Tensor& u) {
+      auto h = u.chunk(2, -1);
+      return at::cat({-h[1], h[0]}, -1);
+    };
+    auto axis = [&](const at::Tensor& u, int64_t a) {
+      const auto c = t.cos.narrow(-1, 32 * a, 32), s = sin.narrow(-1, 32 * a, 32);
+      return u * c + rotate_half(u) * s;
+    };
+    const auto yx = x.chunk(2, -1);
+    const auto expected = at::cat({axis(yx[0], 0), axis(yx[1], 1)}, -1);
+    const auto got = apply_rope(x, t);
+    EXPECT_EQ(got.scalar_type(), dt);
+    EXPECT_TRUE(at::equal(got, expected))
+        << c10::toString(dt) << ": largest difference "
+        << (got.to(at::kDouble) - expected.to(at::kDouble)).abs().max().item<double>();
+    // and on a strided view (q, k come out of the qkv projection as views)
+    const auto wide = at::cat({x, x}, -1).narrow(-1, 64, 64);
+    EXPECT_TRUE(at::equal(apply_rope(wide, t), expected)) << c10::toString(dt) << " (strided)";
+  }
+  EXPECT_THROW(make_rope_tables(pos, 66, 100.0, at::kFloat), c10::Error);
+}
+
 TEST(Pi3Unit, PosEmbedInterpolationMatchesReference) {
   auto w = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
   auto f = io::SafetensorsFile::open(data_path("pi3_tiny/unit_interp.safetensors"));

@@ -32,8 +32,9 @@ void print_text(const nlohmann::json& j) {
   for (const auto& f : cpu["flags"]) flags += (flags.empty() ? "" : " ") + f.get<std::string>();
   std::cout << fmt::format("CPU: {} ({}; native bf16: {})\n", cpu["model"].get<std::string>(), flags,
                            cpu["native_bf16"].get<bool>() ? "yes" : "no");
-  std::cout << fmt::format("threads: {} intra-op, {} inter-op\n", j["threads"]["intra_op"].get<int>(),
-                           j["threads"]["inter_op"].get<int>());
+  std::cout << fmt::format("threads: {} intra-op, {} inter-op; airalign's kernels on {}\n",
+                           j["threads"]["intra_op"].get<int>(), j["threads"]["inter_op"].get<int>(),
+                           j["threads"].value("kernels", std::string("?")));
   const auto& b = j["blas"];
   std::string libs;
   for (const auto& l : b["libraries"]) libs += (libs.empty() ? "" : ", ") + l.get<std::string>();

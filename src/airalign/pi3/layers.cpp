@@ -50,12 +50,14 @@ at::Tensor MlpImpl::forward(const at::Tensor& x) const {
 
 RopeTables RopeTables::reshaped(int64_t S, int64_t T) const {
   auto r = [&](const at::Tensor& t) { return t.reshape({S, 1, T, t.size(-1)}); };
-  return {r(cos_y), r(sin_y), r(cos_x), r(sin_x)};
+  return {r(cos), r(sin)};
 }
 
 RopeTables make_rope_tables(const at::Tensor& pos, int64_t head_dim, double base, c10::ScalarType dtype,
                             int64_t positions) {
   TORCH_CHECK(pos.dim() == 3 && pos.size(2) == 2, "rope positions must be [S, T, 2]");
+  TORCH_CHECK(head_dim % 4 == 0, "RoPE2D needs a head dim divisible by 4 (two axes, rotate-half pairs), got ",
+              head_dim);
   const int64_t D = head_dim / 2;  // per axis
   auto f32 = torch::TensorOptions().dtype(torch::kFloat).device(pos.device());
   // inv_freq = 1 / base^(arange(0, D, 2) / D), in float32 as the reference computes it.
@@ -69,22 +71,25 @@ RopeTables make_rope_tables(const at::Tensor& pos, int64_t head_dim, double base
   auto gather = [](const at::Tensor& table, const at::Tensor& p) {
     return F::embedding(p, table).unsqueeze(1);  // [S, 1, T, D]
   };
-  return {gather(cos, py), gather(sin, py), gather(cos, px), gather(sin, px)};
+  // rotate_half(u) · sin = cat(-u₂, u₁) · sin = swap(u) · cat(-sin₁, sin₂) per axis: the sign goes into the table
+  // (negation is exact, so every product is the same number)
+  auto sign = torch::cat({-torch::ones({D / 2}, f32), torch::ones({D / 2}, f32)}).repeat({2}).to(dtype);
+  return {torch::cat({gather(cos, py), gather(cos, px)}, -1),
+          torch::cat({gather(sin, py), gather(sin, px)}, -1) * sign};
 }
-
-namespace {
-at::Tensor rotate_half(const at::Tensor& x) {
-  auto halves = x.chunk(2, -1);
-  return torch::cat({-halves[1], halves[0]}, -1);
-}
-at::Tensor rope1d(const at::Tensor& u, const at::Tensor& cos, const at::Tensor& sin) {
-  return u * cos + rotate_half(u) * sin;
-}
-}  // namespace
 
 at::Tensor apply_rope(const at::Tensor& tokens, const RopeTables& t) {
-  auto yx = tokens.chunk(2, -1);
-  return torch::cat({rope1d(yx[0], t.cos_y, t.sin_y), rope1d(yx[1], t.cos_x, t.sin_x)}, -1);
+  // u · cos + swap(u) · sin over both axes at once, swap exchanging the two quarters of each axis's half: four passes
+  // over the tokens (the swap's copy, two products, their sum) where the per-axis form took eleven, with the same
+  // rounding of each product and of their sum, so bit for bit the rotate-half form (tests/pi3/pi3_fixture_test.cpp)
+  const auto sizes = tokens.sizes().vec();
+  auto split = sizes;
+  split.back() = 2;                   // axis
+  split.push_back(2);                 // quarter
+  split.push_back(sizes.back() / 4);  // [..., axis, quarter, head_dim / 4]
+  auto swapped = tokens.reshape(split).flip({-2}).reshape(sizes);
+  auto out = tokens * t.cos;
+  return out.add_(swapped.mul_(t.sin));
 }
 
 // ---- attention -------------------------------------------------------------------------------------------------

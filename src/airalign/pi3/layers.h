@@ -51,7 +51,9 @@ TORCH_MODULE(Mlp);
 
 // RoPE2D tables gathered for one position tensor: cos/sin for the y half and the x half, [S, 1, T, D] each.
 struct RopeTables {
-  at::Tensor cos_y, sin_y, cos_x, sin_x;
+  // [S, 1, T, head_dim]: the y axis's half then the x axis's; sin with rotate-half's sign folded in (the first
+  // quarter of each half negated)
+  at::Tensor cos, sin;
   RopeTables reshaped(int64_t S, int64_t T) const;  // same data seen as S sequences of T tokens
 };
 

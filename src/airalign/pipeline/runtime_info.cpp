@@ -74,7 +74,9 @@ nlohmann::json runtime_info() {
                     {"compute_capability", std::to_string(d.major) + "." + std::to_string(d.minor)},
                     {"multiprocessors", d.multiprocessors}});
   j["cuda_devices"] = devs;
-  j["threads"] = {{"intra_op", at::get_num_threads()}, {"inter_op", at::get_num_interop_threads()}};
+  j["threads"] = {{"intra_op", at::get_num_threads()},
+                  {"inter_op", at::get_num_interop_threads()},
+                  {"kernels", intraop_backend()}};  // where airalign's own CPU kernels (attention) run
   j["cpu"] = {{"model", cpu.model},
               {"flags", cpu.flags},
               {"native_bf16", cpu.native_bf16},
