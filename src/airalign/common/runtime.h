@@ -43,10 +43,10 @@ int threads_beside_others(int cores, const CpuSample& before, const CpuSample& a
 // calling thread one of them); each takes the next index not yet taken. Where libtorch runs its threads with OpenMP
 // these are its OpenMP team (the runtime libtorch is linked to, found at run time), so that no thread of airalign's
 // competes for the cores with OpenMP's idle workers, which spin for a while after each of libtorch's parallel
-// regions (without end under OMP_WAIT_POLICY=active: a kernel on threads of its own ran at half speed then, and
-// about 12 % slower with the default policy: docs/cpu.md §3). Elsewhere airalign's pool (common/parallel.h) on as
-// many threads. Called from inside an OpenMP region it runs on the calling thread alone. The first exception thrown
-// by work stops the handing out of further indices and is rethrown here.
+// regions (without end under OMP_WAIT_POLICY=active; with the default policy a kernel on threads of its own ran
+// about 12 % slower: docs/cpu.md §3). Elsewhere airalign's pool (common/parallel.h) on as many threads. Called from
+// inside an OpenMP region it runs on the calling thread alone. The first exception thrown by work stops the handing out
+// of further indices and is rethrown here.
 void intraop_parallel_for(size_t n, const std::function<void(size_t)>& work);
 // Where intraop_parallel_for runs: "libtorch's OpenMP team (LIBRARY)" or "airalign's pool".
 std::string intraop_backend();

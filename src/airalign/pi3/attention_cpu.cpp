@@ -48,25 +48,37 @@ View<E> view_of(const at::Tensor& x) {
 // T are zero. With P = 1 (float32) a key panel is [64][NR] (a key per column), a value panel [Tpad][NR]; with P = 2
 // (bf16, see namespace avx512bf16) pairs run along each product's sum: a key panel is [32 channel pairs][NR][2], a
 // value panel [Tpad / 2 key pairs][NR][2].
+// The row of token t, or zeros past T.
+template <typename E>
+const E* row_or_zeros(const View<E>& x, int64_t si, int64_t hi, int64_t t, int64_t T) {
+  static const E zeros[kD] = {};
+  return t < T ? x.row(si, hi, t) : zeros;
+}
 template <int P, typename E>
 void pack_keys(const View<E>& k, int64_t si, int64_t hi, int64_t T, int64_t NR, E* kp) {
+  static_assert(sizeof(E) * P == 4, "a key panel moves 4-byte units: one float32, or one pair of bf16");
+  constexpr int64_t U = kD / P;  // units per key
   const int64_t Tpad = round_up(T, NR);
   for (int64_t t0 = 0; t0 < Tpad; t0 += NR) {
     E* panel = kp + t0 * kD;
     for (int64_t c = 0; c < NR; ++c) {
-      const int64_t t = t0 + c;
-      const E* src = t < T ? k.row(si, hi, t) : nullptr;
-      for (int64_t d = 0; d < kD; ++d) panel[(d / P * NR + c) * P + d % P] = src ? src[d] : E{};
+      uint32_t units[U];
+      std::memcpy(units, row_or_zeros(k, si, hi, t0 + c, T), sizeof units);
+      for (int64_t u = 0; u < U; ++u) std::memcpy(panel + (u * NR + c) * P, &units[u], 4);
     }
   }
 }
 template <int P, typename E>
 void pack_values(const View<E>& v, int64_t si, int64_t hi, int64_t T, int64_t NR, E* vp) {
   const int64_t Tpad = round_up(T, NR);
-  for (int64_t t = 0; t < Tpad; ++t) {
-    const E* src = t < T ? v.row(si, hi, t) : nullptr;
-    for (int64_t jp = 0; jp < kD / NR; ++jp)
-      for (int64_t c = 0; c < NR; ++c) vp[jp * NR * Tpad + (t / P * NR + c) * P + t % P] = src ? src[jp * NR + c] : E{};
+  for (int64_t t = 0; t < Tpad; t += P) {
+    const E* rows[P];
+    for (int p = 0; p < P; ++p) rows[p] = row_or_zeros(v, si, hi, t + p, T);
+    for (int64_t jp = 0; jp < kD / NR; ++jp) {
+      E* dst = vp + jp * NR * Tpad + t * NR;  // t is a multiple of P: units (t / P, c) start at t · NR
+      for (int64_t c = 0; c < NR; ++c)
+        for (int p = 0; p < P; ++p) dst[c * P + p] = rows[p][jp * NR + c];
+    }
   }
 }
 
