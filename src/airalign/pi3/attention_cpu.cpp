@@ -244,26 +244,35 @@ AIRALIGN_TARGET inline Isa::V exp2_approx(Isa::V x) {
   return _mm512_scalef_ps(p, n);
 }
 
+// Stores 16 weights rounded to bf16 at w and adds the rounded ones to sum.
+AIRALIGN_TARGET inline void store_weights(Bf16* w, Isa::V& sum, Isa::V e) {
+  const __m256bh b = _mm512_cvtneps_pbh(e);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(w), (__m256i)b);
+  // the rounded weights back in float32 (a bf16 is the top half of a float32)
+  sum = Isa::add(sum, _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32((__m256i)b), 16)));
+}
+
 // One row of float32 scores s[0..Tpad) (those from T on are padding) becomes bf16 weights w[0..Tpad) =
 // bf16(exp((s - max) · scale)) for t < T and zero after; returns 1 / the sum of the rounded weights.
 AIRALIGN_TARGET float softmax_row(const float* s, Bf16* w, int64_t T, int64_t Tpad, float scale) {
-  auto live = [T](int64_t t) {  // the lanes of the vector at t that hold real keys
-    return t + Isa::kLanes <= T ? __mmask16(0xFFFF) : __mmask16((1u << std::max<int64_t>(0, T - t)) - 1);
-  };
+  const int64_t full = T / Isa::kLanes * Isa::kLanes;  // vectors of real keys only; then one partial, then padding
+  const auto tail = static_cast<__mmask16>((1u << (T - full)) - 1);
   Isa::V mv = Isa::set1(-INFINITY);
-  for (int64_t t = 0; t < T; t += Isa::kLanes) mv = _mm512_mask_max_ps(mv, live(t), mv, Isa::loadu(s + t));
+  for (int64_t t = 0; t < full; t += Isa::kLanes) mv = Isa::max(mv, Isa::loadu(s + t));
+  if (tail != 0) mv = _mm512_mask_max_ps(mv, tail, mv, Isa::loadu(s + full));
   const float m = _mm512_reduce_max_ps(mv);
   // exp((s - m) · scale) = 2^((s - m) · scale · log2 e)
   const float c = scale * 1.44269504088896341f;
   const Isa::V cv = Isa::set1(c), mc = Isa::set1(m * c);
   Isa::V sum = Isa::zero();
-  for (int64_t t = 0; t < Tpad; t += Isa::kLanes) {
-    const Isa::V e = _mm512_maskz_mov_ps(live(t), exp2_approx(Isa::fmsub(Isa::loadu(s + t), cv, mc)));
-    const __m256bh b = _mm512_cvtneps_pbh(e);
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(w + t), (__m256i)b);
-    // the rounded weights back in float32 (a bf16 is the top half of a float32)
-    sum = Isa::add(sum, _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32((__m256i)b), 16)));
+  for (int64_t t = 0; t < full; t += Isa::kLanes)
+    store_weights(w + t, sum, exp2_approx(Isa::fmsub(Isa::loadu(s + t), cv, mc)));
+  int64_t t = full;
+  if (tail != 0) {
+    store_weights(w + t, sum, _mm512_maskz_mov_ps(tail, exp2_approx(Isa::fmsub(Isa::loadu(s + t), cv, mc))));
+    t += Isa::kLanes;
   }
+  std::fill(w + t, w + Tpad, Bf16{0});
   alignas(64) float lanes[Isa::kLanes];
   Isa::store(lanes, sum);
   double total = 0.0;
