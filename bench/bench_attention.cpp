@@ -94,10 +94,7 @@ nlohmann::json run_case(const Case& c, c10::ScalarType dt, c10::Device dev, int6
         r["error"] = "airalign's kernel needs a CPU with AVX2 and FMA";
         return r;
       }
-      f = [&] {
-        auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
-        return pi3::attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
-      };
+      f = [&] { return pi3::attention_kernel_on_float32_copies(q, k, v); };
     } else if (c.form == "fused") {
 #if TORCH_VERSION_MAJOR >= 2
       f = [&] { return at::scaled_dot_product_attention(q, k, v); };

@@ -184,8 +184,8 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
     auto excess = [&](const at::Tensor& out) {  // error beyond 2^-8 of each value
       return ((out.to(at::kDouble) - ref).abs() - ref.abs() / 256.0).max().item<double>();
     };
-    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
-    const auto copies = attention_kernel(f32(pb[0]), f32(pb[1]), f32(pb[2])).to(at::kBFloat16);
+    const auto copies = attention_kernel_on_float32_copies(pb[0], pb[1], pb[2]);
+    ASSERT_EQ(copies.scalar_type(), at::kBFloat16);
     const double e = excess(copies), e_plain = excess(attention_plain(pb[0], pb[1], pb[2]));
     EXPECT_LE(e, 1e-5) << "bf16 plain form's " << e_plain;
     std::cout << "bf16 through float32 copies: error beyond 2^-8 of each value " << e << ", bf16 plain form's "
@@ -210,6 +210,7 @@ TEST(Pi3Attention, KernelAgreesWithThePlainScoreMatrix) {
   EXPECT_FALSE(attention_kernel_applies(q3, q3, q3));
   EXPECT_FALSE(attention_kernel_applies(q3, q3, q3, /*float32_copies=*/true));
   EXPECT_THROW(attention_kernel(q32, q32, q32), Error);
+  EXPECT_THROW(attention_kernel_on_float32_copies(q.to(at::kDouble), q.to(at::kDouble), q.to(at::kDouble)), Error);
   if (!attention_kernel_supported(AttentionIsa::kAvx512)) {
     EXPECT_THROW(attention_kernel(q, q, q, AttentionIsa::kAvx512), Error);
   }

@@ -44,16 +44,16 @@ View<E> view_of(const at::Tensor& x) {
   return {static_cast<const E*>(x.data_ptr()), x.stride(0), x.stride(1), x.stride(2)};
 }
 
-// Keys of one (sequence, head) as panels of NR keys; values as 64 / NR panels of NR channels. Keys and values past
-// T are zero. With P = 1 (float32) a key panel is [64][NR] (a key per column), a value panel [Tpad][NR]; with P = 2
-// (bf16, see namespace avx512bf16) pairs run along each product's sum: a key panel is [32 channel pairs][NR][2], a
-// value panel [Tpad / 2 key pairs][NR][2].
 // The row of token t, or zeros past T.
 template <typename E>
 const E* row_or_zeros(const View<E>& x, int64_t si, int64_t hi, int64_t t, int64_t T) {
   static const E zeros[kD] = {};
   return t < T ? x.row(si, hi, t) : zeros;
 }
+// Keys of one (sequence, head) as panels of NR keys; values as 64 / NR panels of NR channels. Keys and values past
+// T are zero. With P = 1 (float32) a key panel is [64][NR] (a key per column), a value panel [Tpad][NR]; with P = 2
+// (bf16, see namespace avx512bf16) pairs run along each product's sum: a key panel is [32 channel pairs][NR][2], a
+// value panel [Tpad / 2 key pairs][NR][2].
 template <int P, typename E>
 void pack_keys(const View<E>& k, int64_t si, int64_t hi, int64_t T, int64_t NR, E* kp) {
   static_assert(sizeof(E) * P == 4, "a key panel moves 4-byte units: one float32, or one pair of bf16");
@@ -439,6 +439,16 @@ at::Tensor attention_kernel(const at::Tensor& q, const at::Tensor& k, const at::
 #else
   return {};
 #endif
+}
+
+at::Tensor attention_kernel_on_float32_copies(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+  if (!attention_kernel_applies(q, k, v, /*float32_copies=*/true))
+    fail(
+        "attention_kernel_on_float32_copies: needs bf16, f16 or float32 CPU tensors [S, heads, T, {}] of one shape "
+        "on a CPU with AVX2 and FMA (got {} {} on {})",
+        kD, fmt::format("{}", fmt::join(q.sizes().vec(), "x")), c10::toString(q.scalar_type()), q.device().str());
+  auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
+  return attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
 }
 
 }  // namespace airalign::pi3

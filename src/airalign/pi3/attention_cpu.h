@@ -40,5 +40,8 @@ bool attention_kernel_applies(const at::Tensor& q, const at::Tensor& k, const at
 // count. Fails (airalign::Error) where attention_kernel_applies() is false or the CPU lacks `isa`.
 at::Tensor attention_kernel(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
                             AttentionIsa isa = AttentionIsa::kNone);
+// The kernel on float32 copies of q, k and v, the result rounded back to q's dtype: what `attention` runs for bf16
+// on a CPU without avx512_bf16, and for f16. Fails where attention_kernel_applies(q, k, v, true) is false.
+at::Tensor attention_kernel_on_float32_copies(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
 
 }  // namespace airalign::pi3

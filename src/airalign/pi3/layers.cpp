@@ -139,10 +139,8 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
   // where it has avx512_bf16; elsewhere bf16 / f16 run it on float32 copies (scores, softmax and sums in float32, as
   // a fused kernel keeps them), the result rounded back.
   if (attention_kernel_applies(q, k, v)) return attention_kernel(q, k, v);
-  if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true)) {
-    auto f32 = [](const at::Tensor& x) { return x.to(at::kFloat); };
-    return attention_kernel(f32(q), f32(k), f32(v)).to(q.scalar_type());
-  }
+  if (reduced_precision(q) && attention_kernel_applies(q, k, v, /*float32_copies=*/true))
+    return attention_kernel_on_float32_copies(q, k, v);
 #if TORCH_VERSION_MAJOR >= 2
   // Fused kernels (flash / memory-efficient on CUDA, a blocked kernel on CPU); default scale 1/sqrt(d). Chunked so
   // that a fallback to its math form would hold at most ~512 MiB of scores.
