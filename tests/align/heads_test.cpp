@@ -152,10 +152,29 @@ TEST(Heads, StackedModelsGiveEachModelsForward) {
   auto o = heads_forward(s, HeadsTensors::from_state(s, stacked), fc, fp);
   EXPECT_EQ(o.heading_unit.sizes(), (at::IntArrayRef{3, 5, 2}));
   EXPECT_EQ(o.trans_norm.sizes(), (at::IntArrayRef{3, 5}));
+  // The stacked form runs batched products, the single model plain ones: the same sums in another order, so the two
+  // agree to float32 rounding, not bit for bit. Compared before the normalisation and the sigmoid (whose inputs are
+  // of order 1 here): 1e-5 is about 100 roundings of these magnitudes, while another model's weights differ by O(1).
+  // The unit heading's error is the raw one divided by the raw norm.
   for (int k = 0; k < 3; ++k) {
     auto ok = models[static_cast<size_t>(k)]->forward(fc[k], fp[k]);
-    EXPECT_LT((o.heading_unit[k] - ok.heading_unit).abs().max().item<float>(), 1e-6) << k;
-    EXPECT_LT((o.trans_norm[k] - ok.trans_norm).abs().max().item<float>(), 1e-6) << k;
+    EXPECT_LT((o.heading_raw[k] - ok.heading_raw).abs().max().item<float>(), 1e-5) << k;
+    EXPECT_LT((o.trans_logit[k] - ok.trans_logit).abs().max().item<float>(), 1e-5) << k;
+    auto unit_bound = 2e-5 / ok.heading_raw.norm(2, {1});
+    EXPECT_TRUE(((o.heading_unit[k] - ok.heading_unit).abs().amax(1) <= unit_bound).all().item<bool>()) << k;
+    EXPECT_TRUE(at::allclose(o.trans_norm[k], at::sigmoid(o.trans_logit[k]))) << k;
+  }
+  // In float64 the two orders agree to 1e-12: the stacked form is each model's own forward, not just close to it.
+  auto f64 = [](std::vector<at::Tensor> v) {
+    for (auto& t : v) t = t.to(at::kDouble);
+    return v;
+  };
+  auto o64 = heads_forward(s, HeadsTensors::from_state(s, f64(stacked)), fc.to(at::kDouble), fp.to(at::kDouble));
+  for (int k = 0; k < 3; ++k) {
+    auto ok = heads_forward(s, HeadsTensors::from_state(s, f64(per_model[static_cast<size_t>(k)])),
+                            fc[k].to(at::kDouble), fp[k].to(at::kDouble));
+    EXPECT_LT((o64.heading_raw[k] - ok.heading_raw).abs().max().item<double>(), 1e-12) << k;
+    EXPECT_LT((o64.trans_logit[k] - ok.trans_logit).abs().max().item<double>(), 1e-12) << k;
   }
   EXPECT_THROW(heads_forward(s, HeadsTensors::from_state(s, stacked), fc[0], fp[0]), Error);  // 2-D inputs
 }
