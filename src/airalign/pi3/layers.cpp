@@ -7,6 +7,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/pi3/attention_cpu.h"
+#include "airalign/pi3/qk_cpu.h"
 
 namespace airalign::pi3 {
 
@@ -207,8 +208,22 @@ AttentionImpl::AttentionImpl(int64_t dim, int64_t heads, bool qkv_bias, bool pro
 at::Tensor AttentionImpl::forward(const at::Tensor& x, const RopeTables* rope) const {
   const int64_t S = x.size(0), T = x.size(1), C = x.size(2), hd = C / num_heads;
   // channel layout of qkv: [3][heads][head dim] -> q, k, v [S, heads, T, hd]
-  auto qkv_out = qkv->forward(x).reshape({S, T, 3, num_heads, hd}).permute({2, 0, 3, 1, 4});
+  auto qkv5 = qkv->forward(x).reshape({S, T, 3, num_heads, hd});
+  auto qkv_out = qkv5.permute({2, 0, 3, 1, 4});
   auto q = qkv_out[0], k = qkv_out[1], v = qkv_out[2];
+  // On a CPU with AVX-512: the norm, its rounding and RoPE in one pass (qk_cpu.h), the same numbers up to the norm's
+  // float32 summation order.
+  QkNorm qn, kn;
+  if (!q_norm.is_empty()) {
+    qn = {q_norm->weight, q_norm->bias, q_norm->eps};
+    kn = {k_norm->weight, k_norm->bias, k_norm->eps};
+  }
+  const at::Tensor no_table;
+  if (qk_prep_kernel_applies(qkv5, qn, kn, rope ? rope->cos : no_table, rope ? rope->sin : no_table)) {
+    auto prepared = qk_prep_kernel(qkv5, qn, kn, rope ? rope->cos : no_table, rope ? rope->sin : no_table);
+    auto o = attention(prepared.q, prepared.k, v).transpose(1, 2).reshape({S, T, C});
+    return proj->forward(o);
+  }
   if (!q_norm.is_empty()) {
     q = q_norm->forward(q).to(v.scalar_type());
     k = k_norm->forward(k).to(v.scalar_type());
