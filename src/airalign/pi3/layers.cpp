@@ -7,7 +7,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/pi3/attention_cpu.h"
-#include "airalign/pi3/qk_cpu.h"
+#include "airalign/pi3/fused_cpu.h"
 
 namespace airalign::pi3 {
 
@@ -44,7 +44,10 @@ MlpImpl::MlpImpl(int64_t dim, int64_t hidden, bool bias) {
 }
 
 at::Tensor MlpImpl::forward(const at::Tensor& x) const {
-  return fc2->forward(at::gelu(fc1->forward(x)));
+  auto h = fc1->forward(x);
+  // bf16 on an AVX-512 CPU: in place, in float32, rounded once (fused_cpu.h)
+  if (gelu_rounded_applies(h)) return fc2->forward(gelu_rounded_(h));
+  return fc2->forward(at::gelu(h));
 }
 
 // ---- RoPE2D ---------------------------------------------------------------------------------------------------
@@ -211,7 +214,7 @@ at::Tensor AttentionImpl::forward(const at::Tensor& x, const RopeTables* rope) c
   auto qkv5 = qkv->forward(x).reshape({S, T, 3, num_heads, hd});
   auto qkv_out = qkv5.permute({2, 0, 3, 1, 4});
   auto q = qkv_out[0], k = qkv_out[1], v = qkv_out[2];
-  // On a CPU with AVX-512: the norm, its rounding and RoPE in one pass (qk_cpu.h), the same numbers up to the norm's
+  // On a CPU with AVX-512: the norm, its rounding and RoPE in one pass (fused_cpu.h), the same numbers up to the norm's
   // float32 summation order.
   QkNorm qn, kn;
   if (!q_norm.is_empty()) {
@@ -245,13 +248,26 @@ BlockImpl::BlockImpl(const BlockOptions& o) {
   if (o.layerscale) ls2 = register_module("ls2", LayerScale(o.dim));
 }
 
+namespace {
+// norm(x) for the matrix product `next`: where that product's dtype differs from the residual stream's (bf16 under
+// float32) and the fused kernel takes it, the norm and the cast Linear would do in one pass (fused_cpu.h).
+at::Tensor norm_for(const LayerNorm& norm, const at::Tensor& x, const Linear& next) {
+  const auto dt = next->weight.scalar_type();
+  if (dt != x.scalar_type() && layer_norm_rounded_applies(x, norm->weight, norm->bias, dt))
+    return layer_norm_rounded(x, norm->weight, norm->bias, norm->eps, dt);
+  return norm->forward(x);
+}
+// x + γ · branch in one pass (γ float32, the branch in the products' dtype, promoted as in x + γ · branch).
+at::Tensor residual(const at::Tensor& x, const at::Tensor& branch, const LayerScale& ls) {
+  return ls.is_empty() ? x + branch : at::addcmul(x, branch, ls->gamma);
+}
+}  // namespace
+
 at::Tensor BlockImpl::forward(const at::Tensor& x_in, const RopeTables* rope) const {
   // The residual stream keeps the norm weights' dtype (float32 under bf16 compute).
   auto x = x_in.scalar_type() == norm1->weight.scalar_type() ? x_in : x_in.to(norm1->weight.scalar_type());
-  auto a = attn->forward(norm1->forward(x), rope);
-  x = ls1.is_empty() ? x + a : x + ls1->forward(a);
-  auto m = mlp->forward(norm2->forward(x));
-  return ls2.is_empty() ? x + m : x + ls2->forward(m);
+  x = residual(x, attn->forward(norm_for(norm1, x, attn->qkv), rope), ls1);
+  return residual(x, mlp->forward(norm_for(norm2, x, mlp->fc1)), ls2);
 }
 
 // ---- pos-embed interpolation -------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
-// q and k prepared in one pass (qk_cpu.h): per head row, LayerNorm in float32, the dtype's rounding, RoPE2D.
-#include "airalign/pi3/qk_cpu.h"
+// Element-wise passes of π³'s blocks fused on AVX-512 (fused_cpu.h): q/k norm + RoPE per head row; block norms rounded.
+#include "airalign/pi3/fused_cpu.h"
 
 #include <ATen/ATen.h>
 #include <fmt/format.h>
@@ -14,7 +14,7 @@
 #include "airalign/common/runtime.h"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-#define AIRALIGN_QK_X86 1
+#define AIRALIGN_FUSED_X86 1
 #include <immintrin.h>
 #endif
 
@@ -25,8 +25,8 @@ namespace {
 constexpr int64_t kQkMaxHeadDim = 512;
 constexpr int64_t kQkTokensPerTask = 16;
 
-#ifdef AIRALIGN_QK_X86
-bool qk_cpu_has_avx512() {
+#ifdef AIRALIGN_FUSED_X86
+bool fused_cpu_has_avx512() {
   __builtin_cpu_init();
   return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl");
 }
@@ -36,20 +36,20 @@ bool qk_cpu_has_avx512() {
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
-namespace qk_avx512 {
-#define AIRALIGN_QK_TARGET __attribute__((target("avx512f,avx512bw,avx512vl")))
+namespace fused_avx512 {
+#define AIRALIGN_FUSED_TARGET __attribute__((target("avx512f,avx512bw,avx512vl")))
 
-AIRALIGN_QK_TARGET inline __mmask16 lanes(int64_t n) {
+AIRALIGN_FUSED_TARGET inline __mmask16 lanes(int64_t n) {
   return n >= 16 ? static_cast<__mmask16>(0xffff) : static_cast<__mmask16>((1u << n) - 1);
 }
-AIRALIGN_QK_TARGET inline __m512 load(const float* p, __mmask16 m) {
+AIRALIGN_FUSED_TARGET inline __m512 load(const float* p, __mmask16 m) {
   return _mm512_maskz_loadu_ps(m, p);
 }
-AIRALIGN_QK_TARGET inline __m512 load(const uint16_t* p, __mmask16 m) {  // bf16 -> float32, exact
+AIRALIGN_FUSED_TARGET inline __m512 load(const uint16_t* p, __mmask16 m) {  // bf16 -> float32, exact
   return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(_mm256_maskz_loadu_epi16(m, p)), 16));
 }
 // float32 -> bf16 bits, round to nearest even, NaN -> 0x7fc0: c10::BFloat16's own conversion, on 16 lanes.
-AIRALIGN_QK_TARGET inline __m512i bf16_bits(__m512 x) {
+AIRALIGN_FUSED_TARGET inline __m512i bf16_bits(__m512 x) {
   const __m512i u = _mm512_castps_si512(x);
   const __m512i lsb = _mm512_and_si512(_mm512_srli_epi32(u, 16), _mm512_set1_epi32(1));
   const __m512i r = _mm512_srli_epi32(_mm512_add_epi32(u, _mm512_add_epi32(lsb, _mm512_set1_epi32(0x7fff))), 16);
@@ -57,31 +57,31 @@ AIRALIGN_QK_TARGET inline __m512i bf16_bits(__m512 x) {
 }
 // x rounded to E's precision, as float32 (exact for float32 itself).
 template <typename E>
-AIRALIGN_QK_TARGET inline __m512 rounded(__m512 x) {
+AIRALIGN_FUSED_TARGET inline __m512 rounded(__m512 x) {
   if constexpr (std::is_same_v<E, float>)
     return x;
   else
     return _mm512_castsi512_ps(_mm512_slli_epi32(bf16_bits(x), 16));
 }
-AIRALIGN_QK_TARGET inline void store(float* p, __mmask16 m, __m512 x) {
+AIRALIGN_FUSED_TARGET inline void store(float* p, __mmask16 m, __m512 x) {
   _mm512_mask_storeu_ps(p, m, x);
 }
-AIRALIGN_QK_TARGET inline void store(uint16_t* p, __mmask16 m, __m512 x) {
+AIRALIGN_FUSED_TARGET inline void store(uint16_t* p, __mmask16 m, __m512 x) {
   _mm256_mask_storeu_epi16(p, m, _mm512_cvtepi32_epi16(bf16_bits(x)));
 }
 // Products and sums that must round as libtorch's separate operations round them: the _round forms are never
 // contracted into a fused multiply-add.
-AIRALIGN_QK_TARGET inline __m512 mul(__m512 a, __m512 b) {
+AIRALIGN_FUSED_TARGET inline __m512 mul(__m512 a, __m512 b) {
   return _mm512_mul_round_ps(a, b, _MM_FROUND_CUR_DIRECTION);
 }
-AIRALIGN_QK_TARGET inline __m512 add(__m512 a, __m512 b) {
+AIRALIGN_FUSED_TARGET inline __m512 add(__m512 a, __m512 b) {
   return _mm512_add_round_ps(a, b, _MM_FROUND_CUR_DIRECTION);
 }
 
 // One head row of hd values: n = norm(x) rounded to E (or x), then n·cos + swap(n)·sin with E's roundings.
 template <typename E>
-AIRALIGN_QK_TARGET void prep_row(const E* x, const QkNorm* norm, const float* w, const float* b, const E* c, const E* s,
-                                 int64_t hd, E* out) {
+AIRALIGN_FUSED_TARGET void prep_row(const E* x, const QkNorm* norm, const float* w, const float* b, const E* c,
+                                    const E* s, int64_t hd, E* out) {
   alignas(64) float n[kQkMaxHeadDim];
   alignas(64) float m[kQkMaxHeadDim];
   if (norm) {
@@ -129,9 +129,9 @@ AIRALIGN_QK_TARGET void prep_row(const E* x, const QkNorm* norm, const float* w,
 // The same for hd = 64 (π³'s heads), the row in four registers: the two quarters of an axis's half are registers
 // 0, 1 and 2, 3, so the swap is a choice of register. Inlined, so that a task's q and k rows overlap in the core.
 template <typename E>
-AIRALIGN_QK_TARGET __attribute__((always_inline)) inline void prep_row64(const E* x, const QkNorm* norm, const float* w,
-                                                                         const float* b, const E* c, const E* s,
-                                                                         E* out) {
+AIRALIGN_FUSED_TARGET __attribute__((always_inline)) inline void prep_row64(const E* x, const QkNorm* norm,
+                                                                            const float* w, const float* b, const E* c,
+                                                                            const E* s, E* out) {
   constexpr __mmask16 all = 0xffff;
   __m512 v[4];
   for (int j = 0; j < 4; ++j) v[j] = load(x + 16 * j, all);
@@ -173,7 +173,7 @@ struct Rows {
 };
 
 template <typename E, int HD>
-AIRALIGN_QK_TARGET void prep_tokens(const Rows<E>& a, int64_t r0, int64_t r1) {
+AIRALIGN_FUSED_TARGET void prep_tokens(const Rows<E>& a, int64_t r0, int64_t r1) {
   for (int64_t r = r0; r < r1; ++r) {
     const int64_t si = r / a.T, ti = r % a.T;
     const E* row = a.x + si * a.xs + ti * a.xt;
@@ -220,8 +220,88 @@ void prep_all(const at::Tensor& qkv, const QkNorm& qn, const QkNorm& kn, const a
       prep_tokens<E, 0>(a, r0, r1);
   });
 }
-#undef AIRALIGN_QK_TARGET
-}  // namespace qk_avx512
+// Σ x and Σ (x - mean)² over a float32 row, four accumulators each (the adds' latency hidden). A lambda would not
+// carry the function's target, so the two sums are one function.
+template <bool Deviations>
+AIRALIGN_FUSED_TARGET inline float row_sum(const float* x, int64_t C, __m512 mean) {
+  __m512 acc[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
+  int64_t i = 0;
+  for (; i < C; i += 16) {
+    const __mmask16 k = lanes(C - i);
+    __m512 v = _mm512_maskz_loadu_ps(k, x + i);
+    if constexpr (Deviations) {
+      v = _mm512_maskz_sub_ps(k, v, mean);
+      v = _mm512_mul_ps(v, v);
+    }
+    acc[(i / 16) % 4] = _mm512_add_ps(acc[(i / 16) % 4], v);
+  }
+  return _mm512_reduce_add_ps(_mm512_add_ps(_mm512_add_ps(acc[0], acc[1]), _mm512_add_ps(acc[2], acc[3])));
+}
+
+// Rows [r0, r1) of x [rows, C]: mean, then the variance about it, then (x - mean) · rstd · w + b rounded to O.
+template <typename O>
+AIRALIGN_FUSED_TARGET void norm_rows(const float* x, int64_t C, const float* w, const float* b, float eps, O* out,
+                                     int64_t r0, int64_t r1) {
+  for (int64_t r = r0; r < r1; ++r) {
+    const float* row = x + r * C;
+    const float mean = row_sum<false>(row, C, _mm512_setzero_ps()) / static_cast<float>(C);
+    const __m512 vmean = _mm512_set1_ps(mean);
+    const float var = row_sum<true>(row, C, vmean) / static_cast<float>(C);
+    const __m512 vr = _mm512_set1_ps(1.0f / std::sqrt(var + eps));
+    for (int64_t i = 0; i < C; i += 16) {
+      const __mmask16 k = lanes(C - i);
+      const __m512 d = _mm512_sub_ps(_mm512_maskz_loadu_ps(k, row + i), vmean);
+      store(out + r * C + i, k, _mm512_fmadd_ps(_mm512_mul_ps(d, vr), load(w + i, k), load(b + i, k)));
+    }
+  }
+}
+// e^z for z <= 0 (z = -x²/2 here): 2^(z log2 e) split into an integer n and a fraction f in [-1/2, 1/2], 2^f by
+// its Taylor series to degree 6 (relative error about 1e-7 on that range), scaled by 2^n; under -87.3 it underflows
+// to 0 as e^z does.
+AIRALIGN_FUSED_TARGET inline __m512 exp_nonpositive(__m512 z) {
+  const __m512 t = _mm512_mul_ps(z, _mm512_set1_ps(1.44269504088896341f));
+  const __m512 n = _mm512_roundscale_ps(t, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  const __m512 f = _mm512_mul_ps(_mm512_sub_ps(t, n), _mm512_set1_ps(0.693147180559945309f));  // f ln 2, |·| <= 0.35
+  __m512 p = _mm512_set1_ps(1.0f / 720);
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 120));
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 24));
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 6));
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(0.5f));
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f));
+  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f));
+  return _mm512_maskz_scalef_ps(_mm512_cmp_ps_mask(z, _mm512_set1_ps(-87.3f), _CMP_GE_OQ), p, n);
+}
+
+// GELU (erf form) of 16 values in float32: x Φ(x), Φ(x) = 1 - erfc(x/√2)/2 for x >= 0 and erfc(|x|/√2)/2 below, so
+// that the negative side, where Φ is small, is not a difference of nearly equal numbers. erfc(z) for z >= 0 by
+// Abramowitz and Stegun 7.1.26, t = 1/(1 + p z): (a1 t + ... + a5 t^5) e^(-z²), absolute error under 1.5e-7. NaN in,
+// NaN out.
+AIRALIGN_FUSED_TARGET inline __m512 gelu16(__m512 x) {
+  const __m512 z = _mm512_mul_ps(_mm512_abs_ps(x), _mm512_set1_ps(0.707106781186547524f));
+  const __m512 t =
+      _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_fmadd_ps(z, _mm512_set1_ps(0.3275911f), _mm512_set1_ps(1.0f)));
+  __m512 p = _mm512_set1_ps(1.061405429f);
+  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(-1.453152027f));
+  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(1.421413741f));
+  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(-0.284496736f));
+  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(0.254829592f));
+  p = _mm512_mul_ps(p, t);
+  const __m512 half_erfc = _mm512_mul_ps(_mm512_mul_ps(p, _mm512_set1_ps(0.5f)),
+                                         exp_nonpositive(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), z), z)));
+  const __m512 phi = _mm512_mask_sub_ps(half_erfc, _mm512_cmp_ps_mask(x, _mm512_setzero_ps(), _CMP_GE_OQ),
+                                        _mm512_set1_ps(1.0f), half_erfc);
+  return _mm512_mul_ps(x, phi);
+}
+
+// GELU in place over n bf16 values, in float32, rounded once.
+AIRALIGN_FUSED_TARGET void gelu_bf16(uint16_t* x, int64_t n) {
+  for (int64_t i = 0; i < n; i += 16) {
+    const __mmask16 k = lanes(n - i);
+    store(x + i, k, gelu16(load(x + i, k)));
+  }
+}
+#undef AIRALIGN_FUSED_TARGET
+}  // namespace fused_avx512
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic pop
 #endif
@@ -244,13 +324,77 @@ bool qk_table_fits(const at::Tensor& t, const at::Tensor& qkv) {
          t.stride(3) == 1 && !t.requires_grad();
 }
 
+bool fused_cpu_ok() {
+#ifdef AIRALIGN_FUSED_X86
+  static const bool cpu = fused_cpu_has_avx512();
+  return cpu;
+#else
+  return false;
+#endif
+}
+
 }  // namespace
+
+bool layer_norm_rounded_applies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
+                                c10::ScalarType dtype) {
+  auto f32 = [](const at::Tensor& t) {
+    return t.defined() && t.device().is_cpu() && t.layout() == at::kStrided && t.scalar_type() == at::kFloat &&
+           t.is_contiguous() && !t.requires_grad();
+  };
+  return fused_cpu_ok() && dtype == at::kBFloat16 && f32(x) && x.dim() >= 1 && x.size(-1) > 0 && f32(weight) &&
+         f32(bias) && weight.dim() == 1 && bias.dim() == 1 && weight.size(0) == x.size(-1) &&
+         bias.size(0) == x.size(-1);
+}
+
+at::Tensor layer_norm_rounded(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, double eps,
+                              c10::ScalarType dtype) {
+  if (!layer_norm_rounded_applies(x, weight, bias, dtype))
+    fail(
+        "layer_norm_rounded: needs a contiguous float32 CPU tensor [..., C], float32 weight and bias [C] and dtype "
+        "bf16, "
+        "on a CPU with AVX-512 (got {} {}, weight {}, into {})",
+        fmt::format("{}", fmt::join(x.sizes().vec(), "x")), c10::toString(x.scalar_type()),
+        weight.defined() ? fmt::format("{}", fmt::join(weight.sizes().vec(), "x")) : "undefined", c10::toString(dtype));
+  auto out = at::empty(x.sizes(), x.options().dtype(dtype));
+#ifdef AIRALIGN_FUSED_X86
+  const int64_t C = x.size(-1), rows = x.numel() / C;
+  constexpr int64_t kRowsPerTask = 8;
+  const float* xp = x.data_ptr<float>();
+  const float *w = weight.data_ptr<float>(), *b = bias.data_ptr<float>();
+  auto* o = static_cast<uint16_t*>(out.data_ptr());
+  intraop_parallel_for(static_cast<size_t>((rows + kRowsPerTask - 1) / kRowsPerTask), [&](size_t task) {
+    const int64_t r0 = static_cast<int64_t>(task) * kRowsPerTask;
+    fused_avx512::norm_rows<uint16_t>(xp, C, w, b, static_cast<float>(eps), o, r0, std::min(rows, r0 + kRowsPerTask));
+  });
+#endif
+  return out;
+}
+
+bool gelu_rounded_applies(const at::Tensor& x) {
+  return fused_cpu_ok() && x.defined() && x.device().is_cpu() && x.layout() == at::kStrided &&
+         x.scalar_type() == at::kBFloat16 && x.is_contiguous() && !x.requires_grad();
+}
+
+at::Tensor& gelu_rounded_(at::Tensor& x) {
+  if (!gelu_rounded_applies(x))
+    fail("gelu_rounded_: needs a contiguous bf16 CPU tensor on a CPU with AVX-512 (got {} {} on {})",
+         fmt::format("{}", fmt::join(x.sizes().vec(), "x")), c10::toString(x.scalar_type()), x.device().str());
+#ifdef AIRALIGN_FUSED_X86
+  constexpr int64_t kChunk = int64_t{1} << 14;
+  const int64_t n = x.numel();
+  auto* p = static_cast<uint16_t*>(x.data_ptr());
+  intraop_parallel_for(static_cast<size_t>((n + kChunk - 1) / kChunk), [&](size_t c) {
+    const int64_t i0 = static_cast<int64_t>(c) * kChunk;
+    fused_avx512::gelu_bf16(p + i0, std::min(kChunk, n - i0));
+  });
+#endif
+  return x;
+}
 
 bool qk_prep_kernel_applies(const at::Tensor& qkv, const QkNorm& q_norm, const QkNorm& k_norm, const at::Tensor& cos,
                             const at::Tensor& sin) {
-#ifdef AIRALIGN_QK_X86
-  static const bool cpu = qk_cpu_has_avx512();
-  if (!cpu || !qkv.defined() || !qkv.device().is_cpu() || qkv.layout() != at::kStrided || qkv.dim() != 5 ||
+#ifdef AIRALIGN_FUSED_X86
+  if (!fused_cpu_ok() || !qkv.defined() || !qkv.device().is_cpu() || qkv.layout() != at::kStrided || qkv.dim() != 5 ||
       qkv.size(2) != 3 || qkv.requires_grad())
     return false;
   const auto dt = qkv.scalar_type();
@@ -276,13 +420,13 @@ QkPrepared qk_prep_kernel(const at::Tensor& qkv, const QkNorm& q_norm, const QkN
         kQkMaxHeadDim, fmt::format("{}", fmt::join(qkv.sizes().vec(), "x")), c10::toString(qkv.scalar_type()),
         qkv.device().str());
   QkPrepared out;
-#ifdef AIRALIGN_QK_X86
+#ifdef AIRALIGN_FUSED_X86
   const int64_t S = qkv.size(0), T = qkv.size(1), H = qkv.size(3), hd = qkv.size(4);
   auto q = at::empty({S, T, H, hd}, qkv.options()), k = at::empty({S, T, H, hd}, qkv.options());
   if (qkv.scalar_type() == at::kFloat)
-    qk_avx512::prep_all<float>(qkv, q_norm, k_norm, cos, sin, q, k);
+    fused_avx512::prep_all<float>(qkv, q_norm, k_norm, cos, sin, q, k);
   else
-    qk_avx512::prep_all<uint16_t>(qkv, q_norm, k_norm, cos, sin, q, k);
+    fused_avx512::prep_all<uint16_t>(qkv, q_norm, k_norm, cos, sin, q, k);
   out.q = q.permute({0, 2, 1, 3});
   out.k = k.permute({0, 2, 1, 3});
 #endif

@@ -1,14 +1,15 @@
-// The fused q/k preparation (pi3/qk_cpu.h) against the unfused form Attention::forward runs without it: libtorch's
-// LayerNorm in float32, the cast to the model dtype, then apply_rope. RoPE alone must give the same bits; with the
-// norm, the two differ by the norm's summation order only, so each is held to a float64 reference of the same steps.
+// The fused element-wise passes (pi3/fused_cpu.h) against the unfused forms the blocks run without them. q/k:
+// libtorch's LayerNorm in float32, the cast to the model dtype, then apply_rope; RoPE alone must give the same bits,
+// and with the norm the two differ by the norm's summation order only, so each is held to a float64 reference of the
+// same steps. A block's norm rounded to bf16: libtorch's layer_norm, then the cast.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
 #include <iostream>
 
 #include "airalign/common/error.h"
+#include "airalign/pi3/fused_cpu.h"
 #include "airalign/pi3/layers.h"
-#include "airalign/pi3/qk_cpu.h"
 
 namespace airalign::pi3 {
 namespace {
@@ -157,6 +158,86 @@ TEST(Pi3QkPrep, WhatItDoesNotTakeIsRefusedOrLeftToTheUnfusedForm) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("qk_prep_kernel"), std::string::npos) << e.what();
   }
+}
+
+TEST(Pi3FusedNorm, RoundedNormIsAsCloseToFloat64AsLayerNormThenCast) {
+  if (!kernel_here()) GTEST_SKIP() << "no AVX-512 on this CPU";
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(21);
+  for (int64_t C : {1024, 1000, 24, 7}) {
+    auto x = at::randn({3, 33, C}, gen) * 3 + at::randn({C}, gen) * 2;
+    auto w = at::randn({C}, gen) * 0.3 + 1, b = at::randn({C}, gen) * 0.2;
+    ASSERT_TRUE(layer_norm_rounded_applies(x, w, b, at::kBFloat16));
+    auto mine = layer_norm_rounded(x, w, b, 1e-6, at::kBFloat16);
+    EXPECT_EQ(mine.sizes(), x.sizes());
+    EXPECT_EQ(mine.scalar_type(), at::kBFloat16);
+    auto theirs = at::layer_norm(x, {C}, w, b, 1e-6).to(at::kBFloat16);
+    auto ref = at::layer_norm(x.to(at::kDouble), {C}, w.to(at::kDouble), b.to(at::kDouble), 1e-6);
+    const double e_mine = (mine.to(at::kDouble) - ref).abs().max().item<double>();
+    const double e_theirs = (theirs.to(at::kDouble) - ref).abs().max().item<double>();
+    const double same = (mine == theirs).to(at::kDouble).mean().item<double>();
+    std::cout << "C " << C << ": largest error " << e_mine << " (layer_norm then cast " << e_theirs << "), "
+              << same * 100 << " % identical\n";
+    EXPECT_LE(e_mine, e_theirs + ref.abs().max().item<double>() / 128) << C;
+    EXPECT_GE(same, 0.995) << C;
+  }
+  // a row holding a NaN is NaN throughout; the other rows are untouched by it
+  auto x = at::randn({4, 64}, gen);
+  x[2][9] = NAN;
+  auto y = layer_norm_rounded(x, at::ones({64}), at::zeros({64}), 1e-6, at::kBFloat16);
+  EXPECT_TRUE(y[2].isnan().all().item<bool>());
+  EXPECT_FALSE(y[1].isnan().any().item<bool>());
+}
+
+TEST(Pi3FusedNorm, WhatItDoesNotTakeIsRefusedOrLeftToLibtorch) {
+  auto x = at::randn({5, 16}), w = at::ones({16}), b = at::zeros({16});
+  EXPECT_FALSE(layer_norm_rounded_applies(x, w, b, at::kFloat));                                  // nothing to round to
+  EXPECT_FALSE(layer_norm_rounded_applies(x, w, b, at::kHalf));                                   // f16
+  EXPECT_FALSE(layer_norm_rounded_applies(x.to(at::kDouble), w, b, at::kBFloat16));               // f64 stream
+  EXPECT_FALSE(layer_norm_rounded_applies(x.t(), at::ones({5}), at::zeros({5}), at::kBFloat16));  // not contiguous
+  EXPECT_FALSE(layer_norm_rounded_applies(x, at::ones({15}), b, at::kBFloat16));                  // widths differ
+  EXPECT_FALSE(layer_norm_rounded_applies(x, w.to(at::kBFloat16), b, at::kBFloat16));             // weights not float32
+  try {
+    layer_norm_rounded(x, at::ones({15}), b, 1e-6, at::kBFloat16);
+    FAIL() << "a weight of the wrong width was taken";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("layer_norm_rounded"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Pi3FusedGelu, Bf16GeluIsTheFloat64OneRoundedOnce) {
+  if (!kernel_here()) GTEST_SKIP() << "no AVX-512 on this CPU";
+  // every bf16 value in [-12, 12] once (the odd count leaves a masked tail), and a NaN
+  auto all = at::arange(0, 65536, at::kInt).to(at::kShort).view(at::kBFloat16).to(at::kFloat);
+  auto grid = all.masked_select(all.abs() <= 12).to(at::kBFloat16);
+  auto x = at::cat({grid, at::full({1}, NAN, grid.options())});
+  ASSERT_EQ(x.numel() % 16 != 0, true);
+  auto y = x.clone();
+  ASSERT_TRUE(gelu_rounded_applies(y));
+  gelu_rounded_(y);
+  auto xd = x.to(at::kDouble);
+  auto exact = xd * 0.5 * at::erfc(-xd / std::sqrt(2.0));  // x Φ(x) without 1 + erf(x)'s cancellation below 0
+  auto err = (y.to(at::kDouble) - exact).abs();
+  // rounding to bf16 (8 significant bits) moves a value by at most 2^-8 of it; the float32 evaluation adds about
+  // 1e-6 of |x| at most; values under float32's normal range may be flushed to zero, as in libtorch's own kernels
+  auto bound = exact.abs() * std::ldexp(1.0, -8) + 1e-6 * xd.abs() + 1e-37;
+  auto finite = xd.isfinite();
+  EXPECT_TRUE((err.masked_select(finite) <= bound.masked_select(finite)).all().item<bool>())
+      << "worst excess " << (err - bound).masked_select(finite).max().item<double>();
+  EXPECT_TRUE(y[-1].isnan().item<bool>());
+  // Against libtorch's float32 GELU rounded once (2.x's bf16 GELU), where that one is accurate (x >= -3: below, its
+  // 1 + erf(x) cancels, and from x = -5.9 on it gives 0): the same bf16 value nearly everywhere, else one step apart.
+  auto theirs = at::gelu(x.to(at::kFloat)).to(at::kBFloat16);
+  auto near = finite & (xd >= -3);
+  const double same = (y.masked_select(near) == theirs.masked_select(near)).to(at::kDouble).mean().item<double>();
+  std::cout << "GELU over " << grid.numel() << " bf16 values: " << same * 100
+            << " % of those >= -3 equal to float32 GELU rounded\n";
+  EXPECT_GE(same, 0.99);  // the two erf approximations differ by about 1e-7
+  auto step = (y.to(at::kDouble) - theirs.to(at::kDouble)).abs().masked_select(near);
+  EXPECT_TRUE((step <= exact.abs().masked_select(near) * std::ldexp(1.0, -7) + 1e-37).all().item<bool>());
+  auto strided = at::zeros({4, 6}, at::kBFloat16).t();
+  EXPECT_FALSE(gelu_rounded_applies(strided));
+  EXPECT_FALSE(gelu_rounded_applies(at::zeros({4}, at::kFloat)));
+  EXPECT_THROW(gelu_rounded_(strided), Error);
 }
 
 }  // namespace
