@@ -204,41 +204,5 @@ TEST(Pi3FusedNorm, WhatItDoesNotTakeIsRefusedOrLeftToLibtorch) {
   }
 }
 
-TEST(Pi3FusedGelu, Bf16GeluIsTheFloat64OneRoundedOnce) {
-  if (!kernel_here()) GTEST_SKIP() << "no AVX-512 on this CPU";
-  // every bf16 value in [-12, 12] once (the odd count leaves a masked tail), and a NaN
-  auto all = at::arange(0, 65536, at::kInt).to(at::kShort).view(at::kBFloat16).to(at::kFloat);
-  auto grid = all.masked_select(all.abs() <= 12).to(at::kBFloat16);
-  auto x = at::cat({grid, at::full({1}, NAN, grid.options())});
-  ASSERT_EQ(x.numel() % 16 != 0, true);
-  auto y = x.clone();
-  ASSERT_TRUE(gelu_rounded_applies(y));
-  gelu_rounded_(y);
-  auto xd = x.to(at::kDouble);
-  auto exact = xd * 0.5 * at::erfc(-xd / std::sqrt(2.0));  // x Φ(x) without 1 + erf(x)'s cancellation below 0
-  auto err = (y.to(at::kDouble) - exact).abs();
-  // rounding to bf16 (8 significant bits) moves a value by at most 2^-8 of it; the float32 evaluation adds about
-  // 1e-6 of |x| at most; values under float32's normal range may be flushed to zero, as in libtorch's own kernels
-  auto bound = exact.abs() * std::ldexp(1.0, -8) + 1e-6 * xd.abs() + 1e-37;
-  auto finite = xd.isfinite();
-  EXPECT_TRUE((err.masked_select(finite) <= bound.masked_select(finite)).all().item<bool>())
-      << "worst excess " << (err - bound).masked_select(finite).max().item<double>();
-  EXPECT_TRUE(y[-1].isnan().item<bool>());
-  // Against libtorch's float32 GELU rounded once (2.x's bf16 GELU), where that one is accurate (x >= -3: below, its
-  // 1 + erf(x) cancels, and from x = -5.9 on it gives 0): the same bf16 value nearly everywhere, else one step apart.
-  auto theirs = at::gelu(x.to(at::kFloat)).to(at::kBFloat16);
-  auto near = finite & (xd >= -3);
-  const double same = (y.masked_select(near) == theirs.masked_select(near)).to(at::kDouble).mean().item<double>();
-  std::cout << "GELU over " << grid.numel() << " bf16 values: " << same * 100
-            << " % of those >= -3 equal to float32 GELU rounded\n";
-  EXPECT_GE(same, 0.99);  // the two erf approximations differ by about 1e-7
-  auto step = (y.to(at::kDouble) - theirs.to(at::kDouble)).abs().masked_select(near);
-  EXPECT_TRUE((step <= exact.abs().masked_select(near) * std::ldexp(1.0, -7) + 1e-37).all().item<bool>());
-  auto strided = at::zeros({4, 6}, at::kBFloat16).t();
-  EXPECT_FALSE(gelu_rounded_applies(strided));
-  EXPECT_FALSE(gelu_rounded_applies(at::zeros({4}, at::kFloat)));
-  EXPECT_THROW(gelu_rounded_(strided), Error);
-}
-
 }  // namespace
 }  // namespace airalign::pi3

@@ -255,51 +255,6 @@ AIRALIGN_FUSED_TARGET void norm_rows(const float* x, int64_t C, const float* w, 
     }
   }
 }
-// e^z for z <= 0 (z = -x²/2 here): 2^(z log2 e) split into an integer n and a fraction f in [-1/2, 1/2], 2^f by
-// its Taylor series to degree 6 (relative error about 1e-7 on that range), scaled by 2^n; under -87.3 it underflows
-// to 0 as e^z does.
-AIRALIGN_FUSED_TARGET inline __m512 exp_nonpositive(__m512 z) {
-  const __m512 t = _mm512_mul_ps(z, _mm512_set1_ps(1.44269504088896341f));
-  const __m512 n = _mm512_roundscale_ps(t, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  const __m512 f = _mm512_mul_ps(_mm512_sub_ps(t, n), _mm512_set1_ps(0.693147180559945309f));  // f ln 2, |·| <= 0.35
-  __m512 p = _mm512_set1_ps(1.0f / 720);
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 120));
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 24));
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f / 6));
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(0.5f));
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f));
-  p = _mm512_fmadd_ps(p, f, _mm512_set1_ps(1.0f));
-  return _mm512_maskz_scalef_ps(_mm512_cmp_ps_mask(z, _mm512_set1_ps(-87.3f), _CMP_GE_OQ), p, n);
-}
-
-// GELU (erf form) of 16 values in float32: x Φ(x), Φ(x) = 1 - erfc(x/√2)/2 for x >= 0 and erfc(|x|/√2)/2 below, so
-// that the negative side, where Φ is small, is not a difference of nearly equal numbers. erfc(z) for z >= 0 by
-// Abramowitz and Stegun 7.1.26, t = 1/(1 + p z): (a1 t + ... + a5 t^5) e^(-z²), absolute error under 1.5e-7. NaN in,
-// NaN out.
-AIRALIGN_FUSED_TARGET inline __m512 gelu16(__m512 x) {
-  const __m512 z = _mm512_mul_ps(_mm512_abs_ps(x), _mm512_set1_ps(0.707106781186547524f));
-  const __m512 t =
-      _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_fmadd_ps(z, _mm512_set1_ps(0.3275911f), _mm512_set1_ps(1.0f)));
-  __m512 p = _mm512_set1_ps(1.061405429f);
-  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(-1.453152027f));
-  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(1.421413741f));
-  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(-0.284496736f));
-  p = _mm512_fmadd_ps(p, t, _mm512_set1_ps(0.254829592f));
-  p = _mm512_mul_ps(p, t);
-  const __m512 half_erfc = _mm512_mul_ps(_mm512_mul_ps(p, _mm512_set1_ps(0.5f)),
-                                         exp_nonpositive(_mm512_mul_ps(_mm512_sub_ps(_mm512_setzero_ps(), z), z)));
-  const __m512 phi = _mm512_mask_sub_ps(half_erfc, _mm512_cmp_ps_mask(x, _mm512_setzero_ps(), _CMP_GE_OQ),
-                                        _mm512_set1_ps(1.0f), half_erfc);
-  return _mm512_mul_ps(x, phi);
-}
-
-// GELU in place over n bf16 values, in float32, rounded once.
-AIRALIGN_FUSED_TARGET void gelu_bf16(uint16_t* x, int64_t n) {
-  for (int64_t i = 0; i < n; i += 16) {
-    const __mmask16 k = lanes(n - i);
-    store(x + i, k, gelu16(load(x + i, k)));
-  }
-}
 #undef AIRALIGN_FUSED_TARGET
 }  // namespace fused_avx512
 #if defined(__GNUC__) && !defined(__clang__)
@@ -368,27 +323,6 @@ at::Tensor layer_norm_rounded(const at::Tensor& x, const at::Tensor& weight, con
   });
 #endif
   return out;
-}
-
-bool gelu_rounded_applies(const at::Tensor& x) {
-  return fused_cpu_ok() && x.defined() && x.device().is_cpu() && x.layout() == at::kStrided &&
-         x.scalar_type() == at::kBFloat16 && x.is_contiguous() && !x.requires_grad();
-}
-
-at::Tensor& gelu_rounded_(at::Tensor& x) {
-  if (!gelu_rounded_applies(x))
-    fail("gelu_rounded_: needs a contiguous bf16 CPU tensor on a CPU with AVX-512 (got {} {} on {})",
-         fmt::format("{}", fmt::join(x.sizes().vec(), "x")), c10::toString(x.scalar_type()), x.device().str());
-#ifdef AIRALIGN_FUSED_X86
-  constexpr int64_t kChunk = int64_t{1} << 14;
-  const int64_t n = x.numel();
-  auto* p = static_cast<uint16_t*>(x.data_ptr());
-  intraop_parallel_for(static_cast<size_t>((n + kChunk - 1) / kChunk), [&](size_t c) {
-    const int64_t i0 = static_cast<int64_t>(c) * kChunk;
-    fused_avx512::gelu_bf16(p + i0, std::min(kChunk, n - i0));
-  });
-#endif
-  return x;
 }
 
 bool qk_prep_kernel_applies(const at::Tensor& qkv, const QkNorm& q_norm, const QkNorm& k_norm, const at::Tensor& cos,

@@ -51,13 +51,4 @@ bool layer_norm_rounded_applies(const at::Tensor& x, const at::Tensor& weight, c
 at::Tensor layer_norm_rounded(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, double eps,
                               c10::ScalarType dtype);
 
-// GELU (the erf form) in place on a bf16 tensor (the MLP's hidden layer), computed in float32 and rounded once, as
-// libtorch 2.x computes a bf16 GELU; 1.13 rounds after each of its steps. Its point is the same numbers on both
-// stacks, not speed: both it and 1.13's own take about 1.6 ms for a decoder block's [2058, 4096] on the project's AMD
-// EPYC, bound by the erf's arithmetic (it saves only the allocation of a second tensor). Whether it takes x (bf16,
-// CPU, contiguous, no autograd; a CPU with AVX-512):
-bool gelu_rounded_applies(const at::Tensor& x);
-// Returns x. Fails (airalign::Error) where gelu_rounded_applies() is false.
-at::Tensor& gelu_rounded_(at::Tensor& x);
-
 }  // namespace airalign::pi3

@@ -44,10 +44,7 @@ MlpImpl::MlpImpl(int64_t dim, int64_t hidden, bool bias) {
 }
 
 at::Tensor MlpImpl::forward(const at::Tensor& x) const {
-  auto h = fc1->forward(x);
-  // bf16 on an AVX-512 CPU: in place, in float32, rounded once (fused_cpu.h)
-  if (gelu_rounded_applies(h)) return fc2->forward(gelu_rounded_(h));
-  return fc2->forward(at::gelu(h));
+  return fc2->forward(at::gelu(fc1->forward(x)));
 }
 
 // ---- RoPE2D ---------------------------------------------------------------------------------------------------
