@@ -4,7 +4,7 @@
 // optional) in float32, rounded to the model's dtype as the reference's `.to(v.dtype)` rounds it, then RoPE2D in that
 // dtype's arithmetic (each product and their sum rounded as libtorch rounds them), each result written once. What
 // `Attention::forward` (layers.h) runs instead of libtorch's cast, norm, cast and the four RoPE passes, which took
-// 5 of a decoder block's 60 ms at 448 px in bf16 on the project's AMD EPYC (1.4 ms fused; docs/cpu.md §3).
+// 5 of a decoder block's 60 ms at 448 px in bf16 on the project's AMD EPYC (1.4 ms fused; docs/cpu.md §4).
 // The numbers are the unfused form's up to the norm's float32 rounding: its mean and variance are summed in another
 // order (tests/pi3/fused_cpu_test.cpp).
 #pragma once
