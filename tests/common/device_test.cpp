@@ -20,6 +20,7 @@
 #include "airalign/config.h"
 #include "airalign/io/json.h"
 #include "airalign/pi3/attention_cpu.h"
+#include "airalign/pi3/fused_cpu.h"
 #include "test_util.h"
 
 namespace airalign {
@@ -60,6 +61,11 @@ TEST(Info, JsonIsOneObjectWithTheDocumentedKeys) {
   const bool kernel = pi3::attention_kernel_supported();
   EXPECT_EQ(att.rfind("airalign fused kernel", 0) == 0, kernel) << att;
   EXPECT_EQ(att.rfind("sdpa:", 0) == 0, !kernel && TORCH_VERSION_MAJOR >= 2) << att;
+  // the fused element-wise passes: the same answer as the library's, for both dtypes, and none for the others
+  EXPECT_EQ(j["fused_passes"]["f32"], pi3::fused_passes_form(c10::kFloat));
+  EXPECT_EQ(j["fused_passes"]["bf16"], pi3::fused_passes_form(c10::kBFloat16));
+  EXPECT_EQ(pi3::fused_passes_form(c10::kDouble), "");
+  EXPECT_EQ(pi3::fused_passes_form(c10::kFloat).empty(), pi3::fused_passes_form(c10::kBFloat16).empty());
   EXPECT_EQ(j["auto_dtype"]["cpu"], cpu_info().native_bf16 ? "bf16" : "f32");
   // the human form carries the same facts
   auto t = test::run_cli("info");

@@ -138,6 +138,10 @@ TEST(Pi3QkPrep, StridedInputAndNonFiniteValuesAreHandled) {
 }
 
 TEST(Pi3QkPrep, WhatItDoesNotTakeIsRefusedOrLeftToTheUnfusedForm) {
+  // `airalign info` names the passes exactly where they run
+  EXPECT_EQ(!fused_passes_form(at::kFloat).empty(), kernel_here());
+  EXPECT_EQ(!fused_passes_form(at::kBFloat16).empty(), kernel_here());
+  EXPECT_TRUE(fused_passes_form(at::kHalf).empty());
   Case c = make_case(1, 5, 2, 64, at::kFloat, 3);
   const QkNorm none;
   const at::Tensor no;

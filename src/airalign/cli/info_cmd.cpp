@@ -43,6 +43,10 @@ void print_text(const nlohmann::json& j) {
                            b.contains("openblas_config") ? " [" + b["openblas_config"].get<std::string>() + "]" : "");
   std::cout << fmt::format("oneDNN: {}\n", or_none(j["onednn"]));
   std::cout << fmt::format("attention: {}\n", j["attention"].get<std::string>());
+  for (const auto& [dtype, form] : j["fused_passes"].items())
+    std::cout << fmt::format(
+        "fused passes, {} on the CPU: {}\n", dtype,
+        form.get<std::string>().empty() ? "none (libtorch's operations)" : form.get<std::string>());
   for (const auto& [device, table] : j["dtypes"].items()) {
     std::string row;
     for (const auto& [dtype, e] : table.items()) {

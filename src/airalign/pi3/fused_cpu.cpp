@@ -290,6 +290,13 @@ bool fused_cpu_ok() {
 
 }  // namespace
 
+std::string fused_passes_form(c10::ScalarType dtype) {
+  if (!fused_cpu_ok()) return "";
+  if (dtype == at::kFloat) return "q/k norm and RoPE (AVX-512)";
+  if (dtype == at::kBFloat16) return "q/k norm and RoPE, block norms rounded to bf16 (AVX-512)";
+  return "";
+}
+
 bool layer_norm_rounded_applies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
                                 c10::ScalarType dtype) {
   auto f32 = [](const at::Tensor& t) {

@@ -12,8 +12,14 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <string>
 
 namespace airalign::pi3 {
+
+// What the fused passes take over for a model of this compute dtype on this CPU: "q/k norm and RoPE (AVX-512)" for
+// float32, "q/k norm and RoPE, block norms rounded to bf16 (AVX-512)" for bf16; "" where none runs (another dtype,
+// a CPU without AVX-512). `airalign info` shows it.
+std::string fused_passes_form(c10::ScalarType dtype);
 
 // A head's LayerNorm: weight and bias [head_dim] (float32), eps. Undefined weight: no norm.
 struct QkNorm {

@@ -11,6 +11,7 @@
 #include "airalign/common/error.h"
 #include "airalign/common/runtime.h"
 #include "airalign/config.h"
+#include "airalign/pi3/fused_cpu.h"
 #include "airalign/pi3/layers.h"
 
 namespace airalign::pipeline {
@@ -91,6 +92,8 @@ nlohmann::json runtime_info() {
   j["blas"] = bj;
   j["onednn"] = tb.onednn ? nlohmann::json(*tb.onednn) : nlohmann::json(nullptr);
   j["attention"] = pi3::attention_backend(c10::kCPU, c10::kFloat);
+  // the element-wise passes airalign fuses on this CPU, per compute dtype ("" = libtorch's operations)
+  j["fused_passes"] = {{"f32", pi3::fused_passes_form(c10::kFloat)}, {"bf16", pi3::fused_passes_form(c10::kBFloat16)}};
   nlohmann::json dt;
   dt["cpu"] = dtype_table(c10::kCPU, cpu.native_bf16);
   for (const auto& d : gpus)
