@@ -225,8 +225,7 @@ void prep_all(const at::Tensor& qkv, const QkNorm& qn, const QkNorm& kn, const a
 template <bool Deviations>
 AIRALIGN_FUSED_TARGET inline float row_sum(const float* x, int64_t C, __m512 mean) {
   __m512 acc[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
-  int64_t i = 0;
-  for (; i < C; i += 16) {
+  for (int64_t i = 0; i < C; i += 16) {
     const __mmask16 k = lanes(C - i);
     __m512 v = _mm512_maskz_loadu_ps(k, x + i);
     if constexpr (Deviations) {
@@ -312,9 +311,8 @@ at::Tensor layer_norm_rounded(const at::Tensor& x, const at::Tensor& weight, con
                               c10::ScalarType dtype) {
   if (!layer_norm_rounded_applies(x, weight, bias, dtype))
     fail(
-        "layer_norm_rounded: needs a contiguous float32 CPU tensor [..., C], float32 weight and bias [C] and dtype "
-        "bf16, "
-        "on a CPU with AVX-512 (got {} {}, weight {}, into {})",
+        "layer_norm_rounded: needs a contiguous float32 CPU tensor [..., C], float32 weight and bias [C] and "
+        "dtype bf16, on a CPU with AVX-512 (got {} {}, weight {}, into {})",
         fmt::format("{}", fmt::join(x.sizes().vec(), "x")), c10::toString(x.scalar_type()),
         weight.defined() ? fmt::format("{}", fmt::join(weight.sizes().vec(), "x")) : "undefined", c10::toString(dtype));
   auto out = at::empty(x.sizes(), x.options().dtype(dtype));

@@ -36,7 +36,7 @@ struct QkPrepared {
 // dim contiguous) of float32 or bf16 on the CPU, without autograd; head_dim a multiple of 4 and at most 512; norms
 // (each defined or not, both the same) float32 [head_dim] on the CPU; rope tables (cos and sin, both defined or
 // neither) of the qkv's dtype, [S, 1, T, head_dim] or broadcastable to it, last dim contiguous; at least one of norm
-// and rope; a CPU with AVX-512 (avx512f).
+// and rope; a CPU with AVX-512 (avx512f, avx512bw and avx512vl).
 bool qk_prep_kernel_applies(const at::Tensor& qkv, const QkNorm& q_norm, const QkNorm& k_norm, const at::Tensor& cos,
                             const at::Tensor& sin);
 
@@ -50,7 +50,7 @@ QkPrepared qk_prep_kernel(const at::Tensor& qkv, const QkNorm& q_norm, const QkN
 // A block's LayerNorm (float32 residual stream, float32 weights) with its output rounded to `dtype` (bf16) for the
 // matrix product that follows, in one pass: what libtorch does as layer_norm and then a cast. The same numbers up to
 // the norm's float32 summation order. Whether it takes x [..., C] (float32, CPU, contiguous, no autograd), weight
-// and bias [C] (float32, contiguous), dtype bf16, on a CPU with AVX-512:
+// and bias [C] (float32, contiguous), dtype bf16, on a CPU with AVX-512 (as qk_prep_kernel_applies):
 bool layer_norm_rounded_applies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias,
                                 c10::ScalarType dtype);
 // Fails (airalign::Error) where layer_norm_rounded_applies() is false.

@@ -218,19 +218,20 @@ at::Tensor AttentionImpl::forward(const at::Tensor& x, const RopeTables* rope) c
     qn = {q_norm->weight, q_norm->bias, q_norm->eps};
     kn = {k_norm->weight, k_norm->bias, k_norm->eps};
   }
-  const at::Tensor no_table;
-  if (qk_prep_kernel_applies(qkv5, qn, kn, rope ? rope->cos : no_table, rope ? rope->sin : no_table)) {
-    auto prepared = qk_prep_kernel(qkv5, qn, kn, rope ? rope->cos : no_table, rope ? rope->sin : no_table);
-    auto o = attention(prepared.q, prepared.k, v).transpose(1, 2).reshape({S, T, C});
-    return proj->forward(o);
-  }
-  if (!q_norm.is_empty()) {
-    q = q_norm->forward(q).to(v.scalar_type());
-    k = k_norm->forward(k).to(v.scalar_type());
-  }
-  if (rope) {
-    q = apply_rope(q, *rope);
-    k = apply_rope(k, *rope);
+  const at::Tensor no_table, &cos = rope ? rope->cos : no_table, &sin = rope ? rope->sin : no_table;
+  if (qk_prep_kernel_applies(qkv5, qn, kn, cos, sin)) {
+    auto prepared = qk_prep_kernel(qkv5, qn, kn, cos, sin);
+    q = prepared.q;
+    k = prepared.k;
+  } else {
+    if (!q_norm.is_empty()) {
+      q = q_norm->forward(q).to(v.scalar_type());
+      k = k_norm->forward(k).to(v.scalar_type());
+    }
+    if (rope) {
+      q = apply_rope(q, *rope);
+      k = apply_rope(k, *rope);
+    }
   }
   auto o = attention(q, k, v).transpose(1, 2).reshape({S, T, C});  // heads merged head-major
   return proj->forward(o);

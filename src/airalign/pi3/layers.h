@@ -36,8 +36,7 @@ TORCH_MODULE(LayerNorm);
 class LayerScaleImpl : public torch::nn::Module {
  public:
   explicit LayerScaleImpl(int64_t dim);
-  at::Tensor forward(const at::Tensor& x) const { return x * gamma; }
-  at::Tensor gamma;
+  at::Tensor gamma;  // the block applies it with its residual (x + γ · branch in one addcmul)
 };
 TORCH_MODULE(LayerScale);
 
