@@ -93,6 +93,59 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
   EXPECT_EQ(bf.at("cam_more_mlps").scalar_type(), at::kFloat);
 }
 
+// Where a Linear adds its bias (layers.h BiasForm). On the CPU in bf16 an AfterProduct Linear (the blocks' qkv and
+// fc1) rounds the plain product to bf16 and then adds the bias; everywhere else, and every InProduct Linear, is
+// at::linear. Each is also held to the float64 result: bf16 has a unit roundoff of u = 2^-8 and the product sums K
+// terms in float32, so one rounding of product + bias is within u |e| + K 2^-24 Σ|x w| of it, and the after-product
+// form, rounded twice, within u (|e - b| + |e|)(1 + 2u) + K 2^-24 Σ|x w| (e the exact result, b the bias).
+TEST(Pi3Linear, TheBiasGoesWhereItsFormSays) {
+  const int64_t K = 320, N = 96;
+  at::manual_seed(17);
+  // rows as a block gives them: [S, T, K], one of them a strided view; a bias of the product's size
+  const auto x64 = at::randn({2, 37, K}, at::kDouble);
+  const auto w64 = at::randn({N, K}, at::kDouble) / std::sqrt(double(K));
+  const auto b64 = at::randn({N}, at::kDouble);
+  for (const auto form : {BiasForm::InProduct, BiasForm::AfterProduct}) {
+    for (const auto dt : {at::kFloat, at::kBFloat16}) {
+      Linear lin(K, N, true, form);
+      lin->weight.copy_(w64.to(dt));
+      lin->bias.copy_(b64.to(dt));
+      lin->weight = lin->weight.to(dt);
+      lin->bias = lin->bias.to(dt);
+      const auto x = x64.to(dt);
+      const auto y = lin->forward(x);
+      const bool after = form == BiasForm::AfterProduct && dt == at::kBFloat16;
+      EXPECT_EQ(bias_after_product_applies(x), dt == at::kBFloat16);
+      const std::string what = std::string(c10::toString(dt)) + (form == BiasForm::AfterProduct ? ", after" : ", in");
+      ASSERT_EQ(y.sizes(), (std::vector<int64_t>{2, 37, N})) << what;
+      ASSERT_EQ(y.scalar_type(), dt) << what;
+      // the form that ran, bit for bit
+      const auto expect =
+          after ? at::matmul(x, lin->weight.t()).add_(lin->bias) : at::linear(x, lin->weight, lin->bias);
+      EXPECT_TRUE(at::equal(y, expect)) << what;
+      // a strided input (every other row of a wider tensor): after the product, the contiguous input's numbers
+      // (at::linear takes another path for it, which libtorch 1.13 runs in bf16 far outside one rounding's bound;
+      // in π³ only the heads, which run in float32, get strided inputs)
+      const auto wide = at::cat({x.unsqueeze(2), x.unsqueeze(2)}, 2).reshape({2, 74, K}).slice(1, 0, 74, 2);
+      ASSERT_FALSE(wide.is_contiguous());
+      const auto y_wide = lin->forward(wide);
+      if (after) EXPECT_TRUE(at::equal(y_wide, y)) << what;
+      // and the error of each against float64 stays within its rounding bound
+      const auto xd = x.to(at::kDouble), wd = lin->weight.to(at::kDouble), bd = lin->bias.to(at::kDouble);
+      const auto e = at::matmul(xd, wd.t()) + bd;
+      const auto sum_abs = at::matmul(xd.abs(), wd.abs().t());
+      const double u = dt == at::kBFloat16 ? std::ldexp(1.0, -8) : std::ldexp(1.0, -24);
+      const auto bound = (after ? u * ((e - bd).abs() + e.abs()) * (1 + 2 * u) : u * e.abs()) +
+                         double(K) * std::ldexp(1.0, -24) * sum_abs + 1e-30;
+      const auto ratio = ((y.to(at::kDouble) - e).abs() / bound).max().item<double>();
+      EXPECT_LE(ratio, 1.0) << what;
+      if (after || dt == at::kFloat)
+        EXPECT_LE(((y_wide.to(at::kDouble) - e).abs() / bound).max().item<double>(), 1.0) << what << ", strided";
+      std::cout << what << ": largest error " << ratio << " of its bound\n";
+    }
+  }
+}
+
 // The query-blocked attention (libtorch 1.13's path in every dtype) against the plain form that makes the whole
 // T x T score matrix: T = 300 leaves a partial last block for every block size tried, and the scores are spread
 // (q scaled by 3) so that the softmax is far from uniform. Both forms are held to the float64 plain result: the

@@ -13,15 +13,22 @@ namespace airalign::pi3 {
 
 namespace F = torch::nn::functional;
 
-LinearImpl::LinearImpl(int64_t in, int64_t out, bool has_bias) {
+LinearImpl::LinearImpl(int64_t in, int64_t out, bool has_bias, BiasForm form) : bias_form(form) {
   // Uninitialised storage: weights come from a checkpoint (or an explicit random init), so the 959M-parameter
   // model never pays for a default initialisation it would throw away.
   weight = register_parameter("weight", torch::empty({out, in}), /*requires_grad=*/false);
   if (has_bias) bias = register_parameter("bias", torch::empty({out}), false);
 }
 
+bool bias_after_product_applies(const at::Tensor& input) {
+  return input.device().is_cpu() && input.scalar_type() == at::kBFloat16;
+}
+
 at::Tensor LinearImpl::forward(const at::Tensor& x) const {
-  return at::linear(x.scalar_type() == weight.scalar_type() ? x : x.to(weight.scalar_type()), weight, bias);
+  const at::Tensor& in = x.scalar_type() == weight.scalar_type() ? x : x.to(weight.scalar_type());
+  if (bias.defined() && bias_form == BiasForm::AfterProduct && bias_after_product_applies(in))
+    return at::matmul(in, weight.t()).add_(bias);
+  return at::linear(in, weight, bias);
 }
 
 LayerNormImpl::LayerNormImpl(int64_t dim, double eps_) : eps(eps_) {
@@ -39,7 +46,7 @@ LayerScaleImpl::LayerScaleImpl(int64_t dim) {
 }
 
 MlpImpl::MlpImpl(int64_t dim, int64_t hidden, bool bias) {
-  fc1 = register_module("fc1", Linear(dim, hidden, bias));
+  fc1 = register_module("fc1", Linear(dim, hidden, bias, BiasForm::AfterProduct));
   fc2 = register_module("fc2", Linear(hidden, dim, bias));
 }
 
@@ -197,7 +204,7 @@ std::string attention_backend(c10::Device device, c10::ScalarType dtype) {
 AttentionImpl::AttentionImpl(int64_t dim, int64_t heads, bool qkv_bias, bool proj_bias, bool qk_norm,
                              double qk_norm_eps)
     : num_heads(heads) {
-  qkv = register_module("qkv", Linear(dim, 3 * dim, qkv_bias));
+  qkv = register_module("qkv", Linear(dim, 3 * dim, qkv_bias, BiasForm::AfterProduct));
   if (qk_norm) {
     q_norm = register_module("q_norm", LayerNorm(dim / heads, qk_norm_eps));
     k_norm = register_module("k_norm", LayerNorm(dim / heads, qk_norm_eps));

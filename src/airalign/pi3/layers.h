@@ -16,11 +16,21 @@
 
 namespace airalign::pi3 {
 
+// Where a Linear adds its bias. at::linear hands it to the product (one rounding of product + bias); on the CPU in
+// bf16, oneDNN runs that as an accumulate-into-output product, 8-12 % slower than the plain product for the blocks'
+// widening products (qkv, 3x the width; fc1, 4x) with either libtorch. Those two are built with AfterProduct: on the
+// CPU in bf16 they round the plain product to bf16 and then add the bias (a second rounding; docs/cpu.md §4).
+// Every other Linear, and these two in float32 or on a GPU, keep at::linear.
+enum class BiasForm { InProduct, AfterProduct };
+// Whether AfterProduct takes effect for this input: bf16 on the CPU.
+bool bias_after_product_applies(const at::Tensor& input);
+
 class LinearImpl : public torch::nn::Module {
  public:
-  LinearImpl(int64_t in, int64_t out, bool bias = true);
+  LinearImpl(int64_t in, int64_t out, bool bias = true, BiasForm form = BiasForm::InProduct);
   at::Tensor forward(const at::Tensor& x) const;
   at::Tensor weight, bias;  // weight [out, in] (PyTorch layout)
+  BiasForm bias_form;
 };
 TORCH_MODULE(Linear);
 
