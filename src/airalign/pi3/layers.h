@@ -17,7 +17,7 @@
 namespace airalign::pi3 {
 
 // Where a Linear adds its bias. at::linear hands it to the product (one rounding of product + bias); on the CPU in
-// bf16, oneDNN runs that as an accumulate-into-output product, 8-12 % slower than the plain product for the blocks'
+// bf16, oneDNN runs that as an accumulate-into-output product, 4-12 % slower than the plain product for the blocks'
 // widening products (qkv, 3x the width; fc1, 4x) with either libtorch. Those two are built with AfterProduct: on the
 // CPU in bf16 they round the plain product to bf16 and then add the bias (a second rounding; docs/cpu.md §4).
 // Every other Linear, and these two in float32 or on a GPU, keep at::linear.
