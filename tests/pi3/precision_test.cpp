@@ -57,7 +57,9 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
   //   encoder output 5.2e-3..5.4e-3, decoder output 6.2e-3..6.8e-3, c_v (cam_more_mlps) 5.9e-3..6.5e-3, p_v
   //   (point_dec_patch_mean) 5.6e-3..7.1e-3, poses 3.3e-3..6.1e-3, local points 1.10e-2..1.17e-2, conf
   //   7.6e-3..8.4e-3; on an AMD EPYC without AVX-512 with libtorch 2.11 (seed 11): 5.3e-3, 6.5e-3, 6.2e-3, 6.3e-3,
-  //   5.3e-3, 1.09e-2, 7.6e-3. Bounds about 1.7x the worst seen.
+  //   5.3e-3, 1.09e-2, 7.6e-3. On a CPU since qkv and fc1 add their bias after the product in bf16 (layers.h
+  //   BiasForm; the Zen 5 EPYC, libtorch 1.13, seeds 3, 5, 11): 5.5e-3..5.8e-3, 6.8e-3..7.5e-3, 7.0e-3..7.1e-3,
+  //   6.4e-3..7.8e-3, 3.1e-3..8.0e-3, 1.16e-2..1.28e-2, 8.2e-3..9.0e-3. Bounds 1.5-1.75x the worst seen.
   // - libtorch 1.13's emulated bf16 products on a CPU without native bf16, which lose more (AMD EPYC without
   //   AVX-512, seed 11): 2.64e-2, 2.13e-2, 1.31e-2, 1.20e-2, 1.00e-2, 3.05e-2, 1.92e-2. Bounds 2x those.
   // Random weights, not the trained checkpoint: its activations may spread otherwise.
@@ -70,7 +72,7 @@ TEST(Pi3Precision, Bf16OverTheFullDepthStaysWithinItsMeasuredTolerances) {
                                                                           {"dec_out", 1.2e-2},
                                                                           {"cam_more_mlps", 1.1e-2},
                                                                           {"point_dec_patch_mean", 1.2e-2},
-                                                                          {"camera_poses", 1.1e-2},
+                                                                          {"camera_poses", 1.4e-2},
                                                                           {"local_points", 2e-2},
                                                                           {"conf", 1.5e-2}}
                                                      : std::vector<Bound>{{"enc_patch_tokens", 5.3e-2},
