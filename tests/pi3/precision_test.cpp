@@ -110,10 +110,8 @@ TEST(Pi3Linear, TheBiasGoesWhereItsFormSays) {
   for (const auto form : {BiasForm::InProduct, BiasForm::AfterProduct}) {
     for (const auto dt : {at::kFloat, at::kBFloat16}) {
       Linear lin(K, N, true, form);
-      lin->weight.copy_(w64.to(dt));
-      lin->bias.copy_(b64.to(dt));
-      lin->weight = lin->weight.to(dt);
-      lin->bias = lin->bias.to(dt);
+      lin->weight = w64.to(dt);
+      lin->bias = b64.to(dt);
       const auto x = x64.to(dt);
       const auto y = lin->forward(x);
       const bool after = form == BiasForm::AfterProduct && dt == at::kBFloat16;
@@ -131,7 +129,9 @@ TEST(Pi3Linear, TheBiasGoesWhereItsFormSays) {
       const auto wide = at::cat({x.unsqueeze(2), x.unsqueeze(2)}, 2).reshape({2, 74, K}).slice(1, 0, 74, 2);
       ASSERT_FALSE(wide.is_contiguous());
       const auto y_wide = lin->forward(wide);
-      if (after) EXPECT_TRUE(at::equal(y_wide, y)) << what;
+      if (after) {
+        EXPECT_TRUE(at::equal(y_wide, y)) << what;
+      }
       // and the error of each against float64 stays within its rounding bound
       const auto xd = x.to(at::kDouble), wd = lin->weight.to(at::kDouble), bd = lin->bias.to(at::kDouble);
       const auto e = at::matmul(xd, wd.t()) + bd;
@@ -141,8 +141,9 @@ TEST(Pi3Linear, TheBiasGoesWhereItsFormSays) {
                          double(K) * std::ldexp(1.0, -24) * sum_abs + 1e-30;
       const auto ratio = ((y.to(at::kDouble) - e).abs() / bound).max().item<double>();
       EXPECT_LE(ratio, 1.0) << what;
-      if (after || dt == at::kFloat)
+      if (after || dt == at::kFloat) {
         EXPECT_LE(((y_wide.to(at::kDouble) - e).abs() / bound).max().item<double>(), 1.0) << what << ", strided";
+      }
       std::cout << what << ": largest error " << ratio << " of its bound\n";
     }
   }
