@@ -181,7 +181,8 @@ class Aligner:
 
     def set_target(self, image: Any, order: str = "rgb") -> Dict[str, float]:
         """The goal image, decoded, resized and encoded once: a path, an 8-bit [H, W, 3] array (`order` "rgb" or
-        "bgr") or a float [3, H, W] RGB tensor in [0, 1]. Returns its milliseconds per stage."""
+        "bgr"; any strides, packed pixel rows read in place, other layouts copied) or a float [3, H, W] RGB tensor in
+        [0, 1]. Returns its milliseconds per stage."""
         if _is_path(image):
             return _json.loads(self._a.set_target_path(_path(image, "target")))
         return _json.loads(self._a.set_target_array(image, order))

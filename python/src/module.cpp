@@ -102,12 +102,25 @@ nb::dlpack::dtype dlpack_of(c10::ScalarType t) {
   }
 }
 
-// A view of the caller's array (no copy). Valid while the ndarray is alive: used only inside the call.
+// A view of the caller's array (no copy). Valid while the ndarray is alive: used only inside the call. An array with
+// negative strides (numpy's a[..., ::-1], a[::-1]) becomes a view of the same memory with the strides turned positive,
+// then flipped along those dimensions: a copy in the caller's order (a tensor cannot hold negative strides, and
+// at::from_blob given one aborts the process instead of throwing).
 at::Tensor as_tensor(const nb::ndarray<>& a, const char* what) {
-  std::vector<int64_t> shape(a.ndim()), strides(a.ndim());
+  std::vector<int64_t> shape(a.ndim()), strides(a.ndim()), reversed;
+  auto* base = static_cast<char*>(const_cast<void*>(a.data()));
+  const auto item = static_cast<int64_t>(a.itemsize());
+  bool empty = false;
   for (size_t i = 0; i < a.ndim(); ++i) {
     shape[i] = static_cast<int64_t>(a.shape(i));
     strides[i] = static_cast<int64_t>(a.stride(i));
+    empty = empty || shape[i] == 0;
+  }
+  for (size_t i = 0; i < a.ndim() && !empty; ++i) {
+    if (strides[i] >= 0) continue;
+    base += (shape[i] - 1) * strides[i] * item;  // the lowest address along this dimension
+    strides[i] = -strides[i];
+    reversed.push_back(static_cast<int64_t>(i));
   }
   c10::Device dev = c10::kCPU;
   if (a.device_type() == nb::device::cuda::value)
@@ -115,7 +128,9 @@ at::Tensor as_tensor(const nb::ndarray<>& a, const char* what) {
   else if (a.device_type() != nb::device::cpu::value)
     usage_fail("{}: arrays on device type {} are not supported (cpu or cuda)", what, a.device_type());
   auto opts = at::TensorOptions().dtype(scalar_of(a.dtype(), what)).device(dev);
-  return at::from_blob(const_cast<void*>(a.data()), shape, strides, opts);
+  if (empty) return at::empty(shape, opts);
+  at::Tensor t = at::from_blob(base, shape, strides, opts);
+  return reversed.empty() ? t : t.flip(reversed);
 }
 
 // An array of `Framework` (nb::pytorch, nb::numpy) sharing `t`'s memory: it keeps a reference to the tensor.
@@ -306,9 +321,12 @@ class PyAligner {
   static std::tuple<int, at::Tensor, io::PixelView> image_arg(const nb::ndarray<>& a, const std::string& order) {
     at::Tensor t = as_tensor(a, "image");
     if (t.scalar_type() == at::kByte) {
-      if (t.dim() != 3 || t.size(2) != 3 || t.stride(2) != 1 || t.stride(1) != 3 || !t.is_cpu())
-        usage_fail("image: an 8-bit image must be a CPU array [H, W, 3] with contiguous rows of pixels, got {}",
-                   c10::str(t.sizes()));
+      if (t.dim() != 3 || t.size(2) != 3 || !t.is_cpu())
+        usage_fail("image: an 8-bit image must be a CPU array [H, W, 3], got {} on {}", c10::str(t.sizes()),
+                   t.device().str());
+      // Rows of packed pixels are read in place (any row stride); other layouts (a[::2, ::2], the first three
+      // channels of a [H, W, 4] array) are copied into packed rows first.
+      if (t.stride(2) != 1 || t.stride(1) != 3) t = t.contiguous();
       io::PixelView v;
       v.data = t.data_ptr<uint8_t>();
       v.height = t.size(0);

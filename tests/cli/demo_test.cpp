@@ -286,6 +286,16 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
         (void)aligner.align(io::PixelView{src, w, h, w * 3 - 1, io::ChannelOrder::RGB});
       },
       "", {"frame", "stride"});
+  test::expect_error(
+      [&] {
+        (void)aligner.align(io::PixelView{nullptr, 0, 0, 0, io::ChannelOrder::RGB});
+      },
+      "", {"frame", "0x0 is empty"});
+  test::expect_error(  // a size whose pixel count overflows int64: refused by size, the buffer never read
+      [&] {
+        (void)aligner.align(io::PixelView{src, int64_t{1} << 40, int64_t{1} << 40, 0, io::ChannelOrder::RGB});
+      },
+      "", {"frame", "more than the"});
   test::expect_error([&] { (void)aligner.align(at::zeros({4, 8, 8})); }, "", {"frame", "[3, H, W]"});
   same(aligner.align(px), "after the refused calls");
 

@@ -52,6 +52,9 @@ def test_images_are_not_copied_when_dtype_and_device_allow():
     assert pi3.prepared(x).data_ptr() == x.data_ptr()
     a = np.random.rand(2, 3, 56, 42).astype(np.float32)
     assert pi3.prepared(a).data_ptr() == a.ctypes.data
+    # Negative strides (a tensor cannot hold them): copied into the caller's order.
+    r = a[:, :, ::-1, ::-1]  # [N, 3, H, W]: prepared as one view-set [1, N, 3, H, W]
+    assert torch.equal(pi3.prepared(r)[0], torch.from_numpy(r.copy()))
     d = torch.rand(1, 2, 3, 56, 42, dtype=torch.float64)  # another dtype: converted, so a copy
     assert pi3.prepared(d).data_ptr() != d.data_ptr()
     # Outputs are torch tensors that share the library's memory: the same storage on every access.
@@ -148,6 +151,14 @@ def test_aligner_equals_the_cli_and_its_stream_form(run, scenes):
     assert a.align(read_ppm(src)).heading_deg == r.heading_deg
     bgr = read_ppm(src)[:, :, ::-1].copy()
     assert a.align(bgr, order="bgr").range_m == r.range_m
+    # Any numpy layout of the same pixels gives the same numbers: a reversed view (negative strides), the first three
+    # channels of a 4-channel array (pixels not packed), an upside-down view flipped back.
+    rgb = read_ppm(src)
+    assert a.align(rgb[:, :, ::-1], order="bgr").range_m == r.range_m
+    rgba = np.concatenate([rgb, np.zeros_like(rgb[:, :, :1])], axis=2)
+    assert a.align(rgba[:, :, :3]).range_m == r.range_m
+    assert a.align(rgb[::-1][::-1]).range_m == r.range_m
+    assert a.align(rgb[::-1]).range_m != r.range_m  # upside down: other pixels, other numbers
     assert a.models == 5 and a.provenance["models"] == 5
     with pytest.raises(TypeError):  # two images in memory: the stream form is the way
         a.align(read_ppm(src), tgt)

@@ -96,9 +96,9 @@ at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod meth
 }
 
 void check_pixels(const PixelView& px, const std::string& what) {
-  if (px.data == nullptr) fail("{}: no pixel buffer (null data)", what);
   if (px.width <= 0 || px.height <= 0) fail("{}: image size {}x{} is empty", what, px.width, px.height);
-  if (px.width * px.height > kMaxImagePixels)
+  if (px.data == nullptr) fail("{}: no pixel buffer (null data)", what);
+  if (px.width > kMaxImagePixels / px.height)  // the product itself could overflow
     fail("{}: {}x{} is more than the {} pixels an image may have", what, px.width, px.height, kMaxImagePixels);
   if (px.stride != 0 && px.stride < px.width * 3)
     fail("{}: row stride {} is shorter than a row of {} RGB pixels ({} bytes)", what, px.stride, px.width,
