@@ -102,11 +102,15 @@ nb::dlpack::dtype dlpack_of(c10::ScalarType t) {
   }
 }
 
+// Arrays the module only reads: read-only ones (np.frombuffer, np.broadcast_to, a read-only memory map) come in too.
+using InArray = nb::ndarray<nb::ro>;
+
 // A view of the caller's array (no copy). Valid while the ndarray is alive: used only inside the call. An array with
 // negative strides (numpy's a[..., ::-1], a[::-1]) becomes a view of the same memory with the strides turned positive,
 // then flipped along those dimensions: a copy in the caller's order (a tensor cannot hold negative strides, and
 // at::from_blob given one aborts the process instead of throwing).
-at::Tensor as_tensor(const nb::ndarray<>& a, const char* what) {
+template <typename Array>
+at::Tensor as_tensor(const Array& a, const char* what) {
   std::vector<int64_t> shape(a.ndim()), strides(a.ndim()), reversed;
   auto* base = static_cast<char*>(const_cast<void*>(a.data()));
   const auto item = static_cast<int64_t>(a.itemsize());
@@ -208,19 +212,26 @@ class PyPi3 {
     loaded_ = pi3::load_pi3(weights, config, pi3::Precision::make(dt, dev));
   }
   // [B, N, 3, H, W] or [N, 3, H, W] as the model receives it: the caller's memory when dtype and device allow.
-  at::Tensor prepare(const nb::ndarray<>& images) const {
+  template <typename Array>
+  at::Tensor prepare(const Array& images) const {
     at::Tensor x = as_tensor(images, "images");
     if (x.dim() == 4) x = x.unsqueeze(0);
     if (x.dim() != 5 || x.size(2) != 3)
       usage_fail("images: expected [B, N, 3, H, W] or [N, 3, H, W], got {}", c10::str(x.sizes()));
     if (!at::isFloatingType(x.scalar_type()))
       usage_fail("images: expected floating-point values in [0, 1], got {}", c10::toString(x.scalar_type()));
+    if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("images: NaN or infinite values");
     const auto& p = loaded_.model->precision();
     return x.to(p.device, p.act);  // no copy when it already is (dtype, device)
   }
   nb::object prepared(const nb::ndarray<>& images) const { return to_python(prepare(images)); }
+  // A read-only array (the overload tried second): never handed back as a writable view of its memory.
+  nb::object prepared_ro(const InArray& images) const {
+    at::Tensor x = prepare(images);
+    return to_python(x.data_ptr() == images.data() ? x.clone() : x);
+  }
 
-  nb::dict forward(const nb::ndarray<>& images) const {
+  nb::dict forward(const InArray& images) const {
     at::Tensor x = prepare(images);
     pi3::Pi3Output out;
     {
@@ -236,7 +247,7 @@ class PyPi3 {
     return d;
   }
 
-  nb::tuple features(const nb::ndarray<>& images) const {
+  nb::tuple features(const InArray& images) const {
     at::Tensor x = prepare(images);
     pi3::ViewFeatures f;
     {
@@ -297,7 +308,7 @@ class PyAligner {
     nb::gil_scoped_release nogil;
     return to_result(a_->align(frame));
   }
-  PyAlignResult align_frame_array(const nb::ndarray<>& frame, const std::string& order) const {
+  PyAlignResult align_frame_array(const InArray& frame, const std::string& order) const {
     auto [kind, t, view] = image_arg(frame, order);
     nb::gil_scoped_release nogil;
     return to_result(kind == 0 ? a_->align(view) : a_->align(t));
@@ -306,7 +317,7 @@ class PyAligner {
     nb::gil_scoped_release nogil;
     return a_->set_target(path).dump();
   }
-  std::string set_target_array(const nb::ndarray<>& image, const std::string& order) {
+  std::string set_target_array(const InArray& image, const std::string& order) {
     auto [kind, t, view] = image_arg(image, order);
     nb::gil_scoped_release nogil;
     return (kind == 0 ? a_->set_target(view) : a_->set_target(t)).dump();
@@ -318,7 +329,7 @@ class PyAligner {
 
  private:
   // An 8-bit [H, W, 3] buffer (kind 0, a PixelView over the caller's memory) or a float [3, H, W] image (kind 1).
-  static std::tuple<int, at::Tensor, io::PixelView> image_arg(const nb::ndarray<>& a, const std::string& order) {
+  static std::tuple<int, at::Tensor, io::PixelView> image_arg(const InArray& a, const std::string& order) {
     at::Tensor t = as_tensor(a, "image");
     if (t.scalar_type() == at::kByte) {
       if (t.dim() != 3 || t.size(2) != 3 || !t.is_cpu())
@@ -428,17 +439,18 @@ std::string metric_files(const std::string& pred, const std::string& truth, cons
   return j.dump();
 }
 
-std::vector<double> doubles(const nb::ndarray<>& a, const char* what) {
+std::vector<double> doubles(const InArray& a, const char* what) {
   at::Tensor t = as_tensor(a, what);
   if (t.dim() != 1) usage_fail("{}: expected a 1-D array, got {}", what, c10::str(t.sizes()));
   t = t.to(at::kCPU, at::kDouble).contiguous();
   return std::vector<double>(t.data_ptr<double>(), t.data_ptr<double>() + t.numel());
 }
 
-std::string metric_arrays(const nb::ndarray<>& ph, const nb::ndarray<>& pr, const nb::ndarray<>& th,
-                          const nb::ndarray<>& tr, const std::string& rule) {
+std::string metric_arrays(const InArray& ph, const InArray& pr, const InArray& th, const InArray& tr,
+                          const std::string& rule) {
   auto m = eval::evaluate(doubles(ph, "pred heading"), doubles(pr, "pred range"), doubles(th, "truth heading"),
                           doubles(tr, "truth range"), eval::parse_rule(rule));
+  if (m.rows == 0) fail("metric: no rows to score");  // as `airalign eval` on empty files: not a perfect 0
   return eval::metrics_json(m).dump();
 }
 
@@ -547,6 +559,7 @@ NB_MODULE(_airalign, m) {
       .def("forward", &PyPi3::forward, "images"_a)
       .def("features", &PyPi3::features, "images"_a)
       .def("prepared", &PyPi3::prepared, "images"_a)
+      .def("prepared", &PyPi3::prepared_ro, "images"_a)
       .def_prop_ro("config_json", &PyPi3::config_json)
       .def_prop_ro("config_source", &PyPi3::config_source)
       .def_prop_ro("device", &PyPi3::device)

@@ -297,6 +297,8 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
       },
       "", {"frame", "more than the"});
   test::expect_error([&] { (void)aligner.align(at::zeros({4, 8, 8})); }, "", {"frame", "[3, H, W]"});
+  test::expect_error([&] { (void)aligner.align(at::zeros({3, 0, 8})); }, "", {"frame", "8x0 is empty"});
+  test::expect_error([&] { (void)aligner.align(at::full({3, 8, 8}, std::nan(""))); }, "", {"frame", "NaN or infinite"});
   same(aligner.align(px), "after the refused calls");
 
   // Memory stays flat over a run of frames (allocator caches settle within the first few).

@@ -165,7 +165,8 @@ TEST(Pi3Load, FeaturePathLoadGivesTheSameFeaturesAndLeavesTheRestEmpty) {
   // fewer bytes than they hold); the heads, kept in f32, still alias the file.
   EXPECT_GT(bf.stats.bytes_released, 0u);
   EXPECT_GT(bf.stats.zero_copy, 0);
-  EXPECT_TRUE(bf.model->weights_file->aliases_mapping(bf.model->camera_head->more_mlps->at<LinearImpl>(0).weight.data_ptr()));
+  EXPECT_TRUE(
+      bf.model->weights_file->aliases_mapping(bf.model->camera_head->more_mlps->at<LinearImpl>(0).weight.data_ptr()));
   auto bf_whole = load_pi3(w, c, Precision::make(at::kBFloat16, at::kCPU));
   auto bb = run(*bf_whole.model), bc = run(*bf.model);
   EXPECT_TRUE(at::equal(bb.cam, bc.cam));
@@ -281,6 +282,14 @@ TEST(Pi3Cli, BadInputsFailClearly) {
                     shell_quote(data_path("pi3_tiny/outputs.safetensors")) + " --dump " + shell_quote(d.str("x")));
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("unknown dtype"), std::string::npos) << r.err;
+  auto nan_in = d.str("nan.safetensors");  // one NaN among the images: refused before π³ runs
+  auto images = at::rand({1, 2, 3, 28, 28});
+  images[0][1][2][3][4] = std::nan("");
+  io::write_safetensors(nan_in, {{"images", images}});
+  r = test::run_cli("pi3 --weights " + w + " --config " + c + " --dtype f32 --input " + shell_quote(nan_in) +
+                    " --dump " + shell_quote(d.str("x")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find(nan_in + ": \"images\" holds NaN or infinite values"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(d.str("x")));
 }
 

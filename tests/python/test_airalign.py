@@ -55,6 +55,17 @@ def test_images_are_not_copied_when_dtype_and_device_allow():
     # Negative strides (a tensor cannot hold them): copied into the caller's order.
     r = a[:, :, ::-1, ::-1]  # [N, 3, H, W]: prepared as one view-set [1, N, 3, H, W]
     assert torch.equal(pi3.prepared(r)[0], torch.from_numpy(r.copy()))
+    # Read-only arrays are read (np.frombuffer, np.broadcast_to, read-only maps), never handed back writable.
+    ro = np.frombuffer(a.tobytes(), dtype=np.float32).reshape(a.shape)
+    assert not ro.flags.writeable
+    assert torch.equal(pi3.prepared(ro), pi3.prepared(a)) and pi3.prepared(ro).data_ptr() != ro.ctypes.data
+    assert torch.equal(pi3.features(ro)[0], pi3.features(a)[0])
+    grey = np.broadcast_to(np.float32(0.5), a.shape)  # stride 0 everywhere
+    assert torch.equal(pi3.features(grey)[0], pi3.features(np.full(a.shape, 0.5, np.float32))[0])
+    bad = a.copy()
+    bad[1, 2, 3, 4] = np.nan
+    with pytest.raises(airalign.InputError, match="NaN or infinite"):
+        pi3.features(bad)
     d = torch.rand(1, 2, 3, 56, 42, dtype=torch.float64)  # another dtype: converted, so a copy
     assert pi3.prepared(d).data_ptr() != d.data_ptr()
     # Outputs are torch tensors that share the library's memory: the same storage on every access.
@@ -159,6 +170,13 @@ def test_aligner_equals_the_cli_and_its_stream_form(run, scenes):
     assert a.align(rgba[:, :, :3]).range_m == r.range_m
     assert a.align(rgb[::-1][::-1]).range_m == r.range_m
     assert a.align(rgb[::-1]).range_m != r.range_m  # upside down: other pixels, other numbers
+    frozen = rgb.copy()
+    frozen.setflags(write=False)
+    assert a.align(frozen).range_m == r.range_m
+    chw = torch.from_numpy(rgb).permute(2, 0, 1).float() / 255
+    chw[0, 0, 0] = float("inf")
+    with pytest.raises(airalign.InputError, match="NaN or infinite"):
+        a.align(chw)
     assert a.models == 5 and a.provenance["models"] == 5
     with pytest.raises(TypeError):  # two images in memory: the stream form is the way
         a.align(read_ppm(src), tgt)
@@ -193,6 +211,8 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
     assert str(garbage) in str(e.value)
     with pytest.raises(airalign.UsageError):
         airalign.metric(np.zeros((3, 3)), np.zeros((3, 2)))
+    with pytest.raises(airalign.InputError, match="no rows"):  # as `airalign eval` on empty files
+        airalign.metric((np.zeros(0), np.zeros(0)), (np.zeros(0), np.zeros(0)))
     with pytest.raises(airalign.UsageError) as e:
         airalign.set_log_level("loud")
     assert "loud" in str(e.value)

@@ -86,6 +86,7 @@ at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod meth
     fail("{}: an image must be a float [3, H, W] RGB tensor in [0, 1], got {} {}", what,
          fmt::format("[{}]", fmt::join(chw.sizes().vec(), ", ")), c10::toString(chw.scalar_type()));
   const int64_t h = chw.size(1), w = chw.size(2);
+  if (h == 0 || w == 0) fail("{}: image size {}x{} is empty", what, w, h);
   const int64_t H = size.height > 0 ? size.height : h;
   const int64_t W = size.width > 0 ? size.width : w;
   if (H == h && W == w) return chw;

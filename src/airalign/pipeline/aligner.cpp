@@ -140,6 +140,8 @@ namespace {
 // An image the caller holds as a tensor, brought to the feature path's input: float [3, H, W] at the store's size.
 at::Tensor input_tensor(const at::Tensor& image, const features::FeatureExtractor& fx, const std::string& what) {
   const auto size = fx.image_size();
+  if (image.is_floating_point() && !at::isfinite(image).all().item<bool>())
+    fail("{}: the image holds NaN or infinite values", what);
   if (image.dim() == 3 && image.size(1) == size.height && image.size(2) == size.width)
     return io::resize_image(image, size, fx.resize(), what).to(at::kFloat);
   return io::resize_image(image.cpu(), size, fx.resize(), what);

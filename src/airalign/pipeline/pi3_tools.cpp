@@ -44,6 +44,7 @@ at::Tensor load_input_tensor(const std::string& path) {
   auto t = io::tensor(*f, "images");
   if (t.dim() != 5 || t.size(2) != 3) fail("{}: \"images\" must be [B, N, 3, H, W], got {}", path, c10::str(t.sizes()));
   if (!t.is_floating_point()) fail("{}: \"images\" must be floating point, got {}", path, dtype_name(t.scalar_type()));
+  if (t.numel() && !at::isfinite(t).all().item<bool>()) fail("{}: \"images\" holds NaN or infinite values", path);
   return t.clone();  // detach from the mapping
 }
 
