@@ -362,10 +362,47 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
     EXPECT_TRUE(v[1]["latency_ms"].contains(k)) << k;
   EXPECT_EQ(v[3]["frame"].get<int>(), 4) << "the bad frame keeps its index";
 
-  // --on-bad-frame stop: exit 1 naming the frame.
+  // --on-bad-frame stop: exit 1 naming the frame, after the summary line (which names it too).
   r = test::run_cli(base + shell_quote(frames.string()) + " --on-bad-frame stop");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("f02b.jpg"), std::string::npos) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 4u) << r.out;
+  EXPECT_TRUE(v.back()["summary"].get<bool>());
+  EXPECT_NE(v.back()["stopped_on_bad_frame"].get<std::string>().find("frame 3"), std::string::npos) << r.out;
+
+  // A folder of odd entries: a name that is not UTF-8 (its JSON line carries U+FFFD), a broken and a looping link
+  // with image names (frames that fail to read: skipped and counted, not left out).
+  const auto odd = tmp_->path() / "odd";
+  fs::create_directories(odd);
+  const std::string ext = fs::path(images[0]).extension().string();
+  fs::copy_file(images[1], odd / ("a\xff\xfe" + ext));
+  fs::create_symlink(odd / "gone.jpg", odd / "b-dangling.jpg");
+  fs::create_symlink(odd / "c-loop.jpg", odd / "c-loop.jpg");
+  r = test::run_cli(base + shell_quote(odd.string()));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 2u) << r.out;
+  EXPECT_NE(v[0]["source"].get<std::string>().find("a\xef\xbf\xbd\xef\xbf\xbd"), std::string::npos) << r.out;
+  EXPECT_EQ(v[1]["frames"].get<int>(), 1);
+  EXPECT_EQ(v[1]["skipped"].get<int>(), 2) << r.err;
+  EXPECT_NE(r.err.find("b-dangling.jpg"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("c-loop.jpg"), std::string::npos) << r.err;
+
+  // An output that cannot be written: exit 1 with a message, not a loop aligning into nothing.
+  {
+    const std::string full_err = tmp_->str("full.err");
+    const int rc = std::system((std::string(AIRALIGN_CLI) + " " + base + shell_quote(frames.string()) +
+                                " >/dev/full 2>" + shell_quote(full_err))
+                                   .c_str());
+    EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 1) << rc;
+    EXPECT_NE(test::slurp(full_err).find("cannot write to the output"), std::string::npos) << test::slurp(full_err);
+  }
+  for (const char* rate : {"nan", "inf", "1e-300"}) {
+    r = test::run_cli(base + shell_quote(frames.string()) + " --rate " + rate);
+    EXPECT_EQ(r.exit_code, 2) << rate;
+    EXPECT_NE(r.err.find("--rate"), std::string::npos) << r.err;
+  }
 
   // Standard input, --every and --max-frames.
   std::string list;
@@ -407,6 +444,26 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   EXPECT_TRUE(v.back()["summary"].get<bool>());
   EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
   EXPECT_LT(v.back()["frames"].get<int>(), n);
+
+  // SIGINT while paths still arrive on standard input, fast (blank-looking lines among them): the loop ends with
+  // its summary and exit 0. The reader is left running in the process's exit, so it must not touch the libraries
+  // then (before, it went on decoding the lines that kept coming, and half of such runs ended in SIGSEGV after the
+  // summary line).
+  for (int run = 0; run < 2; ++run) {
+    SCOPED_TRACE(run);
+    std::string feed = "for i in $(seq 4000); do echo " + shell_quote(images[static_cast<size_t>(run)]) +
+                       "; echo ' '; sleep 0.005; done";
+    const std::string c2 = "(" + feed + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- >" + shell_quote(out) +
+                           " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
+                           " ] && break; sleep 0.1; done; sleep 0.5; kill -INT $p; wait $p";
+    const int rc2 = std::system(("bash -c " + shell_quote(c2)).c_str());
+    EXPECT_TRUE(WIFEXITED(rc2) && WEXITSTATUS(rc2) == 0) << rc2 << test::slurp(err);
+    v = lines_of(test::slurp(out));
+    ASSERT_FALSE(v.empty()) << test::slurp(err);
+    EXPECT_TRUE(v.back()["summary"].get<bool>());
+    EXPECT_TRUE(v.back()["interrupted"].get<bool>());
+    EXPECT_EQ(v.back()["skipped"].get<int>(), 0) << "a blank-looking line was taken for a path: " << test::slurp(err);
+  }
 }
 
 // The demo's approach flight (docs/synth.md, "Approach flights"): `follow` on its video reproduces the demo's own

@@ -3,7 +3,10 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
 #include <string>
+#include <vector>
 
 #include "airalign/common/error.h"
 #include "airalign/config.h"
@@ -12,6 +15,11 @@
 #include "airalign/io/image_pnm.h"
 #include "airalign/io/pnm.h"
 #include "test_util.h"
+
+#if AIRALIGN_HAVE_OPENCV
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#endif
 
 namespace airalign::io {
 namespace {
@@ -85,8 +93,8 @@ TEST(PnmPath, MatchesOpenCvOnTheSameFile) {
   struct Case {
     int64_t w, h, W, H;
   };
-  for (auto c : std::vector<Case>{{37, 29, 13, 11}, {64, 48, 32, 24}, {640, 480, 448, 448}, {50, 50, 50, 50},
-                                  {90, 60, 28, 28}}) {
+  for (auto c : std::vector<Case>{
+           {37, 29, 13, 11}, {64, 48, 32, 24}, {640, 480, 448, 448}, {50, 50, 50, 50}, {90, 60, 28, 28}}) {
     const auto path = tmp.str("card.ppm");
     auto rgb = card(c.w, c.h);
     test::write_file(path, encode_ppm(rgb.data(), c.w, c.h));
@@ -107,6 +115,54 @@ TEST(PnmPath, MatchesOpenCvOnTheSameFile) {
   save_image(tmp.str("o.ppm"), t);
   auto u8 = (t * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
   EXPECT_EQ(test::slurp(tmp.path() / "o.ppm"), encode_ppm(u8.data_ptr<uint8_t>(), 9, 7));
+}
+
+// A JPEG cut short decodes without an error in libjpeg (grey rows and a warning): refused from its marker stream.
+// Whole files pass in every form a camera or an encoder writes: baseline, progressive (several scans), with restart
+// markers, and with bytes after the end-of-image marker.
+TEST(ImageFile, JpegCutShortIsRefusedWholeOnesInEveryFormPass) {
+  test::TempDir tmp;
+  auto rgb = card(96, 64);
+  const cv::Mat m(64, 96, CV_8UC3, rgb.data());
+  struct Form {
+    const char* name;
+    std::vector<int> params;
+  };
+  for (const auto& f : std::vector<Form>{{"baseline", {cv::IMWRITE_JPEG_QUALITY, 90}},
+                                         {"progressive", {cv::IMWRITE_JPEG_PROGRESSIVE, 1}},
+                                         {"restarts", {cv::IMWRITE_JPEG_RST_INTERVAL, 2}}}) {
+    SCOPED_TRACE(f.name);
+    std::vector<uchar> buf;
+    ASSERT_TRUE(cv::imencode(".jpg", m, buf, f.params));
+    const std::string whole(buf.begin(), buf.end());
+    const auto ok = tmp.str(std::string(f.name) + ".jpg");
+    test::write_file(ok, whole);
+    EXPECT_EQ(load_image(ok, {64, 96}).size(2), 96);
+    test::write_file(ok, whole + std::string(100, '\0') + "trailer");
+    EXPECT_EQ(load_image(ok, {64, 96}).size(2), 96);
+    for (size_t keep : {whole.size() - 2, whole.size() * 2 / 3, whole.size() / 3}) {
+      const auto cut = tmp.str(std::string(f.name) + "-cut.jpg");
+      test::write_file(cut, whole.substr(0, keep));
+      const auto e = test::error_of([&] { (void)load_image(cut, {64, 96}); });
+      EXPECT_NE(e.find(cut + ": JPEG data truncated or corrupt"), std::string::npos) << keep << ": " << e;
+    }
+  }
+}
+
+TEST(ImageFile, FloatImagesWithNanOrInfinityAreRefused) {
+  test::TempDir tmp;
+  cv::Mat f(8, 8, CV_32FC3, cv::Scalar(0.25, 0.5, 0.75));
+  const auto good = tmp.str("good.tiff");
+  const std::vector<int> raw = {cv::IMWRITE_TIFF_COMPRESSION, 1};  // OpenCV's default for float RGB is lossy LogLuv
+  ASSERT_TRUE(cv::imwrite(good, f, raw));
+  EXPECT_NEAR(load_image(good, {8, 8})[1][3][3].item<float>(), 0.5f, 1e-6);
+  for (float bad : {std::nanf(""), std::numeric_limits<float>::infinity()}) {
+    f.at<cv::Vec3f>(2, 5)[1] = bad;
+    const auto p = tmp.str("bad.tiff");
+    ASSERT_TRUE(cv::imwrite(p, f, raw));
+    const auto e = test::error_of([&] { (void)load_image(p, {8, 8}); });
+    EXPECT_NE(e.find(p + ": image holds NaN or infinite values"), std::string::npos) << e;
+  }
 }
 #endif
 

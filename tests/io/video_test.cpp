@@ -4,9 +4,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <tuple>
+#include <vector>
+
+#include "airalign/error.h"
 
 #include "test_util.h"
 
@@ -21,6 +26,79 @@ TEST(Video, LiveSourcesAreCamerasAndUrls) {
   EXPECT_TRUE(is_live_video_source("http://10.0.0.2:8080/stream.mjpg"));
   EXPECT_FALSE(is_live_video_source("flight.avi"));
   EXPECT_FALSE(is_live_video_source("/data/dev/video.mp4"));
+  EXPECT_FALSE(is_live_video_source("file:///data/flight.avi"));
+}
+
+// A Motion-JPEG .avi of n frames of noise (so that every frame's JPEG data is large), and where each frame's JPEG
+// starts in the file.
+std::vector<size_t> write_noise_video(const std::string& path, int n) {
+  const int w = 64, h = 48;
+  VideoWriter vw(path, w, h, 10.0);
+  uint32_t x = 12345;
+  for (int k = 0; k < n; ++k) {
+    std::vector<uint8_t> rgb(static_cast<size_t>(w * h * 3));
+    for (auto& b : rgb) b = static_cast<uint8_t>((x = x * 1664525u + 1013904223u) >> 24);
+    vw.write_rgb(rgb);
+  }
+  vw.close();
+  const std::string bytes = test::slurp(path);
+  std::vector<size_t> soi;
+  for (size_t i = bytes.find("\xff\xd8\xff"); i != std::string::npos; i = bytes.find("\xff\xd8\xff", i + 3))
+    soi.push_back(i);
+  return soi;
+}
+
+TEST(Video, ACorruptFrameIsReportedAndACutFileSaysSo) {
+  if (!video_available()) GTEST_SKIP() << "no OpenCV video I/O in this build";
+  test::TempDir tmp;
+  const int n = 8;
+  const auto path = tmp.str("clip.avi");
+  const auto soi = write_noise_video(path, n);
+  ASSERT_EQ(soi.size(), static_cast<size_t>(n));
+  std::string bytes = test::slurp(path);
+  auto read_all = [](const std::string& p, std::vector<std::string>& errors) {
+    VideoReader vr(p);
+    std::vector<uint8_t> bgr;
+    int w = 0, h = 0, good = 0;
+    double ts = 0;
+    for (int guard = 0; guard < 100; ++guard) {
+      try {
+        if (!vr.read(bgr, w, h, ts)) break;
+        ++good;
+      } catch (const Error& e) {
+        errors.push_back(e.what());
+      }
+    }
+    return std::make_pair(good, vr.incomplete());
+  };
+
+  // Frame 3's JPEG data zeroed (its chunk kept): that frame is an error naming it, the frames after it are read.
+  std::string zeroed = bytes;
+  std::fill(zeroed.begin() + static_cast<std::ptrdiff_t>(soi[3]),
+            zeroed.begin() + static_cast<std::ptrdiff_t>(soi[4] - 8), '\0');
+  test::write_file(tmp.path() / "zeroed.avi", zeroed);
+  std::vector<std::string> errors;
+  auto [good, incomplete] = read_all(tmp.str("zeroed.avi"), errors);
+  EXPECT_EQ(good, n - 1);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_NE(errors[0].find("zeroed.avi: frame 3: cannot be decoded"), std::string::npos) << errors[0];
+  EXPECT_EQ(incomplete, "");
+
+  // Cut before frame 4's chunk: four frames, then three errors and the end, said by incomplete().
+  test::write_file(tmp.path() / "cut.avi", bytes.substr(0, soi[4] - 8));
+  errors.clear();
+  std::tie(good, incomplete) = read_all(tmp.str("cut.avi"), errors);
+  EXPECT_EQ(good, 4);
+  EXPECT_EQ(errors.size(), 3u);
+  EXPECT_NE(incomplete.find("after frame 3 of the 8 its container declares"), std::string::npos) << incomplete;
+  EXPECT_NE(incomplete.find("truncated or corrupt"), std::string::npos) << incomplete;
+
+  // The whole file: every frame, no error.
+  errors.clear();
+  std::tie(good, incomplete) = read_all(path, errors);
+  EXPECT_EQ(good, n);
+  EXPECT_TRUE(errors.empty());
+  EXPECT_EQ(incomplete, "");
 }
 
 TEST(Video, WrittenFramesReadBackInOrder) {

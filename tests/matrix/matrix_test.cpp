@@ -494,7 +494,7 @@ TEST_F(MatrixImages, CorruptImage) {
   auto p = file("noise.jpg", random_bytes(3000, 3));
   expect_image_refused(p, {p, "cannot decode image"});
   auto t = file("cut.jpg", std::string("\xff\xd8\xff\xe0\x00\x10JFIF", 10));
-  expect_image_refused(t, {t, "cannot decode image"});
+  expect_image_refused(t, {t, "JPEG data truncated or corrupt"});
   auto e = file("empty.png", "");
   expect_image_refused(e, {e, "image file is empty"});
 }

@@ -51,9 +51,11 @@ int run_app(int argc, char** argv, const CommandTable& commands, const std::func
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    // CLI11 prints the message; its exit codes differ by error kind (105 for a bad value, 106 for a missing
-    // option, ...), while a usage error exits 2 everywhere else (common/error.h). --help/--version stay 0.
-    return app.exit(e) == 0 ? 0 : 2;
+    // --help and --version: CLI11 prints them, exit 0. A parse error is a usage error like every other: the same
+    // prefix and exit 2 (CLI11's own codes differ by kind: 105 for a bad value, 106 for a missing option, ...).
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::cerr << "airalign: error: " << e.what() << "\nRun with --help for more information.\n";
+    return 2;
   } catch (const UsageError& e) {
     std::cerr << "airalign: error: " << e.what() << "\n";
     return 2;

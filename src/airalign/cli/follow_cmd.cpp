@@ -3,7 +3,11 @@
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
+#include <unistd.h>
+
 #include <atomic>
+#include <cstdio>
+#include <cstdlib>
 #include <iostream>
 
 #include "airalign/cli/command.h"
@@ -17,8 +21,10 @@ namespace {
 
 std::atomic<bool> g_stop{false};
 
-extern "C" void on_stop_signal(int) {
-  g_stop.store(true);
+// The first SIGINT/SIGTERM ends the loop cleanly (the frame in hand finishes, the summary line is written); a second
+// one ends the process at once, for a loop that does not end soon enough (128 + the signal, as a shell reports it).
+extern "C" void on_stop_signal(int sig) {
+  if (g_stop.exchange(true)) _exit(128 + sig);
 }
 
 void run_follow_cmd(const pipeline::FollowOptions& o) {
@@ -33,6 +39,15 @@ void run_follow_cmd(const pipeline::FollowOptions& o) {
       "follow: {} frames aligned, {} dropped, {} skipped, {} passed over; latency median {:.1f} ms, p95 "
       "{:.1f} ms{}",
       s.frames, s.dropped, s.skipped, s.passed, s.median_ms, s.p95_ms, s.interrupted ? " (stopped by a signal)" : "");
+  if (s.source_left_running) {
+    // A source thread blocked in a read (standard input, a stalled stream) is still alive: the process ends here,
+    // its output flushed, without running the libraries' exit-time destructors under that thread.
+    std::cout.flush();
+    std::cerr.flush();
+    spdlog::shutdown();
+    std::fflush(nullptr);
+    std::_Exit(0);
+  }
 }
 
 }  // namespace
@@ -46,9 +61,10 @@ void setup_follow(CLI::App& app) {
   add_pi3_config_flag(c, a.config);
   add_model_flag(c, a.model)->required();
   c->add_option("--target", o->target, "the goal image (the view to reach)")->required();
-  c->add_option("input", o->input,
-                "an image folder (name order), - for image paths on standard input, a video file, a V4L2 camera "
-                "(/dev/video0) or a stream URL (rtsp://, http://: what OpenCV's video I/O opens)")
+  c->add_option(
+       "input", o->input,
+       "an image folder (byte order of the names), - for image paths on standard input, a video file, a V4L2 camera "
+       "(/dev/video0) or a stream URL (rtsp://, http://: what OpenCV's video I/O opens)")
       ->required();
   add_device_flag(c, a.device);
   add_dtype_flag(c, a.dtype);

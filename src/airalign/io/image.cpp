@@ -4,6 +4,7 @@
 #include "airalign/io/pnm.h"
 
 #include <cstdint>
+#include <cstring>
 
 namespace airalign::io {
 
@@ -50,6 +51,44 @@ ImageSize jpeg_size(const unsigned char* p, size_t n) {
   return {};
 }
 
+// Whether a JPEG's marker stream reaches its end-of-image marker after its last scan. Segments with a length (APPn,
+// tables, frame and scan headers) are skipped whole, so a thumbnail inside EXIF cannot end the walk; in a scan's
+// entropy-coded data a 0xFF byte is followed by 0x00 (a stuffed byte) or a restart marker, anything else is the
+// next marker. A file cut short runs out of bytes before EOI.
+bool jpeg_reaches_eoi(const unsigned char* p, size_t n) {
+  size_t i = 2;  // after SOI
+  while (i + 2 <= n) {
+    if (p[i] != 0xFF) return false;
+    const unsigned char m = p[i + 1];
+    if (m == 0xFF) {  // fill byte
+      ++i;
+      continue;
+    }
+    if (m == 0xD9) return true;
+    if (m == 0xD8 || (m >= 0xD0 && m <= 0xD7) || m == 0x01) {
+      i += 2;
+      continue;
+    }
+    if (i + 4 > n) return false;
+    i += 2 + be16(p + i + 2);
+    if (m != 0xDA) continue;
+    // Entropy-coded data up to the next marker.
+    while (i < n) {
+      const void* ff = std::memchr(p + i, 0xFF, n - i);
+      if (ff == nullptr) return false;
+      i = static_cast<size_t>(static_cast<const unsigned char*>(ff) - p);
+      if (i + 1 >= n) return false;
+      const unsigned char next = p[i + 1];
+      if (next == 0x00 || (next >= 0xD0 && next <= 0xD7) || next == 0xFF) {
+        i += next == 0xFF ? 1 : 2;
+        continue;
+      }
+      break;  // a marker: the walk goes on from it
+    }
+  }
+  return false;
+}
+
 }  // namespace
 
 ImageSize image_header_size(std::string_view bytes) {
@@ -81,6 +120,10 @@ void check_image_header(std::string_view bytes, const std::string& path) {
         "{}: image header declares {}x{} pixels, more than the {} pixel bound (corrupt, or not a camera frame); "
         "refused before decoding",
         path, s.width, s.height, kMaxImagePixels);
+  // A JPEG cut short decodes without an error (libjpeg fills the missing rows with grey and warns): refused here.
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  if (bytes.size() >= 4 && p[0] == 0xFF && p[1] == 0xD8 && !jpeg_reaches_eoi(p, bytes.size()))
+    fail("{}: JPEG data truncated or corrupt (its marker stream ends before the end-of-image marker)", path);
 }
 
 }  // namespace airalign::io

@@ -1,7 +1,7 @@
+#include <ATen/ATen.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <ATen/ATen.h>
 
 #include <cerrno>
 #include <cstring>
@@ -14,8 +14,9 @@
 
 namespace airalign::io {
 
-bool image_support_built() { return true; }
-
+bool image_support_built() {
+  return true;
+}
 
 namespace {
 
@@ -67,6 +68,9 @@ at::Tensor from_rgb(const cv::Mat& rgb, ImageSize size, ResizeMethod method) {
 
 at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod method) {
   cv::Mat img = decode(path, cv::IMREAD_COLOR | cv::IMREAD_ANYDEPTH);
+  // Floating-point images (TIFF, EXR) are taken as values in [0, 1]; NaN or infinity would reach the model.
+  if ((img.depth() == CV_32F || img.depth() == CV_64F) && !cv::checkRange(img))
+    fail("{}: image holds NaN or infinite values", path);
   cv::Mat rgb;
   cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
   return from_rgb(rgb, size, method);
@@ -76,8 +80,8 @@ at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod m
   check_pixels(px, what);
   const size_t step = px.stride > 0 ? static_cast<size_t>(px.stride) : static_cast<size_t>(cv::Mat::AUTO_STEP);
   // OpenCV only reads the caller's buffer here (cvtColor and convertTo write new matrices).
-  const cv::Mat view(static_cast<int>(px.height), static_cast<int>(px.width), CV_8UC3,
-                     const_cast<uint8_t*>(px.data), step);
+  const cv::Mat view(static_cast<int>(px.height), static_cast<int>(px.width), CV_8UC3, const_cast<uint8_t*>(px.data),
+                     step);
   if (px.order == ChannelOrder::RGB) return from_rgb(view, size, method);
   cv::Mat rgb;
   cv::cvtColor(view, rgb, cv::COLOR_BGR2RGB);
@@ -91,8 +95,10 @@ void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
   const std::string ext = image_file_extension(path);
   std::vector<int> params;
-  if (ext == ".jpg" || ext == ".jpeg") params = {cv::IMWRITE_JPEG_QUALITY, quality};
-  else if (ext == ".webp") params = {cv::IMWRITE_WEBP_QUALITY, quality};
+  if (ext == ".jpg" || ext == ".jpeg")
+    params = {cv::IMWRITE_JPEG_QUALITY, quality};
+  else if (ext == ".webp")
+    params = {cv::IMWRITE_WEBP_QUALITY, quality};
   else if (ext != ".png" && ext != ".ppm")
     fail("{}: unsupported image extension '{}' (use .png, .jpg, .jpeg, .webp or .ppm)", path, ext);
   std::vector<uchar> buf;

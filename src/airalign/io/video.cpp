@@ -20,21 +20,31 @@
 
 namespace airalign::io {
 
+namespace {
+constexpr int kBadInARow = 3;  // undecodable frames in a row after which a video file is taken as cut short
+}  // namespace
+
 bool is_live_video_source(const std::string& source) {
+  if (source.rfind("file://", 0) == 0) return false;  // a file, named as a URL
   return source.rfind("/dev/video", 0) == 0 || source.find("://") != std::string::npos;
 }
 
 #if AIRALIGN_HAVE_VIDEOIO
 
-bool video_available() { return true; }
+bool video_available() {
+  return true;
+}
 
 struct VideoReader::Impl {
   std::string source;
   cv::VideoCapture cap;
   cv::Mat frame;
   double fps = 0;
-  int64_t count = 0;
+  int64_t count = 0;     // frames read so far, bad ones included: the next frame's index
+  int64_t declared = 0;  // a file's frame count as its container gives it (0: unknown)
+  int bad_in_a_row = 0;
   bool gone = false;
+  std::string incomplete;
   std::chrono::steady_clock::time_point opened = std::chrono::steady_clock::now();
 };
 
@@ -42,10 +52,10 @@ VideoReader::VideoReader(const std::string& source) : impl_(std::make_unique<Imp
   impl_->source = source;
   // OpenCV logs each backend it tries and fails (GStreamer, FFmpeg, ...) to stderr; our own error says what failed.
   // Its logs stay on at airalign's debug level (-v).
-  if (spdlog::get_level() > spdlog::level::debug)
-    cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
+  if (spdlog::get_level() > spdlog::level::debug) cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
   const bool device = source.rfind("/dev/video", 0) == 0;
-  if (!device && !is_live_video_source(source) && !std::filesystem::exists(source))
+  const bool file_url = source.rfind("file://", 0) == 0;
+  if (!device && !is_live_video_source(source) && !std::filesystem::exists(file_url ? source.substr(7) : source))
     fail("{}: no such file (follow reads a video file, a camera /dev/videoN, a stream URL, an image folder or -)",
          source);
   bool ok = false;
@@ -69,6 +79,8 @@ VideoReader::VideoReader(const std::string& source) : impl_(std::make_unique<Imp
     fail("{}: cannot open as a video (not a video file OpenCV can read, or no such camera or stream)", source);
   impl_->fps = impl_->cap.get(cv::CAP_PROP_FPS);
   if (!(impl_->fps > 0 && std::isfinite(impl_->fps))) impl_->fps = 0;
+  const double declared = is_live_video_source(source) ? 0 : impl_->cap.get(cv::CAP_PROP_FRAME_COUNT);
+  if (declared > 0 && declared < 1e12) impl_->declared = static_cast<int64_t>(declared);
 }
 
 VideoReader::~VideoReader() = default;
@@ -83,8 +95,27 @@ bool VideoReader::read(std::vector<uint8_t>& bgr, int& width, int& height, doubl
   }
   if (!ok || m.frame.empty()) {
     m.gone = m.count > 0 && is_live_video_source(m.source);
-    return false;
+    // A file that fails before the frames its container declares: a frame that cannot be decoded (reported as a
+    // bad frame, and the next read goes on after it), or the file is cut short (kBadInARow failures in a row end
+    // it, said by incomplete()). A shortfall of a frame or two at the end is a container's estimate, not damage.
+    const int64_t short_by = m.declared - m.count;
+    if (m.gone) return false;
+    if (short_by <= 0 || (m.bad_in_a_row == 0 && short_by <= 2)) {
+      if (m.bad_in_a_row > 0)
+        m.incomplete = fmt::format("{}: its last {} frames could not be decoded: the file is truncated or corrupt",
+                                   m.source, m.bad_in_a_row);
+      return false;
+    }
+    if (++m.bad_in_a_row > kBadInARow) {
+      m.incomplete = fmt::format(
+          "{}: no frame could be read after frame {} of the {} its container declares: the file is truncated or "
+          "corrupt",
+          m.source, m.count - m.bad_in_a_row, m.declared);
+      return false;
+    }
+    fail("{}: frame {}: cannot be decoded (a corrupt frame, or the file is cut short)", m.source, m.count++);
   }
+  m.bad_in_a_row = 0;
   cv::Mat bgr8;
   if (m.frame.type() == CV_8UC3) {
     bgr8 = m.frame;
@@ -111,9 +142,18 @@ bool VideoReader::read(std::vector<uint8_t>& bgr, int& width, int& height, doubl
   return true;
 }
 
-bool VideoReader::gone() const { return impl_->gone; }
-double VideoReader::fps() const { return impl_->fps; }
-const std::string& VideoReader::source() const { return impl_->source; }
+bool VideoReader::gone() const {
+  return impl_->gone;
+}
+const std::string& VideoReader::incomplete() const {
+  return impl_->incomplete;
+}
+double VideoReader::fps() const {
+  return impl_->fps;
+}
+const std::string& VideoReader::source() const {
+  return impl_->source;
+}
 
 struct VideoWriter::Impl {
   std::string path, temp;
@@ -127,7 +167,8 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
   m.path = path;
   m.width = width;
   m.height = height;
-  if (width < 1 || height < 1 || !(fps > 0)) fail("{}: cannot write a {}x{} video at {} frames/s", path, width, height, fps);
+  if (width < 1 || height < 1 || !(fps > 0))
+    fail("{}: cannot write a {}x{} video at {} frames/s", path, width, height, fps);
   // The temp name keeps the .avi extension: OpenCV picks the container by it.
   m.temp = temp_path_for(path).string() + ".avi";
   bool ok = false;
@@ -168,21 +209,36 @@ void VideoWriter::close() {
 
 #else  // no OpenCV video I/O in this build
 
-bool video_available() { return false; }
+bool video_available() {
+  return false;
+}
 
 struct VideoReader::Impl {
   std::string source;
 };
 VideoReader::VideoReader(const std::string& source) : impl_(std::make_unique<Impl>()) {
-  fail("{}: this airalign was built without OpenCV's video I/O (install libopencv-videoio-dev and rebuild); an image "
-       "folder or - (image paths on standard input) works in every build",
-       source);
+  fail(
+      "{}: this airalign was built without OpenCV's video I/O (install libopencv-videoio-dev and rebuild); an image "
+      "folder or - (image paths on standard input) works in every build",
+      source);
 }
 VideoReader::~VideoReader() = default;
-bool VideoReader::read(std::vector<uint8_t>&, int&, int&, double&) { return false; }
-bool VideoReader::gone() const { return false; }
-double VideoReader::fps() const { return 0; }
-const std::string& VideoReader::source() const { return impl_->source; }
+bool VideoReader::read(std::vector<uint8_t>&, int&, int&, double&) {
+  return false;
+}
+bool VideoReader::gone() const {
+  return false;
+}
+const std::string& VideoReader::incomplete() const {
+  static const std::string none;
+  return none;
+}
+double VideoReader::fps() const {
+  return 0;
+}
+const std::string& VideoReader::source() const {
+  return impl_->source;
+}
 
 struct VideoWriter::Impl {};
 VideoWriter::VideoWriter(const std::string& path, int, int, double) {

@@ -42,6 +42,7 @@ struct FollowSummary {
   int64_t passed = 0;                // passed over by --every
   double median_ms = 0, p95_ms = 0;  // per-frame latency (decode to result)
   bool interrupted = false;          // stopped by SIGINT/SIGTERM
+  bool source_left_running = false;  // a source blocked in a read (stdin, a stalled stream) was left to the exit
 };
 
 // Runs the loop, writing one JSON line per frame and the summary line to `out`; stops at the source's end, after
