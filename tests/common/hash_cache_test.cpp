@@ -22,7 +22,9 @@ namespace fs = std::filesystem;
 using test::TempDir;
 
 // Lets a just-written file's times age past kHashCacheSettleSeconds, so that its hash is remembered.
-void settle() { std::this_thread::sleep_for(std::chrono::duration<double>(kHashCacheSettleSeconds + 0.1)); }
+void settle() {
+  std::this_thread::sleep_for(std::chrono::duration<double>(kHashCacheSettleSeconds + 0.1));
+}
 
 // Points the cache at a file of this test's folder for the test's lifetime.
 class HashCache : public ::testing::Test {
@@ -38,14 +40,30 @@ class HashCache : public ::testing::Test {
     settle();
   }
   void TearDown() override {
-    if (had_) ::setenv("AIRALIGN_HASH_CACHE", old_.c_str(), 1);
-    else ::unsetenv("AIRALIGN_HASH_CACHE");
+    if (had_)
+      ::setenv("AIRALIGN_HASH_CACHE", old_.c_str(), 1);
+    else
+      ::unsetenv("AIRALIGN_HASH_CACHE");
   }
   TempDir tmp_;
   fs::path cache_, file_;
   bool had_ = false;
   std::string old_;
 };
+
+// What is hashed must be a regular file: /dev/zero would be read for ever and a FIFO's open blocks until a writer
+// comes (a model run's fold weights replaced by either hung align and follow).
+TEST(Sha256File, DevicesPipesAndFoldersAreRefusedAtOnce) {
+  TempDir tmp;
+  const auto fifo = tmp.path() / "weights.safetensors";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  for (const fs::path& p : {fs::path("/dev/zero"), fifo, tmp.path()}) {
+    const auto e = test::error_of([&] { (void)sha256_file(p); });
+    EXPECT_NE(e.find(p.string() + ": not a regular file"), std::string::npos) << e;
+  }
+  const auto e = test::error_of([&] { (void)sha256_file(tmp.path() / "none"); });
+  EXPECT_NE(e.find("none: no such file"), std::string::npos) << e;
+}
 
 TEST_F(HashCache, SecondLookupTakesTheRememberedHash) {
   EXPECT_EQ(hash_cache_path(), cache_);

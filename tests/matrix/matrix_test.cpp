@@ -281,6 +281,22 @@ TEST_F(Matrix, CheckpointHeaderTooDeep) {
   expect_refused(timed("inspect " + q(p)), 1, {p, "nesting deeper than"});
 }
 
+// A header of 20,000 one-byte tensors (0.7 MB, well under its bound): valid, so inspect describes it, within the
+// hang guard: in time linear in its size (nlohmann's callback parser walked the whole header object at each
+// tensor's end: 2.8 s for these, 13 s for 40,000, about 20 minutes for 400,000).
+TEST_F(Matrix, CheckpointWithVeryManyTensorsIsReadInLinearTime) {
+  const int n = 20000;
+  std::string h = "{";
+  for (int i = 0; i < n; ++i)
+    h +=
+        fmt::format("{}\"t{}\":{{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[{},{}]}}", i ? "," : "", i, i, i + 1);
+  h += "}";
+  auto p = inspect("many.safetensors", craft(h, std::string(n, '\0')));
+  auto r = timed("inspect " + q(p));
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("20000"), std::string::npos) << r.out.substr(0, 2000);
+}
+
 TEST_F(Matrix, CheckpointDuplicateTensorName) {
   auto p = inspect("dup.safetensors", craft(R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
                                             R"("a":{"dtype":"F32","shape":[2],"data_offsets":[8,16]}})",

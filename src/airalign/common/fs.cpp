@@ -165,6 +165,11 @@ struct Sha256 {
 }  // namespace
 
 std::string sha256_file(const fs::path& path) {
+  // A device (/dev/zero never ends) or a FIFO (its open blocks until a writer comes) is refused before it is opened.
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec))
+    fail("{}: {}", path.string(),
+         fs::exists(path, ec) ? "not a regular file (a device, pipe or folder cannot be hashed)" : "no such file");
   std::ifstream in(path, std::ios::binary);
   if (!in) fail("{}: cannot open for hashing: {}", path.string(), std::strerror(errno));
   Sha256 h;
@@ -186,7 +191,9 @@ std::string sha256_bytes(std::string_view bytes) {
 std::string sha256_file(const fs::path& path) {
   fail("{}: cannot hash: this build has no OpenSSL (install libssl-dev and rebuild)", path.string());
 }
-std::string sha256_bytes(std::string_view) { fail("cannot hash: this build has no OpenSSL"); }
+std::string sha256_bytes(std::string_view) {
+  fail("cannot hash: this build has no OpenSSL");
+}
 #endif
 
 }  // namespace airalign

@@ -16,52 +16,67 @@ std::string dump_for_message(const json& v) {
   return v.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
-struct DepthError {
-  int depth;
-};
-struct DuplicateKey {
-  std::string key;
+// The strict checks as a SAX pass that builds nothing: nesting depth and duplicate keys (one set of seen keys per
+// open object). The DOM is then built by a plain parse: nlohmann's callback parser, which could do both in one pass,
+// walks the whole parent object at every nested object's end (quadratic: 40,000 tensors in a safetensors header
+// took 13 s).
+class StrictChecker : public nlohmann::json_sax<json> {
+ public:
+  explicit StrictChecker(JsonLimits limits) : limits_(limits) {}
+  bool null() override { return true; }
+  bool boolean(bool) override { return true; }
+  bool number_integer(number_integer_t) override { return true; }
+  bool number_unsigned(number_unsigned_t) override { return true; }
+  bool number_float(number_float_t, const string_t&) override { return true; }
+  bool string(string_t&) override { return true; }
+  bool binary(binary_t&) override { return true; }
+  bool start_object(std::size_t) override { return open(true); }
+  bool key(string_t& k) override {
+    if (!seen_.empty() && !seen_.back().insert(k).second) {
+      problem = fmt::format("duplicate key \"{}\"", k);
+      return false;
+    }
+    return true;
+  }
+  bool end_object() override { return close(); }
+  bool start_array(std::size_t) override { return open(false); }
+  bool end_array() override { return close(); }
+  bool parse_error(std::size_t, const std::string&, const nlohmann::detail::exception& ex) override {
+    problem = ex.what();
+    return false;
+  }
+  std::string problem;  // set when the pass stopped
+
+ private:
+  bool open(bool object) {
+    if (static_cast<int>(is_object_.size()) + 1 > limits_.max_depth) {
+      problem = fmt::format("nesting deeper than {} levels", limits_.max_depth);
+      return false;
+    }
+    is_object_.push_back(object);
+    if (object) seen_.emplace_back();
+    return true;
+  }
+  bool close() {
+    if (!is_object_.empty()) {
+      if (is_object_.back()) seen_.pop_back();
+      is_object_.pop_back();
+    }
+    return true;
+  }
+  JsonLimits limits_;
+  std::vector<std::unordered_set<std::string>> seen_;
+  std::vector<bool> is_object_;  // stack of open containers
 };
 }  // namespace
 
 json parse_json_strict(std::string_view text, const std::string& what, JsonLimits limits) {
-  // One set of seen keys per open object; the callback sees every key before its value.
-  std::vector<std::unordered_set<std::string>> seen;
-  std::vector<bool> is_object;  // stack of open containers
-  auto cb = [&](int depth, json::parse_event_t ev, json& parsed) -> bool {
-    switch (ev) {
-      case json::parse_event_t::object_start:
-      case json::parse_event_t::array_start:
-        if (depth + 1 > limits.max_depth) throw DepthError{depth + 1};
-        is_object.push_back(ev == json::parse_event_t::object_start);
-        if (ev == json::parse_event_t::object_start) seen.emplace_back();
-        break;
-      case json::parse_event_t::object_end:
-      case json::parse_event_t::array_end:
-        if (!is_object.empty()) {
-          if (is_object.back()) seen.pop_back();
-          is_object.pop_back();
-        }
-        break;
-      case json::parse_event_t::key: {
-        auto k = parsed.get<std::string>();
-        if (!seen.empty() && !seen.back().insert(k).second) throw DuplicateKey{k};
-        break;
-      }
-      default:
-        break;
-    }
-    return true;
-  };
+  StrictChecker check(limits);
+  if (!json::sax_parse(text.begin(), text.end(), &check, json::input_format_t::json, /*strict=*/true,
+                       /*ignore_comments=*/false))
+    fail("{}: invalid JSON: {}", what, check.problem.empty() ? "malformed" : check.problem);
   try {
-    return json::parse(text.begin(), text.end(), cb, /*allow_exceptions=*/true, /*ignore_comments=*/false);
-  } catch (const DepthError& e) {
-    fail("{}: invalid JSON: nesting deeper than {} levels", what, limits.max_depth);
-  } catch (const DuplicateKey& e) {
-    fail("{}: invalid JSON: duplicate key \"{}\"", what, e.key);
-  } catch (const json::out_of_range& e) {
-    // 406: a number that overflows a double (1e999)
-    fail("{}: invalid JSON: {}", what, e.what());
+    return json::parse(text.begin(), text.end(), nullptr, /*allow_exceptions=*/true, /*ignore_comments=*/false);
   } catch (const json::exception& e) {
     fail("{}: invalid JSON: {}", what, e.what());
   }
