@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <sstream>
 #include <vector>
@@ -582,6 +583,71 @@ TEST_F(DemoQuick, AlignRefusesWhatPredictRefusesARunRecordWithoutThePi3Config) {
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find(expected), std::string::npos) << r.err;
   EXPECT_NE(r.err.find(old), std::string::npos) << r.err;
+}
+
+// A damaged run folder: each damage a message naming the file and the problem, exit 1, in seconds (a fold's weights
+// replaced by /dev/zero hung the start; sizes read from a record were allocated unchecked; a fold number past int
+// range was truncated to fold 0; a fold listed twice counted twice).
+TEST_F(DemoQuick, AlignRefusesADamagedRunNamingTheFile) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  const auto weights = out_ + "/pi3-small-random.safetensors";
+  const auto frame = out_ + "/approach/goal.jpeg";
+  struct Damage {
+    const char* name;
+    std::function<void(const fs::path&)> apply;
+    std::vector<std::string> fragments;
+  };
+  const auto edit = [](const fs::path& file, const std::function<void(io::json&)>& f) {
+    auto j = io::read_json_file(file.string());
+    f(j);
+    std::ofstream(file) << j.dump(1);
+  };
+  const std::vector<Damage> damages = {
+      {"weights-dev-zero",
+       [](const fs::path& run) {
+         fs::remove(run / "fold_0" / "best.safetensors");
+         fs::create_symlink("/dev/zero", run / "fold_0" / "best.safetensors");
+       },
+       {"fold_0/best.safetensors: not a regular file"}},
+      {"fold-past-int",
+       [&](const fs::path& run) { edit(run / "summary.json", [](io::json& j) { j["folds"][0]["fold"] = 1ll << 40; }); },
+       {"summary.json: fold 1099511627776 is outside"}},
+      {"fold-twice",
+       [&](const fs::path& run) {
+         edit(run / "summary.json", [](io::json& j) { j["folds"][1]["fold"] = j["folds"][0]["fold"]; });
+       },
+       {"summary.json: fold 0 is listed twice"}},
+      {"hidden-huge",
+       [&](const fs::path& run) {
+         edit(run / "fold_0" / "config.json", [](io::json& j) { j["heads"]["hidden"] = 1000000000; });
+       },
+       {"fold_0/config.json: its heads", "hidden 1000000000", "parameters, but"}},
+      {"image-size-huge",
+       [&](const fs::path& run) {
+         edit(run / "fold_0" / "config.json", [](io::json& j) { j["store"]["image_size"] = {98000, 98000}; });
+       },
+       {"field \"image_size\" must be [height, width]"}},
+      {"backbone-size-text",
+       [&](const fs::path& run) {
+         edit(run / "fold_0" / "config.json", [](io::json& j) { j["store"]["backbone"]["size"] = "big"; });
+       },
+       {"backbone: field \"size\" must be an integer"}},
+      {"t-range-empty",
+       [&](const fs::path& run) { edit(run / "fold_0" / "config.json", [](io::json& j) { j["t_min"] = j["t_max"]; }); },
+       {"fold_0/config.json: t_min", "must be below t_max"}},
+  };
+  for (const auto& d : damages) {
+    SCOPED_TRACE(d.name);
+    const fs::path run = tmp_->path() / (std::string("damaged-") + d.name);
+    fs::copy(out_ + "/run", run, fs::copy_options::recursive);
+    d.apply(run);
+    auto r = test::run_cli("align --weights " + shell_quote(weights) + " --model " + shell_quote(run.string()) + " " +
+                               shell_quote(frame) + " " + shell_quote(frame),
+                           "timeout 120");
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    for (const auto& f : d.fragments) EXPECT_NE(r.err.find(f), std::string::npos) << f << "\n" << r.err;
+    EXPECT_EQ(r.err.find("json.exception"), std::string::npos) << r.err;
+  }
 }
 
 }  // namespace

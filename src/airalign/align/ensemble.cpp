@@ -1,6 +1,8 @@
 #include "airalign/align/ensemble.h"
 
 #include <filesystem>
+#include <limits>
+#include <set>
 
 #include "airalign/align/heads.h"
 #include "airalign/align/run_layout.h"
@@ -43,6 +45,10 @@ struct Ensemble::Impl {
   json store, summary;
 };
 
+namespace {
+constexpr int64_t kMaxFolds = std::numeric_limits<int>::max();  // fold numbers are ints (fold_N folders)
+}  // namespace
+
 Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
   auto impl = std::make_shared<Impl>();
   impl->run_dir = run_dir;
@@ -59,8 +65,15 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
   impl->summary = summary;
   const auto& folds = io::require_field(summary, "folds", summary_path);
   if (!folds.is_array() || folds.empty()) fail("{}: \"folds\" must be a non-empty list", summary_path);
+  std::set<int64_t> listed;
   for (const auto& f : folds) {
-    const int fold = static_cast<int>(io::require_int(f, "fold", summary_path));
+    const int64_t fold_n = io::require_int(f, "fold", summary_path);
+    if (fold_n < 0 || fold_n >= kMaxFolds)
+      fail("{}: fold {} is outside 0..{} (a damaged summary)", summary_path, fold_n, kMaxFolds - 1);
+    if (!listed.insert(fold_n).second)
+      fail("{}: fold {} is listed twice (a damaged summary: the ensemble would count one model twice)", summary_path,
+           fold_n);
+    const int fold = static_cast<int>(fold_n);
     const fs::path dir = run / fold_dir_name(fold);
     const auto cfg_path = (dir / "config.json").string();
     if (!fs::exists(cfg_path)) fail("{}: missing: the fold {} model of {} is incomplete", cfg_path, fold, run_dir);
@@ -74,6 +87,15 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
     if (sha256_file(weights) != io::require_string(cfg, "weights_sha256", cfg_path))
       fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);
     auto file = io::SafetensorsFile::open(weights);
+    // The config's widths size the model built below: they must be those of the tensors the file holds (whose
+    // sizes the file's own length bounds), checked before anything of theirs is allocated.
+    double held = 0;
+    for (const auto& e : file->tensors()) held += static_cast<double>(e.numel);
+    if (spec.parameter_count() != held)
+      fail(
+          "{}: its heads (cam_dim {}, pts_dim {}, hidden {}) have {:.0f} parameters, but {} holds {:.0f} (config "
+          "and weights do not belong together)",
+          cfg_path, spec.cam_dim, spec.pts_dim, spec.hidden, spec.parameter_count(), weights, held);
     std::vector<std::pair<std::string, at::Tensor>> ts;
     for (const auto& e : file->tensors()) ts.emplace_back(e.name, io::tensor(*file, e.name));
     AirAlignHeads m(spec);
@@ -94,8 +116,10 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
            impl->members[0].fold, impl->cam_dim, impl->pts_dim);
     }
     impl->models.push_back(m);
-    impl->t_min.push_back(io::require_number(cfg, "t_min", cfg_path));
-    impl->t_max.push_back(io::require_number(cfg, "t_max", cfg_path));
+    const double t_min = io::require_number(cfg, "t_min", cfg_path), t_max = io::require_number(cfg, "t_max", cfg_path);
+    if (!(t_min < t_max)) fail("{}: t_min {} must be below t_max {} (the translation's range)", cfg_path, t_min, t_max);
+    impl->t_min.push_back(t_min);
+    impl->t_max.push_back(t_max);
     impl->members.push_back(
         {fold, io::require_int(cfg, "epoch", cfg_path), io::require_number(cfg, "score", cfg_path), dir.string()});
   }

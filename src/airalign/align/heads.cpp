@@ -38,6 +38,16 @@ HeadsSpec HeadsSpec::from(const TrainConfig& c, int64_t cam_dim, int64_t pts_dim
   return s;
 }
 
+double HeadsSpec::parameter_count() const {
+  const auto mlp = [&](double in, double out) {
+    const double h = static_cast<double>(hidden);
+    return in * h + h + h * h + h + h * out + out;  // three Dense layers, weights and biases
+  };
+  double n = mlp(static_cast<double>(heading_in()), 2) + mlp(static_cast<double>(translation_in()), 1);
+  if (standardize) n += 2.0 * static_cast<double>(cam_dim) + 2.0 * static_cast<double>(pts_dim);  // means, stds
+  return n;
+}
+
 HeadsSpec HeadsSpec::from_json(const nlohmann::json& j, const std::string& what) {
   HeadsSpec s;
   s.cam_dim = io::require_int(j, "cam_dim", what);

@@ -28,6 +28,9 @@ struct HeadsSpec : TrainConfig::Heads {
   static HeadsSpec from(const TrainConfig& c, int64_t cam_dim, int64_t pts_dim);
   int64_t heading_in() const;      // input width of the heading head
   int64_t translation_in() const;  // input width of the translation head
+  // The parameters (and standardisation buffers) of heads of this spec, in floating point: no product overflows
+  // however large a damaged config's widths are.
+  double parameter_count() const;
   nlohmann::json to_json() const;
   static HeadsSpec from_json(const nlohmann::json& j, const std::string& what);
 };

@@ -27,6 +27,9 @@ using nlohmann::json;
 
 namespace {
 
+// The largest image side a training store can record: extract's --image-size bound.
+constexpr int64_t kMaxImageSide = 14000;
+
 double ms_since(std::chrono::steady_clock::time_point& t0) {
   auto now = std::chrono::steady_clock::now();
   double ms = std::chrono::duration<double, std::milli>(now - t0).count();
@@ -69,11 +72,19 @@ Aligner Aligner::load(const AlignerOptions& o) {
   const std::string what = o.model + " (training store record)";
   // The same record `predict` requires: a run without any of it is refused here too, not assumed to match.
   const json rec = impl->ens.feature_settings(o.model);
-  if (rec.at("recipe") != features::feature_recipe_detail())
+  if (io::require_field(rec, "recipe", what) != features::feature_recipe_detail())
     fail("{}: the heads were trained on features of another recipe ({}); this airalign makes {}", o.model,
          rec.at("recipe").dump(), features::feature_recipe_detail().dump());
-  const auto isz = io::require_field(info, "image_size", what);
-  const io::ImageSize size{isz.at(0).get<int64_t>(), isz.at(1).get<int64_t>()};
+  // Every field read with its type checked and the record named: a damaged record is a message, not a JSON
+  // library's exception, and no size read from it is allocated unchecked.
+  const auto& isz = io::require_field(info, "image_size", what);
+  const auto side = [&](size_t i) {
+    return isz.is_array() && isz.size() == 2 && isz[i].is_number_integer() ? isz[i].get<int64_t>() : int64_t{0};
+  };
+  if (side(0) < 1 || side(1) < 1 || side(0) > kMaxImageSide || side(1) > kMaxImageSide)
+    fail("{}: field \"image_size\" must be [height, width], each 1 to {} pixels, got {}", what, kMaxImageSide,
+         isz.dump());
+  const io::ImageSize size{side(0), side(1)};
   const Resize resize = io::require_choice(info, "resize_method", what, parse_resize);
   const ComputeDtype train_dtype = io::require_choice(info, "compute_dtype", what, parse_recorded_dtype);
   const StoreDtype store_dtype = io::require_choice(info, "store_dtype", what, parse_store_dtype);
@@ -88,28 +99,36 @@ Aligner Aligner::load(const AlignerOptions& o) {
         dtype_name(dtype), to_string(train_dtype));
   impl->store_dtype = store_dtype == StoreDtype::F16 ? at::kHalf : at::kFloat;
   const auto& bb = io::require_field(info, "backbone", what);
+  const std::string bb_what = what + " backbone";
+  const int64_t bb_size = io::require_int(bb, "size", bb_what);
+  const std::string bb_sha = io::require_string(bb, "sha256", bb_what);
+  const std::string bb_file = io::require_string(bb, "file", bb_what);
   const uint64_t size_bytes = fs::file_size(o.weights);
-  if (size_bytes != bb.at("size").get<uint64_t>())
+  if (bb_size < 0 || size_bytes != static_cast<uint64_t>(bb_size))
     fail("{}: this checkpoint ({} bytes) is not the one the heads in {} were trained on ({}, {} bytes)", o.weights,
-         size_bytes, o.model, bb.at("file").get<std::string>(), bb.at("size").get<uint64_t>());
+         size_bytes, o.model, bb_file, bb_size);
   // The backbone is identified by its content, always: a fine-tune of the same size would give other features.
   // SHA-256 runs at ~1.3 GB/s here (about 3 s for the published checkpoint): a file unchanged since it was last
   // hashed (size, times, inode, device) takes the remembered hash, unless verify_weights.
   const FileHash hash = checkpoint_sha256(o.weights, o.verify_weights);
   const std::string& sha = hash.sha256;
   impl->load_timings["hash_weights_ms"] = ms_since(t0);  // apart from load_pi3_ms: the CLI adds the stages up
-  if (sha != bb.at("sha256").get<std::string>())
+  if (sha != bb_sha)
     fail(
         "{}: SHA-256 {} differs from the training backbone's ({}): not the checkpoint the heads in {} were trained "
         "on",
-        o.weights, sha, bb.at("sha256").get<std::string>(), o.model);
+        o.weights, sha, bb_sha, o.model);
   // The feature path only (no confidence decoder, point head or pose layers): less memory, fewer pages read.
   auto loaded = pi3::load_pi3(o.weights, o.config, pi3::Precision::make(dtype, impl->device), pi3::Parts::Features);
-  if (loaded.config.config.to_json() != rec.at("backbone_config"))
+  if (loaded.config.config.to_json() != io::require_field(rec, "backbone_config", what))
     fail("{}: the pi3 config ({}) differs from the one the heads were trained with; pass the training --config",
          o.weights, loaded.config.source);
   impl->load_timings["load_pi3_ms"] = ms_since(t0);
 
+  const int64_t patch = loaded.config.config.patch_size;
+  if (size.height % patch != 0 || size.width % patch != 0)
+    fail("{}: field \"image_size\" {}x{} is not a multiple of the backbone's patch size {}", what, size.height,
+         size.width, patch);
   impl->fx = std::make_unique<features::FeatureExtractor>(loaded.model, size, resize);
   if (2 * impl->fx->cam_dim() != impl->ens.cam_dim() || 2 * impl->fx->pts_dim() != impl->ens.pts_dim())
     fail("{}: feature widths {} / {} do not match the heads' {} / {}", o.model, 2 * impl->fx->cam_dim(),
