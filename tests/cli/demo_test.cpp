@@ -416,6 +416,16 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   EXPECT_EQ(v[0]["frame"].get<int>(), 0);
   EXPECT_EQ(v[1]["frame"].get<int>(), 2);
   EXPECT_EQ(v[2]["passed_over"].get<int>(), 2);
+  // The goal file itself as a frame is a self-pair, exactly 0 0, as `align goal goal` gives.
+  test::write_file(tmp_->path() / "goal.txt", goal + "\n" + images[1] + "\n");
+  r = test::run_cli(base + "- --no-drop < " + shell_quote(tmp_->str("goal.txt")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 3u) << r.out;
+  EXPECT_TRUE(v[0]["self_pair"].get<bool>());
+  EXPECT_EQ(v[0]["heading_deg"].get<double>(), 0.0);
+  EXPECT_EQ(v[0]["range_m"].get<double>(), 0.0);
+  EXPECT_FALSE(v[1]["self_pair"].get<bool>());
   r = test::run_cli(base + "- --max-frames 1 < " + shell_quote(tmp_->str("list.txt")));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(lines_of(r.out).size(), 2u) << r.out;

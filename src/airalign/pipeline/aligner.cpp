@@ -258,6 +258,15 @@ AlignResult Aligner::align(const at::Tensor& frame) const {
   return align_image(input, "", ms_since(t0));
 }
 
+AlignResult Aligner::align_decoded(const at::Tensor& image, const std::string& file, double decode_ms) const {
+  const auto size = impl_->fx->image_size();
+  if (image.dim() != 3 || image.size(0) != 3 || image.size(1) != size.height || image.size(2) != size.width ||
+      image.scalar_type() != at::kFloat)
+    fail("align: {}: a decoded frame must be float [3, {}, {}], got {} {}", file, size.height, size.width,
+         c10::str(image.sizes()), c10::toString(image.scalar_type()));
+  return align_image(image, canonical_or_given(file), decode_ms);
+}
+
 AlignResult Aligner::align(const std::string& source, const std::string& target) const {
   // Through the stream form on a copy (this Aligner's own target stays as it is): one code path, the same numbers.
   Aligner pair = *this;

@@ -82,6 +82,10 @@ class Aligner {
   AlignResult align(const std::string& frame) const;
   AlignResult align(const io::PixelView& frame) const;
   AlignResult align(const at::Tensor& frame) const;
+  // A frame file the caller read and decoded itself (io::load_image at image_size() with resize_method(): a source
+  // thread that decodes ahead, as follow's): what align(file) gives, the self-pair included. `decode_ms` is
+  // reported as its decode_resize_ms. Fails when the image is not [3, H, W] float at image_size().
+  AlignResult align_decoded(const at::Tensor& image, const std::string& file, double decode_ms) const;
 
   // What the results were made with: device, dtype, the training dtype, feature rounding, image size, resize
   // method, backbone SHA-256, run identity, number of models.

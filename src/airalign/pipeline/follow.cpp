@@ -54,7 +54,8 @@ struct Frame {
   int64_t index = 0;     // position in the source, from 0
   double timestamp = 0;  // seconds: a video's own clock; index / rate for a folder at a rate; else since the start
   std::string path;
-  at::Tensor image;  // [3, H, W] float, the store's size; undefined when `error` is set
+  bool is_file = false;  // path is an image file (a folder's or stdin's frame): the goal file itself is a self-pair
+  at::Tensor image;      // [3, H, W] float, the store's size; undefined when `error` is set
   std::string error;
   double decode_ms = 0;
   Clock::time_point arrived;
@@ -212,6 +213,7 @@ Frame decode_frame(const FrameSource& src, int64_t index, const std::string& pat
   Frame f;
   f.index = index;
   f.path = path;
+  f.is_file = true;
   f.timestamp = timestamp;
   const auto t0 = Clock::now();
   try {
@@ -409,7 +411,9 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
       continue;
     }
     const auto taken = Clock::now();
-    AlignResult r = aligner.align(f->image);
+    // A file frame is aligned as align(file) would (the goal file itself is a self-pair: 0 0); a video frame as
+    // pixels.
+    AlignResult r = f->is_file ? aligner.align_decoded(f->image, f->path, f->decode_ms) : aligner.align(f->image);
     const auto done = Clock::now();
     json timings = r.timings;
     timings["decode_resize_ms"] = f->decode_ms;
@@ -431,7 +435,8 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
                  {"latency_ms", timings},
                  {"dropped", box.dropped()},
                  {"skipped", sum.skipped},
-                 {"passed_over", shared->passed.load()}};
+                 {"passed_over", shared->passed.load()},
+                 {"self_pair", r.self_pair}};
     write_line(line);
   }
   sum.interrupted = stop.load();
