@@ -122,8 +122,21 @@ TEST_F(HashCache, AChangedFileIsHashedAgain) {
 }
 
 TEST_F(HashCache, ADamagedCacheCostsOnlyTime) {
-  for (const std::string bad : {"{not json", "[1,2]", R"({"format":"airalign-checkpoint-hashes","version":1,
-      "files":{"x":{"size":"big"}}})"}) {
+  // A file that is not this cache's (damaged past recognition, or someone's file that AIRALIGN_HASH_CACHE names by
+  // mistake) is ignored and never overwritten: every start hashes in full.
+  for (const std::string foreign : {"{not json", "[1,2]", "\x89PNG\r\n", R"({"notes": "mine"})"}) {
+    test::write_file(cache_, foreign);
+    for (int i = 0; i < 2; ++i) {
+      const auto r = checkpoint_sha256(file_);
+      EXPECT_FALSE(r.from_cache) << foreign;
+      EXPECT_EQ(r.sha256, sha256_file(file_)) << foreign;
+    }
+    EXPECT_EQ(test::slurp(cache_), foreign) << "a file that is not a hash cache was overwritten";
+  }
+  // This cache's own file with a damaged entry, or of another version: rewritten.
+  for (const std::string bad : {R"({"format":"airalign-checkpoint-hashes","version":1,
+      "files":{"x":{"size":"big"}}})",
+                                R"({"format":"airalign-checkpoint-hashes","version":999,"files":{}})"}) {
     test::write_file(cache_, bad);
     const auto r = checkpoint_sha256(file_);
     EXPECT_FALSE(r.from_cache) << bad;

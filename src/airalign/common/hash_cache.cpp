@@ -33,13 +33,15 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
 }
 
 bool is_hex_sha256(const std::string& s) {
-  return s.size() == 64 && std::all_of(s.begin(), s.end(), [](char c) {
-           return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f');
-         });
+  return s.size() == 64 &&
+         std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
 }
 
 json identity_json(const FileIdentity& id) {
-  return {{"size", id.size}, {"inode", id.inode}, {"device", id.device}, {"mtime_ns", id.mtime_ns},
+  return {{"size", id.size},
+          {"inode", id.inode},
+          {"device", id.device},
+          {"mtime_ns", id.mtime_ns},
           {"ctime_ns", id.ctime_ns}};
 }
 
@@ -59,23 +61,46 @@ std::optional<FileIdentity> entry_identity(const json& e) {
   }
 }
 
-// The cache's entries; an absent file is empty, an unreadable or foreign one is empty with a warning.
-json read_cache(const fs::path& cache) {
+// Whether the file at the cache's path may be replaced: absent, or a JSON object of this cache's format (any
+// version, entries valid or not). Anything else may be someone's file (AIRALIGN_HASH_CACHE mistyped): never
+// overwritten.
+enum class CacheFile { Absent, Ours, Foreign };
+
+// The cache's entries; an absent file is empty, a foreign or unreadable one, or one of another version, is empty
+// with a warning (when `warn`).
+json read_cache(const fs::path& cache, CacheFile* kind = nullptr, bool warn = true) {
   std::error_code ec;
-  if (!fs::exists(cache, ec)) return json::object();
-  try {
-    json doc = json::parse(read_file(cache));
-    if (!doc.is_object() || doc.value("format", "") != kFormat || doc.value("version", 0) != kVersion ||
-        !doc.contains("files") || !doc.at("files").is_object()) {
-      spdlog::warn("{}: not an airalign checkpoint-hash cache of version {}: ignored (rewritten on the next hash)",
-                   cache.string(), kVersion);
-      return json::object();
+  CacheFile k = CacheFile::Absent;
+  json files = json::object();
+  if (fs::exists(cache, ec)) {
+    k = CacheFile::Foreign;
+    std::string problem;
+    try {
+      json doc = json::parse(read_file(cache));
+      if (doc.is_object() && doc.value("format", "") == kFormat) {
+        k = CacheFile::Ours;
+        if (doc.value("version", 0) == kVersion && doc.contains("files") && doc.at("files").is_object())
+          files = doc.at("files");
+        else if (warn)
+          spdlog::warn("{}: a checkpoint-hash cache of another version: ignored (rewritten on the next hash)",
+                       cache.string());
+      } else {
+        problem = "JSON, but not of this cache's format";
+      }
+    } catch (const std::exception& e) {
+      problem = e.what();
+      // A parser's message quotes the bytes it stopped at: a binary file's would go to the terminal raw.
+      for (char& c : problem)
+        if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7F) c = '?';
     }
-    return doc.at("files");
-  } catch (const std::exception& e) {
-    spdlog::warn("{}: checkpoint-hash cache unreadable ({}): ignored", cache.string(), e.what());
-    return json::object();
+    if (k == CacheFile::Foreign && warn)
+      spdlog::warn(
+          "{}: not an airalign checkpoint-hash cache ({}): ignored and left as it is, so the checkpoint is hashed in "
+          "full at every start; remove the file, or point AIRALIGN_HASH_CACHE at another one",
+          cache.string(), problem);
   }
+  if (kind) *kind = k;
+  return files;
 }
 
 // Adds `key` -> entry under an exclusive lock (concurrent starts each add their own file); failures only warn.
@@ -91,12 +116,13 @@ void remember(const fs::path& cache, const std::string& key, const FileIdentity&
       ~Unlock() { ::close(fd); }  // closing releases the flock
     } unlock{fd};
     if (::flock(fd, LOCK_EX) != 0) fail("cannot lock {}: {}", lock_path, std::strerror(errno));
-    json files = read_cache(cache);
+    CacheFile kind = CacheFile::Absent;
+    json files = read_cache(cache, &kind, /*warn=*/false);  // the lookup before the hash has warned already
+    if (kind == CacheFile::Foreign) return;
     json e = identity_json(id);
     e["sha256"] = sha;
-    e["hashed_unix"] = std::chrono::duration_cast<std::chrono::seconds>(
-                           std::chrono::system_clock::now().time_since_epoch())
-                           .count();
+    e["hashed_unix"] =
+        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
     files[key] = e;
     if (files.size() > kMaxEntries) {
       std::vector<std::pair<int64_t, std::string>> by_age;
@@ -108,8 +134,8 @@ void remember(const fs::path& cache, const std::string& key, const FileIdentity&
     const json doc = {{"format", kFormat}, {"version", kVersion}, {"files", files}};
     write_file_atomic(cache, doc.dump(1) + "\n");
   } catch (const std::exception& e) {
-    spdlog::warn("{}: cannot remember the checkpoint hash ({}); the next start hashes the file again",
-                 cache.string(), e.what());
+    spdlog::warn("{}: cannot remember the checkpoint hash ({}); the next start hashes the file again", cache.string(),
+                 e.what());
   }
 }
 
@@ -160,9 +186,8 @@ FileHash checkpoint_sha256(const fs::path& path, bool verify) {
     spdlog::debug("{}: SHA-256 from {} (size, times, inode and device unchanged)", path.string(), cache.string());
     return {remembered, true, seconds_since(t0)};
   }
-  const int64_t started_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                                 std::chrono::system_clock::now().time_since_epoch())
-                                 .count();
+  const int64_t started_ns =
+      std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
   FileHash r{sha256_file(path), false, 0};
   if (!remembered.empty() && remembered != r.sha256)
     spdlog::warn(
