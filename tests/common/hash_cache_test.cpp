@@ -177,6 +177,17 @@ TEST_F(HashCache, AJustWrittenFileIsNotRemembered) {
   EXPECT_FALSE(checkpoint_sha256(file_).from_cache);
 }
 
+// A file stamped ahead of the clock (a companion computer without a real-time clock starts behind its files): a
+// write now would stamp it earlier, so its hash is remembered (it was rehashed at every start).
+TEST_F(HashCache, AFileStampedAheadOfTheClockIsRemembered) {
+  test::write_file(file_, "from the future");
+  fs::last_write_time(file_, fs::file_time_type::clock::now() + std::chrono::hours(24));
+  EXPECT_FALSE(checkpoint_sha256(file_).from_cache);
+  const auto r = checkpoint_sha256(file_);
+  EXPECT_TRUE(r.from_cache);
+  EXPECT_EQ(r.sha256, sha256_file(file_));
+}
+
 TEST_F(HashCache, AMissingFileIsAnErrorNamingIt) {
   test::expect_error([&] { checkpoint_sha256(tmp_.path() / "absent.safetensors"); }, "",
                      {"absent.safetensors", "cannot stat"});

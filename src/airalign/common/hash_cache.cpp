@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
+#include <mutex>
 #include <optional>
 #include <vector>
 
@@ -159,10 +160,17 @@ fs::path hash_cache_path() {
     if (s == "off" || s == "0" || s == "none") return {};
     if (!s.empty()) return s;
   }
+  // XDG_CACHE_HOME counts only when absolute (the XDG specification: a relative one is ignored).
   const char* xdg = std::getenv("XDG_CACHE_HOME");
-  if (xdg && *xdg) return fs::path(xdg) / "airalign" / "checkpoint-sha256.json";
+  if (xdg && *xdg == '/') return fs::path(xdg) / "airalign" / "checkpoint-sha256.json";
   const char* home = std::getenv("HOME");
   if (home && *home) return fs::path(home) / ".cache" / "airalign" / "checkpoint-sha256.json";
+  static std::once_flag said;
+  std::call_once(said, [] {
+    spdlog::warn(
+        "no checkpoint-hash cache: neither HOME nor an absolute XDG_CACHE_HOME is set (AIRALIGN_HASH_CACHE names "
+        "one); the checkpoint is hashed in full at every start");
+  });
   return {};
 }
 
@@ -196,9 +204,18 @@ FileHash checkpoint_sha256(const fs::path& path, bool verify) {
         path.string(), remembered, r.sha256);
   // Remember only a hash of a file that did not change while it was read, and had settled before (see
   // kHashCacheSettleSeconds).
+  // A file's times ahead of the clock by more than the settling time (a computer without a real-time clock,
+  // whose clock starts behind the files'): a write now would stamp it with an earlier time, so it is safe too.
   const auto settle_ns = static_cast<int64_t>(kHashCacheSettleSeconds * 1e9);
-  const bool settled = std::max(before.mtime_ns, before.ctime_ns) <= started_ns - settle_ns;
-  if (!cache.empty() && settled && file_identity(path) == before) remember(cache, key, before, r.sha256);
+  const int64_t newest = std::max(before.mtime_ns, before.ctime_ns);
+  const bool settled = newest <= started_ns - settle_ns || newest > started_ns + settle_ns;
+  if (!cache.empty() && settled && file_identity(path) == before)
+    remember(cache, key, before, r.sha256);
+  else if (!cache.empty() && !settled)
+    spdlog::debug(
+        "{}: written within {} s of now: its hash is not remembered (a same-tick rewrite could keep its "
+        "identity)",
+        path.string(), kHashCacheSettleSeconds);
   r.seconds = seconds_since(t0);
   return r;
 }
