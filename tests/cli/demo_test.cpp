@@ -627,6 +627,9 @@ TEST_F(DemoQuick, AlignRefusesADamagedRunNamingTheFile) {
          edit(run / "summary.json", [](io::json& j) { j["folds"][1]["fold"] = j["folds"][0]["fold"]; });
        },
        {"summary.json: fold 0 is listed twice"}},
+      {"fold-missing",
+       [&](const fs::path& run) { edit(run / "summary.json", [](io::json& j) { j["folds"].erase(4); }); },
+       {"summary.json: lists 4 folds, but the run has k = 5"}},
       {"hidden-huge",
        [&](const fs::path& run) {
          edit(run / "fold_0" / "config.json", [](io::json& j) { j["heads"]["hidden"] = 1000000000; });
