@@ -76,6 +76,11 @@ TEST(TrainConfig, WrongTypesAndRangesAreErrors) {
            {{{"schedule", "step"}}, "schedule"},
            {{{"rel_ang_loss", 1}}, "rel_ang_loss"},
            {{{"seed", -3}}, "seed"},
+           // Bounds far above any run: a typo is a message, not a 40 GB allocation or 10^12 epochs of bookkeeping.
+           {{{"hidden", 1000000000}}, "hidden"},
+           {{{"epochs", 1000000000000}}, "epochs"},
+           {{{"batch", int64_t{1} << 40}}, "batch"},
+           {{{"folds", 5000}}, "folds"},
        }) {
     auto msg = error_of([&j = j] { TrainConfig::from_json(j, "cfg"); });  // C++17: no capture of a binding
     EXPECT_NE(msg.find("cfg: field \"" + key + "\" must be "), std::string::npos) << j.dump() << " -> " << msg;

@@ -634,7 +634,13 @@ TEST_F(DemoQuick, AlignRefusesADamagedRunNamingTheFile) {
        [&](const fs::path& run) {
          edit(run / "fold_0" / "config.json", [](io::json& j) { j["heads"]["hidden"] = 1000000000; });
        },
-       {"fold_0/config.json: its heads", "hidden 1000000000", "parameters, but"}},
+       {"fold_0/config.json heads: field \"hidden\" must be at most 16384"}},
+      {"hidden-other",  // a plausible width that is not the weights file's
+       [&](const fs::path& run) {
+         edit(run / "fold_0" / "config.json",
+              [](io::json& j) { j["heads"]["hidden"] = 2 * j["heads"]["hidden"].get<int64_t>(); });
+       },
+       {"fold_0/config.json: its heads", "parameters, but"}},
       {"image-size-huge",
        [&](const fs::path& run) {
          edit(run / "fold_0" / "config.json", [](io::json& j) { j["store"]["image_size"] = {98000, 98000}; });

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -24,6 +25,7 @@
 #include "airalign/features/store.h"
 #include "airalign/io/image.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/model.h"
 #include "airalign/pipeline/extract.h"
 #include "crash_watch.h"
@@ -449,6 +451,31 @@ TEST_F(ExtractTest, OtherSettingsAreRefused) {
   EXPECT_NE(r.err.find("image_size"), std::string::npos) << r.err;
 }
 
+// A backbone that gives NaN (here one NaN in the encoder's final norm weight: a damaged checkpoint, or a dtype it
+// overflows in) is found at the first shard, before anything is written: every reader would refuse such a store,
+// after hours of extraction.
+TEST_F(ExtractTest, NonFiniteFeaturesStopTheRunAtTheFirstShard) {
+  test::TempDir work;
+  auto f = io::SafetensorsFile::open(weights());
+  io::NamedTensors ts;
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, io::tensor(*f, e.name).clone());
+  bool poisoned = false;
+  for (auto& [name, t] : ts)
+    if (name == "encoder.norm.weight") {
+      t.view(-1)[0] = std::nan("");
+      poisoned = true;
+    }
+  ASSERT_TRUE(poisoned);
+  const auto bad = work.str("nan.safetensors");
+  io::write_safetensors(bad, ts, f->metadata());
+  auto r = test::run_cli("extract --data " + shell_quote(root()) + " --weights " + shell_quote(bad) + " --config " +
+                         shell_quote(config()) + " --image-size 56 --dtype f32 --out " + shell_quote(work.str("s")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("the backbone gave NaN or infinite"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(work.path() / "s" / "shards") && !fs::is_empty(work.path() / "s" / "shards"))
+      << "a shard was written";
+}
+
 TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
   test::TempDir work;
   fs::copy(root(), work.str("data"), fs::copy_options::recursive);
@@ -487,6 +514,15 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
   setenv("SLURM_ARRAY_TASK_MIN", "4", 1);
   setenv("SLURM_ARRAY_TASK_COUNT", "3", 1);
   EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(1, 3));
+  // A stepped array (--array=0-6:2: tasks 0, 2, 4, 6): task 6 is the fourth of four workers (was rank 6 of 4).
+  setenv("SLURM_ARRAY_TASK_ID", "6", 1);
+  setenv("SLURM_ARRAY_TASK_MIN", "0", 1);
+  setenv("SLURM_ARRAY_TASK_STEP", "2", 1);
+  setenv("SLURM_ARRAY_TASK_COUNT", "4", 1);
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(3, 4));
+  setenv("SLURM_ARRAY_TASK_ID", "3", 1);  // not a task of this array
+  EXPECT_THROW(resolve_rank(std::nullopt), UsageError);
+  unsetenv("SLURM_ARRAY_TASK_STEP");
   unsetenv("SLURM_ARRAY_TASK_ID");
   unsetenv("SLURM_ARRAY_TASK_MIN");
   unsetenv("SLURM_ARRAY_TASK_COUNT");

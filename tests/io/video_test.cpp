@@ -165,6 +165,11 @@ TEST(Video, MissingOrForeignFilesAreClearErrors) {
   EXPECT_NE(e.find("cannot open as a video"), std::string::npos) << e;
   e = test::error_of([&] { VideoWriter w(tmp.str("no/such/dir/x.avi"), 16, 16, 10); });
   EXPECT_NE(e.find("x.avi"), std::string::npos) << e;
+  // OpenCV refuses below 1 frame/s after it has made the temp file: nothing may be left of it.
+  const auto before = test::count_files(tmp.path());
+  e = test::error_of([&] { VideoWriter w(tmp.str("slow.avi"), 16, 16, 0.5); });
+  EXPECT_NE(e.find("slow.avi: cannot open for writing"), std::string::npos) << e;
+  EXPECT_EQ(test::count_files(tmp.path()), before) << "a temp file was left beside slow.avi";
 }
 
 }  // namespace

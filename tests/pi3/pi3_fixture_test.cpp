@@ -5,10 +5,13 @@
 #include <gtest/gtest.h>
 #include <torch/version.h>
 
+#include <cmath>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <set>
 #include <sstream>
+#include <vector>
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
@@ -300,6 +303,39 @@ TEST(Pi3Layout, HostileConfigsAreRefusedNotOverflowedOrLooped) {
   auto deep = cfg;
   deep.decoder.depth = int64_t{1} << 40;  // would loop for hours
   EXPECT_THROW(checkpoint_layout(deep), airalign::Error);
+}
+
+// The config's own check refuses what would be allocated without bound or compute NaN without an error, naming the
+// field: `make-weights` builds the model from the config alone (an encoder depth of 10^9 grew memory by 1.2 GB/s; a
+// negative ln_eps gave a store of NaN features), and every loader runs the same check.
+TEST(Pi3ConfigCheck, SizesAboveAnyPi3AndBadEpsilonsAreRefusedNamingTheField) {
+  const auto cfg = Pi3Config::from_file(data_path("pi3_tiny/config.json"));
+  EXPECT_NO_THROW(cfg.validate("tiny"));
+  struct Case {
+    const char* fragment;
+    std::function<void(Pi3Config&)> edit;
+  };
+  const std::vector<Case> cases = {
+      {"encoder depth 1000000000 is above 1024", [](Pi3Config& c) { c.encoder.depth = 1000000000; }},
+      {"camera_decoder depth 5000 is above 1024", [](Pi3Config& c) { c.camera_decoder.depth = 5000; }},
+      {"encoder pos_embed_grid 100000 is above 16384", [](Pi3Config& c) { c.encoder.pos_embed_grid = 100000; }},
+      {"decoder num_register_tokens 1000000000 is above",
+       [](Pi3Config& c) { c.decoder.num_register_tokens = 1000000000; }},
+      {"encoder mlp_ratio must be above 0 and at most 64, got 1000000",
+       [](Pi3Config& c) { c.encoder.mlp_ratio = 1e6; }},
+      {"decoder mlp_ratio must be above 0", [](Pi3Config& c) { c.decoder.mlp_ratio = -1; }},
+      {"encoder ln_eps must be positive and finite, got -1", [](Pi3Config& c) { c.encoder.ln_eps = -1; }},
+      {"decoder ln_eps must be positive and finite, got 0", [](Pi3Config& c) { c.decoder.ln_eps = 0; }},
+      {"point_decoder qk_norm_eps must be positive and finite",
+       [](Pi3Config& c) { c.point_decoder.qk_norm_eps = std::nan(""); }},
+      {"encoder num_heads must be positive, got 0", [](Pi3Config& c) { c.encoder.num_heads = 0; }},
+      {"point_decoder depth must be positive, got 0", [](Pi3Config& c) { c.point_decoder.depth = 0; }},
+  };
+  for (const auto& k : cases) {
+    auto c = cfg;
+    k.edit(c);
+    test::expect_error([&] { c.validate("cfg.json"); }, "", {"cfg.json", k.fragment});
+  }
 }
 
 }  // namespace

@@ -131,6 +131,12 @@ void at_least_1(int64_t v, const char* key, const std::string& what) {
   if (v < 1) fail("{}: field \"{}\" must be at least 1, got {}", what, key, v);
 }
 
+// Bounds far above any sensible run (the paper: hidden 512, 550 epochs, batch 2048, 5 folds), so that a typo is a
+// message before a 40 GB allocation or per-epoch bookkeeping for 10^12 epochs.
+void at_most(int64_t v, int64_t limit, const char* key, const std::string& what) {
+  if (v > limit) fail("{}: field \"{}\" must be at most {}, got {}", what, key, limit, v);
+}
+
 }  // namespace
 
 const std::vector<std::string>& train_config_keys() {
@@ -144,6 +150,7 @@ const std::vector<std::string>& train_config_keys() {
 
 void TrainConfig::Heads::validate(const std::string& what) const {
   at_least_1(hidden, "hidden", what);
+  at_most(hidden, 16384, "hidden", what);
   one_of(activation, {"gelu", "gelu_tanh", "relu", "silu"}, "activation", what);
   one_of(heading_input, {"cam", "cam+pts"}, "heading_input", what);
   one_of(translation_input, {"cam+pts", "cam", "pts"}, "translation_input", what);
@@ -163,9 +170,13 @@ void TrainConfig::Loss::validate(const std::string& what) const {
 
 void TrainConfig::validate(const std::string& what) const {
   if (folds < 2) fail("{}: field \"folds\" must be at least 2 (K-fold cross-validation), got {}", what, folds);
+  at_most(folds, 1000, "folds", what);
   at_least_1(epochs, "epochs", what);
+  at_most(epochs, 1000000, "epochs", what);
   at_least_1(batch, "batch", what);
+  at_most(batch, int64_t{1} << 24, "batch", what);
   at_least_1(eval_batch, "eval_batch", what);
+  at_most(eval_batch, int64_t{1} << 24, "eval_batch", what);
   for (auto [v, k] :
        {std::pair{lr, "lr"}, std::pair{weight_decay, "weight_decay"}, std::pair{adam_beta1, "adam_beta1"},
         std::pair{adam_beta2, "adam_beta2"}, std::pair{adam_eps, "adam_eps"}, std::pair{lr_min, "lr_min"}})

@@ -26,7 +26,9 @@ void ApproachOptions::validate() const {
     if (v < 1 || v > 54) usage_fail("approach: {} {} must be an orbit frame, 1..54", name, v);
   if (start_frame == goal_frame) usage_fail("approach: the start and goal frames are both {}", goal_frame);
   if (frames < 2 || frames > 100000) usage_fail("approach: {} frames: expected 2..100000", frames);
-  if (!(fps > 0) || !std::isfinite(fps)) usage_fail("approach: fps {} must be > 0", fps);
+  // OpenCV's Motion-JPEG writer takes at least 1 frame/s.
+  if (!(fps >= 1) || !std::isfinite(fps) || fps > 1000)
+    usage_fail("approach: --approach-fps {} must be between 1 and 1000 frames per second", fps);
   if (image_size < 16 || image_size > 8192) usage_fail("approach: image size {} must be 16..8192", image_size);
   if (supersample < 1 || supersample > 8) usage_fail("approach: supersample {} must be 1..8", supersample);
   if (image_format != "pairuav" && image_format != "ppm")

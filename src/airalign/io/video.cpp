@@ -172,13 +172,20 @@ VideoWriter::VideoWriter(const std::string& path, int width, int height, double 
   // The temp name keeps the .avi extension: OpenCV picks the container by it.
   m.temp = temp_path_for(path).string() + ".avi";
   bool ok = false;
+  std::string why;
   try {
     ok = m.writer.open(m.temp, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), fps,
                        cv::Size(width, height), true);
   } catch (const cv::Exception& e) {
-    fail("{}: cannot open for writing a video: {}", path, e.what());
+    why = e.what();
   }
-  if (!ok) fail("{}: cannot open for writing a Motion-JPEG video", path);
+  if (!ok) {
+    // The constructor fails, so no destructor removes what OpenCV may have created.
+    m.writer.release();
+    std::error_code ec;
+    std::filesystem::remove(m.temp, ec);
+    fail("{}: cannot open for writing a Motion-JPEG video{}", path, why.empty() ? "" : ": " + why);
+  }
 }
 
 VideoWriter::~VideoWriter() {

@@ -245,13 +245,19 @@ json Pi3Config::to_json() const {
   };
 }
 
+namespace {
+// Bounds far above any π³ size, so that a hostile config is refused instead of allocated.
+constexpr int64_t kMaxDepth = 1024, kMaxWidth = 16384;
+constexpr double kMaxMlpRatio = 64;
+}  // namespace
+
 void Pi3Config::validate(const std::string& what) const {
-  auto positive = [&](int64_t v, const char* name) {
+  auto positive = [&](int64_t v, const std::string& name) {
     if (v <= 0) fail("{}: {} must be positive, got {}", what, name, v);
   };
   auto heads_ok = [&](int64_t dim, int64_t heads, const char* name, bool rope) {
-    positive(dim, name);
-    positive(heads, name);
+    positive(dim, std::string(name) + " dim");
+    positive(heads, std::string(name) + " num_heads");
     if (dim % heads != 0) fail("{}: {} dim {} is not divisible by its {} heads", what, name, dim, heads);
     if (rope && (dim / heads) % 4 != 0)
       fail("{}: {} head dim {} must be a multiple of 4 for 2D RoPE", what, name, dim / heads);
@@ -282,8 +288,8 @@ void Pi3Config::validate(const std::string& what) const {
   for (auto [td, name] : {std::pair{&point_decoder, "point_decoder"}, std::pair{&conf_decoder, "conf_decoder"},
                           std::pair{&camera_decoder, "camera_decoder"}}) {
     heads_ok(td->embed_dim, td->num_heads, name, true);
-    positive(td->depth, name);
-    positive(td->out_dim, name);
+    positive(td->depth, std::string(name) + " depth");
+    positive(td->out_dim, std::string(name) + " out_dim");
     if (td->in_dim != dec_out)
       fail("{}: {} in_dim {} must equal the decoder output width {} (dim x concat_last_n)", what, name, td->in_dim,
            dec_out);
@@ -302,6 +308,43 @@ void Pi3Config::validate(const std::string& what) const {
   if (camera_head.num_res_blocks < 0) fail("{}: camera_head num_res_blocks must be >= 0", what);
   for (double s : image_std)
     if (!(s > 0)) fail("{}: image_std values must be positive", what);
+  // Norm epsilons: a negative or non-finite one turns every feature into NaN without an error.
+  for (auto [eps, name] :
+       {std::pair{encoder.ln_eps, "encoder ln_eps"}, std::pair{decoder.ln_eps, "decoder ln_eps"},
+        std::pair{decoder.qk_norm_eps, "decoder qk_norm_eps"}, std::pair{point_decoder.ln_eps, "point_decoder ln_eps"},
+        std::pair{point_decoder.qk_norm_eps, "point_decoder qk_norm_eps"},
+        std::pair{conf_decoder.ln_eps, "conf_decoder ln_eps"},
+        std::pair{conf_decoder.qk_norm_eps, "conf_decoder qk_norm_eps"},
+        std::pair{camera_decoder.ln_eps, "camera_decoder ln_eps"},
+        std::pair{camera_decoder.qk_norm_eps, "camera_decoder qk_norm_eps"}})
+    if (!(eps > 0 && std::isfinite(eps))) fail("{}: {} must be positive and finite, got {}", what, name, eps);
+  for (auto [r, name] :
+       {std::pair{encoder.mlp_ratio, "encoder mlp_ratio"}, std::pair{decoder.mlp_ratio, "decoder mlp_ratio"},
+        std::pair{point_decoder.mlp_ratio, "point_decoder mlp_ratio"},
+        std::pair{conf_decoder.mlp_ratio, "conf_decoder mlp_ratio"},
+        std::pair{camera_decoder.mlp_ratio, "camera_decoder mlp_ratio"}})
+    if (!(r > 0 && r <= kMaxMlpRatio))
+      fail("{}: {} must be above 0 and at most {}, got {}", what, name, kMaxMlpRatio, r);
+  // Sizes far above any π³ (the published one: 1024 wide, depths 24 / 36 / 5), refused before anything is built
+  // from them: a depth of 10^9 would otherwise allocate block after block until memory runs out.
+  for (auto [v, name] :
+       {std::pair{encoder.depth, "encoder depth"}, std::pair{decoder.depth, "decoder depth"},
+        std::pair{point_decoder.depth, "point_decoder depth"}, std::pair{conf_decoder.depth, "conf_decoder depth"},
+        std::pair{camera_decoder.depth, "camera_decoder depth"},
+        std::pair{camera_head.num_res_blocks, "camera_head num_res_blocks"}})
+    if (v > kMaxDepth) fail("{}: {} {} is above {} (no π³ is that deep)", what, name, v, kMaxDepth);
+  for (auto [v, name] :
+       {std::pair{encoder.embed_dim, "encoder embed_dim"},
+        std::pair{point_decoder.embed_dim, "point_decoder embed_dim"},
+        std::pair{conf_decoder.embed_dim, "conf_decoder embed_dim"},
+        std::pair{camera_decoder.embed_dim, "camera_decoder embed_dim"},
+        std::pair{point_decoder.out_dim, "point_decoder out_dim"},
+        std::pair{conf_decoder.out_dim, "conf_decoder out_dim"},
+        std::pair{camera_decoder.out_dim, "camera_decoder out_dim"}, std::pair{patch_size, "patch_size"},
+        std::pair{encoder.pos_embed_grid, "encoder pos_embed_grid"},
+        std::pair{encoder.num_register_tokens, "encoder num_register_tokens"},
+        std::pair{decoder.num_register_tokens, "decoder num_register_tokens"}})
+    if (v > kMaxWidth) fail("{}: {} {} is above {} (no π³ is that wide)", what, name, v, kMaxWidth);
 }
 
 }  // namespace airalign::pi3

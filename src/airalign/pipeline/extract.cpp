@@ -81,18 +81,38 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
                                                         {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"},
                                                         {"PMI_RANK", "PMI_SIZE"},
                                                         {"RANK", "WORLD_SIZE"}};  // torchrun
+    const char* taken = nullptr;
     for (auto [r, s] : vars) {
-      if (!env(r).empty() && !env(s).empty() && parse(env(s), s) > 1) {
-        rank = parse(env(r), r);
-        world = parse(env(s), s);
-        break;
+      // A rank without its count (or the reverse) is no launcher's doing: said, not taken as one worker silently.
+      if (env(r).empty() != env(s).empty())
+        spdlog::warn("extract: {} is set but {} is not: ignored (this worker extracts as if alone; pass --shard i/N)",
+                     env(r).empty() ? s : r, env(r).empty() ? r : s);
+      if (env(r).empty() || env(s).empty() || parse(env(s), s) <= 1) continue;
+      if (taken) {
+        spdlog::warn("extract: {} / {} are set too; {} is used (docs/cluster.md)", r, s, taken);
+        continue;
       }
+      rank = parse(env(r), r);
+      world = parse(env(s), s);
+      taken = r;
     }
-    // A Slurm job array whose tasks are single processes: one array task per worker.
+    // A Slurm job array whose tasks are single processes: one array task per worker. A stepped array (--array
+    // 0-6:2) numbers its tasks MIN, MIN + STEP, ...: the worker is the task's position in that sequence.
     if (world == 1 && !env("SLURM_ARRAY_TASK_ID").empty() && !env("SLURM_ARRAY_TASK_COUNT").empty()) {
       int first = env("SLURM_ARRAY_TASK_MIN").empty() ? 0 : parse(env("SLURM_ARRAY_TASK_MIN"), "SLURM_ARRAY_TASK_MIN");
-      rank = parse(env("SLURM_ARRAY_TASK_ID"), "SLURM_ARRAY_TASK_ID") - first;
+      int step =
+          env("SLURM_ARRAY_TASK_STEP").empty() ? 1 : parse(env("SLURM_ARRAY_TASK_STEP"), "SLURM_ARRAY_TASK_STEP");
+      if (step < 1) usage_fail("SLURM_ARRAY_TASK_STEP is {}: must be at least 1", step);
+      const int offset = parse(env("SLURM_ARRAY_TASK_ID"), "SLURM_ARRAY_TASK_ID") - first;
+      if (offset % step != 0)
+        usage_fail("SLURM_ARRAY_TASK_ID {} is not MIN {} plus a multiple of STEP {}: not a task of this array",
+                   offset + first, first, step);
+      rank = offset / step;
       world = parse(env("SLURM_ARRAY_TASK_COUNT"), "SLURM_ARRAY_TASK_COUNT");
+    } else if (world == 1 && env("SLURM_ARRAY_TASK_ID").empty() != env("SLURM_ARRAY_TASK_COUNT").empty()) {
+      spdlog::warn(
+          "extract: only one of SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT is set: ignored (pass --shard "
+          "i/N)");
     }
     // A Kubernetes Indexed Job: its pods get JOB_COMPLETION_INDEX, but not the Job's completion count, which the
     // pod template passes as JOB_COMPLETIONS (docs/cluster.md). Without it the worker count would be a guess.
@@ -384,6 +404,16 @@ void write_shard(const data::PairIndex& index, const StoreSpec& spec, StoreWrite
     d.heading = at::tensor(hs, at::kDouble).reshape({n});
     d.range = at::tensor(rs, at::kDouble).reshape({n});
   }
+  // Every reader refuses a shard holding NaN or infinity: found at the first shard, not after hours of extraction
+  // (a backbone that overflows in the store's dtype, a config with a bad norm epsilon). The check is on the values
+  // as stored.
+  const auto st = spec.store_dtype == "f16" ? at::kHalf : at::kFloat;
+  for (const auto& [name, t] : {std::pair<const char*, const at::Tensor&>{"f_cam", d.f_cam}, {"f_pts", d.f_pts}})
+    if (n && !at::isfinite(t.to(st)).all().item<bool>())
+      fail(
+          "{}: shard {}: the backbone gave NaN or infinite {} (as {}): nothing written; check the checkpoint and "
+          "its config",
+          store.dir(), d.name, name, c10::toString(st));
   store.write_shard(d);
   write_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(clock::now() - t_start).count();
 }
