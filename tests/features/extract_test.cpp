@@ -476,6 +476,29 @@ TEST_F(ExtractTest, NonFiniteFeaturesStopTheRunAtTheFirstShard) {
       << "a shard was written";
 }
 
+// --out naming someone's folder (files, no manifest.json): refused, nothing in it touched. A first run killed before
+// its manifest (its pairs.tsv and an empty shards/) is taken up again.
+TEST_F(ExtractTest, AFolderThatIsNoStoreIsLeftUntouched) {
+  test::TempDir work;
+  const auto mine = work.path() / "mine";
+  fs::create_directories(mine);
+  test::write_file(mine / "pairs.tsv", "my own table\n");
+  test::write_file(mine / "notes.txt", "keep me");
+  auto r = test::run_cli(extract_args(mine.string()));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("not a feature store (no manifest.json) and not empty"), std::string::npos) << r.err;
+  EXPECT_EQ(test::slurp(mine / "pairs.tsv"), "my own table\n");
+  EXPECT_EQ(test::slurp(mine / "notes.txt"), "keep me");
+  EXPECT_FALSE(fs::exists(mine / "shards"));
+  // What a run killed between its pairs.tsv and its manifest leaves: resumed to the reference store.
+  const auto killed = work.path() / "killed";
+  fs::create_directories(killed / "shards");
+  fs::copy_file(fs::path(ref_store()) / "pairs.tsv", killed / "pairs.tsv");
+  r = test::run_cli(extract_args(killed.string(), "--shard-pairs 2"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(test::slurp(killed / "manifest.json"), test::slurp(fs::path(ref_store()) / "manifest.json"));
+}
+
 TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
   test::TempDir work;
   fs::copy(root(), work.str("data"), fs::copy_options::recursive);

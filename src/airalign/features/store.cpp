@@ -1,8 +1,8 @@
 #include "airalign/features/store.h"
 
 #include <ATen/ATen.h>
-#include <torch/version.h>
 #include <spdlog/spdlog.h>
+#include <torch/version.h>
 
 #include <algorithm>
 #include <cstring>
@@ -63,8 +63,37 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
   std::sort(spec_.pairs.begin(), spec_.pairs.end(),
             [](const PairRow& a, const PairRow& b) { return a.pair_index < b.pair_index; });
   spec_.fingerprint_value = spec_.fingerprint();
-  fs::create_directories(fs::path(dir_) / "shards");
   auto mp = manifest_path(dir_);
+  // A folder without a manifest is written into only when nothing in it could be lost: empty, or what a first run
+  // killed before its manifest leaves (its temp files, an empty shards/, the very pairs.tsv this store writes).
+  // Anything else is someone's folder: refused, untouched (pairs.tsv was overwritten before).
+  std::error_code ec;
+  if (!fs::exists(mp, ec) && fs::is_directory(dir_, ec)) {
+    const auto foreign = [&](const std::string& what) {
+      fail(
+          "{}: not a feature store (no manifest.json) and not empty ({}): refusing to write into it; use another "
+          "--out, or empty it",
+          dir_, what);
+    };
+    std::string tsv;
+    for (const auto& e : fs::directory_iterator(dir_)) {
+      const std::string n = e.path().filename().string();
+      if (n.rfind(".pairs.tsv.tmp.", 0) == 0 || n.rfind(".manifest.json.tmp.", 0) == 0) continue;
+      if (n == "shards" && e.is_directory()) {
+        for (const auto& sh : fs::directory_iterator(e.path()))
+          if (sh.path().filename().string().find(".tmp.") == std::string::npos)
+            foreign("shards/" + sh.path().filename().string());
+        continue;
+      }
+      if (n == "pairs.tsv") {
+        if (tsv.empty()) tsv = pairs_tsv(spec_);
+        if (read_file(e.path().string()) == tsv) continue;
+        foreign("a pairs.tsv of other pairs");
+      }
+      foreign(n);
+    }
+  }
+  fs::create_directories(fs::path(dir_) / "shards");
   if (fs::exists(mp)) {
     StoreSpec old = read_manifest(dir_);
     if (old.settings() != spec_.settings() || old.fp() != spec_.fp()) {
@@ -135,10 +164,10 @@ void StoreWriter::write_shard(const ShardData& d) const {
     ts.emplace_back("range", d.range.to(at::kCPU, at::kDouble));
   }
   auto path = shard_path(dir_, d.name);
-  std::map<std::string, std::string> meta = {
-      {"fingerprint", spec_.fp()}, {"shard", d.name},     {"scene", plan->scene},
-      {"skipped", sk_j.dump()},    {"device", d.device}, {"compute_dtype", spec_.compute_dtype},
-      {"libtorch", TORCH_VERSION}};
+  std::map<std::string, std::string> meta = {{"fingerprint", spec_.fp()}, {"shard", d.name},
+                                             {"scene", plan->scene},      {"skipped", sk_j.dump()},
+                                             {"device", d.device},        {"compute_dtype", spec_.compute_dtype},
+                                             {"libtorch", TORCH_VERSION}};
 #if AIRALIGN_HAVE_OPENSSL
   {
     // The checksum is computed from the encoded bytes, exactly as a reader will see them.
