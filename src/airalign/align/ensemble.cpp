@@ -66,9 +66,11 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
   const auto& folds = io::require_field(summary, "folds", summary_path);
   if (!folds.is_array() || folds.empty()) fail("{}: \"folds\" must be a non-empty list", summary_path);
   // A finished run lists each of its k folds: fewer would silently average fewer models.
-  if (summary.contains("k") && io::require_int(summary, "k", summary_path) != static_cast<int64_t>(folds.size()))
-    fail("{}: lists {} folds, but the run has k = {} (a damaged summary)", summary_path, folds.size(),
-         io::require_int(summary, "k", summary_path));
+  if (summary.contains("k")) {
+    const int64_t k = io::require_int(summary, "k", summary_path);
+    if (k != static_cast<int64_t>(folds.size()))
+      fail("{}: lists {} folds, but the run has k = {} (a damaged summary)", summary_path, folds.size(), k);
+  }
   std::set<int64_t> listed;
   for (const auto& f : folds) {
     const int64_t fold_n = io::require_int(f, "fold", summary_path);

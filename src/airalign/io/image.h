@@ -23,6 +23,10 @@ inline std::string resize_method_name(ResizeMethod m) {
   return to_string(m);
 }
 
+// The largest side images are resized to for π³: the bound of extract's, pi3's and reconstruct's --image-size, and
+// of the image_size a training store records.
+inline constexpr int64_t kMaxImageSide = 14000;
+
 struct ImageSize {
   int64_t height = 0, width = 0;
 };

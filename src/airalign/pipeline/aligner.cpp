@@ -27,9 +27,6 @@ using nlohmann::json;
 
 namespace {
 
-// The largest image side a training store can record: extract's --image-size bound.
-constexpr int64_t kMaxImageSide = 14000;
-
 double ms_since(std::chrono::steady_clock::time_point& t0) {
   auto now = std::chrono::steady_clock::now();
   double ms = std::chrono::duration<double, std::milli>(now - t0).count();
@@ -81,8 +78,8 @@ Aligner Aligner::load(const AlignerOptions& o) {
   const auto side = [&](size_t i) {
     return isz.is_array() && isz.size() == 2 && isz[i].is_number_integer() ? isz[i].get<int64_t>() : int64_t{0};
   };
-  if (side(0) < 1 || side(1) < 1 || side(0) > kMaxImageSide || side(1) > kMaxImageSide)
-    fail("{}: field \"image_size\" must be [height, width], each 1 to {} pixels, got {}", what, kMaxImageSide,
+  if (side(0) < 1 || side(1) < 1 || side(0) > io::kMaxImageSide || side(1) > io::kMaxImageSide)
+    fail("{}: field \"image_size\" must be [height, width], each 1 to {} pixels, got {}", what, io::kMaxImageSide,
          isz.dump());
   const io::ImageSize size{side(0), side(1)};
   const Resize resize = io::require_choice(info, "resize_method", what, parse_resize);

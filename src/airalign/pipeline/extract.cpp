@@ -226,8 +226,9 @@ void ExtractOptions::validate() const {
   if (data_root.empty()) usage_fail("extract: --data is required (the PairUAV root)");
   if (weights.empty()) usage_fail("extract: --weights is required (the pi3 checkpoint)");
   if (out.empty()) usage_fail("extract: --out is required (the feature store folder)");
-  if (image_size < 14 || image_size % 14 != 0 || image_size > 14 * 1000)
-    usage_fail("extract: --image-size {}: must be a multiple of 14 (the patch size), 14..14000", image_size);
+  if (image_size < 14 || image_size % 14 != 0 || image_size > io::kMaxImageSide)
+    usage_fail("extract: --image-size {}: must be a multiple of 14 (the patch size), 14..{}", image_size,
+               io::kMaxImageSide);
   if (batch < 0) usage_fail("extract: --batch {}: must be at least 1 (or auto)", batch);
   if (loader_threads < 0 || loader_threads > 256)
     usage_fail("extract: --loader-threads {}: must be 0 (auto) .. 256", loader_threads);

@@ -35,7 +35,8 @@ at::Tensor load_images_arg(const std::vector<std::string>& paths, int64_t size, 
   if (paths.empty()) usage_fail("--images needs at least one image");
   // The bound extract has (0 keeps each image's own size; π³ then checks its patch multiple): a typo must not size
   // a 235 GB resize.
-  if (size < 0 || size > 14000) usage_fail("--image-size {}: must be 1..14000, or 0 for the images' own size", size);
+  if (size < 0 || size > io::kMaxImageSide)
+    usage_fail("--image-size {}: must be 1..{}, or 0 for the images' own size", size, io::kMaxImageSide);
   std::vector<at::Tensor> views;
   for (const auto& p : paths) views.push_back(io::load_image(p, {size, size}, resize));
   return at::stack(views).unsqueeze(0);  // [1, N, 3, H, W]
