@@ -24,6 +24,7 @@
 #include "airalign/features/extract.h"
 #include "airalign/features/store.h"
 #include "airalign/io/image.h"
+#include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
 #include "airalign/io/safetensors_file.h"
 #include "airalign/pi3/model.h"
@@ -478,6 +479,35 @@ TEST_F(ExtractTest, NonFiniteFeaturesStopTheRunAtTheFirstShard) {
 
 // --out naming someone's folder (files, no manifest.json): refused, nothing in it touched. A first run killed before
 // its manifest (its pairs.tsv and an empty shards/) is taken up again.
+// The input size is a multiple of the checkpoint's own patch size, not of π³'s 14: a model with patch 8 extracts at
+// 40 (which 14 does not divide) and refuses 42 (which it does), naming the weights.
+TEST_F(ExtractTest, TheImageSizeFollowsTheCheckpointsPatchSize) {
+  test::TempDir work;
+  auto cfg = io::read_json_file(config());
+  cfg["patch_size"] = 8;
+  cfg["point_head"]["patch_size"] = 8;
+  cfg["conf_head"]["patch_size"] = 8;
+  cfg["encoder"]["img_size"] = 8 * cfg["encoder"]["pos_embed_grid"].get<int64_t>();
+  test::write_file(work.path() / "c8.json", cfg.dump());
+  auto r = test::run_cli("make-weights --config " + shell_quote(work.str("c8.json")) + " --out " +
+                         shell_quote(work.str("w8.safetensors")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto args = [&](int size, const std::string& out) {
+    return "extract --data " + shell_quote(root()) + " --weights " + shell_quote(work.str("w8.safetensors")) +
+           " --config " + shell_quote(work.str("c8.json")) + " --out " + shell_quote(work.str(out)) + " --image-size " +
+           std::to_string(size) + " --dtype f32 --device " + test::device_flag();
+  };
+  r = test::run_cli(args(40, "s40"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(io::read_json_file(work.str("s40/manifest.json"))["image_size"], io::json::array({40, 40}));
+  r = test::run_cli(args(42, "s42"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--image-size 42 is not a multiple of the patch size 8 of " + work.str("w8.safetensors")),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(work.path() / "s42"));
+}
+
 TEST_F(ExtractTest, AFolderThatIsNoStoreIsLeftUntouched) {
   test::TempDir work;
   const auto mine = work.path() / "mine";

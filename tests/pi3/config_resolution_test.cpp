@@ -12,9 +12,9 @@
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/layout.h"
 #include "airalign/pi3/model.h"
-#include "airalign/pi3/config_resolve.h"
 #include "test_util.h"
 
 namespace airalign::pi3 {
@@ -198,6 +198,17 @@ TEST(Pi3ConfigResolution, TheConfigReaderRefusesUnknownAndMissingKeys) {
   j.erase("rope");
   msg = error_of([&] { Pi3Config::from_json(j, "c.json"); });
   EXPECT_NE(msg.find("rope"), std::string::npos) << msg;
+  // The position table's grid times the patch is the encoder's img_size: a patch size changed alone is refused by
+  // name (make-weights wrote a checkpoint that its own config then did not fit), changed with img_size it is read.
+  j = base;
+  j["patch_size"] = 8;
+  j["point_head"]["patch_size"] = 8;
+  j["conf_head"]["patch_size"] = 8;
+  msg = error_of([&] { Pi3Config::from_json(j, "c.json"); });
+  EXPECT_NE(msg.find("c.json: encoder img_size 518 must be pos_embed_grid 37 x patch_size 8 = 296"), std::string::npos)
+      << msg;
+  j["encoder"]["img_size"] = 296;
+  EXPECT_EQ(Pi3Config::from_json(j, "c.json").patch_size, 8);
   j = base;
   j["surprise"] = 1;
   msg = error_of([&] { Pi3Config::from_json(j, "c.json"); });

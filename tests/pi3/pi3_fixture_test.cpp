@@ -275,6 +275,7 @@ TEST(Pi3Layout, TorchFreeLayoutEqualsTheModelForEveryConfigSwitch) {
     j["point_head"]["patch_size"] = 8;
     j["conf_head"]["patch_size"] = 8;
     j["encoder"]["pos_embed_grid"] = 5;
+    j["encoder"]["img_size"] = 40;
   });
   variants.emplace_back("small preset", Pi3Config::small().to_json());
   for (const auto& [label, j] : variants) {

@@ -26,7 +26,9 @@ void setup_extract(CLI::App& app) {
   add_verify_weights_flag(c, o->verify_weights);
   add_pi3_config_flag(c, o->config);
   c->add_option("--out", o->out, "feature store folder (created, or resumed)")->required();
-  c->add_option("--image-size", o->image_size, "square input size (multiple of 14)")->capture_default_str();
+  c->add_option("--image-size", o->image_size,
+                "square input size (a multiple of the backbone's patch size: 14 for pi3)")
+      ->capture_default_str();
   add_resize_flag(c, o->resize);
   add_dtype_flag(c, o->dtype);
   add_typed_flag(

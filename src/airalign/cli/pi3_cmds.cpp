@@ -29,7 +29,7 @@ void setup_pi3(CLI::App& app) {
   auto* in = c->add_option("--input", o->input, "safetensors with key `images` [B, N, 3, H, W] in [0, 1]");
   auto* im = c->add_option("--images", o->images, "image files, one view each (one view-set)");
   in->excludes(im);
-  c->add_option("--image-size", o->image_size, "square size images are resized to (multiple of 14)")
+  c->add_option("--image-size", o->image_size, "square size images are resized to (a multiple of the patch size)")
       ->capture_default_str();
   add_resize_flag(c, o->resize);
   c->add_option("--dump", o->dump, "output safetensors of intermediates and outputs")->required();
@@ -66,7 +66,7 @@ void setup_reconstruct(CLI::App& app) {
   add_model_options(c, o->model);
   c->add_option("--images", o->images, "two or more views of one scene")->required();
   c->add_option("--out", o->out, "output folder (points.ply, cameras.json)")->required();
-  c->add_option("--image-size", o->image_size, "square size images are resized to (multiple of 14)")
+  c->add_option("--image-size", o->image_size, "square size images are resized to (a multiple of the patch size)")
       ->capture_default_str();
   add_resize_flag(c, o->resize);
   c->add_option("--conf-threshold", o->conf_threshold, "keep points with sigmoid(conf) above this")

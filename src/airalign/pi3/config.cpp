@@ -345,6 +345,11 @@ void Pi3Config::validate(const std::string& what) const {
         std::pair{encoder.num_register_tokens, "encoder num_register_tokens"},
         std::pair{decoder.num_register_tokens, "decoder num_register_tokens"}})
     if (v > kMaxWidth) fail("{}: {} {} is above {} (no π³ is that wide)", what, name, v, kMaxWidth);
+  // The position table is one entry per patch of an img_size square: a config that changes one of the three must
+  // change the others (make-weights would write a table that its own config then contradicts).
+  if (encoder.img_size != encoder.pos_embed_grid * patch_size)
+    fail("{}: encoder img_size {} must be pos_embed_grid {} x patch_size {} = {}", what, encoder.img_size,
+         encoder.pos_embed_grid, patch_size, encoder.pos_embed_grid * patch_size);
 }
 
 }  // namespace airalign::pi3

@@ -226,8 +226,9 @@ void ExtractOptions::validate() const {
   if (data_root.empty()) usage_fail("extract: --data is required (the PairUAV root)");
   if (weights.empty()) usage_fail("extract: --weights is required (the pi3 checkpoint)");
   if (out.empty()) usage_fail("extract: --out is required (the feature store folder)");
-  if (image_size < 14 || image_size % 14 != 0 || image_size > io::kMaxImageSide)
-    usage_fail("extract: --image-size {}: must be a multiple of 14 (the patch size), 14..{}", image_size,
+  // A multiple of the backbone's patch size too: checked once the checkpoint's config is known (run_extract).
+  if (image_size < 1 || image_size > io::kMaxImageSide)
+    usage_fail("extract: --image-size {}: must be 1..{} (and a multiple of the backbone's patch size)", image_size,
                io::kMaxImageSide);
   if (batch < 0) usage_fail("extract: --batch {}: must be at least 1 (or auto)", batch);
   if (loader_threads < 0 || loader_threads > 256)
@@ -467,6 +468,9 @@ ExtractSummary run_extract(const ExtractOptions& o) {
   spdlog::info("extract: pi3 {} ({} parameters on the feature path, {} left unloaded; config {}), {} on {}", o.weights,
                loaded.stats.parameters, loaded.stats.skipped_parameters, loaded.config.source, dtype_name(dtype),
                device.str());
+  if (const int64_t p = loaded.config.config.patch_size; o.image_size % p != 0)
+    usage_fail("extract: --image-size {} is not a multiple of the patch size {} of {} (config {})", o.image_size, p,
+               o.weights, loaded.config.source);
   FeatureExtractor fx(loaded.model, {o.image_size, o.image_size}, resize);
   const int64_t batch = o.batch > 0 ? o.batch : auto_batch(fx);
   sum.batch = batch;
