@@ -258,6 +258,15 @@ void SnapPairUavPutsEveryPredictionOnTheLegalGrid() {
   if (cont.contains("metrics")) {  // snapping the learnt predictions can only help on this grid-valued data
     EXPECT_LE(info["metrics"]["score"].get<double>(), cont["metrics"]["score"].get<double>());
   }
+  // A σ that is infinite (or NaN) would drop its term from the cost without a word: refused, nothing written.
+  for (const char* bad : {"--snap-sigma-heading inf", "--snap-sigma-range nan", "--snap-sigma-range -1"}) {
+    r = test::run_cli("predict --device " + test::device_flag() + " --snap pairuav " + bad + " --features " +
+                      shell_quote(g->store) + " --model " + shell_quote(g->run) + " --out " +
+                      shell_quote(out + "_bad"));
+    EXPECT_EQ(r.exit_code, 2) << bad;
+    EXPECT_NE(r.err.find("must be finite and >= 0"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(out + "_bad"));
+  }
 }
 
 void PredictRefusesAStoreWithGaps() {

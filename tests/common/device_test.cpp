@@ -73,6 +73,21 @@ TEST(Info, JsonIsOneObjectWithTheDocumentedKeys) {
   EXPECT_NE(t.out.find("libtorch " + j["libtorch"].get<std::string>()), std::string::npos) << t.out;
 }
 
+// A thread count that cannot be used is said and left out (the user believed it in force); a usable one is taken.
+TEST(Threads, AnUnusableCountIsSaidAndIgnored) {
+  for (const char* bad : {"two", "0", "-3", "4096", "99999999999999999999", "2,1"}) {
+    auto r = test::run_cli("info --json", std::string("OMP_NUM_THREADS= AIRALIGN_THREADS=") + test::shell_quote(bad));
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.err.find("AIRALIGN_THREADS=\"" + std::string(bad) + "\" is not a thread count from 1 to 4095: ignored"),
+              std::string::npos)
+        << r.err;
+  }
+  auto r = test::run_cli("info --json", "OMP_NUM_THREADS= AIRALIGN_THREADS=1");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("not a thread count"), std::string::npos) << r.err;
+  EXPECT_EQ(io::parse_json_strict(r.out, "info --json stdout")["threads"]["intra_op"], 1);
+}
+
 TEST(CudaBuild, LibtorchCudaIsLinkedExactlyInTheCudaBuild) {
   const std::string torch_bin = std::string(AIRALIGN_CLI) + "-torch";
   const auto needed = run_command("readelf -d " + test::shell_quote(torch_bin) + " 2>&1");

@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cctype>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -33,8 +34,12 @@ int env_int(const char* name) {
   const char* v = std::getenv(name);
   if (!v || !*v) return 0;
   char* end = nullptr;
+  errno = 0;
   long n = std::strtol(v, &end, 10);
-  return (end && *end == '\0' && n > 0 && n < 4096) ? static_cast<int>(n) : 0;
+  if (errno == 0 && end && *end == '\0' && n > 0 && n < 4096) return static_cast<int>(n);
+  // Said, not dropped without a word: a user who set it believes it is in force (called once per process).
+  spdlog::warn("{}=\"{}\" is not a thread count from 1 to 4095: ignored, the threads follow the free cores", name, v);
+  return 0;
 }
 }  // namespace
 

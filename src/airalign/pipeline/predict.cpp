@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cmath>
 #include <cstdlib>
 
 #include <filesystem>
@@ -148,8 +149,10 @@ void PredictOptions::validate() const {
   if (features.empty()) usage_fail("predict: --features is required (the feature store)");
   if (model.empty()) usage_fail("predict: --model is required (the training run folder)");
   if (out.empty()) usage_fail("predict: --out is required (the output folder)");
-  if (!(snap_options.sigma_heading_deg >= 0) || !(snap_options.sigma_range_m >= 0))
-    usage_fail("predict: --snap-sigma-heading / --snap-sigma-range must be >= 0 (0: the run's held-out RMS errors)");
+  for (auto [v, name] : {std::pair{snap_options.sigma_heading_deg, "--snap-sigma-heading"},
+                         std::pair{snap_options.sigma_range_m, "--snap-sigma-range"}})
+    if (!(v >= 0) || !std::isfinite(v))  // inf would weigh that term to nothing: a snap by the other alone
+      usage_fail("predict: {} {}: must be finite and >= 0 (0: the run's held-out RMS errors)", name, v);
   if (batch < 1) usage_fail("predict: --batch {}: must be at least 1", batch);
 }
 
@@ -166,9 +169,12 @@ PredictResult run_predict(const PredictOptions& o) {
   SnapOptions snap = o.snap_options;
   if (o.snap == PredictOptions::Snap::PairUAV && (snap.sigma_heading_deg <= 0 || snap.sigma_range_m <= 0)) {
     const auto& rms = ens.summary().value("heldout_rms", json::object());
-    if (!rms.contains("heading_deg") || !rms.contains("range_m"))
+    const auto usable = [&](const char* key) {
+      return rms.contains(key) && rms[key].is_number() && std::isfinite(rms[key].get<double>());
+    };
+    if (!usable("heading_deg") || !usable("range_m"))
       fail(
-          "{}: summary.json has no held-out RMS errors to weigh the snap cost; give --snap-sigma-heading and "
+          "{}: summary.json has no finite held-out RMS errors to weigh the snap cost; give --snap-sigma-heading and "
           "--snap-sigma-range",
           o.model);
     // a perfect held-out fit would give 0: keep the cost finite
