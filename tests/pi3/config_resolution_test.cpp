@@ -165,7 +165,7 @@ TEST(Pi3ConfigResolution, AGivenConfigIsCheckedAgainstTheShapesAndBuffers) {
                                           "decoder.depth: the config says 6, the "
                                           "checkpoint's shapes give 4"},
                                          {"decoder", "num_heads", 8, "decoder.num_heads"},
-                                         {"encoder", "num_register_tokens", 0, "encoder.num_register_tokens"},
+                                         {"encoder", "num_register_tokens", 2, "encoder.num_register_tokens"},
                                          {"encoder", "pos_embed_grid", 16, "encoder.pos_embed_grid"},
                                          {"camera_head", "num_res_blocks", 1, "camera_head.num_res_blocks"},
                                          {"", "image_mean", io::json::array({0.5, 0.5, 0.5}), "image_mean"}}) {
@@ -182,6 +182,56 @@ TEST(Pi3ConfigResolution, AGivenConfigIsCheckedAgainstTheShapesAndBuffers) {
     EXPECT_NE(msg.find("does not fit this checkpoint"), std::string::npos) << msg;
     EXPECT_NE(msg.find(c.names), std::string::npos) << msg;
   }
+}
+
+// A ratio whose product with the width is not whole builds int(dim x ratio) hidden units, as the reference does (2.99
+// on 48 is 143, where rounding gave 144); such a checkpoint loads with the config that made it, and a ratio that
+// builds another width is refused by the width it builds. Every width read off a checkpoint gives back a ratio that
+// builds it.
+TEST(Pi3ConfigResolution, AnMlpRatioBuildsTheReferencesTruncatedWidth) {
+  EXPECT_EQ(mlp_hidden_width(48, 2.99), 143);
+  EXPECT_EQ(mlp_hidden_width(48, 2.3), 110);
+  EXPECT_EQ(mlp_hidden_width(1024, 4.0), 4096);
+  for (int64_t dim : {1, 3, 48, 64, 100, 768, 1024, 1280, 16384})
+    for (int64_t h = 1; h <= 5000; h += (h < 300 ? 1 : 37)) ASSERT_EQ(mlp_hidden_width(dim, mlp_ratio_for(h, dim)), h);
+  test::TempDir d;
+  auto j = io::read_json_file(data_path("pi3_tiny/config.json"));
+  j["encoder"]["mlp_ratio"] = 2.3;         // 64 -> 147 (147.2)
+  j["point_decoder"]["mlp_ratio"] = 2.99;  // 48 -> 143 (143.52)
+  std::ofstream(d.str("c.json")) << j.dump();
+  auto r = test::run_cli("make-weights --config " + shell_quote(d.str("c.json")) + " --out " +
+                         shell_quote(d.str("w.safetensors")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto f = io::SafetensorsFile::open(d.str("w.safetensors"));
+  EXPECT_EQ(f->find("point_decoder.blocks.0.mlp.fc1.weight")->shape, (std::vector<int64_t>{143, 48}));
+  EXPECT_EQ(f->find("encoder.blocks.0.mlp.fc1.weight")->shape, (std::vector<int64_t>{147, 64}));
+  EXPECT_EQ(resolve_config(d.str("c.json"), *f).config.point_decoder.mlp_ratio, 2.99);
+  EXPECT_EQ(resolve_config("", *f).config.point_decoder.mlp_ratio, 2.99);  // the metadata make-weights wrote
+  j["point_decoder"]["mlp_ratio"] = 3.0;                                   // 144
+  std::ofstream(d.str("c3.json")) << j.dump();
+  const auto msg = error_of([&] { resolve_config(d.str("c3.json"), *f); });
+  EXPECT_NE(msg.find("point_decoder.mlp_ratio: the config says 3.0, which builds 144 hidden units on "
+                     "point_decoder.embed_dim 48; the checkpoint's shapes give 143"),
+            std::string::npos)
+      << msg;
+  // The encoder type against its register count, and DINOv2's interpolation offset, before anything is built.
+  auto k = io::read_json_file(data_path("pi3_tiny/config.json"));
+  k["encoder"]["num_register_tokens"] = 0;
+  EXPECT_NE(error_of([&] {
+              Pi3Config::from_json(k, "c.json");
+            }).find("encoder type \"dinov2_vit_reg\" with 0 register tokens"),
+            std::string::npos);
+  k["encoder"]["type"] = "dinov2_vit";
+  EXPECT_EQ(Pi3Config::from_json(k, "c.json").encoder.num_register_tokens, 0);
+  for (double off : {1.0, -0.1, 2.5}) {
+    k["encoder"]["interpolate_offset"] = off;
+    EXPECT_NE(error_of([&] { Pi3Config::from_json(k, "c.json"); }).find("interpolate_offset"), std::string::npos);
+  }
+  k["encoder"]["interpolate_offset"] = 0.1;  // the classic DINOv2 value
+  EXPECT_EQ(Pi3Config::from_json(k, "c.json").encoder.interpolate_offset, 0.1);
+  j["point_decoder"]["mlp_ratio"] = 0.01;
+  const auto none = error_of([&] { Pi3Config::from_json(j, "c.json"); });
+  EXPECT_NE(none.find("point_decoder mlp_ratio 0.01 on width 48 builds no hidden unit"), std::string::npos) << none;
 }
 
 TEST(Pi3ConfigResolution, TheConfigReaderRefusesUnknownAndMissingKeys) {

@@ -246,7 +246,10 @@ TEST(Pi3Layout, TorchFreeLayoutEqualsTheModelForEveryConfigSwitch) {
     edit(j);
     variants.emplace_back(label, j);
   };
-  with("no encoder registers", [](auto& j) { j["encoder"]["num_register_tokens"] = 0; });
+  with("no encoder registers", [](auto& j) {
+    j["encoder"]["num_register_tokens"] = 0;
+    j["encoder"]["type"] = "dinov2_vit";
+  });
   with("no layerscale anywhere", [](auto& j) {
     j["encoder"]["layerscale"] = false;
     j["decoder"]["layerscale"] = false;

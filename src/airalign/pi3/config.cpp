@@ -269,6 +269,14 @@ void Pi3Config::validate(const std::string& what) const {
   positive(encoder.depth, "encoder depth");
   positive(encoder.pos_embed_grid, "encoder pos_embed_grid");
   if (encoder.num_register_tokens < 0) fail("{}: encoder num_register_tokens must be >= 0", what);
+  // The type says whether the checkpoint has register tokens (how a config is read off shapes): the two must agree.
+  if ((encoder.type == "dinov2_vit_reg") != (encoder.num_register_tokens > 0))
+    fail("{}: encoder type \"{}\" with {} register tokens: dinov2_vit_reg has at least one, dinov2_vit none", what,
+         encoder.type, encoder.num_register_tokens);
+  // DINOv2's offset is added to the grid size before the scale factor is taken: from 1 on the resized table has
+  // another size than the patch grid (the classic value is 0.1; π³ uses 0).
+  if (!(encoder.interpolate_offset >= 0 && encoder.interpolate_offset < 1))
+    fail("{}: encoder interpolate_offset {} must be in [0, 1)", what, encoder.interpolate_offset);
   if (encoder.interpolate_mode != "bicubic" && encoder.interpolate_mode != "bilinear")
     fail("{}: encoder interpolate_mode \"{}\" is not supported (bicubic, bilinear)", what, encoder.interpolate_mode);
   heads_ok(decoder.dim, decoder.num_heads, "decoder", true);
@@ -345,11 +353,30 @@ void Pi3Config::validate(const std::string& what) const {
         std::pair{encoder.num_register_tokens, "encoder num_register_tokens"},
         std::pair{decoder.num_register_tokens, "decoder num_register_tokens"}})
     if (v > kMaxWidth) fail("{}: {} {} is above {} (no π³ is that wide)", what, name, v, kMaxWidth);
+  for (auto [w, r, name] : {std::tuple{encoder.embed_dim, encoder.mlp_ratio, "encoder"},
+                            std::tuple{decoder.dim, decoder.mlp_ratio, "decoder"},
+                            std::tuple{point_decoder.embed_dim, point_decoder.mlp_ratio, "point_decoder"},
+                            std::tuple{conf_decoder.embed_dim, conf_decoder.mlp_ratio, "conf_decoder"},
+                            std::tuple{camera_decoder.embed_dim, camera_decoder.mlp_ratio, "camera_decoder"}})
+    if (mlp_hidden_width(w, r) < 1)
+      fail("{}: {} mlp_ratio {} on width {} builds no hidden unit (int({} x {}) = 0)", what, name, r, w, w, r);
   // The position table is one entry per patch of an img_size square: a config that changes one of the three must
   // change the others (make-weights would write a table that its own config then contradicts).
   if (encoder.img_size != encoder.pos_embed_grid * patch_size)
     fail("{}: encoder img_size {} must be pos_embed_grid {} x patch_size {} = {}", what, encoder.img_size,
          encoder.pos_embed_grid, patch_size, encoder.pos_embed_grid * patch_size);
+}
+
+int64_t mlp_hidden_width(int64_t dim, double mlp_ratio) {
+  const double h = static_cast<double>(dim) * mlp_ratio;
+  if (!(h >= 0 && h < 9e18)) fail("pi3 config: mlp_ratio {} gives no usable hidden width for dim {}", mlp_ratio, dim);
+  return static_cast<int64_t>(h);  // toward zero, as Python's int()
+}
+
+double mlp_ratio_for(int64_t hidden, int64_t dim) {
+  double r = static_cast<double>(hidden) / static_cast<double>(dim);
+  for (int i = 0; i < 4 && mlp_hidden_width(dim, r) < hidden; ++i) r = std::nextafter(r, 1e300);
+  return r;
 }
 
 }  // namespace airalign::pi3

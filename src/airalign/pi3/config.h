@@ -119,4 +119,11 @@ struct Pi3Config {
   int64_t point_feature_dim() const { return point_decoder.out_dim; }
 };
 
+// A block's MLP hidden width for its width and mlp_ratio: the reference's int(dim * mlp_ratio), a truncation of the
+// double product (a ratio of 2.3 on 48 gives 110, not a rounded 110.4). Every builder of a block uses this.
+int64_t mlp_hidden_width(int64_t dim, double mlp_ratio);
+// The ratio a config states for a hidden width read off a checkpoint: hidden / dim, raised by the last bits where
+// the division's rounding would make mlp_hidden_width give one less.
+double mlp_ratio_for(int64_t hidden, int64_t dim);
+
 }  // namespace airalign::pi3

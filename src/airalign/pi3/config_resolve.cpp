@@ -53,6 +53,10 @@ struct CheckpointFacts {
   std::map<std::string, json> shapes;      // dotted config key -> value
   std::map<std::string, json> buffers;     // image_mean, image_std
   std::map<std::string, double> rounding;  // per buffer: the relative rounding of its stored dtype
+  // Per "<section>.mlp_ratio" in shapes: the fc1 width read off the checkpoint and the config key of the block width.
+  // A given ratio is checked by the width it builds (mlp_hidden_width), not by equality with hidden / dim: 2.3 on a
+  // width of 48 builds 110 hidden units, as the reference does, where 110 / 48 is 2.2917.
+  std::map<std::string, std::pair<int64_t, std::string>> hidden;
 };
 
 std::optional<std::vector<double>> values_of(const io::SafetensorsFile& f, const std::string& name) {
@@ -108,7 +112,10 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     }
     return n;
   };
-  auto ratio = [](int64_t a, int64_t b) { return static_cast<double>(a) / static_cast<double>(b); };
+  auto ratio = [&](const std::string& key, int64_t hidden, int64_t width, const std::string& width_key) {
+    out.hidden[key] = {hidden, width_key};
+    s[key] = mlp_ratio_for(hidden, width);
+  };
 
   const auto patch = dim("encoder.patch_embed.proj.weight", 2);
   const auto enc_dim = dim("encoder.patch_embed.proj.weight", 0);
@@ -132,7 +139,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     s["encoder.proj_bias"] = has("encoder.blocks.0.attn.proj.bias");
     s["encoder.ffn_bias"] = has("encoder.blocks.0.mlp.fc1.bias");
     if (auto h = dim("encoder.blocks.0.mlp.fc1.weight", 0); h && enc_dim && *enc_dim > 0)
-      s["encoder.mlp_ratio"] = ratio(*h, *enc_dim);
+      ratio("encoder.mlp_ratio", *h, *enc_dim, "encoder.embed_dim");
   }
   const auto dec_dim = dim("decoder.0.norm1.weight", 0);
   if (dec_dim) {
@@ -143,7 +150,8 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     s["decoder.qk_norm"] = qk;
     if (auto hd = dim("decoder.0.attn.q_norm.weight", 0); qk && hd && *hd > 0 && *dec_dim % *hd == 0)
       s["decoder.num_heads"] = *dec_dim / *hd;
-    if (auto h = dim("decoder.0.mlp.fc1.weight", 0); h && *dec_dim > 0) s["decoder.mlp_ratio"] = ratio(*h, *dec_dim);
+    if (auto h = dim("decoder.0.mlp.fc1.weight", 0); h && *dec_dim > 0)
+      ratio("decoder.mlp_ratio", *h, *dec_dim, "decoder.dim");
     if (auto r = dim("register_token", 2)) s["decoder.num_register_tokens"] = *r;
     if (auto in = dim("point_decoder.projects.weight", 1); in && *dec_dim > 0 && *in % *dec_dim == 0)
       s["decoder.concat_last_n"] = *in / *dec_dim;
@@ -156,7 +164,8 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     s[p + ".embed_dim"] = *emb;
     s[p + ".depth"] = count(p + ".blocks.");
     if (auto o = dim(p + ".linear_out.weight", 0)) s[p + ".out_dim"] = *o;
-    if (auto h = dim(p + ".blocks.0.mlp.fc1.weight", 0); h && *emb > 0) s[p + ".mlp_ratio"] = ratio(*h, *emb);
+    if (auto h = dim(p + ".blocks.0.mlp.fc1.weight", 0); h && *emb > 0)
+      ratio(p + ".mlp_ratio", *h, *emb, p + ".embed_dim");
     s[p + ".layerscale"] = has(p + ".blocks.0.ls1.gamma");
     const bool qk = has(p + ".blocks.0.attn.q_norm.weight");
     s[p + ".qk_norm"] = qk;
@@ -232,6 +241,18 @@ void check_against_facts(const Pi3Config& c, const CheckpointFacts& facts, const
   for (const auto* m : {&facts.shapes, &facts.buffers})
     for (const auto& [k, fact] : *m) {
       auto it = values.find(k);
+      if (auto h = facts.hidden.find(k); m == &facts.shapes && h != facts.hidden.end() && it != values.end()) {
+        const auto w = values.find(h->second.second);
+        if (it->second.is_number() && w != values.end() && w->second.is_number_integer()) {
+          const int64_t built = mlp_hidden_width(w->second.get<int64_t>(), it->second.get<double>());
+          if (built != h->second.first)
+            conflicts.push_back(
+                fmt::format("{}: the config says {}, which builds {} hidden units on {} {}; the "
+                            "checkpoint's shapes give {}",
+                            k, it->second.dump(), built, h->second.second, w->second.dump(), h->second.first));
+          continue;
+        }
+      }
       const double rel = m == &facts.buffers ? facts.rounding.at(k) : 1e-6;
       if (it == values.end() || !same_value(it->second, fact, rel))
         conflicts.push_back(fmt::format("{}: the config says {}, the checkpoint's {} {}", k,

@@ -7,6 +7,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/pi3/attention_cpu.h"
+#include "airalign/pi3/config.h"
 #include "airalign/pi3/fused_cpu.h"
 
 namespace airalign::pi3 {
@@ -249,7 +250,7 @@ BlockImpl::BlockImpl(const BlockOptions& o) {
   attn = register_module("attn", Attention(o.dim, o.num_heads, o.qkv_bias, o.proj_bias, o.qk_norm, o.qk_norm_eps));
   if (o.layerscale) ls1 = register_module("ls1", LayerScale(o.dim));
   norm2 = register_module("norm2", LayerNorm(o.dim, o.ln_eps));
-  mlp = register_module("mlp", Mlp(o.dim, static_cast<int64_t>(std::llround(o.dim * o.mlp_ratio)), o.ffn_bias));
+  mlp = register_module("mlp", Mlp(o.dim, mlp_hidden_width(o.dim, o.mlp_ratio), o.ffn_bias));
   if (o.layerscale) ls2 = register_module("ls2", LayerScale(o.dim));
 }
 

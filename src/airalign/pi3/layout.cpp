@@ -56,9 +56,7 @@ class Builder {
     linear(p + ".attn.proj", dim, dim, proj_bias);
     if (layerscale) param(p + ".ls1.gamma", {dim});
     norm(p + ".norm2", dim);
-    const double h = static_cast<double>(dim) * mlp_ratio;
-    if (!(h >= 0 && h < 9e18)) fail("pi3 config: mlp_ratio {} gives no usable hidden width for dim {}", mlp_ratio, dim);
-    const auto hidden = static_cast<int64_t>(std::llround(h));
+    const int64_t hidden = mlp_hidden_width(dim, mlp_ratio);
     linear(p + ".mlp.fc1", dim, hidden, ffn_bias);
     linear(p + ".mlp.fc2", hidden, dim, ffn_bias);
     if (layerscale) param(p + ".ls2.gamma", {dim});

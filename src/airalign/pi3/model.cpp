@@ -480,7 +480,8 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
     } else {
       ++st.converted;
       // The converted copy is all the model keeps: the file pages read to make it need not stay resident.
-      if (src.numel() > 0 && file->aliases_mapping(src.data_ptr())) st.bytes_released += file->release(e->begin, e->end);
+      if (src.numel() > 0 && file->aliases_mapping(src.data_ptr()))
+        st.bytes_released += file->release(e->begin, e->end);
     }
     slot.set_data(dst);
     ++st.tensors;
@@ -503,8 +504,7 @@ LoadStats load_weights(Pi3Impl& model, std::shared_ptr<const io::SafetensorsFile
   return st;
 }
 
-LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p,
-                   Parts parts) {
+LoadedPi3 load_pi3(const std::string& weights_path, const std::string& config_path, const Precision& p, Parts parts) {
   auto file = io::SafetensorsFile::open(weights_path);
   LoadedPi3 out;
   out.config = resolve_config(config_path, *file);
