@@ -101,6 +101,50 @@ TEST_F(EvalCli, Rules) {
   EXPECT_EQ(d["skipped_dist"], 2);
 }
 
+// Without --rule, the rule is the one the predictions' training run selected by: from summary.json beside them (a
+// run's held-out file) or predict.json's record, never from a run folder that has moved, and never a silent default
+// when the record cannot be read. An explicit --rule scores whatever the records say.
+TEST_F(EvalCli, TheRuleComesFromThePredictionsOwnRecords) {
+  auto truth = put("truth.txt", "0 0\n0 0\n90 40\n");
+  const std::string rows = "0 0\n3 0.5\n100 50\n";  // lamp: dist 0.125; default: 0.25 (see Rules)
+  auto dist_of = [](const test::RunResult& r) { return json::parse(r.out)["dist"].get<double>(); };
+  std::filesystem::create_directories(dir_.path() / "run");
+  write_file_atomic(dir_.str("run/summary.json"), R"({"format": "airalign-train-summary", "rule": "lamp"})");
+  auto r = eval(put("run/heldout.txt", rows), truth, "--json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NEAR(dist_of(r), 0.125, 1e-12);
+  std::filesystem::create_directories(dir_.path() / "pred");
+  const auto pred = put("pred/result.txt", rows);
+  write_file_atomic(dir_.str("pred/predict.json"), R"({"rule": "lamp", "model": "/nowhere/run"})");
+  r = eval(pred, truth, "--json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NEAR(dist_of(r), 0.125, 1e-12);
+  // A record from before predict.json carried the rule: the run it names, while it is there.
+  write_file_atomic(dir_.str("pred/predict.json"), R"({"model": ")" + dir_.str("run") + R"("})");
+  r = eval(pred, truth, "--json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NEAR(dist_of(r), 0.125, 1e-12);
+  write_file_atomic(dir_.str("pred/predict.json"), R"({"model": "/nowhere/run"})");
+  expect_input_error(eval(pred, truth), {"predict.json: names the training run /nowhere/run", "give --rule"});
+  for (const std::string bad : {"{", "[1, 2]", R"({"rule": "bogus"})"}) {
+    SCOPED_TRACE(bad);
+    write_file_atomic(dir_.str("pred/predict.json"), bad);
+    expect_input_error(eval(pred, truth), {"predict.json"});
+    r = eval(pred, truth, "--rule default --json");  // the rule given: the damaged record is said and passed over
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NEAR(dist_of(r), 0.25, 1e-12);
+    EXPECT_NE(r.err.find("scoring with --rule default as given"), std::string::npos) << r.err;
+  }
+  write_file_atomic(dir_.str("run/summary.json"), R"({"format": "airalign-train-summary", "rule": "bogus"})");
+  expect_input_error(eval(put("run/heldout.txt", rows), truth), {"summary.json: field \"rule\""});
+}
+
+// Finite predictions whose relative error is beyond double range give no score (it was NaN, exit 0).
+TEST_F(EvalCli, AScoreBeyondDoubleRangeIsAnError) {
+  expect_input_error(eval(put("big.txt", "1e308 1e308\n1e308 1e308\n"), put("t.txt", "90 0.01\n20 -25\n")),
+                     {"big.txt: the score is not finite (dist inf, ", "largest |range| 1e+308 m"});
+}
+
 TEST_F(EvalCli, CsvAgainstResultTxtAndCsv) {
   auto csv = put("predictions.csv", kCliCsvHeader + "2,3,0.5,0.1,0.1\n0,100,50,0,0\n1,-10,-20,1,1\n");
   auto txt = put("truth.txt", "90 40\n20 -25\n0 0\n");

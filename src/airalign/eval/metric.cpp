@@ -20,11 +20,19 @@ struct Mean {
   size_t n = 0;
   void add(double x) {
     double t = sum + x;
+    if (!std::isfinite(t)) {  // a term or the sum beyond double range: the mean is infinite, not inf - inf = NaN
+      sum = t;
+      ++n;
+      return;
+    }
     comp += std::abs(sum) >= std::abs(x) ? (sum - t) + x : (x - t) + sum;
     sum = t;
     ++n;
   }
-  double value() const { return n == 0 ? 0.0 : (sum + comp) / static_cast<double>(n); }
+  double value() const {
+    if (n == 0) return 0.0;
+    return std::isfinite(sum) ? (sum + comp) / static_cast<double>(n) : sum;
+  }
 };
 
 // One term of the dist or ang mean: counted (with its value) or left out.

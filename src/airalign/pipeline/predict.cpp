@@ -219,17 +219,18 @@ PredictResult run_predict(const PredictOptions& o) {
     info["snap_frames"] = 54;
     info["snap_offsets"] = pairuav_offsets().size();
   }
+  // The rule the run selected its epochs by (summary.json "rule"): recorded for every store, so that `eval` of these
+  // predictions scores with it without reaching back to the run folder (which may move).
+  const std::string rule = io::require_string(ens.summary(), "rule", o.model + "/summary.json");
+  info["rule"] = rule;
   if (!test_store) {
     auto h = t.heading.contiguous(), r = t.range.contiguous();
     std::vector<double> th(h.data_ptr<double>(), h.data_ptr<double>() + h.numel());
     std::vector<double> tr(r.data_ptr<double>(), r.data_ptr<double>() + r.numel());
-    // Scored with the rule the run selected its epochs by (summary.json "rule"), so that the score is comparable
-    // with the run's own held-out scores.
-    const std::string rule = io::require_string(ens.summary(), "rule", o.model + "/summary.json");
+    // Scored with that rule, so that the score is comparable with the run's own held-out scores.
     auto m = eval::evaluate(b.heading_deg, b.range_m, th, tr, eval::parse_rule(rule));
     res.score = m.score;
     info["metrics"] = eval::metrics_json(m);
-    info["rule"] = rule;
     spdlog::info(
         "predict: the store has labels: dist {:.6f}, ang {:.6f}, score {:.6f} (rule {}, the run's selection rule; "
         "{} / {} rows left out of dist / ang)",
