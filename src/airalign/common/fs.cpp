@@ -110,14 +110,56 @@ void fsync_path(const fs::path& path, bool directory) {
     fail("{}: fsync failed: {}", path.string(), std::strerror(err));
 }
 
-AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)), tmp_(temp_path_for(path_)) {
+namespace {
+
+// Where an output named `path` goes. A symbolic link is written through (its target replaced atomically, the link
+// kept); a character device or a FIFO (/dev/stdout, /dev/null, a pipe) is written straight into, since renaming
+// over it would replace the node with a plain file; a folder, a block device or a socket is refused.
+fs::path destination_of(const fs::path& path, bool& direct) {
+  direct = false;
+  fs::path p = path;
+  for (int hops = 0;; ++hops) {
+    std::error_code ec;
+    const auto st = fs::symlink_status(p, ec);
+    if (ec || st.type() == fs::file_type::not_found || st.type() == fs::file_type::regular) return p;
+    if (st.type() == fs::file_type::symlink) {
+      if (hops >= 40) fail("{}: too many levels of symbolic links", path.string());
+      const fs::path target = fs::read_symlink(p, ec);
+      if (ec) fail("{}: cannot read the symbolic link: {}", path.string(), ec.message());
+      p = target.is_absolute() ? target : p.parent_path() / target;
+      continue;
+    }
+    if (st.type() == fs::file_type::character || st.type() == fs::file_type::fifo) {
+      direct = true;
+      return p;
+    }
+    const char* kind = st.type() == fs::file_type::directory ? "a folder"
+                       : st.type() == fs::file_type::block   ? "a block device"
+                       : st.type() == fs::file_type::socket  ? "a socket"
+                                                             : "not a regular file";
+    fail("{}: is {}: refusing to write an output over it", path.string(), kind);
+  }
+}
+
+}  // namespace
+
+AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)) {
+  const fs::path named = path_;
+  path_ = destination_of(named, direct_);
+  if (direct_) {  // a device or a pipe: no temp, nothing to rename
+    tmp_ = path_;
+    out_.open(path_, std::ios::binary);
+    if (!out_) fail("{}: cannot open for writing: {}", named.string(), std::strerror(errno));
+    return;
+  }
+  tmp_ = temp_path_for(path_);
   remove_stale_temps(path_);
   out_.open(tmp_, std::ios::binary | std::ios::trunc);
-  if (!out_) fail("{}: cannot create temp file {}: {}", path_.string(), tmp_.string(), std::strerror(errno));
+  if (!out_) fail("{}: cannot create temp file {}: {}", named.string(), tmp_.string(), std::strerror(errno));
 }
 
 AtomicFile::~AtomicFile() {
-  if (!committed_) {
+  if (!committed_ && !direct_) {
     out_.close();
     std::error_code ec;
     fs::remove(tmp_, ec);
@@ -128,6 +170,11 @@ void AtomicFile::commit() {
   out_.flush();
   if (!out_) fail("{}: write failed (disk full?)", path_.string());
   out_.close();
+  if (direct_) {
+    if (!out_) fail("{}: write failed", path_.string());
+    committed_ = true;
+    return;
+  }
   fsync_path(tmp_, false);
   std::error_code ec;
   fs::rename(tmp_, path_, ec);

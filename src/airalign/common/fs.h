@@ -4,8 +4,8 @@
 
 #include <cstdint>
 #include <filesystem>
-#include <functional>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <string_view>
 
@@ -19,7 +19,9 @@ std::string read_file(const fs::path& path);
 void write_file_atomic(const fs::path& path, std::string_view bytes);
 
 // Streams into a temp file next to `path`; commit() flushes, fsyncs and renames it into place. Destroying an
-// uncommitted AtomicFile removes the temp file, so an exception mid-write leaves nothing behind.
+// uncommitted AtomicFile removes the temp file, so an exception mid-write leaves nothing behind. A `path` that is a
+// symbolic link is written through (the target replaced, the link kept); a character device or FIFO (/dev/stdout, a
+// pipe) is written straight into, not replaced by a plain file; a folder, block device or socket is refused.
 class AtomicFile {
  public:
   explicit AtomicFile(fs::path path);
@@ -36,6 +38,7 @@ class AtomicFile {
   fs::path tmp_;
   std::ofstream out_;
   bool committed_ = false;
+  bool direct_ = false;  // a device or FIFO written in place
 };
 
 // A unique temp name beside `path` (same folder, so rename() is atomic): ".<name>.tmp.<pid>.<n>.<t>.<host>".
