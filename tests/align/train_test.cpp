@@ -470,6 +470,22 @@ TEST_F(Resume, KilledAtEveryStageResumesToTheSameResult) {
   }
 }
 
+// The CPU thread count is recorded when a run starts, and a resume under another count runs on the recorded one (the
+// reductions' order, so the numbers, depend on it: a run resumed beside other work gave another score).
+TEST_F(Resume, AResumeRunsOnTheThreadCountTheRunStartedWith) {
+  auto run = tmp_->str("threads");
+  setenv("AIRALIGN_TRAIN_CRASH", "1:2:eval", 1);
+  auto r = test::run_cli(train_cmd(store_, run, kSmallArgs), "AIRALIGN_THREADS=1");
+  unsetenv("AIRALIGN_TRAIN_CRASH");
+  ASSERT_NE(r.exit_code, 0);
+  EXPECT_EQ(io::read_json_file(run + "/run.json")["cpu_threads"], 1);
+  r = test::run_cli(train_cmd(store_, run, kSmallArgs), "AIRALIGN_THREADS=2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("was started on 1 CPU threads: resuming on 1 too, not 2"), std::string::npos) << r.err;
+  expect_same_run(*ref_, read_run(run), "resumed on another thread count");
+  EXPECT_EQ(io::read_json_file(run + "/run.json")["cpu_threads"], 1);  // the record stays the start's
+}
+
 TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {
   auto run = tmp_->str("kill9");
   const std::string cmd = std::string(AIRALIGN_CLI) + " " + train_cmd(store_, run, kSmallArgs) + " >/dev/null 2>&1";

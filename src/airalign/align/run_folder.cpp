@@ -103,11 +103,12 @@ fs::path RunFolder::fold_file(int fold, const std::string& name) const {
 }
 
 RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store,
-                     const std::string& store_dir, const SceneFolds& folds)
-    : dir_(std::move(dir)), identity_(run_identity(cfg, store)) {
+                     const std::string& store_dir, const SceneFolds& folds, int cpu_threads)
+    : dir_(std::move(dir)), identity_(run_identity(cfg, store)), recorded_cpu_threads_(cpu_threads) {
   const fs::path run(dir_);
   json run_j = {{"format", kRunFormat},  {"format_version", 1},           {"tool_version", AIRALIGN_VERSION},
                 {"identity", identity_}, {"config", cfg.identity_json()}, {"store", store_json(store, store_dir)}};
+  if (cpu_threads > 0) run_j["cpu_threads"] = cpu_threads;
   const auto run_file = run / kRunFile;
   if (fs::exists(run) && !fs::is_directory(run)) fail("{}: exists and is not a folder", dir_);
   // Decide before writing anything.
@@ -120,6 +121,13 @@ RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::St
           "{}: this run was started with other settings: {} differ. Resume with the same config and store, or use "
           "another --out",
           dir_, run_differences(old, cfg, store));
+    recorded_cpu_threads_ = 0;
+    if (old.contains("cpu_threads")) {
+      const auto& t = old["cpu_threads"];
+      if (!t.is_number_integer() || t.get<int64_t>() < 1 || t.get<int64_t>() > 4095)
+        fail("{}: field \"cpu_threads\" must be a thread count from 1 to 4095, got {}", run_file.string(), t.dump());
+      recorded_cpu_threads_ = t.get<int>();
+    }
     spdlog::info("train: resuming {} (same config and store)", dir_);
   } else if (fs::exists(run)) {
     for (const auto& e : fs::directory_iterator(run)) {

@@ -45,9 +45,10 @@ class RunFolder {
   // Opens `dir` for this run. Decides before writing anything: a RUN of another config or store is refused
   // (naming what differs), and so is a non-empty folder that is no run. Then takes the lock (one trainer per RUN),
   // removes stale temp files, writes run.json (the first time: it marks the folder as this run), folds.json and
-  // config.json, and makes fold_k/.
+  // config.json, and makes fold_k/. `cpu_threads` (0: not a CPU run) is recorded in a new run.json: a run's numbers
+  // depend on the thread count of its reductions, so a resume runs on the count the run started with.
   RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store, const std::string& store_dir,
-            const SceneFolds& folds);
+            const SceneFolds& folds, int cpu_threads = 0);
   RunFolder(const RunFolder&) = delete;
   RunFolder& operator=(const RunFolder&) = delete;
 
@@ -55,9 +56,13 @@ class RunFolder {
   const std::string& identity() const { return identity_; }
   std::filesystem::path file(const std::string& name) const { return std::filesystem::path(dir_) / name; }
   std::filesystem::path fold_file(int fold, const std::string& name) const;
+  // The CPU thread count run.json records (the one given, for a new run); 0 when it records none (a GPU run, or one
+  // started before airalign recorded it).
+  int recorded_cpu_threads() const { return recorded_cpu_threads_; }
 
  private:
   std::string dir_, identity_;
+  int recorded_cpu_threads_ = 0;
   FolderLock lock_;  // released when the folder object goes (also when its constructor fails)
 };
 

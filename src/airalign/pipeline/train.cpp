@@ -4,6 +4,7 @@
 // together (align/fold_batch_training.h), else one after another (align/fold_training.h).
 #include "airalign/pipeline/train.h"
 
+#include <ATen/Parallel.h>
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -69,7 +70,20 @@ void Trainer::check_inputs() {
 
 TrainSummary Trainer::run() {
   check_inputs();
-  const RunFolder run(run_dir_, cfg_, table_.spec, store_dir_, folds_);
+  // On the CPU the thread count changes the numbers (the order of the reductions): it is fitted to the free cores
+  // once, kept for the whole run and recorded in run.json, and a resume runs on the recorded count.
+  int threads = 0;
+  if (device_.is_cpu()) {
+    adapt_threads();
+    fix_threads();
+    threads = at::get_num_threads();
+  }
+  const RunFolder run(run_dir_, cfg_, table_.spec, store_dir_, folds_, threads);
+  if (device_.is_cpu() && run.recorded_cpu_threads() > 0 && run.recorded_cpu_threads() != threads) {
+    spdlog::warn("train: {} was started on {} CPU threads: resuming on {} too, not {} (the numbers depend on it)",
+                 run_dir_, run.recorded_cpu_threads(), run.recorded_cpu_threads(), threads);
+    at::set_num_threads(run.recorded_cpu_threads());
+  }
   const RunData d = load_run_data(table_, cfg_, std::move(folds_), device_);
   std::vector<FoldState> states(static_cast<size_t>(cfg_.folds));
   // What is already done (resume): read every fold's checkpoint header first, for the progress total.
