@@ -508,6 +508,30 @@ TEST_F(ExtractTest, TheImageSizeFollowsTheCheckpointsPatchSize) {
   EXPECT_FALSE(fs::exists(work.path() / "s42"));
 }
 
+// Two workers started at the same moment into one new folder with other settings: one makes the store, the other is
+// refused with "other settings", never both (the last manifest rename won, about 1 start in 4, and the first one's
+// shards were then written for another store).
+TEST_F(ExtractTest, WorkersStartedAtOnceWithOtherSettingsNeverBothWrite) {
+  test::TempDir work;
+  for (int round = 0; round < 2; ++round) {  // each worker pauses where the two used to race
+    const auto out = work.str("s" + std::to_string(round));
+    const auto one = [&](const std::string& size, const std::string& log) {
+      std::string args = extract_args(out, "--shard 0/2");
+      args.replace(args.find("--image-size 56"), 15, "--image-size " + size);
+      return "AIRALIGN_TEST_STORE_CREATE_PAUSE_MS=800 " + std::string(AIRALIGN_CLI) + " " + args + " >/dev/null 2>" +
+             shell_quote(work.str(log)) + "; echo $? > " + shell_quote(work.str(log + ".rc"));
+    };
+    const std::string cmd = "(" + one("56", "a") + ") & (" + one("42", "b") + ") & wait";
+    ASSERT_EQ(std::system(cmd.c_str()), 0);
+    const int a = std::stoi(test::slurp(work.path() / "a.rc")), b = std::stoi(test::slurp(work.path() / "b.rc"));
+    EXPECT_EQ((a == 0) + (b == 0), 1) << "round " << round << ": exits " << a << " and " << b;
+    const std::string loser = test::slurp(work.path() / (a == 0 ? "b" : "a"));
+    EXPECT_NE(loser.find("this store was made with other settings (image_size"), std::string::npos) << loser;
+    const auto c = test::run_cli("features check " + shell_quote(out));
+    EXPECT_EQ(c.err.find("written for another store"), std::string::npos) << c.out << c.err;
+  }
+}
+
 TEST_F(ExtractTest, AFolderThatIsNoStoreIsLeftUntouched) {
   test::TempDir work;
   const auto mine = work.path() / "mine";
