@@ -623,6 +623,23 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
   unsetenv("JOB_COMPLETION_INDEX");
   unsetenv("JOB_COMPLETIONS");
   EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(0, 1));
+  // Two launchers' pairs: the first in docs/cluster.md's order is used (the job array before torchrun; torchrun's
+  // was taken without a word), and a count of 0 or a rank outside its count is an error naming the variables (it ran
+  // alone over every shard). --shard 0/0 says the count is the problem.
+  setenv("RANK", "1", 1);
+  setenv("WORLD_SIZE", "2", 1);
+  setenv("SLURM_ARRAY_TASK_ID", "0", 1);
+  setenv("SLURM_ARRAY_TASK_COUNT", "3", 1);
+  EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(0, 3));
+  unsetenv("SLURM_ARRAY_TASK_ID");
+  unsetenv("SLURM_ARRAY_TASK_COUNT");
+  setenv("WORLD_SIZE", "0", 1);
+  test::expect_error([] { resolve_rank(std::nullopt); }, "", {"WORLD_SIZE is 0: must be at least 1"});
+  setenv("WORLD_SIZE", "1", 1);
+  test::expect_error([] { resolve_rank(std::nullopt); }, "", {"RANK 1 is not in 0..0 (WORLD_SIZE 1)"});
+  unsetenv("RANK");
+  unsetenv("WORLD_SIZE");
+  test::expect_error([] { parse_shard("0/0"); }, "", {"--shard N is 0: must be at least 1"});
 }
 
 TEST(ExtractRank, OneGpuPerWorkerFromTheLocalRank) {

@@ -52,9 +52,11 @@ int parse_worker_number(const std::string& v, const char* what) {
   return static_cast<int>(n);
 }
 
-void check_worker(std::pair<int, int> w) {
-  if (w.second < 1 || w.first < 0 || w.first >= w.second)
-    usage_fail("worker rank {} is not in 0..{}", w.first, w.second - 1);
+void check_worker(std::pair<int, int> w, const char* rank_name = "worker rank",
+                  const char* size_name = "worker count") {
+  if (w.second < 1) usage_fail("{} is {}: must be at least 1", size_name, w.second);
+  if (w.first < 0 || w.first >= w.second)
+    usage_fail("{} {} is not in 0..{} ({} {})", rank_name, w.first, w.second - 1, size_name, w.second);
 }
 }  // namespace
 
@@ -63,7 +65,7 @@ std::pair<int, int> parse_shard(const std::string& text) {
   if (slash == std::string::npos) usage_fail("--shard must be i/N (e.g. 0/8), got \"{}\"", text);
   const std::pair<int, int> shard{parse_worker_number(text.substr(0, slash), "--shard i"),
                                   parse_worker_number(text.substr(slash + 1), "--shard N")};
-  check_worker(shard);
+  check_worker(shard, "--shard i", "--shard N");
   return shard;
 }
 
@@ -77,42 +79,51 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
       const char* v = std::getenv(k);
       return v ? v : "";
     };
-    const std::pair<const char*, const char*> vars[] = {{"SLURM_PROCID", "SLURM_NTASKS"},
-                                                        {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"},
-                                                        {"PMI_RANK", "PMI_SIZE"},
-                                                        {"RANK", "WORLD_SIZE"}};  // torchrun
+    // The launchers in the order docs/cluster.md gives; the first complete pair that splits the work (a count above
+    // 1) is used, and any later one that would split it too is warned about. A pair is checked where it is read: a
+    // count of 0 or a rank outside it is an error naming the variables, never a worker that runs alone.
+    struct Launcher {
+      const char* rank;
+      const char* size;
+    };
+    const Launcher vars[] = {{"SLURM_PROCID", "SLURM_NTASKS"},
+                             {"SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT"},
+                             {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"},
+                             {"PMI_RANK", "PMI_SIZE"},
+                             {"RANK", "WORLD_SIZE"}};  // torchrun
     const char* taken = nullptr;
-    for (auto [r, s] : vars) {
+    for (auto [r, sz] : vars) {
       // A rank without its count (or the reverse) is no launcher's doing: said, not taken as one worker silently.
-      if (env(r).empty() != env(s).empty())
+      if (env(r).empty() != env(sz).empty())
         spdlog::warn("extract: {} is set but {} is not: ignored (this worker extracts as if alone; pass --shard i/N)",
-                     env(r).empty() ? s : r, env(r).empty() ? r : s);
-      if (env(r).empty() || env(s).empty() || parse(env(s), s) <= 1) continue;
+                     env(r).empty() ? sz : r, env(r).empty() ? r : sz);
+      if (env(r).empty() || env(sz).empty()) continue;
+      int this_rank = 0;
+      const int this_world = parse(env(sz), sz);
+      if (std::string(r) == "SLURM_ARRAY_TASK_ID") {
+        // A stepped array (--array 0-6:2) numbers its tasks MIN, MIN + STEP, ...: the worker is the task's position.
+        const int first =
+            env("SLURM_ARRAY_TASK_MIN").empty() ? 0 : parse(env("SLURM_ARRAY_TASK_MIN"), "SLURM_ARRAY_TASK_MIN");
+        const int step =
+            env("SLURM_ARRAY_TASK_STEP").empty() ? 1 : parse(env("SLURM_ARRAY_TASK_STEP"), "SLURM_ARRAY_TASK_STEP");
+        if (step < 1) usage_fail("SLURM_ARRAY_TASK_STEP is {}: must be at least 1", step);
+        const int offset = parse(env(r), r) - first;
+        if (offset % step != 0)
+          usage_fail("SLURM_ARRAY_TASK_ID {} is not MIN {} plus a multiple of STEP {}: not a task of this array",
+                     offset + first, first, step);
+        this_rank = offset / step;
+      } else {
+        this_rank = parse(env(r), r);
+      }
+      check_worker({this_rank, this_world}, r, sz);
+      if (this_world <= 1) continue;  // one worker: nothing to split (an srun of one task inside an array task)
       if (taken) {
-        spdlog::warn("extract: {} / {} are set too; {} is used (docs/cluster.md)", r, s, taken);
+        spdlog::warn("extract: {} / {} are set too; {} is used (docs/cluster.md)", r, sz, taken);
         continue;
       }
-      rank = parse(env(r), r);
-      world = parse(env(s), s);
+      rank = this_rank;
+      world = this_world;
       taken = r;
-    }
-    // A Slurm job array whose tasks are single processes: one array task per worker. A stepped array (--array
-    // 0-6:2) numbers its tasks MIN, MIN + STEP, ...: the worker is the task's position in that sequence.
-    if (world == 1 && !env("SLURM_ARRAY_TASK_ID").empty() && !env("SLURM_ARRAY_TASK_COUNT").empty()) {
-      int first = env("SLURM_ARRAY_TASK_MIN").empty() ? 0 : parse(env("SLURM_ARRAY_TASK_MIN"), "SLURM_ARRAY_TASK_MIN");
-      int step =
-          env("SLURM_ARRAY_TASK_STEP").empty() ? 1 : parse(env("SLURM_ARRAY_TASK_STEP"), "SLURM_ARRAY_TASK_STEP");
-      if (step < 1) usage_fail("SLURM_ARRAY_TASK_STEP is {}: must be at least 1", step);
-      const int offset = parse(env("SLURM_ARRAY_TASK_ID"), "SLURM_ARRAY_TASK_ID") - first;
-      if (offset % step != 0)
-        usage_fail("SLURM_ARRAY_TASK_ID {} is not MIN {} plus a multiple of STEP {}: not a task of this array",
-                   offset + first, first, step);
-      rank = offset / step;
-      world = parse(env("SLURM_ARRAY_TASK_COUNT"), "SLURM_ARRAY_TASK_COUNT");
-    } else if (world == 1 && env("SLURM_ARRAY_TASK_ID").empty() != env("SLURM_ARRAY_TASK_COUNT").empty()) {
-      spdlog::warn(
-          "extract: only one of SLURM_ARRAY_TASK_ID and SLURM_ARRAY_TASK_COUNT is set: ignored (pass --shard "
-          "i/N)");
     }
     // A Kubernetes Indexed Job: its pods get JOB_COMPLETION_INDEX, but not the Job's completion count, which the
     // pod template passes as JOB_COMPLETIONS (docs/cluster.md). Without it the worker count would be a guess.
