@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <random>
 #include <regex>
@@ -484,6 +485,28 @@ TEST_F(Resume, AResumeRunsOnTheThreadCountTheRunStartedWith) {
   EXPECT_NE(r.err.find("was started on 1 CPU threads: resuming on 1 too, not 2"), std::string::npos) << r.err;
   expect_same_run(*ref_, read_run(run), "resumed on another thread count");
   EXPECT_EQ(io::read_json_file(run + "/run.json")["cpu_threads"], 1);  // the record stays the start's
+}
+
+// A fold's config.json edited after training (t_max, the activation) no longer fits the weights beside it, which
+// record what they were trained as: predict refuses it (it loaded and gave other numbers: 0.448 became 0.506).
+TEST_F(Resume, AnEditedFoldConfigIsRefused) {
+  for (const auto& [field, edit] : std::vector<std::pair<std::string, std::function<void(io::json&)>>>{
+           {"t_max", [](io::json& c) { c["t_max"] = 100.0; }},
+           {"heads", [](io::json& c) { c["heads"]["activation"] = "relu"; }}}) {
+    SCOPED_TRACE(field);
+    const auto run = tmp_->str("edited_" + field);
+    fs::copy(tmp_->str("ref"), run, fs::copy_options::recursive);
+    const auto cfg_path = run + "/fold_1/config.json";
+    auto cfg = io::read_json_file(cfg_path);
+    edit(cfg);
+    write_file_atomic(cfg_path, cfg.dump(2));
+    auto r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(store_) +
+                           " --model " + shell_quote(run) + " --out " + shell_quote(run + "_pred"));
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("fold_1/config.json: field \"" + field + "\" is "), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("was trained with"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(run + "_pred"));
+  }
 }
 
 TEST_F(Resume, KillNineAtRandomMomentsResumesToTheSameResult) {

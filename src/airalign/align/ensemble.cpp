@@ -1,7 +1,9 @@
 #include "airalign/align/ensemble.h"
 
+#include <cstdlib>
 #include <filesystem>
 #include <limits>
+#include <map>
 #include <set>
 
 #include "airalign/align/heads.h"
@@ -49,6 +51,35 @@ namespace {
 constexpr int64_t kMaxFolds = std::numeric_limits<int>::max();  // fold numbers are ints (fold_N folders)
 }  // namespace
 
+namespace {
+// The settings a fold's weights were trained as (their metadata, written beside the weights since airalign recorded
+// them) against its config.json: an edited t_max or activation would load and give other numbers without a word.
+void check_config_against_weights(const json& cfg, const std::string& cfg_path,
+                                  const std::map<std::string, std::string>& meta, const std::string& weights) {
+  auto differs = [&](const std::string& field, const std::string& config_says, const std::string& weights_say) {
+    fail("{}: field \"{}\" is {}, but {} was trained with {} (an edited config?)", cfg_path, field, config_says,
+         weights, weights_say);
+  };
+  if (auto h = meta.find("heads"); h != meta.end()) {
+    json trained;
+    try {
+      trained = json::parse(h->second);
+    } catch (const json::exception&) {
+      fail("{}: metadata \"heads\" is not JSON (a damaged file)", weights);
+    }
+    if (io::require_field(cfg, "heads", cfg_path) != trained) differs("heads", cfg["heads"].dump(), trained.dump());
+  }
+  for (const char* key : {"t_min", "t_max"})
+    if (auto t = meta.find(key); t != meta.end()) {
+      char* end = nullptr;
+      const double v = std::strtod(t->second.c_str(), &end);
+      if (!end || *end != '\0') fail("{}: metadata \"{}\" is not a number (a damaged file)", weights, key);
+      if (io::require_number(cfg, key, cfg_path) != v)
+        differs(key, fmt::format("{}", cfg[key].get<double>()), t->second);
+    }
+}
+}  // namespace
+
 Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
   auto impl = std::make_shared<Impl>();
   impl->run_dir = run_dir;
@@ -93,6 +124,7 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
     if (sha256_file(weights) != io::require_string(cfg, "weights_sha256", cfg_path))
       fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);
     auto file = io::SafetensorsFile::open(weights);
+    check_config_against_weights(cfg, cfg_path, file->metadata(), weights);
     // The config's widths size the model built below: they must be those of the tensors the file holds (whose
     // sizes the file's own length bounds), checked before anything of theirs is allocated.
     double held = 0;

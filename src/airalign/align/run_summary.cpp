@@ -80,7 +80,11 @@ HeldOut export_selected_model(const RunFolder& run, int fold, const FoldState& s
                         {{"format", kModelFormat},
                          {"fold", std::to_string(fold)},
                          {"epoch", std::to_string(st.best_epoch)},
-                         {"score", fmt::format("{:.17g}", st.best_score)}});
+                         {"score", fmt::format("{:.17g}", st.best_score)},
+                         // what the weights were trained as, so that an edited config.json beside them is found
+                         {"heads", heads.to_json().dump()},
+                         {"t_min", fmt::format("{:.17g}", cfg.loss.t_min)},
+                         {"t_max", fmt::format("{:.17g}", cfg.loss.t_max)}});
   crash_point("finalize", fold, cfg.epochs);
 
   std::vector<eval::PredictionRow> rows;
@@ -138,7 +142,8 @@ TrainSummary write_run_summary(const RunFolder& run, const TrainConfig& cfg, con
   size_t n_res = 0;
   for (size_t i = 0; i < n; ++i) {
     if (d.is_self[i]) continue;
-    const double dh = angles::circular_distance(angles::floor_mod360(oof.heading[i]), angles::floor_mod360(d.heading[i]));
+    const double dh =
+        angles::circular_distance(angles::floor_mod360(oof.heading[i]), angles::floor_mod360(d.heading[i]));
     se_h += dh * dh;
     se_r += (oof.range[i] - d.range[i]) * (oof.range[i] - d.range[i]);
     ++n_res;
