@@ -20,7 +20,8 @@ import sys
 
 SKIPPED = ["data/.airalign-index-*.bin", "run/fold_*/config.json", "run/fold_*/last.safetensors", "run/log.csv",
            "run/run.json", "predict/predict.json", "predict/submission.zip", "report/index.html", "summary.json",
-           "approach/follow.jsonl", "pi3-small-random.safetensors"]
+           "approach/follow.jsonl", "pi3-small-random.safetensors",
+           "run/fold_*/best.safetensors"]  # its metadata records the heads and t range it was trained with
 
 
 def machine_key(cli):
