@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <tuple>
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -249,6 +250,27 @@ TEST(FeatureStore, EditedPairsTsvIsDetected) {
   s.replace(s.find("img1"), 4, "imgX");
   write_file_atomic(p, s);
   EXPECT_THROW(read_manifest(dir), Error);
+}
+
+// The counts a manifest states are those its pairs.tsv and shard list hold: an edited one is named (features check
+// called such a store complete and consistent).
+TEST(FeatureStore, EditedManifestCountsAreDetected) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec(false));
+  const auto mp = (std::filesystem::path(dir) / "manifest.json").string();
+  const auto good = io::read_json_file(mp);
+  ASSERT_NO_THROW(read_manifest(dir));
+  for (const auto& [ptr, value, says] : std::vector<std::tuple<std::string, int, std::string>>{
+           {"/counts/pairs", 700, "counts.pairs says 700, but pairs.tsv lists"},
+           {"/counts/shards", 9, "counts.shards says 9, but its shard list has"},
+           {"/counts/scenes", 0, "counts.scenes says 0, but its shards cover"},
+           {"/shards/0/pairs", 100, "says 100 pairs, but pairs.tsv puts"}}) {
+    auto j = good;
+    j[nlohmann::json::json_pointer(ptr)] = value;
+    write_file_atomic(mp, j.dump(1));
+    test::expect_error([&] { read_manifest(dir); }, mp, {says, "(an edited or damaged manifest)"});
+  }
 }
 
 // The manifest.json of the fuzz seed corpus (tests/fuzz/manifest/manifest.json, compact), with one field replaced.

@@ -124,7 +124,6 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
     if (sha256_file(weights) != io::require_string(cfg, "weights_sha256", cfg_path))
       fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);
     auto file = io::SafetensorsFile::open(weights);
-    check_config_against_weights(cfg, cfg_path, file->metadata(), weights);
     // The config's widths size the model built below: they must be those of the tensors the file holds (whose
     // sizes the file's own length bounds), checked before anything of theirs is allocated.
     double held = 0;
@@ -156,6 +155,8 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
     impl->models.push_back(m);
     const double t_min = io::require_number(cfg, "t_min", cfg_path), t_max = io::require_number(cfg, "t_max", cfg_path);
     if (!(t_min < t_max)) fail("{}: t_min {} must be below t_max {} (the translation's range)", cfg_path, t_min, t_max);
+    // After the checks of the config on its own, which name the problem more exactly than a mismatch would.
+    check_config_against_weights(cfg, cfg_path, file->metadata(), weights);
     impl->t_min.push_back(t_min);
     impl->t_max.push_back(t_max);
     impl->members.push_back(

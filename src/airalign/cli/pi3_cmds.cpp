@@ -47,7 +47,10 @@ void setup_make_weights(CLI::App& app) {
       "make-weights", "Write seeded random pi3 weights in the real checkpoint layout (tests, benchmarks, demo)");
   auto o = std::make_shared<pipeline::MakeWeightsOptions>();
   auto* co = c->add_option("--config", o->config, "pi3 config JSON");
-  c->add_option("--preset", o->preset, "full (the published size) instead of --config")->excludes(co);
+  c->add_option("--preset", o->preset,
+                "full (the published size, 959M parameters: 3.8 GB in f32; the default when --config is not given) "
+                "instead of --config")
+      ->excludes(co);
   c->add_option("--out", o->out, "output .safetensors")->required();
   add_seed_flag(c, o->seed, "random seed");
   c->add_option("--dtype", o->dtype, "stored dtype: f32 | bf16 | f16 | f64")->capture_default_str();

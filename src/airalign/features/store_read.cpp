@@ -7,6 +7,7 @@
 #include <map>
 #include <set>
 #include <sstream>
+#include <tuple>
 #include <unordered_map>
 
 #include "airalign/common/error.h"
@@ -331,6 +332,24 @@ StoreSpec read_manifest(const std::string& dir) {
   auto j = io::read_json_file(mp);
   auto s = StoreSpec::from_manifest(j, mp);
   read_plan(dir, s);
+  // The counts the manifest states are what pairs.tsv and its shard list hold (no reader relies on them, but a
+  // person or script reading the manifest does): a manifest edited by hand is named, not passed as consistent.
+  const auto& counts = io::require_field(j, "counts", mp);
+  std::set<std::string> scenes;
+  for (const auto& p : s.shards) scenes.insert(p.scene);
+  for (auto [key, held, where] : {std::tuple{"pairs", s.pairs.size(), "pairs.tsv lists"},
+                                  std::tuple{"shards", s.shards.size(), "its shard list has"},
+                                  std::tuple{"scenes", scenes.size(), "its shards cover"}}) {
+    const int64_t said = io::require_int(counts, key, mp + " counts");
+    if (said != static_cast<int64_t>(held))
+      fail("{}: counts.{} says {}, but {} {} (an edited or damaged manifest)", mp, key, said, where, held);
+  }
+  for (size_t i = 0; i < s.shards.size(); ++i) {
+    const int64_t said = io::require_int(j["shards"][i], "pairs", mp + " shards");
+    if (said != static_cast<int64_t>(s.shards[i].pair_index.size()))
+      fail("{}: shard {} says {} pairs, but pairs.tsv puts {} in it (an edited or damaged manifest)", mp,
+           s.shards[i].name, said, s.shards[i].pair_index.size());
+  }
   auto fp = io::require_string(j, "fingerprint", mp);
   s.fingerprint_value = s.fingerprint();
   if (fp != s.fingerprint_value)

@@ -20,8 +20,10 @@
 #include "airalign/eval/result_txt.h"
 #include "airalign/features/extract.h"
 #include "airalign/features/store.h"
+#include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/io/safetensors_file.h"
 #include "airalign/metric.h"
 #include "airalign/pi3/config_resolve.h"
 #include "airalign/pi3/model.h"
@@ -43,8 +45,9 @@ void DemoOptions::validate() const {
   for (auto [v, name] : {std::pair{train_scenes, "--train-scenes"}, std::pair{test_scenes, "--test-scenes"},
                          std::pair{frames, "--frames"}, std::pair{synth_size, "--synth-size"}})
     if (v < 0) usage_fail("demo: {} {}: must be >= 0 (0: the preset's)", name, v);
-  if (image_size < 0 || image_size % 14 != 0)
-    usage_fail("demo: --image-size {}: must be a multiple of 14 (0: the preset's)", image_size);
+  // A multiple of the backbone's patch size too: checked once the backbone is known (make_backbone).
+  if (image_size < 0 || image_size > io::kMaxImageSide)
+    usage_fail("demo: --image-size {}: must be 0 (the preset's) to {}", image_size, io::kMaxImageSide);
   if (epochs < 0) usage_fail("demo: --epochs {}: must be >= 0 (0: the preset's)", epochs);
   if (ablate_seeds < 1 || ablate_seeds > 1000) usage_fail("demo: --ablate-seeds {}: expected 1..1000", ablate_seeds);
   if (ablate_seeds != 1 && !ablate) usage_fail("demo: --ablate-seeds {} needs --ablate", ablate_seeds);
@@ -161,6 +164,16 @@ void make_backbone(Demo& d) {
   } else {
     backbone_note = "pi3 checkpoint: " + weights;
   }
+  // The input size (the preset's unless --image-size) must fit the backbone's patch: said before extraction, with
+  // where the size came from (a patch-10 checkpoint met the preset's 112 deep in extraction).
+  const int64_t patch = o.weights.empty()
+                            ? pi3::Pi3Config::small().patch_size
+                            : pi3::resolve_config(o.config, *io::SafetensorsFile::open(weights)).config.patch_size;
+  if (d.p.image_size % patch != 0)
+    usage_fail(
+        "demo: the pi3 input size {} ({}) is not a multiple of the patch size {} of {}: pass --image-size N, N "
+        "a multiple of {}",
+        d.p.image_size, o.image_size ? "--image-size" : "the preset's", patch, weights, patch);
   spdlog::warn("demo: [2/6] {}", backbone_note);
 }
 

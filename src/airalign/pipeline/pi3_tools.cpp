@@ -12,6 +12,7 @@
 #include "airalign/io/image.h"
 #include "airalign/io/json.h"
 #include "airalign/io/safetensors.h"
+#include "airalign/pi3/layout.h"
 #include "airalign/pi3/model.h"
 #include "airalign/pi3/reconstruct.h"
 
@@ -117,6 +118,17 @@ MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o) {
     cfg = pi3::Pi3Config::from_file(o.config);
   } else if (o.preset == "full" || o.preset.empty()) {
     cfg = pi3::Pi3Config::full();
+    if (o.preset.empty())  // the default is large: said, since a forgotten --config costs minutes and gigabytes
+      spdlog::warn(
+          "make-weights: no --config or --preset: writing the published pi3 size ({:.0f}M parameters, {:.1f} GB as "
+          "{}); --config FILE for another size",
+          pi3::checkpoint_layout(cfg).parameters / 1e6,
+          static_cast<double>(pi3::checkpoint_layout(cfg).parameters) *
+              (o.dtype == "f64"   ? 8
+               : o.dtype == "f32" ? 4
+                                  : 2) /
+              1e9,
+          o.dtype);
   } else {
     usage_fail("unknown --preset '{}': use full, or pass --config", o.preset);
   }

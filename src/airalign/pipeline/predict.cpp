@@ -154,6 +154,8 @@ void PredictOptions::validate() const {
     if (!(v >= 0) || !std::isfinite(v))  // inf would weigh that term to nothing: a snap by the other alone
       usage_fail("predict: {} {}: must be finite and >= 0 (0: the run's held-out RMS errors)", name, v);
   if (batch < 1) usage_fail("predict: --batch {}: must be at least 1", batch);
+  if (snap == Snap::Off && (snap_options.sigma_heading_deg > 0 || snap_options.sigma_range_m > 0))
+    spdlog::warn("predict: --snap-sigma-heading / --snap-sigma-range are used only with --snap pairuav: ignored");
 }
 
 PredictResult run_predict(const PredictOptions& o) {
