@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "airalign/common/fs.h"
 #include "test_util.h"
@@ -99,6 +101,28 @@ TEST(FrontBinary, MissingTorchBinaryIsAClearError) {
   r = test::run_cli("--version");
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(r.out.rfind("airalign ", 0), 0u) << r.out;
+}
+
+// An argument that is not valid UTF-8 (here a folder with a Latin-1 byte) is refused as that argument, exit 2, by
+// both binaries, before anything is read or written (the JSON library's "invalid UTF-8 byte" named nothing and
+// train left a run folder behind). follow keeps such names (its JSON lines carry U+FFFD).
+TEST(FrontBinary, ArgumentsThatAreNotUtf8AreRefusedByName) {
+  test::TempDir tmp;
+  const std::string bad = tmp.str("u\xffu");
+  fs::create_directories(bad);
+  for (const auto& [args, name] : std::vector<std::pair<std::string, std::string>>{
+           {"features check " + shell_quote(bad), "store"},
+           {"eval --pred " + shell_quote(bad + "/p.txt") + " --truth " + shell_quote(bad + "/t.txt"), "--pred"},
+           {"train --features " + shell_quote(bad) + " --out " + shell_quote(bad + "/run"), "--features"},
+           {"predict --features x --model " + shell_quote(bad) + " --out y", "--model"}}) {
+    SCOPED_TRACE(args);
+    const auto r = test::run_cli(args);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_NE(r.err.find("airalign: error: " + name + ": not valid UTF-8 (\""), std::string::npos) << r.err;
+  }
+  EXPECT_FALSE(fs::exists(bad + "/run"));
+  const auto r = test::run_cli("follow --weights w --model m --target t " + shell_quote(bad));
+  EXPECT_EQ(r.err.find("not valid UTF-8"), std::string::npos) << r.err;  // fails on the missing files instead
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <nlohmann/json.hpp>
 
 #include <cstdlib>
 #include <iostream>
@@ -26,6 +27,32 @@ std::vector<std::string> command_names(const CommandTable& commands) {
   return names;
 }
 
+namespace {
+
+// A command argument that is not valid UTF-8 (a path with a Latin-1 name) cannot be written into the JSON records
+// the jobs keep (run.json, manifest.json, predict.json, --json output): refused as the argument it is, exit 2,
+// instead of a JSON library error naming nothing. `follow` and `data` write such names with U+FFFD in their place
+// (their records are reports, not read back), so their arguments are left as they are.
+void refuse_non_utf8_arguments(CLI::App& command) {
+  const CLI::Validator utf8(
+      [](std::string& value) -> std::string {
+        try {
+          (void)nlohmann::json(value).dump();
+          return "";
+        } catch (const nlohmann::json::exception&) {
+          return "not valid UTF-8 (" +
+                 nlohmann::json(value).dump(-1, ' ', true, nlohmann::json::error_handler_t::replace) +
+                 "): airalign records paths in JSON; rename it";
+        }
+      },
+      "UTF-8", "utf8");
+  for (auto* opt : command.get_options())
+    if (opt->get_type_size_max() > 0 && opt->get_name() != "--help") opt->check(utf8);
+  for (auto* sub : command.get_subcommands({})) refuse_non_utf8_arguments(*sub);
+}
+
+}  // namespace
+
 int run_app(int argc, char** argv, const CommandTable& commands, const std::function<void()>& after_parse) {
   // Logs go to stderr so that stdout stays clean for machine-readable output (--json).
   auto logger = spdlog::stderr_color_mt("airalign");
@@ -47,6 +74,8 @@ int run_app(int argc, char** argv, const CommandTable& commands, const std::func
   });
 
   for (const auto& c : commands) c.setup(app);
+  for (auto* sub : app.get_subcommands({}))
+    if (sub->get_name() != "follow" && sub->get_name() != "data") refuse_non_utf8_arguments(*sub);
 
   try {
     app.parse(argc, argv);
