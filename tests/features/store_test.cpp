@@ -207,6 +207,24 @@ TEST(FeatureStore, MissingShardIsAClearError) {
   EXPECT_EQ(c.shards_complete, 2);
 }
 
+// Two shards of as many pairs with their files swapped: each is named as holding another shard's pairs (the
+// message said "holds 2 pairs but the plan has 2").
+TEST(FeatureStore, SwappedShardFilesAreNamedAsSuch) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  for (const char* n : {"a0", "a1", "b"}) w.write_shard(make_shard(w.spec(), n));
+  const fs::path sh = fs::path(dir) / "shards";
+  fs::rename(sh / "a0.safetensors", sh / "x");
+  fs::rename(sh / "a1.safetensors", sh / "a0.safetensors");
+  fs::rename(sh / "x", sh / "a1.safetensors");
+  auto c = check_store(dir);
+  ASSERT_EQ(c.problems.size(), 2u);
+  for (const auto& p : c.problems)
+    EXPECT_NE(p.find("which the plan puts in another shard (2 of its 2 pairs are not this shard's)"), std::string::npos)
+        << p;
+}
+
 TEST(FeatureStore, MismatchedDimsAndNanFeaturesAreRefused) {
   test::TempDir tmp;
   auto dir = tmp.str("store");

@@ -108,9 +108,23 @@ std::string shard_problem(const std::string& dir, const StoreSpec& spec, const S
   for (int64_t s : skipped)
     if (!all.insert(s).second) return fmt::format("{}: pair {} is both present and skipped", path, s);
   std::set<int64_t> planned(plan.pair_index.begin(), plan.pair_index.end());
-  if (all != planned)
-    return fmt::format("{}: holds {} pairs (+{} skipped) but the plan has {} for this shard", path, got.size(),
-                       skipped.size(), planned.size());
+  if (all != planned) {
+    if (all.size() != planned.size())
+      return fmt::format("{}: holds {} pairs (+{} skipped) but the plan has {} for this shard", path, got.size(),
+                         skipped.size(), planned.size());
+    // As many pairs as planned, other ones: another shard's file in this one's place (swapped or copied).
+    int64_t foreign = -1;
+    for (int64_t i : all)
+      if (!planned.count(i)) {
+        foreign = i;
+        break;
+      }
+    return fmt::format(
+        "{}: holds pair {}, which the plan puts in another shard ({} of its {} pairs are not this shard's): another "
+        "shard's file in this one's place?",
+        path, foreign, std::count_if(all.begin(), all.end(), [&](int64_t i) { return planned.count(i) == 0; }),
+        all.size());
+  }
   if (out) *out = f;
   return "";
 }
