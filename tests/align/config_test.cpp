@@ -86,6 +86,9 @@ TEST(TrainConfig, WrongTypesAndRangesAreErrors) {
     EXPECT_NE(msg.find("cfg: field \"" + key + "\" must be "), std::string::npos) << j.dump() << " -> " << msg;
   }
   EXPECT_THROW(TrainConfig::from_json(nlohmann::json::array(), "cfg"), Error);
+  // A device spelling the machine cannot parse names the file (it was a usage error naming nothing, exit 2).
+  const auto msg = error_of([] { TrainConfig::from_json({{"device", "gpu"}}, "cfg"); });
+  EXPECT_NE(msg.find("cfg: field \"device\" \"gpu\": expected cpu, cuda or cuda:N"), std::string::npos) << msg;
 }
 
 TEST(TrainConfig, SetParsesValuesByTheKeysType) {

@@ -765,6 +765,11 @@ TEST(TrainBadInput, RefusedWithAClearErrorAndNoRunFolder) {
   EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
   EXPECT_EQ(fs::directory_iterator(busy) != fs::directory_iterator(), true);
   EXPECT_FALSE(fs::exists(busy + "/run.json"));
+  // A bad --set value is a usage error, exit 2, as an unknown key is (it was 1); a bad config file stays 1.
+  for (const char* set : {"--set foo=1", "--set heading_input=pts", "--set hidden=abc"}) {
+    r = test::run_cli(train_cmd(good, tmp.str("run_set"), set));
+    EXPECT_EQ(r.exit_code, 2) << set << ": " << r.err;
+  }
 }
 
 }  // namespace

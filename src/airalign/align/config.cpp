@@ -6,6 +6,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
+#include "airalign/types.h"
 
 namespace airalign::align {
 
@@ -199,6 +200,11 @@ void TrainConfig::validate(const std::string& what) const {
   for (unsigned char ch : device)
     if (ch < 0x20 || ch >= 0x7f)
       fail("{}: field \"device\" must be printable ASCII (cpu, cuda or cuda:N), got byte 0x{:02X}", what, ch);
+  try {
+    (void)Device::parse(device);  // the spelling here, naming the file; whether the machine has it, when training
+  } catch (const UsageError&) {
+    fail("{}: field \"device\" \"{}\": expected cpu, cuda or cuda:N", what, device);
+  }
 }
 
 json TrainConfig::to_json() const {
@@ -247,7 +253,13 @@ void TrainConfig::set(const std::string& kv) {
   }
   json j = to_json();
   j[key] = value;
-  *this = from_json(j, "--set " + kv);
+  try {
+    *this = from_json(j, "--set " + kv);
+  } catch (const UsageError&) {
+    throw;
+  } catch (const Error& e) {
+    throw UsageError(e.what());  // a bad flag value is a usage error (exit 2), as an unknown key is
+  }
 }
 
 TrainConfig read_train_config(const std::string& path) {
