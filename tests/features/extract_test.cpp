@@ -475,6 +475,19 @@ TEST_F(ExtractTest, NonFiniteFeaturesStopTheRunAtTheFirstShard) {
   EXPECT_NE(r.err.find("the backbone gave NaN or infinite"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(work.path() / "s" / "shards") && !fs::is_empty(work.path() / "s" / "shards"))
       << "a shard was written";
+  // pi3's own pose path says so too (libtorch's SVD failed "to converge", naming nothing).
+  std::string image;
+  for (const auto& e : fs::recursive_directory_iterator(root()))
+    if (e.path().extension() != ".json" && e.is_regular_file() && e.path().filename().string()[0] != '.') {
+      image = e.path().string();
+      break;
+    }
+  ASSERT_FALSE(image.empty());
+  r = test::run_cli("pi3 --weights " + shell_quote(bad) + " --config " + shell_quote(config()) + " --images " +
+                    shell_quote(image) + " --image-size 56 --dtype f32 --dump " +
+                    shell_quote(work.str("d.safetensors")));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("pi3 camera head: the rotation it predicts is NaN or infinite"), std::string::npos) << r.err;
 }
 
 // --out naming someone's folder (files, no manifest.json): refused, nothing in it touched. A first run killed before

@@ -176,6 +176,11 @@ CameraHeadOutput CameraHeadImpl::forward(const at::Tensor& tokens, bool with_pos
   if (with_pose) {
     o.fc_t = fc_t->forward(o.more_mlps);
     o.fc_rot = fc_rot->forward(o.more_mlps);
+    // libtorch's SVD of a NaN matrix fails with "failed to converge", naming neither the cause nor the model.
+    if (!at::isfinite(o.fc_rot).all().item<bool>())
+      fail(
+          "pi3 camera head: the rotation it predicts is NaN or infinite (damaged or NaN weights, or a dtype the model "
+          "overflows in): no pose can be made");
     auto R = svd_orthogonalize(o.fc_rot);
     const int64_t V = tokens.size(0);
     o.poses = torch::zeros({V, 4, 4}, o.fc_t.options());
