@@ -234,6 +234,23 @@ TEST(Pi3ConfigResolution, AnMlpRatioBuildsTheReferencesTruncatedWidth) {
   EXPECT_NE(none.find("point_decoder mlp_ratio 0.01 on width 48 builds no hidden unit"), std::string::npos) << none;
 }
 
+// A stray tensor of block 9 beside blocks 0-3 is named with the depth it seems to give (the message said only
+// "the checkpoint's shapes give 10").
+TEST(Pi3ConfigResolution, AStrayBlockTensorIsNamed) {
+  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
+  io::NamedTensors ts;
+  for (const auto& e : f->tensors()) ts.emplace_back(e.name, io::tensor(*f, e.name).clone());
+  ts.emplace_back("decoder.9.attn.qkv.bias", at::zeros({192}));
+  test::TempDir d;
+  io::write_safetensors(d.str("w.safetensors"), ts, {});
+  auto g = io::SafetensorsFile::open(d.str("w.safetensors"));
+  const auto msg = error_of([&] { resolve_config(data_path("pi3_tiny/config.json"), *g); });
+  EXPECT_NE(msg.find("decoder.depth: the config says 4, the checkpoint's shapes give 10 (blocks 4.. are missing but "
+                     "decoder.9.attn.qkv.bias is there)"),
+            std::string::npos)
+      << msg;
+}
+
 TEST(Pi3ConfigResolution, TheConfigReaderRefusesUnknownAndMissingKeys) {
   auto base = io::read_json_file(data_path("pi3_tiny/config.json"));
   auto j = base;

@@ -57,6 +57,7 @@ struct CheckpointFacts {
   // A given ratio is checked by the width it builds (mlp_hidden_width), not by equality with hidden / dim: 2.3 on a
   // width of 48 builds 110 hidden units, as the reference does, where 110 / 48 is 2.2917.
   std::map<std::string, std::pair<int64_t, std::string>> hidden;
+  std::map<std::string, std::string> notes;  // per key: why the shapes give that value (a gap in the block indices)
 };
 
 std::optional<std::vector<double>> values_of(const io::SafetensorsFile& f, const std::string& name) {
@@ -100,15 +101,21 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     return (*sh)[i];
   };
   auto has = [&](const std::string& k) { return f.contains(k); };
-  // 1 + the largest N among keys "<prefix>N."
-  auto count = [&](const std::string& prefix) {
-    int64_t n = 0;
+  // 1 + the largest N among keys "<prefix>N." (the depth stored under `key`); indices that leave gaps (a stray
+  // tensor of block 9 beside blocks 0-3) are noted for the message, so that it names the tensor, not only a depth.
+  auto count = [&](const std::string& prefix, const std::string& key) {
+    std::map<int64_t, std::string> first_of;  // block index -> one tensor of it
     for (const auto& e : f.tensors()) {
       if (e.name.compare(0, prefix.size(), prefix) != 0) continue;
       size_t p = prefix.size(), q = p;
       while (q < e.name.size() && q - p < 9 && std::isdigit(static_cast<unsigned char>(e.name[q]))) ++q;
-      if (q > p && q < e.name.size() && e.name[q] == '.')
-        n = std::max<int64_t>(n, std::stoll(e.name.substr(p, q - p)) + 1);
+      if (q > p && q < e.name.size() && e.name[q] == '.') first_of.emplace(std::stoll(e.name.substr(p, q - p)), e.name);
+    }
+    const int64_t n = first_of.empty() ? 0 : first_of.rbegin()->first + 1;
+    if (static_cast<int64_t>(first_of.size()) != n) {
+      int64_t missing = 0;
+      while (first_of.count(missing)) ++missing;
+      out.notes[key] = fmt::format("blocks {}.. are missing but {} is there", missing, first_of.rbegin()->second);
     }
     return n;
   };
@@ -130,7 +137,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     }
   }
   if (has("encoder.patch_embed.proj.weight")) {
-    s["encoder.depth"] = count("encoder.blocks.");
+    s["encoder.depth"] = count("encoder.blocks.", "encoder.depth");
     const bool reg = has("encoder.register_tokens");
     s["encoder.num_register_tokens"] = reg ? dim("encoder.register_tokens", 1).value_or(0) : 0;
     s["encoder.type"] = reg ? "dinov2_vit_reg" : "dinov2_vit";
@@ -144,7 +151,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
   const auto dec_dim = dim("decoder.0.norm1.weight", 0);
   if (dec_dim) {
     s["decoder.dim"] = *dec_dim;
-    s["decoder.depth"] = count("decoder.");
+    s["decoder.depth"] = count("decoder.", "decoder.depth");
     s["decoder.layerscale"] = has("decoder.0.ls1.gamma");
     const bool qk = has("decoder.0.attn.q_norm.weight");
     s["decoder.qk_norm"] = qk;
@@ -162,7 +169,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     if (!in || !emb) continue;
     s[p + ".in_dim"] = *in;
     s[p + ".embed_dim"] = *emb;
-    s[p + ".depth"] = count(p + ".blocks.");
+    s[p + ".depth"] = count(p + ".blocks.", p + ".depth");
     if (auto o = dim(p + ".linear_out.weight", 0)) s[p + ".out_dim"] = *o;
     if (auto h = dim(p + ".blocks.0.mlp.fc1.weight", 0); h && *emb > 0)
       ratio(p + ".mlp_ratio", *h, *emb, p + ".embed_dim");
@@ -183,7 +190,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
   }
   if (auto c = dim("camera_head.fc_t.weight", 1)) {
     s["camera_head.dim"] = *c;
-    s["camera_head.num_res_blocks"] = count("camera_head.res_conv.");
+    s["camera_head.num_res_blocks"] = count("camera_head.res_conv.", "camera_head.num_res_blocks");
   }
   for (const char* b : {"image_mean", "image_std"})
     if (auto v = values_of(f, b); v && v->size() == 3) {
@@ -254,10 +261,13 @@ void check_against_facts(const Pi3Config& c, const CheckpointFacts& facts, const
         }
       }
       const double rel = m == &facts.buffers ? facts.rounding.at(k) : 1e-6;
-      if (it == values.end() || !same_value(it->second, fact, rel))
-        conflicts.push_back(fmt::format("{}: the config says {}, the checkpoint's {} {}", k,
+      if (it == values.end() || !same_value(it->second, fact, rel)) {
+        const auto note = facts.notes.find(k);
+        conflicts.push_back(fmt::format("{}: the config says {}, the checkpoint's {} {}{}", k,
                                         it == values.end() ? "(none)" : it->second.dump(),
-                                        m == &facts.shapes ? "shapes give" : "buffer holds", fact.dump()));
+                                        m == &facts.shapes ? "shapes give" : "buffer holds", fact.dump(),
+                                        note == facts.notes.end() ? "" : " (" + note->second + ")"));
+      }
     }
   if (!conflicts.empty()) {
     std::string list;
