@@ -225,6 +225,23 @@ TEST(FeatureStore, SwappedShardFilesAreNamedAsSuch) {
         << p;
 }
 
+// A shard that is a looping link is a problem of that shard, listed with the others (it ended the check with the
+// file system's raw error).
+TEST(FeatureStore, ALoopingShardLinkIsListedAsAProblem) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  StoreWriter w(dir, make_spec());
+  for (const char* n : {"a0", "b"}) w.write_shard(make_shard(w.spec(), n));
+  const fs::path sh = fs::path(dir) / "shards";
+  fs::create_symlink("a1.safetensors", sh / ".loop");
+  fs::create_symlink(".loop", sh / "a1.safetensors");
+  const auto c = check_store(dir);
+  bool named = false;
+  for (const auto& p : c.problems) named = named || p.find("a1.safetensors: cannot be read") != std::string::npos;
+  EXPECT_TRUE(named) << (c.problems.empty() ? "(no problem)" : c.problems[0]);
+  EXPECT_EQ(c.shards_complete, 2);
+}
+
 TEST(FeatureStore, MismatchedDimsAndNanFeaturesAreRefused) {
   test::TempDir tmp;
   auto dir = tmp.str("store");

@@ -68,7 +68,10 @@ void check_store_dtype(const std::string& d, const std::string& what) {
 std::string shard_problem(const std::string& dir, const StoreSpec& spec, const ShardPlan& plan,
                           std::shared_ptr<io::SafetensorsFile>* out) {
   auto path = shard_path(dir, plan.name);
-  if (!fs::exists(path)) return fmt::format("shard {} is missing ({})", plan.name, path);
+  std::error_code ec;
+  const bool there = fs::exists(path, ec);  // a looping link is a problem of this shard, listed as the others are
+  if (ec) return fmt::format("{}: cannot be read: {}", path, ec.message());
+  if (!there) return fmt::format("shard {} is missing ({})", plan.name, path);
   std::shared_ptr<io::SafetensorsFile> f;
   try {
     f = io::SafetensorsFile::open(path);
