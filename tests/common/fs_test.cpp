@@ -76,5 +76,19 @@ TEST(AtomicFile, AFolderIsRefusedUntouched) {
   EXPECT_EQ(test::count_files(d.path()), 0u);
 }
 
+// A name near the 255-byte limit: its temp name is shortened the same way every time (it went past the limit and the
+// write failed with "File name too long").
+TEST(AtomicFile, ANameNearTheLengthLimitIsWritten) {
+  test::TempDir d;
+  const std::string name(250, 'a');
+  write_file_atomic(d.path() / name, "long");
+  EXPECT_EQ(test::slurp(d.path() / name), "long");
+  EXPECT_EQ(test::count_files(d.path()), 1u);
+  EXPECT_LE(temp_path_for(d.path() / name).filename().string().size(), 255u);
+  EXPECT_EQ(temp_stem(name), temp_stem(name));
+  EXPECT_NE(temp_stem(name), temp_stem(std::string(249, 'a') + "b"));
+  EXPECT_EQ(temp_stem("short.json"), "short.json");
+}
+
 }  // namespace
 }  // namespace airalign

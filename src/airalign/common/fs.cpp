@@ -63,11 +63,21 @@ std::string temp_host_tag() {
   return s;
 }
 
+std::string temp_stem(const std::string& name) {
+  // A name near the 255-byte limit leaves no room for the temp suffix (pid, counter, time, host): its head and a hash
+  // of the whole name stand in for it, the same every time, so that stale temps are still found.
+  if (name.size() <= 120) return name;
+  uint64_t h = 1469598103934665603ull;  // FNV-1a: stable, and there without OpenSSL (sha256_bytes needs it)
+  for (unsigned char c : name) h = (h ^ c) * 1099511628211ull;
+  return fmt::format("{}~{:016x}", name.substr(0, 64), h);
+}
+
 fs::path temp_path_for(const fs::path& path) {
   static std::atomic<uint64_t> counter{0};
   static const std::string host = temp_host_tag();
   auto now = std::chrono::steady_clock::now().time_since_epoch().count();
-  auto name = fmt::format(".{}.tmp.{}.{}.{}.{}", path.filename().string(), ::getpid(), counter++, now % 1000000, host);
+  auto name = fmt::format(".{}.tmp.{}.{}.{}.{}", temp_stem(path.filename().string()), ::getpid(), counter++,
+                          now % 1000000, host.substr(0, 64));
   return path.parent_path() / name;
 }
 
@@ -77,8 +87,8 @@ namespace {
 // host's temps (a shared folder on a cluster) and those of live processes are kept.
 void remove_stale_temps(const fs::path& path) {
   static const std::string host = temp_host_tag();
-  const std::string prefix = "." + path.filename().string() + ".tmp.";
-  const std::string suffix = "." + host;
+  const std::string prefix = "." + temp_stem(path.filename().string()) + ".tmp.";
+  const std::string suffix = "." + host.substr(0, 64);
   std::error_code ec;
   auto dir = path.parent_path().empty() ? fs::path(".") : path.parent_path();
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {

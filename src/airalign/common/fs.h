@@ -41,8 +41,12 @@ class AtomicFile {
   bool direct_ = false;  // a device or FIFO written in place
 };
 
-// A unique temp name beside `path` (same folder, so rename() is atomic): ".<name>.tmp.<pid>.<n>.<t>.<host>".
+// A unique temp name beside `path` (same folder, so rename() is atomic): ".<name>.tmp.<pid>.<n>.<t>.<host>", where
+// <name> is temp_stem(path's file name) and <host> at most 64 characters, so the temp name stays within 255 bytes.
 fs::path temp_path_for(const fs::path& path);
+// A file name as temp names carry it: itself up to 120 bytes, else its first 64 bytes, "~" and a 64-bit hash of it in
+// hex (the same every time, so that a stale temp of that name is found).
+std::string temp_stem(const std::string& name);
 // The <host> part: gethostname with characters other than [A-Za-z0-9-] replaced by '_'. A temp file is removed as
 // stale only when it carries this host's tag and its writer's pid is gone.
 std::string temp_host_tag();

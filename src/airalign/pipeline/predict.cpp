@@ -96,7 +96,7 @@ class Staging {
   explicit Staging(fs::path out) : out_(std::move(out)) {
     auto parent = out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
     fs::create_directories(parent);
-    const std::string prefix = fmt::format(".{}.tmp.", out_.filename().string());
+    const std::string prefix = fmt::format(".{}.tmp.", temp_stem(out_.filename().string()));
     std::error_code ec;
     for (const auto& e : fs::directory_iterator(parent, ec)) {  // staging folders of killed runs
       auto n = e.path().filename().string();
