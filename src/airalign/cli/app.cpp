@@ -45,7 +45,7 @@ void refuse_non_utf8_arguments(CLI::App& command) {
                  "): airalign records paths in JSON; rename it";
         }
       },
-      "UTF-8", "utf8");
+      "", "utf8");  // no description: the help shows the options as before
   for (auto* opt : command.get_options())
     if (opt->get_type_size_max() > 0 && opt->get_name() != "--help") opt->check(utf8);
   for (auto* sub : command.get_subcommands({})) refuse_non_utf8_arguments(*sub);
