@@ -462,8 +462,10 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   // summary line).
   for (int run = 0; run < 2; ++run) {
     SCOPED_TRACE(run);
-    std::string feed = "for i in $(seq 4000); do echo " + shell_quote(images[static_cast<size_t>(run)]) +
-                       "; echo ' '; sleep 0.005; done";
+    // The feed outlasts any start-up (it ended on its own once under a loaded ctest -j2, before the signal: the
+    // summary then said not interrupted); it stops at the first write after follow has gone.
+    std::string feed = "for i in $(seq 200000); do echo " + shell_quote(images[static_cast<size_t>(run)]) +
+                       " || exit; echo ' ' || exit; sleep 0.005; done";
     const std::string c2 = "(" + feed + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- >" + shell_quote(out) +
                            " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
                            " ] && break; sleep 0.1; done; sleep 0.5; kill -INT $p; wait $p";
@@ -472,7 +474,7 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
     v = lines_of(test::slurp(out));
     ASSERT_FALSE(v.empty()) << test::slurp(err);
     EXPECT_TRUE(v.back()["summary"].get<bool>());
-    EXPECT_TRUE(v.back()["interrupted"].get<bool>());
+    EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(err);
     EXPECT_EQ(v.back()["skipped"].get<int>(), 0) << "a blank-looking line was taken for a path: " << test::slurp(err);
   }
 }

@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -450,6 +451,19 @@ TEST_F(ExtractTest, OtherSettingsAreRefused) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("other settings"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("image_size"), std::string::npos) << r.err;
+  // A selection that differs names its field and both values (it said "selection differ").
+  std::vector<std::string> scenes;
+  for (const auto& e : fs::directory_iterator(fs::path(root()) / "train"))
+    if (e.is_directory()) scenes.push_back(e.path().filename().string());
+  std::sort(scenes.begin(), scenes.end());
+  ASSERT_GE(scenes.size(), 2u);
+  ASSERT_EQ(test::run_cli(extract_args(out.str("sel"), "--scenes " + scenes[0] + " " + scenes[1])).exit_code, 0);
+  r = test::run_cli(extract_args(out.str("sel"), "--scenes " + scenes[1] + " " + scenes[0]));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("selection.scenes (store [\"" + scenes[0] + "\",\"" + scenes[1] + "\"], now [\"" + scenes[1] +
+                       "\",\"" + scenes[0] + "\"])"),
+            std::string::npos)
+      << r.err;
 }
 
 // A backbone that gives NaN (here one NaN in the encoder's final norm weight: a damaged checkpoint, or a dtype it

@@ -131,8 +131,20 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
     if (old.settings() != spec_.settings() || old.fp() != spec_.fp()) {
       std::string diff;
       auto a = old.settings(), b = spec_.settings();
-      for (auto it = a.begin(); it != a.end(); ++it)
-        if (!b.contains(it.key()) || b[it.key()] != it.value()) diff += (diff.empty() ? "" : ", ") + it.key();
+      for (auto it = a.begin(); it != a.end(); ++it) {
+        if (b.contains(it.key()) && b[it.key()] == it.value()) continue;
+        // An object (the selection) names its fields that differ, with both values: "selection.scenes (store
+        // [\"0001\",\"0000\"], now [\"0000\",\"0001\"])" says more than "selection".
+        if (it.value().is_object() && b.contains(it.key()) && b[it.key()].is_object()) {
+          for (auto f = it.value().begin(); f != it.value().end(); ++f)
+            if (!b[it.key()].contains(f.key()) || b[it.key()][f.key()] != f.value())
+              diff +=
+                  fmt::format("{}{}.{} (store {}, now {})", diff.empty() ? "" : ", ", it.key(), f.key(),
+                              f.value().dump(), b[it.key()].contains(f.key()) ? b[it.key()][f.key()].dump() : "unset");
+          continue;
+        }
+        diff += (diff.empty() ? "" : ", ") + it.key();
+      }
       if (diff.empty()) diff = "the pair selection or shard plan";
       fail(
           "{}: this store was made with other settings ({} differ); refusing to mix features: use another --out "
