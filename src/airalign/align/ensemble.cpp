@@ -49,9 +49,7 @@ struct Ensemble::Impl {
 
 namespace {
 constexpr int64_t kMaxFolds = std::numeric_limits<int>::max();  // fold numbers are ints (fold_N folders)
-}  // namespace
 
-namespace {
 // The settings a fold's weights were trained as (their metadata, written beside the weights since airalign recorded
 // them) against its config.json: an edited t_max or activation would load and give other numbers without a word.
 void check_config_against_weights(const json& cfg, const std::string& cfg_path,

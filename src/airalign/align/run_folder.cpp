@@ -2,16 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include <fcntl.h>
-#include <sys/file.h>
-#include <unistd.h>
-
-#include <cerrno>
-#include <cstring>
-
 #include "airalign/align/run_layout.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/runtime.h"
 #include "airalign/config.h"
 #include "airalign/io/json.h"
 
@@ -87,17 +81,6 @@ json store_json(const features::StoreSpec& s, const std::string& dir) {
           {"rows", s.pairs.size()}};
 }
 
-FolderLock::~FolderLock() {
-  if (fd_ >= 0) ::close(fd_);
-}
-
-void FolderLock::acquire(const fs::path& dir, const std::string& busy) {
-  const auto path = (dir / ".lock").string();
-  fd_ = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
-  if (fd_ < 0) fail("{}: cannot create: {}", path, std::strerror(errno));
-  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) fail("{}", busy);
-}
-
 fs::path RunFolder::fold_file(int fold, const std::string& name) const {
   return fs::path(dir_) / fold_dir_name(fold) / name;
 }
@@ -124,8 +107,9 @@ RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::St
     recorded_cpu_threads_ = 0;
     if (old.contains("cpu_threads")) {
       const auto& t = old["cpu_threads"];
-      if (!t.is_number_integer() || t.get<int64_t>() < 1 || t.get<int64_t>() > 4095)
-        fail("{}: field \"cpu_threads\" must be a thread count from 1 to 4095, got {}", run_file.string(), t.dump());
+      if (!t.is_number_integer() || t.get<int64_t>() < 1 || t.get<int64_t>() > kMaxThreads)
+        fail("{}: field \"cpu_threads\" must be a thread count from 1 to {}, got {}", run_file.string(), kMaxThreads,
+             t.dump());
       recorded_cpu_threads_ = t.get<int>();
     }
     spdlog::info("train: resuming {} (same config and store)", dir_);

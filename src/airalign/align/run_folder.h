@@ -10,6 +10,7 @@
 
 #include "airalign/align/config.h"
 #include "airalign/align/folds.h"
+#include "airalign/common/fs.h"  // FolderLock
 #include "airalign/features/store.h"
 
 namespace airalign::align {
@@ -18,20 +19,6 @@ namespace airalign::align {
 bool is_temp_name(const std::string& name);
 // Removes them from `dir` (not recursively). Only under the folder's lock: then no live writer is among them.
 void remove_stale_temps(const std::filesystem::path& dir);
-
-// One writer per folder: flock(LOCK_EX | LOCK_NB) on DIR/.lock, held while the object lives. acquire() fails with
-// `busy` when another process holds it (and names the file when it cannot be created). Run and ablation folders.
-class FolderLock {
- public:
-  FolderLock() = default;
-  FolderLock(const FolderLock&) = delete;
-  FolderLock& operator=(const FolderLock&) = delete;
-  ~FolderLock();
-  void acquire(const std::filesystem::path& dir, const std::string& busy);
-
- private:
-  int fd_ = -1;
-};
 
 // What a resumed run, its checkpoints and its summary must agree on.
 std::string run_identity(const TrainConfig& cfg, const features::StoreSpec& store);

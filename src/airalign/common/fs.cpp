@@ -2,6 +2,8 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <spdlog/spdlog.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -152,6 +154,25 @@ fs::path destination_of(const fs::path& path, bool& direct) {
 }
 
 }  // namespace
+
+FolderLock::~FolderLock() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+void FolderLock::acquire(const fs::path& dir, const std::string& busy) {
+  const auto path = (dir / ".lock").string();
+  fd_ = ::open(path.c_str(), O_CREAT | O_RDWR | O_CLOEXEC, 0644);
+  if (fd_ < 0) fail("{}: cannot create: {}", path, std::strerror(errno));
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) fail("{}", busy);
+}
+
+void FolderLock::wait_for(const fs::path& dir) {
+  fd_ = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd_ < 0) fail("{}: cannot open the folder: {}", dir.string(), std::strerror(errno));
+  if (::flock(fd_, LOCK_EX) != 0)
+    spdlog::debug("{}: no flock on this file system ({}): writers started at once are not serialised", dir.string(),
+                  std::strerror(errno));
+}
 
 AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)) {
   const fs::path named = path_;

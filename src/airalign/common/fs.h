@@ -51,6 +51,23 @@ std::string temp_stem(const std::string& name);
 // stale only when it carries this host's tag and its writer's pid is gone.
 std::string temp_host_tag();
 
+// One writer per folder, held while the object lives (flock, released on close). acquire(): LOCK_EX | LOCK_NB on
+// DIR/.lock, failing with `busy` when another process holds it (and naming the file when it cannot be created): run
+// and ablation folders. wait_for(): a blocking LOCK_EX on the folder itself, which leaves no file in it (a feature
+// store while its manifest is made); a file system without flock gives no lock, which is logged.
+class FolderLock {
+ public:
+  FolderLock() = default;
+  FolderLock(const FolderLock&) = delete;
+  FolderLock& operator=(const FolderLock&) = delete;
+  ~FolderLock();
+  void acquire(const fs::path& dir, const std::string& busy);
+  void wait_for(const fs::path& dir);
+
+ private:
+  int fd_ = -1;
+};
+
 // fsync a file or folder by path; errors are reported, not ignored.
 void fsync_path(const fs::path& path, bool directory);
 

@@ -36,9 +36,10 @@ int env_int(const char* name) {
   char* end = nullptr;
   errno = 0;
   long n = std::strtol(v, &end, 10);
-  if (errno == 0 && end && *end == '\0' && n > 0 && n < 4096) return static_cast<int>(n);
+  if (errno == 0 && end && *end == '\0' && n > 0 && n <= kMaxThreads) return static_cast<int>(n);
   // Said, not dropped without a word: a user who set it believes it is in force (called once per process).
-  spdlog::warn("{}=\"{}\" is not a thread count from 1 to 4095: ignored, the threads follow the free cores", name, v);
+  spdlog::warn("{}=\"{}\" is not a thread count from 1 to {}: ignored, the threads follow the free cores", name, v,
+               kMaxThreads);
   return 0;
 }
 }  // namespace

@@ -13,6 +13,9 @@
 
 namespace airalign {
 
+// The largest thread count airalign takes from AIRALIGN_THREADS / OMP_NUM_THREADS or from a run's record.
+inline constexpr int kMaxThreads = 4095;
+
 // libtorch starts with one thread on these machines (its cpuinfo misreads the CPU). Without AIRALIGN_THREADS or
 // OMP_NUM_THREADS the thread count is automatic: every core the process may run on to start with, then
 // adapt_threads() fits it to the cores other processes leave free (docs/cpu.md §2). Returns the thread count in use.

@@ -1,14 +1,10 @@
 #include "airalign/features/store.h"
 
 #include <ATen/ATen.h>
-#include <fcntl.h>
 #include <spdlog/spdlog.h>
-#include <sys/file.h>
 #include <torch/version.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -63,27 +59,6 @@ void remove_manifest_temps(const std::string& dir) {
   }
 }
 
-// Held while a worker decides what the folder is and writes pairs.tsv and manifest.json: two workers started at once
-// with other settings would otherwise both find no manifest and both write theirs (the last rename winning, the
-// other's shards then "written for another store"). flock on the folder itself, so the store holds no lock file; a
-// file system without flock gives no lock (and the race back), which is logged.
-class CreationLock {
- public:
-  explicit CreationLock(const std::string& dir) {
-    fd_ = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-    if (fd_ < 0) fail("{}: cannot open the store folder: {}", dir, std::strerror(errno));
-    if (::flock(fd_, LOCK_EX) != 0)
-      spdlog::debug("{}: no flock on this file system ({}): workers started at once are not serialised", dir,
-                    std::strerror(errno));
-  }
-  ~CreationLock() { ::close(fd_); }  // closing releases the lock
-  CreationLock(const CreationLock&) = delete;
-  CreationLock& operator=(const CreationLock&) = delete;
-
- private:
-  int fd_ = -1;
-};
-
 }  // namespace
 
 StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir)), spec_(std::move(spec)) {
@@ -96,7 +71,11 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
   const bool existed = fs::is_directory(dir_, ec);
   if (fs::exists(dir_, ec) && !existed) fail("{}: exists and is not a folder", dir_);
   fs::create_directories(dir_);
-  const CreationLock lock(dir_);
+  // Held while this worker decides what the folder is and writes pairs.tsv and manifest.json: two workers started
+  // at once with other settings would otherwise both find no manifest and both write theirs (the last rename
+  // winning, the other's shards then "written for another store").
+  FolderLock lock;
+  lock.wait_for(dir_);
   // A folder without a manifest is written into only when nothing in it could be lost: empty, or what a first run
   // killed before its manifest leaves (its temp files, an empty shards/, the very pairs.tsv this store writes).
   // Anything else is someone's folder: refused, untouched (pairs.tsv was overwritten before).

@@ -85,14 +85,15 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
     struct Launcher {
       const char* rank;
       const char* size;
+      bool array = false;  // a Slurm job array: the rank is a task ID (below)
     };
     const Launcher vars[] = {{"SLURM_PROCID", "SLURM_NTASKS"},
-                             {"SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT"},
+                             {"SLURM_ARRAY_TASK_ID", "SLURM_ARRAY_TASK_COUNT", true},
                              {"OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"},
                              {"PMI_RANK", "PMI_SIZE"},
                              {"RANK", "WORLD_SIZE"}};  // torchrun
     const char* taken = nullptr;
-    for (auto [r, sz] : vars) {
+    for (auto [r, sz, array] : vars) {
       // A rank without its count (or the reverse) is no launcher's doing: said, not taken as one worker silently.
       if (env(r).empty() != env(sz).empty())
         spdlog::warn("extract: {} is set but {} is not: ignored (this worker extracts as if alone; pass --shard i/N)",
@@ -100,7 +101,7 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
       if (env(r).empty() || env(sz).empty()) continue;
       int this_rank = 0;
       const int this_world = parse(env(sz), sz);
-      if (std::string(r) == "SLURM_ARRAY_TASK_ID") {
+      if (array) {
         // A stepped array (--array 0-6:2) numbers its tasks MIN, MIN + STEP, ...: the worker is the task's position.
         const int first =
             env("SLURM_ARRAY_TASK_MIN").empty() ? 0 : parse(env("SLURM_ARRAY_TASK_MIN"), "SLURM_ARRAY_TASK_MIN");

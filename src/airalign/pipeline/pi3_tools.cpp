@@ -118,17 +118,13 @@ MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o) {
     cfg = pi3::Pi3Config::from_file(o.config);
   } else if (o.preset == "full" || o.preset.empty()) {
     cfg = pi3::Pi3Config::full();
-    if (o.preset.empty())  // the default is large: said, since a forgotten --config costs minutes and gigabytes
+    if (o.preset.empty()) {  // the default is large: said, since a forgotten --config costs minutes and gigabytes
+      const double params = static_cast<double>(pi3::checkpoint_layout(cfg).parameters);
       spdlog::warn(
           "make-weights: no --config or --preset: writing the published pi3 size ({:.0f}M parameters, {:.1f} GB as "
           "{}); --config FILE for another size",
-          pi3::checkpoint_layout(cfg).parameters / 1e6,
-          static_cast<double>(pi3::checkpoint_layout(cfg).parameters) *
-              (o.dtype == "f64"   ? 8
-               : o.dtype == "f32" ? 4
-                                  : 2) /
-              1e9,
-          o.dtype);
+          params / 1e6, params * static_cast<double>(c10::elementSize(parse_dtype(o.dtype))) / 1e9, o.dtype);
+    }
   } else {
     usage_fail("unknown --preset '{}': use full, or pass --config", o.preset);
   }

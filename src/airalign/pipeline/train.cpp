@@ -69,7 +69,7 @@ void Trainer::check_inputs() {
   // The translation head's sigmoid spans [t_min, t_max]: a label outside it can never be predicted. Said once, with
   // how many and how far, so that a t range set for another dataset is noticed before 550 epochs.
   const auto r = table_.range.to(at::kDouble);
-  const auto outside = at::logical_or(r<cfg_.loss.t_min, r> cfg_.loss.t_max);
+  const auto outside = r.lt(cfg_.loss.t_min).logical_or(r.gt(cfg_.loss.t_max));
   if (const int64_t n = outside.sum().item<int64_t>(); n > 0)
     spdlog::warn(
         "train: {} of {} training ranges lie outside [t_min, t_max] = [{}, {}] m (they span {:.6g} to {:.6g} m): the "
