@@ -103,6 +103,26 @@ TEST(FrontBinary, MissingTorchBinaryIsAClearError) {
   EXPECT_EQ(r.out.rfind("airalign ", 0), 0u) << r.out;
 }
 
+// A front binary standing where airalign-torch should be (copied under that name, or named by
+// AIRALIGN_TORCH_BINARY) is refused: it used to exec itself for ever at full CPU. `timeout` makes the old code fail
+// here instead of hanging the suite.
+TEST(FrontBinary, AFrontBinaryInTheTorchBinarysPlaceIsRefused) {
+  test::TempDir tmp;
+  fs::copy_file(AIRALIGN_CLI, tmp.path() / "airalign");
+  fs::copy_file(AIRALIGN_CLI, tmp.path() / "airalign-torch");
+  auto run = [&](const std::string& env, const std::string& front) {
+    const std::string cmd = env + " timeout 20 " + shell_quote(front) + " synth --help >" +
+                            shell_quote(tmp.str("out.txt")) + " 2>" + shell_quote(tmp.str("err.txt"));
+    const int rc = std::system(cmd.c_str());
+    EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 1) << cmd << ": " << rc;  // 124: timeout killed a loop
+    return test::slurp(tmp.str("err.txt"));
+  };
+  auto err = run("", tmp.str("airalign"));
+  EXPECT_NE(err.find(tmp.str("airalign-torch") + " is this front binary itself"), std::string::npos) << err;
+  err = run("AIRALIGN_TORCH_BINARY=" + shell_quote(AIRALIGN_CLI), AIRALIGN_CLI);
+  EXPECT_NE(err.find(std::string(AIRALIGN_CLI) + " is this front binary itself"), std::string::npos) << err;
+}
+
 // An argument that is not valid UTF-8 (here a folder with a Latin-1 byte) is refused as that argument, exit 2, by
 // both binaries, before anything is read or written (the JSON library's "invalid UTF-8 byte" named nothing and
 // train left a run folder behind). follow keeps such names (its JSON lines carry U+FFFD).

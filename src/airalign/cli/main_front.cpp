@@ -3,6 +3,7 @@
 // The front binary links no libtorch, so the commands that only read files (inspect, eval) start in milliseconds
 // instead of the second libtorch's loading takes. Any other command line goes, unchanged, to airalign-torch
 // beside this binary (or $AIRALIGN_TORCH_BINARY) through execv: same process, same arguments, same exit code.
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -39,6 +40,16 @@ std::string torch_binary() {
   return (self.parent_path() / "airalign-torch").string();
 }
 
+// True when `target` is the very file this process runs: a front binary copied or linked as airalign-torch would
+// otherwise exec itself for ever (each exec resolves the same sibling again).
+bool is_this_binary(const std::string& target) {
+  struct stat self {
+  }, other{};
+  if (target.find('/') == std::string::npos) return false;  // a PATH lookup: execvp finds what it finds
+  if (::stat("/proc/self/exe", &self) != 0 || ::stat(target.c_str(), &other) != 0) return false;
+  return self.st_dev == other.st_dev && self.st_ino == other.st_ino;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -49,11 +60,18 @@ int main(int argc, char** argv) {
       return airalign::cli::run_app(argc, argv, kFrontCommands);
     break;
   }
-  const std::string target = torch_binary();
-  ::execvp(target.c_str(), argv);
-  const int err = errno;
   std::string own;
   for (const auto& n : airalign::cli::command_names(kFrontCommands)) own += (own.empty() ? "" : ", ") + n;
+  const std::string target = torch_binary();
+  if (is_this_binary(target)) {
+    std::cerr << "airalign: error: " << target << " is this front binary itself, not the airalign-torch that serves "
+              << "every command but " << own
+              << ": copy build/airalign-torch there (scripts/build.sh builds both) or point AIRALIGN_TORCH_BINARY "
+                 "at it\n";
+    return 1;
+  }
+  ::execvp(target.c_str(), argv);
+  const int err = errno;
   std::cerr << "airalign: error: cannot run " << target << " (" << std::strerror(err)
             << "), which serves every command but " << own
             << ": build it (scripts/build.sh puts it beside airalign) or point AIRALIGN_TORCH_BINARY at it\n";
