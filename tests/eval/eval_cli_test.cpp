@@ -3,6 +3,10 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <sstream>
+#include <string>
+
 #include "airalign/common/fs.h"
 #include "test_util.h"
 
@@ -143,6 +147,24 @@ TEST_F(EvalCli, TheRuleComesFromThePredictionsOwnRecords) {
 TEST_F(EvalCli, AScoreBeyondDoubleRangeIsAnError) {
   expect_input_error(eval(put("big.txt", "1e308 1e308\n1e308 1e308\n"), put("t.txt", "90 0.01\n20 -25\n")),
                      {"big.txt: the score is not finite (dist inf, ", "largest |range| 1e+308 m"});
+}
+
+// A huge but finite score (a diverged model) reads in exponent form in the human table, not as 300 digits; the JSON
+// keeps the number itself.
+TEST_F(EvalCli, AHugeFiniteScoreReadsInExponentFormInTheTable) {
+  auto pred = put("huge.txt", "1e300 1e300\n20 -25\n");
+  auto truth = put("t.txt", "90 40\n20 -25\n");
+  auto r = eval(pred, truth);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("dist   1.250000e+298 "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("score  "), std::string::npos) << r.out;
+  size_t longest = 0;
+  std::istringstream lines(r.out);
+  for (std::string line; std::getline(lines, line);) longest = std::max(longest, line.size());
+  EXPECT_LT(longest, 200u) << r.out;
+  r = eval(pred, truth, "--json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NEAR(json::parse(r.out)["dist"].get<double>(), 1.25e298, 1e286);
 }
 
 TEST_F(EvalCli, CsvAgainstResultTxtAndCsv) {

@@ -42,31 +42,41 @@ nlohmann::json metrics_json(const Metrics& m) {
   return j;
 }
 
+namespace {
+
+// A table cell: six decimals, as result.txt writes them, up to 1e9; beyond that (a diverged model's errors) the
+// same six significant digits in exponent form, not a 300-digit integer part.
+std::string cell(double v) {
+  return std::fabs(v) < 1e9 ? fmt::format("{:.6f}", v) : fmt::format("{:.6e}", v);
+}
+
+}  // namespace
+
 std::string metrics_table(const Metrics& m) {
   std::string s;
   auto out = std::back_inserter(s);
   fmt::format_to(out, "rule   {} ({})\n", rule_name(m.rule), rule_guard_description(m.rule));
   fmt::format_to(out, "rows   {}\n\n", m.rows);
-  fmt::format_to(out, "dist   {:.6f}   mean |Δrange| / |range| over {} rows ({} left out)\n", m.dist, m.counted_dist,
+  fmt::format_to(out, "dist   {}   mean |Δrange| / |range| over {} rows ({} left out)\n", cell(m.dist), m.counted_dist,
                  m.skipped_dist);
-  fmt::format_to(out, "ang    {:.6f}   mean circular error / (heading mod 360) over {} rows ({} left out)\n", m.ang,
+  fmt::format_to(out, "ang    {}   mean circular error / (heading mod 360) over {} rows ({} left out)\n", cell(m.ang),
                  m.counted_ang, m.skipped_ang);
-  fmt::format_to(out, "score  {:.6f}   (dist + ang) / 2\n\n", m.score);
+  fmt::format_to(out, "score  {}   (dist + ang) / 2\n\n", cell(m.score));
   const char* guard = m.rule == Rule::Clamp1 ? "denominator clamped to 1" : "zero truth";
   fmt::format_to(out, "rows meeting the guard ({}): {} for dist, {} for ang\n", guard, m.guarded_dist, m.guarded_ang);
   if (m.rule == Rule::Lamp)
     fmt::format_to(out, "of those, scored 0 as exact: {} for dist, {} for ang\n", m.guarded_dist - m.skipped_dist,
                    m.guarded_ang - m.skipped_ang);
-  fmt::format_to(out, "row-wise score (LaMP's final_score): {:.6f} over {} rows counted in both\n", m.score_rowwise,
+  fmt::format_to(out, "row-wise score (LaMP's final_score): {} over {} rows counted in both\n", cell(m.score_rowwise),
                  m.counted_both);
-  fmt::format_to(out, "MAE    {:.6f} deg   {:.6f} m   (all rows)\n", m.mae_deg, m.mae_m);
-  fmt::format_to(out, "/180   ang_180 {:.6f}   score_180 {:.6f}   (angle error / 180 instead of / heading)\n\n",
-                 m.ang_180, m.score_180);
+  fmt::format_to(out, "MAE    {} deg   {} m   (all rows)\n", cell(m.mae_deg), cell(m.mae_m));
+  fmt::format_to(out, "/180   ang_180 {}   score_180 {}   (angle error / 180 instead of / heading)\n\n",
+                 cell(m.ang_180), cell(m.score_180));
   fmt::format_to(out, "{:>13} {:>9} {:>10} {:>10} {:>11} {:>10}\n", "|range| (m)", "rows", "dist", "ang", "MAE deg",
                  "MAE m");
   for (const auto& b : m.buckets) {
     std::string label = std::isfinite(b.hi) ? fmt::format("[{:g}, {:g})", b.lo, b.hi) : fmt::format(">= {:g}", b.lo);
-    auto mean = [](size_t n, double v) { return n ? fmt::format("{:.6f}", v) : std::string("-"); };
+    auto mean = [](size_t n, double v) { return n ? cell(v) : std::string("-"); };
     fmt::format_to(out, "{:>13} {:>9} {:>10} {:>10} {:>11} {:>10}\n", label, b.rows, mean(b.counted_dist, b.dist),
                    mean(b.counted_ang, b.ang), mean(b.rows, b.mae_deg), mean(b.rows, b.mae_m));
   }
