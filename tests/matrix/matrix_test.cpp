@@ -846,6 +846,11 @@ TEST_F(Matrix, BadChoiceFlagIsRefusedWhileTheCommandLineIsRead) {
        "unknown dtype \"half8\""},
       {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --resize box",
        "unknown resize method \"box\""},
+      // sigmoid(conf) is in (0, 1): NaN kept nothing without a word, and so did 1 or more
+      {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --conf-threshold nan",
+       "--conf-threshold nan: must be in [0, 1)"},
+      {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --conf-threshold 1",
+       "--conf-threshold 1: must be in [0, 1)"},
       {"predict --features " + q(suite_->str("store")) + " --model " + data + " --out " + q(out.string()) +
            " --snap nearest",
        "--snap \"nearest\": the only snapping rule is pairuav"},

@@ -67,12 +67,12 @@ void setup_reconstruct(CLI::App& app) {
   auto* c = app.add_subcommand("reconstruct", "pi3's own job: coloured point cloud (PLY) and camera poses (JSON)");
   auto o = std::make_shared<pipeline::ReconstructOptions>();
   add_model_options(c, o->model);
-  c->add_option("--images", o->images, "two or more views of one scene")->required();
+  c->add_option("--images", o->images, "views of one scene (one gives a single-view point map)")->required();
   c->add_option("--out", o->out, "output folder (points.ply, cameras.json)")->required();
   c->add_option("--image-size", o->image_size, "square size images are resized to (a multiple of the patch size)")
       ->capture_default_str();
   add_resize_flag(c, o->resize);
-  c->add_option("--conf-threshold", o->conf_threshold, "keep points with sigmoid(conf) above this")
+  c->add_option("--conf-threshold", o->conf_threshold, "keep points with sigmoid(conf) above this, in [0, 1)")
       ->capture_default_str();
   c->callback([o] {
     const auto s = pipeline::run_reconstruct(*o);

@@ -131,7 +131,16 @@ MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o) {
   return make_random_weights(cfg, o.seed, o.out, o.dtype);
 }
 
+void ReconstructOptions::validate() const {
+  if (images.empty()) usage_fail("reconstruct: give --images A [B ...]");
+  // sigmoid(conf) lies in (0, 1): a threshold of 1 or more keeps nothing, NaN compares false with everything
+  if (!(conf_threshold >= 0 && conf_threshold < 1))
+    usage_fail("reconstruct: --conf-threshold {}: must be in [0, 1) (it is compared with sigmoid(conf))",
+               conf_threshold);
+}
+
 ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
+  o.validate();
   auto imgs = load_images_arg(o.images, o.image_size, o.resize);
   auto loaded = load_model(o.model);
   const auto& prec = loaded.model->precision();

@@ -56,11 +56,13 @@ MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o);
 
 struct ReconstructOptions {
   Pi3RunOptions model;
-  std::vector<std::string> images;  // two or more views of one scene
+  std::vector<std::string> images;  // views of one scene (one view gives π³'s single-view point map)
   std::string out;                  // folder: points.ply, cameras.json
   int64_t image_size = 448;
   Resize resize = Resize::Area;
-  double conf_threshold = 0.1;  // keep points with sigmoid(conf) above this
+  double conf_threshold = 0.1;  // keep points with sigmoid(conf) above this: in [0, 1)
+
+  void validate() const;
 };
 
 struct ReconstructSummary {
