@@ -3,6 +3,8 @@
 
 #include <algorithm>
 #include <fstream>
+#include <limits>
+#include <string>
 
 #include "airalign/align/config.h"
 #include "airalign/align/heads.h"
@@ -51,6 +53,15 @@ TEST(TrainConfig, RoundTripsThroughJsonWithEveryKey) {
   EXPECT_EQ(j.size(), train_config_keys().size());
   auto d = TrainConfig::from_json(j, "x");
   EXPECT_EQ(d.to_json(), j);
+  // a seed of 2^63 or more (--seed takes any uint64) reads back from the RUN/config.json it was written to, through
+  // the file's text as a resume or a --config reads it
+  for (uint64_t seed : {uint64_t{1} << 63, std::numeric_limits<uint64_t>::max()}) {
+    c.seed = seed;
+    EXPECT_EQ(TrainConfig::from_json(nlohmann::json::parse(c.to_json().dump()), "x").seed, seed);
+    TrainConfig e;
+    e.set("seed=" + std::to_string(seed));
+    EXPECT_EQ(e.seed, seed);
+  }
 }
 
 TEST(TrainConfig, UnknownKeyIsAnErrorNamingIt) {

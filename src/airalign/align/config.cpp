@@ -100,9 +100,7 @@ void read_field(TrainConfig& c, const Field& f, const json& j, const std::string
         if constexpr (std::is_same_v<T, int64_t>) {
           *p = io::require_int(j, f.name, w);
         } else if constexpr (std::is_same_v<T, uint64_t>) {
-          int64_t v = io::require_int(j, f.name, w);
-          if (v < 0) fail("{}: field \"{}\" must be a non-negative integer, got {}", w, f.name, v);
-          *p = static_cast<uint64_t>(v);
+          *p = io::require_uint(j, f.name, w);
         } else if constexpr (std::is_same_v<T, double>) {
           *p = io::require_number(j, f.name, w);
         } else if constexpr (std::is_same_v<T, bool>) {

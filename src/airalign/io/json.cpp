@@ -125,6 +125,14 @@ int64_t require_int(const json& obj, const char* key, const std::string& what) {
   fail("{}: field \"{}\" must be an integer, got {}", what, key, dump_for_message(v));
 }
 
+uint64_t require_uint(const json& obj, const char* key, const std::string& what) {
+  const auto& v = require_field(obj, key, what);
+  if (v.is_number_unsigned()) return v.get<uint64_t>();
+  const int64_t i = require_int(obj, key, what);  // a float with an integral value, or a negative integer
+  if (i < 0) fail("{}: field \"{}\" must be a non-negative integer, got {}", what, key, i);
+  return static_cast<uint64_t>(i);
+}
+
 bool require_bool(const json& obj, const char* key, const std::string& what) {
   const auto& v = require_field(obj, key, what);
   if (!v.is_boolean()) fail("{}: field \"{}\" must be true or false, got {}", what, key, dump_for_message(v));

@@ -28,6 +28,8 @@ const json& require_field(const json& obj, const char* key, const std::string& w
 double require_number(const json& obj, const char* key, const std::string& what);
 std::string require_string(const json& obj, const char* key, const std::string& what);
 int64_t require_int(const json& obj, const char* key, const std::string& what);
+// A non-negative integer up to 2^64 - 1 (a seed: written as uint64, it must read back as one).
+uint64_t require_uint(const json& obj, const char* key, const std::string& what);
 bool require_bool(const json& obj, const char* key, const std::string& what);
 
 // A field holding one of a typed choice's canonical text forms (airalign/types.h: `parse` and its to_string), as
