@@ -56,10 +56,16 @@ __all__ = [
 ]
 
 
-def _path(p: Optional[PathLike], what: str, must_exist: bool = True) -> str:
-    if p is None:
-        return ""
+def _path(p: Optional[PathLike], what: str, must_exist: bool = True, optional: bool = False) -> str:
+    """A path argument as text. An optional one may be None or "" (not given); a required one may not (None became
+    "" and the library then asked for a command-line flag, "--weights is required")."""
+    if p is None or (optional and _os.fspath(p) == ""):
+        if optional:
+            return ""
+        raise TypeError(f"{what}: a path is required, got None")
     s = _os.fspath(p)
+    if not s:
+        raise ValueError(f"{what}: a path is required, got an empty one")
     if must_exist and s and not _os.path.exists(s):
         raise FileNotFoundError(2, f"{what}: no such file or folder", s)
     return s
@@ -104,7 +110,7 @@ class Pi3:
 
     def __init__(self, weights: PathLike, config: Optional[PathLike] = None, device: str = "cpu",
                  dtype: str = "auto") -> None:
-        self._m = _core.Pi3(_path(weights, "weights"), _path(config, "config"), device, dtype)
+        self._m = _core.Pi3(_path(weights, "weights"), _path(config, "config", optional=True), device, dtype)
 
     def forward(self, images: Any) -> Dict[str, _torch.Tensor]:
         """π³'s outputs: points [B, N, H, W, 3], local_points, conf [B, N, H, W, 1], camera_poses [B, N, 4, 4].
@@ -176,8 +182,8 @@ class Aligner:
 
     def __init__(self, weights: PathLike, model: PathLike, config: Optional[PathLike] = None, device: str = "cpu",
                  dtype: Optional[str] = None, verify_weights: bool = False) -> None:
-        self._a = _core.Aligner(_path(weights, "weights"), _path(model, "model"), _path(config, "config"), device,
-                                dtype or "", verify_weights)
+        self._a = _core.Aligner(_path(weights, "weights"), _path(model, "model"),
+                                _path(config, "config", optional=True), device, dtype or "", verify_weights)
 
     def set_target(self, image: Any, order: str = "rgb") -> Dict[str, float]:
         """The goal image, decoded, resized and encoded once: a path, an 8-bit [H, W, 3] array (`order` "rgb" or
@@ -334,9 +340,10 @@ def extract(*, data: PathLike, weights: PathLike, out: PathLike, split: str = _E
     elif not isinstance(batch, int) or isinstance(batch, bool) or not 1 <= batch <= 4096:
         raise UsageError(f'--batch: "{batch}" is neither a number of pairs (1..4096) nor auto')
     return _json.loads(_core.extract(_path(data, "data"), _path(weights, "weights"),
-                             _path(out, "out", must_exist=False), split, _path(config, "config"), image_size, resize,
-                             dtype, store_dtype, device, batch, shard, list(scenes), pairs_per_scene, subsample, seed,
-                             on_bad_image, shard_pairs, loader_threads, overlap, verify_weights, _progress(progress)))
+                             _path(out, "out", must_exist=False), split, _path(config, "config", optional=True),
+                             image_size, resize, dtype, store_dtype, device, batch, shard, list(scenes),
+                             pairs_per_scene, subsample, seed, on_bad_image, shard_pairs, loader_threads, overlap,
+                             verify_weights, _progress(progress)))
 
 
 def _fmt_set(key: str, value: Any) -> str:
@@ -359,7 +366,7 @@ def train(*, features: PathLike, out: PathLike, config: Optional[PathLike] = Non
              "hidden": hidden, "fold_batched": fold_batched}
     sets += [_fmt_set(k, v) for k, v in named.items() if v is not None]
     return _json.loads(_core.train(_path(features, "features"), _path(out, "out", must_exist=False),
-                             _path(config, "config"), sets, _progress(progress)))
+                             _path(config, "config", optional=True), sets, _progress(progress)))
 
 
 def predict(*, features: PathLike, model: PathLike, out: PathLike, snap: str = "",
@@ -369,5 +376,5 @@ def predict(*, features: PathLike, model: PathLike, out: PathLike, snap: str = "
     """`airalign predict`: the fold ensemble on a store into `out` (predictions.csv; result.txt for a test store).
     Returns rows, self_pairs, wrote_result_txt and the score on a labelled store."""
     return _json.loads(_core.predict(_path(features, "features"), _path(model, "model"),
-                                     _path(out, "out", must_exist=False), snap, snap_sigma_heading, snap_sigma_range, device,
-                             batch, _progress(progress)))
+                                     _path(out, "out", must_exist=False), snap, snap_sigma_heading, snap_sigma_range,
+                                     device, batch, _progress(progress)))

@@ -218,6 +218,17 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
     assert "loud" in str(e.value)
     airalign.set_log_level("warning")
     airalign.set_log_level("info")
+    # a required path given as None or "" is refused as that argument (None became "" and the library asked for
+    # a command-line flag, "--weights is required"); an optional config of None or "" is "not given"
+    with pytest.raises(TypeError, match="weights: a path is required, got None"):
+        airalign.Aligner(None, tmp_path)
+    with pytest.raises(ValueError, match="model: a path is required, got an empty one"):
+        airalign.Aligner(WEIGHTS, "")
+    with pytest.raises(TypeError, match="out: a path is required"):
+        airalign.train(features=stores["train"], out=None)
+    assert airalign.Pi3(WEIGHTS, config=CONFIG).parameters == airalign.Pi3(WEIGHTS, config=str(CONFIG)).parameters
+    with pytest.raises(airalign.InputError, match="config"):  # the tiny fixture needs its config: "" is none
+        airalign.Pi3(WEIGHTS, config="")
 
 
 
