@@ -19,6 +19,7 @@
 #if AIRALIGN_HAVE_OPENCV
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #endif
 
 namespace airalign::io {
@@ -100,7 +101,11 @@ TEST(PnmPath, MatchesOpenCvOnTheSameFile) {
     test::write_file(path, encode_ppm(rgb.data(), c.w, c.h));
     const std::string bytes = read_image_file(path);
     for (auto m : {ResizeMethod::Area, ResizeMethod::BicubicAA}) {
-      auto ours = load_pnm_image(path, bytes, {c.H, c.W}, m);
+      // a build with OpenCV resizes with OpenCV everywhere: airalign's own area resize (a build without it) is
+      // called by name here
+      auto ours = m == ResizeMethod::Area
+                      ? resize_area(load_pnm_image(path, bytes, {0, 0}, m), c.H, c.W, path).clamp_(0.0, 1.0)
+                      : load_pnm_image(path, bytes, {c.H, c.W}, m);
       auto cv = load_image(path, {c.H, c.W}, m);  // OpenCV decodes PPM itself
       ASSERT_EQ(ours.sizes(), cv.sizes());
       EXPECT_LE((ours - cv).abs().max().item<float>(), 2e-6)
@@ -115,6 +120,30 @@ TEST(PnmPath, MatchesOpenCvOnTheSameFile) {
   save_image(tmp.str("o.ppm"), t);
   auto u8 = (t * 255.0).round().to(at::kByte).permute({1, 2, 0}).contiguous();
   EXPECT_EQ(test::slurp(tmp.path() / "o.ppm"), encode_ppm(u8.data_ptr<uint8_t>(), 9, 7));
+}
+
+// A float image the caller holds is resized as a decoded file of the same values is: bit for bit, shrinking or
+// enlarging (a smaller float frame was refused, "needs OpenCV's interpolation", while 8-bit pixels of the same size
+// were enlarged).
+TEST(ResizeImage, AFloatImageIsResizedAsTheFileOfTheSameValues) {
+  test::TempDir tmp;
+  auto rgb = card(21, 17);
+  const auto path = tmp.str("card.png");
+  const cv::Mat m(17, 21, CV_8UC3, rgb.data());
+  cv::Mat bgr;
+  cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
+  ASSERT_TRUE(cv::imwrite(path, bgr));
+  const auto values = load_image(path, {0, 0});  // [3, 17, 21], k / 255
+  for (const ImageSize size : {ImageSize{9, 14}, ImageSize{40, 56}, ImageSize{17, 30}}) {
+    const auto from_file = load_image(path, size, ResizeMethod::Area);
+    const auto from_tensor = resize_image(values, size, ResizeMethod::Area, "t");
+    ASSERT_EQ(from_tensor.sizes(), from_file.sizes());
+    EXPECT_TRUE(at::equal(from_tensor, from_file)) << size.width << "x" << size.height;
+    // the same for a double tensor of those values, and a non-contiguous one
+    EXPECT_TRUE(at::equal(resize_image(values.to(at::kDouble), size, ResizeMethod::Area, "t"), from_file));
+    EXPECT_TRUE(at::equal(
+        resize_image(values.transpose(1, 2).contiguous().transpose(1, 2), size, ResizeMethod::Area, "t"), from_file));
+  }
 }
 
 // A JPEG cut short decodes without an error in libjpeg (grey rows and a warning): refused from its marker stream.

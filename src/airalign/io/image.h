@@ -49,8 +49,9 @@ struct PixelView {
 at::Tensor image_from_pixels(const PixelView& pixels, ImageSize size, ResizeMethod method = ResizeMethod::Area,
                              const std::string& what = "image");
 
-// A float [3, h, w] RGB image in [0, 1] resized to `size` by `method` (area: shrinking only, exactly OpenCV's
-// INTER_AREA; bicubic-aa: libtorch's kernel), clamped to [0, 1]; returned as is when it already has that size.
+// A float [3, h, w] RGB image in [0, 1] resized to `size` by `method` (area: OpenCV's INTER_AREA, as load_image
+// resizes a decoded file; in a build without OpenCV airalign's exact rewrite of it, shrinking only; bicubic-aa:
+// libtorch's kernel), clamped to [0, 1]; returned as is when it already has that size.
 at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod method, const std::string& what);
 
 // Reads only the header to report the stored size (throws like load_image on a bad file).

@@ -88,6 +88,12 @@ at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod m
   return from_rgb(rgb, size, method);
 }
 
+at::Tensor resize_area_image(const at::Tensor& chw, int64_t H, int64_t W, const std::string&) {
+  auto hwc = chw.permute({1, 2, 0}).contiguous();
+  const cv::Mat view(static_cast<int>(hwc.size(0)), static_cast<int>(hwc.size(1)), CV_32FC3, hwc.data_ptr());
+  return from_rgb(view, {H, W}, ResizeMethod::Area);  // scale 1 for float32, as a float file's values
+}
+
 void save_image(const std::string& path, const at::Tensor& rgb, int quality) {
   const at::Tensor u8 = rgb_to_hwc_u8(rgb);
   cv::Mat m(static_cast<int>(u8.size(0)), static_cast<int>(u8.size(1)), CV_8UC3, u8.data_ptr());

@@ -12,13 +12,16 @@ namespace airalign::io {
 
 namespace {
 [[noreturn]] void not_pnm(const std::string& path) {
-  fail("{}: this airalign was built without OpenCV and reads only binary PNM images (.ppm, .pgm); rebuild with "
-       "-DAIRALIGN_WITH_OPENCV=ON for JPEG, PNG and WebP, or pass tensors (--input)",
-       path);
+  fail(
+      "{}: this airalign was built without OpenCV and reads only binary PNM images (.ppm, .pgm); rebuild with "
+      "-DAIRALIGN_WITH_OPENCV=ON for JPEG, PNG and WebP, or pass tensors (--input)",
+      path);
 }
 }  // namespace
 
-bool image_support_built() { return false; }
+bool image_support_built() {
+  return false;
+}
 
 ImageSize probe_image(const std::string& path) {
   const std::string bytes = read_image_file(path);
@@ -52,11 +55,16 @@ at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod m
   return resize_image(s.permute({2, 0, 1}).contiguous(), size, method, what);
 }
 
+at::Tensor resize_area_image(const at::Tensor& chw, int64_t H, int64_t W, const std::string& what) {
+  return resize_area(chw, H, W, what).clamp_(0.0, 1.0);
+}
+
 void save_image(const std::string& path, const at::Tensor& rgb, int) {
   if (image_file_extension(path) != ".ppm")
-    fail("{}: this airalign was built without OpenCV and writes only .ppm images; rebuild with "
-         "-DAIRALIGN_WITH_OPENCV=ON for .png, .jpg and .webp",
-         path);
+    fail(
+        "{}: this airalign was built without OpenCV and writes only .ppm images; rebuild with "
+        "-DAIRALIGN_WITH_OPENCV=ON for .png, .jpg and .webp",
+        path);
   const at::Tensor u8 = rgb_to_hwc_u8(rgb);
   write_file_atomic(path, encode_ppm(u8.data_ptr<uint8_t>(), u8.size(1), u8.size(0)));
 }

@@ -61,9 +61,10 @@ at::Tensor resize_area(const at::Tensor& chw, int64_t H, int64_t W, const std::s
   const int64_t h = chw.size(1), w = chw.size(2);
   if (H == h && W == w) return chw;
   if (H > h || W > w)
-    fail("{}: resizing {}x{} up to {}x{} with the area method needs OpenCV's interpolation (this build has no "
-         "OpenCV); use --resize bicubic-aa or a source at least as large",
-         what, w, h, W, H);
+    fail(
+        "{}: resizing {}x{} up to {}x{} with the area method needs OpenCV's interpolation (this build has no "
+        "OpenCV); use --resize bicubic-aa or a source at least as large",
+        what, w, h, W, H);
   // In float64, then rounded once: OpenCV accumulates in float32; the difference is at float32 rounding.
   auto x = chw.to(at::kDouble);
   auto out = at::matmul(at::matmul(area_weights(h, H), x), area_weights(w, W).t());
@@ -90,7 +91,7 @@ at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod meth
   const int64_t H = size.height > 0 ? size.height : h;
   const int64_t W = size.width > 0 ? size.width : w;
   if (H == h && W == w) return chw;
-  if (method == ResizeMethod::Area) return resize_area(chw.to(at::kFloat), H, W, what).clamp_(0.0, 1.0);
+  if (method == ResizeMethod::Area) return resize_area_image(chw.to(at::kFloat).cpu(), H, W, what);
   auto r = at::_upsample_bicubic2d_aa(chw.to(at::kFloat).unsqueeze(0), {H, W}, /*align_corners=*/false, c10::nullopt,
                                       c10::nullopt);
   return r.squeeze(0).clamp_(0.0, 1.0).contiguous();

@@ -31,6 +31,11 @@ void check_pixels(const PixelView& pixels, const std::string& what);
 // H <= h and W <= w (enlarging with "area" needs OpenCV's interpolation: an Error naming `what`).
 at::Tensor resize_area(const at::Tensor& chw, int64_t H, int64_t W, const std::string& what);
 
+// The area resize of resize_image, clamped to [0, 1]: with OpenCV, OpenCV's INTER_AREA itself on a float32 image
+// (enlarging too, and bit for bit what load_image does to a decoded file of the same values); without it,
+// resize_area above (shrinking only). chw: [3, h, w] float32 on the CPU.
+at::Tensor resize_area_image(const at::Tensor& chw, int64_t H, int64_t W, const std::string& what);
+
 // A PNM file's bytes decoded and resized like io::load_image: [3, H, W] float32 RGB in [0, 1] (grey repeated to
 // three channels; samples divided by maxval).
 at::Tensor load_pnm_image(const std::string& path, const std::string& bytes, ImageSize size, ResizeMethod method);

@@ -20,8 +20,7 @@ struct Header {
 // that runs to the end of its line; exactly one whitespace byte ends the header.
 Header parse_header(std::string_view b) {
   Header h;
-  if (b.size() < 3 || b[0] != 'P' || (b[1] != '5' && b[1] != '6') ||
-      !std::isspace(static_cast<unsigned char>(b[2]))) {
+  if (b.size() < 3 || b[0] != 'P' || (b[1] != '5' && b[1] != '6') || !std::isspace(static_cast<unsigned char>(b[2]))) {
     h.problem = "not a binary PNM (P5 or P6)";
     return h;
   }
