@@ -67,6 +67,26 @@ TEST(AtomicFile, AFifoOrDeviceIsWrittenIntoNotReplaced) {
   }
 }
 
+// An anonymous pipe by its /proc name, directly or through a link as /dev/stdout is one: `--out /dev/stdout | cat`
+// failed, the link's target being the text "pipe:[N]" and no path ("cannot create temp file /proc/self/fd/.pipe:[N]").
+TEST(AtomicFile, AnAnonymousPipeIsWrittenIntoByItsProcName) {
+  int fds[2];
+  ASSERT_EQ(::pipe(fds), 0);
+  const std::string proc = "/proc/self/fd/" + std::to_string(fds[1]);
+  test::TempDir d;
+  fs::create_symlink(proc, d.path() / "stdout");  // as /dev/stdout -> /proc/self/fd/1
+  write_file_atomic(proc, "direct;");
+  write_file_atomic(d.path() / "stdout", "linked");
+  ::close(fds[1]);
+  std::string got;
+  char buf[64];
+  for (ssize_t n; (n = ::read(fds[0], buf, sizeof buf)) > 0;) got.append(buf, static_cast<size_t>(n));
+  ::close(fds[0]);
+  EXPECT_EQ(got, "direct;linked");
+  EXPECT_TRUE(fs::is_symlink(d.path() / "stdout"));
+  EXPECT_EQ(test::count_files(d.path()), 0u);
+}
+
 TEST(AtomicFile, AFolderIsRefusedUntouched) {
   test::TempDir d;
   fs::create_directories(d.path() / "out");

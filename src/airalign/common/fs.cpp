@@ -129,6 +129,16 @@ namespace {
 // over it would replace the node with a plain file; a folder, a block device or a socket is refused.
 fs::path destination_of(const fs::path& path, bool& direct) {
   direct = false;
+  {
+    // What the name finally opens, links followed by the kernel: /dev/stdout is a link to /proc/self/fd/1, whose
+    // "target" for a pipe is the text "pipe:[N]", no path to follow by hand; opened by name it is the pipe.
+    std::error_code ec;
+    const auto st = fs::status(path, ec);
+    if (!ec && (st.type() == fs::file_type::character || st.type() == fs::file_type::fifo)) {
+      direct = true;
+      return path;
+    }
+  }
   fs::path p = path;
   for (int hops = 0;; ++hops) {
     std::error_code ec;
