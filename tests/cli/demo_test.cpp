@@ -6,6 +6,7 @@
 #include <ATen/ATen.h>
 
 #include <fnmatch.h>
+#include <sys/stat.h>
 
 #include <cstring>
 #include <filesystem>
@@ -477,6 +478,24 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
     EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(err);
     EXPECT_EQ(v.back()["skipped"].get<int>(), 0) << "a blank-looking line was taken for a path: " << test::slurp(err);
   }
+
+  // SIGINT while standard input is open with nothing coming: one signal ends the process once the summary is out
+  // (the exit flushed every stdio stream, standard input's too, whose lock the blocked reader holds: the process
+  // stayed until the feed closed its end, here 40 s later).
+  const std::string fifo = tmp_->str("idle.fifo"), took = tmp_->str("idle.took");
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  const std::string c3 = "(echo " + shell_quote(images[0]) + "; exec sleep 40) >" + shell_quote(fifo) + " & f=$!; " +
+                         std::string(AIRALIGN_CLI) + " " + base + "- <" + shell_quote(fifo) + " >" + shell_quote(out) +
+                         " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
+                         " ] && break; sleep 0.1; done; sleep 0.5; kill -INT $p; t0=$(date +%s%N); wait $p; rc=$?; " +
+                         "echo $(( ($(date +%s%N) - t0) / 1000000 )) >" + shell_quote(took) + "; kill $f; exit $rc";
+  const int rc3 = std::system(("bash -c " + shell_quote(c3)).c_str());
+  EXPECT_TRUE(WIFEXITED(rc3) && WEXITSTATUS(rc3) == 0) << rc3 << test::slurp(err);
+  EXPECT_LT(std::stol(test::slurp(took)), 10000) << "ms from the signal to the end: " << test::slurp(err);
+  v = lines_of(test::slurp(out));
+  ASSERT_FALSE(v.empty()) << test::slurp(err);
+  EXPECT_TRUE(v.back()["summary"].get<bool>());
+  EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
 }
 
 // The demo's approach flight (docs/synth.md, "Approach flights"): `follow` on its video reproduces the demo's own

@@ -41,11 +41,13 @@ void run_follow_cmd(const pipeline::FollowOptions& o) {
       s.frames, s.dropped, s.skipped, s.passed, s.median_ms, s.p95_ms, s.interrupted ? " (stopped by a signal)" : "");
   if (s.source_left_running) {
     // A source thread blocked in a read (standard input, a stalled stream) is still alive: the process ends here,
-    // its output flushed, without running the libraries' exit-time destructors under that thread.
+    // its output flushed, without running the libraries' exit-time destructors under that thread. Only the output
+    // streams are flushed: fflush(nullptr) would wait for standard input's lock, which the blocked read holds.
     std::cout.flush();
     std::cerr.flush();
     spdlog::shutdown();
-    std::fflush(nullptr);
+    std::fflush(stdout);
+    std::fflush(stderr);
     std::_Exit(0);
   }
 }
