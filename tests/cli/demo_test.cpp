@@ -498,6 +498,38 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
 }
 
+// One image file as INPUT is one frame read as a folder's file is: the goal file itself is a self-pair, a JPEG cut
+// short a bad frame (FFmpeg took both as a one-frame video: it concealed the damage and aligned the result).
+TEST_F(DemoQuick, FollowTakesOneImageFileAsOneFrame) {
+  ASSERT_EQ(result_->exit_code, 0) << result_->err;
+  const std::string goal = out_ + "/approach/goal.jpeg";
+  const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
+                           shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
+  auto lines_of = [](const std::string& text) {
+    std::vector<io::json> v;
+    std::istringstream in(text);
+    for (std::string l; std::getline(in, l);) v.push_back(io::parse_json_strict(l, "follow stdout line"));
+    return v;
+  };
+  auto r = test::run_cli(base + shell_quote(goal));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 2u) << r.out;
+  EXPECT_TRUE(v[0].at("self_pair").get<bool>()) << r.out;
+  EXPECT_EQ(v[0].at("source").get<std::string>(), goal);
+  EXPECT_EQ(v[1].at("frames").get<int>(), 1);
+  const std::string whole = test::slurp(goal);
+  const std::string cut = tmp_->str("cut.jpeg");
+  test::write_file(cut, whole.substr(0, whole.size() / 2));
+  r = test::run_cli(base + shell_quote(cut));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  v = lines_of(r.out);
+  ASSERT_EQ(v.size(), 1u) << r.out;  // the summary alone
+  EXPECT_EQ(v[0].at("frames").get<int>(), 0);
+  EXPECT_EQ(v[0].at("skipped").get<int>(), 1) << r.out;
+  EXPECT_NE(r.err.find("cut.jpeg: JPEG data truncated or corrupt"), std::string::npos) << r.err;
+}
+
 // The demo's approach flight (docs/synth.md, "Approach flights"): `follow` on its video reproduces the demo's own
 // loop frame for frame, tracks the truth better than the training mean, and reads the same flight from its folder.
 TEST_F(DemoQuick, FollowTracksTheApproachFlightFromItsVideoAndItsFrames) {

@@ -352,9 +352,13 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   const bool from_stdin = o.input == "-";
   std::error_code ec;
   const bool from_folder = !from_stdin && fs::is_directory(o.input, ec);
+  // One image file is a source of one frame, read as a folder's files are (a JPEG cut short is a bad frame, the goal
+  // file itself a self-pair), not handed to FFmpeg, which conceals a damaged image and aligns what it made up.
+  const bool from_image = !from_stdin && !from_folder && is_image_name(o.input) && fs::is_regular_file(o.input, ec);
   // Anything else is a video: a file, a camera or a stream, opened here so that a bad one fails before the model loads.
   std::shared_ptr<io::VideoReader> video;
-  if (!from_stdin && !from_folder) video = std::make_shared<io::VideoReader>(o.input);
+  if (!from_stdin && !from_folder && !from_image) video = std::make_shared<io::VideoReader>(o.input);
+  if (from_image) listed.push_back(o.input);
   const bool live_video = video && io::is_live_video_source(o.input);
   if (from_folder) {
     // Every entry with an image file's name but a folder: a broken or looping link, or a file that cannot be read,
