@@ -314,6 +314,14 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
 
 // `follow` on a folder, on standard input and as a live source: one JSON line per aligned frame with the numbers of
 // `align` for that frame, bad frames skipped and counted, drops counted, a clean stop on SIGTERM.
+// follow's stdout: one JSON object per line.
+std::vector<io::json> lines_of(const std::string& text) {
+  std::vector<io::json> v;
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) v.push_back(io::parse_json_strict(l, "follow stdout line"));
+  return v;
+}
+
 TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   ASSERT_EQ(result_->exit_code, 0) << result_->err;
   std::vector<std::string> images;
@@ -331,13 +339,6 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   test::write_file(frames / "f02b.jpg", "not a jpeg");  // sorts between f02 and f03: frame index 3
   const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
                            shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
-  auto lines_of = [](const std::string& text) {
-    std::vector<io::json> v;
-    std::istringstream in(text);
-    for (std::string l; std::getline(in, l);) v.push_back(io::parse_json_strict(l, "follow stdout line"));
-    return v;
-  };
-
   auto r = test::run_cli(base + shell_quote(frames.string()));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto v = lines_of(r.out);
@@ -505,12 +506,6 @@ TEST_F(DemoQuick, FollowTakesOneImageFileAsOneFrame) {
   const std::string goal = out_ + "/approach/goal.jpeg";
   const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
                            shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
-  auto lines_of = [](const std::string& text) {
-    std::vector<io::json> v;
-    std::istringstream in(text);
-    for (std::string l; std::getline(in, l);) v.push_back(io::parse_json_strict(l, "follow stdout line"));
-    return v;
-  };
   auto r = test::run_cli(base + shell_quote(goal));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto v = lines_of(r.out);
