@@ -765,11 +765,25 @@ TEST(TrainBadInput, RefusedWithAClearErrorAndNoRunFolder) {
   EXPECT_NE(r.err.find("not empty"), std::string::npos) << r.err;
   EXPECT_EQ(fs::directory_iterator(busy) != fs::directory_iterator(), true);
   EXPECT_FALSE(fs::exists(busy + "/run.json"));
-  // A bad --set value is a usage error, exit 2, as an unknown key is (it was 1); a bad config file stays 1.
-  for (const char* set : {"--set foo=1", "--set heading_input=pts", "--set hidden=abc"}) {
+  // A bad --set value is a usage error, exit 2, as an unknown key is (it was 1), and so is a named flag's value out of
+  // range (it was 1 where --set said 2); a bad config file stays 1.
+  for (const auto& [set, fragment] :
+       std::vector<std::pair<std::string, std::string>>{{"--set foo=1", "unknown key"},
+                                                        {"--set heading_input=pts", "heading_input"},
+                                                        {"--set hidden=abc", "must be an integer"},
+                                                        {"--set hidden=99999", "must be at most 16384"},
+                                                        {"--hidden 99999", "must be at most 16384"},
+                                                        {"--epochs 1000001", "must be at most"},
+                                                        {"--folds 1001", "must be at most 1000"}}) {
     r = test::run_cli(train_cmd(good, tmp.str("run_set"), set));
     EXPECT_EQ(r.exit_code, 2) << set << ": " << r.err;
+    EXPECT_NE(r.err.find(fragment), std::string::npos) << set << ": " << r.err;
+    EXPECT_FALSE(fs::exists(tmp.str("run_set"))) << set;
   }
+  write_file_atomic(cfg, R"({"hidden": 99999})");
+  r = test::run_cli(train_cmd(good, tmp.str("run_set"), "--config " + cfg));
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("c.json: field \"hidden\" must be at most 16384"), std::string::npos) << r.err;
 }
 
 }  // namespace

@@ -278,7 +278,13 @@ void copy_train_field(const TrainConfig& from, TrainConfig& to, const std::strin
         *dst = *std::get<T*>(src);
       },
       train_field(to, key));
-  to.validate(what);
+  try {
+    to.validate(what);
+  } catch (const UsageError&) {
+    throw;
+  } catch (const Error& e) {
+    throw UsageError(e.what());  // a flag's value out of range is bad usage (exit 2), as the same through --set is
+  }
 }
 
 const std::vector<NamedTrainFlag>& named_train_flags() {

@@ -87,7 +87,7 @@ using TrainFieldRef = std::variant<int64_t*, uint64_t*, double*, bool*, std::str
 // The field `key` of `cfg`; an unknown key is a UsageError naming it and the known keys.
 TrainFieldRef train_field(TrainConfig& cfg, const std::string& key);
 // Copies the field `key` from `from` into `to` (its typed value: no text in between), then checks `to`, naming
-// `what` (the flag or option that gave the value) in the message of a value out of range.
+// `what` (the flag or option that gave the value) in the message of a value out of range: a UsageError.
 void copy_train_field(const TrainConfig& from, TrainConfig& to, const std::string& key, const std::string& what);
 
 // The keys users vary most, as `airalign train`'s named flags (cli/train_flags.h binds each to its field through
