@@ -45,7 +45,9 @@ void setup_eval(CLI::App& app) {
   auto a = std::make_shared<EvalArgs>();
   c->add_option("--pred", a->pred, "predictions: result.txt-style file (`heading range` per line) or predictions.csv")
       ->required();
-  c->add_option("--truth", a->truth, "truths: result.txt-style file or a CSV with the predictions.csv header")
+  c->add_option(
+       "--truth", a->truth,
+       "truths: result.txt-style file, a CSV with the predictions.csv header, or a labelled feature store (folder)")
       ->required();
   c->add_option_function<std::string>(
        "--rule", [a](const std::string& text) { a->rule = eval::parse_rule(text); },
