@@ -305,6 +305,12 @@ def test_predict_writes_what_the_cli_writes(run, stores, tmp_path):
     assert mine["rows"] > 0 and mine["wrote_result_txt"]
     for name in ("result.txt", "predictions.csv"):
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+    # predict reports progress like extract and train (a callable was never called), batch by batch
+    calls = []
+    again = airalign.predict(features=stores["test"], model=run, out=tmp_path / "py2", batch=7,
+                             progress=lambda *a: calls.append(a))
+    assert len(calls) >= 2 and calls[-1][0] == "predict" and calls[-1][4] is True
+    assert calls[-1][1] == calls[-1][2] == again["rows"] and calls[-1][3] == "pairs"
 
 
 def test_built_against_this_torch():

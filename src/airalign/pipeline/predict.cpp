@@ -4,15 +4,18 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
 
 #include <filesystem>
+#include <utility>
 
 #include "airalign/align/ensemble.h"
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
 #include "airalign/eval/predictions_csv.h"
 #include "airalign/eval/report.h"
@@ -185,7 +188,22 @@ PredictResult run_predict(const PredictOptions& o) {
     spdlog::info("predict: snapping to PairUAV's legal frame offsets with σ_h = {:.4g}°, σ_r = {:.4g} m",
                  snap.sigma_heading_deg, snap.sigma_range_m);
   }
-  auto b = ens.predict_batch(t.f_cam, t.f_pts, o.batch);
+  // Batch by batch under a progress bar (the Python module's callback and Ctrl-C check ride on it).
+  BatchPrediction b;
+  {
+    const int64_t n = t.f_cam.size(0);
+    Progress bar("predict", n, "pairs");
+    for (int64_t s = 0; s < n; s += o.batch) {
+      const int64_t e = std::min(n, s + o.batch);
+      auto part = ens.predict_batch(t.f_cam.slice(0, s, e), t.f_pts.slice(0, s, e), o.batch);
+      for (auto [to, from] :
+           {std::pair{&b.heading_deg, &part.heading_deg}, std::pair{&b.range_m, &part.range_m},
+            std::pair{&b.heading_spread_deg, &part.heading_spread_deg}, std::pair{&b.range_std, &part.range_std}})
+        to->insert(to->end(), from->begin(), from->end());
+      bar.advance(e - s);
+    }
+    bar.finish();
+  }
   PredictResult res;
   res.rows = b.size();
   size_t snapped = 0;
