@@ -184,6 +184,31 @@ TEST(Pi3ConfigResolution, AGivenConfigIsCheckedAgainstTheShapesAndBuffers) {
   }
 }
 
+// A checkpoint converted wholesale to another float dtype (buffers too: `model.half()` or `.double()`, then saved) is
+// checked against its config within that dtype's rounding: F64 holds float32's 0.48500001430511475 and was refused
+// as "not 0.485"; an F16 buffer was not read at all, so a changed value in it went unchecked.
+TEST(Pi3ConfigResolution, ACheckpointConvertedToAnotherFloatDtypeIsCheckedWithinItsRounding) {
+  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
+  test::TempDir d;
+  for (auto dt : {at::kDouble, at::kHalf, at::kBFloat16}) {
+    SCOPED_TRACE(c10::toString(dt));
+    io::NamedTensors all;
+    for (const auto& e : f->tensors()) all.emplace_back(e.name, io::tensor(*f, e.name).to(dt));
+    const auto w = d.str("w.safetensors");
+    io::write_safetensors(w, all, f->metadata());
+    auto g = io::SafetensorsFile::open(w);
+    const auto r = resolve_config(data_path("pi3_tiny/config.json"), *g);
+    EXPECT_NEAR(r.config.image_mean[0], 0.485, 0.485 / 256);
+    // a mean changed in the converted file is refused, whatever the dtype
+    for (auto& [name, t] : all)
+      if (name == "image_mean") t = t.clone().fill_(0.5);
+    io::write_safetensors(w, all, f->metadata());
+    g = io::SafetensorsFile::open(w);
+    const auto msg = error_of([&] { resolve_config(data_path("pi3_tiny/config.json"), *g); });
+    EXPECT_NE(msg.find("image_mean"), std::string::npos) << msg;
+  }
+}
+
 // A ratio whose product with the width is not whole builds int(dim x ratio) hidden units, as the reference does (2.99
 // on 48 is 143, where rounding gave 144); such a checkpoint loads with the config that made it, and a ratio that
 // builds another width is refused by the width it builds. Every width read off a checkpoint gives back a ratio that

@@ -81,8 +81,16 @@ std::optional<std::vector<double>> values_of(const io::SafetensorsFile& f, const
       float x;
       std::memcpy(&x, &bits, 4);
       v[i] = x;
+    } else if (e->dtype == "F16") {  // IEEE half: 1 sign, 5 exponent (bias 15), 10 fraction bits
+      uint16_t h;
+      std::memcpy(&h, p + 2 * i, 2);
+      const int exp = (h >> 10) & 0x1f, frac = h & 0x3ff;
+      const double mag = exp == 0    ? std::ldexp(frac, -24)  // subnormal
+                         : exp == 31 ? (frac ? std::nan("") : HUGE_VAL)
+                                     : std::ldexp(frac | 0x400, exp - 25);
+      v[i] = (h & 0x8000) ? -mag : mag;
     } else {
-      return std::nullopt;  // F16 buffers: not worth a decoder here; the value then stays unchecked
+      return std::nullopt;  // an integer buffer: the strict load refuses its dtype
     }
   }
   return v;
@@ -196,7 +204,9 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
     if (auto v = values_of(f, b); v && v->size() == 3) {
       out.buffers[b] = *v;
       const auto& dt = f.find(b)->dtype;
-      out.rounding[b] = dt == "BF16" ? 1.0 / 256 : dt == "F32" ? 1e-6 : 1e-12;
+      // The stored dtype's relative rounding of the config's values. F64 too allows float32's: a checkpoint
+      // converted wholesale (the published one holds float32 buffers) carries 0.485 as 0.48500001430511475.
+      out.rounding[b] = dt == "BF16" ? 1.0 / 256 : dt == "F16" ? 1.0 / 1024 : 1e-6;
     }
   return out;
 }
