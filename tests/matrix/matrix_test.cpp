@@ -545,6 +545,48 @@ TEST_F(MatrixImages, OversizedImageIsRefusedBeforeDecoding) {
   std::string jpg = std::string("\xff\xd8\xff\xc0\x00\x11\x08\xea\x60\xea\x60\x03", 12) + random_bytes(64, 5);
   auto j = file("bomb.jpg", jpg);
   expect_image_refused(j, {j, "60000x60000", "pixel bound"});
+  // TIFF (a 164 KB one declaring 30000 x 30000 went to a 10.8 GB allocation: OpenCV's own bound is 2^30) and BMP,
+  // whose headers are read too: little- and big-endian TIFF, BigTIFF, a BMP info header
+  auto le16 = [](uint32_t v) { return std::string{char(v & 0xff), char(v >> 8)}; };
+  auto le32 = [&](uint32_t v) { return le16(v & 0xffff) + le16(v >> 16); };
+  auto be16 = [](uint32_t v) { return std::string{char(v >> 8), char(v & 0xff)}; };
+  auto be32 = [&](uint32_t v) { return be16(v >> 16) + be16(v & 0xffff); };
+  const std::string tiff_le = "II" + le16(42) + le32(8) + le16(2) + le16(256) + le16(4) + le32(1) + le32(30000) +
+                              le16(257) + le16(4) + le32(1) + le32(30000) + le32(0) + random_bytes(64, 6);
+  auto t1 = file("bomb.tif", tiff_le);
+  expect_image_refused(t1, {t1, "30000x30000", "pixel bound", "refused before decoding"});
+  const std::string tiff_be = "MM" + be16(42) + be32(8) + be16(2) + be16(256) + be16(3) + be32(1) + be16(20000) +
+                              be16(0) + be16(257) + be16(3) + be32(1) + be16(20000) + be16(0) + be32(0);
+  auto t2 = file("bomb_be.jpg", tiff_be);  // decoded by content, whatever the name
+  expect_image_refused(t2, {t2, "20000x20000", "pixel bound"});
+  auto le64 = [&](uint32_t v) { return le32(v) + le32(0); };
+  const std::string big = "II" + le16(43) + le16(8) + le16(0) + le64(16) + le64(2) + le16(256) + le16(16) + le64(1) +
+                          le64(20000) + le16(257) + le16(16) + le64(1) + le64(20000) + le64(0);
+  auto t3 = file("bomb_big.tif", big);
+  expect_image_refused(t3, {t3, "20000x20000", "pixel bound"});
+  const std::string no_size = "II" + le16(42) + le32(8) + le16(1) + le16(258) + le16(3) + le32(1) + le16(8) + le16(0) +
+                              le32(0) + random_bytes(32, 8);
+  auto t4 = file("nosize.tif", no_size);
+  expect_image_refused(t4, {t4, "TIFF whose first image declares no readable width and height"});
+  const std::string bmp = "BM" + le32(54) + le32(0) + le32(54) + le32(40) + le32(20000) +
+                          le32(static_cast<uint32_t>(-20000)) + le16(1) + le16(24) + std::string(24, '\0');
+  auto b = file("bomb.bmp", bmp);
+  expect_image_refused(b, {b, "20000x20000", "pixel bound"});
+  // a format whose size is not read before decoding (OpenEXR's magic) is not decoded at all
+  auto x = file("frame.exr", std::string("\x76\x2f\x31\x01", 4) + random_bytes(64, 7));
+  expect_image_refused(x, {x, "cannot decode image: not a JPEG, PNG, WebP, PNM, TIFF or BMP file"});
+}
+
+// A progressive JPEG repeating its scans costs libjpeg a pass over the whole image per scan (a 171 KB file of 2000
+// scans at 16384 x 16384 took 78 s and exit 0): more than 500 scans are refused from the marker stream.
+TEST_F(MatrixImages, AJpegWithThousandsOfScansIsRefusedBeforeDecoding) {
+  std::string head = std::string("\xff\xd8\xff\xc0\x00\x0b\x08\x00\x10\x00\x10\x01\x01\x11\x00", 15);
+  std::string scan = std::string("\xff\xda\x00\x08\x01\x01\x00\x00\x3f\x00", 10) + std::string(8, '\x55');
+  std::string jpg = head;
+  for (int k = 0; k < 501; ++k) jpg += scan;
+  jpg += "\xff\xd9";
+  auto p = file("scans.jpg", jpg);
+  expect_image_refused(p, {p, "JPEG with 501 scans, more than the 500"});
 }
 
 // ---- data check on a tree with broken label files ----------------------------------------------------------------

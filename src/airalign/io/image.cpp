@@ -22,6 +22,52 @@ uint32_t le16(const unsigned char* p) {
 uint32_t le24(const unsigned char* p) {
   return le16(p) | (uint32_t{p[2]} << 16);
 }
+uint32_t le32(const unsigned char* p) {
+  return le16(p) | (le16(p + 2) << 16);
+}
+
+bool is_tiff(const unsigned char* p, size_t n) {
+  return n >= 8 && ((p[0] == 'I' && p[1] == 'I' && p[3] == 0 && (p[2] == 42 || p[2] == 43)) ||
+                    (p[0] == 'M' && p[1] == 'M' && p[2] == 0 && (p[3] == 42 || p[3] == 43)));
+}
+
+// A TIFF's first image (the one a decoder reads): ImageWidth (tag 256) and ImageLength (257) of its first IFD, in
+// classic TIFF (2-byte entry count, 12-byte entries) or BigTIFF (8-byte count, 20-byte entries, 8-byte offsets).
+ImageSize tiff_size(const unsigned char* p, size_t n) {
+  const bool le = p[0] == 'I', big = (le ? p[2] : p[3]) == 43;
+  auto u16 = [&](size_t o) -> uint64_t { return le ? le16(p + o) : be16(p + o); };
+  auto u32 = [&](size_t o) -> uint64_t { return le ? le32(p + o) : be32(p + o); };
+  auto u64 = [&](size_t o) -> uint64_t { return le ? (u32(o + 4) << 32) | u32(o) : (u32(o) << 32) | u32(o + 4); };
+  if (big && n < 16) return {};
+  const uint64_t ifd = big ? u64(8) : u32(4);
+  const size_t count_size = big ? 8 : 2, entry_size = big ? 20 : 12, value_at = big ? 12 : 8;
+  if (ifd > n || n - ifd < count_size) return {};
+  const uint64_t count = big ? u64(ifd) : u16(ifd);
+  int64_t w = 0, h = 0;
+  for (uint64_t k = 0; k < count; ++k) {
+    const uint64_t e = ifd + count_size + entry_size * k;
+    if (e > n || n - e < entry_size) break;
+    const uint64_t tag = u16(e), type = u16(e + 2);
+    const uint64_t v = type == 3    ? u16(e + value_at)
+                       : type == 4  ? u32(e + value_at)
+                       : type == 16 ? u64(e + value_at)
+                                    : 0;
+    const int64_t value = v > (uint64_t{1} << 40) ? (int64_t{1} << 40) : static_cast<int64_t>(v);
+    if (tag == 256) w = value;
+    if (tag == 257) h = value;
+  }
+  return {h, w};
+}
+
+// A BMP: BITMAPCOREHEADER (12 bytes: 16-bit width and height) or a later info header (32-bit, a negative height
+// for rows stored top-down).
+ImageSize bmp_size(const unsigned char* p, size_t n) {
+  const uint32_t header = le32(p + 14);
+  if (header == 12) return {static_cast<int64_t>(le16(p + 20)), static_cast<int64_t>(le16(p + 18))};
+  if (n < 26) return {};
+  const auto w = static_cast<int32_t>(le32(p + 18)), h = static_cast<int32_t>(le32(p + 22));
+  return {h < 0 ? -int64_t{h} : int64_t{h}, w < 0 ? -int64_t{w} : int64_t{w}};
+}
 
 ImageSize jpeg_size(const unsigned char* p, size_t n) {
   // Markers after SOI: FF xx [length (2, big-endian, includes itself)] ...; the frame header SOFn holds
@@ -55,7 +101,8 @@ ImageSize jpeg_size(const unsigned char* p, size_t n) {
 // tables, frame and scan headers) are skipped whole, so a thumbnail inside EXIF cannot end the walk; in a scan's
 // entropy-coded data a 0xFF byte is followed by 0x00 (a stuffed byte) or a restart marker, anything else is the
 // next marker. A file cut short runs out of bytes before EOI.
-bool jpeg_reaches_eoi(const unsigned char* p, size_t n) {
+bool jpeg_reaches_eoi(const unsigned char* p, size_t n, int64_t& scans) {
+  scans = 0;
   size_t i = 2;  // after SOI
   while (i + 2 <= n) {
     if (p[i] != 0xFF) return false;
@@ -72,6 +119,7 @@ bool jpeg_reaches_eoi(const unsigned char* p, size_t n) {
     if (i + 4 > n) return false;
     i += 2 + be16(p + i + 2);
     if (m != 0xDA) continue;
+    ++scans;
     // Entropy-coded data up to the next marker.
     while (i < n) {
       const void* ff = std::memchr(p + i, 0xFF, n - i);
@@ -99,6 +147,8 @@ ImageSize image_header_size(std::string_view bytes) {
     return {static_cast<int64_t>(be32(p + 20)), static_cast<int64_t>(be32(p + 16))};
   if (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) return jpeg_size(p, n);
   if (is_pnm(bytes)) return pnm_header_size(bytes);
+  if (is_tiff(p, n)) return tiff_size(p, n);
+  if (n >= 22 && p[0] == 'B' && p[1] == 'M') return bmp_size(p, n);
   // WebP: "RIFF" size "WEBP", then a VP8 (lossy), VP8L (lossless) or VP8X (extended) chunk.
   if (n >= 30 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") {
     auto chunk = bytes.substr(12, 4);
@@ -113,6 +163,14 @@ ImageSize image_header_size(std::string_view bytes) {
   return {};
 }
 
+bool is_sized_image_format(std::string_view bytes) {
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  const size_t n = bytes.size();
+  return (n >= 8 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n") || (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) ||
+         is_pnm(bytes) || (n >= 12 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") || is_tiff(p, n) ||
+         (n >= 22 && p[0] == 'B' && p[1] == 'M');
+}
+
 void check_image_header(std::string_view bytes, const std::string& path) {
   ImageSize s = image_header_size(bytes);
   if (s.width > 0 && s.height > 0 && s.width * s.height > kMaxImagePixels)
@@ -120,10 +178,21 @@ void check_image_header(std::string_view bytes, const std::string& path) {
         "{}: image header declares {}x{} pixels, more than the {} pixel bound (corrupt, or not a camera frame); "
         "refused before decoding",
         path, s.width, s.height, kMaxImagePixels);
+  if (is_tiff(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size()) && (s.width <= 0 || s.height <= 0))
+    fail("{}: TIFF whose first image declares no readable width and height; refused before decoding", path);
   // A JPEG cut short decodes without an error (libjpeg fills the missing rows with grey and warns): refused here.
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
-  if (bytes.size() >= 4 && p[0] == 0xFF && p[1] == 0xD8 && !jpeg_reaches_eoi(p, bytes.size()))
+  if (bytes.size() < 4 || p[0] != 0xFF || p[1] != 0xD8) return;
+  int64_t scans = 0;
+  if (!jpeg_reaches_eoi(p, bytes.size(), scans))
     fail("{}: JPEG data truncated or corrupt (its marker stream ends before the end-of-image marker)", path);
+  // libjpeg decodes every scan of a progressive file over the whole image: a small file repeating its scans costs
+  // minutes (a 171 KB one of 2000 scans at 16384x16384: 78 s). Encoders write about ten.
+  if (scans > kMaxJpegScans)
+    fail(
+        "{}: JPEG with {} scans, more than the {} an image may have (encoders write about ten); refused before "
+        "decoding",
+        path, scans, kMaxJpegScans);
 }
 
 }  // namespace airalign::io

@@ -4,7 +4,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
+#include <new>
+#include <string>
+#include <string_view>
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
@@ -22,14 +26,21 @@ namespace {
 
 cv::Mat decode(const std::string& path, int flags) {
   std::string bytes = read_image_file(path);
+  if (!is_sized_image_format(bytes))
+    fail(
+        "{}: cannot decode image: not a JPEG, PNG, WebP, PNM, TIFF or BMP file (the formats whose size is checked "
+        "before decoding)",
+        path);
   cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
   cv::Mat img;
   try {
     img = cv::imdecode(raw, flags);
   } catch (const cv::Exception& e) {
     fail("{}: cannot decode image: {}", path, e.what());
+  } catch (const std::bad_alloc&) {
+    fail("{}: out of memory decoding the image", path);
   }
-  if (img.empty()) fail("{}: cannot decode image (corrupt, truncated or not JPEG/PNG/WebP/PNM)", path);
+  if (img.empty()) fail("{}: cannot decode image (corrupt, truncated or not JPEG/PNG/WebP/PNM/TIFF/BMP)", path);
   return img;
 }
 
@@ -71,9 +82,15 @@ at::Tensor load_image(const std::string& path, ImageSize size, ResizeMethod meth
   // Floating-point images (TIFF, EXR) are taken as values in [0, 1]; NaN or infinity would reach the model.
   if ((img.depth() == CV_32F || img.depth() == CV_64F) && !cv::checkRange(img))
     fail("{}: image holds NaN or infinite values", path);
-  cv::Mat rgb;
-  cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
-  return from_rgb(rgb, size, method);
+  try {
+    cv::Mat rgb;
+    cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+    return from_rgb(rgb, size, method);
+  } catch (const cv::Exception& e) {  // an allocation of the full-size float image, named (it named no file)
+    fail("{}: cannot convert or resize the decoded {}x{} image: {}", path, img.cols, img.rows, e.what());
+  } catch (const std::bad_alloc&) {
+    fail("{}: out of memory converting the decoded {}x{} image", path, img.cols, img.rows);
+  }
 }
 
 at::Tensor image_from_pixels(const PixelView& px, ImageSize size, ResizeMethod method, const std::string& what) {
