@@ -591,6 +591,28 @@ TEST_F(MatrixImages, AJpegWithThousandsOfScansIsRefusedBeforeDecoding) {
 
 // ---- data check on a tree with broken label files ----------------------------------------------------------------
 
+// A scene folder whose name is not UTF-8 (a Latin-1 name copied from another machine): `data check` reports it as an
+// error and `extract` refuses it before anything is written (it failed with the JSON library's "invalid UTF-8 byte"
+// naming nothing, after writing a pairs.tsv that blocked the rerun).
+TEST_F(Matrix, ASceneFolderNameThatIsNotUtf8IsNamed) {
+  Tree t;
+  t.train_scene("0001", 3);
+  t.train_scene("0002", 3);
+  fs::rename(t.path("train/0002"), t.path("train/00\xe9"
+                                          "2"));
+  auto r = run("data check --split train " + q(t.root()));
+  expect_refused(r, 1, {"data check: 1 error(s) in " + t.root()});
+  EXPECT_NE(r.all().find("scene folder name is not valid UTF-8"), std::string::npos) << r.all();
+  const auto out = tmp_.path() / "feats";
+  r = run("extract --data " + q(t.root()) + " --split train --weights " + q(tiny_weights()) + " --config " +
+          q(tiny_config()) + " --out " + q(out.string()) + " --image-size 28");
+  expect_refused(r, 1,
+                 {"/train/00\xef\xbf\xbd"
+                  "2: scene folder name is not valid UTF-8",
+                  "rename it"});
+  EXPECT_FALSE(fs::exists(out)) << "extract left " << out;
+}
+
 TEST_F(Matrix, DataCheckMalformedLabelJson) {
   Tree t;
   t.train_scene("0001", 3);

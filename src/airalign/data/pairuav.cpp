@@ -41,6 +41,7 @@
 #include "airalign/data/labels.h"
 #include "airalign/data/pair_order.h"
 #include "airalign/data/scene_scan.h"
+#include "airalign/io/json.h"
 
 namespace airalign::data {
 
@@ -121,7 +122,19 @@ SceneFolders list_scene_folders(const ScanContext& ctx, const std::string& sname
   SceneFolders f;
   f.top = detail::list_folder(ctx.split_dir);
   if (f.top.error) fail("{}: cannot list: {}", ctx.split_dir, errno_text(f.top.error));
-  f.names = f.top.dirs;
+  // A scene name goes into JSON records (a store's pairs and manifest): one that is not UTF-8 is an error here,
+  // naming the folder, not a JSON library's "invalid UTF-8 byte" after extraction has begun.
+  for (const auto& d : f.top.dirs) {
+    if (io::is_utf8(d)) {
+      f.names.push_back(d);
+      continue;
+    }
+    const std::string msg =
+        fmt::format("{}/{}: scene folder name is not valid UTF-8 (airalign records scene names in JSON): rename it",
+                    ctx.split_dir, io::utf8_for_message(d));
+    if (ctx.policy == ErrorPolicy::Throw) fail("{}", msg);
+    f.warnings.push_back(make_problem(Problem::Severity::Error, "scene_name", ctx.split_dir + "/" + d, msg));
+  }
   if (!f.top.json.empty()) f.names.push_back(".");
   detail::sort_scene_folders(f.names, sname);
   for (const auto& ig : f.top.ignored)

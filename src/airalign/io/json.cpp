@@ -125,6 +125,20 @@ int64_t require_int(const json& obj, const char* key, const std::string& what) {
   fail("{}: field \"{}\" must be an integer, got {}", what, key, dump_for_message(v));
 }
 
+bool is_utf8(const std::string& text) {
+  try {
+    (void)json(text).dump();
+    return true;
+  } catch (const json::exception&) {
+    return false;
+  }
+}
+
+std::string utf8_for_message(const std::string& text) {
+  const std::string quoted = json(text).dump(-1, ' ', false, json::error_handler_t::replace);
+  return quoted.substr(1, quoted.size() - 2);  // without the quotes (escapes such as \" stay)
+}
+
 uint64_t require_uint(const json& obj, const char* key, const std::string& what) {
   const auto& v = require_field(obj, key, what);
   if (v.is_number_unsigned()) return v.get<uint64_t>();

@@ -28,6 +28,10 @@ const json& require_field(const json& obj, const char* key, const std::string& w
 double require_number(const json& obj, const char* key, const std::string& what);
 std::string require_string(const json& obj, const char* key, const std::string& what);
 int64_t require_int(const json& obj, const char* key, const std::string& what);
+// Whether `text` is valid UTF-8 (what a JSON record can hold), and the text with its bad bytes as U+FFFD (for
+// messages).
+bool is_utf8(const std::string& text);
+std::string utf8_for_message(const std::string& text);
 // A non-negative integer up to 2^64 - 1 (a seed: written as uint64, it must read back as one).
 uint64_t require_uint(const json& obj, const char* key, const std::string& what);
 bool require_bool(const json& obj, const char* key, const std::string& what);
