@@ -301,6 +301,14 @@ TEST_F(DemoQuick, AlignerStreamFormGivesTheTwoImageNumbers) {
   test::expect_error([&] { (void)aligner.align(at::zeros({4, 8, 8})); }, "", {"frame", "[3, H, W]"});
   test::expect_error([&] { (void)aligner.align(at::zeros({3, 0, 8})); }, "", {"frame", "8x0 is empty"});
   test::expect_error([&] { (void)aligner.align(at::full({3, 8, 8}, std::nan(""))); }, "", {"frame", "NaN or infinite"});
+  // 8-bit values as floats were clamped to a white frame and aligned; a frame in [-1, 1] likewise to a dark one
+  test::expect_error(
+      [&] {
+        (void)aligner.align(at::full({3, 8, 8}, 200.0));
+      },
+      "", {"frame", "spans [200, 200]", "divide by 255"});
+  test::expect_error([&] { (void)aligner.align(at::full({3, 8, 8}, -1.0)); }, "", {"frame", "spans [-1, -1]"});
+  (void)aligner.align(at::full({3, 8, 8}, 1.01));  // a resampler's overshoot is clamped, as a file's would be
   same(aligner.align(px), "after the refused calls");
 
   // Memory stays flat over a run of frames (allocator caches settle within the first few).
