@@ -1,4 +1,5 @@
-// Image decoding to RGB float [0, 1], with an antialiased resize: through OpenCV (JPEG, PNG, WebP, PNM) in builds
+// Image decoding to RGB float [0, 1], with an antialiased resize: through OpenCV (JPEG, PNG, WebP, PNM, TIFF, BMP;
+// docs/method.md §2.1) in builds
 // with AIRALIGN_WITH_OPENCV; without it, binary PNM only (io/image_pnm.h), and every other format fails with a clear
 // message (the core needs no OpenCV).
 #pragma once
@@ -13,8 +14,8 @@
 namespace airalign::io {
 
 // How images are resized to π³'s input: the public choice (airalign/types.h). Area: OpenCV INTER_AREA, pixel-area
-// averaging, antialiased when shrinking (the default); BicubicAA: antialiased bicubic (PIL-style, a = -0.5), by
-// libtorch's kernel, clamped to [0, 1].
+// averaging when no axis grows (the default; with one axis growing OpenCV uses its two-tap enlarging rule on both,
+// docs/method.md §2.1); BicubicAA: antialiased bicubic (PIL-style, a = -0.5), by libtorch's kernel, clamped to [0, 1].
 using ResizeMethod = Resize;
 inline ResizeMethod parse_resize_method(const std::string& s) {
   return parse_resize(s);
