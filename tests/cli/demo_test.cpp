@@ -345,6 +345,7 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
     fs::copy_file(images[static_cast<size_t>(i)],
                   frames / fmt::format("f{:02d}{}", i, fs::path(images[0]).extension().string()));
   test::write_file(frames / "f02b.jpg", "not a jpeg");  // sorts between f02 and f03: frame index 3
+  test::write_file(frames / "._f00.jpg", "macOS resource fork");  // hidden: not a frame at all
   const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
                            shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
   auto r = test::run_cli(base + shell_quote(frames.string()));

@@ -137,8 +137,11 @@ TEST(LabelFile, EveryBadCaseNamesTheFileAndTheProblem) {
       {R"({"image_a": "a.jpeg", )" + ok_b + R"(, "heading_num": 1e999, "range_num": 1})",
        {"invalid JSON", "field \"heading_num\""}},
       {R"({"image_a": "a.jpeg", )" + ok_b + R"(, "heading_num": 1, "heading_num": 2, "range_num": 1})",
-       {"duplicate key \"heading_num\""}},
+       {"duplicate key \"heading_num\""}},  // and no "(after the top-level object)": it is inside
       {"{\"image_a\": \"a.jpeg\", " + ok_b + ", " + lab + "} x", {"invalid JSON", "after the top-level object"}},
+      // the JSON library's lexer took a NUL for the end of the input
+      {"{\"image_a\": \"a.jpeg\", " + ok_b + ", " + lab + "}" + std::string(1, '\0') + "{garbage",
+       {"invalid JSON", "a NUL byte at offset"}},
       {"{\"image_a\": \"a\xff.jpeg\", " + ok_b + ", " + lab + "}", {"invalid JSON", "field \"image_a\""}},
       {"{\"image_a\": \"a.jpeg\", " + ok_b + ", " + lab + ", \"x\": " + std::string(40, '[') + std::string(40, ']') +
            "}",
@@ -172,6 +175,10 @@ TEST(LabelFile, EveryBadCaseNamesTheFileAndTheProblem) {
     EXPECT_THAT(msg, HasSubstr(kFile)) << c.text;
     for (const auto& e : c.expect) EXPECT_THAT(msg, HasSubstr(e)) << c.text;
   }
+  // a duplicate key is inside the object: no location that says otherwise
+  const auto dup =
+      error_of(R"({"image_a": "a.jpeg", )" + ok_b + R"(, "heading_num": 1, "heading_num": 2, "range_num": 1})", true);
+  EXPECT_THAT(dup, ::testing::Not(HasSubstr("after the top-level object"))) << dup;
 }
 
 TEST(LabelFile, ImageValuesAreNormalised) {

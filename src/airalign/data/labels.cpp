@@ -121,7 +121,11 @@ struct FieldTracker {
 
 std::string locate_field(std::string_view text) {
   FieldTracker t;
-  json::sax_parse(text.begin(), text.end(), &t, json::input_format_t::json, /*strict=*/true, /*ignore_comments=*/false);
+  // A pass that reads to the end found nothing the lexer refuses: the strict checks did (a duplicate key, a NUL
+  // byte), and their message says where.
+  if (json::sax_parse(text.begin(), text.end(), &t, json::input_format_t::json, /*strict=*/true,
+                      /*ignore_comments=*/false))
+    return "";
   if (t.top_closed) return " (after the top-level object)";
   if (t.last_key.empty()) return "";
   return fmt::format(t.in_value ? " (in the value of field \"{}\")" : " (after field \"{}\")", t.last_key);

@@ -71,6 +71,9 @@ class StrictChecker : public nlohmann::json_sax<json> {
 }  // namespace
 
 json parse_json_strict(std::string_view text, const std::string& what, JsonLimits limits) {
+  // nlohmann-json's lexer takes a NUL byte for the end of the input: `{...}\0garbage` parsed as `{...}`.
+  if (const size_t z = text.find('\0'); z != std::string_view::npos)
+    fail("{}: invalid JSON: a NUL byte at offset {}", what, z);
   StrictChecker check(limits);
   if (!json::sax_parse(text.begin(), text.end(), &check, json::input_format_t::json, /*strict=*/true,
                        /*ignore_comments=*/false))

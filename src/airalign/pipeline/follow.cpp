@@ -363,9 +363,13 @@ FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream&
   if (from_folder) {
     // Every entry with an image file's name but a folder: a broken or looping link, or a file that cannot be read,
     // becomes a frame that fails to read (skipped and counted, or it stops the loop), not a silent gap.
+    // Hidden entries are not frames (macOS's ._NAME.jpg resource files, an editor's temp files), as data check
+    // ignores them in a data tree.
     for (const auto& e : fs::directory_iterator(o.input)) {
       std::error_code dir_ec;
-      if (is_image_name(e.path()) && !e.is_directory(dir_ec)) listed.push_back(e.path().string());
+      const std::string name = e.path().filename().string();
+      if (!name.empty() && name[0] != '.' && is_image_name(e.path()) && !e.is_directory(dir_ec))
+        listed.push_back(e.path().string());
     }
     std::sort(listed.begin(), listed.end());
     if (listed.empty()) fail("{}: no image files (.jpg, .jpeg, .png, .webp, .ppm, ...) in this folder", o.input);
