@@ -504,6 +504,14 @@ class MatrixImages : public MatrixLayout {
 TEST_F(MatrixImages, MissingImage) {
   auto p = tmp_.str("gone.jpg");
   expect_image_refused(p, {p, "image not found"});
+  // a link says it is one: dangling, or looping (which read as a plain "image not found")
+  fs::create_symlink("nowhere.jpg", tmp_.path() / "dangling.jpg");
+  expect_image_refused(tmp_.str("dangling.jpg"),
+                       {"dangling.jpg: image not found: a symbolic link whose target is missing"});
+  fs::create_symlink("loop_b.jpg", tmp_.path() / "loop_a.jpg");
+  fs::create_symlink("loop_a.jpg", tmp_.path() / "loop_b.jpg");
+  expect_image_refused(tmp_.str("loop_a.jpg"),
+                       {"loop_a.jpg: image not found: a symbolic link whose target cannot be reached"});
 }
 
 TEST_F(MatrixImages, CorruptImage) {
@@ -910,6 +918,9 @@ TEST_F(Matrix, BadChoiceFlagIsRefusedWhileTheCommandLineIsRead) {
        "unknown dtype \"half8\""},
       {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --resize box",
        "unknown resize method \"box\""},
+      // --image-size resizes --images: with --input (a tensor at its own size) it was ignored
+      {"pi3 --weights " + w + " --config " + c + " --input " + data + " --image-size 28 --dump " + q(out.string()),
+       "--input excludes --image-size"},
       // sigmoid(conf) is in (0, 1): NaN kept nothing without a word, and so did 1 or more
       {"reconstruct --weights " + w + " --images " + data + " --out " + q(out.string()) + " --conf-threshold nan",
        "--conf-threshold nan: must be in [0, 1)"},

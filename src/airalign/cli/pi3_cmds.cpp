@@ -29,9 +29,11 @@ void setup_pi3(CLI::App& app) {
   auto* in = c->add_option("--input", o->input, "safetensors with key `images` [B, N, 3, H, W] in [0, 1]");
   auto* im = c->add_option("--images", o->images, "image files, one view each (one view-set)");
   in->excludes(im);
+  // --image-size and --resize act on --images: a tensor given by --input runs at its own size (both were ignored)
   c->add_option("--image-size", o->image_size, "square size images are resized to (a multiple of the patch size)")
-      ->capture_default_str();
-  add_resize_flag(c, o->resize);
+      ->capture_default_str()
+      ->excludes(in);
+  add_resize_flag(c, o->resize)->excludes(in);
   c->add_option("--dump", o->dump, "output safetensors of intermediates and outputs")->required();
   c->callback([o] {
     const auto s = pipeline::run_pi3_dump(*o);

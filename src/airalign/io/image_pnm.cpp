@@ -29,7 +29,13 @@ at::Tensor rgb_to_hwc_u8(const at::Tensor& rgb) {
 
 std::string read_image_file(const std::string& path) {
   std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) fail("{}: image not found", path);
+  if (!std::filesystem::exists(path, ec)) {
+    std::error_code link_ec;
+    if (std::filesystem::is_symlink(std::filesystem::symlink_status(path, link_ec)))
+      fail("{}: image not found: a symbolic link whose target {}", path,
+           ec ? "cannot be reached (" + ec.message() + ")" : "is missing");
+    fail("{}: image not found", path);
+  }
   if (!std::filesystem::is_regular_file(path, ec)) fail("{}: not a regular file", path);
   std::string bytes = read_file(path);
   if (bytes.empty()) fail("{}: image file is empty", path);
