@@ -65,6 +65,30 @@ TEST(DataCheck, ClosedFormToleratesFloatNoiseAndBothHalfTurns) {
   EXPECT_EQ(j.at("errors"), 0) << j.dump(1);
 }
 
+// A label file of one scene naming another scene's image breaks the scene-disjoint folds (the pair goes to the
+// label's scene): a warning naming both scenes; a clean tree has none.
+TEST(DataCheck, ALabelNamingAnotherScenesImageIsNamed) {
+  Tree t;
+  clean_tree(t);
+  auto j = run_json("data check " + test::shell_quote(t.root()) + " --split train --frames 4", 0);
+  std::map<std::string, int> counts = split_of(j, "train").at("counts");
+  EXPECT_EQ(counts.count("other_scene_image"), 0u) << j.dump(1);
+  t.write(
+      "train/0839/01_02.json",
+      R"({"image_a": "0840/image-01.jpeg", "image_b": "0839/image-02.jpeg", "heading_num": 16, "range_num": -2})");
+  j = run_json("data check " + test::shell_quote(t.root()) + " --split train --frames 4", 0);
+  const auto& tr = split_of(j, "train");
+  counts = tr.at("counts").get<std::map<std::string, int>>();
+  EXPECT_EQ(counts["other_scene_image"], 1) << tr.dump(1);
+  bool named = false;
+  for (const auto& p : tr.at("problems"))
+    named |=
+        p.at("code") == "other_scene_image" && p.at("message").get<std::string>().find(
+                                                   "a label file of scene 0839 names train_tour/0840/image-01.jpeg, "
+                                                   "an image of scene 0840") != std::string::npos;
+  EXPECT_TRUE(named) << tr.dump(1);
+}
+
 TEST(DataCheck, BrokenTreeListsEveryProblemAndExitsOne) {
   Tree t;
   clean_tree(t);
@@ -136,9 +160,12 @@ TEST(DataCheck, MissingSplitFolder) {
 TEST(DataCheck, JsonOutputSurvivesNonUtf8FileNames) {
   Tree t;
   t.image("test_tour/x.webp");
-  t.write("test/g\xff/0000.json", "{\"image_a\": \"x.webp\", \"image_b\": ");
+  t.write("test/g/00\xff.json", "{\"image_a\": \"x.webp\", \"image_b\": ");
+  // a group folder whose name is not UTF-8 is an error of its own (its name would go into the store's JSON)
+  t.write("test/h\xff/0000.json", "{\"image_a\": \"x.webp\", \"image_b\": \"x.webp\"}");
   auto j = run_json("data check " + test::shell_quote(t.root()) + " --split test", 1);
   EXPECT_EQ(split_of(j, "test").at("counts").at("bad_json"), 1);
+  EXPECT_EQ(split_of(j, "test").at("counts").at("scene_name"), 1);
 }
 
 TEST(DataCheck, FrameZeroBreaksTheClosedForm) {

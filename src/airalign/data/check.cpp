@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <map>
 #include <set>
 #include <thread>
 #include <unordered_map>
@@ -94,6 +95,42 @@ std::vector<Problem> check_images(const PairIndex& index, const CheckOptions& op
   for (size_t i = 0; i < images.size(); ++i)
     if (bad[i]) out.push_back(std::move(found[i]));
   return out;
+}
+
+// A labelled pair whose images lie in another scene's folder (train_tour/T/... named by a label file in train/S/):
+// the folds are scene-disjoint by the label's folder, so such a pair sits in S's fold with T's images, and T's
+// held-out score sees images it trained on. One warning per (S, T) with the first file and the count; images in a
+// flat image folder (no scene folders) are not compared.
+void check_image_scenes(const PairIndex& index, std::vector<Problem>& out) {
+  struct Seen {
+    std::string first, image;
+    int64_t count = 0;
+  };
+  std::map<std::pair<std::string, std::string>, Seen> other;
+  auto scene_of = [](const std::string& image) -> std::string {
+    const std::filesystem::path p(image);
+    const auto parent = p.parent_path();
+    return parent.has_parent_path() && !parent.parent_path().empty() ? parent.filename().string() : "";
+  };
+  for (const auto& p : index.pairs) {
+    if (!p.has_label || p.scene == ".") continue;
+    for (const std::string* image : {&p.image_a, &p.image_b}) {
+      const std::string s = scene_of(*image);
+      if (s.empty() || s == p.scene) continue;
+      auto& seen = other[{p.scene, s}];
+      if (seen.count++ == 0) {
+        seen.first = index.path(p.json_path);
+        seen.image = *image;
+      }
+      break;
+    }
+  }
+  for (const auto& [key, seen] : other)
+    out.push_back(
+        warning("other_scene_image", seen.first,
+                fmt::format("{}: a label file of scene {} names {}, an image of scene {} ({} labelled pair(s) "
+                            "like this): the pair is put in {}'s fold, so folds are not scene-disjoint",
+                            seen.first, key.first, seen.image, key.second, seen.count, key.first)));
 }
 
 // The label against the closed form of docs/pairuav.md §3.2, with D from the frame numbers in the two image names.
@@ -230,6 +267,7 @@ SplitReport check_split(const std::string& root, Split split, const CheckOptions
   for (auto& p : check_images(index, opts)) found.push_back(std::move(p));
   check_closed_form(index, opts, found);
   if (split == Split::Train) check_names(index, found);
+  if (split == Split::Train) check_image_scenes(index, found);
   check_scene_pairs(index, opts, found);
   if (index.pairs.empty() && std::none_of(found.begin(), found.end(), [](const Problem& p) { return p.is_error(); }))
     found.push_back(error("no_pairs", index.path(sname), fmt::format("{}: no label files", index.path(sname))));
