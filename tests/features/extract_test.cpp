@@ -196,7 +196,9 @@ TEST_F(ExtractTest, KilledRunResumesToTheSameStore) {
   // a stale temp file as a kill in mid-write leaves it (for the last shard of the plan)
   auto last = read_manifest(cut).shards.back().name;
   fs::remove(shard_path(cut, last));
-  write_file_atomic(fs::path(cut) / "shards" / ("." + last + ".safetensors.tmp.1.2.3"), "half a shard");
+  // (named as this host's writer names it, with a pid above Linux's limit: a process that is gone)
+  write_file_atomic(fs::path(cut) / "shards" / ("." + last + ".safetensors.tmp.4194303.2.3." + temp_host_tag()),
+                    "half a shard");
   auto r = test::run_cli(extract_args(cut, "--shard-pairs 2"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(test::snapshot_files(cut), test::snapshot_files(ref));
@@ -557,6 +559,35 @@ TEST_F(ExtractTest, WorkersStartedAtOnceWithOtherSettingsNeverBothWrite) {
     const auto c = test::run_cli("features check " + shell_quote(out));
     EXPECT_EQ(c.err.find("written for another store"), std::string::npos) << c.out << c.err;
   }
+}
+
+// Shard temp files: a killed writer's (this host, its process gone) is removed by the next run even beside a shard
+// that is complete (it was left, and `features check` failed however often the job was rerun); a live writer's
+// (another worker of the same shard: removing it made that worker fail to move it into place) and another host's
+// are kept.
+TEST_F(ExtractTest, OnlyAKilledWritersShardTempsAreRemoved) {
+  test::TempDir work;
+  const auto out = work.str("s");
+  auto r = test::run_cli(extract_args(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto shards = fs::path(out) / "shards";
+  std::string first;
+  for (const auto& e : fs::directory_iterator(shards))
+    first = std::min(first.empty() ? e.path().filename().string() : first, e.path().filename().string());
+  const std::string host = temp_host_tag();
+  const auto dead = shards / ("." + first + ".tmp.4194303.0.77." + host);  // above Linux's pid limit: no process
+  const auto live = shards / ("." + first + ".tmp." + std::to_string(::getpid()) + ".0.78." + host);
+  const auto other = shards / ("." + first + ".tmp.4194303.0.79.node17");
+  for (const auto& p : {dead, live, other}) test::write_file(p, "partial");
+  r = test::run_cli(extract_args(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_FALSE(fs::exists(dead)) << r.err;
+  EXPECT_TRUE(fs::exists(live)) << "a live writer's temp was removed";
+  EXPECT_TRUE(fs::exists(other)) << "another host's temp was removed";
+  fs::remove(live);
+  fs::remove(other);
+  const auto c = test::run_cli("features check " + shell_quote(out));
+  EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
 }
 
 TEST_F(ExtractTest, AFolderThatIsNoStoreIsLeftUntouched) {

@@ -83,27 +83,30 @@ fs::path temp_path_for(const fs::path& path) {
   return path.parent_path() / name;
 }
 
+bool is_stale_temp(const std::string& name, const std::string& target_name) {
+  static const std::string host = temp_host_tag();
+  const std::string prefix = "." + temp_stem(target_name) + ".tmp.";
+  const std::string suffix = "." + host.substr(0, 64);
+  if (name.size() <= prefix.size() + suffix.size() || name.compare(0, prefix.size(), prefix) != 0 ||
+      name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0)
+    return false;
+  // Only this host's temps whose writer is gone: another host's pid means nothing here, and a live writer (or a pid
+  // now reused) keeps its file.
+  char* endp = nullptr;
+  const long pid = std::strtol(name.c_str() + prefix.size(), &endp, 10);
+  if (pid <= 0 || !endp || *endp != '.' || pid == ::getpid()) return false;
+  return ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
+}
+
 namespace {
 
-// Removes the temp files of `path` that a killed writer on this host left (its pid no longer exists). Another
-// host's temps (a shared folder on a cluster) and those of live processes are kept.
+// Removes the temp files of `path` that a killed writer on this host left (is_stale_temp).
 void remove_stale_temps(const fs::path& path) {
-  static const std::string host = temp_host_tag();
-  const std::string prefix = "." + temp_stem(path.filename().string()) + ".tmp.";
-  const std::string suffix = "." + host.substr(0, 64);
+  const std::string target = path.filename().string();
   std::error_code ec;
   auto dir = path.parent_path().empty() ? fs::path(".") : path.parent_path();
   for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
-    const std::string n = it->path().filename().string();
-    if (n.size() <= prefix.size() + suffix.size() || n.compare(0, prefix.size(), prefix) != 0 ||
-        n.compare(n.size() - suffix.size(), suffix.size(), suffix) != 0)
-      continue;
-    // Only this host's temps whose writer is gone: another host's pid means nothing here, and a live
-    // writer (or a pid now reused) keeps its file.
-    char* endp = nullptr;
-    long pid = std::strtol(n.c_str() + prefix.size(), &endp, 10);
-    if (pid <= 0 || !endp || *endp != '.' || pid == ::getpid()) continue;
-    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;
+    if (!is_stale_temp(it->path().filename().string(), target)) continue;
     std::error_code rm;
     fs::remove(it->path(), rm);
   }

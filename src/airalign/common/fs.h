@@ -50,6 +50,10 @@ std::string temp_stem(const std::string& name);
 // The <host> part: gethostname with characters other than [A-Za-z0-9-] replaced by '_'. A temp file is removed as
 // stale only when it carries this host's tag and its writer's pid is gone.
 std::string temp_host_tag();
+// Whether the file `name` is a temp file temp_path_for made for a file named `target_name` by a process of this
+// host that no longer exists: a killed writer's leftover, safe to remove. Another host's temps (a folder shared by a
+// cluster job) and a live process's are not.
+bool is_stale_temp(const std::string& name, const std::string& target_name);
 
 // One writer per folder, held while the object lives (flock, released on close). acquire(): LOCK_EX | LOCK_NB on
 // DIR/.lock, failing with `busy` when another process holds it (and naming the file when it cannot be created): run

@@ -59,6 +59,21 @@ void remove_manifest_temps(const std::string& dir) {
   }
 }
 
+// The temps in shards/ of writers killed on this host (is_stale_temp), whatever their shard: one beside a shard that
+// is complete already was never removed (the shard is skipped, not rewritten), and `features check` failed for good.
+void remove_stale_shard_temps(const std::string& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(fs::path(dir) / "shards", ec)) {
+    const std::string n = e.path().filename().string();
+    const size_t t = n.rfind(".safetensors.tmp.");
+    if (n.size() < 2 || n[0] != '.' || t == std::string::npos || t < 1) continue;
+    if (!is_stale_temp(n, n.substr(1, t - 1) + ".safetensors")) continue;
+    spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
+    std::error_code rm;
+    fs::remove(e.path(), rm);
+  }
+}
+
 }  // namespace
 
 StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir)), spec_(std::move(spec)) {
@@ -131,6 +146,7 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
           dir_, diff);
     }
     remove_manifest_temps(dir_);
+    remove_stale_shard_temps(dir_);
     return;
   }
   // Test hook: widen the window between finding no manifest and writing one (two workers started at once).
@@ -152,14 +168,15 @@ bool StoreWriter::shard_complete(const std::string& name) const {
 }
 
 void StoreWriter::remove_stale_temp(const std::string& name) const {
-  const std::string prefix = "." + name + ".safetensors.tmp.";
+  // Only a killed writer's (is_stale_temp): a worker of the same shard still writing it keeps its file (removing it
+  // made that worker fail to move it into place), and so does another host's.
+  const std::string target = name + ".safetensors";
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(fs::path(dir_) / "shards", ec)) {
-    auto n = e.path().filename().string();
-    if (n.compare(0, prefix.size(), prefix) == 0) {
-      spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
-      fs::remove(e.path(), ec);
-    }
+    if (!is_stale_temp(e.path().filename().string(), target)) continue;
+    spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
+    std::error_code rm;
+    fs::remove(e.path(), rm);
   }
 }
 
