@@ -657,6 +657,9 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
   EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(3, 4));
   setenv("SLURM_ARRAY_TASK_ID", "3", 1);  // not a task of this array
   EXPECT_THROW(resolve_rank(std::nullopt), UsageError);
+  setenv("SLURM_ARRAY_TASK_ID", "8", 1);  // the fifth task of four: the ID as set, and its position (it said "4")
+  test::expect_error([] { resolve_rank(std::nullopt); }, "",
+                     {"SLURM_ARRAY_TASK_ID 8 is task 4 of the array (MIN 0, STEP 2), not in 0..3"});
   unsetenv("SLURM_ARRAY_TASK_STEP");
   unsetenv("SLURM_ARRAY_TASK_ID");
   unsetenv("SLURM_ARRAY_TASK_MIN");
@@ -676,8 +679,11 @@ TEST(ExtractRank, FromFlagOrEnvironment) {
   }
   setenv("JOB_COMPLETIONS", "10", 1);
   EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(7, 10));
-  setenv("JOB_COMPLETIONS", "7", 1);
-  EXPECT_THROW(resolve_rank(std::nullopt), UsageError);  // index 7 of 7 workers
+  setenv("JOB_COMPLETIONS", "7", 1);  // index 7 of 7 workers: the message names both variables
+  test::expect_error([] { resolve_rank(std::nullopt); }, "",
+                     {"JOB_COMPLETION_INDEX 7 is not in 0..6 (JOB_COMPLETIONS 7)"});
+  setenv("JOB_COMPLETIONS", "0", 1);
+  test::expect_error([] { resolve_rank(std::nullopt); }, "", {"JOB_COMPLETIONS is 0: must be at least 1"});
   unsetenv("JOB_COMPLETION_INDEX");
   unsetenv("JOB_COMPLETIONS");
   EXPECT_EQ(resolve_rank(std::nullopt), std::make_pair(0, 1));

@@ -181,8 +181,8 @@ void FoldBatchTrainer::train(const std::vector<FoldCheckpoint>& ckpts, std::vect
     models.push_back(r_.make_model(k, r.train_idx));
     if (st.epochs_done >= cfg.epochs) continue;
     if (ckpts[static_cast<size_t>(k)].resume(st, models.back(), adam[static_cast<size_t>(k)], d.device))
-      spdlog::info("train: fold {}: resuming after epoch {} (best so far: epoch {}, score {:.6f})", k, st.epochs_done,
-                   st.best_epoch, st.best_score);
+      spdlog::info("train: fold {}/{}: resuming after epoch {} (best so far: epoch {}, score {:.6f})", k + 1, cfg.folds,
+                   st.epochs_done, st.best_epoch, st.best_score);
     r_.log_round(k, r.train_idx, r.val_rows.size());
   }
   StackedHeads heads(r_.heads(), cfg, models, adam);

@@ -175,8 +175,8 @@ void FoldTrainer::train(int fold, const FoldCheckpoint& ckpt, FoldState& st, Pro
                                                    .eps(cfg_.adam_eps)
                                                    .weight_decay(cfg_.weight_decay));
   if (ckpt.resume(st, model, opt, d_.device))
-    spdlog::info("train: fold {}: resuming after epoch {} (best so far: epoch {}, score {:.6f})", fold, st.epochs_done,
-                 st.best_epoch, st.best_score);
+    spdlog::info("train: fold {}/{}: resuming after epoch {} (best so far: epoch {}, score {:.6f})", fold + 1,
+                 cfg_.folds, st.epochs_done, st.best_epoch, st.best_score);
   log_round(fold, train_idx, val_rows.size());
 
   for (int64_t epoch = st.epochs_done; epoch < cfg_.epochs; ++epoch) {

@@ -70,9 +70,10 @@ HeldOut export_selected_model(const RunFolder& run, int fold, const FoldState& s
   auto m = score_rows(d, val_rows, ph, pr, eval::parse_rule(cfg.selection_rule));
   if (m.score != st.best_score)
     spdlog::warn(
-        "train: fold {}: the selected model scores {:.9g} now, {:.9g} when it was selected (non-deterministic "
-        "device?)",
-        fold, m.score, st.best_score);
+        "train: fold {}/{}: the selected model scores {:.9g} now, {:.9g} when it was selected: the store's "
+        "features changed since (a store re-extracted with the same settings but, say, another --batch rounds "
+        "differently; its identity covers settings, not bytes) or the device is not deterministic",
+        fold + 1, cfg.folds, m.score, st.best_score);
 
   const auto best_path = run.fold_file(fold, "best.safetensors");
   io::NamedTensors ts(st.best.begin(), st.best.end());

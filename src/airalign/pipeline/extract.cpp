@@ -113,6 +113,12 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
           usage_fail("SLURM_ARRAY_TASK_ID {} is not MIN {} plus a multiple of STEP {}: not a task of this array",
                      offset + first, first, step);
         this_rank = offset / step;
+        // the task's position is what must lie in 0..COUNT-1; the message gives the ID as set and its position
+        if (this_world >= 1 && (this_rank < 0 || this_rank >= this_world))
+          usage_fail(
+              "SLURM_ARRAY_TASK_ID {} is task {} of the array (MIN {}, STEP {}), not in 0..{} (SLURM_ARRAY_TASK_COUNT "
+              "{})",
+              offset + first, this_rank, first, step, this_world - 1, this_world);
       } else {
         this_rank = parse(env(r), r);
       }
@@ -135,6 +141,7 @@ std::pair<int, int> resolve_rank(const std::optional<std::pair<int, int>>& shard
             "template to the Job's spec.completions, or pass --shard $JOB_COMPLETION_INDEX/N (docs/cluster.md)");
       rank = parse(env("JOB_COMPLETION_INDEX"), "JOB_COMPLETION_INDEX");
       world = parse(env("JOB_COMPLETIONS"), "JOB_COMPLETIONS");
+      check_worker({rank, world}, "JOB_COMPLETION_INDEX", "JOB_COMPLETIONS");
     }
   }
   check_worker({rank, world});
