@@ -112,7 +112,7 @@ RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::St
              t.dump());
       recorded_cpu_threads_ = t.get<int>();
     }
-    spdlog::info("train: resuming {} (same config and store)", dir_);
+    spdlog::info("train: resuming {} (same config and store settings)", dir_);
   } else if (fs::exists(run)) {
     for (const auto& e : fs::directory_iterator(run)) {
       auto n = e.path().filename().string();
