@@ -12,6 +12,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/config.h"
+#include "airalign/io/json.h"
 
 namespace airalign::cli {
 
@@ -36,14 +37,10 @@ namespace {
 void refuse_non_utf8_arguments(CLI::App& command) {
   const CLI::Validator utf8(
       [](std::string& value) -> std::string {
-        try {
-          (void)nlohmann::json(value).dump();
-          return "";
-        } catch (const nlohmann::json::exception&) {
-          return "not valid UTF-8 (" +
-                 nlohmann::json(value).dump(-1, ' ', true, nlohmann::json::error_handler_t::replace) +
-                 "): airalign records paths in JSON; rename it";
-        }
+        if (io::is_utf8(value)) return "";
+        return "not valid UTF-8 (" +
+               nlohmann::json(value).dump(-1, ' ', true, nlohmann::json::error_handler_t::replace) +
+               "): airalign records paths in JSON; rename it";
       },
       "", "utf8");  // no description: the help shows the options as before
   for (auto* opt : command.get_options())

@@ -59,15 +59,18 @@ void remove_manifest_temps(const std::string& dir) {
   }
 }
 
-// The temps in shards/ of writers killed on this host (is_stale_temp), whatever their shard: one beside a shard that
-// is complete already was never removed (the shard is skipped, not rewritten), and `features check` failed for good.
-void remove_stale_shard_temps(const std::string& dir) {
+// The temps in shards/ of writers killed on this host (is_stale_temp): of the shard file `only` (e.g.
+// "0839-000.safetensors"), or of every shard when `only` is empty. The writer clears them all when it opens the store:
+// one beside a shard that is complete already was never removed (the shard is skipped, not rewritten), and
+// `features check` failed for good.
+void remove_stale_shard_temps(const std::string& dir, const std::string& only = "") {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(fs::path(dir) / "shards", ec)) {
     const std::string n = e.path().filename().string();
     const size_t t = n.rfind(".safetensors.tmp.");
     if (n.size() < 2 || n[0] != '.' || t == std::string::npos || t < 1) continue;
-    if (!is_stale_temp(n, n.substr(1, t - 1) + ".safetensors")) continue;
+    const std::string target = n.substr(1, t - 1) + ".safetensors";
+    if ((!only.empty() && target != only) || !is_stale_temp(n, target)) continue;
     spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
     std::error_code rm;
     fs::remove(e.path(), rm);
@@ -170,14 +173,7 @@ bool StoreWriter::shard_complete(const std::string& name) const {
 void StoreWriter::remove_stale_temp(const std::string& name) const {
   // Only a killed writer's (is_stale_temp): a worker of the same shard still writing it keeps its file (removing it
   // made that worker fail to move it into place), and so does another host's.
-  const std::string target = name + ".safetensors";
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(fs::path(dir_) / "shards", ec)) {
-    if (!is_stale_temp(e.path().filename().string(), target)) continue;
-    spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
-    std::error_code rm;
-    fs::remove(e.path(), rm);
-  }
+  remove_stale_shard_temps(dir_, name + ".safetensors");
 }
 
 void StoreWriter::write_shard(const ShardData& d) const {

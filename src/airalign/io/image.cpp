@@ -137,52 +137,75 @@ bool jpeg_reaches_eoi(const unsigned char* p, size_t n, int64_t& scans) {
   return false;
 }
 
+// The formats whose size is read from their header, told apart by their first bytes (one place for both the size
+// and the "is it one of them" question).
+enum class HeaderFormat { None, Png, Jpeg, Pnm, Tiff, Bmp, WebP };
+
+HeaderFormat header_format(std::string_view bytes) {
+  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
+  const size_t n = bytes.size();
+  if (n >= 8 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n") return HeaderFormat::Png;
+  if (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) return HeaderFormat::Jpeg;
+  if (is_pnm(bytes)) return HeaderFormat::Pnm;
+  if (is_tiff(p, n)) return HeaderFormat::Tiff;
+  if (n >= 22 && p[0] == 'B' && p[1] == 'M') return HeaderFormat::Bmp;
+  if (n >= 12 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") return HeaderFormat::WebP;
+  return HeaderFormat::None;
+}
+
 }  // namespace
 
 ImageSize image_header_size(std::string_view bytes) {
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
   const size_t n = bytes.size();
-  // PNG: signature (8), then the IHDR chunk: length (4), "IHDR", width (4), height (4), all big-endian.
-  if (n >= 24 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n" && bytes.substr(12, 4) == "IHDR")
-    return {static_cast<int64_t>(be32(p + 20)), static_cast<int64_t>(be32(p + 16))};
-  if (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) return jpeg_size(p, n);
-  if (is_pnm(bytes)) return pnm_header_size(bytes);
-  if (is_tiff(p, n)) return tiff_size(p, n);
-  if (n >= 22 && p[0] == 'B' && p[1] == 'M') return bmp_size(p, n);
-  // WebP: "RIFF" size "WEBP", then a VP8 (lossy), VP8L (lossless) or VP8X (extended) chunk.
-  if (n >= 30 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") {
-    auto chunk = bytes.substr(12, 4);
-    if (chunk == "VP8X") return {int64_t{le24(p + 27)} + 1, int64_t{le24(p + 24)} + 1};
-    if (chunk == "VP8L" && p[20] == 0x2F) {
-      uint32_t b = le16(p + 21) | (uint32_t{p[23]} << 16) | (uint32_t{p[24]} << 24);
-      return {static_cast<int64_t>(((b >> 14) & 0x3FFF) + 1), static_cast<int64_t>((b & 0x3FFF) + 1)};
+  switch (header_format(bytes)) {
+    case HeaderFormat::Png:  // signature (8), then the IHDR chunk: length (4), "IHDR", width (4), height (4)
+      if (n >= 24 && bytes.substr(12, 4) == "IHDR")
+        return {static_cast<int64_t>(be32(p + 20)), static_cast<int64_t>(be32(p + 16))};
+      return {};
+    case HeaderFormat::Jpeg:
+      return jpeg_size(p, n);
+    case HeaderFormat::Pnm:
+      return pnm_header_size(bytes);
+    case HeaderFormat::Tiff:
+      return tiff_size(p, n);
+    case HeaderFormat::Bmp:
+      return bmp_size(p, n);
+    case HeaderFormat::WebP: {  // "RIFF" size "WEBP", then a VP8 (lossy), VP8L (lossless) or VP8X (extended) chunk
+      if (n < 30) return {};
+      auto chunk = bytes.substr(12, 4);
+      if (chunk == "VP8X") return {int64_t{le24(p + 27)} + 1, int64_t{le24(p + 24)} + 1};
+      if (chunk == "VP8L" && p[20] == 0x2F) {
+        uint32_t b = le16(p + 21) | (uint32_t{p[23]} << 16) | (uint32_t{p[24]} << 24);
+        return {static_cast<int64_t>(((b >> 14) & 0x3FFF) + 1), static_cast<int64_t>((b & 0x3FFF) + 1)};
+      }
+      if (chunk == "VP8 " && p[23] == 0x9D && p[24] == 0x01 && p[25] == 0x2A)
+        return {static_cast<int64_t>(le16(p + 28) & 0x3FFF), static_cast<int64_t>(le16(p + 26) & 0x3FFF)};
+      return {};
     }
-    if (chunk == "VP8 " && p[23] == 0x9D && p[24] == 0x01 && p[25] == 0x2A)
-      return {static_cast<int64_t>(le16(p + 28) & 0x3FFF), static_cast<int64_t>(le16(p + 26) & 0x3FFF)};
+    case HeaderFormat::None:
+      break;
   }
   return {};
 }
 
 bool is_sized_image_format(std::string_view bytes) {
-  const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
-  const size_t n = bytes.size();
-  return (n >= 8 && bytes.substr(0, 8) == "\x89PNG\r\n\x1a\n") || (n >= 4 && p[0] == 0xFF && p[1] == 0xD8) ||
-         is_pnm(bytes) || (n >= 12 && bytes.substr(0, 4) == "RIFF" && bytes.substr(8, 4) == "WEBP") || is_tiff(p, n) ||
-         (n >= 22 && p[0] == 'B' && p[1] == 'M');
+  return header_format(bytes) != HeaderFormat::None;
 }
 
 void check_image_header(std::string_view bytes, const std::string& path) {
+  const HeaderFormat format = header_format(bytes);
   ImageSize s = image_header_size(bytes);
   if (s.width > 0 && s.height > 0 && s.width * s.height > kMaxImagePixels)
     fail(
         "{}: image header declares {}x{} pixels, more than the {} pixel bound (corrupt, or not a camera frame); "
         "refused before decoding",
         path, s.width, s.height, kMaxImagePixels);
-  if (is_tiff(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size()) && (s.width <= 0 || s.height <= 0))
+  if (format == HeaderFormat::Tiff && (s.width <= 0 || s.height <= 0))
     fail("{}: TIFF whose first image declares no readable width and height; refused before decoding", path);
+  if (format != HeaderFormat::Jpeg) return;
   // A JPEG cut short decodes without an error (libjpeg fills the missing rows with grey and warns): refused here.
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
-  if (bytes.size() < 4 || p[0] != 0xFF || p[1] != 0xD8) return;
   int64_t scans = 0;
   if (!jpeg_reaches_eoi(p, bytes.size(), scans))
     fail("{}: JPEG data truncated or corrupt (its marker stream ends before the end-of-image marker)", path);
