@@ -289,6 +289,8 @@ target_include_directories(airalign_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE
 target_include_directories(airalign_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src>
   $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
 target_compile_options(airalign_core PRIVATE -Wall -Wextra)
+# The public headers are C++17 (std::optional, std::filesystem): a consumer's targets get that standard at least.
+target_compile_features(airalign_core PUBLIC cxx_std_17)
 # spdlog as Debian builds it (libspdlog.so): its header-only form compiles the whole logger into every TU (~14 s each).
 target_link_libraries(airalign_core PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 if(OpenSSL_FOUND)
@@ -304,7 +306,9 @@ foreach(folder ${AIRALIGN_TORCH_FOLDERS})
   target_link_libraries(airalign_lib PRIVATE $<BUILD_INTERFACE:airalign_${folder}_torch>)
 endforeach()
 target_compile_options(airalign_lib PRIVATE -Wall -Wextra)
-target_link_libraries(airalign_lib PUBLIC airalign_core ${TORCH_LIBRARIES})
+# The installed package links libtorch as its consumer finds it (cmake/airalignConfig.cmake.in checks it is the
+# same one): the build's own list holds absolute library paths (libc10.so) that would add a second libtorch.
+target_link_libraries(airalign_lib PUBLIC airalign_core "$<BUILD_INTERFACE:${TORCH_LIBRARIES}>")
 if(AIRALIGN_WITH_OPENCV)
   target_include_directories(airalign_lib SYSTEM PRIVATE ${AIRALIGN_OPENCV_INCLUDE})
   target_link_libraries(airalign_lib PUBLIC ${AIRALIGN_OPENCV_LIBS})

@@ -36,6 +36,41 @@ if grep -F -e "$PWD/src" -e "$PWD/$build" "$work/example/build.ninja" >/dev/null
 fi
 echo "test-install: examples/align_pair built against the installed package"
 
+# A project that found another libtorch first is refused when it configures, naming both (it failed at link time
+# with hundreds of undefined symbols). The other libtorch: Debian's or the PyTorch build's, whichever this is not.
+torch_dir_of() { sed -n 's/^Torch_DIR:[A-Z]*=//p' "$1/CMakeCache.txt" 2>/dev/null | head -n1; }
+own=$(torch_dir_of "$build")
+other=""
+for d in /usr/lib/*/cmake/Torch "$(torch_dir_of "${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}")"; do
+  if [ -n "$d" ] && [ -f "$d/TorchConfig.cmake" ] && [ "$(realpath "$d")" != "$(realpath "$own")" ]; then
+    other=$d
+    break
+  fi
+done
+if [ -n "$other" ]; then
+  mkdir -p "$work/mismatch"
+  cat >"$work/mismatch/CMakeLists.txt" <<'CMAKE'
+cmake_minimum_required(VERSION 3.18)
+project(mismatch LANGUAGES CXX)
+find_package(Torch REQUIRED)
+find_package(airalign REQUIRED)
+CMAKE
+  other_prefix=$(realpath "$other/../../..")
+  if cmake -S "$work/mismatch" -B "$work/mismatch/build" -DTorch_DIR="$other" -DCaffe2_DIR="$other/../Caffe2" \
+    -DCMAKE_PREFIX_PATH="$other_prefix;$prefix" >"$work/mismatch.log" 2>&1; then
+    echo "test-install: a project on the libtorch at $other configured against this package" >&2
+    exit 1
+  fi
+  if ! tr -s ' \n' ' ' <"$work/mismatch.log" | grep -q "airalign was built against libtorch .* but this project found libtorch"; then
+    echo "test-install: a project on another libtorch failed without naming both libtorches:" >&2
+    cat "$work/mismatch.log" >&2
+    exit 1
+  fi
+  echo "test-install: a project on the libtorch at $other is refused by name"
+else
+  echo "test-install: no second libtorch on this machine: the mismatch check is not run"
+fi
+
 # A trained run to align with: the quick demo, made by the installed CLI.
 AIRALIGN_HASH_CACHE=$work/hash-cache.json "$prefix/bin/airalign" demo --quick --out "$work/demo" >"$work/demo.log" 2>&1 ||
   { tail -n 30 "$work/demo.log" >&2; exit 1; }

@@ -6,6 +6,7 @@
 #      it with find_package(airalign) and run on a demo the installed CLI made    scripts/test-install.sh
 #   2. build-cuda/  PyTorch 2.11's libtorch with CUDA (on the CPU here; downloaded once into a cache outside the
 #                   clone, see scripts/build-cuda.sh)                  scripts/build-cuda.sh
+#      then its installed package as for build/ (the CUDA libtorch found again beside Debian's)
 #      and on that build scripts/gpu-check.sh --cpu-smoke: every step of the GPU check on the CPU (exit 0), then
 #      once with a step made to fail (it must exit 1 and name the step in its JSON)
 #      and the Python module: `pip install .` into a virtual environment on the same PyTorch (its build folder is
@@ -77,6 +78,8 @@ if [ "${AIRALIGN_CUDA_JOB:-1}" != 0 ]; then
   step "build (PyTorch libtorch 2.x + CUDA)" ./scripts/build-cuda.sh -DAIRALIGN_BUILD_TESTS=ON -DAIRALIGN_BUILD_BENCH=ON
   step "tests (PyTorch libtorch 2.x + CUDA, on the CPU)" \
     ctest --test-dir "${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}" --output-on-failure -j "$(nproc)" "$@"
+  step "install + find_package example (PyTorch libtorch 2.x)" \
+    env AIRALIGN_BUILD_DIR="${AIRALIGN_CUDA_BUILD_DIR:-build-cuda}" ./scripts/test-install.sh
   # The suite has just run on this build: the smoke check runs the rest of its steps.
   step "gpu-check --cpu-smoke (on build-cuda)" gpu_check_smoke
   step "gpu-check --cpu-smoke with a failing step" gpu_check_failure_is_reported
