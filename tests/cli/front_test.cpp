@@ -145,5 +145,20 @@ TEST(FrontBinary, ArgumentsThatAreNotUtf8AreRefusedByName) {
   EXPECT_EQ(r.err.find("not valid UTF-8"), std::string::npos) << r.err;  // fails on the missing files instead
 }
 
+// AIRALIGN_LOG names a log level; a name spdlog does not know (it takes any for "off") is said and logging stays at
+// info: a typo hid every warning, here a missing file's message.
+TEST(FrontBinary, AnUnknownLogLevelIsSaidAndIgnored) {
+  for (const char* binary : {"", "torch"}) {
+    SCOPED_TRACE(binary);
+    const std::string args =
+        std::string(binary[0] ? "data check /nonexistent-root" : "inspect /nonexistent.safetensors");
+    auto r = test::run_cli(args, "AIRALIGN_LOG=verbose");
+    EXPECT_NE(r.err.find("AIRALIGN_LOG=verbose: not a log level"), std::string::npos) << r.err;
+    EXPECT_NE(r.exit_code, 0);
+    r = test::run_cli(args, "AIRALIGN_LOG=warn");
+    EXPECT_EQ(r.err.find("not a log level"), std::string::npos) << r.err;
+  }
+}
+
 }  // namespace
 }  // namespace airalign

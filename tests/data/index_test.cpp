@@ -9,6 +9,7 @@
 
 #include "airalign/common/error.h"
 #include "airalign/common/fs.h"
+#include "airalign/data/index_cache.h"
 #include "airalign/data/pairuav.h"
 #include "pairuav_tree.h"
 
@@ -394,6 +395,37 @@ TEST(PairIndexCache, DamagedCacheIsRebuilt) {
   }
   write_file_atomic(cache, bytes.substr(0, bytes.size() - 3));
   EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 4);
+  EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 0);
+}
+
+// A cache whose checksum holds but which names a label file the folder listing never gives ("a": the index took the
+// name minus ".json" and read before the string; a path; a hidden file) is damaged, and the scene is read again.
+TEST(PairIndexCache, ACacheNamingAnythingButALabelFileIsRebuilt) {
+  Tree t;
+  t.train_scene("0839", 2);
+  Tree::settle();
+  auto a = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
+  auto cache = t.path(".airalign-index-train.bin");
+  const std::string bytes = read_file(cache);
+  detail::CacheHeader h;
+  h.split = Split::Train;
+  h.image_root = "train_tour";
+  std::string why;
+  auto scenes = detail::decode_cache(bytes, h, &why);
+  ASSERT_TRUE(scenes) << why;
+  for (const char* name : {"a", "json", "../x.json", ".hidden.json", "x.jsonx"}) {
+    auto edited = *scenes;
+    edited[0].pairs[0].file = name;
+    std::vector<const detail::SceneData*> ptrs;
+    for (const auto& s : edited) ptrs.push_back(&s);
+    const std::string crafted = detail::encode_cache(h, ptrs);
+    EXPECT_FALSE(detail::decode_cache(crafted, h, &why)) << name;
+    write_file_atomic(cache, crafted);
+    auto b = load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto));
+    EXPECT_EQ(b.stats.json_files_read, 4) << name;
+    EXPECT_EQ(json_paths(a), json_paths(b)) << name;
+  }
+  write_file_atomic(cache, bytes);  // the real cache still reads
   EXPECT_EQ(load_pair_index(t.root(), Split::Train, quiet_index(CacheMode::Auto)).stats.json_files_read, 0);
 }
 

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <stdexcept>
 #include <thread>
 
@@ -369,6 +370,54 @@ TEST_F(ExtractTest, ShardedWorkersMergeIntoTheSingleRunStore) {
   unsetenv("SLURM_NTASKS");
   ASSERT_EQ(r1.exit_code, 0) << r1.err;
   EXPECT_EQ(test::snapshot_files(many), test::snapshot_files(one));
+}
+
+// A scene named like another scene's split shard ("S-000" beside a scene S of several shards) gets a name of its
+// own: both were called S-000, so every run failed ("was not written consistently") and the manifest listed the name
+// twice. Found by reading the code after a static analysis.
+TEST_F(ExtractTest, ASceneNamedLikeAnotherScenesShardGetsItsOwnShard) {
+  test::TempDir out;
+  const fs::path data = out.path() / "data";
+  fs::copy(root(), data, fs::copy_options::recursive);
+  fs::remove(data / ".airalign-index-train.bin");
+  auto index = data::load_pair_index(data.string(), data::Split::Train);
+  ASSERT_GE(index.scenes.size(), 2u);
+  const std::string big = index.scenes[0], renamed = index.scenes[1], clash = big + "-000";
+  // The second scene becomes "<first>-000" (its images and its labels' image names too), with 2 of its pairs.
+  fs::rename(data / "train" / renamed, data / "train" / clash);
+  fs::rename(data / "train_tour" / renamed, data / "train_tour" / clash);
+  int kept = 0;
+  std::vector<fs::path> labels;
+  for (const auto& e : fs::directory_iterator(data / "train" / clash)) labels.push_back(e.path());
+  std::sort(labels.begin(), labels.end());
+  for (const auto& label : labels) {
+    if (kept == 2) {
+      fs::remove(label);
+      continue;
+    }
+    auto j = io::read_json_file(label.string());
+    for (const char* k : {"image_a", "image_b"}) {
+      std::string v = j[k];
+      ASSERT_EQ(v.rfind(renamed + "/", 0), 0u) << v;
+      j[k] = clash + v.substr(renamed.size());
+    }
+    write_file_atomic(label.string(), j.dump());
+    ++kept;
+  }
+  const std::string store = out.str("store");
+  auto args = extract_args(store, "--shard-pairs 8");
+  args.replace(args.find(shell_quote(root())), shell_quote(root()).size(), shell_quote(data.string()));
+  auto r = test::run_cli(args);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = io::read_json_file((fs::path(store) / "manifest.json").string());
+  std::set<std::string> names;
+  for (const auto& sh : m["shards"]) EXPECT_TRUE(names.insert(sh["name"].get<std::string>()).second) << sh.dump();
+  EXPECT_TRUE(names.count(big + "-000") && names.count(big + "-001")) << m["shards"].dump();
+  EXPECT_FALSE(names.count(clash + "-000"));  // the 2-pair scene is one shard, under a name of its own
+  auto c = test::run_cli("features check " + shell_quote(store));
+  EXPECT_EQ(c.exit_code, 0) << c.out << c.err;
+  auto t = load_store(store);
+  EXPECT_EQ(t.size(), static_cast<int64_t>(16 + 2 + 16));
 }
 
 // The loader and writer threads change when work happens, not what is written: the store is the same bytes with

@@ -2,6 +2,7 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <torch/version.h>
+#include <unistd.h>
 #include <array>
 
 #include <filesystem>
@@ -172,6 +173,34 @@ TEST(FeatureStore, TempFilesOfAKilledManifestWriteAreRemoved) {
   EXPECT_TRUE(fs::exists(dir + "/notes.txt"));
 }
 
+// A killed writer's temp of a shard whose name is over 120 bytes (a long scene folder name) is removed like any
+// other: the temp name carries a hash of such a name (temp_stem), so the cleanup, which read the shard's name back
+// out of the temp's, never matched it and `features check` failed at every rerun.
+TEST(FeatureStore, AKilledWritersTempOfALongShardNameIsRemoved) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  auto spec = make_spec();
+  const std::string long_name = std::string(130, 'b');
+  for (auto& p : spec.shards)
+    if (p.name == "b") p.name = long_name;
+  {
+    StoreWriter w(dir, spec);
+    for (const auto& p : w.spec().shards) w.write_shard(make_shard(w.spec(), p.name));
+  }
+  const std::string target = long_name + ".safetensors";
+  ASSERT_NE(temp_stem(target), target);
+  const std::string host = temp_host_tag();
+  const auto shards = fs::path(dir) / "shards";
+  const auto dead = shards / ("." + temp_stem(target) + ".tmp.4194303.0.77." + host);  // no such pid on Linux
+  const auto live = shards / ("." + temp_stem(target) + ".tmp." + std::to_string(::getpid()) + ".0.78." + host);
+  for (const auto& p : {dead, live}) write_file_atomic(p.string(), "partial");
+  { StoreWriter w(dir, spec); }
+  EXPECT_FALSE(fs::exists(dead));
+  EXPECT_TRUE(fs::exists(live)) << "a live writer's temp was removed";
+  fs::remove(live);
+  EXPECT_TRUE(check_store(dir).problems.empty());
+}
+
 TEST(FeatureStore, RefusesOtherSettings) {
   test::TempDir tmp;
   auto dir = tmp.str("store");
@@ -273,6 +302,34 @@ TEST(FeatureStore, MismatchedDimsAndNanFeaturesAreRefused) {
     ADD_FAILURE();
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("NaN"), std::string::npos) << e.what();
+  }
+}
+
+// A shard whose skipped_pair_index is not I64 [m] (a 0-d tensor, floats): found by reading the code after a static
+// analysis. `features check` crashed on the 0-d one (its count read shape[0] of an empty shape) and stopped at the
+// first float one with libtorch's error instead of listing it as that shard's problem.
+TEST(FeatureStore, ASkippedPairIndexOfAnotherShapeOrDtypeIsListed) {
+  test::TempDir tmp;
+  auto dir = tmp.str("store");
+  {
+    StoreWriter w(dir, make_spec());
+    for (auto n : {"a0", "a1", "b"}) w.write_shard(make_shard(w.spec(), n));
+  }
+  auto f = io::SafetensorsFile::open(shard_path(dir, "b"));
+  io::NamedTensors good;
+  for (const auto& e : f->tensors()) good.emplace_back(e.name, io::tensor(*f, e.name).clone());
+  auto meta = f->metadata();
+  f.reset();
+  for (const auto& skipped : {at::scalar_tensor(8, at::kLong), at::zeros({0}, at::kFloat)}) {
+    auto ts = good;
+    for (auto& [k, v] : ts)
+      if (k == "skipped_pair_index") v = skipped;
+    io::write_safetensors(shard_path(dir, "b"), ts, meta);
+    StoreCheck c = check_store(dir);
+    EXPECT_EQ(c.shards_complete, 2);
+    ASSERT_EQ(c.problems.size(), 1u);
+    EXPECT_NE(c.problems[0].find("skipped_pair_index must be I64 [m]"), std::string::npos) << c.problems[0];
+    test::expect_error([&] { load_store(dir); }, dir, {shard_path(dir, "b"), "skipped_pair_index must be I64 [m]"});
   }
 }
 

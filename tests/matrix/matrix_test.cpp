@@ -580,6 +580,19 @@ TEST_F(MatrixImages, OversizedImageIsRefusedBeforeDecoding) {
                           le32(static_cast<uint32_t>(-20000)) + le16(1) + le16(24) + std::string(24, '\0');
   auto b = file("bomb.bmp", bmp);
   expect_image_refused(b, {b, "20000x20000", "pixel bound"});
+  // sizes whose product overflows 64 bits (a PNG's 32-bit fields, a BigTIFF's 2^32 x 2^32): the product wrapped
+  // and the bound let them through to the decoder (found by reading the code after a static analysis)
+  auto huge = file("huge.png", png_claiming(0xFFFFFFFFu, 0xFFFFFFFFu));
+  expect_image_refused(huge, {huge, "4294967295x4294967295", "pixel bound", "refused before decoding"});
+  const std::string wrap = "II" + le16(43) + le16(8) + le16(0) + le64(16) + le64(2) + le16(256) + le16(16) + le64(1) +
+                           le32(0) + le32(1) + le16(257) + le16(16) + le64(1) + le32(0) + le32(1) + le64(0);
+  auto t5 = file("wrap_big.tif", wrap);
+  expect_image_refused(t5, {t5, "4294967296x4294967296", "pixel bound"});
+  // a classic TIFF's entry typed LONG8 (BigTIFF's alone) as the file's last 12 bytes: its 8-byte value was read past
+  // the entry and the file (ASan: heap-buffer-overflow); it gives no size
+  const std::string long8 = "II" + le16(42) + le32(8) + le16(1) + le16(256) + le16(16) + le32(1) + le32(30000);
+  auto t6 = file("long8.tif", long8);
+  expect_image_refused(t6, {t6, "TIFF whose first image declares no readable width and height"});
   // a format whose size is not read before decoding (OpenEXR's magic) is not decoded at all
   auto x = file("frame.exr", std::string("\x76\x2f\x31\x01", 4) + random_bytes(64, 7));
   expect_image_refused(x, {x, "cannot decode image: not a JPEG, PNG, WebP, PNM, TIFF or BMP file"});

@@ -55,7 +55,15 @@ int run_app(int argc, char** argv, const CommandTable& commands, const std::func
   auto logger = spdlog::stderr_color_mt("airalign");
   spdlog::set_default_logger(logger);
   spdlog::set_pattern("[%H:%M:%S] %^%l%$ %v");
-  if (const char* lvl = std::getenv("AIRALIGN_LOG")) spdlog::set_level(spdlog::level::from_str(lvl));
+  if (const char* lvl = std::getenv("AIRALIGN_LOG")) {
+    // spdlog takes any name it does not know for "off": a typo (AIRALIGN_LOG=verbose) hid every warning.
+    const auto level = spdlog::level::from_str(lvl);
+    if (level == spdlog::level::off && std::string_view(lvl) != "off")
+      spdlog::warn("AIRALIGN_LOG={}: not a log level (trace, debug, info, warn, error, critical, off); logging at info",
+                   lvl);
+    else
+      spdlog::set_level(level);
+  }
 
   CLI::App app{"airalign " AIRALIGN_VERSION
                ": relative heading and range between two UAV views, from frozen pi3 features (AirAlign)"};

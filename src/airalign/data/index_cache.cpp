@@ -13,6 +13,15 @@ constexpr size_t kMagicLen = sizeof(kMagic) - 1;
 // Bump whenever the format or what a scan records changes (so old caches are rebuilt, never misread).
 constexpr uint32_t kVersion = 1;
 
+// A label file's name as the folder listing gives it (not hidden, ends in ".json", one path component): the index
+// takes its stem and builds its path from it, so a cache naming anything else is damaged, not trusted.
+bool is_listed_label_name(const std::string& name) {
+  constexpr std::string_view kSuffix = ".json";
+  return name.size() > kSuffix.size() && name[0] != '.' &&
+         name.compare(name.size() - kSuffix.size(), kSuffix.size(), kSuffix) == 0 &&
+         name.find_first_of(std::string_view("/\0", 2)) == std::string::npos;
+}
+
 class Writer {
  public:
   void u8(uint8_t v) { s_.push_back(static_cast<char>(v)); }
@@ -186,7 +195,7 @@ std::optional<std::vector<SceneData>> decode_cache(std::string_view bytes, const
       auto in = [](uint32_t id, size_t n) { return id < n; };
       auto in_or_none = [](uint32_t id, size_t n) { return id == kNoId || id < n; };
       if (!in(p.image_a, s.images.size()) || !in(p.image_b, s.images.size()) || !in_or_none(p.group_id, s.ids.size()) ||
-          !in_or_none(p.json_id, s.ids.size()))
+          !in_or_none(p.json_id, s.ids.size()) || !is_listed_label_name(p.file))
         return bad("damaged record");
     }
     if (!r.ok()) return bad("truncated");

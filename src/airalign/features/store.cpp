@@ -59,22 +59,34 @@ void remove_manifest_temps(const std::string& dir) {
   }
 }
 
-// The temps in shards/ of writers killed on this host (is_stale_temp): of the shard file `only` (e.g.
-// "0839-000.safetensors"), or of every shard when `only` is empty. The writer clears them all when it opens the store:
-// one beside a shard that is complete already was never removed (the shard is skipped, not rewritten), and
-// `features check` failed for good.
-void remove_stale_shard_temps(const std::string& dir, const std::string& only = "") {
+// The temps in shards/ of writers killed on this host (is_stale_temp) of the shard files `targets` (e.g.
+// "0839-000.safetensors"). The writer clears every shard's when it opens the store: one beside a shard that is
+// complete already was never removed (the shard is skipped, not rewritten), and `features check` failed for good.
+// A temp is matched by the prefix its target's name gives it (".<temp_stem>.tmp."), not parsed back: a name over
+// 120 bytes is hashed in it (common/fs.h).
+void remove_stale_shard_temps(const std::string& dir, const std::vector<std::string>& targets) {
+  std::map<std::string, const std::string*> by_prefix;
+  for (const auto& t : targets) by_prefix.emplace("." + temp_stem(t) + ".tmp.", &t);
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(fs::path(dir) / "shards", ec)) {
     const std::string n = e.path().filename().string();
-    const size_t t = n.rfind(".safetensors.tmp.");
-    if (n.size() < 2 || n[0] != '.' || t == std::string::npos || t < 1) continue;
-    const std::string target = n.substr(1, t - 1) + ".safetensors";
-    if ((!only.empty() && target != only) || !is_stale_temp(n, target)) continue;
-    spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
-    std::error_code rm;
-    fs::remove(e.path(), rm);
+    for (size_t at = n.find(".tmp."); at != std::string::npos; at = n.find(".tmp.", at + 1)) {
+      auto it = by_prefix.find(n.substr(0, at + 5));
+      if (it == by_prefix.end()) continue;
+      if (is_stale_temp(n, *it->second)) {
+        spdlog::info("extract: removing {} left by an interrupted run", e.path().string());
+        std::error_code rm;
+        fs::remove(e.path(), rm);
+      }
+      break;
+    }
   }
+}
+
+std::vector<std::string> shard_file_names(const StoreSpec& spec) {
+  std::vector<std::string> v;
+  for (const auto& p : spec.shards) v.push_back(p.name + ".safetensors");
+  return v;
 }
 
 }  // namespace
@@ -149,7 +161,7 @@ StoreWriter::StoreWriter(std::string dir, StoreSpec spec) : dir_(std::move(dir))
           dir_, diff);
     }
     remove_manifest_temps(dir_);
-    remove_stale_shard_temps(dir_);
+    remove_stale_shard_temps(dir_, shard_file_names(spec_));
     return;
   }
   // Test hook: widen the window between finding no manifest and writing one (two workers started at once).
@@ -173,7 +185,7 @@ bool StoreWriter::shard_complete(const std::string& name) const {
 void StoreWriter::remove_stale_temp(const std::string& name) const {
   // Only a killed writer's (is_stale_temp): a worker of the same shard still writing it keeps its file (removing it
   // made that worker fail to move it into place), and so does another host's.
-  remove_stale_shard_temps(dir_, name + ".safetensors");
+  remove_stale_shard_temps(dir_, {name + ".safetensors"});
 }
 
 void StoreWriter::write_shard(const ShardData& d) const {

@@ -86,6 +86,8 @@ std::string shard_problem(const std::string& dir, const StoreSpec& spec, const S
   const auto& pi = f->entry("pair_index");
   if (pi.dtype != "I64" || pi.shape.size() != 1) return fmt::format("{}: pair_index must be I64 [n]", path);
   const int64_t n = pi.shape[0];
+  const auto& sk = f->entry("skipped_pair_index");
+  if (sk.dtype != "I64" || sk.shape.size() != 1) return fmt::format("{}: skipped_pair_index must be I64 [m]", path);
   const std::string want = spec.store_dtype == "f16" ? "F16" : "F32";
   for (auto [k, d] : {std::pair{"f_cam", spec.cam_dim}, std::pair{"f_pts", spec.pts_dim}}) {
     const auto& e = f->entry(k);

@@ -48,10 +48,11 @@ ImageSize tiff_size(const unsigned char* p, size_t n) {
     const uint64_t e = ifd + count_size + entry_size * k;
     if (e > n || n - e < entry_size) break;
     const uint64_t tag = u16(e), type = u16(e + 2);
-    const uint64_t v = type == 3    ? u16(e + value_at)
-                       : type == 4  ? u32(e + value_at)
-                       : type == 16 ? u64(e + value_at)
-                                    : 0;
+    // LONG8 (type 16) is BigTIFF's alone: a classic entry's 4-byte value field cannot hold one.
+    const uint64_t v = type == 3           ? u16(e + value_at)
+                       : type == 4         ? u32(e + value_at)
+                       : type == 16 && big ? u64(e + value_at)
+                                           : 0;
     const int64_t value = v > (uint64_t{1} << 40) ? (int64_t{1} << 40) : static_cast<int64_t>(v);
     if (tag == 256) w = value;
     if (tag == 257) h = value;
@@ -196,7 +197,7 @@ bool is_sized_image_format(std::string_view bytes) {
 void check_image_header(std::string_view bytes, const std::string& path) {
   const HeaderFormat format = header_format(bytes);
   ImageSize s = image_header_size(bytes);
-  if (s.width > 0 && s.height > 0 && s.width * s.height > kMaxImagePixels)
+  if (s.width > 0 && s.height > 0 && s.width > kMaxImagePixels / s.height)  // a PNG's 2^32 x 2^32 overflows the product
     fail(
         "{}: image header declares {}x{} pixels, more than the {} pixel bound (corrupt, or not a camera frame); "
         "refused before decoding",

@@ -194,7 +194,7 @@ std::vector<ScenePlan> make_plan(const data::PairIndex& index, int64_t shard_pai
   std::map<std::string, std::vector<size_t>> by_scene;
   for (size_t i = 0; i < index.pairs.size(); ++i) by_scene[index.pairs[i].scene].push_back(i);
   std::vector<ScenePlan> plan;
-  std::set<std::string> used_names;
+  std::set<std::string> used_bases, used_names;  // scenes' sanitized names; every shard name given so far
   for (const auto& scene : index.scenes) {
     auto it = by_scene.find(scene);
     if (it == by_scene.end()) continue;
@@ -229,11 +229,26 @@ std::vector<ScenePlan> make_plan(const data::PairIndex& index, int64_t shard_pai
       cur_pairs += n;
     }
     if (!cur.empty()) sp.shards.push_back(std::move(cur));
-    std::string base = sanitize(scene);
-    if (used_names.count(base)) base += "_" + sha256_bytes(scene).substr(0, 8);
-    used_names.insert(base);
-    for (size_t k = 0; k < sp.shards.size(); ++k)
-      sp.shard_names.push_back(sp.shards.size() == 1 ? base : fmt::format("{}-{:03d}", base, k));
+    // A scene split in k shards is named base-000..; a scene whose own name is such a name ("0839-000" beside a
+    // split "0839") would share its file, so a clash with any earlier shard name takes the hash suffix too.
+    const std::string plain = sanitize(scene);
+    auto names_for = [&](const std::string& base) {
+      std::vector<std::string> names;
+      for (size_t k = 0; k < sp.shards.size(); ++k)
+        names.push_back(sp.shards.size() == 1 ? base : fmt::format("{}-{:03d}", base, k));
+      return names;
+    };
+    auto clashes = [&](const std::vector<std::string>& names) {
+      return std::any_of(names.begin(), names.end(), [&](const std::string& n) { return used_names.count(n) > 0; });
+    };
+    std::string base = plain;
+    if (used_bases.count(base) || clashes(names_for(base))) base = plain + "_" + sha256_bytes(scene).substr(0, 8);
+    for (int extra = 1; clashes(names_for(base)); ++extra)
+      base = fmt::format("{}_{}_{}", plain, sha256_bytes(scene).substr(0, 8), extra);
+    used_bases.insert(plain);
+    used_bases.insert(base);
+    sp.shard_names = names_for(base);
+    used_names.insert(sp.shard_names.begin(), sp.shard_names.end());
     plan.push_back(std::move(sp));
   }
   return plan;
