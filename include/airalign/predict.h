@@ -18,6 +18,9 @@ struct PredictOptions {
   std::filesystem::path out;
   enum class Snap { Off, PairUAV };  // PairUAV: snap to the dataset's label lattice (docs/train-predict.md)
   Snap snap = Snap::Off;
+  // With Snap::PairUAV: the σ of the snap cost's heading (degrees) and range (metres) terms, as --snap-sigma-heading
+  // / --snap-sigma-range; 0 takes the run's held-out RMS error of that quantity.
+  double snap_sigma_heading_deg = 0, snap_sigma_range_m = 0;
   Device device;
   int64_t batch = 16384;  // rows per forward pass
 };

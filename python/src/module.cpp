@@ -173,7 +173,8 @@ nb::object out_tensor(const at::Tensor& t, bool as_numpy) {
 
 // ---- progress and Ctrl-C -----------------------------------------------------------------------------------------
 
-// Installs a progress hook for the duration of one long call: it calls `callback(label, done, total, unit, final)`
+// Installs a progress hook on the calling thread (common/progress.h: other Python threads' calls keep theirs) for
+// the duration of one long call: it calls `callback(label, done, total, unit, final)`
 // (None: nothing) and checks for Ctrl-C, with the GIL held, at most every 50 ms except for final events.
 class ProgressScope {
  public:
@@ -207,7 +208,7 @@ class ProgressScope {
 class PyPi3 {
  public:
   PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype) {
-    const auto dev = parse_device(device);
+    const auto dev = parse_device(Device::parse(device));  // the CLI's message for a bad name
     const auto dt = choose_compute_dtype(parse_compute_dtype(dtype), dev, "pi3");
     loaded_ = pi3::load_pi3(weights, config, pi3::Precision::make(dt, dev));
   }

@@ -45,6 +45,8 @@ TEST(PublicApi, DefaultsAreTheControllers) {
   const PredictOptions p;
   const pipeline::PredictOptions ip;
   EXPECT_EQ(p.snap == PredictOptions::Snap::Off, ip.snap == pipeline::PredictOptions::Snap::Off);
+  EXPECT_EQ(p.snap_sigma_heading_deg, ip.snap_options.sigma_heading_deg);
+  EXPECT_EQ(p.snap_sigma_range_m, ip.snap_options.sigma_range_m);
   EXPECT_EQ(p.device, ip.device);
   EXPECT_EQ(p.batch, ip.batch);
 
@@ -173,6 +175,22 @@ TEST(PublicApi, TrainAndPredictEqualTheControllers) {
   EXPECT_EQ(ps.score, ir.score);
   EXPECT_EQ(test::slurp(tmp.path() / "pred_public" / "predictions.csv"),
             test::slurp(tmp.path() / "pred_internal" / "predictions.csv"));
+  // The snap with given sigmas, as `predict --snap pairuav --snap-sigma-heading 3 --snap-sigma-range 0.5`.
+  p.snap = PredictOptions::Snap::PairUAV;
+  p.snap_sigma_heading_deg = 3;
+  p.snap_sigma_range_m = 0.5;
+  p.out = tmp.str("snap_public");
+  predict(p);
+  ip.snap = pipeline::PredictOptions::Snap::PairUAV;
+  ip.snap_options.sigma_heading_deg = 3;
+  ip.snap_options.sigma_range_m = 0.5;
+  ip.out = tmp.str("snap_internal");
+  pipeline::run_predict(ip);
+  EXPECT_EQ(test::slurp(tmp.path() / "snap_public" / "predictions.csv"),
+            test::slurp(tmp.path() / "snap_internal" / "predictions.csv"));
+  const auto rec = io::read_json_file((tmp.path() / "snap_public" / "predict.json").string());
+  EXPECT_EQ(rec["snap_sigma"]["heading_deg"].get<double>(), 3.0) << rec.dump();
+  EXPECT_EQ(rec["snap_sigma"]["range_m"].get<double>(), 0.5) << rec.dump();
 
   // Bad options are refused before RUN exists, with the config's own message (what `train --folds 1` says).
   TrainOptions bad = t;

@@ -344,7 +344,7 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   for (int i = 0; i < n; ++i)
     fs::copy_file(images[static_cast<size_t>(i)],
                   frames / fmt::format("f{:02d}{}", i, fs::path(images[0]).extension().string()));
-  test::write_file(frames / "f02b.jpg", "not a jpeg");  // sorts between f02 and f03: frame index 3
+  test::write_file(frames / "f02b.jpg", "not a jpeg");            // sorts between f02 and f03: frame index 3
   test::write_file(frames / "._f00.jpg", "macOS resource fork");  // hidden: not a frame at all
   const std::string base = "follow --weights " + shell_quote(out_ + "/pi3-small-random.safetensors") + " --model " +
                            shell_quote(out_ + "/run") + " --target " + shell_quote(goal) + " ";
@@ -456,9 +456,12 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
 
   // SIGTERM ends the loop with the summary line, exit 0: sent once the first frame is out (frames come every 2 s).
   const std::string out = tmp_->str("term.out"), err = tmp_->str("term.err");
-  const std::string cmd = std::string(AIRALIGN_CLI) + " " + base + shell_quote(frames.string()) + " --rate 0.5 >" +
-                          shell_quote(out) + " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " +
-                          shell_quote(out) + " ] && break; sleep 0.1; done; kill -TERM $p; wait $p";
+  // Each run below starts from no output file: the wait for "a first line" saw the run before's file, and the
+  // signal then came before follow had its handler (a shell's background job starts with SIGINT ignored).
+  const std::string cmd = "rm -f " + shell_quote(out) + "; " + std::string(AIRALIGN_CLI) + " " + base +
+                          shell_quote(frames.string()) + " --rate 0.5 >" + shell_quote(out) + " 2>" + shell_quote(err) +
+                          " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
+                          " ] && break; sleep 0.1; done; kill -TERM $p; wait $p";
   const int rc = std::system(("bash -c " + shell_quote(cmd)).c_str());
   EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << rc << test::slurp(err);
   v = lines_of(test::slurp(out));
@@ -477,8 +480,9 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
     // summary then said not interrupted); it stops at the first write after follow has gone.
     std::string feed = "for i in $(seq 200000); do echo " + shell_quote(images[static_cast<size_t>(run)]) +
                        " || exit; echo ' ' || exit; sleep 0.005; done";
-    const std::string c2 = "(" + feed + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- >" + shell_quote(out) +
-                           " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
+    const std::string c2 = "rm -f " + shell_quote(out) + "; (" + feed + ") | " + std::string(AIRALIGN_CLI) + " " +
+                           base + "- >" + shell_quote(out) + " 2>" + shell_quote(err) +
+                           " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
                            " ] && break; sleep 0.1; done; sleep 0.5; kill -INT $p; wait $p";
     const int rc2 = std::system(("bash -c " + shell_quote(c2)).c_str());
     EXPECT_TRUE(WIFEXITED(rc2) && WEXITSTATUS(rc2) == 0) << rc2 << test::slurp(err);
@@ -494,9 +498,10 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   // stayed until the feed closed its end, here 40 s later).
   const std::string fifo = tmp_->str("idle.fifo"), took = tmp_->str("idle.took");
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
-  const std::string c3 = "(echo " + shell_quote(images[0]) + "; exec sleep 40) >" + shell_quote(fifo) + " & f=$!; " +
-                         std::string(AIRALIGN_CLI) + " " + base + "- <" + shell_quote(fifo) + " >" + shell_quote(out) +
-                         " 2>" + shell_quote(err) + " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
+  const std::string c3 = "rm -f " + shell_quote(out) + "; (echo " + shell_quote(images[0]) + "; exec sleep 40) >" +
+                         shell_quote(fifo) + " & f=$!; " + std::string(AIRALIGN_CLI) + " " + base + "- <" +
+                         shell_quote(fifo) + " >" + shell_quote(out) + " 2>" + shell_quote(err) +
+                         " & p=$!; for i in $(seq 1200); do [ -s " + shell_quote(out) +
                          " ] && break; sleep 0.1; done; sleep 0.5; kill -INT $p; t0=$(date +%s%N); wait $p; rc=$?; " +
                          "echo $(( ($(date +%s%N) - t0) / 1000000 )) >" + shell_quote(took) + "; kill $f; exit $rc";
   const int rc3 = std::system(("bash -c " + shell_quote(c3)).c_str());
@@ -506,6 +511,27 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   ASSERT_FALSE(v.empty()) << test::slurp(err);
   EXPECT_TRUE(v.back()["summary"].get<bool>());
   EXPECT_TRUE(v.back()["interrupted"].get<bool>()) << test::slurp(out);
+
+  // SIGINT while follow is blocked writing a line to a reader that has stopped reading (a full pipe): the write goes
+  // on once the reader reads again, and the loop ends with its summary, exit 0, every aligned frame's line out. The
+  // signal used to fail that write (EINTR): the line was lost, no summary, exit 1.
+  const std::string out_fifo = tmp_->str("blocked.fifo"), got = tmp_->str("blocked.out");
+  ASSERT_EQ(::mkfifo(out_fifo.c_str(), 0600), 0);
+  const std::string feed4 = "for i in $(seq 100000); do echo " + shell_quote(images[0]) + " || exit; done";
+  const std::string c4 = "(" + feed4 + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- --no-drop >" +
+                         shell_quote(out_fifo) + " 2>" + shell_quote(err) + " & p=$!; exec 3<" + shell_quote(out_fifo) +
+                         "; w=none; for i in $(seq 600); do w=$(cat /proc/$p/wchan 2>/dev/null); case $w in "
+                         "*pipe_write*) break;; esac; sleep 0.1; done; echo \"wchan $w\" >" +
+                         shell_quote(took) + "; kill -INT $p; cat <&3 >" + shell_quote(got) + "; wait $p";
+  const int rc4 = std::system(("bash -c " + shell_quote(c4)).c_str());
+  ASSERT_NE(test::slurp(took).find("pipe_write"), std::string::npos)
+      << "follow never blocked writing its output (" << test::slurp(took) << "): " << test::slurp(err);
+  EXPECT_TRUE(WIFEXITED(rc4) && WEXITSTATUS(rc4) == 0) << rc4 << test::slurp(err);
+  v = lines_of(test::slurp(got));
+  ASSERT_GE(v.size(), 2u) << test::slurp(err);
+  EXPECT_TRUE(v.back()["summary"].get<bool>()) << test::slurp(err);
+  EXPECT_TRUE(v.back()["interrupted"].get<bool>());
+  EXPECT_EQ(v.back()["frames"].get<size_t>(), v.size() - 1) << "a frame's line was lost";
 }
 
 // One image file as INPUT is one frame read as a folder's file is: the goal file itself is a self-pair, a JPEG cut

@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
@@ -274,6 +275,36 @@ TEST(Pi3ConfigResolution, AStrayBlockTensorIsNamed) {
                      "decoder.9.attn.qkv.bias is there)"),
             std::string::npos)
       << msg;
+}
+
+// A position embedding of [1, 2^63 - 1, 0] (no element, so the file's sizes hold): its grid was squared in 64 bits
+// (signed overflow, UBSan's report in the sanitizer job); loading refuses it as a shape the model does not have.
+// make-weights --preset small writes the demo's small π³ (Pi3Config::small) with its config in the metadata: weights
+// a program built against the installed package can be tried with, without the source tree's test config.
+TEST(Pi3ConfigResolution, MakeWeightsPresetSmallIsTheDemosSmallPi3) {
+  test::TempDir d;
+  auto r = test::run_cli("make-weights --preset small --out " + shell_quote(d.str("s.safetensors")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto f = io::SafetensorsFile::open(d.str("s.safetensors"));
+  EXPECT_EQ(resolve_config("", *f).config.to_json(), Pi3Config::small().to_json());
+  EXPECT_EQ(f->tensors().size(), checkpoint_layout(Pi3Config::small()).tensors.size());
+  r = test::run_cli("make-weights --preset tiny --out " + shell_quote(d.str("t.safetensors")));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("unknown --preset 'tiny': use full or small, or pass --config"), std::string::npos) << r.err;
+}
+
+TEST(Pi3ConfigResolution, AHugeEmptyPositionEmbeddingIsRefusedWithoutOverflow) {
+  auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
+  io::NamedTensors ts;
+  for (const auto& e : f->tensors())
+    ts.emplace_back(e.name, e.name == "encoder.pos_embed" ? at::empty({1, std::numeric_limits<int64_t>::max(), 0})
+                                                          : io::tensor(*f, e.name).clone());
+  test::TempDir d;
+  io::write_safetensors(d.str("w.safetensors"), ts, {});
+  const auto msg = error_of([&] {
+    load_pi3(d.str("w.safetensors"), data_path("pi3_tiny/config.json"), Precision::make(at::kFloat, at::kCPU));
+  });
+  EXPECT_NE(msg.find("encoder.pos_embed"), std::string::npos) << msg;
 }
 
 TEST(Pi3ConfigResolution, TheConfigReaderRefusesUnknownAndMissingKeys) {

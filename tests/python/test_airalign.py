@@ -198,8 +198,8 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
     with pytest.raises(airalign.UsageError) as e:
         airalign.extract(data=tmp_path, weights=WEIGHTS, out=tmp_path / "o", batch=0)
     assert "--batch" in str(e.value) and isinstance(e.value, ValueError)
-    with pytest.raises(airalign.UsageError):
-        airalign.Pi3(WEIGHTS, config=CONFIG, device="tpu")
+    with pytest.raises(airalign.UsageError, match='device "gpu": expected cpu, cuda or cuda:N'):  # as the CLI says
+        airalign.Pi3(WEIGHTS, config=CONFIG, device="gpu")
     with pytest.raises(airalign.InputError) as e:
         airalign.train(features=stores["test"], out=tmp_path / "r", epochs=2)  # a store without labels
     assert "label" in str(e.value)
@@ -297,6 +297,32 @@ def test_other_python_threads_run_while_a_call_is_inside_cpp(stores, tmp_path):
     assert inside_s > 0.5, "50 calls took under half a second: too short to measure"
     # The counter kept ticking during the calls (with the GIL held it could not run at all).
     assert len(inside) > 0.2 * inside_s / 0.002, (len(inside), inside_s, len(windows))
+
+
+def test_two_threads_long_calls_each_report_to_their_own_callback(stores, tmp_path):
+    # The progress hook was one for the process: a second thread's call replaced the first's callback (the first
+    # call's events went to the second's), the first call's end removed the second's, and the second's end put back
+    # a callback whose call had ended.
+    seen = {20: [], 30: []}
+    errors = []
+
+    def job(epochs):
+        try:
+            airalign.train(features=stores["train"], out=tmp_path / f"run{epochs}", epochs=epochs, hidden=32,
+                           batch=64, progress=lambda *e: seen[epochs].append(e))
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=job, args=(n,)) for n in seen]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    for n, events in seen.items():
+        assert events and events[-1][4] is True, (n, events[-5:])  # each got its final event
+        assert len({e[2] for e in events if e[0] == "train"}) == 1, (n, {e[2] for e in events})  # one job's total
+    assert {e[2] for e in seen[20] if e[0] == "train"} != {e[2] for e in seen[30] if e[0] == "train"}
 
 
 def test_predict_writes_what_the_cli_writes(run, stores, tmp_path):

@@ -54,7 +54,7 @@ void setup_eval(CLI::App& app) {
        "validity rule for zero truths: default | lamp | clamp1 (default: the training run's rule when the "
        "predictions come from a run, else default)")
       ->check(CLI::IsMember({"default", "lamp", "clamp1"}))
-      ->default_str("default");
+      ->default_str("");  // no "=default": the run's rule comes first (above)
   c->add_flag("--json", a->json, "print one JSON object on stdout (logs stay on stderr)");
   c->callback([a] { run_eval(*a); });
 }

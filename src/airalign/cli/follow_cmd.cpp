@@ -12,6 +12,7 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
+#include "airalign/common/error.h"
 #include "airalign/pi3/config.h"
 #include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/follow.h"
@@ -27,29 +28,41 @@ extern "C" void on_stop_signal(int sig) {
   if (g_stop.exchange(true)) _exit(128 + sig);
 }
 
+// A source thread blocked in a read (standard input, a stalled stream) is still alive: the process ends here, its
+// output flushed, without running the libraries' exit-time destructors under that thread. Only the output streams
+// are flushed: fflush(nullptr) would wait for standard input's lock, which the blocked read holds.
+[[noreturn]] void exit_leaving_the_source(int code) {
+  std::cout.flush();
+  std::cerr.flush();
+  spdlog::shutdown();
+  std::fflush(stdout);
+  std::fflush(stderr);
+  std::_Exit(code);
+}
+
 void run_follow_cmd(const pipeline::FollowOptions& o) {
   struct sigaction sa {};
   sa.sa_handler = on_stop_signal;
   sigemptyset(&sa.sa_mask);
-  sa.sa_flags = 0;  // no SA_RESTART: a read of standard input returns at once
+  // SA_RESTART: a signal that lands while the loop writes a line to a slow reader (a full pipe, a terminal on hold)
+  // must not fail that write (EINTR: the line was lost and follow stopped with exit 1, no summary). The loop sees
+  // the flag between frames; a source blocked reading standard input is left behind after 200 ms (run_follow).
+  sa.sa_flags = SA_RESTART;
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
-  const auto s = pipeline::run_follow(o, std::cin, std::cout, g_stop);
+  pipeline::FollowSummary s;
+  try {
+    s = pipeline::run_follow(o, std::cin, std::cout, g_stop);
+  } catch (const std::exception& e) {
+    if (!pipeline::follow_left_a_source_running()) throw;
+    std::cerr << "airalign: error: " << describe_exception(e) << "\n";  // as run_app says it (cli/app.cpp)
+    exit_leaving_the_source(1);
+  }
   spdlog::info(
       "follow: {} frames aligned, {} dropped, {} skipped, {} passed over; latency median {:.1f} ms, p95 "
       "{:.1f} ms{}",
       s.frames, s.dropped, s.skipped, s.passed, s.median_ms, s.p95_ms, s.interrupted ? " (stopped by a signal)" : "");
-  if (s.source_left_running) {
-    // A source thread blocked in a read (standard input, a stalled stream) is still alive: the process ends here,
-    // its output flushed, without running the libraries' exit-time destructors under that thread. Only the output
-    // streams are flushed: fflush(nullptr) would wait for standard input's lock, which the blocked read holds.
-    std::cout.flush();
-    std::cerr.flush();
-    spdlog::shutdown();
-    std::fflush(stdout);
-    std::fflush(stderr);
-    std::_Exit(0);
-  }
+  if (s.source_left_running) exit_leaving_the_source(0);
 }
 
 }  // namespace

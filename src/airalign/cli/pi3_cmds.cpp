@@ -51,7 +51,8 @@ void setup_make_weights(CLI::App& app) {
   auto* co = c->add_option("--config", o->config, "pi3 config JSON");
   c->add_option("--preset", o->preset,
                 "full (the published size, 959M parameters: 3.8 GB in f32; the default when --config is not given) "
-                "instead of --config")
+                "or small (the demo's: the real architecture at encoder 64-d x 2 blocks, 0.66M parameters) instead of "
+                "--config")
       ->excludes(co);
   c->add_option("--out", o->out, "output .safetensors")->required();
   add_seed_flag(c, o->seed, "random seed");

@@ -9,14 +9,13 @@
 namespace airalign {
 
 namespace {
-ProgressHook g_hook;
-bool g_quiet = false;
+// The hook of the thread (shared by the bars made on it while it is installed, which may advance on other threads).
+thread_local std::shared_ptr<const Progress::Hook> t_hook;
 }  // namespace
 
 ProgressHook set_progress_hook(ProgressHook hook, bool quiet) {
-  ProgressHook old = std::move(g_hook);
-  g_hook = std::move(hook);
-  g_quiet = g_hook && quiet;
+  ProgressHook old = t_hook ? t_hook->fn : ProgressHook{};
+  t_hook = hook ? std::make_shared<const Progress::Hook>(Progress::Hook{std::move(hook), quiet}) : nullptr;
   return old;
 }
 
@@ -30,14 +29,20 @@ std::string format_duration(double s) {
 }
 
 Progress::Progress(std::string label, int64_t total, std::string unit, int64_t done)
-    : label_(std::move(label)), unit_(std::move(unit)), total_(total), done_(done), start_done_(done) {
+    : label_(std::move(label)),
+      unit_(std::move(unit)),
+      total_(total),
+      done_(done),
+      start_done_(done),
+      hook_(t_hook),
+      quiet_(hook_ && hook_->quiet) {
   const char* force = std::getenv("AIRALIGN_PROGRESS");  // "bar" or "log" overrides the terminal check
   tty_ = force ? std::string(force) == "bar" : ::isatty(STDERR_FILENO) == 1;
   start_ = last_print_ = std::chrono::steady_clock::now();
 }
 
 Progress::~Progress() {
-  if (!finished_ && tty_ && !g_quiet) std::fputc('\n', stderr);
+  if (!finished_ && tty_ && !quiet_) std::fputc('\n', stderr);
 }
 
 double Progress::rate() const {
@@ -47,7 +52,7 @@ double Progress::rate() const {
 
 void Progress::advance(int64_t n) {
   done_ += n;
-  if (g_hook) g_hook(ProgressEvent{label_, done_, total_, unit_, false});
+  if (hook_) hook_->fn(ProgressEvent{label_, done_, total_, unit_, false});
   auto now = std::chrono::steady_clock::now();
   double since = std::chrono::duration<double>(now - last_print_).count();
   if ((tty_ && since >= 0.2) || (!tty_ && since >= 10.0)) {
@@ -57,12 +62,14 @@ void Progress::advance(int64_t n) {
 }
 
 void Progress::print(bool final) {
-  if (g_quiet) return;
+  if (quiet_) return;
   double r = rate();
   double eta = r > 0 ? static_cast<double>(total_ - done_) / r : -1;
   double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   double frac = total_ > 0 ? static_cast<double>(done_) / static_cast<double>(total_) : 1.0;
-  std::string rate_s = r >= 10 ? fmt::format("{:.0f}", r) : r >= 0.1 ? fmt::format("{:.2f}", r) : fmt::format("{:.4f}", r);
+  std::string rate_s = r >= 10    ? fmt::format("{:.0f}", r)
+                       : r >= 0.1 ? fmt::format("{:.2f}", r)
+                                  : fmt::format("{:.4f}", r);
   std::string note = note_.empty() ? "" : "  " + note_;
   if (tty_) {
     const int width = 28;
@@ -84,7 +91,7 @@ void Progress::finish() {
   if (finished_) return;
   finished_ = true;
   print(true);
-  if (g_hook) g_hook(ProgressEvent{label_, done_, total_, unit_, true});
+  if (hook_) hook_->fn(ProgressEvent{label_, done_, total_, unit_, true});
 }
 
 }  // namespace airalign

@@ -139,7 +139,7 @@ CheckpointFacts checkpoint_facts(const io::SafetensorsFile& f) {
   if (auto n = dim("encoder.pos_embed", 1); n && *n >= 1) {
     const int64_t slots = *n - 1;
     const auto g = static_cast<int64_t>(std::llround(std::sqrt(static_cast<double>(slots))));
-    if (g * g == slots) {
+    if (g <= (int64_t{1} << 31) && g * g == slots) {  // a shape's 2^63 slots would overflow the square
       s["encoder.pos_embed_grid"] = g;
       if (patch) s["encoder.img_size"] = g * *patch;
     }

@@ -320,6 +320,8 @@ void run_source(const FrameSource& src, const std::shared_ptr<FollowShared>& sha
 // wait), except one blocked in a read that nothing can wake: the process's standard input, or a video stream
 // stalled inside FFmpeg (whose own timeout is 30 s). After 200 ms such a source is left to end with the process,
 // once it is between frames (Mailbox::begin_work): it holds its state through shared pointers.
+std::atomic<bool> g_source_left_running{false};
+
 struct SourceJoin {
   std::thread& t;
   Mailbox& box;
@@ -332,6 +334,7 @@ struct SourceJoin {
       box.wait_idle();
       t.detach();
       left_running = true;
+      g_source_left_running = true;
     } else {
       t.join();
     }
@@ -345,6 +348,10 @@ std::string json_line(const json& j) {
 }
 
 }  // namespace
+
+bool follow_left_a_source_running() {
+  return g_source_left_running.load();
+}
 
 FollowSummary run_follow(const FollowOptions& o, std::istream& in, std::ostream& out, const std::atomic<bool>& stop) {
   o.validate();

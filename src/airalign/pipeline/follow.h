@@ -54,4 +54,9 @@ std::string on_bad_frame_name(FollowOptions::OnBadFrame v);
 FollowSummary run_follow(const FollowOptions& options, std::istream& in, std::ostream& out,
                          const std::atomic<bool>& stop);
 
+// True once a run_follow of this process has left a source blocked in a read (FollowSummary::source_left_running),
+// also when it then ended with an exception: that thread is alive until the process ends, so the process should end
+// without the libraries' exit-time destructors (the CLI's std::_Exit).
+bool follow_left_a_source_running();
+
 }  // namespace airalign::pipeline

@@ -125,8 +125,10 @@ MakeWeightsSummary run_make_weights(const MakeWeightsOptions& o) {
           "{}); --config FILE for another size",
           params / 1e6, params * static_cast<double>(c10::elementSize(parse_dtype(o.dtype))) / 1e9, o.dtype);
     }
+  } else if (o.preset == "small") {
+    cfg = pi3::Pi3Config::small();  // what `airalign demo` makes without --weights
   } else {
-    usage_fail("unknown --preset '{}': use full, or pass --config", o.preset);
+    usage_fail("unknown --preset '{}': use full or small, or pass --config", o.preset);
   }
   return make_random_weights(cfg, o.seed, o.out, o.dtype);
 }

@@ -204,6 +204,8 @@ PredictSummary predict(const PredictOptions& options) {
   o.out = options.out.string();
   o.snap = options.snap == PredictOptions::Snap::PairUAV ? pipeline::PredictOptions::Snap::PairUAV
                                                          : pipeline::PredictOptions::Snap::Off;
+  o.snap_options.sigma_heading_deg = options.snap_sigma_heading_deg;
+  o.snap_options.sigma_range_m = options.snap_sigma_range_m;
   o.device = options.device;
   o.batch = options.batch;
   const pipeline::PredictResult r = pipeline::run_predict(o);
