@@ -362,6 +362,39 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("SHA-256"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
+  // a fold config naming weights outside its folder (its hash edited to match): refused by name, not opened
+  for (const std::string name : {"../fold_0/best.safetensors", "/etc/hostname", ""}) {
+    SCOPED_TRACE(name);
+    fs::remove_all(broken);
+    fs::copy(g->run, broken, fs::copy_options::recursive);
+    auto cfg = io::read_json_file(broken + "/fold_1/config.json");
+    cfg["weights"] = name;
+    write_file_atomic(broken + "/fold_1/config.json", cfg.dump(2));
+    r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " +
+                      shell_quote(broken) + " --out " + shell_quote(out));
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("fold_1/config.json: weights \"" + name + "\" is not a file name in the fold's folder"),
+              std::string::npos)
+        << r.err;
+    EXPECT_FALSE(fs::exists(out));
+  }
+  // staging folders beside OUT: a killed run's of this host is removed, another host's (a shared filesystem) and a
+  // live run's are kept (a pid alone decided, whatever the host)
+  const fs::path parent = fs::path(out).parent_path();
+  const std::string stem = "." + fs::path(out).filename().string() + ".tmp.";
+  const fs::path dead = parent / (stem + "4194303.staging." + temp_host_tag());
+  const fs::path other = parent / (stem + "4194303.staging.node17");
+  const fs::path live = parent / (stem + std::to_string(::getpid()) + ".staging." + temp_host_tag());
+  for (const auto& d : {dead, other, live}) fs::create_directories(d / "x");
+  r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " +
+                    shell_quote(g->run) + " --out " + shell_quote(out));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_FALSE(fs::exists(dead));
+  EXPECT_TRUE(fs::exists(other)) << "another host's staging folder was removed";
+  EXPECT_TRUE(fs::exists(live)) << "a live run's staging folder was removed";
+  for (const auto& d : {other, live}) fs::remove_all(d);
+  for (const auto& e : fs::directory_iterator(parent))
+    EXPECT_EQ(e.path().filename().string().rfind(stem, 0), std::string::npos) << "left: " << e.path();
 }
 
 TEST(TrainPredict, EndToEndOnALearnableStore) {

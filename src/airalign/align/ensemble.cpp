@@ -117,7 +117,13 @@ Ensemble Ensemble::load(const std::string& run_dir, c10::Device device) {
     if (io::require_int(cfg, "format_version", cfg_path) != kModelFormatVersion)
       fail("{}: format_version {} is not supported", cfg_path, io::require_int(cfg, "format_version", cfg_path));
     auto spec = HeadsSpec::from_json(io::require_field(cfg, "heads", cfg_path), cfg_path + " heads");
-    const auto weights = (dir / io::require_string(cfg, "weights", cfg_path)).string();
+    const std::string weights_name = io::require_string(cfg, "weights", cfg_path);
+    // A file of the fold's own folder (what train writes), not a path that reaches out of the run.
+    if (weights_name.empty() || weights_name.find('/') != std::string::npos || weights_name == "." ||
+        weights_name == "..")
+      fail("{}: weights \"{}\" is not a file name in the fold's folder (a damaged or edited config)", cfg_path,
+           weights_name);
+    const auto weights = (dir / weights_name).string();
     if (!fs::exists(weights)) fail("{}: missing: the fold {} weights named by {}", weights, fold, cfg_path);
     if (sha256_file(weights) != io::require_string(cfg, "weights_sha256", cfg_path))
       fail("{}: its SHA-256 differs from the one {} records (file replaced or damaged)", weights, cfg_path);

@@ -99,15 +99,16 @@ class Staging {
   explicit Staging(fs::path out) : out_(std::move(out)) {
     auto parent = out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
     fs::create_directories(parent);
-    const std::string prefix = fmt::format(".{}.tmp.", temp_stem(out_.filename().string()));
+    // Named as temp files are (".<name>.tmp.<pid>.staging.<host>"), so that only a killed run's of this host is
+    // removed (is_stale_temp): a pid alone removed a live run's folder on another host of a shared filesystem.
+    const std::string target = out_.filename().string();
     std::error_code ec;
     for (const auto& e : fs::directory_iterator(parent, ec)) {  // staging folders of killed runs
-      auto n = e.path().filename().string();
-      if (n.compare(0, prefix.size(), prefix) != 0) continue;
-      long pid = std::strtol(n.c_str() + prefix.size(), nullptr, 10);
-      if (pid > 0 && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) fs::remove_all(e.path(), ec);
+      if (!is_stale_temp(e.path().filename().string(), target)) continue;
+      std::error_code rm;
+      fs::remove_all(e.path(), rm);
     }
-    dir_ = parent / (prefix + std::to_string(::getpid()));
+    dir_ = parent / fmt::format(".{}.tmp.{}.staging.{}", temp_stem(target), ::getpid(), temp_host_tag().substr(0, 64));
     fs::remove_all(dir_);
     fs::create_directory(dir_);
   }
