@@ -2,7 +2,9 @@
 # The installed package works outside the build tree: `cmake --install` of a build into a temporary prefix, the
 # example consumer examples/align_pair configured against that prefix alone (find_package(airalign)), built, and run
 # on a pair of the quick demo made by the *installed* CLI, with the demo's tiny random-weight π³ and its trained
-# run. The example's numbers must equal, bit for bit, the ones the demo's own Aligner wrote (summary.json).
+# run. The example's numbers must equal, bit for bit, the ones the demo's own Aligner wrote (summary.json). Also: the
+# example configured with Torch_DIR given finds that libtorch's libraries; with a second libtorch on the machine, a
+# project that found it first is refused by name, and one asking for COMPONENTS core alone builds beside it.
 # Called by scripts/test.sh; AIRALIGN_BUILD_DIR picks the build (default build/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,6 +32,18 @@ command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
 cmake -S examples/align_pair -B "$work/example" -G Ninja -DCMAKE_BUILD_TYPE=Release "${launcher[@]}" \
   -DCMAKE_PREFIX_PATH="$prefix" >"$work/configure.log" || { cat "$work/configure.log" >&2; exit 1; }
 cmake --build "$work/example" >"$work/build.log" || { cat "$work/build.log" >&2; exit 1; }
+# The same with Torch_DIR given, as the package's messages advise: its Caffe2 and libraries must come from that
+# libtorch too (Torch_DIR alone found the other libtorch's libtorch.so where two are installed).
+own_dir=$(sed -n 's/^Torch_DIR:[A-Z]*=//p' "$build/CMakeCache.txt" | head -n1)
+cmake -S examples/align_pair -B "$work/example_dir" -G Ninja -DCMAKE_BUILD_TYPE=Release "${launcher[@]}" \
+  -DCMAKE_PREFIX_PATH="$prefix" -DTorch_DIR="$own_dir" >"$work/configure_dir.log" 2>&1 ||
+  { cat "$work/configure_dir.log" >&2; exit 1; }
+own_lib=$(realpath "$own_dir/../../..")
+if ! grep -q "^TORCH_LIBRARY:FILEPATH=$own_lib/" "$work/example_dir/CMakeCache.txt"; then
+  echo "test-install: with Torch_DIR=$own_dir the example found another libtorch.so:" >&2
+  grep "^TORCH_LIBRARY\|^Caffe2_DIR" "$work/example_dir/CMakeCache.txt" >&2
+  exit 1
+fi
 if grep -F -e "$PWD/src" -e "$PWD/$build" "$work/example/build.ninja" >/dev/null; then
   echo "test-install: the example's build refers to this source tree or its build" >&2
   exit 1
@@ -67,6 +81,30 @@ CMAKE
     exit 1
   fi
   echo "test-install: a project on the libtorch at $other is refused by name"
+  # ... while the torch-free part alone (COMPONENTS core) builds beside that libtorch and links none of ours
+  mkdir -p "$work/core_only"
+  cat >"$work/core_only/CMakeLists.txt" <<'CMAKE'
+cmake_minimum_required(VERSION 3.18)
+project(core_only LANGUAGES CXX)
+find_package(Torch REQUIRED)
+find_package(airalign REQUIRED COMPONENTS core)
+add_executable(core_only main.cpp)
+target_link_libraries(core_only PRIVATE airalign::core)
+CMAKE
+  cat >"$work/core_only/main.cpp" <<'CPP'
+#include <airalign/metric.h>
+#include <cstdio>
+int main() {
+  const auto m = airalign::eval::evaluate({10.0}, {5.0}, {20.0}, {4.0});
+  std::printf("%.6f\n", m.score);
+  return m.score > 0 ? 0 : 1;
+}
+CPP
+  cmake -S "$work/core_only" -B "$work/core_only/build" -DTorch_DIR="$other" -DCaffe2_DIR="$other/../Caffe2" \
+    -DCMAKE_PREFIX_PATH="$other_prefix;$prefix" "${launcher[@]}" >"$work/core_only.log" 2>&1 &&
+    cmake --build "$work/core_only/build" >>"$work/core_only.log" 2>&1 && "$work/core_only/build/core_only" >/dev/null ||
+    { echo "test-install: COMPONENTS core beside the libtorch at $other failed:" >&2; cat "$work/core_only.log" >&2; exit 1; }
+  echo "test-install: COMPONENTS core builds and runs beside the libtorch at $other"
 else
   echo "test-install: no second libtorch on this machine: the mismatch check is not run"
 fi

@@ -385,11 +385,13 @@ void PredictRefusesMismatchedDimsAndIncompleteRuns() {
   const fs::path dead = parent / (stem + "4194303.staging." + temp_host_tag());
   const fs::path other = parent / (stem + "4194303.staging.node17");
   const fs::path live = parent / (stem + std::to_string(::getpid()) + ".staging." + temp_host_tag());
-  for (const auto& d : {dead, other, live}) fs::create_directories(d / "x");
+  const fs::path old_form = parent / (stem + "4194303");  // what earlier versions named it: still removed
+  for (const auto& d : {dead, other, live, old_form}) fs::create_directories(d / "x");
   r = test::run_cli("predict --device " + test::device_flag() + " --features " + shell_quote(g->store) + " --model " +
                     shell_quote(g->run) + " --out " + shell_quote(out));
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_FALSE(fs::exists(dead));
+  EXPECT_FALSE(fs::exists(old_form));
   EXPECT_TRUE(fs::exists(other)) << "another host's staging folder was removed";
   EXPECT_TRUE(fs::exists(live)) << "a live run's staging folder was removed";
   for (const auto& d : {other, live}) fs::remove_all(d);

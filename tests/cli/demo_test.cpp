@@ -518,20 +518,41 @@ TEST_F(DemoQuick, FollowAlignsAStreamOfFrames) {
   const std::string out_fifo = tmp_->str("blocked.fifo"), got = tmp_->str("blocked.out");
   ASSERT_EQ(::mkfifo(out_fifo.c_str(), 0600), 0);
   const std::string feed4 = "for i in $(seq 100000); do echo " + shell_quote(images[0]) + " || exit; done";
-  const std::string c4 = "(" + feed4 + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- --no-drop >" +
-                         shell_quote(out_fifo) + " 2>" + shell_quote(err) + " & p=$!; exec 3<" + shell_quote(out_fifo) +
-                         "; w=none; for i in $(seq 600); do w=$(cat /proc/$p/wchan 2>/dev/null); case $w in "
-                         "*pipe_write*) break;; esac; sleep 0.1; done; echo \"wchan $w\" >" +
-                         shell_quote(took) + "; kill -INT $p; cat <&3 >" + shell_quote(got) + "; wait $p";
+  const std::string c4 =
+      "(" + feed4 + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- --no-drop >" + shell_quote(out_fifo) + " 2>" +
+      shell_quote(err) + " & p=$!; exec 3<" + shell_quote(out_fifo) +
+      "; w=none; k=0; for i in $(seq 600); do w=$(cat /proc/$p/wchan 2>/dev/null); case $w in "
+      "*pipe_write*|*poll*) k=$((k+1)); [ $k -ge 5 ] && break;; *) k=0;; esac; sleep 0.1; done; echo \"wchan $w\" >" +
+      shell_quote(took) + "; kill -INT $p; cat <&3 >" + shell_quote(got) + "; wait $p";
   const int rc4 = std::system(("bash -c " + shell_quote(c4)).c_str());
-  ASSERT_NE(test::slurp(took).find("pipe_write"), std::string::npos)
-      << "follow never blocked writing its output (" << test::slurp(took) << "): " << test::slurp(err);
+  // Blocked on its output: in the write, or in the poll() before it (cli/follow_cmd.cpp), by the kernel's wchan.
+  const auto blocked = [&] {
+    const std::string t = test::slurp(took);
+    return t.find("pipe_write") != std::string::npos || t.find("poll") != std::string::npos;
+  };
+  ASSERT_TRUE(blocked()) << "follow never blocked writing its output (" << test::slurp(took)
+                         << "): " << test::slurp(err);
   EXPECT_TRUE(WIFEXITED(rc4) && WEXITSTATUS(rc4) == 0) << rc4 << test::slurp(err);
   v = lines_of(test::slurp(got));
   ASSERT_GE(v.size(), 2u) << test::slurp(err);
   EXPECT_TRUE(v.back()["summary"].get<bool>()) << test::slurp(err);
   EXPECT_TRUE(v.back()["interrupted"].get<bool>());
   EXPECT_EQ(v.back()["frames"].get<size_t>(), v.size() - 1) << "a frame's line was lost";
+  // ... and a reader that takes nothing more after the signal: follow ends by itself, exit 1, saying why, within
+  // seconds (the restarted write waited for the reader for ever; only a second signal ended it).
+  const std::string c5 = "(" + feed4 + ") | " + std::string(AIRALIGN_CLI) + " " + base + "- --no-drop >" +
+                         shell_quote(out_fifo) + " 2>" + shell_quote(err) + " & p=$!; exec 3<" + shell_quote(out_fifo) +
+                         "; w=none; k=0; for i in $(seq 600); do w=$(cat /proc/$p/wchan 2>/dev/null); case $w in "
+                         "*pipe_write*|*poll*) k=$((k+1)); [ $k -ge 5 ] && break;; *) k=0;; esac; sleep 0.1; done; "
+                         "kill -TERM $p; t0=$(date +%s%N); wait $p; "
+                         "rc=$?; echo \"$(( ($(date +%s%N) - t0) / 1000000 )) $w\" >" +
+                         shell_quote(took) + "; cat <&3 >/dev/null; exit $rc";
+  const int rc5 = std::system(("bash -c " + shell_quote(c5)).c_str());
+  ASSERT_TRUE(blocked()) << test::slurp(took) << test::slurp(err);
+  EXPECT_TRUE(WIFEXITED(rc5) && WEXITSTATUS(rc5) == 1) << rc5 << test::slurp(err);
+  EXPECT_LT(std::stol(test::slurp(took)), 10000) << "ms from the signal to the end: " << test::slurp(err);
+  EXPECT_NE(test::slurp(err).find("stopped by a signal while its output was blocked"), std::string::npos)
+      << test::slurp(err);
 }
 
 // One image file as INPUT is one frame read as a folder's file is: the goal file itself is a self-pair, a JPEG cut

@@ -277,8 +277,6 @@ TEST(Pi3ConfigResolution, AStrayBlockTensorIsNamed) {
       << msg;
 }
 
-// A position embedding of [1, 2^63 - 1, 0] (no element, so the file's sizes hold): its grid was squared in 64 bits
-// (signed overflow, UBSan's report in the sanitizer job); loading refuses it as a shape the model does not have.
 // make-weights --preset small writes the demo's small π³ (Pi3Config::small) with its config in the metadata: weights
 // a program built against the installed package can be tried with, without the source tree's test config.
 TEST(Pi3ConfigResolution, MakeWeightsPresetSmallIsTheDemosSmallPi3) {
@@ -293,6 +291,8 @@ TEST(Pi3ConfigResolution, MakeWeightsPresetSmallIsTheDemosSmallPi3) {
   EXPECT_NE(r.err.find("unknown --preset 'tiny': use full or small, or pass --config"), std::string::npos) << r.err;
 }
 
+// A position embedding of [1, 2^63 - 1, 0] (no element, so the file's sizes hold): its grid was squared in 64 bits
+// (signed overflow, UBSan's report in the sanitizer job); loading refuses it as a shape the model does not have.
 TEST(Pi3ConfigResolution, AHugeEmptyPositionEmbeddingIsRefusedWithoutOverflow) {
   auto f = io::SafetensorsFile::open(data_path("pi3_tiny/weights.safetensors"));
   io::NamedTensors ts;

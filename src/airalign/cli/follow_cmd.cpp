@@ -1,14 +1,23 @@
 // airalign follow: a goal image and a stream of frames (an image folder, or image paths on standard input), one JSON
 // line per aligned frame on stdout and a summary line at the end: pipeline::run_follow (pipeline/follow.h).
+#include <fmt/format.h>
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
 #include <unistd.h>
 
+#include <poll.h>
+
+#include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <climits>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <optional>
+#include <streambuf>
+#include <string>
 
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
@@ -27,6 +36,61 @@ std::atomic<bool> g_stop{false};
 extern "C" void on_stop_signal(int sig) {
   if (g_stop.exchange(true)) _exit(128 + sig);
 }
+
+// follow's standard output: each line is written through poll() and write() on fd 1, so that a reader that stops
+// reading (a full pipe) cannot hold the loop past a stop signal. The handler restarts the call it lands in
+// (SA_RESTART, below), so a plain blocking write would wait for the reader for ever; here, once the stop flag is set
+// and the output has taken nothing for kStalledAfterStop, the write fails and follow ends with exit 1 and a message
+// saying so (the summary line cannot be written). A slow reader that still reads gets every line and the summary.
+class StopAwareStdout : public std::streambuf {
+ public:
+  static constexpr auto kStalledAfterStop = std::chrono::seconds(2);
+  bool stalled() const { return stalled_; }
+
+ protected:
+  int_type overflow(int_type c) override {
+    if (c != traits_type::eof()) buf_.push_back(static_cast<char>(c));
+    return c;
+  }
+  std::streamsize xsputn(const char* s, std::streamsize n) override {
+    buf_.append(s, static_cast<size_t>(n));
+    return n;
+  }
+  int sync() override {
+    size_t done = 0;
+    std::optional<std::chrono::steady_clock::time_point> stop_seen;
+    while (done < buf_.size()) {
+      pollfd p{STDOUT_FILENO, POLLOUT, 0};
+      const int r = ::poll(&p, 1, 100);
+      if (r < 0 && errno != EINTR) return -1;
+      if (r <= 0) {  // nothing taken for 100 ms (or a signal): stalled once stopped?
+        if (g_stop) {
+          const auto now = std::chrono::steady_clock::now();
+          if (!stop_seen) stop_seen = now;
+          if (now - *stop_seen >= kStalledAfterStop) {
+            stalled_ = true;
+            return -1;
+          }
+        }
+        continue;
+      }
+      // At most PIPE_BUF bytes: a pipe that polls writable takes that many without blocking.
+      const ssize_t w = ::write(STDOUT_FILENO, buf_.data() + done, std::min<size_t>(buf_.size() - done, PIPE_BUF));
+      if (w < 0) {
+        if (errno == EINTR || errno == EAGAIN) continue;
+        return -1;
+      }
+      done += static_cast<size_t>(w);
+      stop_seen.reset();
+    }
+    buf_.clear();
+    return 0;
+  }
+
+ private:
+  std::string buf_;
+  bool stalled_ = false;
+};
 
 // A source thread blocked in a read (standard input, a stalled stream) is still alive: the process ends here, its
 // output flushed, without running the libraries' exit-time destructors under that thread. Only the output streams
@@ -50,13 +114,27 @@ void run_follow_cmd(const pipeline::FollowOptions& o) {
   sa.sa_flags = SA_RESTART;
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
+  std::cout.flush();
+  StopAwareStdout buf;
+  std::ostream out(&buf);
   pipeline::FollowSummary s;
   try {
-    s = pipeline::run_follow(o, std::cin, std::cout, g_stop);
+    s = pipeline::run_follow(o, std::cin, out, g_stop);
   } catch (const std::exception& e) {
-    if (!pipeline::follow_left_a_source_running()) throw;
-    std::cerr << "airalign: error: " << describe_exception(e) << "\n";  // as run_app says it (cli/app.cpp)
-    exit_leaving_the_source(1);
+    const std::string stalled =
+        buf.stalled()
+            ? fmt::format(
+                  "follow: stopped by a signal while its output was blocked (its reader took nothing for {} s): the "
+                  "last line and the summary are not written",
+                  std::chrono::duration_cast<std::chrono::seconds>(StopAwareStdout::kStalledAfterStop).count())
+            : "";
+    if (!pipeline::follow_left_a_source_running()) {
+      if (!stalled.empty()) fail("{}", stalled);
+      throw;
+    }
+    // as run_app says it (cli/app.cpp), then the exit that leaves the source thread alone
+    std::cerr << "airalign: error: " << (stalled.empty() ? describe_exception(e) : stalled) << "\n";
+    exit_leaving_the_source(stalled.empty() && dynamic_cast<const UsageError*>(&e) ? 2 : 1);
   }
   spdlog::info(
       "follow: {} frames aligned, {} dropped, {} skipped, {} passed over; latency median {:.1f} ms, p95 "

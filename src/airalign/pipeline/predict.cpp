@@ -103,8 +103,16 @@ class Staging {
     // removed (is_stale_temp): a pid alone removed a live run's folder on another host of a shared filesystem.
     const std::string target = out_.filename().string();
     std::error_code ec;
+    const std::string legacy = fmt::format(".{}.tmp.", temp_stem(target));  // ".<name>.tmp.<pid>" before the tag
+    auto legacy_stale = [&](const std::string& n) {
+      if (n.size() <= legacy.size() || n.compare(0, legacy.size(), legacy) != 0) return false;
+      if (n.find_first_not_of("0123456789", legacy.size()) != std::string::npos) return false;
+      const long pid = std::strtol(n.c_str() + legacy.size(), nullptr, 10);
+      return pid > 0 && pid != ::getpid() && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
+    };
     for (const auto& e : fs::directory_iterator(parent, ec)) {  // staging folders of killed runs
-      if (!is_stale_temp(e.path().filename().string(), target)) continue;
+      const std::string n = e.path().filename().string();
+      if (!is_stale_temp(n, target) && !legacy_stale(n)) continue;
       std::error_code rm;
       fs::remove_all(e.path(), rm);
     }
