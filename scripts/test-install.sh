@@ -106,7 +106,8 @@ CPP
     { echo "test-install: COMPONENTS core beside the libtorch at $other failed:" >&2; cat "$work/core_only.log" >&2; exit 1; }
   echo "test-install: COMPONENTS core builds and runs beside the libtorch at $other"
 else
-  echo "test-install: no second libtorch on this machine: the mismatch check is not run"
+  echo "test-install: no second libtorch found (Debian's, or the PyTorch build's): the mismatch checks are not run" \
+    "here (the test command runs them for the PyTorch build's package)"
 fi
 
 # A trained run to align with: the quick demo, made by the installed CLI.
