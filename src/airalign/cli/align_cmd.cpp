@@ -9,8 +9,6 @@
 #include "airalign/cli/options.h"
 #include "airalign/common/error.h"
 #include "airalign/io/json.h"
-#include "airalign/pi3/config.h"
-#include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/aligner.h"
 
 namespace airalign::cli {

@@ -7,8 +7,6 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
-#include "airalign/pi3/config.h"
-#include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/demo.h"
 
 namespace airalign::cli {

@@ -9,7 +9,6 @@
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/pair_table.h"
 #include "airalign/eval/report.h"
 #include "airalign/eval/score_files.h"
 #include "airalign/io/json.h"

@@ -8,11 +8,8 @@
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
 #include "airalign/common/error.h"
-#include "airalign/features/extract.h"
 #include "airalign/features/store.h"
 #include "airalign/io/json.h"
-#include "airalign/pi3/config.h"
-#include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/extract.h"
 
 namespace airalign::cli {

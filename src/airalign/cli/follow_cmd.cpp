@@ -22,8 +22,6 @@
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
 #include "airalign/common/error.h"
-#include "airalign/pi3/config.h"
-#include "airalign/pi3/config_resolve.h"
 #include "airalign/pipeline/follow.h"
 
 namespace airalign::cli {
