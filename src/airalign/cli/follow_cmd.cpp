@@ -4,9 +4,8 @@
 #include <signal.h>
 #include <spdlog/spdlog.h>
 
-#include <unistd.h>
-
 #include <poll.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>

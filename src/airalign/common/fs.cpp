@@ -94,8 +94,12 @@ bool is_stale_temp(const std::string& name, const std::string& target_name) {
   // now reused) keeps its file.
   char* endp = nullptr;
   const long pid = std::strtol(name.c_str() + prefix.size(), &endp, 10);
-  if (pid <= 0 || !endp || *endp != '.' || pid == ::getpid()) return false;
-  return ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
+  if (!endp || *endp != '.') return false;
+  return local_process_gone(pid);
+}
+
+bool local_process_gone(long pid) {
+  return pid > 0 && pid != ::getpid() && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
 }
 
 namespace {

@@ -54,6 +54,9 @@ std::string temp_host_tag();
 // host that no longer exists: a killed writer's leftover, safe to remove. Another host's temps (a folder shared by a
 // cluster job) and a live process's are not.
 bool is_stale_temp(const std::string& name, const std::string& target_name);
+// Whether `pid` names no process of this host (a killed writer's), and is not this process: what is_stale_temp asks
+// of the pid in a temp's name.
+bool local_process_gone(long pid);
 
 // One writer per folder, held while the object lives (flock, released on close). acquire(): LOCK_EX | LOCK_NB on
 // DIR/.lock, failing with `busy` when another process holds it (and naming the file when it cannot be created): run

@@ -242,12 +242,15 @@ std::vector<ScenePlan> make_plan(const data::PairIndex& index, int64_t shard_pai
       return std::any_of(names.begin(), names.end(), [&](const std::string& n) { return used_names.count(n) > 0; });
     };
     std::string base = plain;
-    if (used_bases.count(base) || clashes(names_for(base))) base = plain + "_" + sha256_bytes(scene).substr(0, 8);
-    for (int extra = 1; clashes(names_for(base)); ++extra)
-      base = fmt::format("{}_{}_{}", plain, sha256_bytes(scene).substr(0, 8), extra);
+    sp.shard_names = names_for(base);
+    if (used_bases.count(base) || clashes(sp.shard_names)) {
+      const std::string tag = sha256_bytes(scene).substr(0, 8);
+      base = plain + "_" + tag;
+      for (int extra = 1; clashes(sp.shard_names = names_for(base)); ++extra)
+        base = fmt::format("{}_{}_{}", plain, tag, extra);
+    }
     used_bases.insert(plain);
     used_bases.insert(base);
-    sp.shard_names = names_for(base);
     used_names.insert(sp.shard_names.begin(), sp.shard_names.end());
     plan.push_back(std::move(sp));
   }

@@ -1,11 +1,8 @@
 #include "airalign/pipeline/predict.h"
 
-#include <signal.h>
 #include <spdlog/spdlog.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 
@@ -99,7 +96,7 @@ class Staging {
   explicit Staging(fs::path out) : out_(std::move(out)) {
     auto parent = out_.parent_path().empty() ? fs::path(".") : out_.parent_path();
     fs::create_directories(parent);
-    // Named as temp files are (".<name>.tmp.<pid>.staging.<host>"), so that only a killed run's of this host is
+    // Named as temp files are (temp_path_for: pid and host tag), so that only a killed run's of this host is
     // removed (is_stale_temp): a pid alone removed a live run's folder on another host of a shared filesystem.
     const std::string target = out_.filename().string();
     std::error_code ec;
@@ -107,8 +104,7 @@ class Staging {
     auto legacy_stale = [&](const std::string& n) {
       if (n.size() <= legacy.size() || n.compare(0, legacy.size(), legacy) != 0) return false;
       if (n.find_first_not_of("0123456789", legacy.size()) != std::string::npos) return false;
-      const long pid = std::strtol(n.c_str() + legacy.size(), nullptr, 10);
-      return pid > 0 && pid != ::getpid() && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
+      return local_process_gone(std::strtol(n.c_str() + legacy.size(), nullptr, 10));
     };
     for (const auto& e : fs::directory_iterator(parent, ec)) {  // staging folders of killed runs
       const std::string n = e.path().filename().string();
@@ -116,7 +112,7 @@ class Staging {
       std::error_code rm;
       fs::remove_all(e.path(), rm);
     }
-    dir_ = parent / fmt::format(".{}.tmp.{}.staging.{}", temp_stem(target), ::getpid(), temp_host_tag().substr(0, 64));
+    dir_ = temp_path_for(parent / target);
     fs::remove_all(dir_);
     fs::create_directory(dir_);
   }
