@@ -22,23 +22,17 @@
 #include <string>
 #include <vector>
 
-#include "airalign/align/config.h"
 #include "airalign/common/device_info.h"
 #include "airalign/common/error.h"
 #include "airalign/common/progress.h"
 #include "airalign/common/runtime.h"
-#include "airalign/eval/predictions_csv.h"
-#include "airalign/eval/report.h"
-#include "airalign/eval/result_txt.h"
-#include "airalign/eval/score_files.h"
-#include "airalign/features/extract.h"
-#include "airalign/features/store.h"
-#include "airalign/features/store_read.h"
 #include "airalign/metric.h"
-#include "airalign/pi3/model.h"
 #include "airalign/pipeline/aligner.h"
+#include "airalign/pipeline/evaluate.h"
 #include "airalign/pipeline/extract.h"
+#include "airalign/pipeline/pi3_runner.h"
 #include "airalign/pipeline/predict.h"
+#include "airalign/pipeline/store_tools.h"
 #include "airalign/pipeline/train.h"
 
 namespace nb = nanobind;
@@ -207,23 +201,12 @@ class ProgressScope {
 
 class PyPi3 {
  public:
-  PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype) {
-    const auto dev = parse_device(Device::parse(device));  // the CLI's message for a bad name
-    const auto dt = choose_compute_dtype(parse_compute_dtype(dtype), dev, "pi3");
-    loaded_ = pi3::load_pi3(weights, config, pi3::Precision::make(dt, dev));
-  }
+  PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype)
+      : runner_(run_options(weights, config, device, dtype)) {}
   // [B, N, 3, H, W] or [N, 3, H, W] as the model receives it: the caller's memory when dtype and device allow.
   template <typename Array>
   at::Tensor prepare(const Array& images) const {
-    at::Tensor x = as_tensor(images, "images");
-    if (x.dim() == 4) x = x.unsqueeze(0);
-    if (x.dim() != 5 || x.size(2) != 3)
-      usage_fail("images: expected [B, N, 3, H, W] or [N, 3, H, W], got {}", c10::str(x.sizes()));
-    if (!at::isFloatingType(x.scalar_type()))
-      usage_fail("images: expected floating-point values in [0, 1], got {}", c10::toString(x.scalar_type()));
-    if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("images: NaN or infinite values");
-    const auto& p = loaded_.model->precision();
-    return x.to(p.device, p.act);  // no copy when it already is (dtype, device)
+    return runner_.prepare(as_tensor(images, "images"));
   }
   nb::object prepared(const nb::ndarray<>& images) const { return to_python(prepare(images)); }
   // A read-only array (the overload tried second): never handed back as a writable view of its memory.
@@ -234,11 +217,10 @@ class PyPi3 {
 
   nb::dict forward(const InArray& images) const {
     at::Tensor x = prepare(images);
-    pi3::Pi3Output out;
+    pipeline::Pi3Maps out;
     {
       nb::gil_scoped_release nogil;
-      at::NoGradGuard ng;
-      out = loaded_.model->forward(x);
+      out = runner_.forward(x);
     }
     nb::dict d;
     d["points"] = to_python(out.points);
@@ -250,25 +232,31 @@ class PyPi3 {
 
   nb::tuple features(const InArray& images) const {
     at::Tensor x = prepare(images);
-    pi3::ViewFeatures f;
+    pipeline::Pi3PooledFeatures f;
     {
       nb::gil_scoped_release nogil;
-      at::NoGradGuard ng;
-      const int64_t B = x.size(0), N = x.size(1), H = x.size(3), W = x.size(4), p = loaded_.config.config.patch_size;
-      auto tokens = loaded_.model->encode(x.reshape({B * N, 3, H, W}));
-      f = loaded_.model->features(tokens, B, N, H / p, W / p);
+      f = runner_.features(x);
     }
     return nb::make_tuple(to_python(f.cam), to_python(f.pts));
   }
 
-  std::string config_json() const { return loaded_.config.config.to_json().dump(); }
-  std::string config_source() const { return loaded_.config.source; }
-  std::string device() const { return loaded_.model->precision().device.str(); }
-  std::string dtype() const { return dtype_name(loaded_.model->precision().compute); }
-  int64_t parameters() const { return loaded_.stats.parameters; }
+  std::string config_json() const { return runner_.config_json().dump(); }
+  std::string config_source() const { return runner_.config_source(); }
+  std::string device() const { return runner_.device(); }
+  std::string dtype() const { return runner_.dtype(); }
+  int64_t parameters() const { return runner_.parameters(); }
 
  private:
-  pi3::LoadedPi3 loaded_;
+  static pipeline::Pi3RunOptions run_options(const std::string& weights, const std::string& config,
+                                             const std::string& device, const std::string& dtype) {
+    pipeline::Pi3RunOptions o;
+    o.weights = weights;
+    o.config = config;
+    o.device = Device::parse(device);  // the CLI's message for a bad name
+    o.dtype = parse_compute_dtype(dtype);
+    return o;
+  }
+  pipeline::Pi3Runner runner_;
 };
 
 // ---- the Aligner ------------------------------------------------------------------------------------------------
@@ -376,30 +364,27 @@ nb::dict table_dict(const at::Tensor& pair_index, const at::Tensor& f_cam, const
 // A store opened once: its manifest (and pairs.tsv) read and validated at construction, kept for the shards.
 class PyFeatureStore {
  public:
-  explicit PyFeatureStore(const std::string& dir) : dir_(dir) {
-    nb::gil_scoped_release nogil;
-    spec_ = features::read_manifest(dir);
-  }
+  explicit PyFeatureStore(const std::string& dir) : reader_(open(dir)) {}
   nb::dict features(bool as_numpy) const {
-    features::FeatureTable t;
+    pipeline::FeatureRows t;
     {
       nb::gil_scoped_release nogil;
-      t = features::load_store(dir_);
+      t = reader_.all();
     }
     return table_dict(t.pair_index, t.f_cam, t.f_pts, t.heading, t.range, as_numpy);
   }
   nb::dict shard(const std::string& name, bool as_numpy) const {
-    features::ShardData d;
+    pipeline::FeatureRows d;
     {
       nb::gil_scoped_release nogil;
-      d = features::read_shard(dir_, spec_, name);
+      d = reader_.shard(name);
     }
     return table_dict(d.pair_index, d.f_cam, d.f_pts, d.heading, d.range, as_numpy);
   }
   nb::dict pairs() const {
     std::vector<int64_t> idx;
     std::vector<std::string> scene, json_path, a, b;
-    for (const auto& r : spec_.pairs) {
+    for (const auto& r : reader_.pairs()) {
       idx.push_back(r.pair_index);
       scene.push_back(r.scene);
       json_path.push_back(r.json_path);
@@ -414,30 +399,22 @@ class PyFeatureStore {
     d["image_b"] = b;
     return d;
   }
-  std::vector<std::string> shard_names() const {
-    std::vector<std::string> out;
-    for (const auto& p : spec_.shards) out.push_back(p.name);
-    return out;
-  }
+  std::vector<std::string> shard_names() const { return reader_.shard_names(); }
 
  private:
-  std::string dir_;
-  features::StoreSpec spec_;
+  static pipeline::StoreReader open(const std::string& dir) {
+    nb::gil_scoped_release nogil;
+    return pipeline::StoreReader(dir);
+  }
+  pipeline::StoreReader reader_;
 };
 
 // ---- the metric -------------------------------------------------------------------------------------------------
 
 std::string metric_files(const std::string& pred, const std::string& truth, const std::optional<std::string>& rule) {
-  eval::ScoredFiles r;
   const auto parsed = rule ? std::optional<eval::Rule>(eval::parse_rule(*rule)) : std::nullopt;
-  {
-    nb::gil_scoped_release nogil;
-    r = eval::score_files(pred, truth, parsed);
-  }
-  nlohmann::json j = eval::metrics_json(r.metrics);
-  j["pred"] = r.pred;
-  j["truth"] = r.truth;
-  return j.dump();
+  nb::gil_scoped_release nogil;
+  return pipeline::evaluate_files(pred, truth, parsed).json().dump();
 }
 
 std::vector<double> doubles(const InArray& a, const char* what) {
@@ -449,34 +426,24 @@ std::vector<double> doubles(const InArray& a, const char* what) {
 
 std::string metric_arrays(const InArray& ph, const InArray& pr, const InArray& th, const InArray& tr,
                           const std::string& rule) {
-  auto m = eval::evaluate(doubles(ph, "pred heading"), doubles(pr, "pred range"), doubles(th, "truth heading"),
-                          doubles(tr, "truth range"), eval::parse_rule(rule));
-  if (m.rows == 0) fail("metric: no rows to score");  // as `airalign eval` on empty files: not a perfect 0
-  return eval::metrics_json(m).dump();
+  return pipeline::evaluate_columns(doubles(ph, "pred heading"), doubles(pr, "pred range"),
+                                    doubles(th, "truth heading"), doubles(tr, "truth range"), eval::parse_rule(rule))
+      .dump();
 }
 
 nb::tuple result_txt(const std::string& path) {
-  auto r = eval::read_result_txt(path);
+  auto r = pipeline::read_result_columns(path);
   return nb::make_tuple(r.heading, r.range);
 }
 
 nb::dict predictions_csv(const std::string& path) {
-  auto p = eval::read_predictions_csv(path);
-  std::vector<int64_t> idx;
-  std::vector<double> h, r, hs, rs;
-  for (const auto& row : p.rows) {
-    idx.push_back(row.pair_index);
-    h.push_back(row.heading);
-    r.push_back(row.range);
-    hs.push_back(row.heading_spread_deg);
-    rs.push_back(row.range_std);
-  }
+  auto p = pipeline::read_prediction_columns(path);
   nb::dict d;
-  d["pair_index"] = idx;
-  d["heading"] = h;
-  d["range"] = r;
-  d["heading_spread_deg"] = hs;
-  d["range_std"] = rs;
+  d["pair_index"] = p.pair_index;
+  d["heading"] = p.heading;
+  d["range"] = p.range;
+  d["heading_spread_deg"] = p.heading_spread_deg;
+  d["range_std"] = p.range_std;
   return d;
 }
 
@@ -507,12 +474,10 @@ std::string run_extract(pipeline::ExtractOptions o, nb::object progress) {
 // the named options given (as sets, with the config's own checks and messages); validated once.
 std::string run_train(const std::string& features, const std::string& out, const std::string& config,
                       const std::vector<std::string>& sets, nb::object progress) {
-  align::TrainConfig cfg;
-  if (!config.empty()) cfg = align::read_train_config(config);
-  for (const auto& s : sets) cfg.set(s);
+  pipeline::TrainConfig cfg = pipeline::resolve_train_config(config, sets);
   cfg.validate("training config");
   ProgressScope scope(std::move(progress));
-  align::TrainSummary s;
+  pipeline::TrainSummary s;
   {
     nb::gil_scoped_release nogil;
     s = pipeline::train_from_store(features, out, cfg);

@@ -19,22 +19,23 @@ namespace fs = std::filesystem;
 
 // The layers, bottom up (docs/architecture.md §1). Folders of one rank do not include each other.
 const std::map<std::string, int>& folder_rank() {
-  static const std::map<std::string, int> r = {{"common", 0},   {"io", 1},    {"data", 2},     {"pi3", 2},
-                                               {"features", 3}, {"eval", 4},  {"align", 5},    {"pipeline", 6},
-                                               {"cli", 7}};
+  static const std::map<std::string, int> r = {{"common", 0}, {"io", 1},       {"data", 2},
+                                               {"pi3", 2},    {"features", 3}, {"eval", 4},
+                                               {"align", 5},  {"pipeline", 6}, {"cli", 7}};
   return r;
 }
 
 // The public headers (include/airalign/) sit in the layer that implements them.
 const std::map<std::string, int>& public_rank() {
   static const std::map<std::string, int> r = {
-      {"error.h", 0},         {"types.h", 0},   {"version.h", 0},  {"config.h", 0},  {"feature_store.h", 3},
-      {"metric.h", 4},        {"aligner.h", 6}, {"extract.h", 6},  {"train.h", 6},   {"predict.h", 6},
-      {"airalign.h", 6}};
+      {"error.h", 0},   {"types.h", 0},   {"version.h", 0}, {"config.h", 0},  {"feature_store.h", 3}, {"metric.h", 4},
+      {"aligner.h", 6}, {"extract.h", 6}, {"train.h", 6},   {"predict.h", 6}, {"airalign.h", 6}};
   return r;
 }
 
-fs::path layers_root() { return fs::path(AIRALIGN_TEST_DATA).parent_path().parent_path(); }
+fs::path layers_root() {
+  return fs::path(AIRALIGN_TEST_DATA).parent_path().parent_path();
+}
 
 struct IncludeLine {
   std::string file, target;
@@ -100,9 +101,38 @@ TEST(Layers, NoIncludeReachesUpOrSideways) {
   }();
 }
 
+// The CLI and the Python module bind options to the controllers (docs/architecture.md §1): besides their own
+// files they include the controllers (pipeline/), the public headers, common/ (errors, progress, threads, devices)
+// and io/json.h (the JSON type they print and parse), never an algorithm module's header.
+TEST(Layers, TheCliAndThePythonModuleIncludeOnlyTheControllersAndCommon) {
+  const auto root = layers_root();
+  std::vector<std::string> bad;
+  size_t checked = 0;
+  for (const auto& [dir, own] : std::vector<std::pair<fs::path, std::string>>{
+           {root / "src" / "airalign" / "cli", "cli"}, {root / "python" / "src", ""}}) {
+    ASSERT_TRUE(fs::is_directory(dir)) << dir;
+    for (const auto& i : includes_under(dir)) {
+      ++checked;
+      std::string folder;
+      const bool ok =
+          target_rank(i.target, &folder) >= 0 && (folder.empty() || folder == "pipeline" || folder == "common" ||
+                                                  (!own.empty() && folder == own) || i.target == "io/json.h");
+      if (!ok) bad.push_back(i.file + ":" + std::to_string(i.line) + ": includes airalign/" + i.target);
+    }
+  }
+  EXPECT_GT(checked, 50u);  // the scan saw both
+  EXPECT_TRUE(bad.empty()) << [&] {
+    std::string s;
+    for (const auto& b : bad) s += b + "\n";
+    return s;
+  }();
+}
+
 TEST(Layers, EveryFolderOfSrcHasARank) {
   for (const auto& e : fs::directory_iterator(layers_root() / "src" / "airalign"))
-    if (e.is_directory()) EXPECT_TRUE(folder_rank().count(e.path().filename().string())) << e.path();
+    if (e.is_directory()) {
+      EXPECT_TRUE(folder_rank().count(e.path().filename().string())) << e.path();
+    }
   for (const auto& e : fs::directory_iterator(layers_root() / "include" / "airalign"))
     EXPECT_TRUE(public_rank().count(e.path().filename().string()) || e.path().extension() == ".in") << e.path();
 }

@@ -29,7 +29,9 @@ TEST(ParallelFor, RunsEveryItemExactlyOnce) {
       parallel_for(
           hits.size(), threads, [&](size_t i) { hits[i].fetch_add(1); }, tick);
       for (size_t i = 0; i < hits.size(); ++i) ASSERT_EQ(hits[i].load(), 1) << i << " threads " << threads;
-      if (with_tick) EXPECT_EQ(last_tick, hits.size());
+      if (with_tick) {
+        EXPECT_EQ(last_tick, hits.size());
+      }
     }
   }
 }
@@ -105,7 +107,9 @@ TEST(IntraopParallelFor, RunsEveryIndexOnceOnLibtorchsThreads) {
         EXPECT_EQ(ids.size(), 2u) << "two threads asked for";
         EXPECT_TRUE(ids.count(std::this_thread::get_id())) << "the caller is one of them";
         if (call == 0) first = ids;
-        if (openmp) EXPECT_EQ(ids, first) << "the OpenMP team's threads are kept between calls";
+        if (openmp) {
+          EXPECT_EQ(ids, first) << "the OpenMP team's threads are kept between calls";
+        }
       }
     }
   }

@@ -69,6 +69,28 @@ TEST_F(EvalCli, JsonIsOneObjectWithTheScores) {
   EXPECT_EQ(r.out.front(), '{');
 }
 
+// Every truth at zero: under the default rule no row counts in either mean, each mean is 0 by definition
+// (airalign/metric.h), and the command warns that these zeros are no score, naming the truth file; one mean
+// empty (every range 0, headings not) warns for that one alone.
+TEST_F(EvalCli, AMeanOverNoRowsIsWarnedAboutNotReportedAsAPerfectScore) {
+  auto pred = put("pred.txt", "10 5\n20 6\n");
+  auto r = eval(pred, put("zeros.txt", "0 0\n0 0\n"), "--json");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(r.out)["counted_dist"], 0);
+  for (const std::string mean : {"dist", "ang"})
+    EXPECT_NE(r.err.find("zeros.txt counts in the " + mean + " mean under rule default"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("its 0 is not a score"), std::string::npos) << r.err;
+
+  r = eval(pred, put("no_range.txt", "30 0\n40 0\n"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("counts in the dist mean"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("counts in the ang mean"), std::string::npos) << r.err;
+
+  r = eval(pred, put("truth.txt", "30 7\n40 8\n"));  // every row counts: no warning
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("not a score"), std::string::npos) << r.err;
+}
+
 TEST_F(EvalCli, HumanTable) {
   auto pred = put("pred.txt", "100 50\n-10 -20\n3 0.5\n");
   auto truth = put("truth.txt", "90 40\n20 -25\n0 0\n");

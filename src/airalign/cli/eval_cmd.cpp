@@ -1,18 +1,13 @@
-// airalign eval: the challenge metric (docs/method.md §6) of predictions against truths.
-#include <spdlog/spdlog.h>
-#include <optional>
-
-#include <filesystem>
+// airalign eval: the challenge metric (docs/method.md §6) of predictions against truths (pipeline/evaluate.h).
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "airalign/cli/command.h"
 #include "airalign/common/error.h"
-#include "airalign/eval/report.h"
-#include "airalign/eval/score_files.h"
-#include "airalign/io/json.h"
 #include "airalign/metric.h"
+#include "airalign/pipeline/evaluate.h"
 
 namespace airalign::cli {
 namespace {
@@ -24,15 +19,11 @@ struct EvalArgs {
 };
 
 void run_eval(const EvalArgs& a) {
-  const eval::ScoredFiles r = eval::score_files(a.pred, a.truth, a.rule);
-  if (a.json) {
-    nlohmann::json j = eval::metrics_json(r.metrics);
-    j["pred"] = r.pred;
-    j["truth"] = r.truth;
-    std::cout << j.dump(2) << "\n";
-  } else {
-    std::cout << "pred   " << r.pred << "\ntruth  " << r.truth << "\n" << eval::metrics_table(r.metrics);
-  }
+  const pipeline::EvalReport r = pipeline::evaluate_files(a.pred, a.truth, a.rule);
+  if (a.json)
+    std::cout << r.json().dump(2) << "\n";
+  else
+    std::cout << r.text();
   std::cout.flush();
   if (!std::cout) fail("cannot write to stdout");
 }

@@ -1,4 +1,4 @@
-// airalign extract | features check: filling and verifying a feature store.
+// airalign extract | features check: filling and verifying a feature store (pipeline/extract.h, store_tools.h).
 #include <spdlog/spdlog.h>
 
 #include <cstdlib>
@@ -8,9 +8,8 @@
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
 #include "airalign/common/error.h"
-#include "airalign/features/store.h"
-#include "airalign/io/json.h"
 #include "airalign/pipeline/extract.h"
+#include "airalign/pipeline/store_tools.h"
 
 namespace airalign::cli {
 
@@ -92,24 +91,9 @@ void setup_features(CLI::App& app) {
   c->add_option("store", *dir, "feature store folder")->required();
   c->add_flag("--json", *json_out, "print one JSON object");
   c->callback([=] {
-    auto r = features::check_store(*dir);
-    if (*json_out) {
-      io::json j = {{"store", *dir},
-                    {"complete", r.problems.empty()},
-                    {"shards_planned", r.shards_planned},
-                    {"shards_complete", r.shards_complete},
-                    {"pairs_planned", r.pairs_planned},
-                    {"pairs_present", r.pairs_present},
-                    {"pairs_skipped", r.pairs_skipped},
-                    {"problems", r.problems}};
-      std::cout << j.dump(1) << "\n";
-    } else {
-      std::cout << fmt::format("{}: {}/{} shards complete, {} of {} pairs present, {} skipped (bad images)\n", *dir,
-                               r.shards_complete, r.shards_planned, r.pairs_present, r.pairs_planned, r.pairs_skipped);
-      for (const auto& p : r.problems) std::cout << "  problem: " << p << "\n";
-      std::cout << (r.problems.empty() ? "store is complete and consistent\n" : "store is NOT complete\n");
-    }
-    if (!r.problems.empty()) throw Error(fmt::format("{}: {} problem(s) found", *dir, r.problems.size()));
+    const auto r = pipeline::check_features(*dir);
+    std::cout << (*json_out ? r.json().dump(1) + "\n" : r.text());
+    if (!r.complete()) throw Error(fmt::format("{}: {} problem(s) found", *dir, r.check.problems.size()));
   });
 }
 

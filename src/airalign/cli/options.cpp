@@ -1,7 +1,5 @@
 #include "airalign/cli/options.h"
 
-#include "airalign/pi3/config_resolve.h"
-
 namespace airalign::cli {
 
 namespace {
@@ -49,7 +47,10 @@ CLI::Option* add_weights_flag(CLI::App* c, std::string& weights) {
 }
 
 CLI::Option* add_pi3_config_flag(CLI::App* c, std::string& config) {
-  return c->add_option("--config", config, pi3::kConfigOptionHelp);
+  // resolve_config's order (pi3/config_resolve.h)
+  return c->add_option("--config", config,
+                       "pi3 config JSON (default: the checkpoint's airalign_config metadata, or the published pi3's "
+                       "for a checkpoint with exactly its layout; any other checkpoint needs one: docs/pi3.md §9)");
 }
 
 CLI::Option* add_model_flag(CLI::App* c, std::string& model) {

@@ -5,7 +5,6 @@
 #include <memory>
 #include <variant>
 
-#include "airalign/align/config.h"
 #include "airalign/cli/command.h"
 #include "airalign/cli/options.h"
 #include "airalign/cli/train_flags.h"
@@ -14,15 +13,13 @@
 
 namespace airalign::cli {
 
-align::TrainConfig TrainFlags::resolve() const {
-  align::TrainConfig cfg;
-  if (!config.empty()) cfg = align::read_train_config(config);
-  for (const auto& s : sets) cfg.set(s);
+pipeline::TrainConfig TrainFlags::resolve() const {
+  pipeline::TrainConfig cfg = pipeline::resolve_train_config(config, sets);
   // Named flags last: they are what a user types to vary one run. Each given one is copied from the config the flags
   // were parsed into, typed, and checked naming the flag.
   for (const auto& [option, key] : named)
     if (option->count())
-      align::copy_train_field(
+      pipeline::copy_train_field(
           flags, cfg, key,
           option->get_expected_min() == 0 ? option->get_name() : option->get_name() + " " + option->as<std::string>());
   return cfg;
@@ -37,7 +34,7 @@ std::shared_ptr<TrainFlags> add_train_flags(CLI::App* c, bool with_folds) {
       ->multi_option_policy(CLI::MultiOptionPolicy::TakeAll);
   // Each named flag is bound to its field of `flags` (a default config, so --help shows TrainConfig's defaults) with
   // the field's own type.
-  for (const auto& nf : align::named_train_flags()) {
+  for (const auto& nf : pipeline::named_train_flags()) {
     const std::string key = nf.key;
     if (key == "folds" && !with_folds) continue;
     CLI::Option* o = nullptr;
@@ -55,7 +52,7 @@ std::shared_ptr<TrainFlags> add_train_flags(CLI::App* c, bool with_folds) {
               o = c->add_option(nf.flag, *field, nf.help)->capture_default_str();
             }
           },
-          align::train_field(t->flags, key));
+          pipeline::train_field(t->flags, key));
     }
     t->named.emplace_back(o, key);
   }
@@ -80,7 +77,7 @@ void setup_train(CLI::App& app) {
   c->add_option("--out", a->out, "run folder (models, folds.json, log.csv, curves.svg, summary.json)")->required();
   auto flags = add_train_flags(c, true);
   c->callback([a, flags] {
-    const align::TrainConfig cfg = flags->resolve();
+    const pipeline::TrainConfig cfg = flags->resolve();
     auto summary = pipeline::train_from_store(a->features, a->out, cfg);
     (void)summary;
   });

@@ -44,11 +44,6 @@ struct ConfigReport {
 ResolvedConfig resolve_config(const std::string& config_path, const io::SafetensorsFile& file);
 ConfigReport describe_config(const std::string& config_path, const io::SafetensorsFile& file);
 
-// The --config help of every command that loads π³ weights.
-inline constexpr const char* kConfigOptionHelp =
-    "pi3 config JSON (default: the checkpoint's airalign_config metadata, or the published pi3's for a checkpoint "
-    "with exactly its layout; any other checkpoint needs one: docs/pi3.md §9)";
-
 // Whether the file holds exactly the published π³'s keys with their shapes (docs/pi3.md §6).
 bool has_published_layout(const io::SafetensorsFile& file);
 

@@ -1,2 +1,2 @@
-# pipeline/: the controllers. inspect needs no libtorch (the front binary serves it); the others drive π³ or the heads.
-airalign_folder(pipeline TORCH_FREE inspect.cpp)
+# pipeline/: the controllers. evaluate and inspect need no libtorch (the front binary serves them); the others drive π³ or the heads.
+airalign_folder(pipeline TORCH_FREE evaluate.cpp inspect.cpp)

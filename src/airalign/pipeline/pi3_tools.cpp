@@ -1,4 +1,5 @@
 #include "airalign/pipeline/pi3_tools.h"
+#include "airalign/pipeline/pi3_runner.h"
 
 #include <ATen/ATen.h>
 #include <spdlog/spdlog.h>
@@ -165,6 +166,56 @@ ReconstructSummary run_reconstruct(const ReconstructOptions& o) {
   s.total = r.total;
   s.views = static_cast<int64_t>(o.images.size());
   return s;
+}
+
+}  // namespace airalign::pipeline
+
+// ---- Pi3Runner (pi3_runner.h) ----------------------------------------------------------------------------------
+
+namespace airalign::pipeline {
+
+Pi3Runner::Pi3Runner(const Pi3RunOptions& options)
+    : loaded_(std::make_shared<const pi3::LoadedPi3>(load_model(options))) {}
+
+at::Tensor Pi3Runner::prepare(const at::Tensor& images) const {
+  at::Tensor x = images.dim() == 4 ? images.unsqueeze(0) : images;
+  if (x.dim() != 5 || x.size(2) != 3)
+    usage_fail("images: expected [B, N, 3, H, W] or [N, 3, H, W], got {}", c10::str(images.sizes()));
+  if (!at::isFloatingType(x.scalar_type()))
+    usage_fail("images: expected floating-point values in [0, 1], got {}", c10::toString(x.scalar_type()));
+  if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("images: NaN or infinite values");
+  const auto& p = loaded_->model->precision();
+  return x.to(p.device, p.act);  // no copy when it already is (dtype, device)
+}
+
+Pi3Maps Pi3Runner::forward(const at::Tensor& prepared) const {
+  at::NoGradGuard ng;
+  auto out = loaded_->model->forward(prepared);
+  return {out.points, out.local_points, out.conf, out.camera_poses};
+}
+
+Pi3PooledFeatures Pi3Runner::features(const at::Tensor& x) const {
+  at::NoGradGuard ng;
+  const int64_t B = x.size(0), N = x.size(1), H = x.size(3), W = x.size(4), p = loaded_->config.config.patch_size;
+  auto tokens = loaded_->model->encode(x.reshape({B * N, 3, H, W}));
+  auto f = loaded_->model->features(tokens, B, N, H / p, W / p);
+  return {f.cam, f.pts};
+}
+
+nlohmann::json Pi3Runner::config_json() const {
+  return loaded_->config.config.to_json();
+}
+const std::string& Pi3Runner::config_source() const {
+  return loaded_->config.source;
+}
+std::string Pi3Runner::device() const {
+  return loaded_->model->precision().device.str();
+}
+std::string Pi3Runner::dtype() const {
+  return dtype_name(loaded_->model->precision().compute);
+}
+int64_t Pi3Runner::parameters() const {
+  return loaded_->stats.parameters;
 }
 
 }  // namespace airalign::pipeline

@@ -173,6 +173,13 @@ TrainSummary train(const features::FeatureTable& table, const std::string& store
   return t.run();
 }
 
+TrainConfig resolve_train_config(const std::string& config_path, const std::vector<std::string>& sets) {
+  TrainConfig cfg;
+  if (!config_path.empty()) cfg = align::read_train_config(config_path);
+  for (const auto& s : sets) cfg.set(s);
+  return cfg;
+}
+
 TrainSummary train_from_store(const std::string& store_dir, const std::string& run_dir, const TrainConfig& config) {
   warn_if_crash_hook_armed();
   config.validate("training config");  // before the store is read

@@ -12,6 +12,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "airalign/align/config.h"
 #include "airalign/align/run_layout.h"
@@ -25,6 +26,18 @@ namespace airalign::pipeline {
 
 using align::FoldResult;
 using align::TrainSummary;
+
+// The training config as the controller takes it (align/config.h): its keys, their checks, and the field table that
+// the named flags of `train` and `ablate` bind to.
+using align::copy_train_field;
+using align::named_train_flags;
+using align::train_field;
+using align::TrainConfig;
+
+// The paper's config (docs/method.md §3-§5), then the JSON file `config_path` (none when empty), then each
+// "key=value" of `sets` in order, each with the config's own checks and messages (`--config`, `--set`, the Python
+// module's train()). Not yet validated as a whole: a caller adds its named options first, then validates.
+TrainConfig resolve_train_config(const std::string& config_path, const std::vector<std::string>& sets);
 
 // Trains (or resumes) RUN from a loaded labelled table, with progress (rate, ETA) on stderr. `store_dir` is
 // recorded in run.json. Inputs are checked before RUN is created or touched (labels present, enough scenes, the
