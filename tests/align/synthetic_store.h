@@ -30,6 +30,7 @@ struct SynthOptions {
   std::vector<int64_t> drop;  // pair indices left out of the store (gaps)
   int shards_per_scene = 2;
   std::string recipe = "synthetic-test";
+  double feature_offset = 0;  // added to f_cam before the tanh: other features, the same settings and fingerprint
 };
 
 struct SynthRow {
@@ -128,7 +129,7 @@ inline std::vector<SynthRow> write_synth_store(const std::string& dir, const Syn
     d.name = spec.shards[s].name;
     d.device = "cpu";
     d.pair_index = at::tensor(pi, at::kLong);
-    d.f_cam = at::tanh(at::matmul(z, A.t()) + a).to(at::kFloat);
+    d.f_cam = at::tanh(at::matmul(z, A.t()) + a + o.feature_offset).to(at::kFloat);
     d.f_pts = at::tanh(at::matmul(z, B.t()) + b).to(at::kFloat);
     if (o.nan_feature && !nan_done) {
       d.f_pts[0][1] = NAN;

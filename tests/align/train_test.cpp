@@ -522,6 +522,49 @@ TEST_F(Resume, AResumeRunsOnTheThreadCountTheRunStartedWith) {
   EXPECT_EQ(io::read_json_file(run + "/run.json")["cpu_threads"], 1);  // the record stays the start's
 }
 
+// A store re-extracted with the same settings (same fingerprint) but other features is refused by a resume, which
+// would otherwise go on training the checkpoints of the old features on the new ones; the same features again
+// resume to the reference run, and a run.json without the record (an earlier airalign's) resumes as before.
+TEST_F(Resume, AStoreWithOtherFeaturesUnderTheSameSettingsIsRefused) {
+  const auto store = tmp_->str("store_reextracted"), run = tmp_->str("reextracted");
+  test::write_synth_store(store, small_opts());
+  setenv("AIRALIGN_TRAIN_CRASH", "1:2:eval", 1);
+  auto r = test::run_cli(train_cmd(store, run, kSmallArgs));
+  unsetenv("AIRALIGN_TRAIN_CRASH");
+  ASSERT_NE(r.exit_code, 0);
+  const auto recorded = io::read_json_file(run + "/run.json")["store"]["content_sha256"];
+  ASSERT_TRUE(recorded.is_string());
+  EXPECT_EQ(recorded.get<std::string>().size(), 64u);
+
+  auto other = small_opts();
+  other.feature_offset = 0.25;
+  fs::remove_all(store);
+  test::write_synth_store(store, other);
+  r = test::run_cli(train_cmd(store, run, kSmallArgs));
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("holds other features than this run was started on"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(recorded.get<std::string>().substr(0, 12)), std::string::npos) << r.err;
+
+  // Without the record (a run.json written before it existed) the same store resumes, unchecked, as it did then.
+  const auto saved = tmp_->str("run.json.saved");
+  fs::copy_file(run + "/run.json", saved);
+  auto j = io::read_json_file(run + "/run.json");
+  j["store"].erase("content_sha256");
+  write_file_atomic(run + "/run.json", j.dump(2) + "\n");
+  const auto legacy = tmp_->str("reextracted_legacy");
+  fs::copy(run, legacy, fs::copy_options::recursive);
+  r = test::run_cli(train_cmd(store, legacy, kSmallArgs));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("records no checksum of its store's features"), std::string::npos) << r.err;
+
+  fs::remove_all(store);
+  test::write_synth_store(store, small_opts());
+  fs::copy_file(saved, run + "/run.json", fs::copy_options::overwrite_existing);
+  r = test::run_cli(train_cmd(store, run, kSmallArgs));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expect_same_run(*ref_, read_run(run), "resumed on the features it started on");
+}
+
 // A fold's config.json edited after training (t_max, the activation) no longer fits the weights beside it, which
 // record what they were trained as: predict refuses it (it loaded and gave other numbers: 0.448 became 0.506).
 TEST_F(Resume, AnEditedFoldConfigIsRefused) {

@@ -42,17 +42,27 @@ struct IncludeLine {
   int line;
 };
 
+// Every `#include "airalign/..."` or `<airalign/...>` of the C++ files under `dir`. An include of a relative path
+// that climbs (`"../eval/report.h"`) or an airalign path with `..` in it (`"airalign/pipeline/../eval/x.h"`) would
+// hide what it reaches: it is returned with the target "..", which no rule accepts.
 std::vector<IncludeLine> includes_under(const fs::path& dir) {
   std::vector<IncludeLine> out;
-  const std::regex inc(R"(^\s*#\s*include\s+"airalign/([^"]+)\")");
+  const std::regex inc(R"(^\s*#\s*include\s*[<"]airalign/([^">]+)[">])");
+  const std::regex climbs(R"(^\s*#\s*include\s*[<"]([^">]*\.\.[^">]*)[">])");
   for (const auto& e : fs::recursive_directory_iterator(dir)) {
     const auto ext = e.path().extension();
-    if (!e.is_regular_file() || (ext != ".h" && ext != ".cpp" && ext != ".in")) continue;
+    if (!e.is_regular_file() || (ext != ".h" && ext != ".hpp" && ext != ".cpp" && ext != ".cc" && ext != ".cxx" &&
+                                 ext != ".inc" && ext != ".in"))
+      continue;
     std::ifstream in(e.path());
     std::string line;
     for (int n = 1; std::getline(in, line); ++n) {
       std::smatch m;
-      if (std::regex_search(line, m, inc)) out.push_back({fs::relative(e.path(), layers_root()).string(), m[1], n});
+      const auto file = fs::relative(e.path(), layers_root()).string();
+      if (std::regex_search(line, m, climbs))
+        out.push_back({file, "..", n});
+      else if (std::regex_search(line, m, inc))
+        out.push_back({file, m[1], n});
     }
   }
   return out;
@@ -81,7 +91,9 @@ TEST(Layers, NoIncludeReachesUpOrSideways) {
       std::string folder;
       const int r = target_rank(i.target, &folder);
       if (r < 0)
-        bad.push_back(i.file + ":" + std::to_string(i.line) + ": unknown airalign/" + i.target);
+        bad.push_back(i.file + ":" + std::to_string(i.line) +
+                      (i.target == ".." ? ": includes a path with \"..\" (it hides what it reaches)"
+                                        : ": unknown airalign/" + i.target));
       else if (folder.empty() ? r > rank : folder != name && r >= rank)  // a public header: its layer or below
         bad.push_back(i.file + ":" + std::to_string(i.line) + ": " + name + " (layer " + std::to_string(rank) +
                       ") includes airalign/" + i.target + " (layer " + std::to_string(r) + ")");
@@ -107,10 +119,10 @@ TEST(Layers, NoIncludeReachesUpOrSideways) {
 TEST(Layers, TheCliAndThePythonModuleIncludeOnlyTheControllersAndCommon) {
   const auto root = layers_root();
   std::vector<std::string> bad;
-  size_t checked = 0;
   for (const auto& [dir, own] : std::vector<std::pair<fs::path, std::string>>{
            {root / "src" / "airalign" / "cli", "cli"}, {root / "python" / "src", ""}}) {
     ASSERT_TRUE(fs::is_directory(dir)) << dir;
+    size_t checked = 0;
     for (const auto& i : includes_under(dir)) {
       ++checked;
       std::string folder;
@@ -119,8 +131,8 @@ TEST(Layers, TheCliAndThePythonModuleIncludeOnlyTheControllersAndCommon) {
                                                   (!own.empty() && folder == own) || i.target == "io/json.h");
       if (!ok) bad.push_back(i.file + ":" + std::to_string(i.line) + ": includes airalign/" + i.target);
     }
+    EXPECT_GT(checked, 5u) << dir << ": the scan saw its files";
   }
-  EXPECT_GT(checked, 50u);  // the scan saw both
   EXPECT_TRUE(bad.empty()) << [&] {
     std::string s;
     for (const auto& b : bad) s += b + "\n";

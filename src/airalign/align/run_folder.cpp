@@ -86,12 +86,14 @@ fs::path RunFolder::fold_file(int fold, const std::string& name) const {
 }
 
 RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store,
-                     const std::string& store_dir, const SceneFolds& folds, int cpu_threads)
+                     const std::string& store_dir, const SceneFolds& folds, int cpu_threads,
+                     const std::string& store_content)
     : dir_(std::move(dir)), identity_(run_identity(cfg, store)), recorded_cpu_threads_(cpu_threads) {
   const fs::path run(dir_);
   json run_j = {{"format", kRunFormat},  {"format_version", 1},           {"tool_version", AIRALIGN_VERSION},
                 {"identity", identity_}, {"config", cfg.identity_json()}, {"store", store_json(store, store_dir)}};
   if (cpu_threads > 0) run_j["cpu_threads"] = cpu_threads;
+  if (!store_content.empty()) run_j["store"]["content_sha256"] = store_content;
   const auto run_file = run / kRunFile;
   if (fs::exists(run) && !fs::is_directory(run)) fail("{}: exists and is not a folder", dir_);
   // Decide before writing anything.
@@ -104,6 +106,23 @@ RunFolder::RunFolder(std::string dir, const TrainConfig& cfg, const features::St
           "{}: this run was started with other settings: {} differ. Resume with the same config and store, or use "
           "another --out",
           dir_, run_differences(old, cfg, store));
+    // The identity covers the store's settings and pairs; the features themselves are compared here (not part of
+    // the identity, so that runs started before this record resume as they did).
+    const auto& old_store = old.value("store", json::object());
+    const json recorded = old_store.is_object() ? old_store.value("content_sha256", json()) : json();
+    if (recorded.is_null()) {
+      spdlog::info(
+          "train: {} records no checksum of its store's features (started by an earlier airalign, or by "
+          "one without OpenSSL): not compared",
+          dir_);
+    } else if (!store_content.empty() && recorded != store_content) {
+      fail(
+          "{}: the feature store {} holds other features than this run was started on (content SHA-256 {}..., the "
+          "run recorded {}...): its shards were re-extracted or replaced with the same settings. Resume with the "
+          "features it started on, or use another --out",
+          dir_, store_dir, store_content.substr(0, 12),
+          recorded.is_string() ? recorded.get<std::string>().substr(0, 12) : recorded.dump());
+    }
     recorded_cpu_threads_ = 0;
     if (old.contains("cpu_threads")) {
       const auto& t = old["cpu_threads"];

@@ -34,8 +34,11 @@ class RunFolder {
   // removes stale temp files, writes run.json (the first time: it marks the folder as this run), folds.json and
   // config.json, and makes fold_k/. `cpu_threads` (0: not a CPU run) is recorded in a new run.json: a run's numbers
   // depend on the thread count of its reductions, so a resume runs on the count the run started with.
+  // `store_content` (features::FeatureTable::content_sha256; "" when not known) is recorded in a new run.json, and a
+  // resume refuses a store whose features differ from the recorded ones (re-extracted with the same settings, say:
+  // the fingerprint cannot tell).
   RunFolder(std::string dir, const TrainConfig& cfg, const features::StoreSpec& store, const std::string& store_dir,
-            const SceneFolds& folds, int cpu_threads = 0);
+            const SceneFolds& folds, int cpu_threads = 0, const std::string& store_content = "");
   RunFolder(const RunFolder&) = delete;
   RunFolder& operator=(const RunFolder&) = delete;
 

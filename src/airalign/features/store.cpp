@@ -334,6 +334,12 @@ FeatureTable load_store(const std::string& dir) {
   ids.reserve(t.rows.size());
   for (const auto& r : t.rows) ids.push_back(r.pair_index);
   t.pair_index = at::tensor(ids, at::kLong).reshape({static_cast<int64_t>(ids.size())});
+#if AIRALIGN_HAVE_OPENSSL
+  std::string sums;  // each checksum was checked against its shard's bytes by shard_data
+  for (size_t i = 0; i < files.size(); ++i)
+    sums += s.shards[i].name + " " + files[i]->metadata().at("content_sha256") + "\n";
+  t.content_sha256 = sha256_bytes(sums);
+#endif
   return t;
 }
 

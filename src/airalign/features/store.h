@@ -62,6 +62,10 @@ struct FeatureTable {
   at::Tensor heading, range;  // [n] float64, undefined without labels
   std::vector<PairRow> rows;  // aligned with pair_index
   std::vector<SkippedPair> skipped;
+  // SHA-256 of every shard's name and content checksum, in the plan's order: what the features are, byte for byte
+  // (the fingerprint says only what they were made with). A training run records it and a resume compares it. ""
+  // in a build without OpenSSL (which cannot check the shards' checksums either).
+  std::string content_sha256;
   int64_t size() const { return pair_index.defined() ? pair_index.size(0) : 0; }
   bool has_labels() const { return heading.defined(); }
 };

@@ -11,6 +11,20 @@
 
 namespace airalign::pipeline {
 
+namespace {
+
+// A mean over no rows is defined as 0 (airalign/metric.h): the table says "over 0 rows", and this says it louder,
+// since a 0 reads as a perfect score. Under the default rule, every truth at its zero guard; under lamp, every one
+// there with an inexact prediction; clamp1 counts every row.
+void warn_empty_means(const eval::Metrics& m, const std::string& truth) {
+  for (const auto& [name, counted] : {std::pair{"dist", m.counted_dist}, std::pair{"ang", m.counted_ang}})
+    if (counted == 0)
+      spdlog::warn("eval: no row of {} counts in the {} mean under rule {} ({}): its 0 is not a score", truth, name,
+                   eval::rule_name(m.rule), eval::rule_guard_description(m.rule));
+}
+
+}  // namespace
+
 nlohmann::json EvalReport::json() const {
   nlohmann::json j = eval::metrics_json(scored.metrics);
   j["pred"] = scored.pred;
@@ -25,13 +39,7 @@ std::string EvalReport::text() const {
 EvalReport evaluate_files(const std::filesystem::path& pred, const std::filesystem::path& truth,
                           std::optional<eval::Rule> rule) {
   EvalReport r{eval::score_files(pred, truth, rule)};
-  // A mean over no rows is defined as 0 (airalign/metric.h): the table says "over 0 rows", and this says it louder,
-  // since a 0 reads as a perfect score.
-  const auto& m = r.scored.metrics;
-  for (const auto& [name, counted] : {std::pair{"dist", m.counted_dist}, std::pair{"ang", m.counted_ang}})
-    if (counted == 0)
-      spdlog::warn("eval: no row of {} counts in the {} mean under rule {} ({}): its 0 is not a score", r.scored.truth,
-                   name, eval::rule_name(m.rule), eval::rule_guard_description(m.rule));
+  warn_empty_means(r.scored.metrics, r.scored.truth);
   return r;
 }
 
@@ -40,6 +48,7 @@ nlohmann::json evaluate_columns(const std::vector<double>& pred_heading, const s
                                 eval::Rule rule) {
   const auto m = eval::evaluate(pred_heading, pred_range, true_heading, true_range, rule);
   if (m.rows == 0) fail("metric: no rows to score");
+  warn_empty_means(m, "the truths");
   return eval::metrics_json(m);
 }
 

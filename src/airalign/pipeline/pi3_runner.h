@@ -23,7 +23,7 @@ struct Pi3Maps {
 };
 
 struct Pi3PooledFeatures {
-  at::Tensor cam, pts;  // [B, N, cam_dim], [B, N, pts_dim]: f_cam and f_pts per view
+  at::Tensor cam, pts;  // [B·N, cam_dim], [B·N, pts_dim]: f_cam and f_pts per view, batch-major
 };
 
 class Pi3Runner {
@@ -32,7 +32,8 @@ class Pi3Runner {
   explicit Pi3Runner(const Pi3RunOptions& options);
 
   // [B, N, 3, H, W] (or [N, 3, H, W], taken as B = 1) floating-point RGB in [0, 1], finite, moved to the model's
-  // device and activation dtype: no copy when it already is there. Fails (UsageError) naming what is wrong.
+  // device and activation dtype: no copy when it already is there. Fails naming what is wrong (UsageError for the
+  // shape and dtype, Error for NaN or infinite values).
   at::Tensor prepare(const at::Tensor& images) const;
   Pi3Maps forward(const at::Tensor& prepared) const;
   Pi3PooledFeatures features(const at::Tensor& prepared) const;

@@ -87,7 +87,7 @@ TrainSummary Trainer::run() {
     fix_threads();
     threads = at::get_num_threads();
   }
-  const RunFolder run(run_dir_, cfg_, table_.spec, store_dir_, folds_, threads);
+  const RunFolder run(run_dir_, cfg_, table_.spec, store_dir_, folds_, threads, table_.content_sha256);
   if (device_.is_cpu() && run.recorded_cpu_threads() > 0 && run.recorded_cpu_threads() != threads) {
     spdlog::warn("train: {} was started on {} CPU threads: resuming on {} too, not {} (the numbers depend on it)",
                  run_dir_, run.recorded_cpu_threads(), run.recorded_cpu_threads(), threads);
