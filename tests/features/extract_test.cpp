@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
 #include <set>
 #include <stdexcept>
@@ -671,6 +672,13 @@ TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find(bad), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("cannot decode"), std::string::npos) << r.err;
+  // The message says what to do next, and doing it works (below): the image replaced, the same command finishes the
+  // store and keeps the shards the failed run wrote (scene 0839 comes first).
+  EXPECT_NE(r.err.find("replace or remove the image and rerun the same command"), std::string::npos) << r.err;
+  std::map<std::string, fs::file_time_type> written;
+  for (const auto& e : fs::directory_iterator(work.path() / "s1" / "shards"))
+    written[e.path().filename().string()] = fs::last_write_time(e.path());
+  EXPECT_FALSE(written.empty()) << "the failed run wrote no shard before the bad image";
   r = test::run_cli(args + shell_quote(work.str("s2")) + " --on-bad-image skip");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto t = load_store(work.str("s2"));
@@ -680,6 +688,14 @@ TEST_F(ExtractTest, BadImageFailsOrIsSkippedAndRecorded) {
   auto c = test::run_cli("features check " + shell_quote(work.str("s2")));
   EXPECT_EQ(c.exit_code, 0);
   EXPECT_NE(c.out.find("7 skipped"), std::string::npos) << c.out;
+  // The failed store, its image replaced, finished by the same command.
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  fs::copy_file(fs::path(root()) / "train_tour/0840/image-02.jpeg", bad, fs::copy_options::overwrite_existing);
+  r = test::run_cli(args + shell_quote(work.str("s1")));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const auto& [name, time] : written)
+    EXPECT_EQ(fs::last_write_time(work.path() / "s1" / "shards" / name), time) << name << " was rewritten";
+  EXPECT_EQ(load_store(work.str("s1")).size(), 48);
 }
 
 TEST(ExtractRank, FromFlagOrEnvironment) {

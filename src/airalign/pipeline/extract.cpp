@@ -404,7 +404,14 @@ DecodedScene decode_scene(const FeatureExtractor& fx, const data::PairIndex& ind
   for (size_t i = 0; i < sp->images.size(); ++i) {
     const auto& img = sp->images[i];
     if (errors[i]) {
-      if (o.on_bad_image == ExtractOptions::OnBadImage::Error) std::rethrow_exception(errors[i]);
+      // What to do next, said where it happens: the rerun that a user tries first (--on-bad-image skip into the
+      // same store) is refused as other settings.
+      if (o.on_bad_image == ExtractOptions::OnBadImage::Error)
+        fail(
+            "{} (--on-bad-image error: replace or remove the image and rerun the same command, which keeps every "
+            "shard already written; or extract into another --out with --on-bad-image skip, which leaves its pairs "
+            "out)",
+            why[i]);
       spdlog::warn("extract: skipping pairs with {}: {}", img, why[i]);
       d.bad[img] = why[i];
       continue;
