@@ -280,6 +280,10 @@ class Metrics(dict):
 
 def _columns(x: Any, what: str) -> Tuple[Any, Any]:
     if isinstance(x, tuple) and len(x) == 2:
+        # Two tuples of two numbers read as (heading, range) columns and as two (heading, range) rows alike.
+        if all(isinstance(c, tuple) and len(c) == 2 for c in x):
+            raise UsageError(f"{what}: two pairs of two numbers are either two rows or two columns; pass a dict "
+                             f"with heading and range, or an [n, 2] array of rows")
         return x
     if isinstance(x, dict):
         return x["heading"], x["range"]
@@ -361,6 +365,8 @@ def train(*, features: PathLike, out: PathLike, config: Optional[PathLike] = Non
           progress: Union[None, bool, Progress] = None) -> Dict[str, Any]:
     """`airalign train`: K-fold training of the heads on a labelled store; a rerun resumes by epoch. `config` and
     `set` ("key=value") as --config / --set, then each named option given (None: not given). Returns summary.json."""
+    if isinstance(set, (str, bytes)):  # iterated, it would be one key per character
+        raise UsageError(f"set: a list of \"key=value\" strings, got the string {set!r}")
     sets = [str(s) for s in set]
     named = {"folds": folds, "epochs": epochs, "lr": lr, "batch": batch, "seed": seed, "device": device,
              "hidden": hidden, "fold_batched": fold_batched}

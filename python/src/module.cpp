@@ -96,15 +96,25 @@ nb::dlpack::dtype dlpack_of(c10::ScalarType t) {
   }
 }
 
+bool interpreter_finalizing() {
+#if PY_VERSION_HEX >= 0x030D0000
+  return Py_IsFinalizing() != 0;
+#else
+  return _Py_IsFinalizing() != 0;
+#endif
+}
+
 // Arrays the module only reads: read-only ones (np.frombuffer, np.broadcast_to, a read-only memory map) come in too.
 using InArray = nb::ndarray<nb::ro>;
 
-// A view of the caller's array (no copy). Valid while the ndarray is alive: used only inside the call. An array with
+// A view of the caller's array (no copy). Without `keep_alive`, valid while the ndarray is alive: used only inside
+// the call. With it, the tensor's storage holds a reference to the array (released with the GIL taken), so that a
+// result that aliases it (Pi3.prepared) keeps it alive in Python, through every view of it. An array with
 // negative strides (numpy's a[..., ::-1], a[::-1]) becomes a view of the same memory with the strides turned positive,
 // then flipped along those dimensions: a copy in the caller's order (a tensor cannot hold negative strides, and
 // at::from_blob given one aborts the process instead of throwing).
 template <typename Array>
-at::Tensor as_tensor(const Array& a, const char* what) {
+at::Tensor as_tensor(const Array& a, const char* what, bool keep_alive = false) {
   std::vector<int64_t> shape(a.ndim()), strides(a.ndim()), reversed;
   auto* base = static_cast<char*>(const_cast<void*>(a.data()));
   const auto item = static_cast<int64_t>(a.itemsize());
@@ -127,7 +137,22 @@ at::Tensor as_tensor(const Array& a, const char* what) {
     usage_fail("{}: arrays on device type {} are not supported (cpu or cuda)", what, a.device_type());
   auto opts = at::TensorOptions().dtype(scalar_of(a.dtype(), what)).device(dev);
   if (empty) return at::empty(shape, opts);
-  at::Tensor t = at::from_blob(base, shape, strides, opts);
+  at::Tensor t;
+  if (keep_alive) {
+    auto held = std::make_unique<Array>(a);  // a reference to the producer's buffer (nanobind's ndarray handle)
+    t = at::from_blob(
+        base, shape, strides,
+        [h = held.get()](void*) {
+          // At interpreter shutdown the reference is left: the GIL cannot be taken any more.
+          if (!Py_IsInitialized() || interpreter_finalizing()) return;
+          nb::gil_scoped_acquire gil;
+          delete h;
+        },
+        opts);
+    held.release();  // owned by the storage's deleter from here
+  } else {
+    t = at::from_blob(base, shape, strides, opts);
+  }
   return reversed.empty() ? t : t.flip(reversed);
 }
 
@@ -204,14 +229,17 @@ class PyPi3 {
   PyPi3(const std::string& weights, const std::string& config, const std::string& device, const std::string& dtype)
       : runner_(run_options(weights, config, device, dtype)) {}
   // [B, N, 3, H, W] or [N, 3, H, W] as the model receives it: the caller's memory when dtype and device allow.
+  // `keep_alive`: for a result handed back to Python (see as_tensor).
   template <typename Array>
-  at::Tensor prepare(const Array& images) const {
-    return runner_.prepare(as_tensor(images, "images"));
+  at::Tensor prepare(const Array& images, bool keep_alive = false) const {
+    return runner_.prepare(as_tensor(images, "images", keep_alive));
   }
-  nb::object prepared(const nb::ndarray<>& images) const { return to_python(prepare(images)); }
+  // The caller's memory, uncopied where it can be: the result keeps the caller's array alive (it read freed memory
+  // once the array was gone: garbage values, or a segfault).
+  nb::object prepared(const nb::ndarray<>& images) const { return to_python(prepare(images, true)); }
   // A read-only array (the overload tried second): never handed back as a writable view of its memory.
   nb::object prepared_ro(const InArray& images) const {
-    at::Tensor x = prepare(images);
+    at::Tensor x = prepare(images, true);
     return to_python(x.data_ptr() == images.data() ? x.clone() : x);
   }
 

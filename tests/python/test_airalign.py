@@ -71,6 +71,15 @@ def test_images_are_not_copied_when_dtype_and_device_allow():
     # Outputs are torch tensors that share the library's memory: the same storage on every access.
     f_cam, _ = pi3.features(x)
     assert f_cam.is_contiguous() and f_cam.dtype == torch.float32
+    # An uncopied result keeps the caller's array alive, through its views too: it read freed memory once the array
+    # was gone (other arrays' values, or a segfault for a large one).
+    held = pi3.prepared(torch.full((2, 3, 448, 448), 0.5))[0, 1:]
+    kept = pi3.prepared(np.full((1, 2, 3, 28, 28), 0.5, np.float32))
+    others = [np.full((1, 2, 3, 28, 28), 0.25, np.float32) for _ in range(20)] + [torch.zeros(2, 3, 448, 448)]
+    assert torch.all(held == 0.5) and torch.all(kept == 0.5) and len(others) == 21
+    # Values of another scale are refused, as the Aligner refuses them: 8-bit values as floats ran without a word.
+    with pytest.raises(airalign.InputError, match=r"pi3 takes RGB values in \[0, 1\]; these span \[0, 255\]"):
+        pi3.features(np.where(a > 0.5, np.float32(255), np.float32(0)))
 
 
 # ---- the feature store ----------------------------------------------------------------------------------------------
@@ -131,6 +140,10 @@ def test_metric_equals_eval_json(run, stores, tmp_path):
     assert dict(airalign.metric(a, b)) == ref
     assert airalign.read_result_txt(a) == ([10.0, -20.0], [5.0, -3.0])
     assert airalign.metric(np.array([[10, 5], [-20, -3]]), np.array([[12, 4], [-20, -6]])).score == ref["score"]
+    # Two tuples of two numbers are two rows or two columns: refused, not scored as one of them silently.
+    with pytest.raises(airalign.UsageError, match="either two rows or two columns"):
+        airalign.metric(((10.0, 5.0), (-20.0, -3.0)), ((12.0, 4.0), (-20.0, -6.0)))
+    assert airalign.metric(([10.0, -20.0], [5.0, -3.0]), {"heading": [12, -20], "range": [4, -6]}).score == ref["score"]
 
 
 # ---- the Aligner --------------------------------------------------------------------------------------------------
@@ -203,6 +216,9 @@ def test_errors_become_python_exceptions_with_the_cli_messages(tmp_path, stores)
     with pytest.raises(airalign.InputError) as e:
         airalign.train(features=stores["test"], out=tmp_path / "r", epochs=2)  # a store without labels
     assert "label" in str(e.value)
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(airalign.UsageError, match='a list of "key=value" strings, got the string'):
+        airalign.train(features=stores["train"], out=tmp_path / "r", set="epochs=1")  # it read "e", "p", ...
     assert not (tmp_path / "r").exists()
     garbage = tmp_path / "w.safetensors"
     garbage.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}")

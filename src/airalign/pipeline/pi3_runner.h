@@ -31,7 +31,8 @@ class Pi3Runner {
   // The --weights/--config/--dtype/--device of `airalign pi3`, with the same checks and messages.
   explicit Pi3Runner(const Pi3RunOptions& options);
 
-  // [B, N, 3, H, W] (or [N, 3, H, W], taken as B = 1) floating-point RGB in [0, 1], finite, moved to the model's
+  // [B, N, 3, H, W] (or [N, 3, H, W], taken as B = 1) floating-point RGB in [0, 1] (values beyond [-0.5, 2], another
+  // scale, are refused, as the Aligner refuses them), finite, moved to the model's
   // device and activation dtype: no copy when it already is there. Fails naming what is wrong (UsageError for the
   // shape and dtype, Error for NaN or infinite values).
   at::Tensor prepare(const at::Tensor& images) const;
