@@ -232,12 +232,13 @@ class FeatureStore:
     def __init__(self, path: PathLike) -> None:
         self.path = _path(path, "feature store")
         self._s = _core.FeatureStore(self.path)
+        with open(_os.path.join(self.path, "manifest.json"), encoding="utf-8") as f:
+            self._manifest = f.read()
 
     @property
     def manifest(self) -> Dict[str, Any]:
-        """manifest.json (validated when the store was opened)."""
-        with open(_os.path.join(self.path, "manifest.json"), encoding="utf-8") as f:
-            return _json.load(f)
+        """manifest.json as it was when the store was opened (and validated), not as it is on disk now."""
+        return _json.loads(self._manifest)
 
     @property
     def pairs(self) -> Dict[str, list]:

@@ -4,6 +4,7 @@ import json
 import os
 import pathlib
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -110,6 +111,22 @@ def test_store_reads_equal_the_safetensors_package(stores):
     assert set(pairs) == {"pair_index", "scene", "json_path", "image_a", "image_b"}
     test_store = airalign.FeatureStore(stores["test"]).features()
     assert test_store["heading"] is None and test_store["f_cam"].shape[0] > 0
+
+
+def test_a_store_is_read_against_the_manifest_it_was_opened_with(stores, tmp_path):
+    # Read and checked once, when opened: a manifest changed on disk afterwards is neither re-read by features()
+    # (it was, and refused the store midway) nor shown by .manifest; a store opened anew reads the new one.
+    copy = tmp_path / "store"
+    shutil.copytree(stores["train"], copy)
+    store = airalign.FeatureStore(copy)
+    whole = store.features()
+    m = json.loads((copy / "manifest.json").read_text())
+    m["format_version"] = 99
+    (copy / "manifest.json").write_text(json.dumps(m))
+    assert torch.equal(store.features()["f_cam"], whole["f_cam"])
+    assert store.manifest["format_version"] != 99
+    with pytest.raises(airalign.InputError, match="99"):
+        airalign.FeatureStore(copy)
 
 
 # ---- the metric -------------------------------------------------------------------------------------------------

@@ -280,8 +280,12 @@ ShardData shard_data(const std::shared_ptr<io::SafetensorsFile>& f, const StoreS
 }  // namespace
 
 FeatureTable load_store(const std::string& dir) {
+  return load_store(dir, read_manifest(dir));
+}
+
+FeatureTable load_store(const std::string& dir, const StoreSpec& spec) {
   FeatureTable t;
-  t.spec = read_manifest(dir);
+  t.spec = spec;
   const auto& s = t.spec;
   std::vector<std::shared_ptr<io::SafetensorsFile>> files;
   int64_t n = 0;

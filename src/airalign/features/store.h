@@ -73,6 +73,8 @@ struct FeatureTable {
 // Loads every shard fully validated (safetensors rules, the manifest's dims/dtype/fingerprint, the planned pair
 // set, finite features and labels); refuses a store with missing or inconsistent shards, naming what is wrong.
 FeatureTable load_store(const std::string& dir);
+// The same with the store's manifest already read (read_manifest(dir)): a store opened once reads it once.
+FeatureTable load_store(const std::string& dir, const StoreSpec& spec);
 
 // One shard of a store, validated as load_store validates it (against the manifest, finite values, its content
 // checksum), its tensors aliasing the memory-mapped file where their alignment allows (no copy), rows in the

@@ -33,7 +33,7 @@ StoreCheckReport check_features(const std::string& store) {
 StoreReader::StoreReader(std::string store) : dir_(std::move(store)), spec_(features::read_manifest(dir_)) {}
 
 FeatureRows StoreReader::all() const {
-  auto t = features::load_store(dir_);
+  auto t = features::load_store(dir_, spec_);
   return {t.pair_index, t.f_cam, t.f_pts, t.heading, t.range};
 }
 

@@ -35,7 +35,7 @@ struct FeatureRows {
 class StoreReader {
  public:
   explicit StoreReader(std::string store);
-  FeatureRows all() const;                           // every shard, rows sorted by pair_index
+  FeatureRows all() const;  // every shard, rows sorted by pair_index (against the manifest read at construction)
   FeatureRows shard(const std::string& name) const;  // one shard of the plan, rows in the shard's order
   const std::vector<features::PairRow>& pairs() const { return spec_.pairs; }
   std::vector<std::string> shard_names() const;
