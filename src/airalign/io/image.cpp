@@ -1,4 +1,7 @@
 #include "airalign/io/image.h"
+
+#include <ATen/ATen.h>
+
 #include "airalign/common/error.h"
 #include "airalign/io/image_header.h"
 #include "airalign/io/pnm.h"
@@ -217,6 +220,13 @@ void check_image_header(std::string_view bytes, const std::string& path) {
         "{}: JPEG with {} scans, more than the {} an image may have (encoders write about ten); refused before "
         "decoding",
         path, scans, kMaxJpegScans);
+}
+
+std::optional<std::pair<double, double>> float_image_out_of_scale(const at::Tensor& image) {
+  if (!image.is_floating_point() || image.numel() == 0) return std::nullopt;
+  const double lo = image.min().item<double>(), hi = image.max().item<double>();
+  if (hi > kFloatImageHigh || lo < kFloatImageLow) return std::make_pair(lo, hi);
+  return std::nullopt;
 }
 
 }  // namespace airalign::io

@@ -9,7 +9,9 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <optional>
 #include <string>
+#include <utility>
 
 namespace airalign::io {
 
@@ -54,6 +56,12 @@ at::Tensor image_from_pixels(const PixelView& pixels, ImageSize size, ResizeMeth
 // resizes a decoded file; in a build without OpenCV airalign's exact rewrite of it, shrinking only; bicubic-aa:
 // libtorch's kernel), clamped to [0, 1]; returned as is when it already has that size.
 at::Tensor resize_image(const at::Tensor& chw, ImageSize size, ResizeMethod method, const std::string& what);
+
+// A float RGB image holds values in [0, 1]; one spanning beyond [kFloatImageLow, kFloatImageHigh] is of another
+// scale (8-bit values as floats, an image normalised a second time) and would be clamped to a nearly white or black
+// frame, or run through π³ as it is, without a word. Its [min, max] when so, nothing otherwise (or when empty).
+inline constexpr double kFloatImageLow = -0.5, kFloatImageHigh = 2.0;
+std::optional<std::pair<double, double>> float_image_out_of_scale(const at::Tensor& image);
 
 // Reads only the header to report the stored size (throws like load_image on a bad file).
 ImageSize probe_image(const std::string& path);

@@ -158,16 +158,12 @@ at::Tensor input_tensor(const at::Tensor& image, const features::FeatureExtracto
   const auto size = fx.image_size();
   if (image.is_floating_point() && !at::isfinite(image).all().item<bool>())
     fail("{}: the image holds NaN or infinite values", what);
-  // Values are clamped to [0, 1] as an image file's are; an image in another range (8-bit values as floats, or
-  // normalised to [-1, 1]) would be clamped to a nearly white or black frame and aligned without a word.
-  if (image.is_floating_point() && image.numel() > 0) {
-    const double lo = image.min().item<double>(), hi = image.max().item<double>();
-    if (hi > 2.0 || lo < -0.5)
-      fail(
-          "{}: a float image holds values in [0, 1]; this one spans [{:g}, {:g}] (8-bit values as floats? divide "
-          "by 255, or pass the 8-bit pixels)",
-          what, lo, hi);
-  }
+  // Values are clamped to [0, 1] as an image file's are; one of another scale is refused (io/image.h).
+  if (const auto span = io::float_image_out_of_scale(image))
+    fail(
+        "{}: a float image holds values in [0, 1]; this one spans [{:g}, {:g}] (8-bit values as floats? divide "
+        "by 255, or pass the 8-bit pixels)",
+        what, span->first, span->second);
   if (image.dim() == 3 && image.size(1) == size.height && image.size(2) == size.width)
     return io::resize_image(image, size, fx.resize(), what).to(at::kFloat);
   return io::resize_image(image.cpu(), size, fx.resize(), what);

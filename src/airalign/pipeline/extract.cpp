@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <future>
 #include <map>
+#include <optional>
 #include <set>
 #include <thread>
 #include <tuple>
@@ -390,20 +391,18 @@ DecodedScene decode_scene(const FeatureExtractor& fx, const data::PairIndex& ind
   const auto t_start = clock::now();
   DecodedScene d;
   std::vector<at::Tensor> all(sp->images.size());
-  std::vector<std::string> why(sp->images.size());
-  std::vector<std::exception_ptr> errors(sp->images.size());
+  std::vector<std::optional<std::string>> why(sp->images.size());  // the reason an image could not be read
   parallel_for(sp->images.size(), loaders, [&](size_t i) {
     try {
       all[i] = fx.load(index.path(sp->images[i]));
     } catch (const Error& e) {
       why[i] = e.what();
-      errors[i] = std::current_exception();
     }
   });
   decode_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(clock::now() - t_start).count();
   for (size_t i = 0; i < sp->images.size(); ++i) {
     const auto& img = sp->images[i];
-    if (errors[i]) {
+    if (why[i]) {
       // What to do next, said where it happens: the rerun that a user tries first (--on-bad-image skip into the
       // same store) is refused as other settings.
       if (o.on_bad_image == ExtractOptions::OnBadImage::Error)
@@ -411,9 +410,9 @@ DecodedScene decode_scene(const FeatureExtractor& fx, const data::PairIndex& ind
             "{} (--on-bad-image error: replace or remove the image and rerun the same command, which keeps every "
             "shard already written; or extract into another --out with --on-bad-image skip, which leaves its pairs "
             "out)",
-            why[i]);
-      spdlog::warn("extract: skipping pairs with {}: {}", img, why[i]);
-      d.bad[img] = why[i];
+            *why[i]);
+      spdlog::warn("extract: skipping pairs with {}: {}", img, *why[i]);
+      d.bad[img] = *why[i];
       continue;
     }
     d.imgs.push_back(all[i]);

@@ -184,16 +184,12 @@ at::Tensor Pi3Runner::prepare(const at::Tensor& images) const {
   if (!at::isFloatingType(x.scalar_type()))
     usage_fail("images: expected floating-point values in [0, 1], got {}", c10::toString(x.scalar_type()));
   if (x.numel() && !at::isfinite(x).all().item<bool>()) fail("images: NaN or infinite values");
-  // The Aligner's bound (aligner.cpp): values far outside [0, 1] are another scale (8-bit values as floats, an
-  // image normalised a second time), which π³ would run on without a word.
-  if (x.numel()) {
-    const double lo = x.min().item<double>(), hi = x.max().item<double>();
-    if (hi > 2.0 || lo < -0.5)
-      fail(
-          "images: pi3 takes RGB values in [0, 1]; these span [{:g}, {:g}] (8-bit values as floats? divide by 255; "
-          "already normalised? pi3 normalises them itself)",
-          lo, hi);
-  }
+  // The Aligner's bound (io/image.h): values of another scale would run through π³ without a word.
+  if (const auto span = io::float_image_out_of_scale(x))
+    fail(
+        "images: pi3 takes RGB values in [0, 1]; these span [{:g}, {:g}] (8-bit values as floats? divide by 255; "
+        "already normalised? pi3 normalises them itself)",
+        span->first, span->second);
   const auto& p = loaded_->model->precision();
   return x.to(p.device, p.act);  // no copy when it already is (dtype, device)
 }
